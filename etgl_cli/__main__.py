@@ -1,0 +1,3 @@
+from etgl_cli.cli import main
+
+main()

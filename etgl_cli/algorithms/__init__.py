@@ -1,0 +1,1 @@
+"""Base algorithms (registered under ``etgl.algorithms``)."""

@@ -1,0 +1,154 @@
+"""Build a trial's components from its run config through the registry."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium
+import numpy as np
+
+from etgl_cli import registry
+from etgl_cli.config import SECTIONS, RunConfig
+from etgl_cli.errors import UserError
+from etgl_cli.protocols import env_capabilities
+from etgl_cli.returns import GoalFunctions
+from etgl_cli.seeding import component_rng, component_seed
+
+
+@dataclass
+class BuildContext:
+    """What a component may know when it is built: shapes, run-level settings, capabilities.
+
+    Explorers get the env's model through ``model`` (its ``simulate`` never touches the running
+    episode) only when the env offers it; they never get the env to step.
+    """
+
+    env_name: str
+    seed: int
+    gamma: float
+    obs_dim: int
+    goal_dim: int
+    act_dim: int
+    action_low: np.ndarray
+    action_high: np.ndarray
+    horizon: int
+    total_frames: int
+    capabilities: frozenset[str]
+    goal_fns: GoalFunctions | None
+    model: Any = None
+    coverage: Any = None
+    algorithm: Any = None  # built first; RS-DRB reads how much the policy still changes
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    def rng(self, name: str) -> np.random.Generator:
+        """The generator of the component ``name`` (stable across ablations)."""
+        return component_rng(self.seed, name)
+
+    def seed_for(self, name: str) -> int:
+        return component_seed(self.seed, name)
+
+    def build(self, kind: str, spec: dict[str, Any]) -> Any:
+        """Build a nested strategy (e.g. a density estimator) from ``{name, options}``."""
+        data = dict(spec)
+        entry = registry.get(kind, data.pop("name"))
+        registry.check_capabilities(entry, self.env_name, self.capabilities)
+        return entry.obj(entry.config_model.model_validate(data), self)
+
+
+def make_env(config: RunConfig) -> gymnasium.Env:
+    """A fresh environment instance from the config (training and evaluation each get one)."""
+    data = dict(config.env)
+    name = data.pop("name")
+    entry = registry.get("envs", name)
+    options = entry.config_model.model_validate(data)
+    if name.startswith(registry.GYM_PREFIX):
+        return entry.obj(options, env_id=name[len(registry.GYM_PREFIX) :])
+    return entry.obj(options)
+
+
+def env_horizon(env: gymnasium.Env) -> int:
+    base = env.unwrapped
+    for attr in ("max_episode_steps", "max_steps"):
+        value = getattr(base, attr, None)
+        if isinstance(value, int):
+            return value
+    config = getattr(base, "config", None)
+    if config is not None and isinstance(getattr(config, "max_steps", None), int):
+        return config.max_steps
+    spec = getattr(env, "spec", None)
+    if spec is not None and spec.max_episode_steps:
+        return int(spec.max_episode_steps)
+    raise UserError(
+        f"Environment '{type(base).__name__}' has no time limit; etgl needs a horizon "
+        "(set max_episode_steps when registering it)."
+    )
+
+
+@dataclass
+class Components:
+    env: gymnasium.Env
+    eval_env: gymnasium.Env
+    ctx: BuildContext
+    algo: Any
+    explorer: Any
+    buffer: Any
+    returns: Any
+    relabel: Any
+
+
+def build_components(config: RunConfig) -> Components:
+    """Every component of a trial, each with its own random stream; capability checks first."""
+    env = make_env(config)
+    eval_env = make_env(config)
+    base = env.unwrapped
+    space = env.observation_space
+    if not isinstance(space, gymnasium.spaces.Dict) or not {
+        "observation",
+        "achieved_goal",
+        "desired_goal",
+    } <= set(space.spaces):
+        raise UserError(
+            f"Environment '{config.env['name']}' does not give goal-conditioned dict "
+            "observations (observation, achieved_goal, desired_goal); etgl needs them."
+        )
+    act = env.action_space
+    if not isinstance(act, gymnasium.spaces.Box):
+        raise UserError(
+            f"Environment '{config.env['name']}' has a {type(act).__name__} action space; "
+            "DDPG needs a continuous Box."
+        )
+    caps = env_capabilities(env)
+    goal_fns = None
+    if "goals" in caps:
+        goal_fns = GoalFunctions(base.compute_reward, base.compute_terminated)
+    ctx = BuildContext(
+        env_name=config.env["name"],
+        seed=config.seed,
+        gamma=config.gamma,
+        obs_dim=int(space["observation"].shape[0]),
+        goal_dim=int(space["desired_goal"].shape[0]),
+        act_dim=int(act.shape[0]),
+        action_low=act.low.astype(np.float32),
+        action_high=act.high.astype(np.float32),
+        horizon=env_horizon(env),
+        total_frames=config.schedule.frames,
+        capabilities=caps,
+        goal_fns=goal_fns,
+        model=base if "model" in caps else None,
+        coverage=base.coverage_spec() if "coverage" in caps else None,
+    )
+    built: dict[str, Any] = {}
+    for section in ("algo", "explorer", "buffer", "returns", "relabel"):
+        data = dict(getattr(config, section))
+        entry = registry.get(SECTIONS[section], data.pop("name"))
+        registry.check_capabilities(entry, ctx.env_name, caps)
+        built[section] = entry.obj(entry.config_model.model_validate(data), ctx)
+        if section == "algo":
+            ctx.algorithm = built[section]
+        if section == "explorer" and hasattr(built[section], "reward_bonus"):
+            ctx.extras["reward_bonus"] = built[section].reward_bonus  # count-based shaping
+    return Components(
+        env, eval_env, ctx, built["algo"], built["explorer"], built["buffer"], built["returns"],
+        built["relabel"],
+    )

@@ -1,0 +1,284 @@
+"""The ``etgl`` command line: thin typer commands that build a config and call a trial.
+
+User mistakes raise ``UserError``; ``main`` turns them into exit 2 and one paragraph on stderr.
+Any other exception is a bug and keeps its traceback. Heavy modules (torch, MuJoCo, the
+strategies) are imported inside the commands, so ``etgl --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from etgl_cli.errors import UserError
+
+app = typer.Typer(
+    name="etgl",
+    help="ETGL-DDPG: epsilon_t-greedy, GDRB and longest n-step returns as pluggable "
+    "strategies for goal-conditioned DDPG.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+console = Console()
+err_console = Console(stderr=True)
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def reports_user_errors(func: F) -> F:
+    @functools.wraps(func)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return func(*args, **kwargs)
+        except UserError as err:
+            err_console.print(f"[bold red]error:[/] {err}", highlight=False, soft_wrap=True)
+            raise typer.Exit(2) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+# Shared flags of every run command.
+EnvOpt = Annotated[
+    str | None, typer.Option("--env", help="Environment name (see `etgl envs`), or gym:ID.")
+]
+ExploreOpt = Annotated[
+    str | None, typer.Option("--explore", help="Explorer (see `etgl strategies`).")
+]
+BufferOpt = Annotated[str | None, typer.Option("--buffer", help="Replay buffer.")]
+ReturnsOpt = Annotated[str | None, typer.Option("--returns", help="Return estimator.")]
+PresetOpt = Annotated[
+    str | None, typer.Option("--preset", help="Preset of defaults (default: ddpg).")
+]
+FramesOpt = Annotated[int | None, typer.Option("--frames", help="Training frames.")]
+SeedOpt = Annotated[int | None, typer.Option("--seed", help="Run seed.")]
+OutOpt = Annotated[
+    Path | None,
+    typer.Option("--out", help="Run folder (default runs/<env>-<preset>-s<seed>-<time>)."),
+]
+SetOpt = Annotated[
+    list[str] | None,
+    typer.Option("--set", help="Override a setting: dotted.key=value (repeatable)."),
+]
+ConfigOpt = Annotated[Path | None, typer.Option("--config", help="TOML or YAML config file.")]
+PrintOpt = Annotated[
+    bool, typer.Option("--print-config", help="Print the resolved config (TOML) and exit.")
+]
+QuietOpt = Annotated[
+    bool, typer.Option("--quiet", help="Print only the run folder and the final numbers.")
+]
+TensorBoardOpt = Annotated[
+    bool, typer.Option("--tensorboard", help="Also write TensorBoard event files.")
+]
+EvalEveryOpt = Annotated[
+    int | None, typer.Option("--eval-every", help="Evaluate every this many frames.")
+]
+
+
+def build_config(
+    *,
+    env: str | None = None,
+    explore: str | None = None,
+    buffer: str | None = None,
+    returns: str | None = None,
+    preset: str | None = None,
+    frames: int | None = None,
+    seed: int | None = None,
+    eval_every: int | None = None,
+    tensorboard: bool = False,
+    sets: list[str] | None = None,
+    config_file: Path | None = None,
+) -> Any:
+    """The run config from preset, file, ``--set`` and flags, in that order."""
+    from etgl_cli import config as cfg
+
+    file_data = cfg.load_config_file(config_file) if config_file else {}
+    set_data = cfg.parse_set(sets or [])
+    flags: dict[str, Any] = {}
+    for section, name in (
+        ("env", env),
+        ("explorer", explore),
+        ("buffer", buffer),
+        ("returns", returns),
+    ):
+        if name is not None:
+            flags[section] = {"name": name}
+    if preset is not None:
+        flags["preset"] = preset
+    if seed is not None:
+        flags["seed"] = seed
+    if tensorboard:
+        flags["tensorboard"] = True
+    schedule = {k: v for k, v in (("frames", frames), ("eval_every", eval_every)) if v is not None}
+    if schedule:
+        flags["schedule"] = schedule
+    return cfg.resolve(file_data=file_data, set_data=set_data, flag_data=flags)
+
+
+@app.command()
+@reports_user_errors
+def train(
+    env: EnvOpt = None,
+    explore: ExploreOpt = None,
+    buffer: BufferOpt = None,
+    returns: ReturnsOpt = None,
+    preset: PresetOpt = None,
+    frames: FramesOpt = None,
+    seed: SeedOpt = None,
+    out: OutOpt = None,
+    set_: SetOpt = None,
+    config: ConfigOpt = None,
+    print_config: PrintOpt = False,
+    quiet: QuietOpt = False,
+    tensorboard: TensorBoardOpt = False,
+    eval_every: EvalEveryOpt = None,
+) -> None:
+    """Train one agent and write its run folder (config, metrics, episodes, checkpoint)."""
+    run_config = build_config(
+        env=env,
+        explore=explore,
+        buffer=buffer,
+        returns=returns,
+        preset=preset,
+        frames=frames,
+        seed=seed,
+        eval_every=eval_every,
+        tensorboard=tensorboard,
+        sets=set_,
+        config_file=config,
+    )
+    if print_config:
+        typer.echo(run_config.to_toml(), nl=False)
+        return
+    from etgl_cli.records import ProgressSink, TensorBoardSink
+    from etgl_cli.trial import default_run_dir, prepare_run_dir, run_trial
+
+    run_dir = prepare_run_dir(out if out is not None else default_run_dir(run_config))
+    sinks: list[Any] = []
+    if run_config.tensorboard:
+        sinks.append(TensorBoardSink(run_dir))
+    if not quiet:
+        console.print(
+            f"[bold]etgl train[/] env={run_config.env['name']} preset={run_config.preset} "
+            f"explore={run_config.explorer['name']} buffer={run_config.buffer['name']} "
+            f"returns={run_config.returns['name']} seed={run_config.seed} -> {run_dir}"
+        )
+        sinks.append(ProgressSink(run_config.schedule.frames, console=console))
+    result = run_trial(run_config, run_dir, sinks=sinks, prepared=True)
+    if quiet:
+        typer.echo(str(run_dir))
+        typer.echo(
+            f"frames={result.frames} episodes={result.episodes} "
+            f"final_success={result.final_success:.3f} best_success={result.best_success:.3f} "
+            f"final_return={result.final_return:.3f} fps={result.fps:.0f}"
+        )
+        return
+    table = Table(title="etgl train: summary", show_header=True)
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for key, value in (
+        ("frames", f"{result.frames:,}"),
+        ("episodes", f"{result.episodes:,}"),
+        ("final eval success", f"{result.final_success:.3f}"),
+        ("best eval success", f"{result.best_success:.3f}"),
+        ("final eval return", f"{result.final_return:.3f}"),
+        ("updates", f"{result.updates:,}"),
+        ("tree steps (extra env steps)", f"{result.tree_steps:,}"),
+        ("frames/s", f"{result.fps:,.0f}"),
+        ("wall time (s)", f"{result.wall_s:,.1f}"),
+        ("run folder", str(run_dir)),
+    ):
+        table.add_row(key, value)
+    console.print(table)
+
+
+@app.command()
+@reports_user_errors
+def strategies() -> None:
+    """List every registered strategy per kind: name, description, config fields."""
+    from etgl_cli import registry
+
+    for kind, label in registry.KINDS.items():
+        if kind == "envs":
+            continue
+        names = registry.names(kind)
+        if not names:
+            continue
+        table = Table(title=f"{label}s ({kind})", show_lines=False, expand=False)
+        table.add_column("name", style="bold", no_wrap=True)
+        table.add_column("description")
+        table.add_column("config (defaults)")
+        for name in names:
+            entry = registry.get(kind, name)
+            table.add_row(name, entry.description, _fields_text(entry))
+        console.print(table)
+
+
+def _fields_text(entry: Any) -> str:
+    model = getattr(entry.obj, "Config", None)
+    if model is None:
+        return "-"
+    parts = []
+    for field_name, info in model.model_fields.items():
+        default = info.get_default(call_default_factory=True)
+        parts.append(f"{field_name}={default!r}")
+    return ", ".join(parts) or "-"
+
+
+envs_app = typer.Typer(help="Environments: list them, or show one.", invoke_without_command=True)
+app.add_typer(envs_app, name="envs")
+
+
+@envs_app.callback()
+@reports_user_errors
+def envs(ctx: typer.Context) -> None:
+    """List environments: name, observation/goal/action shapes, horizon, source."""
+    if ctx.invoked_subcommand is not None:
+        return
+    from etgl_cli import registry
+    from etgl_cli.build import env_horizon
+    from etgl_cli.protocols import env_capabilities
+
+    table = Table(title="environments")
+    table.add_column("name", style="bold", no_wrap=True)
+    for column in ("obs", "goal", "action", "horizon", "capabilities", "source"):
+        table.add_column(column)
+    for name in registry.names("envs"):
+        if name == registry.GYM_PREFIX.rstrip(":"):
+            table.add_row("gym:ID", "-", "-", "-", "-", "-", "any installed Gymnasium goal env")
+            continue
+        entry = registry.get("envs", name)
+        env = entry.obj(entry.config_model())
+        space = env.observation_space
+        table.add_row(
+            name,
+            str(space["observation"].shape[0]),
+            str(space["desired_goal"].shape[0]),
+            f"{env.action_space.shape[0]} in [{env.action_space.low.min():g}, "
+            f"{env.action_space.high.max():g}]",
+            str(env_horizon(env)),
+            " ".join(sorted(env_capabilities(env))),
+            getattr(entry.obj, "source", ""),
+        )
+        env.close()
+    console.print(table)
+
+
+def main() -> None:
+    """Console entry point."""
+    try:
+        app()
+    except UserError as err:  # raised outside a command (e.g. while parsing)
+        err_console.print(f"[bold red]error:[/] {err}", highlight=False)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

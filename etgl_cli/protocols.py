@@ -1,0 +1,254 @@
+"""The small interfaces every component plugs in through.
+
+Data flows one way: env -> explorer -> transition -> buffer -> return estimator -> update.
+The episode loop (``etgl_cli.loop.run_trial``) is the only caller, and reads like this::
+
+    obs, _ = env.reset(seed=...)
+    explorer.begin_episode(obs)
+    while True:
+        choice = explorer.act(obs, policy)            # policy: the actor's numpy inference copy
+        next_obs, reward, terminated, truncated, info = env.step(choice.action)
+        transition = Transition(obs, choice.action, reward, next_obs, terminated, truncated)
+        if choice.stored:                             # tree traversal steps are not frames
+            episode.append(transition)
+        explorer.observe(transition, stored=choice.stored)
+        if terminated or truncated: break
+        obs = next_obs
+    buffer.add_episode(episode.finish())
+    for sample in buffer.sample_batches(C, batch_size, progress):   # after warm-up
+        targets = returns.targets(sample)
+        stats = algorithm.update(targets)
+        buffer.feedback(sample, stats)                 # PER priorities; a no-op elsewhere
+    algorithm.sync_inference()
+
+Every component owns a ``numpy.random.Generator`` spawned from the run seed under its own key
+and exposes ``state_dict()`` / ``load_state_dict()`` returning plain data (arrays, numbers,
+generator states), so a checkpoint is the union of them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple, Protocol, runtime_checkable
+
+import numpy as np
+
+Obs = dict[str, np.ndarray]
+"""A goal-conditioned observation: ``observation``, ``achieved_goal``, ``desired_goal``."""
+
+
+class Transition(NamedTuple):
+    """One real environment step, as the loop hands it to the explorer and the episode."""
+
+    obs: Obs
+    action: np.ndarray
+    reward: float
+    next_obs: Obs
+    terminated: bool
+    truncated: bool
+
+
+class ActionChoice(NamedTuple):
+    """What an explorer asks the loop to do next.
+
+    ``stored=False`` marks a real-time tree traversal step: the loop executes it, does not
+    store it and counts it apart from training frames. ``exploratory`` marks actions that did
+    not come from the policy (RS-DRB routes those to its exploration buffer).
+    """
+
+    action: np.ndarray
+    stored: bool = True
+    exploratory: bool = False
+
+
+class Policy(Protocol):
+    """The deterministic actor, numpy-fast: ``policy(obs) -> action`` for one observation."""
+
+    def __call__(self, obs: Obs) -> np.ndarray: ...
+
+
+class Stateful(Protocol):
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+# --------------------------------------------------------------------------- environments
+
+
+@runtime_checkable
+class GoalEnv(Protocol):
+    """A Gymnasium env with dict observations and vectorised goal functions.
+
+    ``compute_reward`` and ``compute_terminated`` broadcast over leading batch dimensions
+    (HER and the return estimators call them on ``[batch, window, goal_dim]`` arrays).
+    """
+
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any: ...
+
+    def compute_terminated(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any: ...
+
+
+@runtime_checkable
+class ModelAccess(Protocol):
+    """A perfect model of the environment, usable without touching the running episode.
+
+    States are flat float64 arrays; ``simulate`` steps a batch of them (one row each) and
+    returns the next states and their achieved goals. ``rng`` feeds any noise the dynamics
+    have (Wall-maze's push-back), so the tree search owns the random stream.
+    """
+
+    def get_state(self) -> np.ndarray: ...
+
+    def set_state(self, state: np.ndarray) -> None: ...
+
+    def simulate(
+        self, states: np.ndarray, actions: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@runtime_checkable
+class Reversible(Protocol):
+    """Assumption 1 of the thesis: every move can be walked back (real-time trees)."""
+
+    reversible: bool
+
+
+@dataclass(frozen=True)
+class CoverageSpec:
+    """Reachability data for coverage: a grid of ``cell`` x ``cell`` squares over ``bounds``.
+
+    ``free[i, j]`` says whether the cell with lower-left corner
+    ``(bounds[0] + i * cell, bounds[2] + j * cell)`` is reachable.
+    """
+
+    bounds: tuple[float, float, float, float]  # x_min, x_max, y_min, y_max
+    cell: float
+    free: np.ndarray
+
+
+@runtime_checkable
+class HasCoverage(Protocol):
+    def coverage_spec(self) -> CoverageSpec: ...
+
+
+def env_capabilities(env: Any) -> frozenset[str]:
+    """The capability names an environment offers; strategies declare the ones they need."""
+    base = getattr(env, "unwrapped", env)
+    caps: set[str] = set()
+    if isinstance(base, GoalEnv):
+        caps.add("goals")
+    if isinstance(base, ModelAccess):
+        caps.add("model")
+    if getattr(base, "reversible", False):
+        caps.add("reversible")
+    if isinstance(base, HasCoverage):
+        caps.add("coverage")
+    return frozenset(caps)
+
+
+# --------------------------------------------------------------------------- explorers
+
+
+class Explorer(Stateful, Protocol):
+    """Chooses the actions the agent takes in the real environment (thesis Algorithm 2)."""
+
+    def begin_episode(self, obs: Obs) -> None: ...
+
+    def act(self, obs: Obs, policy: Policy) -> ActionChoice: ...
+
+    def observe(self, transition: Transition, stored: bool) -> None: ...
+
+    def stats(self) -> dict[str, float]:
+        """Numbers worth showing and logging (e.g. ``epsilon``); may be empty."""
+        ...
+
+
+# --------------------------------------------------------------------------- replay
+
+
+@dataclass
+class Sample:
+    """A mini-batch of transition slots in one storage, with the goals to learn them for.
+
+    ``goals`` equals the stored desired goals unless a relabeller changed some of them
+    (``relabelled`` marks those rows); returns for relabelled rows are re-evaluated along the
+    window with the env's ``compute_reward`` / ``compute_terminated``.
+    """
+
+    storage: Any  # etgl_cli.storage.EpisodeStorage
+    slots: np.ndarray  # int64 [batch]
+    goals: np.ndarray  # float32 [batch, goal_dim]
+    relabelled: np.ndarray  # bool [batch]
+    weights: np.ndarray | None = None  # importance weights (PER); None means uniform
+    source: str = ""  # which storage of a multi-storage buffer (e.g. "D_beta", "D_e")
+
+
+class ReplayBuffer(Stateful, Protocol):
+    """Storage(s) + retention + sampler: receives whole episodes, yields mini-batches."""
+
+    def add_episode(self, episode: Any) -> None:  # etgl_cli.storage.Episode
+        ...
+
+    def sample_batches(self, count: int, batch_size: int, progress: float) -> list[Sample]:
+        """``count`` mini-batches for one update phase; ``progress`` in [0, 1] is frames
+        done / total frames (GDRB's tau_e). Sampling never changes what is stored."""
+        ...
+
+    def feedback(self, sample: Sample, td_error: np.ndarray | None) -> None:
+        """After an update on ``sample``; PER updates priorities, others ignore it."""
+        ...
+
+    def __len__(self) -> int: ...
+
+
+@dataclass
+class Targets:
+    """The parts of y = R + discount * V'(bootstrap_obs, goal), per sampled transition.
+
+    With K > 1 windows per transition (avg-n), ``ret``, ``discount`` and ``bootstrap_input``
+    carry a leading K axis after the batch axis and the algorithm averages the K targets.
+    ``inputs``/``bootstrap_input`` are network inputs: observation concatenated with goal.
+    """
+
+    inputs: np.ndarray  # float32 [B, obs+goal]
+    actions: np.ndarray  # float32 [B, act]
+    ret: np.ndarray  # float32 [B] or [B, K]
+    discount: np.ndarray  # float32 [B] or [B, K]; 0 where the window ends in success
+    bootstrap_input: np.ndarray  # float32 [B, obs+goal] or [B, K, obs+goal]
+    weights: np.ndarray | None = None
+
+
+class ReturnEstimator(Protocol):
+    """Turns sampled slots (and their goals) into target specs (design.md section 3)."""
+
+    def targets(self, sample: Sample) -> Targets: ...
+
+
+class GoalRelabeller(Stateful, Protocol):
+    """Changes the goals of some sampled transitions (HER); composes with any buffer."""
+
+    def relabel(self, sample: Sample) -> Sample: ...
+
+
+class RewardBonus(Protocol):
+    """An explorer that also shapes rewards at update time (count-based bonus, Eq. 3.2)."""
+
+    def reward_bonus(self, next_achieved_goal: np.ndarray) -> np.ndarray: ...
+
+
+# --------------------------------------------------------------------------- algorithms
+
+
+class Algorithm(Stateful, Protocol):
+    """The learner: networks, optimisers and the update rule."""
+
+    def policy(self) -> Policy:
+        """The deterministic actor's inference copy (refreshed by ``sync_inference``)."""
+        ...
+
+    def update(self, targets: Targets) -> dict[str, Any]:
+        """One gradient step; returns statistics (tensors allowed: no ``.item()`` syncs)."""
+        ...
+
+    def sync_inference(self) -> None: ...

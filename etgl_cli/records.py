@@ -1,0 +1,139 @@
+"""The loop's output as a stream of records sent to sinks (design.md section 7).
+
+Sinks never change numbers: CSV files, the rich progress display and TensorBoard all read the
+same rows. ``CsvSink`` knows how many rows it wrote, so a checkpoint can record it.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from pathlib import Path
+from typing import Any, Protocol
+
+from etgl_cli.errors import UserError
+
+EPISODE_COLUMNS = ["episode", "frames", "return", "length", "success", "final_x", "final_y"]
+METRIC_COLUMNS = [
+    "frames",
+    "episodes",
+    "eval_success",
+    "eval_return",
+    "critic_loss",
+    "actor_loss",
+    "updates",
+    "tree_steps",
+    "fps",
+    "wall_s",
+]
+TIMING_COLUMNS = ("fps", "wall_s")
+
+
+class Sink(Protocol):
+    def on_episode(self, row: dict[str, Any]) -> None: ...
+
+    def on_eval(self, row: dict[str, Any]) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class CsvSink:
+    """``episodes.csv`` (one row per training episode) and ``metrics.csv`` (per evaluation)."""
+
+    def __init__(
+        self, run_dir: Path, episode_columns: list[str], metric_columns: list[str]
+    ) -> None:
+        self._episodes_file = (run_dir / "episodes.csv").open("w", newline="")
+        self._metrics_file = (run_dir / "metrics.csv").open("w", newline="")
+        self._episodes = csv.DictWriter(self._episodes_file, episode_columns)
+        self._metrics = csv.DictWriter(self._metrics_file, metric_columns)
+        self._episodes.writeheader()
+        self._metrics.writeheader()
+        self.rows = {"episodes.csv": 0, "metrics.csv": 0}
+
+    def on_episode(self, row: dict[str, Any]) -> None:
+        self._episodes.writerow(row)
+        self.rows["episodes.csv"] += 1
+
+    def on_eval(self, row: dict[str, Any]) -> None:
+        self._metrics.writerow(row)
+        self._metrics_file.flush()
+        self._episodes_file.flush()
+        self.rows["metrics.csv"] += 1
+
+    def close(self) -> None:
+        self._episodes_file.close()
+        self._metrics_file.close()
+
+
+class ProgressSink:
+    """A rich live line: frames, frames/s, episodes, epsilon, last eval success, ETA."""
+
+    def __init__(self, total_frames: int, console: Any = None) -> None:
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeRemainingColumn,
+        )
+
+        self.progress = Progress(
+            TextColumn("[bold]train"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("frames  {task.fields[fps]:>6.0f} f/s  ep {task.fields[episodes]}"),
+            TextColumn("eps {task.fields[epsilon]}  eval {task.fields[success]}"),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            console=console,
+            transient=False,
+        )
+        self.task = self.progress.add_task(
+            "train", total=total_frames, fps=0.0, episodes=0, epsilon="-", success="-"
+        )
+        self.start = time.perf_counter()
+        self.progress.start()
+
+    def on_episode(self, row: dict[str, Any]) -> None:
+        elapsed = max(time.perf_counter() - self.start, 1e-9)
+        eps = row.get("epsilon")
+        self.progress.update(
+            self.task,
+            completed=row["frames"],
+            fps=row["frames"] / elapsed,
+            episodes=row["episode"],
+            epsilon="-" if eps is None else f"{eps:.3f}",
+        )
+
+    def on_eval(self, row: dict[str, Any]) -> None:
+        self.progress.update(self.task, success=f"{row['eval_success']:.2f}")
+
+    def close(self) -> None:
+        self.progress.stop()
+
+
+class TensorBoardSink:
+    """TensorBoard event files under ``<run>/tensorboard`` (optional extra ``tensorboard``)."""
+
+    def __init__(self, run_dir: Path) -> None:
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:
+            raise UserError(
+                "--tensorboard needs the tensorboard package: pip install 'etgl[tensorboard]' "
+                "(or pip install tensorboard), or leave the flag off."
+            ) from None
+        self.writer = SummaryWriter(str(run_dir / "tensorboard"))
+
+    def on_episode(self, row: dict[str, Any]) -> None:
+        self.writer.add_scalar("train/episode_return", row["return"], row["frames"])
+        self.writer.add_scalar("train/success", row["success"], row["frames"])
+
+    def on_eval(self, row: dict[str, Any]) -> None:
+        for key, value in row.items():
+            if key != "frames" and isinstance(value, int | float):
+                self.writer.add_scalar(f"eval/{key}", value, row["frames"])
+
+    def close(self) -> None:
+        self.writer.close()

@@ -1,0 +1,105 @@
+"""Strategies, environments, algorithms and presets, found by name through entry points.
+
+Each kind is one entry-point group (``etgl.explorers``, ``etgl.buffers`` ...). An entry point
+names a class with a pydantic ``Config`` (unknown fields forbidden, every field described)
+and a docstring whose first line describes it. Classes are imported only when asked for by
+name, so ``etgl --help`` imports no strategy, no torch and no MuJoCo. The built-in strategies in
+``etgl_plugins`` register exactly like a third-party package: the core never imports them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+from importlib.metadata import EntryPoint, entry_points
+from typing import Any
+
+from pydantic import BaseModel
+
+from etgl_cli.errors import UserError, did_you_mean
+
+KINDS: dict[str, str] = {
+    "envs": "environment",
+    "algorithms": "algorithm",
+    "explorers": "explorer",
+    "buffers": "buffer",
+    "returns": "return estimator",
+    "relabellers": "goal relabeller",
+    "densities": "density estimator",
+    "presets": "preset",
+}
+
+GYM_PREFIX = "gym:"
+
+
+@dataclass(frozen=True)
+class Entry:
+    kind: str
+    name: str
+    obj: Any
+
+    @property
+    def config_model(self) -> type[BaseModel]:
+        return self.obj.Config
+
+    @property
+    def description(self) -> str:
+        doc = (self.obj.__doc__ or "").strip()
+        return doc.splitlines()[0] if doc else ""
+
+    @property
+    def requires(self) -> frozenset[str]:
+        """Env capabilities this strategy needs (see ``protocols.env_capabilities``)."""
+        return frozenset(getattr(self.obj, "requires", ()))
+
+
+@cache
+def _entry_points(kind: str) -> dict[str, EntryPoint]:
+    if kind not in KINDS:
+        raise KeyError(kind)
+    return {ep.name: ep for ep in entry_points(group=f"etgl.{kind}")}
+
+
+def names(kind: str) -> list[str]:
+    """Registered names of one kind, sorted."""
+    return sorted(_entry_points(kind))
+
+
+@cache
+def get(kind: str, name: str) -> Entry:
+    """Load the entry ``name`` of ``kind`` or raise a ``UserError`` listing the choices."""
+    if kind == "envs" and name.startswith(GYM_PREFIX):
+        gym_entry = _entry_points("envs").get(GYM_PREFIX.rstrip(":"))
+        if gym_entry is None:
+            raise UserError(
+                f"Environment '{name}' asks for an installed Gymnasium env, but no 'gym' "
+                "environment adapter is registered."
+            )
+        return Entry(kind, name, gym_entry.load())
+    available = _entry_points(kind)
+    if name not in available:
+        choices = ", ".join(names(kind)) or "(none registered)"
+        raise UserError(
+            f"Unknown {KINDS[kind]} '{name}'.{did_you_mean(name, available)} "
+            f"Registered {KINDS[kind]}s: {choices}."
+        )
+    try:
+        obj = available[name].load()
+    except ImportError as err:  # a plugin whose optional dependency is missing
+        raise UserError(
+            f"The {KINDS[kind]} '{name}' could not be loaded ({err}). Install what it needs "
+            "(see the README's optional extras) or pick another one."
+        ) from err
+    return Entry(kind, name, obj)
+
+
+def check_capabilities(entry: Entry, env_name: str, capabilities: frozenset[str]) -> None:
+    """Stop before the first frame when a strategy needs what the env lacks."""
+    missing = entry.requires - capabilities
+    if missing:
+        raise UserError(
+            f"The {KINDS[entry.kind]} '{entry.name}' needs the environment capability "
+            f"{', '.join(sorted(missing))}, which '{env_name}' does not offer (it offers: "
+            f"{', '.join(sorted(capabilities)) or 'none'}). Pick an environment that has it, "
+            "or a strategy that does not need it."
+        )

@@ -1,0 +1,1 @@
+"""Built-in etgl strategies, registered through entry points like any third-party plugin."""

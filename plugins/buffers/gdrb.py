@@ -1,0 +1,122 @@
+"""GDRB: goal-conditioned dual replay buffer (thesis 4.4, Eq. 4.2).
+
+Two storages and a batch split. D_beta receives every episode (reservoir retention, see
+``reservoir.py``, or FIFO); D_e keeps the episodes that reached the goal (FIFO, smaller).
+Of the C mini-batches of one update phase
+
+    n_beta = min(C, max(floor(tau_beta * C), 1)),   n_e = C - n_beta,
+    tau_e = progress,   tau_beta = 1 - tau_e
+
+come from D_beta and D_e respectively (D_beta's first); all C come from D_beta while D_e is
+empty (and all from D_e in the degenerate case of an empty D_beta). Each ``Sample`` names
+its storage in ``source`` ("D_beta" or "D_e"); sampling within a storage is uniform over
+its transitions.
+
+Episode start, termination and truncation: an episode is stored whole in D_beta (if the
+reservoir keeps it) and, when ``success`` is set (it terminated at the goal), also in D_e;
+truncated episodes never enter D_e. Windows read only within an episode of one storage.
+
+Deviations from the thesis: tau_e = n / M with episode n of M is replaced by frames done /
+total frames (the loop's ``progress``; M is not known in advance when episodes end early);
+the floor allows 1e-9 of slack so that e.g. (1 - 0.8) * 10 counts as 2, not 1.999...; D_beta
+keeps whole episodes, so its reservoir keeps each transition with about (not exactly) equal
+probability (``reservoir.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from etgl_cli.protocols import Sample
+from etgl_cli.seeding import generator_state, set_generator_state
+from etgl_cli.storage import Episode
+from etgl_plugins.buffers.fifo import evict_oldest_until_fits, storage_for, uniform_sample
+from etgl_plugins.buffers.reservoir import ReservoirRetention
+
+
+class GDRBConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    beta_capacity: int = Field(
+        500_000, ge=1, description="Capacity of D_beta (every episode) in transitions."
+    )
+    beta_retention: Literal["reservoir", "fifo"] = Field(
+        "reservoir", description="Retention of D_beta: reservoir (thesis) or fifo."
+    )
+    e_capacity: int = Field(
+        50_000, ge=1, description="Capacity of D_e (successful episodes, FIFO) in transitions."
+    )
+
+
+def gdrb_split(count: int, progress: float) -> int:
+    """How many of ``count`` mini-batches come from D_beta (Eq. 4.2, tau_e = progress)."""
+    tau_beta = 1.0 - min(max(progress, 0.0), 1.0)
+    return min(count, max(math.floor(tau_beta * count + 1e-9), 1))
+
+
+class GDRBuffer:
+    """Dual buffer: all episodes (reservoir) and successful ones (FIFO), split by progress."""
+
+    Config = GDRBConfig
+
+    def __init__(self, config: GDRBConfig, ctx: Any) -> None:
+        self.config = config
+        self.beta = storage_for(ctx, config.beta_capacity)
+        self.e = storage_for(ctx, config.e_capacity)
+        self.rng = ctx.rng("buffer")
+        self.retention = (
+            ReservoirRetention(self.beta, self.rng)
+            if config.beta_retention == "reservoir"
+            else None
+        )
+
+    def add_episode(self, episode: Episode) -> None:
+        if self.retention is not None:
+            self.retention.add(episode)
+        else:
+            evict_oldest_until_fits(self.beta, len(episode))
+            self.beta.insert(episode)
+        if episode.success:
+            evict_oldest_until_fits(self.e, len(episode))
+            self.e.insert(episode)
+
+    def sample_batches(self, count: int, batch_size: int, progress: float) -> list[Sample]:
+        if not len(self.e):
+            n_beta = count
+        elif not len(self.beta):  # only when beta_capacity is below an episode's length
+            n_beta = 0
+        else:
+            n_beta = gdrb_split(count, progress)
+        out = []
+        for i in range(count):
+            storage, source = (self.beta, "D_beta") if i < n_beta else (self.e, "D_e")
+            sample = uniform_sample(storage, self.rng, batch_size)
+            sample.source = source
+            out.append(sample)
+        return out
+
+    def feedback(self, sample: Sample, td_error: Any) -> None:
+        pass
+
+    def __len__(self) -> int:
+        return len(self.beta) + len(self.e)
+
+    def state_dict(self) -> dict[str, Any]:
+        state = {
+            "beta": self.beta.state_dict(),
+            "e": self.e.state_dict(),
+            "rng": generator_state(self.rng),
+        }
+        if self.retention is not None:
+            state["retention"] = self.retention.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.beta.load_state_dict(state["beta"])
+        self.e.load_state_dict(state["e"])
+        if self.retention is not None:
+            self.retention.load_state_dict(state["retention"])
+        set_generator_state(self.rng, state["rng"])

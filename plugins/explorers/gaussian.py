@@ -1,0 +1,70 @@
+"""Gaussian action noise: a = clip(mu(s, g) + N(0, sigma^2), action box) (DDPG's explorer).
+
+sigma is one number or one per action dimension: N(0, 0.2) on Wall-maze, N(0, (0.3, 0.05)) on
+the MuJoCo environments (thesis Tables 5.1 and 5.3). Stateless across episodes apart from its
+random stream; nothing happens at episode start, termination or truncation.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from etgl_cli.protocols import ActionChoice, Obs, Policy, Transition
+from etgl_cli.seeding import generator_state, set_generator_state
+
+
+class GaussianConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    sigma: float | list[float] = Field(
+        0.2, description="Noise standard deviation: one value, or one per action dimension."
+    )
+
+    @field_validator("sigma")
+    @classmethod
+    def _positive(cls, value: float | list[float]) -> float | list[float]:
+        values = value if isinstance(value, list) else [value]
+        if not values or any(v < 0 for v in values):
+            raise ValueError("sigma must be >= 0 (one value or one per action dimension)")
+        return value
+
+
+class GaussianNoise:
+    """Gaussian noise on the deterministic actor's action, clipped to the action box."""
+
+    Config = GaussianConfig
+
+    def __init__(self, config: GaussianConfig, ctx: Any) -> None:
+        sigma = np.asarray(config.sigma, dtype=np.float32)
+        if sigma.ndim == 1 and sigma.shape[0] != ctx.act_dim:
+            from etgl_cli.errors import UserError
+
+            raise UserError(
+                f"explorer.sigma has {sigma.shape[0]} values but the action has {ctx.act_dim} "
+                "dimensions; give one value, or one per dimension."
+            )
+        self.sigma = np.broadcast_to(sigma, (ctx.act_dim,)).astype(np.float32)
+        self.low, self.high = ctx.action_low, ctx.action_high
+        self.rng = ctx.rng("explorer")
+
+    def begin_episode(self, obs: Obs) -> None:
+        pass
+
+    def act(self, obs: Obs, policy: Policy) -> ActionChoice:
+        noise = self.rng.standard_normal(self.sigma.shape[0]).astype(np.float32) * self.sigma
+        return ActionChoice(np.clip(policy(obs) + noise, self.low, self.high))
+
+    def observe(self, transition: Transition, stored: bool) -> None:
+        pass
+
+    def stats(self) -> dict[str, float]:
+        return {}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"rng": generator_state(self.rng)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        set_generator_state(self.rng, state["rng"])

@@ -1,0 +1,1 @@
+"""Goal relabellers (HER), composable with any buffer."""

@@ -1,0 +1,55 @@
+"""Shared test helpers."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from etgl_cli.storage import Episode
+
+
+def make_episode(rewards, obs_start=0.0, success=False, goal=(9.0, 9.0), truncated=None):
+    """A tiny episode with observation = step index (+ obs_start), as in SB3's n-step test."""
+    rewards = np.asarray(rewards, np.float32)
+    n = len(rewards)
+    idx = np.arange(n, dtype=np.float32) + obs_start
+    obs = np.stack([idx, idx], axis=1)
+    nxt = obs + 1
+    terminated = np.zeros(n, bool)
+    terminated[-1] = success
+    return Episode(
+        obs=obs,
+        achieved=obs.copy(),
+        desired=np.tile(np.asarray(goal, np.float32), (n, 1)),
+        action=np.zeros((n, 2), np.float32),
+        reward=rewards,
+        next_obs=nxt,
+        next_achieved=nxt.copy(),
+        terminated=terminated,
+        truncated=(not success) if truncated is None else truncated,
+        success=success,
+    )
+
+
+@pytest.fixture
+def ctx():
+    """A minimal build context: 2-D obs, 2-D goal, 2-D action, horizon 10."""
+    from etgl_cli.seeding import component_rng, component_seed
+
+    return SimpleNamespace(
+        obs_dim=2,
+        goal_dim=2,
+        act_dim=2,
+        horizon=10,
+        gamma=0.9,
+        action_low=np.array([-1, -1], np.float32),
+        action_high=np.array([1, 1], np.float32),
+        rng=lambda name: component_rng(0, name),
+        seed_for=lambda name: component_seed(0, name),
+        goal_fns=None,
+        extras={},
+        total_frames=1000,
+        capabilities=frozenset(),
+    )

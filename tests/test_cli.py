@@ -1,0 +1,155 @@
+"""The CLI as a user meets it: exit codes, messages, run folders, reproducibility."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+
+import pytest
+import tomllib
+import torch
+from typer.testing import CliRunner
+
+from etgl_cli.cli import app
+
+runner = CliRunner()
+SHORT = [
+    "--frames",
+    "600",
+    "--set",
+    "schedule.warmup=200",
+    "--eval-every",
+    "300",
+    "--set",
+    "schedule.eval_episodes=2",
+    "--set",
+    "schedule.updates_per_episode=2",
+    "--set",
+    "buffer.capacity=5000",
+]
+
+
+def invoke(*args: str):
+    return runner.invoke(app, list(args))
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--env", "nope"], "Unknown environment 'nope'"),
+        (["--explore", "et-gredy"], "Unknown explorer 'et-gredy'"),
+        (["--buffer", "gdrbb"], "Unknown buffer 'gdrbb'"),
+        (["--returns", "longst"], "Unknown return estimator 'longst'"),
+        (["--preset", "nope"], "Unknown preset 'nope'"),
+        (["--set", "explorer.sigmaa=0.3"], "Did you mean 'sigma'"),
+        (["--set", "nosuchthing"], "malformed"),
+        (["--set", "gamma=2"], "gamma"),
+        (["--frames", "-5"], "schedule.frames"),
+        (["--set", "schedule.batch_size=0"], "schedule.batch_size"),
+        (["--config", "/nonexistent/run.toml"], "does not exist"),
+    ],
+)
+def test_bad_input_exits_2_with_one_paragraph(args, needle):
+    result = invoke("train", *args, "--print-config")
+    assert result.exit_code == 2, result.output
+    assert needle in result.output
+    assert "Traceback" not in result.output
+
+
+def test_out_that_is_a_file_or_holds_a_run_is_refused(tmp_path):
+    target = tmp_path / "afile"
+    target.write_text("keep me")
+    result = invoke("train", *SHORT, "--out", str(target))
+    assert result.exit_code == 2 and "is a file" in result.output
+    assert target.read_text() == "keep me"
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "metrics.csv").write_text("precious\n")
+    result = invoke("train", *SHORT, "--out", str(run))
+    assert result.exit_code == 2 and "already holds a run" in result.output
+    assert (run / "metrics.csv").read_text() == "precious\n"
+
+
+def test_print_config_feeds_back(tmp_path):
+    result = invoke("train", "--seed", "5", "--set", "explorer.sigma=0.3", "--print-config")
+    assert result.exit_code == 0
+    data = tomllib.loads(result.output)
+    assert data["seed"] == 5 and data["explorer"] == {"name": "gaussian", "sigma": 0.3}
+    path = tmp_path / "c.toml"
+    path.write_text(result.output)
+    again = invoke("train", "--config", str(path), "--print-config")
+    assert again.exit_code == 0 and again.output == result.output
+
+
+def _rows(path):
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_train_writes_the_run_folder_and_is_reproducible(tmp_path):
+    outs = []
+    for name in ("a", "b"):
+        out = tmp_path / name
+        result = invoke("train", *SHORT, "--seed", "3", "--out", str(out), "--quiet")
+        assert result.exit_code == 0, result.output
+        lines = result.output.strip().splitlines()
+        assert lines[0] == str(out) and lines[1].startswith("frames=")
+        outs.append(out)
+    a, b = outs
+    for name in ("config.toml", "metrics.csv", "episodes.csv", "checkpoint.pt", "summary.json"):
+        assert (a / name).is_file(), name
+    metrics_a, metrics_b = _rows(a / "metrics.csv"), _rows(b / "metrics.csv")
+    assert [int(r["frames"]) for r in metrics_a] == [300, 600]
+    for row_a, row_b in zip(metrics_a, metrics_b, strict=True):
+        for column in row_a:
+            if column not in ("fps", "wall_s"):
+                assert row_a[column] == row_b[column], column
+    episodes = _rows(a / "episodes.csv")
+    assert episodes == _rows(b / "episodes.csv")
+    assert len(episodes) == 6 and int(episodes[-1]["frames"]) == 600
+    assert {"return", "length", "success", "final_x", "final_y"} <= set(episodes[0])
+    # The saved config reproduces the run when fed back.
+    config_a = tomllib.loads((a / "config.toml").read_text())
+    assert config_a["seed"] == 3 and config_a["schedule"]["frames"] == 600
+    checkpoint = torch.load(a / "checkpoint.pt", weights_only=False)
+    assert {"loop", "algo", "explorer", "buffer", "env_rng"} <= set(checkpoint)
+    assert checkpoint["loop"]["frames"] == 600
+    assert checkpoint["loop"]["csv_rows"] == {"episodes.csv": 6, "metrics.csv": 2}
+
+
+def test_different_seed_gives_different_numbers(tmp_path):
+    for seed in ("1", "2"):
+        assert (
+            invoke(
+                "train", *SHORT, "--seed", seed, "--out", str(tmp_path / seed), "--quiet"
+            ).exit_code
+            == 0
+        )
+    assert _rows(tmp_path / "1" / "episodes.csv") != _rows(tmp_path / "2" / "episodes.csv")
+
+
+def test_listing_commands():
+    result = invoke("strategies")
+    assert result.exit_code == 0
+    for name in ("gaussian", "fifo", "one-step", "ddpg", "sigma"):
+        assert name in result.output
+    result = invoke("envs")
+    assert result.exit_code == 0
+    for name in ("wallmaze", "wallmaze-s1", "wallmaze-s2", "100", "model"):
+        assert name in result.output
+
+
+def test_console_script_exit_code_and_help_imports_no_torch():
+    bad = subprocess.run(
+        [sys.executable, "-m", "etgl_cli", "train", "--env", "nope"], capture_output=True, text=True
+    )
+    assert bad.returncode == 2 and "Unknown environment" in bad.stderr
+    assert "Traceback" not in bad.stderr
+    code = (
+        "import sys; from etgl_cli.cli import app\n"
+        "try:\n    app(['--help'])\nexcept SystemExit: pass\n"
+        "assert 'torch' not in sys.modules and 'mujoco' not in sys.modules, 'heavy import'"
+    )
+    probe = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert probe.returncode == 0, probe.stderr

@@ -1,0 +1,108 @@
+"""Config precedence (preset -> file -> --set -> flags) and every bad-input message."""
+
+from __future__ import annotations
+
+import pytest
+
+from etgl_cli import config as cfg
+from etgl_cli.errors import UserError
+
+
+def test_preset_defaults_for_wallmaze_and_mujoco_noise():
+    wall = cfg.resolve()
+    assert wall.preset == "ddpg" and wall.env["name"] == "wallmaze"
+    assert wall.explorer == {"name": "gaussian", "sigma": 0.2}
+    assert wall.buffer["capacity"] == 1_000_000
+    assert wall.schedule.updates_per_episode == 20 and wall.schedule.warmup == 200_000
+
+
+def test_precedence_file_then_set_then_flags():
+    file_data = {"seed": 1, "schedule": {"frames": 1000, "warmup": 10}, "explorer": {"sigma": 0.5}}
+    set_data = cfg.parse_set(["schedule.frames=2000", "explorer.sigma=0.4"])
+    flags = {"schedule": {"frames": 3000}}
+    config = cfg.resolve(file_data=file_data, set_data=set_data, flag_data=flags)
+    assert config.seed == 1  # file only
+    assert config.schedule.warmup == 10  # file only
+    assert config.explorer["sigma"] == 0.4  # --set beats file
+    assert config.schedule.frames == 3000  # flag beats --set
+    # A source that does not mention a key keeps the preset value.
+    assert config.schedule.batch_size == 128
+
+
+def test_set_values_parse_as_toml_literals():
+    data = cfg.parse_set(["a.b=3", "a.c=0.5", "a.d=true", "a.e=[1, 2]", "a.f=word"])
+    assert data == {"a": {"b": 3, "c": 0.5, "d": True, "e": [1, 2], "f": "word"}}
+
+
+def test_resolved_config_round_trips_through_toml(tmp_path):
+    config = cfg.resolve(set_data=cfg.parse_set(["seed=7", "schedule.frames=1234"]))
+    path = tmp_path / "config.toml"
+    path.write_text(cfg.dump_for_file(config))
+    again = cfg.resolve(file_data=cfg.load_config_file(path))
+    assert again == config
+
+
+def test_yaml_config_file(tmp_path):
+    path = tmp_path / "run.yaml"
+    path.write_text("seed: 3\nschedule:\n  frames: 500\n")
+    config = cfg.resolve(file_data=cfg.load_config_file(path))
+    assert config.seed == 3 and config.schedule.frames == 500
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "needles"),
+    [
+        ({"flag_data": {"env": {"name": "wallmase"}}}, ["wallmase", "Did you mean 'wallmaze'"]),
+        ({"flag_data": {"explorer": {"name": "gausian"}}}, ["gausian", "gaussian"]),
+        ({"flag_data": {"buffer": {"name": "fifoo"}}}, ["fifoo", "fifo"]),
+        ({"flag_data": {"returns": {"name": "one_step"}}}, ["one_step", "one-step"]),
+        ({"flag_data": {"preset": "dpg"}}, ["dpg", "ddpg"]),
+        ({"set_data": {"explorer": {"sigmaa": 0.1}}}, ["explorer.sigmaa", "sigma"]),
+        ({"set_data": {"schedul": {"frames": 1}}}, ["schedul", "schedule"]),
+        ({"set_data": {"schedule": {"framez": 1}}}, ["schedule.framez", "frames"]),
+        ({"set_data": {"gamma": 1.5}}, ["gamma", "1.5", "less than or equal to 1"]),
+        ({"set_data": {"gamma": 0}}, ["gamma", "greater than 0"]),
+        ({"flag_data": {"schedule": {"frames": -5}}}, ["schedule.frames", "-5"]),
+        ({"set_data": {"schedule": {"batch_size": -1}}}, ["schedule.batch_size", "-1"]),
+        ({"set_data": {"explorer": {"sigma": -0.1}}}, ["explorer.sigma", "sigma must be >= 0"]),
+    ],
+)
+def test_bad_values_name_the_offender_and_the_choices(kwargs, needles):
+    with pytest.raises(UserError) as err:
+        cfg.resolve(**kwargs)
+    message = str(err.value)
+    for needle in needles:
+        assert needle in message
+    assert "\n" not in message.strip()
+
+
+@pytest.mark.parametrize("item", ["noequals", "=3", "a..b=1", ".a=1"])
+def test_malformed_set(item):
+    with pytest.raises(UserError, match="malformed"):
+        cfg.parse_set([item])
+
+
+def test_unreadable_and_invalid_files(tmp_path):
+    with pytest.raises(UserError, match="does not exist"):
+        cfg.load_config_file(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("seed = = 3\n")
+    with pytest.raises(UserError, match="not valid TOML"):
+        cfg.load_config_file(bad)
+    bad_yaml = tmp_path / "bad.yaml"
+    bad_yaml.write_text("seed: [1, 2\n")
+    with pytest.raises(UserError, match="not valid YAML"):
+        cfg.load_config_file(bad_yaml)
+    listy = tmp_path / "list.yaml"
+    listy.write_text("- 1\n- 2\n")
+    with pytest.raises(UserError, match="table of settings"):
+        cfg.load_config_file(listy)
+
+
+def test_switching_a_strategy_drops_the_old_options():
+    # The preset's explorer options (sigma) must not leak into a different explorer, and
+    # the new one starts from the preset's values for it.
+    data = cfg.merge({"explorer": {"name": "a", "sigma": 1}}, {"explorer": {"name": "b"}})
+    assert data == {"explorer": {"name": "b"}}
+    data = cfg.merge({"explorer": {"name": "a", "sigma": 1}}, {"explorer": {"sigma": 2}})
+    assert data == {"explorer": {"name": "a", "sigma": 2}}

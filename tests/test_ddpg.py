@@ -1,0 +1,117 @@
+"""DDPG targets, one-step windows and soft updates, against values computed by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from conftest import make_episode
+from etgl_cli.algorithms.ddpg import DDPG, DDPGConfig
+from etgl_cli.protocols import Sample, Targets
+from etgl_cli.storage import EpisodeStorage
+from etgl_plugins.returns.one_step import OneStepConfig, OneStepReturns
+
+
+def _probe_critic(algo: DDPG) -> None:
+    """Make the target critic compute Q'(x, a) = relu(x_0) (hidden [1]) by hand-set weights."""
+    first, _, last = algo.critic_target.net
+    with torch.no_grad():
+        first.weight.zero_()
+        first.weight[0, 0] = 1.0
+        first.bias.zero_()
+        last.weight.fill_(1.0)
+        last.bias.zero_()
+
+
+def _algo(ctx) -> DDPG:
+    return DDPG(DDPGConfig(hidden=[1]), ctx)
+
+
+def test_target_is_reward_plus_discounted_target_q(ctx):
+    algo = _algo(ctx)
+    _probe_critic(algo)
+    targets = Targets(
+        inputs=np.zeros((3, 4), np.float32),
+        actions=np.zeros((3, 2), np.float32),
+        ret=np.array([-1.0, 10.0, -1.9], np.float32),
+        discount=np.array([0.9, 0.0, 0.81], np.float32),
+        bootstrap_input=np.array([[2, 0, 0, 0], [5, 0, 0, 0], [-3, 0, 0, 0]], np.float32),
+    )
+    y = algo.target_values(targets).numpy()
+    # By hand: -1 + 0.9 * relu(2) = 0.8; 10 + 0 * 5 = 10; -1.9 + 0.81 * relu(-3) = -1.9
+    np.testing.assert_allclose(y, [0.8, 10.0, -1.9], rtol=1e-6)
+
+
+def test_k_windows_are_averaged(ctx):
+    algo = _algo(ctx)
+    _probe_critic(algo)
+    targets = Targets(
+        inputs=np.zeros((1, 4), np.float32),
+        actions=np.zeros((1, 2), np.float32),
+        ret=np.array([[-1.0, -1.9]], np.float32),
+        discount=np.array([[0.9, 0.81]], np.float32),
+        bootstrap_input=np.array([[[1, 0, 0, 0], [2, 0, 0, 0]]], np.float32),
+    )
+    # (-1 + 0.9 * 1 + -1.9 + 0.81 * 2) / 2 = (-0.1 + -0.28) / 2 = -0.19
+    np.testing.assert_allclose(algo.target_values(targets).numpy(), [-0.19], rtol=1e-5)
+
+
+def test_one_step_targets_from_storage(ctx):
+    storage = EpisodeStorage(50, 2, 2, 2, horizon=10, page=4)
+    storage.insert(make_episode([-1, -1, 10], obs_start=0, success=True))
+    storage.insert(make_episode([-1, -1], obs_start=20, success=False))
+    estimator = OneStepReturns(OneStepConfig(), ctx)
+    slots = np.concatenate(
+        [
+            storage.window(storage.live[:1], np.array([3]))[0][0],
+            storage.window(storage.live[3:4], np.array([2]))[0][0],
+        ]
+    )
+    sample = Sample(storage, slots, storage.desired[slots], np.zeros(len(slots), bool))
+    t = estimator.targets(sample)
+    np.testing.assert_allclose(t.ret, [-1, -1, 10, -1, -1])
+    # gamma = 0.9; the terminal step has no bootstrap; the truncated last step bootstraps.
+    np.testing.assert_allclose(t.discount, [0.9, 0.9, 0.0, 0.9, 0.9], rtol=1e-6)
+    # Bootstrap inputs are next observations (obs + 1) next to the goal.
+    np.testing.assert_allclose(t.bootstrap_input[:, 0], [1, 2, 3, 21, 22])
+    np.testing.assert_allclose(t.bootstrap_input[:, 2:], 9.0)
+    np.testing.assert_allclose(t.inputs[:, 0], [0, 1, 2, 20, 21])
+
+
+def test_soft_update_moves_targets_by_tau(ctx):
+    algo = DDPG(DDPGConfig(hidden=[8], tau=0.25), ctx)
+    before = [p.detach().clone() for p in algo.critic_target.parameters()]
+    rng = np.random.default_rng(0)
+    targets = Targets(
+        inputs=rng.standard_normal((16, 4)).astype(np.float32),
+        actions=rng.uniform(-1, 1, (16, 2)).astype(np.float32),
+        ret=rng.standard_normal(16).astype(np.float32),
+        discount=np.full(16, 0.9, np.float32),
+        bootstrap_input=rng.standard_normal((16, 4)).astype(np.float32),
+    )
+    stats = algo.update(targets)
+    assert set(stats) >= {"critic_loss", "actor_loss", "td_error"}
+    for old, online, new in zip(
+        before, algo.critic.parameters(), algo.critic_target.parameters(), strict=True
+    ):
+        np.testing.assert_allclose(new, 0.75 * old + 0.25 * online.detach(), rtol=1e-5, atol=1e-7)
+
+
+def test_actor_step_leaves_the_critic_trainable_and_numpy_policy_matches_torch(ctx):
+    algo = DDPG(DDPGConfig(hidden=[16, 16]), ctx)
+    assert all(p.requires_grad for p in algo.critic.parameters())
+    obs = {
+        "observation": np.array([0.3, -0.2], np.float32),
+        "achieved_goal": np.array([0.3, -0.2], np.float32),
+        "desired_goal": np.array([1.0, 2.0], np.float32),
+    }
+    with torch.no_grad():
+        expected = algo.actor(torch.tensor([[0.3, -0.2, 1.0, 2.0]])).numpy()[0]
+    np.testing.assert_allclose(algo.policy()(obs), expected, rtol=1e-5, atol=1e-6)
+    assert np.all(np.abs(algo.policy()(obs)) <= 1.0)
+
+
+def test_same_seed_same_networks(ctx):
+    a, b = DDPG(DDPGConfig(), ctx), DDPG(DDPGConfig(), ctx)
+    for p, q in zip(a.actor.parameters(), b.actor.parameters(), strict=True):
+        assert torch.equal(p, q)
