@@ -149,6 +149,12 @@ def build_components(config: RunConfig) -> Components:
         if section == "explorer" and hasattr(built[section], "reward_bonus"):
             ctx.extras["reward_bonus"] = built[section].reward_bonus  # count-based shaping
     return Components(
-        env, eval_env, ctx, built["algo"], built["explorer"], built["buffer"], built["returns"],
+        env,
+        eval_env,
+        ctx,
+        built["algo"],
+        built["explorer"],
+        built["buffer"],
+        built["returns"],
         built["relabel"],
     )

@@ -157,13 +157,11 @@ def train(
     if print_config:
         typer.echo(run_config.to_toml(), nl=False)
         return
-    from etgl_cli.records import ProgressSink, TensorBoardSink
-    from etgl_cli.trial import default_run_dir, prepare_run_dir, run_trial
+    from etgl_cli.records import ProgressSink
+    from etgl_cli.trial import check_run_dir, default_run_dir, run_trial
 
-    run_dir = prepare_run_dir(out if out is not None else default_run_dir(run_config))
+    run_dir = check_run_dir(out if out is not None else default_run_dir(run_config))
     sinks: list[Any] = []
-    if run_config.tensorboard:
-        sinks.append(TensorBoardSink(run_dir))
     if not quiet:
         console.print(
             f"[bold]etgl train[/] env={run_config.env['name']} preset={run_config.preset} "
@@ -171,7 +169,7 @@ def train(
             f"returns={run_config.returns['name']} seed={run_config.seed} -> {run_dir}"
         )
         sinks.append(ProgressSink(run_config.schedule.frames, console=console))
-    result = run_trial(run_config, run_dir, sinks=sinks, prepared=True)
+    result = run_trial(run_config, run_dir, sinks=sinks)
     if quiet:
         typer.echo(str(run_dir))
         typer.echo(

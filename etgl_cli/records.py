@@ -93,9 +93,12 @@ class ProgressSink:
             "train", total=total_frames, fps=0.0, episodes=0, epsilon="-", success="-"
         )
         self.start = time.perf_counter()
-        self.progress.start()
+        self.started = False
 
     def on_episode(self, row: dict[str, Any]) -> None:
+        if not self.started:  # start with the first frame, not while the run is being built
+            self.progress.start()
+            self.start, self.started = time.perf_counter(), True
         elapsed = max(time.perf_counter() - self.start, 1e-9)
         eps = row.get("epsilon")
         self.progress.update(
@@ -110,21 +113,28 @@ class ProgressSink:
         self.progress.update(self.task, success=f"{row['eval_success']:.2f}")
 
     def close(self) -> None:
-        self.progress.stop()
+        if self.started:
+            self.progress.stop()
 
 
 class TensorBoardSink:
     """TensorBoard event files under ``<run>/tensorboard`` (optional extra ``tensorboard``)."""
 
     def __init__(self, run_dir: Path) -> None:
+        self.check_available()
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.writer = SummaryWriter(str(run_dir / "tensorboard"))
+
+    @staticmethod
+    def check_available() -> None:
         try:
-            from torch.utils.tensorboard import SummaryWriter
+            import tensorboard  # noqa: F401
         except ImportError:
             raise UserError(
-                "--tensorboard needs the tensorboard package: pip install 'etgl[tensorboard]' "
+                "--tensorboard needs the tensorboard package: pip install -e '.[tensorboard]' "
                 "(or pip install tensorboard), or leave the flag off."
             ) from None
-        self.writer = SummaryWriter(str(run_dir / "tensorboard"))
 
     def on_episode(self, row: dict[str, Any]) -> None:
         self.writer.add_scalar("train/episode_return", row["return"], row["frames"])

@@ -25,7 +25,7 @@ from etgl_cli.build import Components, build_components
 from etgl_cli.config import RunConfig, dump_for_file
 from etgl_cli.errors import UserError
 from etgl_cli.protocols import Transition
-from etgl_cli.records import EPISODE_COLUMNS, METRIC_COLUMNS, CsvSink, Sink
+from etgl_cli.records import EPISODE_COLUMNS, METRIC_COLUMNS, CsvSink, Sink, TensorBoardSink
 from etgl_cli.seeding import component_seed
 from etgl_cli.storage import EpisodeBuilder
 
@@ -59,8 +59,8 @@ def default_run_dir(config: RunConfig, root: Path = Path("runs")) -> Path:
     return root / f"{env}-{config.preset}-s{config.seed}-{stamp}"
 
 
-def prepare_run_dir(path: Path) -> Path:
-    """Create the run folder; refuse a file, or a folder that already holds run data."""
+def check_run_dir(path: Path) -> Path:
+    """Refuse a file, or a folder that already holds run data (nothing is created)."""
     if path.exists() and not path.is_dir():
         raise UserError(f"--out '{path}' is a file; give a folder for the run (it is created).")
     if path.is_dir() and any((path / name).exists() for name in RUN_FILES):
@@ -68,6 +68,12 @@ def prepare_run_dir(path: Path) -> Path:
             f"--out '{path}' already holds a run; etgl never overwrites run data. Pick a new "
             "folder, or leave --out off for a fresh one under runs/."
         )
+    return path
+
+
+def prepare_run_dir(path: Path) -> Path:
+    """Create the run folder after ``check_run_dir``'s checks."""
+    check_run_dir(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -98,14 +104,20 @@ def evaluate(comps: Components, episodes: int, seed: int | None) -> tuple[float,
     return successes / episodes, total_return / episodes
 
 
-def run_trial(
-    config: RunConfig, run_dir: Path, sinks: Sequence[Sink] = (), prepared: bool = False
-) -> TrialResult:
-    """Train one agent from ``config``, writing everything into ``run_dir``."""
+def run_trial(config: RunConfig, run_dir: Path, sinks: Sequence[Sink] = ()) -> TrialResult:
+    """Train one agent from ``config``, writing everything into ``run_dir``.
+
+    Every check (names, values, capabilities, the run folder) happens before anything is
+    written, so a mistake never leaves a half-made run folder behind.
+    """
     torch.set_num_threads(config.torch_threads)
-    if not prepared:
-        prepare_run_dir(run_dir)
+    check_run_dir(run_dir)
     comps = build_components(config)  # capability checks happen here, before any output
+    if config.tensorboard:
+        TensorBoardSink.check_available()
+    prepare_run_dir(run_dir)
+    if config.tensorboard:
+        sinks = [*sinks, TensorBoardSink(run_dir)]
     (run_dir / "config.toml").write_text(dump_for_file(config))
     atomic_write(run_dir / "run.json", json.dumps({"status": "running"}).encode())
     env, explorer, buffer, returns, relabel, algo = (

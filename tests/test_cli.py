@@ -71,6 +71,26 @@ def test_out_that_is_a_file_or_holds_a_run_is_refused(tmp_path):
     assert (run / "metrics.csv").read_text() == "precious\n"
 
 
+def test_a_mistake_found_while_building_leaves_no_run_folder(tmp_path):
+    out = tmp_path / "never"
+    result = invoke("train", *SHORT, "--set", "buffer.capacity=50", "--out", str(out))
+    assert result.exit_code == 2 and "cannot hold one episode" in result.output
+    assert not out.exists()
+
+
+def test_tensorboard_without_the_package_is_a_clear_error(tmp_path):
+    try:
+        import tensorboard  # noqa: F401
+
+        pytest.skip("tensorboard is installed here")
+    except ImportError:
+        pass
+    out = tmp_path / "tb"
+    result = invoke("train", *SHORT, "--tensorboard", "--out", str(out))
+    assert result.exit_code == 2 and "tensorboard" in result.output
+    assert not out.exists()
+
+
 def test_print_config_feeds_back(tmp_path):
     result = invoke("train", "--seed", "5", "--set", "explorer.sigma=0.3", "--print-config")
     assert result.exit_code == 0
