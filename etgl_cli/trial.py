@@ -290,6 +290,21 @@ def save_checkpoint(run_dir: Path, comps: Components, loop: dict[str, Any]) -> N
     os.replace(tmp, run_dir / "checkpoint.pt")
 
 
+def restore_checkpoint(comps: Components, state: dict[str, Any]) -> dict[str, Any]:
+    """Load a ``save_checkpoint`` state into freshly built components; returns the counters."""
+    comps.algo.load_state_dict(state["algo"])
+    comps.explorer.load_state_dict(state["explorer"])
+    comps.buffer.load_state_dict(state["buffer"])
+    if hasattr(comps.returns, "load_state_dict"):
+        comps.returns.load_state_dict(state["returns"])
+    comps.relabel.load_state_dict(state["relabel"])
+    comps.env.unwrapped.np_random.bit_generator.state = state["env_rng"]
+    comps.eval_env.unwrapped.np_random.bit_generator.state = state["eval_env_rng"]
+    if state.get("env_state") is not None:
+        comps.env.unwrapped.set_state(state["env_state"])
+    return state["loop"]
+
+
 def _env_state(env: Any) -> np.ndarray | None:
     base = env.unwrapped
     return base.get_state() if hasattr(base, "get_state") else None

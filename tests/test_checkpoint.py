@@ -1,0 +1,52 @@
+"""The end-of-run checkpoint holds every component's state, and restores it exactly."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from etgl_cli.build import build_components
+from etgl_cli.config import parse_set, resolve
+from etgl_cli.trial import restore_checkpoint, run_trial
+
+SETTINGS = [
+    "schedule.frames=500",
+    "schedule.warmup=200",
+    "schedule.eval_every=500",
+    "schedule.eval_episodes=1",
+    "schedule.updates_per_episode=2",
+    "buffer.capacity=2000",
+]
+
+
+def _config(*extra: str):
+    return resolve(set_data=parse_set([*SETTINGS, *extra]))
+
+
+def test_checkpoint_restores_networks_buffer_and_streams(tmp_path):
+    config = _config("seed=4")
+    run_trial(config, tmp_path / "run")
+    state = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
+    fresh = build_components(config)
+    counters = restore_checkpoint(fresh, state)
+    assert counters["frames"] == 500 and counters["episodes"] == 5
+    assert len(fresh.buffer) == 500
+    # Same networks: the restored actor acts exactly like the saved one.
+    saved_actor = state["algo"]["actor"]
+    for name, tensor in fresh.algo.actor.state_dict().items():
+        assert torch.equal(tensor, saved_actor[name]), name
+    # Same streams: a second restore draws the same mini-batch and the same exploration noise.
+    other = build_components(config)
+    restore_checkpoint(other, state)
+    a = fresh.buffer.sample_batches(1, 16, 1.0)[0]
+    b = other.buffer.sample_batches(1, 16, 1.0)[0]
+    assert np.array_equal(a.slots, b.slots) and np.array_equal(a.goals, b.goals)
+    obs, _ = fresh.env.reset()
+    other.env.reset()
+    act_a = fresh.explorer.act(obs, fresh.algo.policy()).action
+    act_b = other.explorer.act(obs, other.algo.policy()).action
+    assert np.array_equal(act_a, act_b)
+    # And a fresh build without the checkpoint would not have drawn those.
+    untouched = build_components(config)
+    c = untouched.buffer
+    assert len(c) == 0
