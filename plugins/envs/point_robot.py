@@ -1,0 +1,709 @@
+"""The point robot of mujoco-maze v0.2.0 in a maze of 4 x 4 wall blocks: shared machinery.
+
+``UMaze`` (``umaze.py``) and ``PointPush`` (``pointpush.py``) are this class with a layout, a
+goal and, for Point-push, two movable blocks. Everything below is built from the facts in the
+project's ``spec/environments.md`` (sections 2 to 5); no maze package is used.
+
+Model. The MJCF is generated here (``build_mjcf``) and loaded with
+``mujoco.MjModel.from_xml_string``: timestep 0.02, RK4, one physics step per action. The robot
+is a sphere of radius 0.5 at height 0.5 with a colliding heading marker (a box of half-size
+0.5 x 0.1 x 0.1, 0.6 ahead of the centre), on three joints: slide x, slide y and a hinge about
+z. Geom defaults: density 100, friction (1, 0.5, 0.5), condim 3, conaffinity 0 (so the robot
+touches the walls and the floor, which have conaffinity 1, and nothing else touches it). A floor
+plane of half-size 40 touches the sphere. Wall cells are boxes of half-size (2, 2, 1) at z = 1
+(maze scale 4, height 0.5 as in mujoco-maze). Two motors only define the action ranges (their
+controls stay 0). With movable blocks the default contact ``solimp`` is ".995 .995 .01".
+
+The kinematic step (``_advance``, the only step function: ``step`` and ``simulate`` both run
+it). The action is clipped to the box [-1, 1] x [-0.25, 0.25] first. Then:
+
+1. heading += a[1], wrapped once into [-pi, pi];
+2. (x, y) += a[0] * (cos heading, sin heading)  -- a teleport, not a force;
+3. every joint velocity is clipped to [-10, 10], the state written, and one ``mj_step`` run;
+4. manual wall collision of the move from the old position (before 1) to the new one (after 3),
+   see below; the resulting position is written to the slide joints.
+
+Nothing else is read or written, so the next state is a function of the MuJoCo integration
+state (``mjSTATE_INTEGRATION``: qpos, qvel, the solver's warm start, time, ...) and the action
+alone: ``simulate`` on a saved state reproduces ``step`` bitwise. The heading in qpos is
+wrapped before ``mj_step``, which then adds omega * dt, so an observed heading can lie slightly
+outside [-pi, pi] (as in mujoco-maze).
+
+Collision (mujoco-maze's ``CollisionDetector``, robot radius 0.4). Every face of a wall cell
+that borders a free cell (the start, goal, empty and movable-block cells are free) carries a
+segment offset 0.4 from the face, spanning the whole side of the expanded square, i.e. of
+length 4 + 2 * 0.4 = 4.8. If the move old -> new crosses a segment (touching counts), P is the
+crossing nearest old and the robot goes to P + 0.8 * (reflect(new) - P), ``reflect`` mirroring
+across the segment's line (restitution 0.8); if the straight path old -> that point crosses any
+segment, the robot stays at old. Collinear segments are merged (the same crossings) and the
+lines sorted, so a move tests only the few lines between its end points (plain float math).
+
+Deviations from mujoco-maze v0.2.0:
+
+- Leaks closed. The faces next to a movable block's starting cell get segments too (the
+  original had none there, so once a block moved the robot could walk into the walls; one run
+  reached x = -213). Every move is tested, also those shorter than 1e-8 (the original skipped
+  them). The segments' ends are extended by ``SEGMENT_EPS`` = 1e-9 so that rounding cannot slip
+  a move through the point where two segments meet; the side tests of the axis-aligned lines
+  are exact. A property test holds that the robot never enters a wall cell (not even within
+  0.4 of one) and never leaves the free region.
+- Actions are clipped to the action box (the original does not clip).
+- A move running exactly along a segment's line does not cross it (the original divided by
+  zero there).
+- The original's ``set_state`` ran ``mj_forward`` before ``mj_step`` and after a collision;
+  neither changes the integration state, so they are left out (the positions and velocities
+  are the same). Its observed block positions came from ``xipos`` computed before the step's
+  integration (stale by one step unless a collision had run ``mj_forward``); here they are read
+  from qpos, so they are current.
+- Blocks: see ``pointpush.py`` (solid blocks by default, the original passable ones on
+  request).
+
+Rendering. MuJoCo's renderer needs an OpenGL context, which headless machines lack, so
+``render_mode="rgb_array"`` draws the top-down layout (``plot_layout``) with matplotlib.
+"""
+
+from __future__ import annotations
+
+import math
+from bisect import bisect_left, bisect_right
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal
+
+import gymnasium
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from pydantic import BaseModel, ConfigDict, Field
+
+from etgl_cli.protocols import CoverageSpec
+
+SCALE = 4.0
+"""Side of a maze cell (mujoco-maze ``maze_size_scaling``)."""
+HALF = SCALE / 2.0
+"""Half-side of a wall cell or a movable block."""
+RADIUS = 0.4
+"""The robot's radius for the manual collision (``PointEnv.RADIUS``)."""
+REACH = HALF + RADIUS
+"""Half-side of a wall cell or block expanded by the robot radius: 2.4."""
+RESTITUTION = 0.8
+"""mujoco-maze ``restitution_coef``."""
+VELOCITY_LIMIT = 10.0
+"""Joint velocities are clipped to +- this before each physics step."""
+SEGMENT_EPS = 1e-9
+"""Segments are extended by this at both ends, closing corners against rounding."""
+MOVE_HIGH = 1.0
+TURN_HIGH = 0.25
+"""The action box: movement in [-1, 1], rotation in [-0.25, 0.25] (thesis Table 5.4)."""
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+_INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
+
+FREE_MARKS = frozenset("ERGM")
+"""Layout letters of free cells: empty, robot start, goal, movable block."""
+
+
+# --------------------------------------------------------------------------- layout
+
+
+@dataclass(frozen=True)
+class MazeLayout:
+    """A maze drawn as rows of letters, top row first (B wall, E empty, R start, G goal cell,
+    M movable block). Cells are ``SCALE`` wide; the start cell R is centred on (0, 0)."""
+
+    rows: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        widths = {len(row.split()) for row in self.rows}
+        if len(widths) != 1:
+            raise ValueError("every layout row needs the same number of cells")
+        if sum(row.split().count("R") for row in self.rows) != 1:
+            raise ValueError("a layout needs exactly one start cell R")
+
+    @property
+    def grid(self) -> list[list[str]]:
+        """``grid[r][c]``: row r from the top, column c from the left."""
+        return [row.split() for row in self.rows]
+
+    def _origin(self) -> tuple[int, int]:
+        for r, row in enumerate(self.grid):
+            if "R" in row:
+                return r, row.index("R")
+        raise AssertionError("unreachable")
+
+    def cells(self) -> list[tuple[str, float, float]]:
+        """Every cell as (letter, x centre, y centre)."""
+        r0, c0 = self._origin()
+        out = []
+        for r, row in enumerate(self.grid):
+            for c, mark in enumerate(row):
+                out.append((mark, SCALE * (c - c0), SCALE * (r0 - r)))
+        return out
+
+    def centres(self, marks: str) -> list[tuple[float, float]]:
+        """Centres of the cells whose letter is in ``marks``, sorted by (y, x)."""
+        found = [(x, y) for mark, x, y in self.cells() if mark in marks]
+        return sorted(found, key=lambda p: (p[1], p[0]))
+
+    @property
+    def walls(self) -> list[tuple[float, float]]:
+        return self.centres("B")
+
+    @property
+    def free(self) -> list[tuple[float, float]]:
+        return self.centres("".join(sorted(FREE_MARKS)))
+
+    @property
+    def free_bounds(self) -> tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) of the free cells' bounding box."""
+        xs = [x for x, _ in self.free]
+        ys = [y for _, y in self.free]
+        return min(xs) - HALF, max(xs) + HALF, min(ys) - HALF, max(ys) + HALF
+
+
+def wall_segments(layout: MazeLayout) -> list[tuple[float, float, float, float]]:
+    """mujoco-maze's collision segments as (x1, y1, x2, y2), before merging.
+
+    One per wall-cell face that borders a free cell, offset ``RADIUS`` outside the face and
+    spanning the expanded square's side (length ``SCALE + 2 * RADIUS``).
+    """
+    free = set(layout.free)
+    segments = []
+    for cx, cy in layout.walls:
+        lo_x, hi_x, lo_y, hi_y = cx - REACH, cx + REACH, cy - REACH, cy + REACH
+        for dx, dy in ((0, -1), (-1, 0), (0, 1), (1, 0)):
+            if (cx + SCALE * dx, cy + SCALE * dy) not in free:
+                continue
+            if dy == -1:
+                segments.append((lo_x, lo_y, hi_x, lo_y))
+            elif dy == 1:
+                segments.append((lo_x, hi_y, hi_x, hi_y))
+            elif dx == -1:
+                segments.append((lo_x, lo_y, lo_x, hi_y))
+            else:
+                segments.append((hi_x, lo_y, hi_x, hi_y))
+    return segments
+
+
+class _Lines:
+    """Axis-aligned segments on lines ``coord = c``, merged per line, sorted by c.
+
+    ``cs[k]`` is a line, ``spans[k]`` its disjoint intervals (lo, hi) along the other axis,
+    already extended by ``SEGMENT_EPS``.
+    """
+
+    def __init__(self, segments: list[tuple[float, float, float]]) -> None:
+        by_line: dict[float, list[tuple[float, float]]] = {}
+        for c, lo, hi in segments:
+            by_line.setdefault(c, []).append((min(lo, hi), max(lo, hi)))
+        self.cs: list[float] = sorted(by_line)
+        self.spans: list[tuple[tuple[float, float], ...]] = []
+        for c in self.cs:
+            merged: list[list[float]] = []
+            for lo, hi in sorted(by_line[c]):
+                if merged and lo <= merged[-1][1]:
+                    merged[-1][1] = max(merged[-1][1], hi)
+                else:
+                    merged.append([lo, hi])
+            self.spans.append(tuple((lo - SEGMENT_EPS, hi + SEGMENT_EPS) for lo, hi in merged))
+
+
+class WallCollider:
+    """The manual wall collision: nearest segment crossing of a move, and the reflect rule."""
+
+    def __init__(self, layout: MazeLayout) -> None:
+        raw = wall_segments(layout)
+        self.segments = np.array(raw, dtype=np.float64).reshape(-1, 4)
+        horizontal = [(y1, x1, x2) for x1, y1, x2, y2 in raw if y1 == y2]
+        vertical = [(x1, y1, y2) for x1, y1, x2, y2 in raw if x1 == x2]
+        self._h = _Lines(horizontal)  # lines y = c
+        self._v = _Lines(vertical)  # lines x = c
+
+    def first_hit(self, ox: float, oy: float, nx: float, ny: float) -> tuple[float, int, float]:
+        """The nearest crossing of old -> new: (t, axis, c), t = 2.0 when there is none.
+
+        ``axis`` 1: the line y = c; 0: the line x = c. The crossing point is old + t (new - old).
+        A move touching a segment (an end point on it) crosses it.
+        """
+        best_t, best_axis, best_c = 2.0, -1, 0.0
+        if ny != oy:
+            h = self._h
+            if oy < ny:
+                i, j = bisect_left(h.cs, oy), bisect_right(h.cs, ny)
+            else:
+                i, j = bisect_left(h.cs, ny), bisect_right(h.cs, oy)
+            if i < j:
+                dy = ny - oy
+                dx = nx - ox
+                for k in range(i, j):
+                    c = h.cs[k]
+                    t = (c - oy) / dy
+                    if t < best_t:
+                        x = ox + t * dx
+                        for lo, hi in h.spans[k]:
+                            if lo <= x <= hi:
+                                best_t, best_axis, best_c = t, 1, c
+                                break
+        if nx != ox:
+            v = self._v
+            if ox < nx:
+                i, j = bisect_left(v.cs, ox), bisect_right(v.cs, nx)
+            else:
+                i, j = bisect_left(v.cs, nx), bisect_right(v.cs, ox)
+            if i < j:
+                dy = ny - oy
+                dx = nx - ox
+                for k in range(i, j):
+                    c = v.cs[k]
+                    t = (c - ox) / dx
+                    if t < best_t:
+                        y = oy + t * dy
+                        for lo, hi in v.spans[k]:
+                            if lo <= y <= hi:
+                                best_t, best_axis, best_c = t, 0, c
+                                break
+        return best_t, best_axis, best_c
+
+
+def reflect(
+    ox: float, oy: float, nx: float, ny: float, t: float, axis: int, c: float
+) -> tuple[float, float]:
+    """P + RESTITUTION * (reflect(new) - P) for the crossing (t, axis, c) of old -> new."""
+    if axis == 1:  # the line y = c
+        px = ox + t * (nx - ox)
+        return px + RESTITUTION * (nx - px), c + RESTITUTION * (c - ny)
+    py = oy + t * (ny - oy)
+    return c + RESTITUTION * (c - nx), py + RESTITUTION * (ny - py)
+
+
+# --------------------------------------------------------------------------- model
+
+
+def build_mjcf(layout: MazeLayout, blocks: Literal["solid", "original"] | None = None) -> str:
+    """The MuJoCo model of the robot in ``layout`` (mujoco-maze v0.2.0's point.xml + maze).
+
+    ``blocks`` says how movable blocks (M cells) collide: "original" with MuJoCo contacts as in
+    mujoco-maze, "solid" with none (they are moved kinematically by ``PointPush``).
+    """
+    movable = layout.centres("M")
+    solimp = ' solimp=".995 .995 .01"' if movable else ""
+    lines = [
+        '<mujoco model="etgl_point_maze">',
+        '  <compiler inertiafromgeom="true" angle="degree"/>',
+        '  <option timestep="0.02" integrator="RK4"/>',
+        "  <default>",
+        '    <joint limited="false" armature="0" damping="0"/>',
+        '    <geom condim="3" conaffinity="0" margin="0" friction="1 0.5 0.5"'
+        f' rgba="0.8 0.6 0.4 1" density="100"{solimp}/>',
+        "  </default>",
+        "  <worldbody>",
+        '    <geom name="floor" pos="0 0 0" size="40 40 40" type="plane" conaffinity="1"'
+        ' rgba="0.8 0.9 0.8 1" condim="3"/>',
+        '    <body name="torso" pos="0 0 0">',
+        '      <geom name="pointbody" type="sphere" size="0.5" pos="0 0 0.5"/>',
+        '      <geom name="pointarrow" type="box" size="0.5 0.1 0.1" pos="0.6 0 0.5"/>',
+        '      <joint name="ballx" type="slide" axis="1 0 0" pos="0 0 0"/>',
+        '      <joint name="bally" type="slide" axis="0 1 0" pos="0 0 0"/>',
+        '      <joint name="rot" type="hinge" axis="0 0 1" pos="0 0 0" limited="false"/>',
+        "    </body>",
+    ]
+    h = HALF / 2.0  # wall height 0.5 * scale, centred at half of it: z = 1, half-height 1
+    for k, (x, y) in enumerate(layout.walls):
+        lines.append(
+            f'    <geom name="wall_{k}" pos="{x} {y} {h}" size="{HALF} {HALF} {h}" type="box"'
+            ' contype="1" conaffinity="1" rgba="0.4 0.4 0.4 1"/>'
+        )
+    contact = (
+        ' contype="1" conaffinity="1"' if blocks == "original" else ' contype="0" conaffinity="0"'
+    )
+    for k, (x, y) in enumerate(movable):
+        lines += [
+            f'    <body name="block_{k + 1}" pos="{x} {y} {h}">',
+            f'      <geom name="block_{k + 1}_geom" pos="0 0 0" size="{HALF} {HALF} {h}"'
+            f' type="box" mass="0.0002"{contact} rgba="0.9 0.1 0.1 1"/>',
+            f'      <joint name="block_{k + 1}_x" type="slide" axis="1 0 0" pos="0 0 0"'
+            ' armature="0" damping="0" margin="0.01"/>',
+            f'      <joint name="block_{k + 1}_y" type="slide" axis="0 1 0" pos="0 0 0"'
+            ' armature="0" damping="0" margin="0.01"/>',
+            "    </body>",
+        ]
+    lines += [
+        "  </worldbody>",
+        "  <actuator>",
+        '    <motor joint="ballx" ctrlrange="-1 1" ctrllimited="true"/>',
+        '    <motor joint="rot" ctrlrange="-0.25 0.25" ctrllimited="true"/>',
+        "  </actuator>",
+        "</mujoco>",
+    ]
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- config
+
+
+class PointMazeConfig(BaseModel):
+    """Settings shared by the point-robot mazes."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    max_steps: int = Field(500, ge=1, description="Steps per episode before truncation.")
+    goal_threshold: float = Field(
+        0.6, gt=0, description="Success when the distance of (x, y) to the goal is <= this."
+    )
+    reset_noise: float = Field(
+        0.1,
+        ge=0,
+        description="Reset: each robot joint position gets U(-reset_noise, reset_noise) added.",
+    )
+    reset_velocity_noise: float = Field(
+        0.1, ge=0, description="Reset: each robot joint velocity is reset_velocity_noise * N(0, 1)."
+    )
+
+
+# --------------------------------------------------------------------------- environment
+
+
+class _Sim:
+    """One MjData with cached numpy views (the running episode's, or the scratch one)."""
+
+    __slots__ = ("data", "qpos", "qvel")
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        self.data = mujoco.MjData(model)
+        self.qpos = self.data.qpos
+        self.qvel = self.data.qvel
+
+
+class PointMazeEnv(gymnasium.Env):
+    """A point robot (mujoco-maze v0.2.0) in a maze of wall blocks; see the module docstring.
+
+    Subclasses set ``LAYOUT``, ``GOAL`` and ``Config``. Observations are dicts of float32:
+    ``observation`` (``_state_obs``), ``achieved_goal`` = (x, y), ``desired_goal`` = the goal.
+    """
+
+    Config: ClassVar[type[PointMazeConfig]] = PointMazeConfig
+    LAYOUT: ClassVar[MazeLayout]
+    GOAL: ClassVar[tuple[float, float]]
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
+    source: ClassVar[str] = "mujoco-maze v0.2.0 point robot, rebuilt"
+    reversible: ClassVar[bool] = False
+    SUCCESS_REWARD: ClassVar[float] = 1.0
+    STEP_REWARD: ClassVar[float] = -0.001
+
+    def __init__(
+        self,
+        config: PointMazeConfig | dict[str, Any] | None = None,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        if config is None:
+            config = self.Config(**overrides)
+        else:
+            data = config.model_dump() if isinstance(config, BaseModel) else dict(config)
+            config = self.Config.model_validate({**data, **overrides})
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}"
+            )
+        self.config = config
+        self.render_mode = render_mode
+        self.max_steps = int(config.max_steps)
+        self._threshold = float(config.goal_threshold)
+
+        layout = self.LAYOUT
+        self.layout = layout
+        self.xml = build_mjcf(layout, self._blocks_mode())
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self._sim = _Sim(self.model)
+        self._scratch = _Sim(self.model)  # simulate() steps here, never in the episode's data
+        self.state_size = int(mujoco.mj_stateSize(self.model, _INTEGRATION))
+        self.walls = WallCollider(layout)
+        self._wall_centres = layout.walls
+        self._block_starts = layout.centres("M")
+        self._init_qpos = self.model.qpos0.copy()
+
+        self._goal = np.array(self.GOAL, dtype=np.float64)
+        self._goal32 = self._goal.astype(np.float32)
+        gx, gy = self._goal32.tolist()
+        self._goal_xy32 = (gx, gy)
+
+        obs_size = len(self._state_obs(self._sim))
+        self.observation_space = spaces.Dict(
+            {
+                "observation": spaces.Box(-np.inf, np.inf, shape=(obs_size,), dtype=np.float32),
+                "achieved_goal": spaces.Box(-np.inf, np.inf, shape=(2,), dtype=np.float32),
+                "desired_goal": spaces.Box(-np.inf, np.inf, shape=(2,), dtype=np.float32),
+            }
+        )
+        self.action_space = spaces.Box(
+            np.array([-MOVE_HIGH, -TURN_HIGH], dtype=np.float32),
+            np.array([MOVE_HIGH, TURN_HIGH], dtype=np.float32),
+            dtype=np.float32,
+        )
+        self._action_low = np.array([-MOVE_HIGH, -TURN_HIGH])
+        self._action_high = np.array([MOVE_HIGH, TURN_HIGH])
+        self._elapsed = 0
+        self._needs_reset = True
+
+    # ----------------------------------------------------------------- hooks
+
+    def _blocks_mode(self) -> Literal["solid", "original"] | None:
+        return None
+
+    def _state_obs(self, sim: _Sim) -> list[float]:
+        """The observation vector: [x, y, heading, vx, vy, omega] (Point-push adds blocks)."""
+        return sim.qpos.tolist() + sim.qvel.tolist()
+
+    def _collide(self, sim: _Sim, ox: float, oy: float, nx: float, ny: float) -> None:
+        """Resolve the move old -> new (new is in qpos) against the walls; writes qpos."""
+        walls = self.walls
+        t, axis, c = walls.first_hit(ox, oy, nx, ny)
+        if t > 1.0:
+            return
+        px, py = reflect(ox, oy, nx, ny, t, axis, c)
+        if walls.first_hit(ox, oy, px, py)[0] <= 1.0:
+            px, py = ox, oy
+        qpos = sim.qpos
+        qpos[0] = px
+        qpos[1] = py
+
+    # ----------------------------------------------------------------- dynamics
+
+    def _advance(self, sim: _Sim, a0: float, a1: float) -> None:
+        """The step function: kinematic teleport, one mj_step, manual collision (see module)."""
+        qpos = sim.qpos
+        qvel = sim.qvel
+        ox, oy, heading = qpos.tolist()[:3]
+        heading += a1
+        if heading < -_PI:
+            heading += _TWO_PI
+        elif heading > _PI:
+            heading -= _TWO_PI
+        qpos[2] = heading
+        qpos[0] = ox + math.cos(heading) * a0
+        qpos[1] = oy + math.sin(heading) * a0
+        vel = qvel.tolist()
+        if max(vel) > VELOCITY_LIMIT or min(vel) < -VELOCITY_LIMIT:
+            np.clip(qvel, -VELOCITY_LIMIT, VELOCITY_LIMIT, out=qvel)
+        mujoco.mj_step(self.model, sim.data)
+        self._collide(sim, ox, oy, qpos.item(0), qpos.item(1))
+
+    @staticmethod
+    def _clip_action(action: Any) -> tuple[float, float]:
+        if type(action) is np.ndarray and action.shape == (2,):
+            a0, a1 = action.tolist()
+        else:
+            a0, a1 = np.asarray(action, dtype=np.float64).reshape(2).tolist()
+        if a0 != a0 or a1 != a1:
+            raise ValueError(f"action {action} is not a number")
+        a0 = -MOVE_HIGH if a0 < -MOVE_HIGH else (MOVE_HIGH if a0 > MOVE_HIGH else a0)
+        a1 = -TURN_HIGH if a1 < -TURN_HIGH else (TURN_HIGH if a1 > TURN_HIGH else a1)
+        return a0, a1
+
+    # ----------------------------------------------------------------- gymnasium API
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Robot joints at their start + U(-0.1, 0.1), velocities 0.1 N(0, 1); blocks at rest."""
+        super().reset(seed=seed)
+        model, sim = self.model, self._sim
+        mujoco.mj_resetData(model, sim.data)
+        rng = self.np_random
+        noise = float(self.config.reset_noise)
+        qpos = self._init_qpos + rng.uniform(-noise, noise, size=model.nq)
+        qvel = float(self.config.reset_velocity_noise) * rng.standard_normal(model.nv)
+        qpos[3:] = self._init_qpos[3:]  # blocks: back at the start, at rest
+        qvel[3:] = 0.0
+        sim.qpos[:] = qpos
+        sim.qvel[:] = qvel
+        mujoco.mj_forward(model, sim.data)
+        self._elapsed = 0
+        self._needs_reset = False
+        obs = self._obs()
+        return obs, {"is_success": self._success(obs["achieved_goal"])}
+
+    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        if self._needs_reset:
+            raise gymnasium.error.ResetNeeded("Call reset() before step().")
+        a0, a1 = self._clip_action(action)
+        self._advance(self._sim, a0, a1)
+        self._elapsed += 1
+        obs = self._obs()
+        success = self._success(obs["achieved_goal"])
+        truncated = not success and self._elapsed >= self.max_steps
+        reward = self.SUCCESS_REWARD if success else self.STEP_REWARD
+        return obs, reward, success, truncated, {"is_success": success}
+
+    def observe(self) -> dict[str, np.ndarray]:
+        """The observation of the current state (e.g. after ``set_state``), without a step."""
+        if self._needs_reset:
+            raise gymnasium.error.ResetNeeded("Call reset() before observe().")
+        return self._obs()
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        observation = np.array(self._state_obs(self._sim), dtype=np.float32)
+        return {
+            "observation": observation,
+            "achieved_goal": observation[:2].copy(),
+            "desired_goal": self._goal32.copy(),
+        }
+
+    def _success(self, achieved32: np.ndarray) -> bool:
+        """``compute_terminated`` for one float32 achieved goal, in plain floats (same sums)."""
+        ax, ay = achieved32.tolist()
+        gx, gy = self._goal_xy32
+        dx, dy = ax - gx, ay - gy
+        return math.sqrt(dx * dx + dy * dy) <= self._threshold
+
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: a top-down matplotlib drawing (MuJoCo's renderer needs OpenGL)."""
+        if self.render_mode != "rgb_array":
+            return None
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(4, 4), dpi=64)
+        canvas = FigureCanvasAgg(fig)
+        ax = fig.add_axes((0.02, 0.02, 0.96, 0.96))
+        self.plot_layout(ax)
+        canvas.draw()
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+    # ----------------------------------------------------------------- goals
+
+    def compute_terminated(self, achieved_goal: Any, desired_goal: Any, info: Any) -> np.ndarray:
+        """Success (distance <= threshold), broadcast over leading dimensions."""
+        diff = np.asarray(achieved_goal, dtype=np.float64) - np.asarray(
+            desired_goal, dtype=np.float64
+        )
+        return np.sqrt(np.sum(diff * diff, axis=-1)) <= self._threshold
+
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> np.ndarray:
+        """+1 where the achieved goal is within the threshold of the desired one, else -0.001."""
+        success = self.compute_terminated(achieved_goal, desired_goal, info)
+        return np.where(success, np.float32(self.SUCCESS_REWARD), np.float32(self.STEP_REWARD))
+
+    def compute_truncated(self, achieved_goal: Any, desired_goal: Any, info: Any) -> np.ndarray:
+        """Never from the goals alone (the time limit lives in ``step``)."""
+        shape = np.broadcast_shapes(np.shape(achieved_goal), np.shape(desired_goal))[:-1]
+        return np.zeros(shape, dtype=bool)
+
+    # ----------------------------------------------------------------- model access
+
+    def get_state(self) -> np.ndarray:
+        """The running episode's full ``mjSTATE_INTEGRATION`` state (float64 copy).
+
+        It holds qpos (robot and block joints), qvel, the solver's warm start, time and the
+        (unused) controls and applied forces: everything the next step depends on.
+        """
+        if self._needs_reset:
+            raise gymnasium.error.ResetNeeded("Call reset() before get_state().")
+        state = np.empty(self.state_size, dtype=np.float64)
+        mujoco.mj_getState(self.model, self._sim.data, state, _INTEGRATION)
+        return state
+
+    def set_state(self, state: np.ndarray) -> None:
+        """Restore a state from ``get_state``/``simulate`` (the step counter is untouched)."""
+        state = np.ascontiguousarray(state, dtype=np.float64).reshape(-1)
+        if state.shape[0] != self.state_size:
+            raise ValueError(f"a state has {self.state_size} numbers, got {state.shape[0]}")
+        if not np.all(np.isfinite(state)):
+            raise ValueError("state has non-finite entries")
+        mujoco.mj_setState(self.model, self._sim.data, state, _INTEGRATION)
+        mujoco.mj_forward(self.model, self._sim.data)  # derived quantities only
+        self._needs_reset = False
+
+    def simulate(
+        self, states: np.ndarray, actions: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Step a batch of states [N, S] by actions [N, 2] without touching the episode.
+
+        Runs in a scratch ``MjData``: mj_setState, the step function ``step`` uses, mj_getState.
+        Returns ``(next_states [N, S], achieved_goals [N, 2])``, float64. The dynamics have no
+        noise, so ``rng`` is not drawn from.
+        """
+        states = np.ascontiguousarray(states, dtype=np.float64).reshape(-1, self.state_size)
+        acts = np.asarray(actions, dtype=np.float64).reshape(-1, 2)
+        if acts.shape[0] != states.shape[0]:
+            raise ValueError(f"{states.shape[0]} states but {acts.shape[0]} actions")
+        if np.isnan(acts).any():
+            raise ValueError("actions contain NaN")
+        acts = np.clip(acts, self._action_low, self._action_high)
+        model, sim = self.model, self._scratch
+        data, qpos = sim.data, sim.qpos
+        out = np.empty_like(states)
+        goals = np.empty((states.shape[0], 2), dtype=np.float64)
+        set_state, get_state, advance = mujoco.mj_setState, mujoco.mj_getState, self._advance
+        for i, (a0, a1) in enumerate(acts.tolist()):
+            set_state(model, data, states[i], _INTEGRATION)
+            advance(sim, a0, a1)
+            get_state(model, data, out[i], _INTEGRATION)
+            goals[i] = qpos[:2]
+        return out, goals
+
+    # ----------------------------------------------------------------- coverage & drawing
+
+    def coverage_spec(self) -> CoverageSpec:
+        """0.5 x 0.5 cells over the free cells' bounding box; free where the maze cell is.
+
+        Cells along walls count as reachable although the robot's centre stays 0.4 from a
+        face (spec section 6); movable-block cells count as free.
+        """
+        cell = 0.5
+        x_min, x_max, y_min, y_max = self.layout.free_bounds
+        nx, ny = round((x_max - x_min) / cell), round((y_max - y_min) / cell)
+        free_cells = set(self.layout.free)
+        free = np.zeros((nx, ny), dtype=bool)
+        for i in range(nx):
+            cx = x_min + (i + 0.5) * cell
+            mx = SCALE * round(cx / SCALE)
+            for j in range(ny):
+                cy = y_min + (j + 0.5) * cell
+                free[i, j] = (mx, SCALE * round(cy / SCALE)) in free_cells
+        return CoverageSpec(bounds=(x_min, x_max, y_min, y_max), cell=cell, free=free)
+
+    @property
+    def block_starts(self) -> list[tuple[float, float]]:
+        """The movable blocks' starting centres (block k's joints hold its offset from them)."""
+        return list(self._block_starts)
+
+    def block_positions(self) -> list[tuple[float, float]]:
+        """Current (x, y) of the movable blocks (empty without blocks)."""
+        qpos = self._sim.qpos
+        return [
+            (x + qpos.item(3 + 2 * k), y + qpos.item(4 + 2 * k))
+            for k, (x, y) in enumerate(self._block_starts)
+        ]
+
+    def plot_layout(self, ax: Any, *, show_robot: bool = True) -> Any:
+        """Draw walls, blocks (current positions), start, goal and the robot on ``ax``."""
+        from matplotlib.collections import PatchCollection
+        from matplotlib.patches import Circle, Rectangle
+
+        walls = [Rectangle((x - HALF, y - HALF), SCALE, SCALE) for x, y in self._wall_centres]
+        ax.add_collection(PatchCollection(walls, facecolor="0.4", edgecolor="0.3"))
+        for x, y in self.block_positions():
+            ax.add_patch(
+                Rectangle((x - HALF, y - HALF), SCALE, SCALE, facecolor="tab:red", alpha=0.8)
+            )
+        ax.plot(0.0, 0.0, "s", color="tab:green", markersize=6, label="start")
+        gx, gy = self._goal.tolist()
+        ax.add_patch(Circle((gx, gy), self._threshold, color="tab:orange", alpha=0.5))
+        ax.plot(gx, gy, "*", color="tab:orange", markersize=10, label="goal")
+        if show_robot and not self._needs_reset:
+            x, y, heading = self._sim.qpos[:3].tolist()
+            ax.add_patch(Circle((x, y), 0.5, color="tab:blue"))
+            ax.plot(
+                [x, x + 1.1 * math.cos(heading)],
+                [y, y + 1.1 * math.sin(heading)],
+                color="tab:blue",
+                linewidth=2,
+            )
+        xs = [x for _, x, _ in self.layout.cells()]
+        ys = [y for _, _, y in self.layout.cells()]
+        ax.set_xlim(min(xs) - HALF, max(xs) + HALF)
+        ax.set_ylim(min(ys) - HALF, max(ys) + HALF)
+        ax.set_aspect("equal")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        return ax
