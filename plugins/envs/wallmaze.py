@@ -197,29 +197,32 @@ def remove_walls(vwall: np.ndarray, hwall: np.ndarray, walls: frozenset[Segment]
 
 _PAD = SIZE + 2
 """Side of the padded cell grid the wall table is indexed by."""
-_FLAT = np.array([4 * _PAD, 4], dtype=np.intp)
-_FLAT_OFF = 4 * (_PAD + 1)
-"""Cell (i, j) -> (i, j) @ _FLAT + _FLAT_OFF = 4 * ((i + 1) * _PAD + j + 1) in the wall table."""
+_SIDES = 6
+"""Table entries per cell, indexed by axis and direction s: 1 + s (x) and 4 + s (y)."""
+_FLAT = np.array([_SIDES * _PAD, _SIDES], dtype=np.float64)
+_FLAT_OFF = float(_SIDES * (_PAD + 1))
+"""Cell (i, j) -> (i, j) @ _FLAT + _FLAT_OFF = 6 * ((i + 1) * _PAD + j + 1) in the wall table."""
+_SIDE_BASE = np.array([1.0, 4.0])
+_SHIFT = np.array([_SIDES, _SIDES * _PAD], dtype=np.float64)
+"""Index shift for a cell step in y (for the x-wall lookup) and in x (for the y-wall lookup)."""
 _LO = -0.5 + MARGIN
 _HI = 0.5 - MARGIN
 """A point in cell i keeps its coordinate in [i + _LO, i + _HI]."""
-_DIR_BASE = np.array([0, 2], dtype=np.intp)
-"""Wall table directions: 0 = +x, 1 = -x, 2 = +y, 3 = -y."""
-_SHIFT = np.array([4, 4 * _PAD], dtype=np.intp)
-"""Index shift for a cell step in y (for the x-wall lookup) and in x (for the y-wall lookup)."""
 
 
 def wall_table(vwall: np.ndarray, hwall: np.ndarray) -> np.ndarray:
     """Flat table of the walls around each cell of the padded grid (see ``move_points``).
 
-    Entry ``4 * ((i + 1) * 12 + (j + 1)) + d`` says whether cell (i, j) has a wall on side
-    d (0 = +x, 1 = -x, 2 = +y, 3 = -y). Cells outside the maze are walled on every side; they
-    are looked up only for crossings that never happen.
+    Entry ``6 * ((i + 1) * 12 + (j + 1)) + k`` says whether cell (i, j) has a wall on side
+    k = 1 + s (x direction s = -1, +1) or k = 4 + s (y direction s); k = 1, 4 (no motion) are
+    False. Cells outside the maze are walled on every side; they are looked up only for
+    crossings that never happen.
     """
-    table = np.ones((_PAD, _PAD, 4), dtype=bool)
-    table[1:-1, 1:-1, 0] = vwall[1:, :]
-    table[1:-1, 1:-1, 1] = vwall[:-1, :]
-    table[1:-1, 1:-1, 2] = hwall[:, 1:]
+    table = np.ones((_PAD, _PAD, _SIDES), dtype=bool)
+    table[:, :, [1, 4]] = False
+    table[1:-1, 1:-1, 2] = vwall[1:, :]
+    table[1:-1, 1:-1, 0] = vwall[:-1, :]
+    table[1:-1, 1:-1, 5] = hwall[:, 1:]
     table[1:-1, 1:-1, 3] = hwall[:, :-1]
     table = table.ravel()
     table.flags.writeable = False
@@ -247,7 +250,7 @@ def move_points(
     ``move_point`` is the same computation for one point, operation for operation.
     """
     n = pos.shape[0]
-    cell = np.rint(pos).astype(np.intp)
+    cell = np.rint(pos)  # integers, kept as floats
     contacts = np.zeros(n, dtype=np.intp)
     for round_ in range(max_contacts + 1):
         s = np.sign(delta)
@@ -262,13 +265,13 @@ def move_points(
         other_first = np.empty((n, 2), dtype=bool)  # the other axis' crossing comes first
         np.less(r[:, 1], r[:, 0], out=other_first[:, 0])
         np.less_equal(r[:, 0], r[:, 1], out=other_first[:, 1])
-        step = s.astype(np.intp)
-        index = (cell @ _FLAT + _FLAT_OFF)[:, None] + _DIR_BASE + (s < 0.0)
-        wall0 = table[index]  # walls ahead from the current cell
-        wall1 = table[index + step[:, ::-1] * _SHIFT]  # ... from the cell the other one entered
+        index = (cell @ _FLAT + _FLAT_OFF)[:, None] + (s + _SIDE_BASE)
+        wall0 = table[index.astype(np.intp)]  # walls ahead from the current cell
+        # ... and from the cell the other axis' crossing enters
+        wall1 = table[(index + s[:, ::-1] * _SHIFT).astype(np.intp)]
         hit = crossed & np.where(other_first, ~wall0[:, ::-1] & wall1, wall0)
         # an open crossing counts unless a contact on the other axis came first
-        cell += (crossed & ~(hit | (hit[:, ::-1] & other_first))) * step
+        cell += (crossed & ~(hit | (hit[:, ::-1] & other_first))) * s
         if not np.count_nonzero(hit):
             pos = end
             break
@@ -317,11 +320,11 @@ def move_point(
         y_first = ry < rx
         stx = int(sx)
         sty = int(sy)
-        index = 4 * ((ix + 1) * _PAD + iy + 1)
-        wx0 = table[index + (0 if sx > 0.0 else 1)]
-        wy0 = table[index + (2 if sy > 0.0 else 3)]
-        wx1 = table[index + 4 * sty + (0 if sx > 0.0 else 1)]
-        wy1 = table[index + 4 * _PAD * stx + (2 if sy > 0.0 else 3)]
+        index = _SIDES * ((ix + 1) * _PAD + iy + 1)
+        wx0 = table[index + 1 + stx]
+        wy0 = table[index + 4 + sty]
+        wx1 = table[index + _SIDES * sty + 1 + stx]
+        wy1 = table[index + _SIDES * _PAD * stx + 4 + sty]
         if y_first:
             hit_x = cx and not wy0 and wx1
             hit_y = cy and wy0
