@@ -301,8 +301,9 @@ class EpisodeStorage:
         for f in _EPISODE_FIELDS:
             state[f] = getattr(self, f).copy()
         state.update(
-            free_pages=list(self.free_pages),
-            free_episodes=list(self.free_episodes),
+            # Arrays, not lists: a checkpoint pickles a list of 1e5 ints one by one.
+            free_pages=np.asarray(self.free_pages, np.int64),
+            free_episodes=np.asarray(self.free_episodes, np.int64),
             size=self.size,
             inserted=self.inserted,
             high_water=self.high_water,
@@ -316,8 +317,8 @@ class EpisodeStorage:
         self.live[: int(state["size"])] = state["live"]
         for f in _EPISODE_FIELDS:
             getattr(self, f)[:] = state[f]
-        self.free_pages = list(state["free_pages"])
-        self.free_episodes = list(state["free_episodes"])
+        self.free_pages = [int(p) for p in state["free_pages"]]
+        self.free_episodes = [int(e) for e in state["free_episodes"]]
         self.size = int(state["size"])
         self.inserted = int(state["inserted"])
         self.high_water = int(state["high_water"])

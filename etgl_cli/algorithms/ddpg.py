@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
+from torch.nn import functional as F
 
 from etgl_cli.protocols import Obs, Targets
 
@@ -45,7 +46,9 @@ def mlp(sizes: list[int], out_act: nn.Module | None = None) -> nn.Sequential:
             layers.append(nn.ReLU())
     if out_act is not None:
         layers.append(out_act)
-    return nn.Sequential(*layers)
+    net = nn.Sequential(*layers)
+    net._etgl_linears = [m for m in layers if isinstance(m, nn.Linear)]  # type: ignore[attr-defined]
+    return net
 
 
 class Actor(nn.Module):
@@ -58,7 +61,7 @@ class Actor(nn.Module):
         self.register_buffer("offset", torch.as_tensor((high + low) / 2, dtype=torch.float32))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x) * self.scale + self.offset
+        return torch.tanh(_relu_mlp(self.net, x)) * self.scale + self.offset
 
 
 class Critic(nn.Module):
@@ -67,7 +70,19 @@ class Critic(nn.Module):
         self.net = mlp([in_dim + act_dim, *hidden, 1])
 
     def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([x, a], dim=-1)).squeeze(-1)
+        return _relu_mlp(self.net, torch.cat([x, a], dim=-1)).squeeze(-1)
+
+
+def _relu_mlp(net: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """The Linear/ReLU stack of ``net`` without per-module call overhead (~5 us a call,
+    ~47 calls an update); the trailing activation, if any, is left to the caller."""
+    linears = net._etgl_linears  # type: ignore[attr-defined]
+    last = len(linears) - 1
+    for i, layer in enumerate(linears):
+        x = F.linear(x, layer.weight, layer.bias)
+        if i < last:
+            x = torch.relu(x)
+    return x
 
 
 class NumpyActor:
