@@ -269,6 +269,179 @@ def envs(ctx: typer.Context) -> None:
     console.print(table)
 
 
+PngOpt = Annotated[
+    Path | None,
+    typer.Option("--png", help="Also draw the layout (with the free coverage cells) to FILE."),
+]
+
+
+@envs_app.command("show")
+@reports_user_errors
+def envs_show(
+    name: Annotated[str, typer.Argument(help="Environment name (see `etgl envs`), or gym:ID.")],
+    png: PngOpt = None,
+) -> None:
+    """Show one environment's facts; with --png, draw its layout to a PNG file."""
+    from etgl_cli import registry
+
+    entry = registry.get("envs", name)
+    if png is not None:
+        _check_png_path(png)
+        if not callable(getattr(entry.obj, "plot_layout", None)):
+            drawable = ", ".join(_envs_with_layout()) or "none"
+            raise UserError(
+                f"Environment '{name}' has no layout drawing (plot_layout), so --png cannot "
+                f"draw it; drop --png to see its facts. Environments with one: {drawable}."
+            )
+    if name.startswith(registry.GYM_PREFIX):
+        env = entry.obj(entry.config_model(), env_id=name[len(registry.GYM_PREFIX) :])
+    else:
+        env = entry.obj(entry.config_model())
+    try:
+        console.print(_env_facts(name, entry, env))
+        if png is not None:
+            _draw_layout(name, env, png)
+            console.print(f"layout written to {png}")
+    finally:
+        env.close()
+
+
+def _check_png_path(png: Path) -> None:
+    if png.is_dir():
+        raise UserError(f"--png {png} is a directory; give a file name, e.g. {png / 'maze.png'}.")
+    if not png.parent.is_dir():
+        problem = "is not a folder" if png.parent.exists() else "does not exist"
+        raise UserError(
+            f"--png {png}: the folder {png.parent} {problem}; create it or pick another path."
+        )
+
+
+def _envs_with_layout() -> list[str]:
+    from etgl_cli import registry
+
+    found = []
+    for env_name in registry.names("envs"):
+        try:
+            entry = registry.get("envs", env_name)
+        except UserError:  # a plugin whose optional dependency is missing
+            continue
+        if callable(getattr(entry.obj, "plot_layout", None)):
+            found.append(env_name)
+    return found
+
+
+def _env_facts(name: str, entry: Any, env: Any) -> Table:
+    """The facts of one built environment as a two-column table."""
+    import gymnasium
+
+    from etgl_cli.build import env_horizon
+    from etgl_cli.protocols import HasCoverage, env_capabilities
+
+    base = env.unwrapped
+    rows: list[tuple[str, str]] = [
+        ("name", name),
+        ("description", entry.description),
+        ("class", f"{entry.obj.__module__}:{entry.obj.__qualname__}"),
+        ("source", str(getattr(base, "source", getattr(entry.obj, "source", "")) or "-")),
+    ]
+    space = env.observation_space
+    if isinstance(space, gymnasium.spaces.Dict):
+        first = ("observation", "achieved_goal", "desired_goal")
+        keys = [k for k in first if k in space.spaces] + [k for k in space.spaces if k not in first]
+        layout = "\n".join(f"{key}: {tuple(space[key].shape)} {space[key].dtype}" for key in keys)
+        goal = space.spaces.get("desired_goal")
+        goal_text = f"{goal.shape[0]} numbers (achieved_goal vs desired_goal)" if goal else "-"
+    else:
+        layout, goal_text = str(space), "-"
+    rows += [("observation", layout), ("goal", goal_text)]
+    act = env.action_space
+    if isinstance(act, gymnasium.spaces.Box):
+        low, high = act.low.reshape(-1), act.high.reshape(-1)
+        action_text = f"Box {tuple(act.shape)} {act.dtype}\n" + "\n".join(
+            f"a[{i}] in [{lo:g}, {hi:g}]" for i, (lo, hi) in enumerate(zip(low, high, strict=True))
+        )
+    else:
+        action_text = str(act)
+    rows += [
+        ("action", action_text),
+        ("horizon", str(env_horizon(env))),
+        ("capabilities", " ".join(sorted(env_capabilities(env))) or "-"),
+    ]
+    note = getattr(base, "model_access_note", None)
+    if note:
+        rows.append(("model access", str(note)))
+    rows.append(("config (defaults)", _config_text(entry)))
+    if isinstance(base, HasCoverage):
+        spec = base.coverage_spec()
+        nx, ny = spec.free.shape
+        x0, x1, y0, y1 = spec.bounds
+        rows.append(
+            (
+                "coverage grid",
+                f"{nx} x {ny} cells of {spec.cell:g} over x [{x0:g}, {x1:g}], "
+                f"y [{y0:g}, {y1:g}]; {int(spec.free.sum())} of {spec.free.size} free",
+            )
+        )
+    table = Table(title=f"environment {name}", show_header=False, show_lines=True)
+    table.add_column("fact", style="bold", no_wrap=True)
+    table.add_column("value")
+    for key, value in rows:
+        table.add_row(key, value)
+    return table
+
+
+def _config_text(entry: Any) -> str:
+    model = getattr(entry.obj, "Config", None)
+    if model is None or not model.model_fields:
+        return "-"
+    lines = []
+    for field_name, info in model.model_fields.items():
+        default = info.get_default(call_default_factory=True)
+        text = f"{field_name} = {default!r}"
+        lines.append(f"{text}: {info.description}" if info.description else text)
+    return "\n".join(lines)
+
+
+def _draw_layout(name: str, env: Any, png: Path) -> None:
+    """``plot_layout`` on an Agg canvas, free coverage cells tinted underneath, saved."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.collections import PatchCollection
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Rectangle
+
+    from etgl_cli.protocols import HasCoverage
+
+    base = env.unwrapped
+    fig = Figure(figsize=(6, 6), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    base.plot_layout(ax)
+    if isinstance(base, HasCoverage):
+        spec = base.coverage_spec()
+        x0, _, y0, _ = spec.bounds
+        cells = [
+            Rectangle((x0 + i * spec.cell, y0 + j * spec.cell), spec.cell, spec.cell)
+            for i, j in zip(*spec.free.nonzero(), strict=True)
+        ]
+        ax.add_collection(
+            PatchCollection(
+                cells,
+                facecolor="tab:blue",
+                edgecolor="tab:blue",
+                alpha=0.12,
+                linewidth=0.4,
+                zorder=0,
+                label="free coverage cells",
+            ),
+            autolim=False,
+        )
+    ax.set_title(name)
+    try:
+        fig.savefig(png, format="png")
+    except OSError as err:
+        raise UserError(f"--png {png} could not be written ({err}).") from None
+
+
 def main() -> None:
     """Console entry point."""
     try:

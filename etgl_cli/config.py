@@ -106,7 +106,7 @@ def validate_section(section: str, kind: str, data: dict[str, Any]) -> dict[str,
         typed = entry.config_model.model_validate(data)
     except ValidationError as err:
         raise UserError(_explain(err, f"{section}", entry.config_model)) from None
-    return {"name": name, **typed.model_dump(mode="json")}
+    return {"name": name, **typed.model_dump(mode="json", exclude_none=True)}
 
 
 def _owner(model: type[BaseModel], loc: tuple[Any, ...]) -> type[BaseModel]:
