@@ -79,12 +79,10 @@ class ProgressSink:
         )
 
         self.progress = Progress(
-            TextColumn("[bold]train"),
-            BarColumn(),
+            BarColumn(bar_width=12),
             MofNCompleteColumn(),
-            TextColumn("frames  {task.fields[fps]:>6.0f} f/s  ep {task.fields[episodes]}"),
-            TextColumn("eps {task.fields[epsilon]}  eval {task.fields[success]}"),
-            TextColumn("ETA"),
+            TextColumn("fr {task.fields[fps]:>5.0f}/s ep {task.fields[episodes]}"),
+            TextColumn("eps {task.fields[epsilon]} eval {task.fields[success]} ETA"),
             TimeRemainingColumn(),
             console=console,
             transient=False,
