@@ -109,9 +109,16 @@ class ModelAccess(Protocol):
 
 @runtime_checkable
 class Reversible(Protocol):
-    """Assumption 1 of the thesis: every move can be walked back (real-time trees)."""
+    """Assumption 1 of the thesis: every move can be walked back (real-time trees).
+
+    ``action_towards(state, target)`` gives one action that moves the agent from ``state``
+    towards ``target`` (both as ``get_state`` returns them); the explorer steers with it
+    step by step from the states it observes.
+    """
 
     reversible: bool
+
+    def action_towards(self, state: np.ndarray, target_state: np.ndarray) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -140,7 +147,7 @@ def env_capabilities(env: Any) -> frozenset[str]:
         caps.add("goals")
     if isinstance(base, ModelAccess):
         caps.add("model")
-    if getattr(base, "reversible", False):
+    if getattr(base, "reversible", False) and callable(getattr(base, "action_towards", None)):
         caps.add("reversible")
     if isinstance(base, HasCoverage):
         caps.add("coverage")

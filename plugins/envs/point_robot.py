@@ -613,6 +613,29 @@ class PointMazeEnv(gymnasium.Env):
         mujoco.mj_forward(self.model, self._sim.data)  # derived quantities only
         self._needs_reset = False
 
+    def action_towards(self, state: np.ndarray, target_state: np.ndarray) -> np.ndarray:
+        """One action that moves the robot from ``state`` towards ``target_state``.
+
+        Real-time trees walk back along the tree with it. The robot turns by at most 0.25 so
+        that its heading or its reverse points at the target (it may drive backwards), then
+        drives the projection of the remaining offset on the new heading, at most 1. Walls
+        may stop it short; the caller steers again from where it really is.
+        """
+        # mjSTATE_INTEGRATION starts with time, then qpos: x, y, heading, (blocks...).
+        x, y, heading = (float(v) for v in np.asarray(state)[1:4])
+        tx, ty = (float(v) for v in np.asarray(target_state)[1:3])
+        dx, dy = tx - x, ty - y
+        if dx == 0.0 and dy == 0.0:
+            return np.zeros(2, np.float32)
+        error = math.remainder(math.atan2(dy, dx) - heading, _TWO_PI)
+        if abs(error) > _PI / 2:  # cheaper to back up: align the reverse heading
+            error = math.remainder(error - _PI, _TWO_PI)
+        turn = min(max(error, float(self._action_low[1])), float(self._action_high[1]))
+        new_heading = heading + turn
+        along = dx * math.cos(new_heading) + dy * math.sin(new_heading)
+        drive = min(max(along, float(self._action_low[0])), float(self._action_high[0]))
+        return np.array([drive, turn], np.float32)
+
     def simulate(
         self, states: np.ndarray, actions: np.ndarray, rng: np.random.Generator
     ) -> tuple[np.ndarray, np.ndarray]:

@@ -556,6 +556,16 @@ class WallMaze(gymnasium.Env):
             raise ValueError(f"state {pos} lies on a cell border (a half-integer line)")
         self._pos = pos
 
+    def action_towards(self, state: np.ndarray, target_state: np.ndarray) -> np.ndarray:
+        """One action that moves the point from ``state`` towards ``target_state``.
+
+        Real-time trees walk back along the tree with it: the displacement, clipped to the
+        action box. A wall may stop the point short; the caller steers again from where it
+        really is.
+        """
+        diff = np.asarray(target_state, np.float64)[:2] - np.asarray(state, np.float64)[:2]
+        return np.clip(diff, -MAX_ACTION, MAX_ACTION).astype(np.float32)
+
     def simulate(
         self, states: np.ndarray, actions: np.ndarray, rng: np.random.Generator
     ) -> tuple[np.ndarray, np.ndarray]:

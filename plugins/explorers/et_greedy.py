@@ -1,0 +1,308 @@
+"""epsilon_t-greedy (thesis 4.1-4.2, Algorithms 1-2): epsilon-greedy whose exploratory move is
+an option found by a density tree search.
+
+At every decision, with probability epsilon the explorer grows a tree of budget N from the
+current state and returns the option (action sequence) from the root to the first child with
+phi = 0, else to the node of least phi (a random non-root node if that is the root); the option
+runs open-loop. Otherwise it takes the greedy actor action mu(s, g), no noise. The tree search
+is Algorithm 1, in ``tree_search``:
+
+    for n < N:  s_x ~ U(nodes), a ~ U(A), child = T(s_x, a);  stop if phi(child) = 0;
+                track argmin phi;   option = actions(root -> stop node or argmin)
+
+epsilon starts at ``epsilon`` (1) and after every decision becomes max(epsilon * decay, floor)
+(floor 0.01, authors' code): a greedy step is one decision and a whole option (or real-time
+tree) is one decision too, however many steps it takes, as in the authors' code (one decay
+per ``get_action`` call, which returns one greedy action or a whole option; thesis
+Algorithm 2 draws only when no option is running). Decay 0.9999988 (Wall-maze, U-maze),
+0.9999992 (Point-push), N = 20 / 40 / 40 (Table 5.2).
+
+phi is the ``density`` (a grid of 0.5 cells over the achieved goal by default) counted over
+the whole training: every real, stored step of the agent adds one visit at its next achieved
+goal; tree simulation, B_M look-ups and real-time traversal steps never count.
+
+Model sources (``model``, Table 4.1):
+
+- ``env``: the perfect model. Root = ``ctx.model.get_state()``; children from
+  ``ctx.model.simulate``, which never touches the running episode (one call per node, or one
+  per tree level with ``batch = "levels"``; see ``tree_search`` for why nodes is the
+  default). Needs the env capability "model".
+- ``buffer``: B_M (Eq. 4.1, ``buffer_model``), grouped with radius ``delta`` (0.1 Wall-maze,
+  0.2 MuJoCo) on ``group_on`` (the achieved goal by default, as the authors' code; see
+  ``buffer_model`` for why), built from the transitions this explorer observes.
+- ``realtime``: trees grown in the real env (Assumption 1: the env capability "reversible",
+  an env with ``action_towards(state, target_state)``, ``etgl_cli.protocols.Reversible``).
+  Tree nodes hold the env's states as ``get_state`` returns them (the observation where the
+  env has no ``get_state``): the explorer reads the real state after every step; it never
+  sets it. Traversal steps
+  come with ``stored=False`` (not stored, not frames: the loop counts them as tree steps); the
+  random expansion steps ARE stored (exploratory): they are new real transitions, not the
+  redundant re-walks the thesis avoids storing, and they are how phi learns the visits the
+  tree makes (phi of a child is read before its own visit counts); the final walk to s_min is
+  the option and is stored too. Walks go waypoint by waypoint along the tree (up to the
+  common ancestor, then down) with ``action_towards``, closed-loop from the observed state: a
+  waypoint is reached within ``reach_tolerance`` and given up after ``max_walk_steps``
+  actions, the walk going on from where the agent actually is. The episode's time limit
+  counts traversal steps as well (the env counts its own steps), so a long walk can truncate
+  an episode; that is accepted. On Wall-maze (N = 20) a tree costs ~2 traversal steps per
+  frame, so an episode holds ~33 frames instead of 100.
+
+Episode start: any unfinished option or real-time tree is dropped (so are their remaining
+actions); termination and truncation end the episode and with it the option. Option actions
+come marked ``exploratory=True``; greedy actions do not.
+
+Deviations: the authors' code takes the actor's action during warm-up (the schedule runs from
+the first frame here) and, with B_M, steps the true simulator for the frontier's random action
+to place the last node (here the option just ends with that action; B_M never peeks at the
+simulator). Early stop at phi = 0 follows the thesis (the authors' released code stops at the
+goal instead).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import Field, field_validator
+
+from etgl_cli.errors import UserError
+from etgl_cli.protocols import ActionChoice, Obs, Policy, Reversible, Transition
+from etgl_plugins.densities import DEFAULT_DENSITY, validate_density_spec
+from etgl_plugins.explorers.buffer_model import BufferModel
+from etgl_plugins.explorers.ez_greedy import OptionExplorer, ScheduleFields
+from etgl_plugins.explorers.tree_search import (
+    RealtimeTree,
+    TreeResult,
+    draw_plan,
+    search_buffer,
+    search_model,
+)
+
+
+class ETGreedyConfig(ScheduleFields):
+    budget: int = Field(20, ge=1, description="Tree budget N: nodes added per search.")
+    model: Literal["env", "buffer", "realtime"] = Field(
+        "env",
+        description="Tree model: env (perfect model), buffer (B_M, Eq. 4.1) or realtime "
+        "(grown in the real env; reversible envs).",
+    )
+    density: dict[str, Any] = Field(
+        default_factory=lambda: dict(DEFAULT_DENSITY),
+        description="phi: a density estimator {name, ...options} over achieved goals.",
+    )
+    delta: float = Field(
+        0.1, gt=0.0, description="B_M group radius (L2; 0.1 Wall-maze, 0.2 MuJoCo)."
+    )
+    group_on: Literal["achieved_goal", "observation"] = Field(
+        "achieved_goal", description="B_M: the state vector transitions are grouped on."
+    )
+    max_group_size: int = Field(
+        80, ge=1, description="B_M: transitions kept per group (reservoir sample)."
+    )
+    max_groups: int = Field(100_000, ge=1, description="B_M: most groups (memory cap).")
+    batch: Literal["nodes", "levels"] = Field(
+        "nodes",
+        description="Perfect model: one simulate call per node, or per tree level (speculative).",
+    )
+    reach_tolerance: float = Field(
+        0.1,
+        gt=0.0,
+        description="Real-time: a waypoint is reached within this distance (achieved goal).",
+    )
+    max_walk_steps: int = Field(
+        8, ge=1, description="Real-time: actions spent on one waypoint before moving on."
+    )
+
+    @field_validator("density", mode="before")
+    @classmethod
+    def _density(cls, value: Any) -> dict[str, Any]:
+        return validate_density_spec(value)
+
+
+class EpsilonTGreedy(OptionExplorer):
+    """epsilon_t-greedy: with prob. epsilon an option from a density tree search, else greedy."""
+
+    Config = ETGreedyConfig
+
+    def __init__(self, config: ETGreedyConfig, ctx: Any) -> None:
+        super().__init__(config, ctx)
+        self.mode = config.model
+        self.budget = int(config.budget)
+        self.batch = config.batch
+        caps = frozenset(getattr(ctx, "capabilities", ()))
+        env_name = getattr(ctx, "env_name", "this environment")
+        self.model = None
+        self.env = None
+        if self.mode == "env":
+            if "model" not in caps or ctx.model is None:
+                raise UserError(
+                    f"explorer et-greedy with model=env needs the environment's model "
+                    f"(get_state/set_state/simulate), which '{env_name}' does not offer. Use "
+                    "--set explorer.model=buffer (the replay-buffer model B_M) instead."
+                )
+            self.model = ctx.model
+        elif self.mode == "realtime":
+            # the env itself: ``ctx.reversible`` where the core gives it, else its model
+            env = getattr(ctx, "reversible", None) or ctx.model
+            if "reversible" not in caps or (env is not None and not isinstance(env, Reversible)):
+                raise UserError(
+                    f"explorer et-greedy with model=realtime needs a reversible environment "
+                    f"(Assumption 1) with action_towards(state, target_state) to walk back "
+                    f"along the tree, and '{env_name}' is not one. Use --set explorer.model=env "
+                    "(if it has model access) or --set explorer.model=buffer instead."
+                )
+            if env is None:
+                raise UserError(
+                    f"explorer et-greedy with model=realtime needs to call the environment's "
+                    f"action_towards, but '{env_name}' offers no model access and the build "
+                    "context hands explorers no other handle on it. Use "
+                    "--set explorer.model=buffer instead."
+                )
+            self.env = env
+            self._get_state = getattr(env, "get_state", None)
+            self.reach_tolerance = float(config.reach_tolerance)
+            self.max_walk_steps = int(config.max_walk_steps)
+        self.density = ctx.build("densities", config.density)
+        self.group_on = config.group_on
+        self.bm: BufferModel | None = None
+        if self.mode == "buffer":
+            key_dim = ctx.goal_dim if config.group_on == "achieved_goal" else ctx.obs_dim
+            self.bm = BufferModel(
+                key_dim,
+                ctx.act_dim,
+                ctx.goal_dim,
+                config.delta,
+                config.max_group_size,
+                config.max_groups,
+                key_is_goal=config.group_on == "achieved_goal",
+            )
+        self.tree: RealtimeTree | None = None
+        self.last_search: TreeResult | None = None
+
+    # ----------------------------------------------------------------- searches
+
+    def phi(self, goals: np.ndarray) -> np.ndarray:
+        return self.density.value(goals)
+
+    def _phi_one(self) -> Any:
+        """The density's scalar lookup for one search (no visit is counted during a search)."""
+        lookup = getattr(self.density, "scalar_lookup", None)
+        return lookup() if lookup is not None else getattr(self.density, "value_one", None)
+
+    def make_option(self, obs: Obs) -> np.ndarray:
+        if self.mode == "env":
+            parents, actions = draw_plan(self.rng, self.budget, self.low, self.high)
+            result = search_model(
+                self.model,
+                self.model.get_state(),
+                obs["achieved_goal"],
+                self.phi,
+                parents,
+                actions,
+                self.rng,
+                self.batch,
+                self._phi_one(),
+            )
+        else:
+            assert self.bm is not None
+            result = search_buffer(
+                self.bm,
+                obs[self.group_on],
+                obs["achieved_goal"],
+                self.phi,
+                self.budget,
+                self.low,
+                self.high,
+                self.rng,
+                self._phi_one(),
+            )
+        self.last_search = result
+        return result.actions
+
+    def _state(self, obs: Obs) -> np.ndarray:
+        """The real env's current state, as ``action_towards`` takes it."""
+        if self._get_state is not None:
+            return self._get_state()
+        return np.asarray(obs["observation"])
+
+    def _start_tree(self, obs: Obs) -> RealtimeTree:
+        assert self.env is not None
+        return RealtimeTree(
+            self._state(obs),
+            obs["achieved_goal"],
+            float(self.phi(np.asarray(obs["achieved_goal"])[None])[0]),
+            self.budget,
+            self.env.action_towards,
+            self.random_action,
+            self.rng,
+            self.reach_tolerance,
+            self.max_walk_steps,
+        )
+
+    # ----------------------------------------------------------------- Explorer protocol
+
+    def begin_episode(self, obs: Obs) -> None:
+        super().begin_episode(obs)
+        self.tree = None
+
+    def act(self, obs: Obs, policy: Policy) -> ActionChoice:
+        if self.mode != "realtime":
+            return super().act(obs, policy)
+        if self.tree is not None:
+            step = self.tree.next_action(obs, self._state(obs))
+            if step is not None:
+                return ActionChoice(step[0], stored=step[1], exploratory=True)
+            self.tree = None
+        if self.decide():
+            self.tree = self._start_tree(obs)
+            step = self.tree.next_action(obs, self._state(obs))
+            assert step is not None  # a new tree always expands or walks first
+            return ActionChoice(step[0], stored=step[1], exploratory=True)
+        return ActionChoice(np.asarray(policy(obs), dtype=np.float32))
+
+    def observe(self, transition: Transition, stored: bool) -> None:
+        next_goal = np.asarray(transition.next_obs["achieved_goal"])[None]
+        if self.tree is not None and self.tree.expanding:
+            phi = float(self.phi(next_goal)[0])  # before this step's own visit counts
+            state = self._state(transition.next_obs)  # the env is at the next state now
+            self.tree.on_step(transition.next_obs, state, transition.action, phi)
+        if not stored:
+            return
+        self.density.increment(next_goal)
+        if self.bm is not None:
+            self.bm.add(
+                transition.obs[self.group_on],
+                transition.action,
+                transition.next_obs[self.group_on],
+                transition.next_obs["achieved_goal"],
+                self.rng,
+            )
+
+    def state_dict(self) -> dict[str, Any]:
+        state = super().state_dict()
+        state["density"] = self.density.state_dict()
+        if self.bm is not None:
+            state["bm"] = self.bm.state_dict()
+        state["tree"] = None if self.tree is None else self.tree.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.density.load_state_dict(state["density"])
+        if self.bm is not None:
+            self.bm.load_state_dict(state["bm"])
+        self.tree = None
+        if state.get("tree") is not None:
+            self.tree = self._start_tree_from_state(state["tree"])
+
+    def _start_tree_from_state(self, tree_state: dict[str, Any]) -> RealtimeTree:
+        tree = RealtimeTree.__new__(RealtimeTree)
+        assert self.env is not None
+        tree.towards, tree.random_action, tree.rng = (
+            self.env.action_towards,
+            self.random_action,
+            self.rng,
+        )
+        tree.tolerance, tree.max_walk_steps = self.reach_tolerance, self.max_walk_steps
+        tree.load_state_dict(tree_state)
+        return tree

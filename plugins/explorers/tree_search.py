@@ -1,0 +1,476 @@
+"""Tree growth of epsilon_t-greedy (thesis Algorithm 1 and section 4.2), on three model sources.
+
+Algorithm 1 with budget N, from the root s (the current state)::
+
+    nodes = [root]; s_min = root
+    for n in 0 .. N-1:
+        s_x ~ Uniform(nodes);  a ~ Uniform(action box);  child = T(s_x, a)   # or B_M
+        nodes.append(child)
+        if phi(child) == 0: return actions(root -> child)       # first unvisited child
+        if phi(child) < phi(s_min): s_min = child               # strict: first one wins
+    if s_min is root: s_min = a uniformly random non-root node  (authors' code)
+    return actions(root -> s_min)
+
+``search_model`` runs it on a perfect model (``ModelAccess.simulate``). The parent of node
+n + 1 is uniform over nodes 0..n and the actions are iid, so both are drawn up front
+(``draw_plan``); then the model is stepped either one node at a time (``batch="nodes"``, the
+default) or level by level (``batch="levels"``: one ``simulate`` call for all the nodes of a
+depth, since a node's parent is always an earlier node). Levels are speculative: nodes after
+the first unvisited child may be simulated for nothing, but only the nodes before it decide
+the result, which is exactly Algorithm 1's (the search stops simulating nodes whose index is
+past the first unvisited child found so far; a test checks both modes against a plain loop).
+The model's own noise (Wall-maze's push-back) draws from the explorer's stream in a different
+order in the two modes, so they agree in law, not draw for draw.
+
+Why one node per call by default: measured on Wall-maze (N = 20), ``simulate`` costs ~7 us for
+one row (a plain-float path) but ~40-70 us for 2-20 rows (its numpy path, whatever the size),
+and a tree has ~5-8 levels: per tree ~260 us one node at a time against ~850 us by levels, and
+the node path stops exactly at the first unvisited child. On the MuJoCo envs ``simulate`` loops
+over rows (~27 us a row + ~10 us a call), so levels would save at most a third there. The
+node path keeps its bookkeeping in plain lists (~1 us a node besides the model step).
+
+``search_buffer`` runs it on B_M (``buffer_model.BufferModel``): a child is the s'' of a
+uniformly drawn transition of the node's group; a node with no group is a frontier and the
+option ends there with one uniformly random action (authors' code).
+
+``RealtimeTree`` grows it in the real environment through the loop (Assumption 1, 4.2): a
+state machine that yields one action at a time. To expand s_x the agent walks from its node
+s_c up to their common ancestor and down to s_x (waypoints reached with the env's
+``action_towards``, closed-loop), then takes one random action; the state it lands in is the
+child.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from functools import cached_property
+from typing import Any, Literal
+
+import numpy as np
+
+Phi = Callable[[np.ndarray], np.ndarray]
+"""Density lookup: achieved goals [N, g] -> counts [N]."""
+
+
+class TreeResult:
+    """The option a search returns and the tree it grew (for tests and diagnostics).
+
+    ``actions`` float32 [L, act_dim] (root -> target); ``target`` the node the option leads
+    to (-1: past a frontier node); ``reason`` "unvisited" | "least-phi" | "random" |
+    "frontier"; ``parents`` int64 [nodes] (parents[0] = -1); ``goals`` [nodes, g] and
+    ``phi`` [nodes] of the computed nodes (NaN phi where a node was never computed);
+    ``states`` [nodes, S] (perfect model only). The tree arrays are built on first access:
+    the explorer only needs ``actions``.
+    """
+
+    def __init__(
+        self,
+        actions: np.ndarray,
+        target: int,
+        reason: str,
+        parents: Any,
+        goals: Any,
+        phi: Any,
+        states: Any = None,
+    ) -> None:
+        self.actions, self.target, self.reason = actions, target, reason
+        self._parents, self._goals, self._phi, self._states = parents, goals, phi, states
+
+    @cached_property
+    def parents(self) -> np.ndarray:
+        return np.asarray(self._parents, dtype=np.int64)
+
+    @cached_property
+    def goals(self) -> np.ndarray:
+        g = self._goals
+        return np.concatenate(g) if isinstance(g, list) else np.asarray(g)
+
+    @cached_property
+    def phi(self) -> np.ndarray:
+        return np.asarray(self._phi, dtype=np.float64)
+
+    @cached_property
+    def states(self) -> np.ndarray | None:
+        s = self._states
+        return np.concatenate(s) if isinstance(s, list) else s
+
+
+def path_to(parents: np.ndarray, node: int) -> list[int]:
+    """Nodes from the root's child down to ``node`` (empty for the root)."""
+    path = []
+    while node > 0:
+        path.append(node)
+        node = int(parents[node])
+    return path[::-1]
+
+
+def draw_plan(
+    rng: np.random.Generator, budget: int, low: np.ndarray, high: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Parents (node n+1's parent uniform on 0..n) and iid uniform actions, float32 [N, A]."""
+    # floor(u * (n + 1)) for u ~ U[0, 1): uniform on 0..n (rng.integers with an array of
+    # bounds is ~10x slower)
+    draws = rng.random(budget * (1 + low.shape[0]))
+    parents = (draws[:budget] * np.arange(1, budget + 1)).astype(np.int64)
+    span = np.asarray(high, np.float64) - low
+    actions = (low + span * draws[budget:].reshape(budget, -1)).astype(np.float32)
+    return parents, actions
+
+
+def _finish(
+    parents: np.ndarray,
+    edge_actions: np.ndarray,
+    phi: np.ndarray,
+    stop: int,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, int, str]:
+    """Option actions, target and reason, given the first unvisited node ``stop`` (or none)."""
+    n_nodes = parents.shape[0]
+    if stop < n_nodes:
+        target, reason = stop, "unvisited"
+    else:
+        child = 1 + int(np.argmin(phi[1:]))  # first node of least phi, in iteration order
+        if phi[child] < phi[0]:
+            target, reason = child, "least-phi"
+        else:
+            target, reason = int(rng.integers(1, n_nodes)), "random"
+    nodes = path_to(parents, target)
+    return edge_actions[np.asarray(nodes, dtype=np.int64) - 1], target, reason
+
+
+def search_model(
+    model: Any,
+    root_state: np.ndarray,
+    root_goal: np.ndarray,
+    phi: Phi,
+    parents: np.ndarray,
+    actions: np.ndarray,
+    rng: np.random.Generator,
+    batch: Literal["levels", "nodes"] = "levels",
+    phi_one: Callable[[np.ndarray], float] | None = None,
+) -> TreeResult:
+    """Algorithm 1 on a perfect model, with the plan from ``draw_plan`` (see module doc).
+
+    ``phi_one(goal [1, g]) -> float`` is an optional scalar form of ``phi`` for ``nodes``.
+    """
+    if batch == "nodes":
+        one = phi_one if phi_one is not None else (lambda goal: float(phi(goal)[0]))
+        return _search_nodes(model, root_state, root_goal, one, parents, actions, rng)
+    budget = parents.shape[0]
+    n_nodes = budget + 1
+    tree_parents = np.concatenate([[-1], parents]).astype(np.int64)
+    root_state = np.asarray(root_state, dtype=np.float64)
+    root_goal = np.asarray(root_goal, dtype=np.float64)
+    states = np.empty((n_nodes, root_state.shape[0]), dtype=np.float64)
+    goals = np.empty((n_nodes, root_goal.shape[0]), dtype=np.float64)
+    values = np.full(n_nodes, np.nan)
+    states[0], goals[0] = root_state, root_goal
+    values[0] = float(phi(root_goal[None])[0])
+    stop = n_nodes  # index of the first unvisited child found so far
+    depth = np.zeros(n_nodes, dtype=np.int64)
+    for node in range(1, n_nodes):
+        depth[node] = depth[tree_parents[node]] + 1
+    order = np.argsort(depth[1:], kind="stable") + 1  # by depth, then index
+    bounds = np.searchsorted(depth[order], np.arange(1, int(depth.max()) + 2))
+    for level in range(bounds.shape[0] - 1):
+        idx = order[bounds[level] : bounds[level + 1]]
+        idx = idx[idx < stop]
+        if not idx.shape[0]:
+            break  # deeper nodes before ``stop`` would need a parent on this level
+        nxt, goal = model.simulate(states[tree_parents[idx]], actions[idx - 1], rng)
+        states[idx], goals[idx] = nxt, goal
+        values[idx] = phi(goals[idx])
+        zero = idx[values[idx] == 0.0]
+        if zero.shape[0]:
+            stop = min(stop, int(zero.min()))
+    option, target, reason = _finish(tree_parents, actions, values, stop, rng)
+    return TreeResult(option, target, reason, tree_parents, goals, values, states)
+
+
+def _search_nodes(
+    model: Any,
+    root_state: np.ndarray,
+    root_goal: np.ndarray,
+    phi_one: Callable[[np.ndarray], float],
+    parents: np.ndarray,
+    actions: np.ndarray,
+    rng: np.random.Generator,
+) -> TreeResult:
+    """Algorithm 1 one ``simulate`` call per node, in plain Python lists.
+
+    Per node this costs the model step plus ~1 us: numpy bookkeeping per node would cost as
+    much as a Wall-maze step. ``goals``/``phi``/``states`` of the result hold the computed
+    nodes only (those up to the first unvisited one).
+    """
+    root_state = np.asarray(root_state, dtype=np.float64)[None]
+    root_goal = np.asarray(root_goal, dtype=np.float64)[None]
+    parent_of = parents.tolist()
+    rows, goal_rows = [root_state], [root_goal]
+    values = [phi_one(root_goal)]
+    best, best_value = 0, values[0]
+    # float64 rows: the model converts float32 actions on every call otherwise (exact either
+    # way: the real step converts the same float32 action the same way)
+    action_rows = actions.astype(np.float64)[:, None, :]
+    simulate = model.simulate
+    stop = 0
+    for node, parent in enumerate(parent_of, start=1):
+        nxt, goal = simulate(rows[parent], action_rows[node - 1], rng)
+        rows.append(nxt)
+        goal_rows.append(goal)
+        value = phi_one(goal)
+        values.append(value)
+        if value == 0.0:  # the first unvisited child: stop
+            stop = node
+            break
+        if value < best_value:  # strict: the first node of least phi wins
+            best, best_value = node, value
+    if stop:
+        target, reason = stop, "unvisited"
+    elif best:
+        target, reason = best, "least-phi"
+    else:  # the root is least visited: a uniformly random non-root node (authors' code)
+        target, reason = int(rng.integers(1, len(parent_of) + 1)), "random"
+    path = []
+    node = target
+    while node > 0:
+        path.append(node - 1)
+        node = parent_of[node - 1]
+    option = actions[path[::-1]]
+    return TreeResult(option, target, reason, [-1, *parent_of], goal_rows, values, rows)
+
+
+def search_buffer(
+    bm: Any,
+    root_key: np.ndarray,
+    root_goal: np.ndarray,
+    phi: Phi,
+    budget: int,
+    low: np.ndarray,
+    high: np.ndarray,
+    rng: np.random.Generator,
+    phi_one: Callable[[np.ndarray], float] | None = None,
+) -> TreeResult:
+    """Algorithm 1 on B_M (``next_state_from_buffer``), one node at a time.
+
+    ``phi_one(goal [1, g]) -> float`` is an optional scalar form of ``phi``.
+    """
+    one = phi_one if phi_one is not None else (lambda goal: float(phi(goal)[0]))
+    n_nodes = budget + 1
+    keys = np.empty((n_nodes, np.asarray(root_key).shape[0]), dtype=np.float64)
+    goals = np.empty((n_nodes, np.asarray(root_goal).shape[0]), dtype=np.float64)
+    parents = np.full(n_nodes, -1, dtype=np.int64)
+    edge_actions = np.zeros((budget, low.shape[0]), dtype=np.float32)
+    values = np.full(n_nodes, np.nan)
+    keys[0], goals[0] = root_key, root_goal
+    values[0] = one(goals[:1])
+    group_of: dict[int, int] = {}
+    for n in range(budget):
+        x = int(rng.random() * (n + 1))  # uniform over the n + 1 nodes so far
+        if x not in group_of:
+            group_of[x] = bm.find(keys[x], rng)
+        group = group_of[x]
+        if group < 0:  # a frontier: the option ends at s_x with one random action
+            step = (low + (np.asarray(high, np.float64) - low) * rng.random(low.shape[0])).astype(
+                np.float32
+            )
+            nodes = np.asarray(path_to(parents, x), dtype=np.int64)
+            option = np.concatenate([edge_actions[nodes - 1], step[None]])
+            return TreeResult(
+                option, -1, "frontier", parents[: n + 1], goals[: n + 1], values[: n + 1]
+            )
+        action, next_key, next_goal = bm.sample(group, rng)
+        child = n + 1
+        parents[child], edge_actions[n] = x, action
+        keys[child], goals[child] = next_key, next_goal
+        values[child] = one(goals[child : child + 1])
+        if values[child] == 0.0:
+            option, target, reason = _finish(
+                parents[: child + 1], edge_actions, values[: child + 1], child, rng
+            )
+            return TreeResult(
+                option,
+                target,
+                reason,
+                parents[: child + 1],
+                goals[: child + 1],
+                values[: child + 1],
+            )
+    option, target, reason = _finish(parents, edge_actions, values, n_nodes, rng)
+    return TreeResult(option, target, reason, parents, goals, values)
+
+
+class RealtimeTree:
+    """One tree grown in the real environment, one action at a time (thesis 4.2).
+
+    The explorer calls ``next_action(obs, state)`` for every step while the tree is active
+    and ``on_step(next_obs, next_state, action, phi_child)`` after every one; states are the
+    env's as ``get_state`` returns them (what ``action_towards`` takes). Three kinds of step:
+
+    - traversal: walking between tree nodes to reach the node to expand (``stored=False``:
+      not stored, not frames, counted by the loop as tree steps);
+    - expansion: the random action from the reached node (stored, exploratory; its next
+      state becomes the child, and phi of it is read before the step's own visit counts);
+    - the final option, once the budget is spent: the walk from the agent's node to s_min
+      (stored, exploratory: it is the option Algorithm 2 executes).
+
+    The tree ends when a child is unvisited (phi = 0: the agent is already there), when the
+    option has been walked, or with the episode. Waypoints are reached with
+    ``action_towards(state, target_state)``; a waypoint counts as reached within
+    ``tolerance`` (L2 on the achieved goal) and is given up after ``max_walk_steps`` actions,
+    the walk going on from wherever the agent actually is (node states are the real states
+    read after each expansion, so the tree stays consistent with the environment).
+    """
+
+    def __init__(
+        self,
+        root_state: np.ndarray,
+        root_goal: np.ndarray,
+        phi_root: float,
+        budget: int,
+        towards: Callable[[np.ndarray, np.ndarray], np.ndarray],
+        random_action: Callable[[], np.ndarray],
+        rng: np.random.Generator,
+        tolerance: float,
+        max_walk_steps: int,
+    ) -> None:
+        self.budget = budget
+        self.towards, self.random_action, self.rng = towards, random_action, rng
+        self.tolerance, self.max_walk_steps = tolerance, max_walk_steps
+        self.states = [np.array(root_state, dtype=np.float64)]  # env states (get_state)
+        self.goals = [np.array(root_goal, dtype=np.float64)]
+        self.parents = [-1]
+        self.phi = [float(phi_root)]
+        self.edge_actions: list[np.ndarray] = [np.zeros(0, np.float32)]
+        self.current = 0  # node the agent is at (tree-wise)
+        self.walk: deque[int] = deque()
+        self.walk_steps = 0
+        self.phase = "grow"  # grow | option | done
+        self.expanding = False  # the last action was an expansion
+        self.last_kind = ""  # traversal | expansion | option
+        self.iterations = 0
+        self.s_min = 0
+        self.reason = ""
+        self._next_iteration()
+
+    # ----------------------------------------------------------------- tree helpers
+
+    def ancestors(self, node: int) -> list[int]:
+        out = [node]
+        while node > 0:
+            node = self.parents[node]
+            out.append(node)
+        return out
+
+    def route(self, start: int, goal: int) -> list[int]:
+        """Waypoints from ``start`` up to the common ancestor, then down to ``goal``."""
+        up, down = self.ancestors(start), self.ancestors(goal)
+        common = set(up) & set(down)
+        lca = next(n for n in up if n in common)
+        ups = up[1 : up.index(lca) + 1]
+        downs = down[: down.index(lca)][::-1]
+        return ups + downs
+
+    def _next_iteration(self) -> None:
+        target = int(self.rng.integers(len(self.states)))  # s_x ~ Uniform(nodes)
+        self.walk = deque(self.route(self.current, target))
+        self.walk_steps = 0
+
+    def _reached(self, obs: dict[str, np.ndarray], node: int) -> bool:
+        diff = np.asarray(obs["achieved_goal"], np.float64) - self.goals[node]
+        return float(np.sqrt(diff @ diff)) <= self.tolerance
+
+    # ----------------------------------------------------------------- stepping
+
+    def next_action(
+        self, obs: dict[str, np.ndarray], state: np.ndarray
+    ) -> tuple[np.ndarray, bool] | None:
+        """The next (action, stored) of the tree, or None when the tree is done.
+
+        ``state`` is the real env's current state (what ``action_towards`` takes).
+        """
+        while self.walk:
+            node = self.walk[0]
+            if self._reached(obs, node) or self.walk_steps >= self.max_walk_steps:
+                self.walk.popleft()
+                self.current, self.walk_steps = node, 0
+                continue
+            self.walk_steps += 1
+            action = np.asarray(self.towards(state, self.states[node]), dtype=np.float32)
+            self.last_kind = "option" if self.phase == "option" else "traversal"
+            return action, self.phase == "option"
+        if self.phase == "grow":
+            self.expanding = True
+            self.last_kind = "expansion"
+            return self.random_action(), True
+        self.phase = "done"
+        return None
+
+    def on_step(
+        self, next_obs: dict[str, np.ndarray], state: np.ndarray, action: np.ndarray, phi: float
+    ) -> None:
+        """After an expansion step: the child is the real ``state`` (and goal) it reached;
+        ``phi`` is the density at its achieved goal before the step's own visit counts."""
+        if not self.expanding:
+            return
+        self.expanding = False
+        child = len(self.states)
+        self.states.append(np.array(state, dtype=np.float64))
+        self.goals.append(np.array(next_obs["achieved_goal"], dtype=np.float64))
+        self.parents.append(self.current)
+        self.phi.append(float(phi))
+        self.edge_actions.append(np.asarray(action, dtype=np.float32).copy())
+        self.current = child
+        self.iterations += 1
+        if phi == 0.0:  # the agent stands on an unvisited node: done, no option needed
+            self.phase, self.reason = "done", "unvisited"
+            return
+        if phi < self.phi[self.s_min]:
+            self.s_min = child
+        if self.iterations < self.budget:
+            self._next_iteration()
+            return
+        target, self.reason = self.s_min, "least-phi"
+        if target == 0:
+            target, self.reason = int(self.rng.integers(1, len(self.states))), "random"
+        self.phase = "option"
+        self.walk = deque(self.route(self.current, target))
+        self.walk_steps = 0
+
+    # ----------------------------------------------------------------- state
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "budget": self.budget,
+            "states": np.array(self.states),
+            "goals": np.array(self.goals),
+            "parents": np.array(self.parents, dtype=np.int64),
+            "phi": np.array(self.phi),
+            "edge_actions": [a.copy() for a in self.edge_actions],
+            "current": self.current,
+            "walk": list(self.walk),
+            "walk_steps": self.walk_steps,
+            "phase": self.phase,
+            "expanding": self.expanding,
+            "last_kind": self.last_kind,
+            "iterations": self.iterations,
+            "s_min": self.s_min,
+            "reason": self.reason,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.budget = int(state["budget"])
+        self.states = [np.asarray(s, np.float64) for s in state["states"]]
+        self.goals = [np.asarray(g, np.float64) for g in state["goals"]]
+        self.parents = [int(p) for p in state["parents"]]
+        self.phi = [float(v) for v in state["phi"]]
+        self.edge_actions = [np.asarray(a, np.float32) for a in state["edge_actions"]]
+        self.current = int(state["current"])
+        self.walk = deque(int(n) for n in state["walk"])
+        self.walk_steps = int(state["walk_steps"])
+        self.phase = str(state["phase"])
+        self.expanding = bool(state["expanding"])
+        self.last_kind = str(state["last_kind"])
+        self.iterations = int(state["iterations"])
+        self.s_min = int(state["s_min"])
+        self.reason = str(state["reason"])
