@@ -37,6 +37,7 @@ class BuildContext:
     capabilities: frozenset[str]
     goal_fns: GoalFunctions | None
     model: Any = None
+    reversible: Any = None  # env.unwrapped when reversible (real-time trees walk it back)
     coverage: Any = None
     algorithm: Any = None  # built first; RS-DRB reads how much the policy still changes
     extras: dict[str, Any] = field(default_factory=dict)
@@ -136,6 +137,7 @@ def build_components(config: RunConfig) -> Components:
         capabilities=caps,
         goal_fns=goal_fns,
         model=base if "model" in caps else None,
+        reversible=base if "reversible" in caps else None,
         coverage=base.coverage_spec() if "coverage" in caps else None,
     )
     built: dict[str, Any] = {}

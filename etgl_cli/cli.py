@@ -55,7 +55,7 @@ ExploreOpt = Annotated[
 BufferOpt = Annotated[str | None, typer.Option("--buffer", help="Replay buffer.")]
 ReturnsOpt = Annotated[str | None, typer.Option("--returns", help="Return estimator.")]
 PresetOpt = Annotated[
-    str | None, typer.Option("--preset", help="Preset of defaults (default: ddpg).")
+    str | None, typer.Option("--preset", help="Preset of defaults (default: etgl-model).")
 ]
 FramesOpt = Annotated[int | None, typer.Option("--frames", help="Training frames.")]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Run seed.")]

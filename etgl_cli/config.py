@@ -31,7 +31,7 @@ SECTIONS: dict[str, str] = {
     "relabel": "relabellers",
 }
 
-DEFAULT_PRESET = "ddpg"
+DEFAULT_PRESET = "etgl-model"
 DEFAULT_ENV = "wallmaze"
 
 
@@ -265,6 +265,12 @@ def resolve(
     base.setdefault("env", {})
     base["env"] = {"name": env_name, **{k: v for k, v in base["env"].items() if k != "name"}}
     data = base
+    # A strategy named by a flag (--explore, --buffer, --returns) switches its section first,
+    # so that file or --set options for that section apply to the new strategy instead of
+    # being dropped when the flag switches it after them
+    # (``--explore et-greedy --set explorer.model=buffer``).
+    switches = {k: v for k, v in flag_data.items() if k in SECTIONS and set(v) == {"name"}}
+    data = merge(data, _with_strategy_defaults(preset, env_name, data, switches))
     for source in (file_data, set_data, flag_data):
         data = merge(data, _with_strategy_defaults(preset, env_name, data, source))
     try:

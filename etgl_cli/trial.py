@@ -183,7 +183,9 @@ def run_trial(config: RunConfig, run_dir: Path, sinks: Sequence[Sink] = ()) -> T
             while True:
                 choice = explorer.act(obs, policy)
                 next_obs, reward, terminated, truncated, info = env.step(choice.action)
-                if choice.stored:
+                # A traversal step that reaches the goal is stored: success must reach the buffer.
+                stored = choice.stored or terminated
+                if stored:
                     builder.append(
                         obs, choice.action, reward, next_obs, terminated, choice.exploratory
                     )
@@ -193,7 +195,7 @@ def run_trial(config: RunConfig, run_dir: Path, sinks: Sequence[Sink] = ()) -> T
                     tree_steps += 1
                 explorer.observe(
                     Transition(obs, choice.action, float(reward), next_obs, terminated, truncated),
-                    choice.stored,
+                    stored,
                 )
                 if terminated or truncated:
                     break

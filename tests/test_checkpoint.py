@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from etgl_cli.build import build_components
@@ -15,16 +16,22 @@ SETTINGS = [
     "schedule.eval_every=500",
     "schedule.eval_episodes=1",
     "schedule.updates_per_episode=2",
-    "buffer.capacity=2000",
 ]
+BUFFER = {
+    "ddpg": ["buffer.capacity=2000"],
+    "etgl-model": ["buffer.beta_capacity=2000", "buffer.e_capacity=500"],
+}
 
 
-def _config(*extra: str):
-    return resolve(set_data=parse_set([*SETTINGS, *extra]))
+def _config(preset: str, *extra: str):
+    return resolve(
+        set_data=parse_set([*SETTINGS, *BUFFER[preset], *extra]), flag_data={"preset": preset}
+    )
 
 
-def test_checkpoint_restores_networks_buffer_and_streams(tmp_path):
-    config = _config("seed=4")
+@pytest.mark.parametrize("preset", ["ddpg", "etgl-model"])
+def test_checkpoint_restores_networks_buffer_and_streams(tmp_path, preset):
+    config = _config(preset, "seed=4")
     run_trial(config, tmp_path / "run")
     state = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
     fresh = build_components(config)

@@ -15,6 +15,8 @@ from etgl_cli.cli import app
 
 runner = CliRunner()
 SHORT = [
+    "--preset",
+    "ddpg",
     "--frames",
     "600",
     "--set",
@@ -51,7 +53,7 @@ def invoke(*args: str):
     ],
 )
 def test_bad_input_exits_2_with_one_paragraph(args, needle):
-    result = invoke("train", *args, "--print-config")
+    result = invoke("train", "--preset", "ddpg", *args, "--print-config")
     assert result.exit_code == 2, result.output
     assert needle in result.output
     assert "Traceback" not in result.output
@@ -92,10 +94,12 @@ def test_tensorboard_without_the_package_is_a_clear_error(tmp_path):
 
 
 def test_print_config_feeds_back(tmp_path):
-    result = invoke("train", "--seed", "5", "--set", "explorer.sigma=0.3", "--print-config")
+    result = invoke("train", "--seed", "5", "--set", "explorer.budget=7", "--print-config")
     assert result.exit_code == 0
     data = tomllib.loads(result.output)
-    assert data["seed"] == 5 and data["explorer"] == {"name": "gaussian", "sigma": 0.3}
+    assert data["seed"] == 5 and data["preset"] == "etgl-model"
+    assert data["explorer"]["name"] == "et-greedy" and data["explorer"]["budget"] == 7
+    assert data["explorer"]["density"]["name"] == "grid"
     path = tmp_path / "c.toml"
     path.write_text(result.output)
     again = invoke("train", "--config", str(path), "--print-config")

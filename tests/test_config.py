@@ -7,19 +7,48 @@ import pytest
 from etgl_cli import config as cfg
 from etgl_cli.errors import UserError
 
+DDPG = {"preset": "ddpg"}
 
-def test_preset_defaults_for_wallmaze_and_mujoco_noise():
-    wall = cfg.resolve()
+
+def test_default_preset_is_etgl_with_the_perfect_model():
+    config = cfg.resolve()
+    assert config.preset == "etgl-model" and config.env["name"] == "wallmaze"
+    assert config.explorer["name"] == "et-greedy" and config.explorer["model"] == "env"
+    assert config.explorer["budget"] == 20 and config.explorer["decay"] == 0.9999988
+    assert config.buffer["name"] == "gdrb" and config.buffer["beta_capacity"] == 500_000
+    assert config.returns["name"] == "longest"
+    assert config.schedule.updates_per_episode == 10  # Table 5.2, Wall-maze
+
+
+def test_ddpg_preset_defaults_for_wallmaze_and_mujoco_noise():
+    wall = cfg.resolve(flag_data=DDPG)
     assert wall.preset == "ddpg" and wall.env["name"] == "wallmaze"
     assert wall.explorer == {"name": "gaussian", "sigma": 0.2}
     assert wall.buffer["capacity"] == 1_000_000
     assert wall.schedule.updates_per_episode == 20 and wall.schedule.warmup == 200_000
+    umaze = cfg.resolve(flag_data={**DDPG, "env": {"name": "umaze"}})
+    assert umaze.explorer == {"name": "gaussian", "sigma": [0.3, 0.05]}
+
+
+def test_presets_carry_per_environment_values_into_switched_strategies():
+    umaze = cfg.resolve(flag_data={"preset": "etgl-model", "env": {"name": "umaze"}})
+    assert umaze.explorer["budget"] == 40 and umaze.explorer["delta"] == 0.2
+    push = cfg.resolve(flag_data={"preset": "etgl-buffer", "env": {"name": "pointpush"}})
+    assert push.explorer["decay"] == 0.9999992 and push.schedule.updates_per_episode == 20
+    assert push.buffer["beta_capacity"] == 1_000_000
+    # Switching the explorer of the DDPG preset by flag brings the U-maze budget along.
+    switched = cfg.resolve(
+        flag_data={**DDPG, "env": {"name": "umaze"}, "explorer": {"name": "et-greedy"}}
+    )
+    assert switched.explorer["budget"] == 40
+    her = cfg.resolve(flag_data={"preset": "ddpg-her", "env": {"name": "wallmaze"}})
+    assert her.relabel == {"name": "her", "strategy": "future", "k": 5}
 
 
 def test_precedence_file_then_set_then_flags():
     file_data = {"seed": 1, "schedule": {"frames": 1000, "warmup": 10}, "explorer": {"sigma": 0.5}}
     set_data = cfg.parse_set(["schedule.frames=2000", "explorer.sigma=0.4"])
-    flags = {"schedule": {"frames": 3000}}
+    flags = {"schedule": {"frames": 3000}, **DDPG}
     config = cfg.resolve(file_data=file_data, set_data=set_data, flag_data=flags)
     assert config.seed == 1  # file only
     assert config.schedule.warmup == 10  # file only
@@ -36,6 +65,7 @@ def test_set_values_parse_as_toml_literals():
 
 def test_resolved_config_round_trips_through_toml(tmp_path):
     config = cfg.resolve(set_data=cfg.parse_set(["seed=7", "schedule.frames=1234"]))
+    assert config.preset == "etgl-model"  # nested strategy configs (density) round-trip too
     path = tmp_path / "config.toml"
     path.write_text(cfg.dump_for_file(config))
     again = cfg.resolve(file_data=cfg.load_config_file(path))
@@ -68,6 +98,7 @@ def test_yaml_config_file(tmp_path):
     ],
 )
 def test_bad_values_name_the_offender_and_the_choices(kwargs, needles):
+    kwargs = {**kwargs, "flag_data": {**DDPG, **kwargs.get("flag_data", {})}}
     with pytest.raises(UserError) as err:
         cfg.resolve(**kwargs)
     message = str(err.value)
@@ -97,6 +128,15 @@ def test_unreadable_and_invalid_files(tmp_path):
     listy.write_text("- 1\n- 2\n")
     with pytest.raises(UserError, match="table of settings"):
         cfg.load_config_file(listy)
+
+
+def test_set_options_apply_to_a_strategy_switched_by_flag():
+    config = cfg.resolve(
+        set_data=cfg.parse_set(["explorer.model=buffer", "explorer.budget=3"]),
+        flag_data={**DDPG, "explorer": {"name": "et-greedy"}},
+    )
+    assert config.explorer["name"] == "et-greedy"
+    assert config.explorer["model"] == "buffer" and config.explorer["budget"] == 3
 
 
 def test_switching_a_strategy_drops_the_old_options():

@@ -725,7 +725,7 @@ def test_count_bonus_is_wired_into_the_return_estimators():
     from etgl_cli.build import build_components
     from etgl_cli.config import resolve
 
-    config = resolve(set_data={"explorer": {"name": "count-bonus"}})
+    config = resolve(set_data={"explorer": {"name": "count-bonus"}}, flag_data={"preset": "ddpg"})
     comps = build_components(config)
     assert comps.ctx.extras["reward_bonus"] == comps.explorer.reward_bonus
     assert comps.returns.bonus == comps.explorer.reward_bonus
@@ -832,6 +832,8 @@ def test_stats_keys_are_fixed_from_construction():
 
 runner = CliRunner()
 SHORT = [
+    "--preset",  # explicit: the default preset may change
+    "ddpg",
     "--env",
     "wallmaze",
     "--frames",

@@ -314,7 +314,7 @@ def test_train_on_a_gymnasium_env_writes_metrics(tmp_path):
         "--set",
         "schedule.updates_per_episode=2",
         "--set",
-        "buffer.capacity=5000",
+        "buffer.beta_capacity=5000",
         "--quiet",
         "--out",
         str(out),

@@ -28,11 +28,14 @@ def test_wallmaze_walks_back_to_where_it_was():
     np.testing.assert_allclose(back, start, atol=1e-5)
     # By hand: from (0.1470, 0.4662) to (1.0, 0.4662) the action is the displacement...
     np.testing.assert_allclose(
-        env.action_towards(np.array([0.147, 0.4662]), np.array([1.0, 0.4662])), [0.853, 0.0],
-        rtol=1e-6)
+        env.action_towards(np.array([0.147, 0.4662]), np.array([1.0, 0.4662])),
+        [0.853, 0.0],
+        rtol=1e-6,
+    )
     # ... clipped to the action box.
     np.testing.assert_allclose(
-        env.action_towards(np.array([0.0, 0.0]), np.array([3.0, -2.0])), [0.95, -0.95])
+        env.action_towards(np.array([0.0, 0.0]), np.array([3.0, -2.0])), [0.95, -0.95]
+    )
 
 
 def test_umaze_turns_and_drives_back_within_reach():
