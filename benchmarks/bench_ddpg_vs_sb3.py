@@ -36,7 +36,7 @@ def run_etgl(frames: int, warmup: int, updates: int, seed: int) -> float:
                 "eval_episodes": 1,
             },
         },
-        flag_data={"env": {"name": "wallmaze"}},
+        flag_data={"env": {"name": "wallmaze"}, "preset": "ddpg"},
     )
     out = Path(tempfile.mkdtemp()) / "run"
     result = run_trial(config, out)
