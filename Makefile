@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 TORCH_PIN ?= torch==2.13.0
 # A real default training on Wall-maze that finishes within a few minutes on a 2-core CPU.
-TRAIN_ARGS ?= --env wallmaze --frames 60000 --set schedule.warmup=10000 --eval-every 10000
+TRAIN_ARGS ?= --env wallmaze --frames 150000 --set schedule.warmup=20000 --eval-every 25000
 
 .PHONY: setup train test lint format bench clean
 
