@@ -177,3 +177,14 @@ def test_console_script_exit_code_and_help_imports_no_torch():
     )
     probe = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert probe.returncode == 0, probe.stderr
+
+
+def test_tensorboard_writes_event_files(tmp_path):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out = tmp_path / "tb"
+    assert invoke("train", *SHORT, "--tensorboard", "--out", str(out), "--quiet").exit_code == 0
+    events = EventAccumulator(str(out / "tensorboard"))
+    events.Reload()
+    assert {"eval/eval_success", "train/episode_return"} <= set(events.Tags()["scalars"])
