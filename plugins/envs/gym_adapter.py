@@ -57,6 +57,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_serializer
 
 from etgl_cli.build import env_horizon
 from etgl_cli.errors import UserError, did_you_mean
+from etgl_plugins.envs.common import env_config
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
 ROBOTICS_HINT = (
@@ -116,11 +117,7 @@ class GymGoalEnv(gymnasium.Env):
         render_mode: str | None = None,
         **overrides: Any,
     ) -> None:
-        if config is None:
-            config = self.Config(**overrides)
-        else:
-            data = config.model_dump() if isinstance(config, BaseModel) else dict(config)
-            config = self.Config.model_validate({**data, **overrides})
+        config = env_config(self.Config, config, overrides)
         self.config = config
         self.env_id = env_id
         self.render_mode = render_mode

@@ -76,6 +76,7 @@ from gymnasium import spaces
 from pydantic import BaseModel, ConfigDict, Field
 
 from etgl_cli.protocols import CoverageSpec
+from etgl_plugins.envs.common import check_render_mode, env_config
 
 SCALE = 4.0
 """Side of a maze cell (mujoco-maze ``maze_size_scaling``)."""
@@ -395,15 +396,8 @@ class PointMazeEnv(gymnasium.Env):
         render_mode: str | None = None,
         **overrides: Any,
     ) -> None:
-        if config is None:
-            config = self.Config(**overrides)
-        else:
-            data = config.model_dump() if isinstance(config, BaseModel) else dict(config)
-            config = self.Config.model_validate({**data, **overrides})
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}"
-            )
+        config = env_config(self.Config, config, overrides)
+        check_render_mode(self.metadata, render_mode)
         self.config = config
         self.render_mode = render_mode
         self.max_steps = int(config.max_steps)
