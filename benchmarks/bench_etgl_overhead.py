@@ -124,8 +124,12 @@ def main() -> None:
         (env, "ddpg", et("env")),
         (buffer, "ddpg", et("buffer")),
     ]
+    realtime_frames = f"et-greedy realtime (C={c}/100 fr)"
     if has_walk:
         lines.append((realtime, "ddpg", et("realtime")))
+        per_frames = et("realtime")
+        per_frames["schedule"] = {**per_frames["schedule"], "update_scale": "frames"}
+        lines.append((realtime_frames, "ddpg", per_frames))
     lines += [(own_ddpg, "ddpg", {}), (own_etgl, "etgl-model", {})]
 
     # An untimed short run first: the first trial of a process pays one-off costs (torch's
@@ -175,6 +179,11 @@ def main() -> None:
             f"{rt.result.episodes} episodes against {base.result.episodes} (traversal steps use "
             f"up the 100-step time limit, and C is per episode), so {rt.result.updates} "
             f"updates against {base.result.updates}; wall per update {per_update:.3f}x"
+        )
+        print(
+            f"  real-time trees    / DDPG, C = {c} per 100 stored frames "
+            f"(schedule.update_scale=frames, same updates): "
+            f"{ratios(realtime_frames, attribute=False)}  (target <= 1.5)"
         )
     else:
         print(

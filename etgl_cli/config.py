@@ -12,7 +12,7 @@ from __future__ import annotations
 import copy
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import tomllib
 import yaml
@@ -46,6 +46,12 @@ class ScheduleConfig(BaseModel):
     warmup: int = Field(200_000, ge=0, description="Frames collected before the first update.")
     updates_per_episode: int = Field(
         20, ge=0, description="Gradient updates C after each episode (once warm-up is over)."
+    )
+    update_scale: Literal["episode", "frames"] = Field(
+        "episode",
+        description="'episode': C updates after every episode (thesis Algorithm 3); 'frames': "
+        "C updates per horizon of stored frames, carried over between episodes, so short "
+        "episodes (real-time trees, early successes) do not multiply the updates.",
     )
     batch_size: int = Field(128, ge=1, description="Transitions per mini-batch.")
     eval_every: int = Field(100_000, ge=1, description="Evaluate every this many frames.")

@@ -144,6 +144,7 @@ def run_trial(config: RunConfig, run_dir: Path, sinks: Sequence[Sink] = ()) -> T
     last_eval_frames = -1
     loss_sums: dict[str, Any] = {}
     loss_count = 0
+    update_credit = 0.0  # update_scale="frames": updates earned by stored frames, not yet run
     evals: list[tuple[float, float]] = []
     start = time.perf_counter()
 
@@ -219,11 +220,16 @@ def run_trial(config: RunConfig, run_dir: Path, sinks: Sequence[Sink] = ()) -> T
                 sink.on_episode(row)
 
             # Algorithm 3: C updates after the episode, once warm-up is over.
-            if frames >= schedule.warmup and len(buffer) and schedule.updates_per_episode:
+            count = 0
+            if frames >= schedule.warmup and len(buffer):
+                count = schedule.updates_per_episode
+                if schedule.update_scale == "frames":
+                    update_credit += count * builder.length / ctx.horizon
+                    count = int(update_credit)
+                    update_credit -= count
+            if count:
                 progress = min(frames / schedule.frames, 1.0)
-                for sample in buffer.sample_batches(
-                    schedule.updates_per_episode, schedule.batch_size, progress
-                ):
+                for sample in buffer.sample_batches(count, schedule.batch_size, progress):
                     sample = relabel.relabel(sample)
                     stats = algo.update(returns.targets(sample))
                     buffer.feedback(sample, stats.get("td_error"))
@@ -265,6 +271,7 @@ def run_trial(config: RunConfig, run_dir: Path, sinks: Sequence[Sink] = ()) -> T
             "tree_steps": tree_steps,
             "updates": updates,
             "next_eval": next_eval,
+            "update_credit": update_credit,
             "csv_rows": dict(csv_sink.rows),
             "evals": evals,
         },

@@ -188,3 +188,40 @@ def test_tensorboard_writes_event_files(tmp_path):
     events = EventAccumulator(str(out / "tensorboard"))
     events.Reload()
     assert {"eval/eval_success", "train/episode_return"} <= set(events.Tags()["scalars"])
+
+
+def test_update_scale_frames_ties_updates_to_stored_frames(tmp_path):
+    # 600 frames in episodes of 100 = the horizon: both scales give C per episode once
+    # warm-up is over (episodes ending at frames 200, 300, ..., 600: 5 x 2 updates = 10) ...
+    for scale in ("episode", "frames"):
+        out = tmp_path / scale
+        result = invoke(
+            "train", *SHORT, "--set", f"schedule.update_scale={scale}", "--out", str(out), "--quiet"
+        )
+        assert result.exit_code == 0, result.output
+        assert torch.load(out / "checkpoint.pt", weights_only=False)["loop"]["updates"] == 10
+    # ... but real-time trees store fewer frames than the horizon per episode: 'frames'
+    # then runs C per 100 stored frames, credit carried over (computed from episodes.csv).
+    out = tmp_path / "realtime"
+    result = invoke(
+        "train",
+        *SHORT,
+        "--explore",
+        "et-greedy",
+        "--set",
+        "explorer.model=realtime",
+        "--set",
+        "schedule.update_scale=frames",
+        "--out",
+        str(out),
+        "--quiet",
+    )
+    assert result.exit_code == 0, result.output
+    credit, expected = 0.0, 0
+    for row in _rows(out / "episodes.csv"):
+        if int(row["frames"]) >= 200:
+            credit += 2 * int(row["length"]) / 100
+            expected += int(credit)
+            credit -= int(credit)
+    assert any(int(r["length"]) < 100 for r in _rows(out / "episodes.csv"))
+    assert torch.load(out / "checkpoint.pt", weights_only=False)["loop"]["updates"] == expected
