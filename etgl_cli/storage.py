@@ -177,6 +177,7 @@ class EpisodeStorage:
         self.size = 0  # live transitions
         self.inserted = 0  # episodes ever inserted
         self.high_water = 0  # pages ever touched, for compact checkpoints
+        self.episode_high_water = 0  # episode slots ever used, likewise
 
     # ------------------------------------------------------------------ bookkeeping
 
@@ -209,6 +210,7 @@ class EpisodeStorage:
         n_pages = -(-length // self.page)
         pages = [self.free_pages.pop() for _ in range(n_pages)]
         self.high_water = max(self.high_water, max(pages) + 1)
+        self.episode_high_water = max(self.episode_high_water, ep + 1)
         self.episode_pages[ep, :n_pages] = pages
         slots = self._slots(ep, np.arange(length))
         for field in _ROW_FIELDS:
@@ -298,8 +300,8 @@ class EpisodeStorage:
         for f in ("slot_episode", "slot_step", "live_pos"):
             state[f] = getattr(self, f)[:rows].copy()
         state["live"] = self.live[: self.size].copy()
-        for f in _EPISODE_FIELDS:
-            state[f] = getattr(self, f).copy()
+        for f in _EPISODE_FIELDS:  # only the slots ever used: the table is sized for the worst case
+            state[f] = getattr(self, f)[: self.episode_high_water].copy()
         state.update(
             # Arrays, not lists: a checkpoint pickles a list of 1e5 ints one by one.
             free_pages=np.asarray(self.free_pages, np.int64),
@@ -307,6 +309,7 @@ class EpisodeStorage:
             size=self.size,
             inserted=self.inserted,
             high_water=self.high_water,
+            episode_high_water=self.episode_high_water,
         )
         return state
 
@@ -315,10 +318,17 @@ class EpisodeStorage:
         for f in (*_ROW_FIELDS, "slot_episode", "slot_step", "live_pos"):
             getattr(self, f)[:rows] = state[f]
         self.live[: int(state["size"])] = state["live"]
+        used = int(state["episode_high_water"])
+        self.episode_pages[:] = 0
+        self.episode_length[:] = 0
+        self.episode_truncated[:] = False
+        self.episode_success[:] = False
+        self.order[:] = -1
         for f in _EPISODE_FIELDS:
-            getattr(self, f)[:] = state[f]
+            getattr(self, f)[:used] = state[f]
         self.free_pages = [int(p) for p in state["free_pages"]]
         self.free_episodes = [int(e) for e in state["free_episodes"]]
         self.size = int(state["size"])
         self.inserted = int(state["inserted"])
         self.high_water = int(state["high_water"])
+        self.episode_high_water = used
