@@ -1,9 +1,11 @@
-"""What every built-in environment's constructor does the same way."""
+"""What every built-in environment does alike: its config, render-mode check, rendering."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, TypeVar
 
+import numpy as np
 from pydantic import BaseModel
 
 ConfigT = TypeVar("ConfigT", bound=BaseModel)
@@ -25,3 +27,15 @@ def env_config(
 def check_render_mode(metadata: dict[str, Any], render_mode: str | None) -> None:
     if render_mode is not None and render_mode not in metadata["render_modes"]:
         raise ValueError(f"render_mode {render_mode!r} is not one of {metadata['render_modes']}")
+
+
+def render_layout(draw: Callable[[Any], None]) -> np.ndarray:
+    """``rgb_array`` rendering without OpenGL: ``draw(ax)`` on a small matplotlib canvas."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4, 4), dpi=64)
+    canvas = FigureCanvasAgg(fig)
+    draw(fig.add_axes((0.02, 0.02, 0.96, 0.96)))
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()

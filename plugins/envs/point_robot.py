@@ -76,7 +76,7 @@ from gymnasium import spaces
 from pydantic import BaseModel, ConfigDict, Field
 
 from etgl_cli.protocols import CoverageSpec
-from etgl_plugins.envs.common import check_render_mode, env_config
+from etgl_plugins.envs.common import check_render_mode, env_config, render_layout
 
 SCALE = 4.0
 """Side of a maze cell (mujoco-maze ``maze_size_scaling``)."""
@@ -553,15 +553,7 @@ class PointMazeEnv(gymnasium.Env):
         """``rgb_array``: a top-down matplotlib drawing (MuJoCo's renderer needs OpenGL)."""
         if self.render_mode != "rgb_array":
             return None
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=(4, 4), dpi=64)
-        canvas = FigureCanvasAgg(fig)
-        ax = fig.add_axes((0.02, 0.02, 0.96, 0.96))
-        self.plot_layout(ax)
-        canvas.draw()
-        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+        return render_layout(self.plot_layout)
 
     # ----------------------------------------------------------------- goals
 

@@ -65,7 +65,7 @@ from gymnasium import spaces
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from etgl_cli.protocols import CoverageSpec
-from etgl_plugins.envs.common import check_render_mode, env_config
+from etgl_plugins.envs.common import check_render_mode, env_config, render_layout
 
 LAYOUT = """\
 +---+---+---+---+---+---+---+---+---+---+
@@ -502,17 +502,13 @@ class WallMaze(gymnasium.Env):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
 
-        fig = Figure(figsize=(4, 4), dpi=64)
-        canvas = FigureCanvasAgg(fig)
-        ax = fig.add_axes((0.02, 0.02, 0.96, 0.96))
-        self.plot_layout(ax)
-        if self._pos is not None:
-            ax.plot(*self._pos, "o", color="tab:blue", markersize=6)
-        canvas.draw()
-        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+        def draw(ax: Any) -> None:
+            self.plot_layout(ax)
+            if self._pos is not None:
+                ax.plot(*self._pos, "o", color="tab:blue", markersize=6)
+
+        return render_layout(draw)
 
     # ----------------------------------------------------------------- goals
 
