@@ -4,7 +4,9 @@ Targets (thesis 5.5 reports 1.5x and 2x; ours are tighter):
 
 - ETGL with the perfect model / DDPG <= 1.15x, with the same updates per episode C for both
   (the DDPG preset with only the explorer switched), and also each preset with its own C
-  (``etgl-model``: C = 10, GDRB, longest n-step; ``ddpg``: C = 20);
+  (``etgl-model``: C = 10, GDRB, longest n-step; ``ddpg``: C = 20); the perfect model with the
+  authors' stopping rule (``explorer.stop=goal``: N nodes per tree, no stop at phi = 0) beside
+  the thesis's (``unvisited``);
 - real-time trees / DDPG <= 1.5x (same C), with the extra environment steps they cost (tree
   steps: traversal steps, not frames). Skipped with a message when ``WallMaze`` has no
   ``action_towards``.
@@ -109,8 +111,8 @@ def main() -> None:
     c = args.updates
     same_c = {"schedule": {"updates_per_episode": c}}
 
-    def et(model: str) -> dict[str, Any]:
-        return {**same_c, "explorer": {"name": "et-greedy", "model": model}}
+    def et(model: str, **options: Any) -> dict[str, Any]:
+        return {**same_c, "explorer": {"name": "et-greedy", "model": model, **options}}
 
     ddpg, env, buffer, realtime = (
         f"ddpg (C={c})",
@@ -119,9 +121,11 @@ def main() -> None:
         f"et-greedy realtime (C={c})",
     )
     own_ddpg, own_etgl = "ddpg preset (own C=20)", "etgl-model preset (own C)"
+    env_goal = f"et-greedy env stop=goal (C={c})"
     lines: list[tuple[str, str, dict[str, Any]]] = [
         (ddpg, "ddpg", same_c),
         (env, "ddpg", et("env")),
+        (env_goal, "ddpg", et("env", stop="goal")),
         (buffer, "ddpg", et("buffer")),
     ]
     realtime_frames = f"et-greedy realtime (C={c}/100 fr)"
@@ -163,6 +167,12 @@ def main() -> None:
 
     print(f"\nratios on {args.frames} frames, warm-up {args.warmup} (fastest of {args.repeats}):")
     print(f"  ETGL perfect model / DDPG, same C = {c}: {ratios(env)}  (target <= 1.15)")
+    print(f"  ETGL model stop=goal / DDPG, same C = {c}: {ratios(env_goal)}")
+    print(
+        f"    stop=goal / stop=unvisited: explorer time "
+        f"{results[env_goal].explorer_s / results[env].explorer_s:.2f}x, wall "
+        f"{results[env_goal].wall_s / results[env].wall_s:.3f}x"
+    )
     print(f"  ETGL buffer model  / DDPG, same C = {c}: {ratios(buffer)}")
     if has_walk:
         rt = results[realtime]

@@ -40,6 +40,7 @@ class BuildContext:
     reversible: Any = None  # env.unwrapped when reversible (real-time trees walk it back)
     coverage: Any = None
     algorithm: Any = None  # built first; RS-DRB reads how much the policy still changes
+    batch_size: int = 1  # schedule.batch_size: every buffer storage must hold a batch
     extras: dict[str, Any] = field(default_factory=dict)
 
     def rng(self, name: str) -> np.random.Generator:
@@ -134,6 +135,7 @@ def build_components(config: RunConfig) -> Components:
         action_high=act.high.astype(np.float32),
         horizon=env_horizon(env),
         total_frames=config.schedule.frames,
+        batch_size=config.schedule.batch_size,
         capabilities=caps,
         goal_fns=goal_fns,
         model=base if "model" in caps else None,

@@ -18,6 +18,7 @@ from rich.console import Console
 from rich.table import Table
 
 from etgl_cli.errors import UserError
+from etgl_cli.experiments.coverage import coverage as coverage_command
 
 app = typer.Typer(
     name="etgl",
@@ -39,7 +40,12 @@ def reports_user_errors(func: F) -> F:
         try:
             return func(*args, **kwargs)
         except UserError as err:
-            err_console.print(f"[bold red]error:[/] {err}", highlight=False, soft_wrap=True)
+            from rich.text import Text
+
+            # The message is user text (names, values, "[env]", "pip install -e '.[x]'"):
+            # printed as a Text it is never read as rich markup; only the prefix is styled.
+            message = Text.assemble(("error:", "bold red"), " ", str(err))
+            err_console.print(message, highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
 
     return wrapper  # type: ignore[return-value]
@@ -53,6 +59,10 @@ ExploreOpt = Annotated[
     str | None, typer.Option("--explore", help="Explorer (see `etgl strategies`).")
 ]
 BufferOpt = Annotated[str | None, typer.Option("--buffer", help="Replay buffer.")]
+AlgoOpt = Annotated[
+    str | None,
+    typer.Option("--algo", help="Base algorithm: ddpg, td3, sac (see `etgl strategies`)."),
+]
 ReturnsOpt = Annotated[str | None, typer.Option("--returns", help="Return estimator.")]
 PresetOpt = Annotated[
     str | None, typer.Option("--preset", help="Preset of defaults (default: etgl-model).")
@@ -60,7 +70,7 @@ PresetOpt = Annotated[
 FramesOpt = Annotated[int | None, typer.Option("--frames", help="Training frames.")]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Run seed.")]
 OutOpt = Annotated[
-    Path | None,
+    str | None,
     typer.Option("--out", help="Run folder (default runs/<env>-<preset>-s<seed>-<time>)."),
 ]
 SetOpt = Annotated[
@@ -88,10 +98,12 @@ def build_config(
     explore: str | None = None,
     buffer: str | None = None,
     returns: str | None = None,
+    algo: str | None = None,
     preset: str | None = None,
     frames: int | None = None,
     seed: int | None = None,
     eval_every: int | None = None,
+    checkpoint_every: int | None = None,
     tensorboard: bool = False,
     sets: list[str] | None = None,
     config_file: Path | None = None,
@@ -107,6 +119,7 @@ def build_config(
         ("explorer", explore),
         ("buffer", buffer),
         ("returns", returns),
+        ("algo", algo),
     ):
         if name is not None:
             flags[section] = {"name": name}
@@ -116,10 +129,32 @@ def build_config(
         flags["seed"] = seed
     if tensorboard:
         flags["tensorboard"] = True
-    schedule = {k: v for k, v in (("frames", frames), ("eval_every", eval_every)) if v is not None}
+    schedule = {
+        k: v
+        for k, v in (
+            ("frames", frames),
+            ("eval_every", eval_every),
+            ("checkpoint_every", checkpoint_every),
+        )
+        if v is not None
+    }
     if schedule:
         flags["schedule"] = schedule
     return cfg.resolve(file_data=file_data, set_data=set_data, flag_data=flags)
+
+
+ResumeOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--resume",
+        help="Continue the run in this folder from its last checkpoint (with --frames N: "
+        "extend it to N frames).",
+    ),
+]
+CheckpointOpt = Annotated[
+    int | None,
+    typer.Option("--checkpoint-every", help="Checkpoint every this many frames (default 250k)."),
+]
 
 
 @app.command()
@@ -129,6 +164,7 @@ def train(
     explore: ExploreOpt = None,
     buffer: BufferOpt = None,
     returns: ReturnsOpt = None,
+    algo: AlgoOpt = None,
     preset: PresetOpt = None,
     frames: FramesOpt = None,
     seed: SeedOpt = None,
@@ -139,37 +175,96 @@ def train(
     quiet: QuietOpt = False,
     tensorboard: TensorBoardOpt = False,
     eval_every: EvalEveryOpt = None,
+    checkpoint_every: CheckpointOpt = None,
+    resume: ResumeOpt = None,
 ) -> None:
     """Train one agent and write its run folder (config, metrics, episodes, checkpoint)."""
-    run_config = build_config(
-        env=env,
-        explore=explore,
-        buffer=buffer,
-        returns=returns,
-        preset=preset,
-        frames=frames,
-        seed=seed,
-        eval_every=eval_every,
-        tensorboard=tensorboard,
-        sets=set_,
-        config_file=config,
-    )
-    if print_config:
-        typer.echo(run_config.to_toml(), nl=False)
-        return
     from etgl_cli.records import ProgressSink
-    from etgl_cli.trial import check_run_dir, default_run_dir, run_trial
+    from etgl_cli.trial import Trial, TrialFailed, TrialInterrupted
 
-    run_dir = check_run_dir(out if out is not None else default_run_dir(run_config))
-    sinks: list[Any] = []
-    if not quiet:
-        console.print(
-            f"[bold]etgl train[/] env={run_config.env['name']} preset={run_config.preset} "
-            f"explore={run_config.explorer['name']} buffer={run_config.buffer['name']} "
-            f"returns={run_config.returns['name']} seed={run_config.seed} -> {run_dir}"
+    if resume is not None:
+        given = (
+            [
+                flag
+                for flag, value in (
+                    ("--env", env),
+                    ("--explore", explore),
+                    ("--buffer", buffer),
+                    ("--returns", returns),
+                    ("--algo", algo),
+                    ("--preset", preset),
+                    ("--seed", seed),
+                    ("--out", out),
+                    ("--set", set_),
+                    ("--config", config),
+                    ("--eval-every", eval_every),
+                    ("--checkpoint-every", checkpoint_every),
+                )
+                if value
+            ]
+            + (["--tensorboard"] if tensorboard else [])
+            + (["--print-config"] if print_config else [])
         )
-        sinks.append(ProgressSink(run_config.schedule.frames, console=console))
-    result = run_trial(run_config, run_dir, sinks=sinks)
+        if given:
+            raise UserError(
+                f"--resume continues a run with the config saved in its folder, so "
+                f"{', '.join(given)} cannot be combined with it; only --frames (a new, larger "
+                "total) and --quiet can. Start a new run to change settings."
+            )
+        trial = _resume_trial(resume, frames, quiet, ProgressSink)
+        if trial is None:
+            return
+        run_dir = resume
+    else:
+        run_config = build_config(
+            env=env,
+            explore=explore,
+            buffer=buffer,
+            returns=returns,
+            algo=algo,
+            preset=preset,
+            frames=frames,
+            seed=seed,
+            eval_every=eval_every,
+            checkpoint_every=checkpoint_every,
+            tensorboard=tensorboard,
+            sets=set_,
+            config_file=config,
+        )
+        if print_config:
+            typer.echo(run_config.to_toml(), nl=False)
+            return
+        from etgl_cli.trial import check_run_dir, default_run_dir
+
+        if out is not None and not str(out).strip():
+            raise UserError(
+                "--out is empty; give a folder for the run (it is created), or leave --out "
+                "off for a fresh one under runs/."
+            )
+        # A taken default name gets a suffix when the folder is created.
+        run_dir = check_run_dir(Path(out)) if out is not None else default_run_dir(run_config)
+        sinks: list[Any] = []
+        if not quiet:
+            sinks.append(ProgressSink(run_config.schedule.frames, console=console))
+        trial = Trial.start(run_config, run_dir, sinks, unique=out is None)
+        run_dir = trial.run_dir
+        if not quiet:
+            console.print(
+                f"[bold]etgl train[/] env={run_config.env['name']} "
+                f"preset={run_config.preset} explore={run_config.explorer['name']} "
+                f"buffer={run_config.buffer['name']} returns={run_config.returns['name']} "
+                f"seed={run_config.seed} frames={run_config.schedule.frames:,} -> {run_dir}",
+                markup=True,
+                highlight=False,
+            )
+    try:
+        result = trial.run()
+    except TrialInterrupted as stop:
+        err_console.print(str(stop), markup=False, highlight=False, soft_wrap=True)
+        raise typer.Exit(stop.exit_code) from None
+    except TrialFailed as failure:
+        err_console.print(f"error: {failure}", markup=False, highlight=False, soft_wrap=True)
+        raise typer.Exit(1) from None
     if quiet:
         typer.echo(str(run_dir))
         typer.echo(
@@ -195,6 +290,53 @@ def train(
     ):
         table.add_row(key, value)
     console.print(table)
+
+
+def _resume_trial(run_dir: Path, frames: int | None, quiet: bool, progress: Any) -> Any:
+    """The trial ``--resume`` continues, or None when there is nothing to do (said why)."""
+    from etgl_cli.rundir import holds_run, lock_holder, read_status
+    from etgl_cli.trial import CHECKPOINT, Trial, load_run_config, restart_trial
+
+    if not holds_run(run_dir):
+        raise UserError(
+            f"--resume '{run_dir}' holds no etgl run (no config.toml, metrics.csv or "
+            "checkpoint.pt); give the folder a run was written to."
+        )
+    config = load_run_config(run_dir)
+    holder = lock_holder(run_dir)
+    if holder is not None:
+        raise UserError(
+            f"The run folder '{run_dir}' is in use by a live etgl process (pid "
+            f"{holder['pid']} on {holder['host']}); one run folder has one writer. Wait for "
+            f"it, or stop it (kill -INT {holder['pid']}: it checkpoints) and resume then."
+        )
+    status = read_status(run_dir) or {}
+    done = int(status.get("frames") or 0)
+    if status.get("status") == "finished" and (frames is None or frames <= done):
+        typer.echo(
+            f"{run_dir} already finished at {done:,} frames; nothing to do. Give --frames N "
+            f"(N > {done:,}) to extend it."
+        )
+        return None
+    sinks: list[Any] = []
+    total = frames or config.schedule.frames
+    if not quiet:
+        sinks.append(progress(total, console=console))
+    if not (run_dir / CHECKPOINT).is_file():
+        typer.echo(f"{run_dir} has no checkpoint yet: restarting that trial from scratch.")
+        return restart_trial(config, run_dir, sinks, frames=frames)
+    trial = Trial.from_checkpoint(run_dir, sinks, frames=frames)
+    if not quiet:
+        console.print(
+            f"[bold]etgl train --resume[/] {run_dir}: continuing from "
+            f"{trial.state.frames:,} of {trial.config.schedule.frames:,} frames",
+            highlight=False,
+        )
+    return trial
+
+
+# Experiments: each command lives in etgl_cli/experiments/ (heavy imports inside it).
+app.command("coverage")(reports_user_errors(coverage_command))
 
 
 @app.command()
@@ -447,7 +589,10 @@ def main() -> None:
     try:
         app()
     except UserError as err:  # raised outside a command (e.g. while parsing)
-        err_console.print(f"[bold red]error:[/] {err}", highlight=False)
+        from rich.text import Text
+
+        message = Text.assemble(("error:", "bold red"), " ", str(err))  # no markup in err
+        err_console.print(message, highlight=False, soft_wrap=True)
         sys.exit(2)
 
 

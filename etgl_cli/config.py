@@ -10,15 +10,27 @@ process can rebuild the whole trial from this config alone.
 from __future__ import annotations
 
 import copy
+import itertools
 import json
+import math
+import re
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import tomllib
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    model_validator,
+)
 
 from etgl_cli import registry
+from etgl_cli.coverage import CoverageConfig
 from etgl_cli.errors import UserError, did_you_mean
 
 # Section of the run config -> registry kind that names its strategies.
@@ -33,12 +45,53 @@ SECTIONS: dict[str, str] = {
 
 DEFAULT_PRESET = "etgl-model"
 DEFAULT_ENV = "wallmaze"
+MAX_BATCH_SIZE = 65_536
+MAX_LAYER_WIDTH = 4096
+MAX_HIDDEN_LAYERS = 8
+MAX_HIDDEN_WEIGHTS = 2 * MAX_LAYER_WIDTH * MAX_LAYER_WIDTH
+"""Weights between hidden layers: two 4096 x 4096 layers, about 1.5 GB once the networks,
+their target copies, gradients and Adam's moments are counted (~11 floats a weight)."""
 
 
-class ScheduleConfig(BaseModel):
+class ConfigModel(BaseModel):
+    """Base of every config model: unknown keys, loose types and non-finite numbers are errors.
+
+    ``strict``: a bool is not a number and ``"5"`` is not 5 (``--set schedule.frames=true``
+    must not train one frame); a float field still takes an int. ``allow_inf_nan=False``:
+    inf and nan are refused where a number is meant (TOML has no null, and a non-finite
+    setting would not survive the saved config.toml). A tuple field read from TOML (a list)
+    needs ``Field(strict=False)``; its items stay strict. Strategies' ``Config`` models
+    derive from it too (``from etgl_cli.config import ConfigModel``).
+    """
+
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+
+
+def _hidden_weights_fit(sizes: list[int]) -> list[int]:
+    weights = sum(a * b for a, b in itertools.pairwise(sizes))
+    if weights > MAX_HIDDEN_WEIGHTS:
+        raise ValueError(
+            f"{weights:,} weights between hidden layers, more than {MAX_HIDDEN_WEIGHTS:,} "
+            f"(two {MAX_LAYER_WIDTH} x {MAX_LAYER_WIDTH} layers); use fewer or narrower layers"
+        )
+    return sizes
+
+
+LayerSizes = Annotated[
+    list[Annotated[int, Field(ge=1, le=MAX_LAYER_WIDTH)]],
+    Field(min_length=1, max_length=MAX_HIDDEN_LAYERS),
+    AfterValidator(_hidden_weights_fit),
+]
+"""Hidden layer sizes of a network: 1 to 8 layers of 1 to 4096 units, at most
+``MAX_HIDDEN_WEIGHTS`` weights between them (so a typo cannot ask for 40 GB of weights)."""
+LAYER_SIZES_TEXT = (
+    f"Hidden layer sizes: 1 to {MAX_HIDDEN_LAYERS} layers of 1 to {MAX_LAYER_WIDTH} units, "
+    f"at most {MAX_HIDDEN_WEIGHTS:,} weights between hidden layers."
+)
+
+
+class ScheduleConfig(ConfigModel):
     """How long to train, when to update and when to evaluate (thesis Algorithms 2-3)."""
-
-    model_config = ConfigDict(extra="forbid")
 
     frames: int = Field(
         6_000_000, ge=1, description="Training frames (real, stored environment steps)."
@@ -53,17 +106,41 @@ class ScheduleConfig(BaseModel):
         "C updates per horizon of stored frames, carried over between episodes, so short "
         "episodes (real-time trees, early successes) do not multiply the updates.",
     )
-    batch_size: int = Field(128, ge=1, description="Transitions per mini-batch.")
+    update_every: int | None = Field(
+        None,
+        ge=1,
+        description="When set: one update per this many stored frames (SAC's 'every 12 steps', "
+        "Table 5.1), run after each episode and carried over between episodes, in place of "
+        "updates_per_episode. Unset: updates_per_episode decides.",
+    )
+    warmup_acting: Literal["explorer", "actor"] = Field(
+        "explorer",
+        description="Who acts during warm-up: 'explorer' (the configured explorer, as the "
+        "thesis text reads) or 'actor' (the untrained actor without noise, as the authors' "
+        "code does).",
+    )
+    batch_size: int = Field(
+        128,
+        ge=1,
+        le=MAX_BATCH_SIZE,
+        description=f"Transitions per mini-batch (at most {MAX_BATCH_SIZE:,}: one update of a "
+        "larger batch takes seconds on a CPU, and longest-return windows hold batch x horizon "
+        "steps); every buffer storage must hold at least this many.",
+    )
     eval_every: int = Field(100_000, ge=1, description="Evaluate every this many frames.")
+    checkpoint_every: int = Field(
+        250_000,
+        ge=1,
+        description="Write checkpoint.pt every this many frames (at the next episode "
+        "boundary), and always at the end; a run resumes from its last checkpoint.",
+    )
     eval_episodes: int = Field(
         10, ge=1, description="Episodes of the deterministic policy per evaluation."
     )
 
 
-class RunConfig(BaseModel):
+class RunConfig(ConfigModel):
     """Everything one trial needs; ``etgl train --print-config`` shows it as TOML."""
-
-    model_config = ConfigDict(extra="forbid")
 
     preset: str = Field(DEFAULT_PRESET, description="Preset the defaults came from.")
     seed: int = Field(0, ge=0, description="Run seed; every component's stream derives from it.")
@@ -78,6 +155,10 @@ class RunConfig(BaseModel):
         description="Goal relabelling of sampled transitions (HER): name and its options.",
     )
     schedule: ScheduleConfig = Field(default_factory=ScheduleConfig)
+    coverage: CoverageConfig = Field(
+        default_factory=CoverageConfig,
+        description="Coverage (thesis 5.3): visits K per cell, optionally scaled by frames.",
+    )
     torch_threads: int = Field(1, ge=1, description="Torch threads per process.")
     tensorboard: bool = Field(False, description="Also write TensorBoard event files.")
 
@@ -103,16 +184,37 @@ def validate_section(section: str, kind: str, data: dict[str, Any]) -> dict[str,
     """Check a section's options against its strategy's ``Config``; return them normalised."""
     data = dict(data)
     name = data.pop("name", None)
-    if not isinstance(name, str) or not name:
+    if not isinstance(name, str) or not name.strip():
+        got = "" if name is None else f" (got {_literal(name)})"
         raise UserError(
-            f"The [{section}] section needs a 'name' (one of: {', '.join(registry.names(kind))})."
+            f"The {section} section ([{section}] in a config file) needs a 'name'{got}: "
+            f"one of {', '.join(registry.names(kind))}."
         )
     entry = registry.get(kind, name)
     try:
         typed = entry.config_model.model_validate(data)
     except ValidationError as err:
-        raise UserError(_explain(err, f"{section}", entry.config_model)) from None
+        raise UserError(_explain(err, f"{section}", entry.config_model, (kind, name))) from None
+    # A Config that does not derive from ConfigModel may take inf or nan; the saved TOML
+    # could not hold them (the JSON dump turns them into None, which is then dropped).
+    for key, value in _non_finite(data, section):
+        raise UserError(
+            f"Invalid configuration: '{key}' = {_literal(value)} is not a finite number; "
+            "etgl settings are finite numbers (config.toml could not hold it)."
+        )
     return {"name": name, **typed.model_dump(mode="json", exclude_none=True)}
+
+
+def _non_finite(value: Any, key: str) -> Iterator[tuple[str, float]]:
+    """Every inf or nan inside ``value`` (nested tables and lists), with its dotted key."""
+    if isinstance(value, float) and not math.isfinite(value):
+        yield key, value
+    elif isinstance(value, dict):
+        for name, item in value.items():
+            yield from _non_finite(item, f"{key}.{name}" if key else str(name))
+    elif isinstance(value, list | tuple):
+        for i, item in enumerate(value):
+            yield from _non_finite(item, f"{key}[{i}]")
 
 
 def _owner(model: type[BaseModel], loc: tuple[Any, ...]) -> type[BaseModel]:
@@ -126,27 +228,160 @@ def _owner(model: type[BaseModel], loc: tuple[Any, ...]) -> type[BaseModel]:
     return model
 
 
-def _explain(err: ValidationError, prefix: str, model: type[BaseModel]) -> str:
-    """One paragraph for a pydantic error: which key, what was given, what is allowed."""
-    parts = []
+# pydantic names the member of a union that failed in the error's location
+# (``("cap", "float")``, ``("cap", "literal['none']")``); these are not keys.
+_UNION_TAG = re.compile(
+    r"^(function-\w+|constrained-\w+|literal\[.*\]|"
+    r"(float|int|str|bool|none|list|dict|tuple|set)(\[.*\])?)$"
+)
+
+
+def _key_path(loc: tuple[Any, ...]) -> tuple[Any, ...]:
+    return tuple(p for p in loc if not (isinstance(p, str) and _UNION_TAG.match(p)))
+
+
+def _literal(value: Any) -> str:
+    """A value as it is written in TOML (``true``, ``"5"``, ``nan``), for messages."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "null"
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else str(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_literal(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {_literal(v)}" for k, v in value.items()) + "}"
+    return repr(value)
+
+
+def _range_text(model: type[BaseModel], path: tuple[Any, ...]) -> str:
+    """``" > 0 and <= 1"`` from the bounds of the field at ``path``, or ``""``."""
+    if not path or not isinstance(path[-1], str):
+        return ""
+    info = _owner(model, path[:-1]).model_fields.get(path[-1])
+    if info is None:
+        return ""
+    bounds = []
+    for item in info.metadata:
+        for attr, sign in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<=")):
+            bound = getattr(item, attr, None)
+            if bound is not None:
+                bounds.append(f"{sign} {bound}")
+    return " " + " and ".join(bounds) if bounds else ""
+
+
+def _type_hint(problem: dict[str, Any]) -> str:
+    """Why a strict type check refused a value a user may expect to pass."""
+    value = problem.get("input")
+    if problem["type"] in ("int_type", "float_type", "int_from_float"):
+        if isinstance(value, bool):
+            return " (true and false are not numbers)"
+        if isinstance(value, str) and _is_number(value):
+            return " (write numbers without quotes)"
+        if isinstance(value, float) and problem["type"] != "float_type":
+            return " (a whole number is written without a decimal point)"
+    return ""
+
+
+# The flag of ``etgl train`` that switches a section's strategy (others: --set NAME.name=).
+_SECTION_FLAGS = {
+    "algo": "--algo",
+    "env": "--env",
+    "explorer": "--explore",
+    "buffer": "--buffer",
+    "returns": "--returns",
+}
+
+
+def _strategies_with(strategy: tuple[str, str] | None, field: str) -> list[str]:
+    """The other registered strategies of ``strategy``'s kind that have option ``field``."""
+    if strategy is None:
+        return []
+    kind, name = strategy
+    found = []
+    for other in registry.names(kind):
+        if other == name:
+            continue
+        try:
+            fields = registry.get(kind, other).config_model.model_fields
+        except UserError:  # a plugin that cannot load here has nothing to say
+            continue
+        if field in fields:
+            found.append(other)
+    return found
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _explain(
+    err: ValidationError,
+    prefix: str,
+    model: type[BaseModel],
+    strategy: tuple[str, str] | None = None,
+) -> str:
+    """One paragraph for a pydantic error: which key, what was given, what is allowed.
+
+    ``strategy`` (kind, name) is the strategy whose options failed: an unknown key that is
+    an option of another strategy of that kind says so.
+    """
+    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
     for problem in err.errors():
-        loc = ".".join(str(p) for p in problem["loc"])
-        key = f"{prefix}.{loc}" if prefix else loc
-        if problem["type"] == "extra_forbidden":
-            field = str(problem["loc"][-1])
+        groups.setdefault(_key_path(problem["loc"]), []).append(problem)
+    parts = []
+    for path, problems in groups.items():
+        key = prefix
+        for part in path:  # algo.hidden[0]
+            key = f"{key}[{part}]" if isinstance(part, int) else f"{key}.{part}" if key else part
+        first = problems[0]
+        value = first.get("input")
+        if first["type"] == "extra_forbidden":
+            field = str(path[-1])
             owner, where = (
-                _owner(model, problem["loc"][:-1]),
-                ".".join(str(p) for p in (prefix, *problem["loc"][:-1]) if p),
+                _owner(model, path[:-1]),
+                ".".join(str(p) for p in (prefix, *path[:-1]) if p),
             )
             known = sorted(owner.model_fields)
+            others = _strategies_with(strategy, field) if len(path) == 1 else []
+            if strategy and others:
+                flag = _SECTION_FLAGS.get(prefix, f"--set {prefix}.name=")
+                flag += "" if flag.endswith("=") else " "
+                parts.append(
+                    f"'{key}' is an option of {', '.join(others)}, not {strategy[1]} (to use "
+                    f"it: {flag}{others[0]}). "
+                    + (
+                        f"Known keys of {where} ({strategy[1]}): {', '.join(known)}"
+                        if known
+                        else f"{where} ({strategy[1]}) takes no options"
+                    )
+                )
+                continue
             parts.append(
                 f"unknown key '{key}'.{did_you_mean(field, known)} "
                 f"Known keys of {where or 'the run config'}: {', '.join(known)}"
             )
-        elif problem["type"] == "missing":
+        elif first["type"] == "missing":
             parts.append(f"'{key}' is required")
+        elif any(p["type"] == "finite_number" for p in problems):
+            what = "not a number" if math.isnan(value) else "not a finite number"
+            parts.append(
+                f"'{key}' = {_literal(value)} is {what}; give a finite number"
+                f"{_range_text(model, path)}"
+            )
         else:
-            parts.append(f"'{key}' = {problem.get('input')!r}: {problem['msg']}")
+            messages = list(dict.fromkeys(p["msg"] for p in problems))
+            text = messages[0] + "".join(
+                " or " + m.removeprefix("Input should be ") for m in messages[1:]
+            )
+            parts.append(f"'{key}' = {_literal(value)}: {text}{_type_hint(first)}")
     return "Invalid configuration: " + "; ".join(parts) + "."
 
 
@@ -158,12 +393,19 @@ def load_config_file(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise UserError(f"Config file '{path}' does not exist or is not a file.")
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except OSError as err:
         raise UserError(f"Config file '{path}' cannot be read: {err.strerror}.") from None
     try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise UserError(
+            f"Config file '{path}' is not UTF-8 text (byte {err.start} is {raw[err.start]:#04x}); "
+            f"give a {_format(path)} file saved as UTF-8, such as a run folder's config.toml."
+        ) from None
+    try:
         if path.suffix in (".yaml", ".yml"):
-            data = yaml.safe_load(text) or {}
+            data = yaml.load(text, Loader=_YamlLoader) or {}  # a SafeLoader
         elif path.suffix == ".json":
             data = json.loads(text)
         else:
@@ -176,6 +418,26 @@ def load_config_file(path: Path) -> dict[str, Any]:
             f"Config file '{path}' must hold a table of settings, not {type(data).__name__}."
         )
     return data
+
+
+class _YamlLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, reading ``1e-4`` as a float (YAML 1.2) rather than a string.
+
+    YAML 1.1, which PyYAML follows, needs a dot in a float (``1.0e-4``); a string would now
+    be refused where a number is meant, since config types are strict.
+    """
+
+
+_YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?"
+        r"|[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)"
+        r"|\.[0-9_]+(?:[eE][-+]?[0-9]+)?"
+        r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"
+    ),
+    list("-+0123456789."),
+)
 
 
 def _format(path: Path) -> str:
@@ -243,6 +505,24 @@ def _pick(name: str, *sources: dict[str, Any]) -> Any:
     return found
 
 
+def _check_name(source: dict[str, Any], key: str, kind: str) -> None:
+    """``preset`` and the env's ``name`` must be non-empty strings; say which value is not."""
+    value = source.get(key)
+    where = key
+    if isinstance(value, dict):
+        value, where = value.get("name"), f"{key}.name"
+    if value is None or (isinstance(value, str) and value.strip()):
+        return
+    if key == "env":
+        example = '--env wallmaze, or name = "wallmaze" under [env] in a config file'
+    else:
+        example = f'--preset {DEFAULT_PRESET}, or preset = "{DEFAULT_PRESET}" in a config file'
+    raise UserError(
+        f"'{where}' = {_literal(value)} is not a name: give the name as a string, e.g. "
+        f"{example} (one of: {', '.join(registry.names(kind))})."
+    )
+
+
 def resolve(
     *,
     file_data: dict[str, Any] | None = None,
@@ -261,10 +541,16 @@ def resolve(
             f"Unknown setting '{key}'.{did_you_mean(key, RunConfig.model_fields)} "
             f"Top-level settings: {', '.join(RunConfig.model_fields)}."
         )
+    # ``env = "umaze"`` (or ``--set explorer=gaussian``) names a section's strategy.
+    file_data, set_data, flag_data = (
+        {k: {"name": v} if k in SECTIONS and isinstance(v, str) else v for k, v in src.items()}
+        for src in (file_data, set_data, flag_data)
+    )
+    for source in (file_data, set_data, flag_data):
+        _check_name(source, "preset", "presets")
+        _check_name(source, "env", "envs")
     preset_name = _pick("preset", file_data, set_data, flag_data) or DEFAULT_PRESET
     env_name = _pick("env", file_data, set_data, flag_data) or DEFAULT_ENV
-    if not isinstance(preset_name, str) or not isinstance(env_name, str):
-        raise UserError("'preset' and 'env' must be names (strings).")
     preset = registry.get("presets", preset_name).obj()
     base = preset.defaults(env_name)
     base["preset"] = preset_name

@@ -1,9 +1,19 @@
-"""One error type for user mistakes: the CLI turns it into exit 2 and a short paragraph."""
+"""One error type for user mistakes: the CLI turns it into exit 2 and a short paragraph.
+
+``check_memory`` turns an allocation that cannot fit into such a mistake before anything is
+allocated (or written): components call it at build time with their worst-case size.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import difflib
+import os
 from collections.abc import Iterable
+from pathlib import Path
+
+CGROUP_LIMITS = ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes")
+"""Where a container's memory limit is read (cgroup v2, then v1)."""
 
 
 class UserError(Exception):
@@ -17,3 +27,34 @@ def did_you_mean(word: str, choices: Iterable[str]) -> str:
     """`` Did you mean 'x'?`` for the nearest choice, or an empty string."""
     close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.5)
     return f" Did you mean '{close[0]}'?" if close else ""
+
+
+def memory_limit() -> int | None:
+    """Bytes this process can ever use: physical memory, or a lower cgroup limit; None if
+    neither can be read."""
+    limits = []
+    with contextlib.suppress(AttributeError, OSError, ValueError):  # not POSIX
+        limits.append(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    for path in CGROUP_LIMITS:
+        try:
+            text = Path(path).read_text().strip()
+        except OSError:
+            continue
+        if text.isdigit():  # "max" = no limit
+            limits.append(int(text))
+    return min(limits) if limits else None
+
+
+def check_memory(nbytes: float, what: str, fix: str) -> None:
+    """Raise ``UserError`` if ``what`` needs more than all the memory this machine has.
+
+    ``nbytes`` is the worst case (e.g. a buffer filled to capacity): numpy commits zeroed
+    pages only when written, so without this check the run would start, write its folder and
+    die of a MemoryError (or the OOM killer) hours later.
+    """
+    limit = memory_limit()
+    if limit is not None and nbytes > limit:
+        raise UserError(
+            f"{what} would need {nbytes / 2**30:,.1f} GiB of memory, more than the "
+            f"{limit / 2**30:,.1f} GiB this machine has; {fix}."
+        )

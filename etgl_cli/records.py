@@ -7,6 +7,7 @@ same rows. ``CsvSink`` knows how many rows it wrote, so a checkpoint can record 
 from __future__ import annotations
 
 import csv
+import os
 import time
 from pathlib import Path
 from typing import Any, Protocol
@@ -38,18 +39,34 @@ class Sink(Protocol):
 
 
 class CsvSink:
-    """``episodes.csv`` (one row per training episode) and ``metrics.csv`` (per evaluation)."""
+    """``episodes.csv`` (one row per training episode) and ``metrics.csv`` (per evaluation).
+
+    ``resume_rows`` (the counts a checkpoint recorded) cuts both files back to those rows and
+    appends after them, so a resumed run continues exactly where its checkpoint was taken.
+    """
 
     def __init__(
-        self, run_dir: Path, episode_columns: list[str], metric_columns: list[str]
+        self,
+        run_dir: Path,
+        episode_columns: list[str],
+        metric_columns: list[str],
+        resume_rows: dict[str, int] | None = None,
     ) -> None:
-        self._episodes_file = (run_dir / "episodes.csv").open("w", newline="")
-        self._metrics_file = (run_dir / "metrics.csv").open("w", newline="")
+        from etgl_cli.rundir import truncate_csv
+
+        if resume_rows is not None:
+            for name in ("episodes.csv", "metrics.csv"):
+                truncate_csv(run_dir / name, resume_rows[name])
+        mode = "a" if resume_rows is not None else "w"
+        self._episodes_file = (run_dir / "episodes.csv").open(mode, newline="")
+        self._metrics_file = (run_dir / "metrics.csv").open(mode, newline="")
         self._episodes = csv.DictWriter(self._episodes_file, episode_columns)
         self._metrics = csv.DictWriter(self._metrics_file, metric_columns)
-        self._episodes.writeheader()
-        self._metrics.writeheader()
-        self.rows = {"episodes.csv": 0, "metrics.csv": 0}
+        if resume_rows is None:
+            self._episodes.writeheader()
+            self._metrics.writeheader()
+            self.flush()
+        self.rows = dict(resume_rows or {"episodes.csv": 0, "metrics.csv": 0})
 
     def on_episode(self, row: dict[str, Any]) -> None:
         self._episodes.writerow(row)
@@ -57,9 +74,15 @@ class CsvSink:
 
     def on_eval(self, row: dict[str, Any]) -> None:
         self._metrics.writerow(row)
-        self._metrics_file.flush()
-        self._episodes_file.flush()
         self.rows["metrics.csv"] += 1
+        self.flush()
+
+    def flush(self, durable: bool = False) -> None:
+        """Hand both files to the OS (``durable``: and to the disk, before a checkpoint)."""
+        for f in (self._episodes_file, self._metrics_file):
+            f.flush()
+            if durable:
+                os.fsync(f.fileno())
 
     def close(self) -> None:
         self._episodes_file.close()
@@ -92,17 +115,20 @@ class ProgressSink:
         )
         self.start = time.perf_counter()
         self.started = False
+        self.first = 0
 
     def on_episode(self, row: dict[str, Any]) -> None:
         if not self.started:  # start with the first frame, not while the run is being built
+            # A resumed run starts mid-way: speed and ETA count from here.
+            self.progress.reset(self.task, completed=row["frames"])
             self.progress.start()
-            self.start, self.started = time.perf_counter(), True
+            self.start, self.started, self.first = time.perf_counter(), True, row["frames"]
         elapsed = max(time.perf_counter() - self.start, 1e-9)
         eps = row.get("epsilon")
         self.progress.update(
             self.task,
             completed=row["frames"],
-            fps=row["frames"] / elapsed,
+            fps=(row["frames"] - self.first) / elapsed,
             episodes=row["episode"],
             epsilon="-" if eps is None else f"{eps:.3f}",
         )

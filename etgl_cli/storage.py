@@ -10,7 +10,20 @@ Evicting an episode frees its pages for any later episode, so FIFO and reservoir
 (and any policy that evicts from the middle) share one storage with no compaction.
 Slot ``s`` is row ``s % page`` of page ``s // page``. Arrays are allocated with ``np.zeros``,
 whose untouched memory the OS never commits, so a 1e6-transition storage costs only what
-is written.
+is written; ``EpisodeStorage`` still checks at construction that it would fit in memory once
+full (``storage_bytes``), so a capacity too large fails before the run starts, not hours in.
+
+Segments. An episode may hold steps the loop did not store (real-time tree traversal steps,
+``ActionChoice.stored=False``): the stored steps on either side of them are not consecutive,
+so ``next_obs[t] != obs[t + 1]`` there. The loop calls ``EpisodeBuilder.cut()`` at every
+unstored step; the episode is then a sequence of segments of consecutive steps, and every
+window stays inside its segment: ``remaining(slot)`` counts the steps to the end of the
+slot's segment, so n-step and longest windows end at a cut and bootstrap from the last
+stored step's ``next_obs`` (its true next state) with gamma^k, as at a time-limit truncation.
+The stored episode stays one episode: retention, buffers that count episodes, GDRB's
+success routing (``success`` is the episode's) and HER's ``future`` goals (any later achieved
+goal of the episode, across cuts: the agent did reach it later) are unchanged. A step that
+terminates is always the episode's last, so a segment ended by a cut never terminates.
 """
 
 from __future__ import annotations
@@ -20,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from etgl_cli.errors import check_memory
 from etgl_cli.protocols import Obs
 
 
@@ -38,13 +52,18 @@ class Episode:
     truncated: bool  # the episode was cut by the time limit (bootstrap from its end)
     success: bool  # the goal was reached (GDRB's D_e keeps these)
     exploratory: np.ndarray | None = None  # [L] bool; RS-DRB routes these
+    cut: np.ndarray | None = None  # [L] bool; True where unstored steps follow: windows end
 
     def __len__(self) -> int:
         return len(self.reward)
 
 
 class EpisodeBuilder:
-    """Collects one episode's transitions into preallocated arrays (no per-step allocation)."""
+    """Collects one episode's transitions into preallocated arrays (no per-step allocation).
+
+    The loop calls ``append`` for every stored step and ``cut`` for every step it does not
+    store, so that no window runs across the gap (see "Segments" above).
+    """
 
     def __init__(self, obs_dim: int, goal_dim: int, act_dim: int, horizon: int) -> None:
         self.horizon = horizon
@@ -57,10 +76,17 @@ class EpisodeBuilder:
         self._next_achieved = np.zeros((horizon, goal_dim), np.float32)
         self._terminated = np.zeros(horizon, bool)
         self._exploratory = np.zeros(horizon, bool)
+        self._cut = np.zeros(horizon, bool)
         self.length = 0
 
     def reset(self) -> None:
         self.length = 0
+
+    def cut(self) -> None:
+        """A step was not stored: the last stored step ends its segment (a no-op before the
+        first stored step, and for a run of unstored steps after the first)."""
+        if self.length:
+            self._cut[self.length - 1] = True
 
     def append(
         self,
@@ -85,6 +111,7 @@ class EpisodeBuilder:
         self._next_achieved[i] = next_obs["achieved_goal"]
         self._terminated[i] = terminated
         self._exploratory[i] = exploratory
+        self._cut[i] = False
         self.length = i + 1
 
     def finish(self, truncated: bool, success: bool) -> Episode:
@@ -101,7 +128,26 @@ class EpisodeBuilder:
             truncated=truncated,
             success=success,
             exploratory=self._exploratory[:n].copy(),
+            cut=self._cut[:n].copy(),
         )
+
+
+def segment_ends(length: int, cut: np.ndarray | None) -> np.ndarray:
+    """For each step t of an episode: one past the last step of its segment (int64 [L]).
+
+    ``cut[t]`` ends a segment after step t; the episode's end ends the last one.
+    """
+    ends = np.flatnonzero(cut[: length - 1]) + 1 if cut is not None else np.zeros(0, np.int64)
+    bounds = np.append(ends, length).astype(np.int64)
+    return bounds[np.searchsorted(bounds, np.arange(length), side="right")]
+
+
+def storage_bytes(capacity: int, obs_dim: int, goal_dim: int, act_dim: int, horizon: int) -> int:
+    """Memory of an ``EpisodeStorage`` once every row and episode slot has been written."""
+    storage = _Layout(capacity, horizon, PAGE)
+    row = 4 * (2 * obs_dim + 3 * goal_dim + act_dim + 1) + 2 + 8 * len(_SLOT_INDEX_FIELDS)
+    episode = 8 * storage.pages_per_episode + 8 + 1 + 1 + 8
+    return storage.rows * row + storage.num_pages * episode
 
 
 _ROW_FIELDS = (
@@ -115,6 +161,38 @@ _ROW_FIELDS = (
     "terminated",
     "exploratory",
 )
+# Per-slot int64 arrays besides the rows: owner episode, step, segment end, live position;
+# plus the dense ``live`` array of the same length.
+_SLOT_INDEX_FIELDS = ("slot_episode", "slot_step", "slot_end", "live_pos", "live")
+PAGE = 16
+"""Rows per page of an ``EpisodeStorage``."""
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """How many pages and rows a storage of ``capacity`` transitions allocates."""
+
+    capacity: int
+    horizon: int
+    page: int
+
+    @property
+    def pages_per_episode(self) -> int:
+        return -(-self.horizon // self.page)
+
+    @property
+    def num_pages(self) -> int:
+        # Short episodes waste up to a page each: enough pages for the capacity plus one page
+        # per 8 transitions keeps transitions, not pages, the binding limit for episodes of
+        # 8 steps or more on average (untouched pages cost no memory).
+        capacity, page = self.capacity, self.page
+        return -(-capacity // page) + -(-capacity // 8) + self.pages_per_episode
+
+    @property
+    def rows(self) -> int:
+        return self.num_pages * self.page
+
+
 _EPISODE_FIELDS = (
     "episode_pages",
     "episode_length",
@@ -138,20 +216,23 @@ class EpisodeStorage:
         goal_dim: int,
         act_dim: int,
         horizon: int,
-        page: int = 16,
+        page: int = PAGE,
     ) -> None:
         if capacity < 1:
             raise ValueError("capacity must be >= 1")
+        check_memory(
+            storage_bytes(capacity, obs_dim, goal_dim, act_dim, horizon),
+            f"A replay storage of {capacity:,} transitions",
+            "use a smaller buffer capacity",
+        )
         self.capacity = capacity
         self.horizon = horizon
         self.page = page
         self.dims = (obs_dim, goal_dim, act_dim)
-        self.pages_per_episode = -(-horizon // page)
-        # Short episodes waste up to a page each: enough pages for the capacity plus one page
-        # per 8 transitions keeps transitions, not pages, the binding limit for episodes of
-        # 8 steps or more on average (untouched pages cost no memory).
-        self.num_pages = -(-capacity // page) + -(-capacity // 8) + self.pages_per_episode
-        rows = self.num_pages * page
+        layout = _Layout(capacity, horizon, page)
+        self.pages_per_episode = layout.pages_per_episode
+        self.num_pages = layout.num_pages
+        rows = layout.rows
         self.obs = np.zeros((rows, obs_dim), np.float32)
         self.achieved = np.zeros((rows, goal_dim), np.float32)
         self.desired = np.zeros((rows, goal_dim), np.float32)
@@ -163,6 +244,7 @@ class EpisodeStorage:
         self.exploratory = np.zeros(rows, bool)
         self.slot_episode = np.full(rows, -1, np.int64)
         self.slot_step = np.zeros(rows, np.int64)
+        self.slot_end = np.zeros(rows, np.int64)  # one past the slot's segment's last step
         max_episodes = self.num_pages
         self.episode_pages = np.zeros((max_episodes, self.pages_per_episode), np.int64)
         self.episode_length = np.zeros(max_episodes, np.int64)
@@ -220,6 +302,7 @@ class EpisodeStorage:
             getattr(self, field)[slots] = value
         self.slot_episode[slots] = ep
         self.slot_step[slots] = np.arange(length)
+        self.slot_end[slots] = segment_ends(length, episode.cut)
         self.episode_length[ep] = length
         self.episode_truncated[ep] = episode.truncated
         self.episode_success[ep] = episode.success
@@ -266,11 +349,14 @@ class EpisodeStorage:
         return self.live[rng.integers(0, self.size, size=batch_size)]
 
     def remaining(self, slots: np.ndarray) -> np.ndarray:
-        """Steps from each slot to its episode's end, itself included (T - t + 1)."""
-        return self.episode_length[self.slot_episode[slots]] - self.slot_step[slots]
+        """Steps from each slot to its segment's end, itself included (T - t + 1).
+
+        Without cuts a segment is the whole episode; a window never reads past it.
+        """
+        return self.slot_end[slots] - self.slot_step[slots]
 
     def window(self, slots: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Slots of the windows t .. t + k - 1 within each slot's episode.
+        """Slots of the windows t .. t + k - 1 within each slot's episode (and segment).
 
         Returns ``(window_slots [B, K], valid [B, K])`` with K = max(lengths); positions past
         a window's end repeat its last slot and are marked invalid. ``lengths`` must be >= 1
@@ -297,7 +383,7 @@ class EpisodeStorage:
     def state_dict(self) -> dict[str, Any]:
         rows = self.high_water * self.page
         state: dict[str, Any] = {f: getattr(self, f)[:rows].copy() for f in _ROW_FIELDS}
-        for f in ("slot_episode", "slot_step", "live_pos"):
+        for f in ("slot_episode", "slot_step", "slot_end", "live_pos"):
             state[f] = getattr(self, f)[:rows].copy()
         state["live"] = self.live[: self.size].copy()
         for f in _EPISODE_FIELDS:  # only the slots ever used: the table is sized for the worst case
@@ -317,6 +403,10 @@ class EpisodeStorage:
         rows = int(state["high_water"]) * self.page
         for f in (*_ROW_FIELDS, "slot_episode", "slot_step", "live_pos"):
             getattr(self, f)[:rows] = state[f]
+        if "slot_end" in state:
+            self.slot_end[:rows] = state["slot_end"]
+        else:  # a checkpoint from before segments: every segment is its whole episode
+            self.slot_end[:rows] = state["episode_length"][np.maximum(state["slot_episode"], 0)]
         self.live[: int(state["size"])] = state["live"]
         used = int(state["episode_high_water"])
         self.episode_pages[:] = 0

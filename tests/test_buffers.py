@@ -35,6 +35,7 @@ SMALL = {
     "reservoir": {"capacity": 40},
     "gdrb": {"beta_capacity": 40, "e_capacity": 20},
     "gdrb-fifo": {"beta_capacity": 40, "e_capacity": 20, "beta_retention": "fifo"},
+    "gdrb-random": {"beta_capacity": 40, "e_capacity": 20, "beta_retention": "random"},
     "rs-drb": {"capacity": 30},
     "cer": {"capacity": 40},
     "per": {"capacity": 40},
@@ -45,7 +46,7 @@ CHI2_999 = {6: 22.458, 7: 24.322}
 
 
 def buffer_class(name: str):
-    module, cls = ENTRY_POINTS[name.removesuffix("-fifo")].split(":")
+    module, cls = ENTRY_POINTS[name.removesuffix("-fifo").removesuffix("-random")].split(":")
     return getattr(importlib.import_module(module), cls)
 
 

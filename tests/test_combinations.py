@@ -2,6 +2,10 @@
 
 The TorchRL habit: one test runs every combination, which proves the parts are
 interchangeable. Runs are tiny (two episodes, a couple of updates each), in-process.
+DDPG runs the full matrix; every other algorithm (td3, sac) runs a covering design that
+pairs every buffer with every explorer, gives every explorer and every buffer each return
+estimator at least once (returns cycle against both), and runs HER over every buffer, so
+each of its components meets each other kind of component without tripling the runtime.
 """
 
 from __future__ import annotations
@@ -36,18 +40,28 @@ CAPACITY = {
 def _combinations():
     explorers, buffers, returns = (registry.names(k) for k in ("explorers", "buffers", "returns"))
     for explorer, buffer, ret in itertools.product(explorers, buffers, returns):
-        yield explorer, buffer, ret, "none"
+        yield "ddpg", explorer, buffer, ret, "none"
     for buffer, ret in itertools.product(buffers, returns):  # HER over every buffer and return
-        yield "gaussian", buffer, ret, "her"
+        yield "ddpg", "gaussian", buffer, ret, "her"
+    for algo in registry.names("algorithms"):
+        if algo == "ddpg":
+            continue
+        for b, buffer in enumerate(buffers):
+            for e, explorer in enumerate(explorers):
+                yield algo, explorer, buffer, returns[(e + b) % len(returns)], "none"
+            yield algo, "gaussian", buffer, returns[b % len(returns)], "her"
 
 
-@pytest.mark.parametrize(("explorer", "buffer", "returns", "relabel"), list(_combinations()))
-def test_combination_trains(tmp_path, explorer, buffer, returns, relabel):
+@pytest.mark.parametrize(
+    ("algo", "explorer", "buffer", "returns", "relabel"), list(_combinations())
+)
+def test_combination_trains(tmp_path, algo, explorer, buffer, returns, relabel):
     sets = [*TINY, f"relabel.name={relabel}", f"buffer.{CAPACITY[buffer]}=1000"]
     config = resolve(
         set_data=parse_set(sets),
         flag_data={
             "env": {"name": "wallmaze"},
+            "algo": {"name": algo},
             "explorer": {"name": explorer},
             "buffer": {"name": buffer},
             "returns": {"name": returns},

@@ -23,11 +23,11 @@ def test_default_preset_is_etgl_with_the_perfect_model():
 def test_ddpg_preset_defaults_for_wallmaze_and_mujoco_noise():
     wall = cfg.resolve(flag_data=DDPG)
     assert wall.preset == "ddpg" and wall.env["name"] == "wallmaze"
-    assert wall.explorer == {"name": "gaussian", "sigma": 0.2}
+    assert wall.explorer == {"name": "gaussian", "sigma": 0.2, "noise_probability": 1.0}
     assert wall.buffer["capacity"] == 1_000_000
     assert wall.schedule.updates_per_episode == 20 and wall.schedule.warmup == 200_000
     umaze = cfg.resolve(flag_data={**DDPG, "env": {"name": "umaze"}})
-    assert umaze.explorer == {"name": "gaussian", "sigma": [0.3, 0.05]}
+    assert umaze.explorer == {"name": "gaussian", "sigma": [0.3, 0.05], "noise_probability": 1.0}
 
 
 def test_presets_carry_per_environment_values_into_switched_strategies():

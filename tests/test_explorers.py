@@ -691,7 +691,7 @@ def test_count_bonus_formula_and_cap_by_hand():
     maze = WallMaze()
     ctx = make_ctx(maze)
     bonus = CountBonus(CountBonusConfig(beta=25.0, increment=0.001, cap=0.1), ctx)
-    raw = CountBonus(CountBonusConfig(beta=25.0, increment=0.001, cap=None), make_ctx(maze))
+    raw = CountBonus(CountBonusConfig(beta=25.0, increment=0.001, cap="none"), make_ctx(maze))
     for b in (bonus, raw):
         mark_visited(b.density, [(1.2, 1.2)] * 3, 0.001)  # three visits of cell (2, 2)
     goals = np.array([[[1.1, 1.3], [5.0, 5.0]]], np.float32)  # [B=1, K=2, g]
@@ -825,6 +825,11 @@ def test_stats_keys_are_fixed_from_construction():
     assert set(EpsilonTGreedy(ETGreedyConfig(), make_ctx(WallMaze())).stats()) == {
         "epsilon",
         "options",
+        "search_goal",
+        "search_unvisited",
+        "search_least_phi",
+        "search_random",
+        "search_frontier",
     }
 
 
@@ -902,7 +907,8 @@ def test_presets_build_on_wallmaze(preset):
     from etgl_cli.config import resolve
 
     comps = build_components(resolve(flag_data={"preset": preset, "env": {"name": "wallmaze"}}))
-    assert set(comps.explorer.stats()) <= {"epsilon", "options"}
+    searches = {f"search_{r}" for r in ("goal", "unvisited", "least_phi", "random", "frontier")}
+    assert set(comps.explorer.stats()) <= {"epsilon", "options", *searches}
 
 
 def test_bad_explorer_settings_exit_2():

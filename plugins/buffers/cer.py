@@ -19,17 +19,16 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample
 from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode
 from etgl_plugins.buffers.fifo import evict_oldest_until_fits, storage_for, uniform_sample
 
 
-class CERConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class CERConfig(ConfigModel):
     capacity: int = Field(1_000_000, ge=1, description="Capacity in transitions (FIFO).")
 
 

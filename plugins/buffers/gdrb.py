@@ -1,8 +1,9 @@
 """GDRB: goal-conditioned dual replay buffer (thesis 4.4, Eq. 4.2).
 
-Two storages and a batch split. D_beta receives every episode (reservoir retention, see
-``reservoir.py``, or FIFO); D_e keeps the episodes that reached the goal (FIFO, smaller).
-Of the C mini-batches of one update phase
+Two storages and a batch split. D_beta receives every episode (its retention, see
+``retention.py``: reservoir, the thesis's reading of Table 5.2; FIFO, which thesis 4.4 reports
+works similarly; or random eviction, the authors' code); D_e keeps the episodes that reached
+the goal (FIFO, smaller). Of the C mini-batches of one update phase
 
     n_beta = min(C, max(floor(tau_beta * C), 1)),   n_e = C - n_beta,
     tau_e = progress,   tau_beta = 1 - tau_e
@@ -12,21 +13,27 @@ empty (and all from D_e in the degenerate case of an empty D_beta). Each ``Sampl
 its storage in ``source`` ("D_beta" or "D_e"); sampling within a storage is uniform over
 its transitions.
 
-Episode start, termination and truncation: an episode is stored whole in D_beta (if the
-reservoir keeps it) and, when ``success`` is set (it terminated at the goal), also in D_e;
+Episode start, termination and truncation: an episode is stored whole in D_beta (if its
+retention keeps it) and, when ``success`` is set (it terminated at the goal), also in D_e;
 truncated episodes never enter D_e. Windows read only within an episode of one storage.
+
+Capacities: Table 5.2 gives D_beta 5e5 transitions (Wall-maze, U-maze; the default) and 1e6
+(Point-push), D_e 5e4; the authors' code keeps a D_beta ("memory") of 1e6 transitions, a deque
+shuffled every 5e5 pushes, so a full one drops a random transition and keeps mostly recent
+data: ``--set buffer.beta_capacity=1000000 --set buffer.beta_retention=random``.
 
 Deviations from the thesis: tau_e = n / M with episode n of M is replaced by frames done /
 total frames (the loop's ``progress``; M is not known in advance when episodes end early);
 the floor allows 1e-9 of slack so that e.g. (1 - 0.8) * 10 counts as 2, not 1.999...; D_beta
 keeps whole episodes, so its reservoir keeps each transition with about (not exactly) equal
-probability (``reservoir.py``).
+probability (``reservoir.py``), and random eviction draws whole episodes, uniformly
+(``retention.py`` says why that, not by length, matches a random transition).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -34,17 +41,25 @@ from etgl_cli.protocols import Sample
 from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode
 from etgl_plugins.buffers.fifo import evict_oldest_until_fits, storage_for, uniform_sample
-from etgl_plugins.buffers.reservoir import ReservoirRetention
+from etgl_plugins.buffers.retention import RetentionName, make_retention
 
 
 class GDRBConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     beta_capacity: int = Field(
-        500_000, ge=1, description="Capacity of D_beta (every episode) in transitions."
+        500_000,
+        ge=1,
+        description="Capacity of D_beta (every episode) in transitions: 5e5 (thesis Table "
+        "5.2, Wall-maze and U-maze), 1e6 (Table 5.2 Point-push, and the authors' code).",
     )
-    beta_retention: Literal["reservoir", "fifo"] = Field(
-        "reservoir", description="Retention of D_beta: reservoir (thesis) or fifo."
+    beta_retention: RetentionName = Field(
+        "reservoir",
+        description="Retention of D_beta: reservoir (thesis Table 5.2's reading: every "
+        "transition of training kept about equally likely), fifo (oldest out; thesis 4.4 "
+        "reports it works similarly) or random (the authors' code, a deque shuffled every "
+        "5e5 pushes: a full D_beta evicts uniformly random whole episodes, keeping mostly "
+        "recent data).",
     )
     e_capacity: int = Field(
         50_000, ge=1, description="Capacity of D_e (successful episodes, FIFO) in transitions."
@@ -58,7 +73,7 @@ def gdrb_split(count: int, progress: float) -> int:
 
 
 class GDRBuffer:
-    """Dual buffer: all episodes (reservoir) and successful ones (FIFO), split by progress."""
+    """Dual buffer: all episodes (reservoir, fifo or random) and successful ones, by progress."""
 
     Config = GDRBConfig
 
@@ -67,18 +82,10 @@ class GDRBuffer:
         self.beta = storage_for(ctx, config.beta_capacity)
         self.e = storage_for(ctx, config.e_capacity)
         self.rng = ctx.rng("buffer")
-        self.retention = (
-            ReservoirRetention(self.beta, self.rng)
-            if config.beta_retention == "reservoir"
-            else None
-        )
+        self.retention = make_retention(config.beta_retention, self.beta, self.rng)
 
     def add_episode(self, episode: Episode) -> None:
-        if self.retention is not None:
-            self.retention.add(episode)
-        else:
-            evict_oldest_until_fits(self.beta, len(episode))
-            self.beta.insert(episode)
+        self.retention.add(episode)
         if episode.success:
             evict_oldest_until_fits(self.e, len(episode))
             self.e.insert(episode)
@@ -105,18 +112,16 @@ class GDRBuffer:
         return len(self.beta) + len(self.e)
 
     def state_dict(self) -> dict[str, Any]:
-        state = {
+        return {
             "beta": self.beta.state_dict(),
             "e": self.e.state_dict(),
+            "retention": self.retention.state_dict(),
             "rng": generator_state(self.rng),
         }
-        if self.retention is not None:
-            state["retention"] = self.retention.state_dict()
-        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.beta.load_state_dict(state["beta"])
         self.e.load_state_dict(state["e"])
-        if self.retention is not None:
-            self.retention.load_state_dict(state["retention"])
+        # FIFO checkpoints written before retentions were shared hold no "retention"
+        self.retention.load_state_dict(state.get("retention", {}))
         set_generator_state(self.rng, state["rng"])

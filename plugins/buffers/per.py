@@ -29,8 +29,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample
 from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode
@@ -38,9 +39,7 @@ from etgl_plugins.buffers.fifo import storage_for
 from etgl_plugins.buffers.sum_tree import SumTree
 
 
-class PERConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class PERConfig(ConfigModel):
     capacity: int = Field(1_000_000, ge=1, description="Capacity in transitions (FIFO).")
     alpha: float = Field(0.6, ge=0.0, description="Priority exponent; 0 is uniform sampling.")
     beta0: float = Field(

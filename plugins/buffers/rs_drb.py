@@ -23,7 +23,15 @@ its buffer. A run that ends where the other kind takes over is marked truncated 
 successful): a window bootstraps from the run's last next-state, which is the true next
 state, and never crosses into the other buffer. The episode's last run keeps its
 ``truncated`` / ``success`` bits and its terminal step. An episode without ``exploratory``
-flags is all policy steps.
+flags is all policy steps. Cuts (unstored steps, ``storage.py``) stay with their runs, so a
+window ends at a cut inside a run as well.
+
+What is exploratory is the explorer's call (``ActionChoice.exploratory``): option steps of
+epsilon_z- and epsilon_t-greedy, and Gaussian-noise actions (``gaussian``, ``count-bonus``);
+greedy actor actions are not. Under Gaussian noise on every step every transition is
+exploratory and the exploitation buffer stays empty (all C batches then come from the
+exploration buffer); the Gaussian explorer's ``noise_probability`` < 1 gives RS-DRB the
+greedy steps for its exploitation buffer, the noisy/greedy split of Zhang et al.
 
 Deviations from the paper: the run splitting above (multi-step and longest returns are cut
 at every switch between policy and exploratory actions, and HER's ``future`` goals come from
@@ -40,8 +48,9 @@ import math
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
+from etgl_cli.config import ConfigModel
 from etgl_cli.errors import UserError
 from etgl_cli.protocols import Sample
 from etgl_cli.returns import network_input
@@ -50,13 +59,11 @@ from etgl_cli.storage import Episode
 from etgl_plugins.buffers.fifo import evict_oldest_until_fits, storage_for, uniform_sample
 from etgl_plugins.buffers.reservoir import ReservoirRetention
 
-_EPISODE_BITS = ("truncated", "success", "exploratory")
+_EPISODE_BITS = ("truncated", "success", "exploratory", "cut")
 _STEP_FIELDS = tuple(f.name for f in dataclasses.fields(Episode) if f.name not in _EPISODE_BITS)
 
 
-class RSDRBConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class RSDRBConfig(ConfigModel):
     capacity: int = Field(
         500_000, ge=1, description="Capacity of each buffer (exploitation, exploration)."
     )
@@ -100,6 +107,7 @@ def split_runs(episode: Episode) -> list[tuple[bool, Episode]]:
             truncated=episode.truncated if last else True,
             success=episode.success if last else False,
             exploratory=flags[start:end].copy(),
+            cut=None if episode.cut is None else episode.cut[start:end].copy(),
         )
         runs.append((bool(flags[start]), run))
     return runs

@@ -8,7 +8,10 @@ integer index vectors k = floor(p / cell) over the whole goal space (cell k cove
 Storage: a dense float64 table over the box of cell indices seen so far, grown (with a margin)
 when an increment lands outside it; a lookup outside the box is 0. Lookups and increments are
 vectorised (one flat index per point; ``np.add.at`` for repeated cells). The table may hold at
-most ``max_cells`` cells: goals of more than 3 or 4 dimensions want ``simhash`` instead.
+most ``max_cells`` cells: goals of more than 3 or 4 dimensions want ``simhash`` instead. Where
+the env has coverage data (its goal box), the table the whole box needs is checked against
+``max_cells`` when the density is built, so a cell too small for the env stops the run before
+it starts rather than when the agent first reaches the far side of the maze.
 
 Nothing happens at episode start, termination or truncation: counts span the whole training.
 """
@@ -19,20 +22,24 @@ import math
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from etgl_cli.config import ConfigModel
 from etgl_cli.errors import UserError
 
 GROW_MARGIN = 4
 """Extra cells on each side when the table grows."""
+MAX_CELLS = 1 << 28
 
 
-class GridConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class GridConfig(ConfigModel):
     cell: float = Field(0.5, gt=0, description="Side of the cubic cells, in goal units.")
     max_cells: int = Field(
-        1 << 22, ge=1, description="Most cells the dense count table may hold (memory cap)."
+        1 << 22,
+        ge=1,
+        le=MAX_CELLS,
+        description="Most cells the dense count table may hold (memory cap: 8 bytes a cell; "
+        f"at most {MAX_CELLS:,}, 2 GiB).",
     )
 
 
@@ -48,6 +55,13 @@ class GridDensity:
         self.lo = np.zeros(self.dim, dtype=np.int64)  # cell index of table[0, ..., 0]
         self.table = np.zeros((0,) * self.dim, dtype=np.float64)
         self._lo_list = self.lo.tolist()
+        coverage = getattr(ctx, "coverage", None)
+        if coverage is not None and self.dim == 2:
+            x0, x1, y0, y1 = coverage.bounds
+            # Floats, not cell indices: a tiny cell would overflow int64 here.
+            low = np.floor(np.array([x0, y0]) / self.cell)
+            high = np.floor(np.array([x1, y1]) / self.cell)
+            self._check_size(low - GROW_MARGIN, high + GROW_MARGIN, low, high)
 
     # ----------------------------------------------------------------- lookups
 
@@ -154,14 +168,8 @@ class GridDensity:
             new_hi = np.maximum(hi, high + GROW_MARGIN)
         else:
             new_lo, new_hi = low - GROW_MARGIN, high + GROW_MARGIN
+        self._check_size(new_lo, new_hi, low, high)
         shape = tuple(int(v) for v in new_hi - new_lo + 1)
-        if int(np.prod(shape, dtype=np.float64)) > self.max_cells:
-            raise UserError(
-                f"The grid density would need {np.prod(shape, dtype=np.float64):.3g} cells "
-                f"(cell = {self.cell} over goal cells {low.tolist()}..{high.tolist()}), more "
-                f"than max_cells = {self.max_cells}. Use a larger cell, raise max_cells, or "
-                "use the 'simhash' density for high-dimensional goals."
-            )
         table = np.zeros(shape, dtype=np.float64)
         if self.table.size:
             offset = self.lo - new_lo
@@ -172,6 +180,19 @@ class GridDensity:
         self.table, self.lo = table, new_lo.astype(np.int64)
         self._lo_list = self.lo.tolist()
 
+    def _check_size(
+        self, new_lo: np.ndarray, new_hi: np.ndarray, low: np.ndarray, high: np.ndarray
+    ) -> None:
+        """``UserError`` if a table over cells new_lo..new_hi exceeds ``max_cells``."""
+        cells = math.prod((np.asarray(new_hi, np.float64) - new_lo + 1).tolist())
+        if cells > self.max_cells:
+            raise UserError(
+                f"The grid density would need {cells:.3g} cells (cell = {self.cell:g} over "
+                f"goal cells {_ints(low)}..{_ints(high)}), more than max_cells = "
+                f"{self.max_cells:,}. Use a larger cell (density.cell; the thesis uses 0.5), "
+                "raise max_cells, or use the 'simhash' density for high-dimensional goals."
+            )
+
     def state_dict(self) -> dict[str, Any]:
         return {"lo": self.lo.copy(), "table": self.table.copy()}
 
@@ -179,3 +200,7 @@ class GridDensity:
         self.lo = np.asarray(state["lo"], dtype=np.int64).copy()
         self.table = np.asarray(state["table"], dtype=np.float64).copy()
         self._lo_list = self.lo.tolist()
+
+
+def _ints(cells: np.ndarray) -> str:
+    return "[" + ", ".join(f"{v:.6g}" for v in np.asarray(cells, np.float64)) + "]"

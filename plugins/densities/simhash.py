@@ -22,14 +22,13 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from etgl_cli.config import ConfigModel
 from etgl_cli.errors import UserError
 
 
-class SimHashConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class SimHashConfig(ConfigModel):
     bits: int = Field(16, ge=1, le=62, description="Hash bits k (granularity of the counts).")
     center: list[float] | None = Field(
         None,

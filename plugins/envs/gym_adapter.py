@@ -53,9 +53,10 @@ from typing import Any, ClassVar
 import gymnasium
 import numpy as np
 from gymnasium import spaces
-from pydantic import BaseModel, ConfigDict, Field, model_serializer
+from pydantic import Field, model_serializer
 
 from etgl_cli.build import env_horizon
+from etgl_cli.config import ConfigModel
 from etgl_cli.errors import UserError, did_you_mean
 from etgl_plugins.envs.common import env_config
 
@@ -70,10 +71,8 @@ POINT_VELOCITY_LIMIT = 5.0
 """Gymnasium-Robotics ``PointEnv._clip_velocity`` clips qvel to this before each step."""
 
 
-class GymGoalEnvConfig(BaseModel):
+class GymGoalEnvConfig(ConfigModel):
     """Settings of the Gymnasium adapter (the id comes from the name: ``gym:ID``)."""
-
-    model_config = ConfigDict(extra="forbid")
 
     kwargs: dict[str, Any] = Field(
         default_factory=dict,
@@ -124,6 +123,14 @@ class GymGoalEnv(gymnasium.Env):
         self._env = _make(env_id, config, render_mode)
         try:
             self._adapt(config)
+        except UserError:
+            self._env.close()
+            raise
+        except Exception as err:  # the env's own reset, step or goal functions failed
+            self._env.close()
+            raise UserError(
+                build_failure(env_id, "probing it (reset, step, compute_reward)", err)
+            ) from None
         except BaseException:
             self._env.close()
             raise
@@ -340,6 +347,40 @@ def _make(env_id: str, config: GymGoalEnvConfig, render_mode: str | None) -> gym
             f"gymnasium.make('{env_id}') rejected its arguments ({err}); the kwargs given were: "
             f"{given}. Fix or drop them (--set env.kwargs.NAME=VALUE)."
         ) from None
+    except Exception as err:  # anything the env's own constructor raises
+        raise UserError(build_failure(env_id, f"gymnasium.make('{env_id}')", err)) from None
+
+
+def build_failure(env_id: str, stage: str, err: Exception) -> str:
+    """One paragraph for an env that fails inside its own code: what, where, what to try."""
+    import traceback
+
+    cause = type(err).__name__ + (f": {err}" if str(err) else "")
+    frames = traceback.extract_tb(err.__traceback__)
+    where = ""
+    if frames:
+        last = frames[-1]
+        path = last.filename.replace("\\", "/")
+        path = path.split("site-packages/")[-1]
+        where = f" at {path}:{last.lineno} in {last.name}"
+    versions = ", ".join(f"{name} {version}" for name, version in _versions().items())
+    return (
+        f"Environment 'gym:{env_id}' could not be built: {stage} raised {cause}{where}. "
+        f"The env, or the package that provides it, may not work with the installed versions "
+        f"({versions}); pick another env (see `etgl envs`) or install versions it supports."
+    )
+
+
+def _versions() -> dict[str, str]:
+    from importlib import metadata
+
+    found = {}
+    for name in ("gymnasium", "gymnasium-robotics", "mujoco"):
+        try:
+            found[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return found
 
 
 def _import_robotics(env_id: str) -> str:

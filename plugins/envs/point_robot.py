@@ -73,8 +73,9 @@ import gymnasium
 import mujoco
 import numpy as np
 from gymnasium import spaces
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import CoverageSpec
 from etgl_plugins.envs.common import check_render_mode, env_config, render_layout
 
@@ -341,10 +342,8 @@ def build_mjcf(layout: MazeLayout, blocks: Literal["solid", "original"] | None =
 # --------------------------------------------------------------------------- config
 
 
-class PointMazeConfig(BaseModel):
+class PointMazeConfig(ConfigModel):
     """Settings shared by the point-robot mazes."""
-
-    model_config = ConfigDict(extra="forbid")
 
     max_steps: int = Field(500, ge=1, description="Steps per episode before truncation.")
     goal_threshold: float = Field(

@@ -62,8 +62,9 @@ from typing import Any, ClassVar
 import gymnasium
 import numpy as np
 from gymnasium import spaces
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import Field, field_validator
 
+from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import CoverageSpec
 from etgl_plugins.envs.common import check_render_mode, env_config, render_layout
 
@@ -372,16 +373,18 @@ def _check_point(value: tuple[float, float], name: str) -> tuple[float, float]:
     return value
 
 
-class WallMazeConfig(BaseModel):
+class WallMazeConfig(ConfigModel):
     """Settings of the Wall-maze."""
-
-    model_config = ConfigDict(extra="forbid")
 
     max_steps: int = Field(100, ge=1, description="Steps per episode before truncation.")
     start: tuple[float, float] = Field(
-        (0.1470, 0.4662), description="Start position (x, y); not on a half-integer line."
+        (0.1470, 0.4662),
+        strict=False,
+        description="Start position (x, y); not on a half-integer line.",
     )
-    goal: tuple[float, float] = Field((8.8503, 9.1610), description="Goal position (x, y).")
+    goal: tuple[float, float] = Field(
+        (8.8503, 9.1610), strict=False, description="Goal position (x, y)."
+    )
     goal_threshold: float = Field(
         0.15, gt=0, description="Success when the Euclidean distance to the goal is <= this."
     )
@@ -411,7 +414,7 @@ class WallMazeS2Config(WallMazeConfig):
     """Settings of the Wall-maze started at (6, 3)."""
 
     start: tuple[float, float] = Field(
-        (6.0, 3.0), description="Start position (x, y); not on a half-integer line."
+        (6.0, 3.0), strict=False, description="Start position (x, y); not on a half-integer line."
     )
 
 

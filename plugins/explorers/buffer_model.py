@@ -27,7 +27,8 @@ Memory cap: each group keeps at most ``max_group_size`` transitions, a uniform s
 ones it was offered (reservoir sampling, Algorithm R; the authors kept 80 per cell, replacing
 at random); at most ``max_groups`` groups exist, after which a transition with no group within
 delta is dropped. Memory is groups x max_group_size x (act + key + goal dims) x 4 bytes
-(Wall-maze, delta 0.1: about 10^4 groups, 13 MB when every group is full).
+(Wall-maze, delta 0.1: about 10^4 groups, 13 MB when every group is full); construction
+checks that max_groups full groups would fit in memory.
 """
 
 from __future__ import annotations
@@ -37,6 +38,8 @@ import math
 from typing import Any
 
 import numpy as np
+
+from etgl_cli.errors import check_memory
 
 HASH_DIMS = 2
 """Coordinates of a key the spatial hash uses."""
@@ -60,6 +63,14 @@ class BufferModel:
         self.max_group_size = int(max_group_size)
         self.max_groups = int(max_groups)
         self.key_is_goal = key_is_goal
+        goal_dim_stored = 0 if key_is_goal else goal_dim
+        per_group = 8 * key_dim + 8 + 4 * max_group_size * (act_dim + key_dim + goal_dim_stored)
+        check_memory(
+            float(max_groups) * per_group,
+            f"The replay-buffer model B_M ({max_groups:,} groups of up to {max_group_size:,} "
+            "transitions)",
+            "lower explorer.max_groups or explorer.max_group_size",
+        )
         self.hash_dims = min(key_dim, HASH_DIMS)
         self._offsets = list(itertools.product((-1, 0, 1), repeat=self.hash_dims))
         self.groups = 0

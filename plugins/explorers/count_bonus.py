@@ -14,8 +14,10 @@ whose next achieved goal fell in cell c over the whole training (the ``density``
 How the cap and beta interact: the bonus is below the cap only once N >= (beta / cap)^2, i.e.
 62,500 count units for beta = 25 (62.5M visits of one cell at increment 0.001) and 2,500 for
 beta = 5 (250k visits at 0.01, 25k at 0.1). With the thesis's values the bonus is therefore
-a flat +0.1 on nearly every step and beta barely matters; ``cap = None`` removes the cap
-(beta / sqrt(0.01) = 10 beta for an unvisited cell).
+a flat +0.1 on nearly every step and beta barely matters; ``cap = "none"`` removes the cap
+(beta / sqrt(0.01) = 10 beta for an unvisited cell). "No cap" is the string ``"none"``, not
+None or inf: TOML has no null, and the run's config.toml must say it so that feeding it back
+with ``--config`` gives the same run (``--set explorer.cap=none`` works too).
 
 The bonus is computed when a batch is sampled, from the counts at that time, so older
 transitions get the bonus of their cell as it is now. Nothing happens at episode start,
@@ -24,7 +26,7 @@ termination or truncation apart from the Gaussian explorer's behaviour (none).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import Field, field_validator
@@ -43,8 +45,8 @@ class CountBonusConfig(GaussianConfig):
     initial_count: float = Field(
         0.01, gt=0.0, description="Count every cell starts with (authors' code)."
     )
-    cap: float | None = Field(
-        0.1, gt=0.0, description="Largest bonus per step (authors' code); None = no cap."
+    cap: Annotated[float, Field(gt=0.0)] | Literal["none"] = Field(
+        0.1, description='Largest bonus per step (authors\' code: 0.1); "none" = no cap.'
     )
     density: dict[str, Any] = Field(
         default_factory=lambda: dict(DEFAULT_DENSITY),
@@ -67,7 +69,7 @@ class CountBonus(GaussianNoise):
         self.beta = float(config.beta)
         self.increment = float(config.increment)
         self.initial_count = float(config.initial_count)
-        self.cap = None if config.cap is None else float(config.cap)
+        self.cap = None if config.cap == "none" else float(config.cap)
         self.density = ctx.build("densities", config.density)
 
     def observe(self, transition: Transition, stored: bool) -> None:

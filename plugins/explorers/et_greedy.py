@@ -10,6 +10,19 @@ is Algorithm 1, in ``tree_search``:
     for n < N:  s_x ~ U(nodes), a ~ U(A), child = T(s_x, a);  stop if phi(child) = 0;
                 track argmin phi;   option = actions(root -> stop node or argmin)
 
+The stopping rule is an option (``stop``): ``"unvisited"`` is the thesis text above (the
+default); ``"goal"`` is the authors' released code, which never stops at phi = 0 (its visit
+grid starts at 0.01) and always grows N nodes, but stops at the first new node that reaches
+the desired goal (the env's own ``compute_terminated``, from the build context's goal
+functions) and returns the path to it; ``"both"`` stops at whichever comes first. It applies to
+every model (env, buffer, realtime). How each search ended is counted over the whole training
+in ``stats()`` (``search_goal``, ``search_unvisited``, ``search_least_phi``, ``search_random``,
+``search_frontier``: columns of metrics.csv and episodes.csv; kept in ``state_dict``, so a
+resumed run goes on counting). With ``model = "realtime"`` a tree is counted when its end is
+decided, so a tree cut short by the episode's end (a walk truncated by the time limit, or one
+that reached the goal on a traversal step) is counted by no reason: ``options`` minus the sum
+of the counts.
+
 epsilon starts at ``epsilon`` (1) and after every decision becomes max(epsilon * decay, floor)
 (floor 0.01, authors' code): a greedy step is one decision and a whole option (or real-time
 tree) is one decision too, however many steps it takes, as in the authors' code (one decay
@@ -54,8 +67,10 @@ come marked ``exploratory=True``; greedy actions do not.
 Deviations: the authors' code takes the actor's action during warm-up (the schedule runs from
 the first frame here) and, with B_M, steps the true simulator for the frontier's random action
 to place the last node (here the option just ends with that action; B_M never peeks at the
-simulator). Early stop at phi = 0 follows the thesis (the authors' released code stops at the
-goal instead).
+simulator). The early stop at phi = 0 follows the thesis by default (``stop = "goal"`` is the
+authors' released code, above). With real-time trees and the goal stop, a child at the goal
+ends the tree on its expansion step, which is stored and terminates the episode in the real
+env (the loop stores any terminal step, traversal steps included).
 """
 
 from __future__ import annotations
@@ -67,20 +82,35 @@ from pydantic import Field, field_validator
 
 from etgl_cli.errors import UserError
 from etgl_cli.protocols import ActionChoice, Obs, Policy, Reversible, Transition
+from etgl_cli.returns import GoalFunctions
 from etgl_plugins.densities import DEFAULT_DENSITY, validate_density_spec
 from etgl_plugins.explorers.buffer_model import BufferModel
 from etgl_plugins.explorers.ez_greedy import OptionExplorer, ScheduleFields
 from etgl_plugins.explorers.tree_search import (
+    SEARCH_ENDS,
+    GoalTest,
     RealtimeTree,
+    StopRule,
     TreeResult,
     draw_plan,
     search_buffer,
     search_model,
 )
 
+SEARCH_STATS = {reason: "search_" + reason.replace("-", "_") for reason in SEARCH_ENDS}
+"""Stats key of each way a search ends (``search_goal``, ..., ``search_least_phi``)."""
+
 
 class ETGreedyConfig(ScheduleFields):
     budget: int = Field(20, ge=1, description="Tree budget N: nodes added per search.")
+    stop: StopRule = Field(
+        "unvisited",
+        description="When a search stops before N nodes: unvisited (thesis Algorithm 1: at "
+        "the first child with phi = 0), goal (the authors' code: never at phi = 0, their "
+        "visit grid starts at 0.01; at the first new node that reaches the desired goal, by "
+        "the env's compute_terminated) or both (whichever comes first). Otherwise: the first "
+        "node of least phi, or a random non-root node if that is the root.",
+    )
     model: Literal["env", "buffer", "realtime"] = Field(
         "env",
         description="Tree model: env (perfect model), buffer (B_M, Eq. 4.1) or realtime "
@@ -131,6 +161,19 @@ class EpsilonTGreedy(OptionExplorer):
         self.batch = config.batch
         caps = frozenset(getattr(ctx, "capabilities", ()))
         env_name = getattr(ctx, "env_name", "this environment")
+        self.stop = config.stop
+        self.stop_unvisited = config.stop in ("unvisited", "both")
+        self.goal_fns: GoalFunctions | None = None
+        if config.stop in ("goal", "both"):
+            self.goal_fns = getattr(ctx, "goal_fns", None)
+            if self.goal_fns is None:
+                raise UserError(
+                    f"explorer et-greedy with stop={config.stop!r} stops a search at a node "
+                    f"that reaches the desired goal, judged by the environment's "
+                    f"compute_terminated, which '{env_name}' does not offer. Use "
+                    "--set explorer.stop=unvisited (thesis Algorithm 1) instead."
+                )
+        self.searches = dict.fromkeys(SEARCH_ENDS, 0)
         self.model = None
         self.env = None
         if self.mode == "env":
@@ -177,6 +220,7 @@ class EpsilonTGreedy(OptionExplorer):
                 key_is_goal=config.group_on == "achieved_goal",
             )
         self.tree: RealtimeTree | None = None
+        self.tree_desired: np.ndarray | None = None  # the desired goal of the tree's episode
         self.last_search: TreeResult | None = None
 
     # ----------------------------------------------------------------- searches
@@ -189,7 +233,28 @@ class EpsilonTGreedy(OptionExplorer):
         lookup = getattr(self.density, "scalar_lookup", None)
         return lookup() if lookup is not None else getattr(self.density, "value_one", None)
 
+    def reaches_goal(self, desired_goal: np.ndarray) -> GoalTest | None:
+        """The goal test of one search (None without the goal stop): achieved goals [K, g]
+        -> bool [K], by the env's ``compute_terminated`` against ``desired_goal``."""
+        fns = self.goal_fns
+        if fns is None:
+            return None
+        # one row per node, sliced per call: goal functions take equal shapes (as in
+        # ``returns.py``), and slicing costs less than broadcast_to (~0.3 us against ~6 us)
+        goal = np.asarray(desired_goal, dtype=np.float64).reshape(-1)
+        desired = np.empty((self.budget + 1, goal.shape[0]))
+        desired[:] = goal
+        compute_terminated = fns.compute_terminated
+
+        def test(goals: np.ndarray) -> np.ndarray:
+            achieved = np.asarray(goals, dtype=np.float64)
+            done = compute_terminated(achieved, desired[: achieved.shape[0]], None)
+            return np.asarray(done, dtype=bool).reshape(achieved.shape[0])
+
+        return test
+
     def make_option(self, obs: Obs) -> np.ndarray:
+        reaches_goal = self.reaches_goal(obs["desired_goal"])
         if self.mode == "env":
             parents, actions = draw_plan(self.rng, self.budget, self.low, self.high)
             result = search_model(
@@ -202,6 +267,8 @@ class EpsilonTGreedy(OptionExplorer):
                 self.rng,
                 self.batch,
                 self._phi_one(),
+                self.stop_unvisited,
+                reaches_goal,
             )
         else:
             assert self.bm is not None
@@ -215,8 +282,11 @@ class EpsilonTGreedy(OptionExplorer):
                 self.high,
                 self.rng,
                 self._phi_one(),
+                self.stop_unvisited,
+                reaches_goal,
             )
         self.last_search = result
+        self.searches[result.reason] += 1
         return result.actions
 
     def _state(self, obs: Obs) -> np.ndarray:
@@ -227,6 +297,7 @@ class EpsilonTGreedy(OptionExplorer):
 
     def _start_tree(self, obs: Obs) -> RealtimeTree:
         assert self.env is not None
+        self.tree_desired = np.array(obs["desired_goal"], dtype=np.float64)
         return RealtimeTree(
             self._state(obs),
             obs["achieved_goal"],
@@ -237,6 +308,8 @@ class EpsilonTGreedy(OptionExplorer):
             self.rng,
             self.reach_tolerance,
             self.max_walk_steps,
+            self.stop_unvisited,
+            self.reaches_goal(self.tree_desired),
         )
 
     # ----------------------------------------------------------------- Explorer protocol
@@ -265,7 +338,9 @@ class EpsilonTGreedy(OptionExplorer):
         if self.tree is not None and self.tree.expanding:
             phi = float(self.phi(next_goal)[0])  # before this step's own visit counts
             state = self._state(transition.next_obs)  # the env is at the next state now
-            self.tree.on_step(transition.next_obs, state, transition.action, phi)
+            reason = self.tree.on_step(transition.next_obs, state, transition.action, phi)
+            if reason:
+                self.searches[reason] += 1
         if not stored:
             return
         self.density.increment(next_goal)
@@ -278,12 +353,20 @@ class EpsilonTGreedy(OptionExplorer):
                 self.rng,
             )
 
+    def stats(self) -> dict[str, float]:
+        out = super().stats()
+        for reason, key in SEARCH_STATS.items():
+            out[key] = float(self.searches[reason])
+        return out
+
     def state_dict(self) -> dict[str, Any]:
         state = super().state_dict()
         state["density"] = self.density.state_dict()
         if self.bm is not None:
             state["bm"] = self.bm.state_dict()
         state["tree"] = None if self.tree is None else self.tree.state_dict()
+        state["tree_desired"] = None if self.tree_desired is None else self.tree_desired.copy()
+        state["searches"] = dict(self.searches)
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -291,6 +374,11 @@ class EpsilonTGreedy(OptionExplorer):
         self.density.load_state_dict(state["density"])
         if self.bm is not None:
             self.bm.load_state_dict(state["bm"])
+        # checkpoints written before the counts existed resume from zero
+        counts = state.get("searches", {})
+        self.searches = {reason: int(counts.get(reason, 0)) for reason in SEARCH_ENDS}
+        desired = state.get("tree_desired")
+        self.tree_desired = None if desired is None else np.asarray(desired, np.float64)
         self.tree = None
         if state.get("tree") is not None:
             self.tree = self._start_tree_from_state(state["tree"])
@@ -304,5 +392,11 @@ class EpsilonTGreedy(OptionExplorer):
             self.rng,
         )
         tree.tolerance, tree.max_walk_steps = self.reach_tolerance, self.max_walk_steps
+        tree.stop_unvisited = self.stop_unvisited
+        tree.reaches_goal = None
+        if self.goal_fns is not None:
+            if self.tree_desired is None:
+                raise ValueError("a real-time tree with the goal stop needs its desired goal")
+            tree.reaches_goal = self.reaches_goal(self.tree_desired)
         tree.load_state_dict(tree_state)
         return tree

@@ -32,16 +32,18 @@ from collections import deque
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import ActionChoice, Obs, Policy, Transition
 from etgl_cli.seeding import generator_state, set_generator_state
 
+MAX_OPTION_LENGTH = 100_000
+"""Longest epsilon_z-greedy option: far beyond any horizon (100 to 500 steps here)."""
 
-class ScheduleFields(BaseModel):
+
+class ScheduleFields(ConfigModel):
     """The epsilon schedule shared by epsilon_z- and epsilon_t-greedy."""
-
-    model_config = ConfigDict(extra="forbid")
 
     epsilon: float = Field(1.0, ge=0.0, le=1.0, description="Initial exploration probability.")
     decay: float = Field(
@@ -51,7 +53,13 @@ class ScheduleFields(BaseModel):
 
 
 class EZGreedyConfig(ScheduleFields):
-    budget: int = Field(10, ge=1, description="N: the longest option (repeat count).")
+    budget: int = Field(
+        10,
+        ge=1,
+        le=MAX_OPTION_LENGTH,
+        description=f"N: the longest option (repeat count; at most {MAX_OPTION_LENGTH:,}, "
+        "options are cut at the episode's end anyway).",
+    )
     distribution: Literal["uniform", "zeta"] = Field(
         "uniform", description="Duration law z on 1..N: uniform, or zeta n^-mu truncated at N."
     )

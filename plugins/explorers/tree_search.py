@@ -11,14 +11,29 @@ Algorithm 1 with budget N, from the root s (the current state)::
     if s_min is root: s_min = a uniformly random non-root node  (authors' code)
     return actions(root -> s_min)
 
+Stopping rules (``stop``, the explorer's option). ``"unvisited"`` is the listing above (the
+thesis text). ``"goal"`` is the authors' released code (``our_method/agent.py`` ``RRT``): no
+stop at phi = 0 (their visit grid starts every cell at 0.01, so phi is never 0), but a stop at
+the first new node that reaches the desired goal, ``reaches_goal(child)`` (the env's own
+``compute_terminated`` against the episode's desired goal), returning the path to it; N nodes
+otherwise, then s_min as above. ``"both"`` stops at whichever comes first in iteration order
+(a node that is both unvisited and at the goal counts as "goal"). Without the unvisited stop,
+raw counts choose exactly as counts + 0.01 would: argmin and the strict comparison with the
+root are unchanged by adding a constant, so an unvisited child is simply the least-phi one
+(a test checks it). The root is never tested against the goal (an episode at the goal has
+ended). The goal test runs once per search on the nodes computed (one vectorised call, ~5 us
+on Wall-maze, where a per-node call would add ~40% to a tree); the first goal node in
+iteration order is the one returned, so the result is the one a per-node stop gives (a model
+with its own noise draws it in a different order, as with ``batch="levels"`` below).
+
 ``search_model`` runs it on a perfect model (``ModelAccess.simulate``). The parent of node
 n + 1 is uniform over nodes 0..n and the actions are iid, so both are drawn up front
 (``draw_plan``); then the model is stepped either one node at a time (``batch="nodes"``, the
 default) or level by level (``batch="levels"``: one ``simulate`` call for all the nodes of a
 depth, since a node's parent is always an earlier node). Levels are speculative: nodes after
-the first unvisited child may be simulated for nothing, but only the nodes before it decide
-the result, which is exactly Algorithm 1's (the search stops simulating nodes whose index is
-past the first unvisited child found so far; a test checks both modes against a plain loop).
+the first unvisited (or goal) child may be simulated for nothing, but only the nodes before it
+decide the result, which is exactly Algorithm 1's (the search stops simulating nodes whose
+index is past the first stop found so far; a test checks both modes against a plain loop).
 The model's own noise (Wall-maze's push-back) draws from the explorer's stream in a different
 order in the two modes, so they agree in law, not draw for draw.
 
@@ -31,13 +46,18 @@ node path keeps its bookkeeping in plain lists (~1 us a node besides the model s
 
 ``search_buffer`` runs it on B_M (``buffer_model.BufferModel``): a child is the s'' of a
 uniformly drawn transition of the node's group; a node with no group is a frontier and the
-option ends there with one uniformly random action (authors' code).
+option ends there with one uniformly random action (authors' code), unless an earlier node
+already reached the goal.
 
 ``RealtimeTree`` grows it in the real environment through the loop (Assumption 1, 4.2): a
 state machine that yields one action at a time. To expand s_x the agent walks from its node
 s_c up to their common ancestor and down to s_x (waypoints reached with the env's
 ``action_towards``, closed-loop), then takes one random action; the state it lands in is the
-child.
+child. With the goal stop, a child at the goal ends the tree: the agent stands there, and the
+real env has terminated the episode on that (stored) expansion step.
+
+How each search ended is its ``reason``: "goal", "unvisited", "least-phi", "random" or (B_M)
+"frontier"; the explorer counts them (``search_*`` in its stats).
 """
 
 from __future__ import annotations
@@ -52,14 +72,23 @@ import numpy as np
 Phi = Callable[[np.ndarray], np.ndarray]
 """Density lookup: achieved goals [N, g] -> counts [N]."""
 
+GoalTest = Callable[[np.ndarray], np.ndarray]
+"""Goal test of one search: achieved goals [K, g] -> bool [K] (reaches the desired goal)."""
+
+StopRule = Literal["unvisited", "goal", "both"]
+"""When a search stops early: at an unvisited child (thesis), at the goal (authors' code), both."""
+
+SEARCH_ENDS = ("goal", "unvisited", "least-phi", "random", "frontier")
+"""Every ``TreeResult.reason``, in the order the explorer reports them."""
+
 
 class TreeResult:
     """The option a search returns and the tree it grew (for tests and diagnostics).
 
     ``actions`` float32 [L, act_dim] (root -> target); ``target`` the node the option leads
-    to (-1: past a frontier node); ``reason`` "unvisited" | "least-phi" | "random" |
-    "frontier"; ``parents`` int64 [nodes] (parents[0] = -1); ``goals`` [nodes, g] and
-    ``phi`` [nodes] of the computed nodes (NaN phi where a node was never computed);
+    to (-1: past a frontier node); ``reason`` "goal" | "unvisited" | "least-phi" | "random" |
+    "frontier" (``SEARCH_ENDS``); ``parents`` int64 [nodes] (parents[0] = -1); ``goals``
+    [nodes, g] and ``phi`` [nodes] of the computed nodes (NaN phi where a node was never computed);
     ``states`` [nodes, S] (perfect model only). The tree arrays are built on first access:
     the explorer only needs ``actions``.
     """
@@ -118,16 +147,28 @@ def draw_plan(
     return parents, actions
 
 
+def first_goal(reaches_goal: GoalTest | None, goals: np.ndarray) -> int:
+    """Index (from 1) of the first of ``goals`` [K, g] (nodes 1..K) at the goal; 0 if none."""
+    if reaches_goal is None or not goals.shape[0]:
+        return 0
+    hits = np.flatnonzero(reaches_goal(goals))
+    return int(hits[0]) + 1 if hits.shape[0] else 0
+
+
 def _finish(
     parents: np.ndarray,
     edge_actions: np.ndarray,
     phi: np.ndarray,
     stop: int,
     rng: np.random.Generator,
+    goal: int = 0,
 ) -> tuple[np.ndarray, int, str]:
-    """Option actions, target and reason, given the first unvisited node ``stop`` (or none)."""
+    """Option actions, target and reason, given the first unvisited node ``stop`` (or none,
+    ``stop`` >= nodes) and the first node at the goal ``goal`` (or none, 0)."""
     n_nodes = parents.shape[0]
-    if stop < n_nodes:
+    if goal and goal <= stop:
+        target, reason = goal, "goal"
+    elif stop < n_nodes:
         target, reason = stop, "unvisited"
     else:
         child = 1 + int(np.argmin(phi[1:]))  # first node of least phi, in iteration order
@@ -149,14 +190,20 @@ def search_model(
     rng: np.random.Generator,
     batch: Literal["levels", "nodes"] = "levels",
     phi_one: Callable[[np.ndarray], float] | None = None,
+    stop_unvisited: bool = True,
+    reaches_goal: GoalTest | None = None,
 ) -> TreeResult:
     """Algorithm 1 on a perfect model, with the plan from ``draw_plan`` (see module doc).
 
     ``phi_one(goal [1, g]) -> float`` is an optional scalar form of ``phi`` for ``nodes``.
+    ``stop_unvisited`` stops at the first child with phi = 0; ``reaches_goal`` (None: no goal
+    stop) stops at the first child at the goal.
     """
     if batch == "nodes":
         one = phi_one if phi_one is not None else (lambda goal: float(phi(goal)[0]))
-        return _search_nodes(model, root_state, root_goal, one, parents, actions, rng)
+        return _search_nodes(
+            model, root_state, root_goal, one, parents, actions, rng, stop_unvisited, reaches_goal
+        )
     budget = parents.shape[0]
     n_nodes = budget + 1
     tree_parents = np.concatenate([[-1], parents]).astype(np.int64)
@@ -168,6 +215,7 @@ def search_model(
     states[0], goals[0] = root_state, root_goal
     values[0] = float(phi(root_goal[None])[0])
     stop = n_nodes  # index of the first unvisited child found so far
+    goal = n_nodes  # index of the first child at the goal found so far
     depth = np.zeros(n_nodes, dtype=np.int64)
     for node in range(1, n_nodes):
         depth[node] = depth[tree_parents[node]] + 1
@@ -175,16 +223,23 @@ def search_model(
     bounds = np.searchsorted(depth[order], np.arange(1, int(depth.max()) + 2))
     for level in range(bounds.shape[0] - 1):
         idx = order[bounds[level] : bounds[level + 1]]
-        idx = idx[idx < stop]
+        idx = idx[idx < min(stop, goal)]
         if not idx.shape[0]:
-            break  # deeper nodes before ``stop`` would need a parent on this level
-        nxt, goal = model.simulate(states[tree_parents[idx]], actions[idx - 1], rng)
-        states[idx], goals[idx] = nxt, goal
+            break  # deeper nodes before the stop would need a parent on this level
+        nxt, level_goals = model.simulate(states[tree_parents[idx]], actions[idx - 1], rng)
+        states[idx], goals[idx] = nxt, level_goals
         values[idx] = phi(goals[idx])
-        zero = idx[values[idx] == 0.0]
-        if zero.shape[0]:
-            stop = min(stop, int(zero.min()))
-    option, target, reason = _finish(tree_parents, actions, values, stop, rng)
+        if stop_unvisited:
+            zero = idx[values[idx] == 0.0]
+            if zero.shape[0]:
+                stop = min(stop, int(zero.min()))
+        if reaches_goal is not None:
+            hit = idx[np.asarray(reaches_goal(goals[idx]), dtype=bool)]
+            if hit.shape[0]:
+                goal = min(goal, int(hit.min()))
+    option, target, reason = _finish(
+        tree_parents, actions, values, stop, rng, goal if goal < n_nodes else 0
+    )
     return TreeResult(option, target, reason, tree_parents, goals, values, states)
 
 
@@ -196,12 +251,15 @@ def _search_nodes(
     parents: np.ndarray,
     actions: np.ndarray,
     rng: np.random.Generator,
+    stop_unvisited: bool = True,
+    reaches_goal: GoalTest | None = None,
 ) -> TreeResult:
     """Algorithm 1 one ``simulate`` call per node, in plain Python lists.
 
     Per node this costs the model step plus ~1 us: numpy bookkeeping per node would cost as
     much as a Wall-maze step. ``goals``/``phi``/``states`` of the result hold the computed
-    nodes only (those up to the first unvisited one).
+    nodes only (those up to the first unvisited one). The goal test runs once, on every
+    computed child, after the loop (see the module doc).
     """
     root_state = np.asarray(root_state, dtype=np.float64)[None]
     root_goal = np.asarray(root_goal, dtype=np.float64)[None]
@@ -220,12 +278,17 @@ def _search_nodes(
         goal_rows.append(goal)
         value = phi_one(goal)
         values.append(value)
-        if value == 0.0:  # the first unvisited child: stop
+        if value == 0.0 and stop_unvisited:  # the first unvisited child: stop
             stop = node
             break
         if value < best_value:  # strict: the first node of least phi wins
             best, best_value = node, value
-    if stop:
+    at_goal = 0
+    if reaches_goal is not None:
+        at_goal = first_goal(reaches_goal, np.concatenate(goal_rows[1:]))
+    if at_goal:  # before (or at) any unvisited stop: only computed children are tested
+        target, reason = at_goal, "goal"
+    elif stop:
         target, reason = stop, "unvisited"
     elif best:
         target, reason = best, "least-phi"
@@ -250,10 +313,14 @@ def search_buffer(
     high: np.ndarray,
     rng: np.random.Generator,
     phi_one: Callable[[np.ndarray], float] | None = None,
+    stop_unvisited: bool = True,
+    reaches_goal: GoalTest | None = None,
 ) -> TreeResult:
     """Algorithm 1 on B_M (``next_state_from_buffer``), one node at a time.
 
-    ``phi_one(goal [1, g]) -> float`` is an optional scalar form of ``phi``.
+    ``phi_one(goal [1, g]) -> float`` is an optional scalar form of ``phi``;
+    ``stop_unvisited`` and ``reaches_goal`` as in ``search_model``. The goal test runs once,
+    when the search ends (budget, unvisited child or frontier), on the children computed.
     """
     one = phi_one if phi_one is not None else (lambda goal: float(phi(goal)[0]))
     n_nodes = budget + 1
@@ -265,12 +332,25 @@ def search_buffer(
     keys[0], goals[0] = root_key, root_goal
     values[0] = one(goals[:1])
     group_of: dict[int, int] = {}
+
+    def result(last: int, stop: int) -> TreeResult:
+        """The option of a tree of nodes 0..last whose first unvisited node is ``stop``."""
+        at_goal = first_goal(reaches_goal, goals[1 : last + 1])
+        option, target, reason = _finish(
+            parents[: last + 1], edge_actions, values[: last + 1], stop, rng, at_goal
+        )
+        return TreeResult(
+            option, target, reason, parents[: last + 1], goals[: last + 1], values[: last + 1]
+        )
+
     for n in range(budget):
         x = int(rng.random() * (n + 1))  # uniform over the n + 1 nodes so far
         if x not in group_of:
             group_of[x] = bm.find(keys[x], rng)
         group = group_of[x]
         if group < 0:  # a frontier: the option ends at s_x with one random action
+            if first_goal(reaches_goal, goals[1 : n + 1]):  # an earlier child is at the goal
+                return result(n, n + 1)
             step = (low + (np.asarray(high, np.float64) - low) * rng.random(low.shape[0])).astype(
                 np.float32
             )
@@ -284,20 +364,9 @@ def search_buffer(
         parents[child], edge_actions[n] = x, action
         keys[child], goals[child] = next_key, next_goal
         values[child] = one(goals[child : child + 1])
-        if values[child] == 0.0:
-            option, target, reason = _finish(
-                parents[: child + 1], edge_actions, values[: child + 1], child, rng
-            )
-            return TreeResult(
-                option,
-                target,
-                reason,
-                parents[: child + 1],
-                goals[: child + 1],
-                values[: child + 1],
-            )
-    option, target, reason = _finish(parents, edge_actions, values, n_nodes, rng)
-    return TreeResult(option, target, reason, parents, goals, values)
+        if stop_unvisited and values[child] == 0.0:
+            return result(child, child)
+    return result(budget, n_nodes)
 
 
 class RealtimeTree:
@@ -314,7 +383,9 @@ class RealtimeTree:
     - the final option, once the budget is spent: the walk from the agent's node to s_min
       (stored, exploratory: it is the option Algorithm 2 executes).
 
-    The tree ends when a child is unvisited (phi = 0: the agent is already there), when the
+    The tree ends when a child is unvisited (phi = 0: the agent is already there; only with
+    ``stop_unvisited``), when a child reaches the goal (``reaches_goal``, None: never; the
+    agent is there, and the real env has ended the episode on that stored step), when the
     option has been walked, or with the episode. Waypoints are reached with
     ``action_towards(state, target_state)``; a waypoint counts as reached within
     ``tolerance`` (L2 on the achieved goal) and is given up after ``max_walk_steps`` actions,
@@ -333,8 +404,11 @@ class RealtimeTree:
         rng: np.random.Generator,
         tolerance: float,
         max_walk_steps: int,
+        stop_unvisited: bool = True,
+        reaches_goal: GoalTest | None = None,
     ) -> None:
         self.budget = budget
+        self.stop_unvisited, self.reaches_goal = stop_unvisited, reaches_goal
         self.towards, self.random_action, self.rng = towards, random_action, rng
         self.tolerance, self.max_walk_steps = tolerance, max_walk_steps
         self.states = [np.array(root_state, dtype=np.float64)]  # env states (get_state)
@@ -350,7 +424,7 @@ class RealtimeTree:
         self.last_kind = ""  # traversal | expansion | option
         self.iterations = 0
         self.s_min = 0
-        self.reason = ""
+        self.reason = ""  # how the tree ended, once decided (``SEARCH_ENDS``)
         self._next_iteration()
 
     # ----------------------------------------------------------------- tree helpers
@@ -408,11 +482,14 @@ class RealtimeTree:
 
     def on_step(
         self, next_obs: dict[str, np.ndarray], state: np.ndarray, action: np.ndarray, phi: float
-    ) -> None:
+    ) -> str:
         """After an expansion step: the child is the real ``state`` (and goal) it reached;
-        ``phi`` is the density at its achieved goal before the step's own visit counts."""
+        ``phi`` is the density at its achieved goal before the step's own visit counts.
+
+        Returns the tree's ``reason`` when this step decided how it ends, else "".
+        """
         if not self.expanding:
-            return
+            return ""
         self.expanding = False
         child = len(self.states)
         self.states.append(np.array(state, dtype=np.float64))
@@ -422,20 +499,24 @@ class RealtimeTree:
         self.edge_actions.append(np.asarray(action, dtype=np.float32).copy())
         self.current = child
         self.iterations += 1
-        if phi == 0.0:  # the agent stands on an unvisited node: done, no option needed
+        if first_goal(self.reaches_goal, self.goals[-1][None]):  # the agent is at the goal
+            self.phase, self.reason = "done", "goal"
+            return self.reason
+        if phi == 0.0 and self.stop_unvisited:  # the agent stands on an unvisited node: done
             self.phase, self.reason = "done", "unvisited"
-            return
+            return self.reason
         if phi < self.phi[self.s_min]:
             self.s_min = child
         if self.iterations < self.budget:
             self._next_iteration()
-            return
+            return ""
         target, self.reason = self.s_min, "least-phi"
         if target == 0:
             target, self.reason = int(self.rng.integers(1, len(self.states))), "random"
         self.phase = "option"
         self.walk = deque(self.route(self.current, target))
         self.walk_steps = 0
+        return self.reason
 
     # ----------------------------------------------------------------- state
 

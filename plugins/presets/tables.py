@@ -4,7 +4,9 @@
 environment, so a preset that switches a strategy (or a user who does, with ``--explore``)
 gets that strategy's per-environment settings: ``--preset ddpg --env umaze --explore
 et-greedy`` uses N = 40 and the U-maze decay. Environments not listed (a user's own,
-``gym:ID``) get the MuJoCo column.
+``gym:ID``) get the MuJoCo column. The base algorithm is switched the same way: ``--algo sac``
+on any preset gets Table 5.1's SAC settings (learning rates, tau) and keeps the preset's
+schedule; ``--preset sac`` also takes Table 5.1's schedule (an update every 12 frames).
 """
 
 from __future__ import annotations
@@ -53,6 +55,25 @@ DDPG_ALGO = {
     "critic_lr": 1e-3,
     "tau": 0.01,
 }
+# TD3 on Table 5.3's DDPG values, with Fujimoto et al.'s smoothing noise and delay.
+TD3_ALGO = {
+    **DDPG_ALGO,
+    "name": "td3",
+    "target_noise": 0.2,
+    "noise_clip": 0.5,
+    "policy_delay": 2,
+}
+# Table 5.1 (SAC): one learning rate, 3e-4, for actor, critics and temperature; tau 5e-3.
+SAC_ALGO = {
+    "name": "sac",
+    "hidden": [128, 128, 128],
+    "actor_lr": 3e-4,
+    "critic_lr": 3e-4,
+    "alpha_lr": 3e-4,
+    "tau": 5e-3,
+}
+ALGOS = {algo["name"]: algo for algo in (DDPG_ALGO, TD3_ALGO, SAC_ALGO)}
+SAC_UPDATE_EVERY = 12  # Table 5.1: an update every 12 steps
 SCHEDULE = {
     "frames": 6_000_000,
     "warmup": 200_000,
@@ -67,6 +88,9 @@ def strategy_values(env: str) -> dict[str, dict[str, dict[str, Any]]]:
     f = family(env)
     density = {"name": "grid", "cell": 0.5}
     return {
+        "algo": {
+            name: {k: v for k, v in algo.items() if k != "name"} for name, algo in ALGOS.items()
+        },
         "explorer": {
             "gaussian": {"sigma": ACTION_NOISE[f]},
             "et-greedy": {
@@ -98,11 +122,11 @@ def strategy_defaults(env: str, section: str, name: str) -> dict[str, Any]:
     return copy.deepcopy(strategy_values(env).get(section, {}).get(name, {}))
 
 
-def compose(env: str, updates: int, **names: str) -> dict[str, Any]:
-    """A preset's config: the named strategies with their per-environment values."""
+def compose(env: str, updates: int, algo: str = "ddpg", **names: str) -> dict[str, Any]:
+    """A preset's config: the named algorithm and strategies with their per-env values."""
     config: dict[str, Any] = {
         "gamma": 0.99,
-        "algo": copy.deepcopy(DDPG_ALGO),
+        "algo": {"name": algo, **strategy_defaults(env, "algo", algo)},
         "schedule": {**SCHEDULE, "updates_per_episode": updates},
     }
     for section, name in names.items():
@@ -117,20 +141,24 @@ class TablePreset:
     buffer = "fifo"
     returns = "one-step"
     relabel = "none"
+    algo = "ddpg"
     etgl = False
     explorer_options: ClassVar[dict[str, Any]] = {}
+    schedule_options: ClassVar[dict[str, Any]] = {}
 
     def defaults(self, env: str) -> dict[str, Any]:
         updates = ETGL_UPDATES[family(env)] if self.etgl else DDPG_UPDATES
         config = compose(
             env,
             updates,
+            algo=self.algo,
             explorer=self.explorer,
             buffer=self.buffer,
             returns=self.returns,
             relabel=self.relabel,
         )
         config["explorer"].update(self.explorer_options)
+        config["schedule"].update(self.schedule_options)
         return config
 
     def strategy_defaults(self, env: str, section: str, name: str) -> dict[str, Any]:

@@ -34,16 +34,15 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from etgl_cli.config import ConfigModel
 from etgl_cli.errors import UserError
 from etgl_cli.protocols import Sample
 from etgl_cli.seeding import generator_state, set_generator_state
 
 
-class HERConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class HERConfig(ConfigModel):
     strategy: Literal["future"] = Field(
         "future",
         description="Where new goals come from: 'future' = an achieved goal later in the "

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict
-
+from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample
 
 
-class NoRelabelConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class NoRelabelConfig(ConfigModel):
+    """No options."""
 
 
 class NoRelabel:

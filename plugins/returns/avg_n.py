@@ -26,17 +26,21 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample, Targets
 from etgl_cli.returns import to_targets, window_returns
 
 
-class AverageNStepConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class AverageNStepConfig(ConfigModel):
     n: int = Field(
-        8, ge=1, description="Average the 1..n-step targets (MMDDPG's avg8-step is n = 8)."
+        8,
+        ge=1,
+        le=1000,
+        description="Average the 1..n-step targets (MMDDPG's avg8-step is n = 8; at most "
+        "1000: each update computes n windows per sample, and past the horizon they all "
+        "equal the full return).",
     )
 
 

@@ -29,14 +29,13 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict
-
+from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample, Targets
 from etgl_cli.returns import to_targets, window_returns
 
 
-class LongestConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class LongestConfig(ConfigModel):
+    """No options: the window always runs to the episode's end."""
 
 
 class LongestNStepReturns:

@@ -24,15 +24,14 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample, Targets
 from etgl_cli.returns import to_targets, window_returns
 
 
-class NStepConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class NStepConfig(ConfigModel):
     n: int = Field(5, ge=1, description="Steps per window (cut at the episode's end).")
 
 

@@ -9,14 +9,14 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
 
+from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample, Targets
 from etgl_cli.returns import to_targets, window_returns
 
 
-class OneStepConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class OneStepConfig(ConfigModel):
+    """No options."""
 
 
 class OneStepReturns:

@@ -1,0 +1,330 @@
+"""Goal-conditioned SAC (Haarnoja et al. 2018, "Soft Actor-Critic Algorithms and Applications"),
+with automatic entropy temperature; the thesis's SAC baseline (Fig. 5.2, Table 5.1).
+
+Actor: a Gaussian on u with mean m(s, g) and log-std l(s, g) (one MLP with 2|A| outputs,
+l clamped to [log_std_min, log_std_max]), squashed and scaled to the action box::
+
+    u = m + exp(l) * xi,  xi ~ N(0, I)           a = tanh(u) * h + o   (h, o: half-width, centre)
+    log pi(a|s) = sum_d [ log N(xi_d) - l_d - log(1 - tanh(u_d)^2) - log h_d ]
+
+(the squashing correction is computed as 2 (log 2 - u - softplus(-2u)), which stays finite
+where tanh(u) rounds to +-1; the -log h term makes it the density of a in the box's units).
+One update on a mini-batch of target specs (R, bootstrap input s_k with its goal, bootstrap
+discount from ``etgl_cli.returns``), alpha = exp(log_alpha) as it stands before the update::
+
+    a' ~ pi(.|s_k, g)                                              drawn at the bootstrap state
+    y     = R + discount * (min(Q'_1, Q'_2)(s_k, g, a') - alpha log pi(a'|s_k, g))  (mean over K)
+    L_Q   = sum_i mean_j w_j (y_j - Q_i(s_j, g_j, a_j))^2
+    a~    ~ pi(.|s_j, g_j)  (reparameterised)
+    L_pi  = mean_j [ alpha log pi(a~|s_j) - min(Q_1, Q_2)(s_j, g_j, a~) ]
+    L_alpha = -mean_j log_alpha * (log pi(a~|s_j) + H_target)        H_target = -|A| by default
+    theta' <- tau * theta + (1 - tau) * theta'                     both critic targets
+
+``discount`` already holds gamma^k, or 0 where the window reached the goal, so a window that
+ends in success carries no entropy term (nor any bootstrap) and one-step, n-step, longest and
+avg-n windows need no special case. The actor and temperature losses share one backward
+pass and one fused Adam step (two parameter groups; the gradients do not mix, since the
+actor loss sees alpha detached and the temperature loss sees log pi detached).
+
+Acting. ``policy()`` is a numpy copy of the actor (refreshed after each update phase) whose
+call gives the deterministic action tanh(m) * h + o, the mean action; evaluation uses it.
+``behaviour_policy()`` is what the trial hands the explorer in training: its call draws
+a ~ pi(.|s, g) from the algorithm's own numpy stream (SAC's stochastic acting), and its
+``greedy`` attribute is ``policy()``, the mean action, for the explorers that take the greedy
+action (epsilon_t-greedy and epsilon_z-greedy between their options: ``getattr(policy,
+"greedy", policy)(obs)``). Explorers that perturb the policy's action (``gaussian``,
+``count-bonus``) perturb the sample: a = clip(sample + N(0, sigma^2), box). Table 5.1's
+per-environment action noise (N(0, 0.2) Wall-maze, N(0, (0.3, 0.05)) MuJoCo) is therefore
+added to a sampled action, as Stable-Baselines3 adds ``action_noise`` to SAC's sample (there
+in units of the [-1, 1] box, here in the env's action units, as for DDPG); with
+``explorer.sigma = 0`` SAC acts with its own stochastic policy alone.
+
+Episode start, termination and truncation are the return estimator's business (the
+discount); the algorithm keeps no per-episode state.
+
+Random streams: update draws (xi at the bootstrap states first, then at the sampled states)
+come from a ``torch.Generator`` seeded with ``ctx.seed_for("algo")``, acting draws from
+``ctx.rng("algo.act")``; ``state_dict`` saves both with the networks, the critic targets, the
+optimisers, log_alpha and the update counter, so a resumed run continues bit-identically.
+
+Reported statistics: ``critic_loss`` (summed over the twins), ``actor_loss``, ``alpha_loss``,
+``alpha``, ``entropy`` (-mean log pi of the sampled actions), ``td_error`` of Q_1 (PER).
+``policy_change`` (RS-DRB) compares the mean action with that of a Polyak average of the
+actor (same tau), SAC's stand-in for DDPG's target actor; the average plays no part in
+learning.
+
+Deviations: the n-step target adds the entropy term only at the bootstrap state, not at the
+intermediate states of the window (their actions came from the explorer, not from pi); the
+critic loss has no factor 1/2 (Adam is invariant to it). Haarnoja et al. update once per
+environment step; here the schedule decides (Table 5.1: every 12 frames).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch
+from pydantic import Field, model_validator
+from torch import nn
+from torch.nn import functional as F
+
+from etgl_cli.algorithms.common import (
+    BoxScaled,
+    NumpyMLP,
+    TwinCritic,
+    adam,
+    flat_bootstrap,
+    frozen,
+    generator_state,
+    load_module_states,
+    mean_over_windows,
+    mlp,
+    module_states,
+    obs_input,
+    relu_mlp,
+    seeded_init,
+    set_generator_state,
+    soft_update,
+    squared_td,
+    target_copy,
+    update_generator,
+)
+from etgl_cli.config import LAYER_SIZES_TEXT, ConfigModel, LayerSizes
+from etgl_cli.protocols import Obs, Targets
+from etgl_cli.seeding import generator_state as np_generator_state
+from etgl_cli.seeding import set_generator_state as set_np_generator_state
+
+MODULES = ("actor", "critic", "critic_target", "actor_average", "critic_opt", "actor_opt")
+LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
+LOG_2 = math.log(2.0)
+
+
+class SACConfig(ConfigModel):
+    """Options of ``--algo sac`` (unknown keys refused)."""
+
+    hidden: LayerSizes = Field(
+        [128, 128, 128], description=f"{LAYER_SIZES_TEXT} The actor and each critic."
+    )
+    actor_lr: float = Field(3e-4, gt=0, description="Actor Adam learning rate (Table 5.1).")
+    critic_lr: float = Field(
+        3e-4, gt=0, description="Critic Adam learning rate, both twins (Table 5.1)."
+    )
+    alpha_lr: float = Field(
+        3e-4, gt=0, description="Adam learning rate of log_alpha, the entropy temperature."
+    )
+    tau: float = Field(5e-3, gt=0, le=1, description="Soft target update rate (Table 5.1).")
+    init_alpha: float = Field(1.0, gt=0, description="Entropy temperature alpha at the start.")
+    autotune: bool = Field(
+        True, description="Learn alpha towards the target entropy; false keeps init_alpha."
+    )
+    target_entropy: float | None = Field(
+        None, description="Entropy the temperature aims for, in nats; None means -|A|."
+    )
+    log_std_min: float = Field(-20.0, description="Lower clamp of the actor's log-std.")
+    log_std_max: float = Field(2.0, description="Upper clamp of the actor's log-std.")
+
+    @model_validator(mode="after")
+    def _log_std_range(self) -> SACConfig:
+        if self.log_std_min >= self.log_std_max:
+            raise ValueError(
+                f"log_std_min ({self.log_std_min}) must be below log_std_max ({self.log_std_max})"
+            )
+        return self
+
+
+class GaussianActor(BoxScaled):
+    """pi(a|s, g): tanh-squashed Gaussian scaled to the action box (see the module doc)."""
+
+    def __init__(
+        self,
+        in_dim: int,
+        act_dim: int,
+        hidden: list[int],
+        low: np.ndarray,
+        high: np.ndarray,
+        log_std_range: tuple[float, float],
+    ) -> None:
+        super().__init__(low, high)
+        self.act_dim = act_dim
+        self.log_std_min, self.log_std_max = log_std_range
+        self.net = mlp([in_dim, *hidden, 2 * act_dim])
+        self.register_buffer("log_scale_sum", self.scale.log().sum())
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean and (clamped) log-std of u."""
+        out = relu_mlp(self.net, x)
+        mean, log_std = out.split(self.act_dim, dim=-1)
+        return mean, log_std.clamp(self.log_std_min, self.log_std_max)
+
+    def sample(self, x: torch.Tensor, xi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """a = tanh(m + exp(l) xi) * h + o and log pi(a|s, g), for given standard normals xi."""
+        mean, log_std = self(x)
+        u = mean + log_std.exp() * xi
+        log_prob = (-0.5 * xi.square() - log_std - LOG_SQRT_2PI).sum(-1)
+        # log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u)), finite for any u.
+        log_prob = log_prob - (2.0 * (LOG_2 - u - F.softplus(-2.0 * u))).sum(-1)
+        return torch.tanh(u) * self.scale + self.offset, log_prob - self.log_scale_sum
+
+    def mean_action(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self(x)[0]) * self.scale + self.offset
+
+
+class NumpyGaussianActor(NumpyMLP):
+    """The SAC actor in numpy: ``__call__`` is the mean action, ``sample`` draws from pi."""
+
+    def __init__(self, actor: GaussianActor, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self.act_dim = actor.act_dim
+        self.log_std_min, self.log_std_max = actor.log_std_min, actor.log_std_max
+        self.refresh(actor)
+
+    def refresh(self, actor: GaussianActor) -> None:
+        self.refresh_weights(actor.net)
+        self.scale = actor.scale.numpy().copy()
+        self.offset = actor.offset.numpy().copy()
+
+    def __call__(self, obs: Obs) -> np.ndarray:
+        """The deterministic (mean) action tanh(m) * h + o."""
+        mean = self.trunk(obs_input(obs))[: self.act_dim]
+        return np.tanh(mean) * self.scale + self.offset
+
+    def sample(self, obs: Obs) -> np.ndarray:
+        """a = tanh(m + exp(l) xi) * h + o, xi from the algorithm's acting stream."""
+        out = self.trunk(obs_input(obs))
+        log_std = np.clip(out[self.act_dim :], self.log_std_min, self.log_std_max)
+        xi = self.rng.standard_normal(self.act_dim).astype(np.float32)
+        u = out[: self.act_dim] + np.exp(log_std) * xi
+        return np.tanh(u) * self.scale + self.offset
+
+
+class BehaviourPolicy:
+    """SAC's training policy: a call draws a ~ pi(.|s, g); ``greedy`` gives the mean action."""
+
+    def __init__(self, actor: NumpyGaussianActor) -> None:
+        self.greedy = actor
+
+    def __call__(self, obs: Obs) -> np.ndarray:
+        return self.greedy.sample(obs)
+
+
+class SAC:
+    """Goal-conditioned SAC: squashed Gaussian actor, twin critics, learned temperature."""
+
+    Config = SACConfig
+
+    def __init__(self, config: SACConfig, ctx: Any) -> None:
+        self.config = config
+        in_dim = ctx.obs_dim + ctx.goal_dim
+        act_dim = ctx.act_dim
+        log_std_range = (config.log_std_min, config.log_std_max)
+        with seeded_init(ctx):
+            self.actor = GaussianActor(
+                in_dim, act_dim, config.hidden, ctx.action_low, ctx.action_high, log_std_range
+            )
+            self.critic = TwinCritic(in_dim, act_dim, config.hidden)
+        self.critic_target = target_copy(self.critic)
+        self.actor_average = target_copy(self.actor)  # only for policy_change (RS-DRB)
+        self.log_alpha = nn.Parameter(
+            torch.tensor(math.log(config.init_alpha)), requires_grad=config.autotune
+        )
+        self.target_entropy = (
+            -float(act_dim) if config.target_entropy is None else float(config.target_entropy)
+        )
+        self.critic_opt = adam(self.critic.parameters(), config.critic_lr)
+        groups: list[dict[str, Any]] = [{"params": list(self.actor.parameters())}]
+        if config.autotune:
+            groups.append({"params": [self.log_alpha], "lr": config.alpha_lr})
+        self.actor_opt = adam(groups, config.actor_lr)
+        self._online = [*self.critic.parameters(), *self.actor.parameters()]
+        self._target = [*self.critic_target.parameters(), *self.actor_average.parameters()]
+        self._critic_params = list(self.critic.parameters())
+        self.generator = update_generator(ctx)
+        self.act_rng = ctx.rng("algo.act")
+        self._inference = NumpyGaussianActor(self.actor, self.act_rng)
+        self._behaviour = BehaviourPolicy(self._inference)
+        self.updates = 0
+
+    @property
+    def alpha(self) -> torch.Tensor:
+        return self.log_alpha.detach().exp()
+
+    def policy(self) -> NumpyGaussianActor:
+        """The deterministic (mean) action: evaluation, greedy explorer steps."""
+        return self._inference
+
+    def behaviour_policy(self) -> BehaviourPolicy:
+        """Training acting: draws from pi; ``.greedy`` is ``policy()``."""
+        return self._behaviour
+
+    def sync_inference(self) -> None:
+        self._inference.refresh(self.actor)
+
+    def _xi(self, rows: int) -> torch.Tensor:
+        return torch.randn((rows, self.actor.act_dim), generator=self.generator)
+
+    @torch.no_grad()
+    def target_values(self, targets: Targets) -> torch.Tensor:
+        """y = R + discount * (min_i Q'_i(s_k, a') - alpha log pi(a'|s_k)), a' ~ pi(.|s_k)."""
+        ret = torch.from_numpy(targets.ret)
+        discount = torch.from_numpy(targets.discount)
+        flat = flat_bootstrap(targets.bootstrap_input)
+        action, log_prob = self.actor.sample(flat, self._xi(flat.shape[0]))
+        soft_value = self.critic_target.min_q(flat, action) - self.alpha * log_prob
+        return mean_over_windows(ret + discount * soft_value.reshape(ret.shape))
+
+    def update(self, targets: Targets) -> dict[str, Any]:
+        x = torch.from_numpy(targets.inputs)
+        a = torch.from_numpy(targets.actions)
+        alpha = self.alpha
+        y = self.target_values(targets)
+        q1, q2 = self.critic(x, a)
+        td = y - q1
+        critic_loss = squared_td(td, targets.weights) + squared_td(y - q2, targets.weights)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+
+        with frozen(self._critic_params):
+            action, log_prob = self.actor.sample(x, self._xi(x.shape[0]))
+            actor_loss = (alpha * log_prob - self.critic.min_q(x, action)).mean()
+            alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()
+            self.actor_opt.zero_grad(set_to_none=True)
+            (actor_loss + alpha_loss if self.config.autotune else actor_loss).backward()
+            self.actor_opt.step()
+
+        soft_update(self._target, self._online, self.config.tau)
+        self.updates += 1
+        return {
+            "critic_loss": critic_loss.detach(),
+            "actor_loss": actor_loss.detach(),
+            "alpha_loss": alpha_loss.detach(),
+            "alpha": alpha,
+            "entropy": -log_prob.detach().mean(),
+            "td_error": td.detach(),
+        }
+
+    @torch.no_grad()
+    def policy_change(self, inputs: np.ndarray) -> float:
+        """Mean |mean action - that of the actor's Polyak average| on ``inputs``."""
+        x = torch.from_numpy(inputs)
+        return float((self.actor.mean_action(x) - self.actor_average.mean_action(x)).abs().mean())
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            **module_states(self, MODULES),
+            "log_alpha": self.log_alpha.detach().clone(),
+            "updates": self.updates,
+            "generator": generator_state(self.generator),
+            "act_rng": np_generator_state(self.act_rng),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        load_module_states(self, MODULES, state)
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.updates = int(state["updates"])
+        set_generator_state(self.generator, state["generator"])
+        set_np_generator_state(self.act_rng, state["act_rng"])
+        self.sync_inference()

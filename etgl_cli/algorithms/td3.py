@@ -1,0 +1,194 @@
+"""Goal-conditioned TD3 (Fujimoto, van Hoof and Meger 2018, "Addressing Function Approximation
+Error in Actor-Critic Methods").
+
+DDPG (``ddpg.py``) with three changes. One update on a mini-batch of target specs
+(``etgl_cli.returns``: R, the bootstrap input s_k with its goal, and the bootstrap discount)::
+
+    eps    = clip(N(0, (sigma * h)^2), -c * h, c * h)          h: half-width of the action box
+    a'     = clip(mu'(s_k, g) + eps, action box)               target-policy smoothing
+    y      = R + discount * min(Q'_1, Q'_2)(s_k, g, a')        (mean over K windows: avg-n)
+    L_Q    = sum_i mean_j w_j (y_j - Q_i(s_j, g_j, a_j))^2     twin critics
+    every ``policy_delay``-th update (the 2nd, 4th, ... for delay 2), and only then:
+    L_mu   = -mean_j Q_1(s_j, g_j, mu(s_j, g_j))              delayed actor step
+    theta' <- tau * theta + (1 - tau) * theta'                 actor and both critic targets
+
+``discount`` already holds gamma^k, or 0 where the window reached the goal (no bootstrap,
+so no smoothing matters there); n-step, longest and avg-n windows need no special case: the
+smoothed action is drawn at each window's own bootstrap state. sigma and c are in units of
+the action box's half-width h, as Fujimoto et al. state them for actions in [-1, 1] (and as
+Stable-Baselines3 applies them), so 0.2 / 0.5 mean the same on any box.
+
+Episode start, termination and truncation are the return estimator's business (the discount);
+the algorithm keeps no per-episode state. Acting is deterministic, mu(s, g), through a numpy
+copy refreshed after each update phase (``policy()``); explorers add their own noise.
+
+Random streams: the smoothing noise comes from the algorithm's own ``torch.Generator`` seeded
+with ``ctx.seed_for("algo")`` and saved in ``state_dict`` with the networks, their targets, the
+optimisers and the update counter (which decides when the next actor step falls), so a
+resumed run continues bit-identically.
+
+Reported statistics: ``critic_loss`` (summed over the twins), ``actor_loss`` (the latest actor
+step's; before the first one, the actor objective at the current parameters), and
+``td_error`` of Q_1 (PER's priorities).
+
+Deviations: none in the update rule. Fujimoto et al. use a replay ratio of one update per
+step; here the schedule decides (``schedule.updates_per_episode`` by default).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from pydantic import Field
+
+from etgl_cli.algorithms.common import (
+    Actor,
+    NumpyActor,
+    TwinCritic,
+    adam,
+    flat_bootstrap,
+    frozen,
+    generator_state,
+    load_module_states,
+    mean_over_windows,
+    module_states,
+    seeded_init,
+    set_generator_state,
+    soft_update,
+    squared_td,
+    target_copy,
+    update_generator,
+)
+from etgl_cli.config import LAYER_SIZES_TEXT, ConfigModel, LayerSizes
+from etgl_cli.protocols import Targets
+
+MODULES = ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt")
+
+
+class TD3Config(ConfigModel):
+    """Options of ``--algo td3`` (unknown keys refused)."""
+
+    hidden: LayerSizes = Field(
+        [128, 128, 128], description=f"{LAYER_SIZES_TEXT} The actor and each critic."
+    )
+    actor_lr: float = Field(1e-4, gt=0, description="Actor Adam learning rate.")
+    critic_lr: float = Field(1e-3, gt=0, description="Critic Adam learning rate (both twins).")
+    tau: float = Field(0.01, gt=0, le=1, description="Soft target update rate.")
+    target_noise: float = Field(
+        0.2,
+        ge=0,
+        description="Std of the target-policy smoothing noise, in half-widths of the action box.",
+    )
+    noise_clip: float = Field(
+        0.5, ge=0, description="Smoothing noise is clipped to +-this many half-widths."
+    )
+    policy_delay: int = Field(
+        2, ge=1, description="One actor and target update every this many critic updates."
+    )
+
+
+class TD3:
+    """Goal-conditioned TD3: twin critics, target-policy smoothing, delayed actor updates."""
+
+    Config = TD3Config
+
+    def __init__(self, config: TD3Config, ctx: Any) -> None:
+        self.config = config
+        in_dim = ctx.obs_dim + ctx.goal_dim
+        act_dim = ctx.act_dim
+        low, high = ctx.action_low, ctx.action_high
+        with seeded_init(ctx):
+            self.actor = Actor(in_dim, act_dim, config.hidden, low, high)
+            self.critic = TwinCritic(in_dim, act_dim, config.hidden)
+        self.actor_target = target_copy(self.actor)
+        self.critic_target = target_copy(self.critic)
+        self.actor_opt = adam(self.actor.parameters(), config.actor_lr)
+        self.critic_opt = adam(self.critic.parameters(), config.critic_lr)
+        self._online = [*self.actor.parameters(), *self.critic.parameters()]
+        self._target = [*self.actor_target.parameters(), *self.critic_target.parameters()]
+        self._critic_params = list(self.critic.parameters())
+        self.low = torch.as_tensor(low, dtype=torch.float32)
+        self.high = torch.as_tensor(high, dtype=torch.float32)
+        half_width = self.actor.scale
+        self.noise_std = config.target_noise * half_width
+        self.noise_limit = config.noise_clip * half_width
+        self.generator = update_generator(ctx)
+        self._inference = NumpyActor(self.actor)
+        self._actor_loss: torch.Tensor | None = None
+        self.updates = 0
+
+    def policy(self) -> NumpyActor:
+        return self._inference
+
+    def sync_inference(self) -> None:
+        self._inference.refresh(self.actor)
+
+    def smoothing_noise(self, shape: tuple[int, ...]) -> torch.Tensor:
+        """clip(N(0, (sigma h)^2), -c h, c h), drawn from the algorithm's own stream."""
+        noise = torch.randn(shape, generator=self.generator) * self.noise_std
+        return torch.maximum(torch.minimum(noise, self.noise_limit), -self.noise_limit)
+
+    @torch.no_grad()
+    def target_values(self, targets: Targets) -> torch.Tensor:
+        """y = R + discount * min_i Q'_i(s_k, g, clip(mu'(s_k, g) + eps)), mean over K."""
+        ret = torch.from_numpy(targets.ret)
+        discount = torch.from_numpy(targets.discount)
+        flat = flat_bootstrap(targets.bootstrap_input)
+        action = self.actor_target(flat)
+        action = action + self.smoothing_noise(tuple(action.shape))
+        action = torch.maximum(torch.minimum(action, self.high), self.low)
+        q_next = self.critic_target.min_q(flat, action).reshape(ret.shape)
+        return mean_over_windows(ret + discount * q_next)
+
+    def update(self, targets: Targets) -> dict[str, Any]:
+        x = torch.from_numpy(targets.inputs)
+        a = torch.from_numpy(targets.actions)
+        y = self.target_values(targets)
+        q1, q2 = self.critic(x, a)
+        td = y - q1
+        critic_loss = squared_td(td, targets.weights) + squared_td(y - q2, targets.weights)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+
+        self.updates += 1
+        if self.updates % self.config.policy_delay == 0:
+            with frozen(self._critic_params):
+                actor_loss = -self.critic.q1(x, self.actor(x)).mean()
+                self.actor_opt.zero_grad(set_to_none=True)
+                actor_loss.backward()
+                self.actor_opt.step()
+            soft_update(self._target, self._online, self.config.tau)
+            self._actor_loss = actor_loss.detach()
+        elif self._actor_loss is None:
+            with torch.no_grad():  # no actor step yet: report the objective as it stands
+                self._actor_loss = -self.critic.q1(x, self.actor(x)).mean()
+        return {
+            "critic_loss": critic_loss.detach(),
+            "actor_loss": self._actor_loss,
+            "td_error": td.detach(),
+        }
+
+    @torch.no_grad()
+    def policy_change(self, inputs: np.ndarray) -> float:
+        """Mean |mu(s, g) - mu'(s, g)| on ``inputs``: how much the policy still changes."""
+        x = torch.from_numpy(inputs)
+        return float((self.actor(x) - self.actor_target(x)).abs().mean())
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            **module_states(self, MODULES),
+            "updates": self.updates,
+            "generator": generator_state(self.generator),
+            "actor_loss": None if self._actor_loss is None else float(self._actor_loss),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        load_module_states(self, MODULES, state)
+        self.updates = int(state["updates"])
+        set_generator_state(self.generator, state["generator"])
+        loss = state["actor_loss"]
+        self._actor_loss = None if loss is None else torch.tensor(loss, dtype=torch.float32)
+        self.sync_inference()

@@ -1,0 +1,194 @@
+"""Environment coverage (thesis 5.3, Table 5.5; spec environments.md section 6).
+
+Every trial on an env with a ``coverage_spec`` keeps a visit-count grid of ``cell`` x ``cell``
+squares (0.5 x 0.5 for the built-ins) over the spec's bounds, counting real stored steps only
+(tree steps on a model and unstored traversal steps are never visits). Coverage is
+
+    coverage = |{c free : visits(c) >= K}| / |{c free}|
+
+with K = 1000 (Wall-maze and its variants), 250 (U-maze), 200 (Point-push) (Table 5.5). K ties
+Table 5.6 to its 1M frames: an explorer that spreads its visits evenly passes K everywhere only
+once frames / reachable cells is well above K, so at 300k frames the order of the explorers on
+Wall-maze inverts. ``coverage.scale_threshold = true`` uses K x frames / 1e6 for reduced runs
+(the frames being the run's frame budget, fixed for the whole run so a coverage curve never
+drops), and every table made that way says so.
+
+Cell indexing follows ``CoverageSpec.free``: the cell ``(i, j)`` has lower-left corner
+``(x_min + i * cell, y_min + j * cell)`` and holds the points with
+``x_min + i * cell <= x < x_min + (i + 1) * cell`` (likewise y): a point on a border between
+two cells belongs to the upper/right one. The box is closed: a point on its right or top edge
+(``x == x_max``) belongs to the last cell. A point outside the box (or not finite) is not a
+visit of any cell; it is counted in ``VisitGrid.outside`` so it never goes unnoticed. Visits
+to cells that are not free count in ``counts`` but never in coverage.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from etgl_cli.protocols import CoverageSpec
+
+if TYPE_CHECKING:
+    from etgl_cli.config import RunConfig
+
+# Thesis Table 5.5: visits for a cell to count as visited, at Table 5.6's 1M frames.
+THESIS_THRESHOLDS: dict[str, int] = {
+    "wallmaze": 1000,
+    "wallmaze-s1": 1000,
+    "wallmaze-s2": 1000,
+    "umaze": 250,
+    "pointpush": 200,
+}
+# Any other env (a user's own, gym:ID) without a ``coverage_threshold`` class attribute: the
+# Point-push value, as the presets give unlisted envs the MuJoCo (Point-push) column.
+DEFAULT_THRESHOLD = 200
+# The frames Table 5.6's thresholds belong to (coverage read after 1M training frames).
+REFERENCE_FRAMES = 1_000_000
+
+
+class CoverageConfig(BaseModel):
+    """How coverage is read from a run's visit grid (thesis 5.3)."""
+
+    # The rules of ``config.ConfigModel`` (not its subclass: config.py imports this module).
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+
+    threshold: int | None = Field(
+        None,
+        ge=1,
+        description="Visits K for a cell to count as visited; unset: the env's value "
+        "(Table 5.5: 1000 Wall-maze, 250 U-maze, 200 Point-push; an env's own "
+        f"coverage_threshold; else {DEFAULT_THRESHOLD}).",
+    )
+    scale_threshold: bool = Field(
+        False,
+        description="Use K x frames / 1e6 (frames: the run's frame budget), so a reduced run "
+        "reads coverage on the scale of Table 5.6's 1M frames.",
+    )
+
+
+def env_threshold(env_name: str) -> int:
+    """The env's K: its class's ``coverage_threshold``, else Table 5.5, else the default."""
+    from etgl_cli import registry
+
+    declared = getattr(registry.get("envs", env_name).obj, "coverage_threshold", None)
+    if isinstance(declared, int) and declared >= 1:
+        return declared
+    return THESIS_THRESHOLDS.get(env_name, DEFAULT_THRESHOLD)
+
+
+def effective_threshold(config: RunConfig, env_name: str, frames: int | None = None) -> float:
+    """K for a run: ``coverage.threshold`` or the env's, scaled by frames / 1e6 if asked.
+
+    ``frames`` is the run's frame budget (default ``config.schedule.frames``); the threshold
+    stays fixed while the run trains, so coverage read at each evaluation only grows.
+    """
+    base = config.coverage.threshold or env_threshold(env_name)
+    if not config.coverage.scale_threshold:
+        return float(base)
+    budget = config.schedule.frames if frames is None else frames
+    return base * budget / REFERENCE_FRAMES
+
+
+def coverage_of(counts: np.ndarray, free: np.ndarray, threshold: float) -> float:
+    """Free cells with ``counts >= threshold`` over free cells (``counts`` shaped as ``free``)."""
+    counts = np.asarray(counts)
+    free = np.asarray(free, dtype=bool)
+    if counts.shape != free.shape:
+        raise ValueError(f"visit counts {counts.shape} do not match the free grid {free.shape}")
+    reachable = int(free.sum())
+    if reachable == 0:
+        raise ValueError("the coverage spec has no free cell")
+    return int(np.count_nonzero((counts >= threshold) & free)) / reachable
+
+
+class VisitGrid:
+    """Visit counts of one run over a ``CoverageSpec``'s cells (indexing as the module says).
+
+    The loop calls ``add(achieved_goal)`` once per stored step (or ``add_batch`` once per
+    stored episode); the counts live in a flat Python list because one ``list[k] += 1`` costs
+    a fifth of a numpy item update, and ``add`` runs every frame.
+    """
+
+    def __init__(self, spec: CoverageSpec) -> None:
+        self.spec = spec
+        self.shape: tuple[int, int] = (int(spec.free.shape[0]), int(spec.free.shape[1]))
+        x_min, x_max, y_min, y_max = (float(v) for v in spec.bounds)
+        self._x_min, self._x_max, self._y_min, self._y_max = x_min, x_max, y_min, y_max
+        self._cell = float(spec.cell)
+        self._last_i, self._last_j = self.shape[0] - 1, self.shape[1] - 1
+        self._ny = self.shape[1]
+        self._flat: list[int] = [0] * (self.shape[0] * self.shape[1])
+        self.outside = 0
+
+    def add(self, xy: Any) -> None:
+        """Count one stored step at position ``xy`` (its first two numbers: x, y)."""
+        if isinstance(xy, np.ndarray):
+            x, y = xy.tolist()[:2]
+        else:
+            x, y = float(xy[0]), float(xy[1])
+        if not (self._x_min <= x <= self._x_max and self._y_min <= y <= self._y_max):
+            self.outside += 1  # also NaN: every comparison with it is False
+            return
+        i = int((x - self._x_min) / self._cell)
+        j = int((y - self._y_min) / self._cell)
+        if i > self._last_i:  # x == x_max: the closed box's last cell
+            i = self._last_i
+        if j > self._last_j:
+            j = self._last_j
+        self._flat[i * self._ny + j] += 1
+
+    def add_batch(self, points: np.ndarray) -> None:
+        """Count many stored steps at once (``points``: [n, >= 2]); equals n calls of ``add``."""
+        pts = np.asarray(points, dtype=np.float64)
+        pts = pts.reshape(-1, pts.shape[-1])[:, :2]
+        x, y = pts[:, 0], pts[:, 1]
+        inside = (x >= self._x_min) & (x <= self._x_max) & (y >= self._y_min) & (y <= self._y_max)
+        self.outside += int(len(pts) - np.count_nonzero(inside))
+        if not inside.any():
+            return
+        i = np.minimum(((x[inside] - self._x_min) / self._cell).astype(np.int64), self._last_i)
+        j = np.minimum(((y[inside] - self._y_min) / self._cell).astype(np.int64), self._last_j)
+        added = np.bincount(i * self._ny + j, minlength=len(self._flat))
+        flat = self._flat
+        for k in np.flatnonzero(added).tolist():
+            flat[k] += int(added[k])
+
+    @property
+    def counts(self) -> np.ndarray:
+        """Visits per cell, float64, shaped as ``spec.free`` (what ``visits.npy`` holds)."""
+        return np.asarray(self._flat, dtype=np.float64).reshape(self.shape)
+
+    @property
+    def total(self) -> int:
+        """Visits counted in cells (excludes ``outside``)."""
+        return sum(self._flat)
+
+    def coverage(self, threshold: float) -> float:
+        """Free cells visited at least ``threshold`` times over free cells."""
+        return coverage_of(self.counts, self.spec.free, threshold)
+
+    def save(self, path: Path) -> None:
+        """Write ``counts`` as a ``.npy`` file atomically (a reader never sees half a file)."""
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as handle:
+            np.save(handle, self.counts)
+        os.replace(tmp, path)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "shape": list(self.shape),
+            "counts": np.asarray(self._flat, dtype=np.int64),
+            "outside": self.outside,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        shape = tuple(int(v) for v in state["shape"])
+        if shape != self.shape:
+            raise ValueError(f"visit grid state has shape {shape}, this grid {self.shape}")
+        self._flat = np.asarray(state["counts"], dtype=np.int64).reshape(-1).tolist()
+        self.outside = int(state["outside"])

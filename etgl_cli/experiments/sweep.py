@@ -1,0 +1,1094 @@
+"""The sweep engine: a plan of trials, written first, run on every core or on a Ray cluster.
+
+A sweep folder is data before it is work (conventions 15; design.md section 9)::
+
+    <out>/sweep.json         the plan: kind, command line, created, every trial's id, labels and
+                             full config; written before any trial starts
+    <out>/trials/<id>/       one ordinary run folder per trial (``etgl train --resume`` reads it)
+    <out>/errors/<id>.txt    why a trial failed (its traceback); removed once it finishes
+    <out>/.lock              one sweep process per folder at a time
+
+Running the same plan again on the same folder does only what is missing: finished trials are
+kept, interrupted ones resume from their checkpoints and failed ones rerun, all through the
+trial's ``run_or_resume``. A different plan on an existing folder is refused (``UserError``,
+naming the trials added, removed or changed) rather than mixed in.
+
+Executors (one trial per task; a trial never depends on which process ran it):
+
+- ``workers=1``: in this process, one trial after another.
+- local, ``workers=N`` (default one per core): a fresh process per trial, at most N at once,
+  forked from a ``forkserver`` that imported torch once (not ``fork``: torch and threads), one
+  torch/OpenMP/MKL thread each. A trial that raises is recorded ``failed`` with its error; a
+  process that dies (killed, out of memory) is recorded ``failed`` too, and neither stops the
+  others. (A ``ProcessPoolExecutor`` would not do: one dead worker breaks the whole pool, fails
+  every running trial and terminates their workers.)
+- ``executor="ray"``: one Ray task per trial (``num_cpus=1``), on a local Ray instance or, with
+  ``ray_address``, on an existing cluster; the sweep folder must then be on storage every node
+  sees, since each trial writes its own run folder and the live view reads them.
+
+Ctrl-C (SIGINT) or SIGTERM: every running trial gets one SIGINT and checkpoints at its next
+episode boundary (a second Ctrl-C stops them at once, keeping their last checkpoints), no new
+trial starts, and the result says ``interrupted``: rerunning the same command resumes. Trial
+processes run in their own process group, so only the sweep forwards signals to them, and
+each one stops (checkpointing) by itself if the sweep process dies.
+
+The live view (``rich.live.Live``, on a terminal) shows trials done / running / failed / left,
+each running trial's frames and last eval success (its ``run.json``, polled about once a
+second) and an ETA from the frames/s the sweep has made so far; without a terminal, or with
+``live=False``, it prints one line per finished trial.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import multiprocessing
+import os
+import re
+import shlex
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection, wait
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+from etgl_cli.errors import UserError
+
+if TYPE_CHECKING:
+    from rich.console import Console, RenderableType
+
+    from etgl_cli.config import RunConfig
+
+PLAN_FILE = "sweep.json"
+PLAN_FORMAT = 1
+TRIALS_DIR = "trials"
+ERRORS_DIR = "errors"
+# Readable and filesystem-safe on every OS: method, budget, seed joined by '_' (see trial_id).
+TRIAL_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+=-]{0,127}$")
+THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+# Modules the forkserver imports once, so a trial process starts in milliseconds, not seconds
+# (torch._dynamo: the first optimiser built imports it, 2.5 s on this CPU).
+PRELOAD = [
+    "torch",
+    "torch._dynamo",
+    "gymnasium",
+    "etgl_cli.config",
+    "etgl_cli.build",
+    "etgl_cli.trial",
+    "etgl_cli.experiments.sweep",
+]
+POLL_S = 1.0
+
+Executor = Literal["local", "ray"]
+TrialStatus = Literal["finished", "failed", "interrupted", "running", "pending"]
+
+
+@dataclass
+class TrialSpec:
+    """One trial of a plan: a readable id (its folder name), its config and its labels."""
+
+    id: str
+    config: RunConfig
+    labels: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class SweepOptions:
+    """Where and how the trials run; not part of the plan (any executor resumes any sweep)."""
+
+    workers: int | None = None  # None: one per core (local) or the cluster's CPUs (Ray)
+    executor: Executor = "local"
+    ray_address: str | None = None  # join this Ray cluster instead of starting a local one
+    live: bool = True  # the live view (on a terminal); False: one line per finished trial
+
+
+@dataclass
+class SweepPlan:
+    """A sweep folder's ``sweep.json``, its configs validated again (``load_sweep``)."""
+
+    kind: str
+    command: list[str]
+    created: str
+    trials: list[TrialSpec]
+
+
+@dataclass
+class TrialOutcome:
+    """What became of one trial: ``summary`` (its summary.json) when finished, else ``error``.
+
+    ``status``: ``finished``; ``failed`` (``error`` says why); ``interrupted`` (stopped, resumes
+    from its checkpoint); ``pending`` (not started); ``running`` (only from ``load_sweep``,
+    while another process runs it). ``reused``: it had finished before this sweep started.
+    """
+
+    id: str
+    labels: dict[str, Any]
+    status: TrialStatus
+    run_dir: Path
+    summary: dict[str, Any] | None = None
+    error: str | None = None
+    reused: bool = False
+
+    @property
+    def error_line(self) -> str:
+        lines = (self.error or "").strip().splitlines()
+        return lines[0] if lines else ""
+
+
+@dataclass
+class SweepResult:
+    kind: str
+    out: Path
+    outcomes: list[TrialOutcome]
+    command: list[str]
+    interrupted: bool = False
+    wall_s: float = 0.0
+
+    @property
+    def finished(self) -> list[TrialOutcome]:
+        return [o for o in self.outcomes if o.status == "finished"]
+
+    @property
+    def failed(self) -> list[TrialOutcome]:
+        return [o for o in self.outcomes if o.status == "failed"]
+
+    @property
+    def exit_code(self) -> int:
+        """130 if interrupted, 1 if a trial failed, else 0."""
+        return 130 if self.interrupted else 1 if self.failed else 0
+
+    def by_id(self) -> dict[str, TrialOutcome]:
+        return {o.id: o for o in self.outcomes}
+
+
+# --------------------------------------------------------------------------- ids and folders
+
+
+def trial_id(*parts: object) -> str:
+    """A readable, filesystem-safe id: ``trial_id("et-greedy:env", "N20", "s0")`` ->
+    ``et-greedy-env_N20_s0`` (characters other than letters, digits and ``.+=-`` become ``-``)."""
+    cleaned = [re.sub(r"[^A-Za-z0-9.+=-]+", "-", str(part)).strip("-") for part in parts]
+    return "_".join(c for c in cleaned if c)
+
+
+def trial_dir(out: Path, trial: str) -> Path:
+    return out / TRIALS_DIR / trial
+
+
+def default_sweep_dir(name: str, trials: list[TrialSpec], root: Path = Path("runs")) -> Path:
+    """``runs/<name>-<plan hash>``: the same command always lands in the same folder (so
+    rerunning it resumes), and a changed plan in a new one."""
+    digest = hashlib.sha256(_canonical([_trial_entry(t) for t in trials]).encode()).hexdigest()
+    return root / f"{trial_id(name)}-{digest[:8]}"
+
+
+def _canonical(data: Any) -> str:
+    return json.dumps(data, sort_keys=True, separators=(",", ":"))
+
+
+def _trial_entry(spec: TrialSpec) -> dict[str, Any]:
+    try:
+        labels = json.loads(json.dumps(spec.labels))
+    except (TypeError, ValueError) as err:
+        raise TypeError(f"trial {spec.id}: labels must be JSON data ({err})") from None
+    return {"id": spec.id, "labels": labels, "config": spec.config.model_dump(mode="json")}
+
+
+# --------------------------------------------------------------------------- the plan
+
+
+def _check_trials(trials: list[TrialSpec]) -> None:
+    if not trials:
+        raise UserError("The sweep has no trials: nothing to run.")
+    seen: set[str] = set()
+    for spec in trials:
+        if not TRIAL_ID.match(spec.id):
+            raise UserError(
+                f"Trial id '{spec.id}' cannot name a folder on every system: use up to 128 "
+                "letters, digits and . _ + = - (starting with a letter or digit), e.g. "
+                "et-greedy-env_N20_s0."
+            )
+        if spec.id in seen:
+            raise UserError(
+                f"Two trials of the sweep share the id '{spec.id}' (the same setting given "
+                "twice?); each trial needs its own id and folder."
+            )
+        seen.add(spec.id)
+
+
+def _check_options(options: SweepOptions) -> None:
+    if options.executor not in ("local", "ray"):
+        raise UserError(f"--executor '{options.executor}' is not an executor; use local or ray.")
+    if options.workers is not None and options.workers < 1:
+        raise UserError(f"--workers {options.workers}: give 1 or more (1 runs in-process).")
+    if options.ray_address and options.executor != "ray":
+        raise UserError(
+            f"--ray-address {options.ray_address} joins a Ray cluster, but the executor is "
+            f"'{options.executor}'; add --executor ray (or drop --ray-address)."
+        )
+    if options.executor == "ray":
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:
+            raise UserError(
+                "--executor ray needs Ray, which is not installed: pip install -e '.[ray]' "
+                "(or pip install 'ray>=2.9'), or use --executor local."
+            )
+
+
+def _plan_document(kind: str, trials: list[TrialSpec], command: list[str]) -> dict[str, Any]:
+    from etgl_cli.rundir import now_iso
+
+    return {
+        "format": PLAN_FORMAT,
+        "kind": kind,
+        "command": list(command),
+        "created": now_iso(),
+        "trials": [_trial_entry(t) for t in trials],
+    }
+
+
+def _read_plan_file(out: Path) -> dict[str, Any]:
+    path = out / PLAN_FILE
+    try:
+        data = json.loads(path.read_text())
+    except OSError as err:
+        raise UserError(f"Cannot read the sweep plan '{path}': {err.strerror}.") from None
+    except ValueError as err:
+        raise UserError(
+            f"'{path}' is not valid JSON ({err}); it was changed by hand, so the sweep cannot "
+            "continue in this folder. Restore it or pick a new --out."
+        ) from None
+    if not isinstance(data, dict) or not isinstance(data.get("trials"), list):
+        raise UserError(f"'{path}' is not an etgl sweep plan (no 'trials' list).")
+    return data
+
+
+def _normalised_config(data: Any) -> dict[str, Any] | str:
+    """A saved config through today's RunConfig (so defaults added since compare equal), or
+    why it no longer validates."""
+    from etgl_cli.config import RunConfig
+
+    try:
+        return RunConfig.model_validate(data).model_dump(mode="json")
+    except Exception as err:  # pydantic's error, or a strategy that is no longer installed
+        return f"no longer validates ({str(err).splitlines()[0]})"
+
+
+def _flat(data: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(data, dict):
+        out: dict[str, Any] = {}
+        for key, value in data.items():
+            out.update(_flat(value, f"{prefix}.{key}" if prefix else str(key)))
+        return out
+    return {prefix: data}
+
+
+def _config_changes(old: dict[str, Any], new: dict[str, Any], limit: int = 3) -> str:
+    before, after = _flat(old), _flat(new)
+    keys = sorted(k for k in before.keys() | after.keys() if before.get(k) != after.get(k))
+    parts = [f"{k} {before.get(k, '(unset)')!r} -> {after.get(k, '(unset)')!r}" for k in keys]
+    more = f" and {len(parts) - limit} more" if len(parts) > limit else ""
+    return ", ".join(parts[:limit]) + more
+
+
+def _names(ids: list[str], limit: int = 5) -> str:
+    more = f" and {len(ids) - limit} more" if len(ids) > limit else ""
+    return ", ".join(ids[:limit]) + more
+
+
+def plan_differences(saved: dict[str, Any], kind: str, trials: list[TrialSpec]) -> list[str]:
+    """What separates a saved plan from this one (empty when they are the same plan)."""
+    problems = []
+    if saved.get("kind") != kind:
+        problems.append(f"it is a '{saved.get('kind')}' sweep, not '{kind}'")
+    old = {t.get("id"): t for t in saved["trials"] if isinstance(t, dict)}
+    new = {t.id: _trial_entry(t) for t in trials}
+    added = [i for i in new if i not in old]
+    removed = [str(i) for i in old if i not in new]
+    if added:
+        problems.append(f"trials added: {_names(added)}")
+    if removed:
+        problems.append(f"trials removed: {_names(removed)}")
+    changed = []
+    for ident, entry in new.items():
+        if ident not in old:
+            continue
+        before = _normalised_config(old[ident].get("config"))
+        if isinstance(before, str):
+            changed.append(f"{ident} (its saved config {before})")
+        elif before != entry["config"]:
+            changed.append(f"{ident} ({_config_changes(before, entry['config'])})")
+        elif old[ident].get("labels") != entry["labels"]:
+            changed.append(f"{ident} (labels {old[ident].get('labels')} -> {entry['labels']})")
+    if changed:
+        problems.append(f"trials changed: {_names(changed, 3)}")
+    return problems
+
+
+def _check_out(out: Path, kind: str, trials: list[TrialSpec]) -> bool:
+    """Refuse a folder that is not this sweep's; True when it already holds this plan."""
+    from etgl_cli.rundir import LOCK_FILE, holds_run
+
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out '{out}' is a file; give a folder for the sweep (it is created).")
+    if (out / PLAN_FILE).is_file():
+        saved = _read_plan_file(out)
+        problems = plan_differences(saved, kind, trials)
+        if problems:
+            command = shlex.join(saved.get("command") or []) or "(not recorded)"
+            raise UserError(
+                f"The sweep folder '{out}' holds a different plan: {'; '.join(problems)}. "
+                "etgl never mixes two plans in one folder. Rerun the command that made it "
+                f"({command}) to finish it, or pick a new --out for the new plan."
+            )
+        return True
+    if holds_run(out):
+        raise UserError(
+            f"--out '{out}' holds a single run, not a sweep; pick a new folder for the sweep."
+        )
+    if out.is_dir() and any(p.name != LOCK_FILE for p in out.iterdir()):
+        raise UserError(
+            f"--out '{out}' is not empty and holds no {PLAN_FILE}, so it is not a sweep folder; "
+            "pick a new or empty folder (etgl never writes among other files)."
+        )
+    return False
+
+
+def _check_not_running(out: Path, trials: list[TrialSpec]) -> None:
+    """A trial folder still locked (a sweep stopped a moment ago may still be checkpointing)."""
+    from etgl_cli.rundir import lock_holder
+
+    for spec in trials:
+        holder = lock_holder(trial_dir(out, spec.id))
+        if holder is not None:
+            raise UserError(
+                f"Trial {spec.id} of '{out}' is still being run by pid {holder['pid']} on "
+                f"{holder['host']} (a sweep stopped a moment ago may still be checkpointing "
+                "it); wait for it to end, then rerun the command."
+            )
+
+
+def load_sweep(out: Path) -> tuple[SweepPlan, list[TrialOutcome]]:
+    """Read a sweep folder back: its plan and each trial's outcome as the folders say now."""
+    from etgl_cli.config import RunConfig
+
+    if not (out / PLAN_FILE).is_file():
+        raise UserError(f"'{out}' holds no {PLAN_FILE}, so it is not an etgl sweep folder.")
+    saved = _read_plan_file(out)
+    specs = []
+    for entry in saved["trials"]:
+        config = _normalised_config(entry.get("config"))
+        if isinstance(config, str):
+            raise UserError(f"Trial {entry.get('id')} of '{out / PLAN_FILE}': its config {config}.")
+        specs.append(
+            TrialSpec(entry["id"], RunConfig.model_validate(config), entry.get("labels") or {})
+        )
+    plan = SweepPlan(
+        kind=str(saved.get("kind")),
+        command=list(saved.get("command") or []),
+        created=str(saved.get("created")),
+        trials=specs,
+    )
+    return plan, [_outcome_from_folder(out, spec) for spec in specs]
+
+
+def _outcome_from_folder(out: Path, spec: TrialSpec) -> TrialOutcome:
+    from etgl_cli.rundir import lock_holder, read_status
+
+    run_dir = trial_dir(out, spec.id)
+    outcome = TrialOutcome(spec.id, spec.labels, "pending", run_dir)
+    status = read_status(run_dir) or {}
+    state = status.get("status")
+    summary = _read_summary(run_dir) if state == "finished" else None
+    error_file = out / ERRORS_DIR / f"{spec.id}.txt"
+    if summary is not None:
+        outcome.status, outcome.summary = "finished", summary
+    elif state == "running" and lock_holder(run_dir) is not None:
+        outcome.status = "running"
+    elif error_file.is_file():
+        outcome.status, outcome.error = "failed", error_file.read_text()
+    elif state == "failed":
+        outcome.status, outcome.error = "failed", str(status.get("error") or "failed")
+    elif state in ("running", "interrupted"):
+        outcome.status = "interrupted"
+    return outcome
+
+
+def _read_summary(run_dir: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads((run_dir / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+# --------------------------------------------------------------------------- one trial
+
+
+def run_trial_job(config: dict[str, Any], run_dir: str) -> dict[str, Any]:
+    """Run (or resume, or read back) one trial wherever this is called: in this process, a
+    local trial process or a Ray task. Plain data in and out, so nothing unpicklable crosses.
+
+    Returns ``{"status": "finished", "summary": {...}}``, or ``"failed"`` / ``"interrupted"``
+    with ``"error"``; it never raises for a trial's own failure.
+    """
+    from etgl_cli import trial
+    from etgl_cli.config import RunConfig
+
+    try:
+        result = trial.run_or_resume(RunConfig.model_validate(config), Path(run_dir))
+        return {"status": "finished", "summary": result.as_dict()}
+    except trial.TrialInterrupted as err:
+        return {"status": "interrupted", "error": str(err)}
+    except KeyboardInterrupt:  # a signal before the trial's own handlers were installed
+        return {"status": "interrupted", "error": "interrupted before the trial started"}
+    except (UserError, trial.TrialFailed) as err:
+        return {"status": "failed", "error": str(err)}
+    except Exception as err:
+        lines = traceback.format_exception(type(err), err, err.__traceback__)
+        return {"status": "failed", "error": f"{type(err).__name__}: {err}\n\n{''.join(lines)}"}
+
+
+def _trial_process_main(
+    config: dict[str, Any], run_dir: str, result: Connection, sweep_alive: Connection
+) -> None:
+    """Body of a local trial process (forked from the forkserver)."""
+    os.setpgrp()  # Ctrl-C reaches the sweep only; it forwards exactly one SIGINT per trial
+    for var in THREAD_VARS:
+        os.environ[var] = "1"
+    import torch
+
+    torch.set_num_threads(1)  # the trial sets config.torch_threads again
+    threading.Thread(target=_stop_when_sweep_dies, args=(sweep_alive,), daemon=True).start()
+    outcome = run_trial_job(config, run_dir)
+    with contextlib.suppress(OSError):
+        result.send(outcome)
+
+
+def _stop_when_sweep_dies(sweep_alive: Connection) -> None:
+    """The sweep never writes to this pipe: it ends only when the sweep process is gone. Then
+    SIGTERM makes the trial checkpoint at its next episode boundary and stop."""
+    with contextlib.suppress(EOFError, OSError):
+        sweep_alive.recv()
+    os.kill(os.getpid(), signal.SIGTERM)
+
+
+# --------------------------------------------------------------------------- run_sweep
+
+
+def run_sweep(
+    kind: str,
+    trials: list[TrialSpec],
+    out: Path,
+    options: SweepOptions,
+    console: Console,
+    *,
+    command: list[str] | None = None,
+) -> SweepResult:
+    """Write the plan, run whatever it still needs, and return every trial's outcome.
+
+    ``kind`` names the experiment (``"coverage"``); ``command`` is recorded in the plan
+    (default ``sys.argv``). Every check happens before anything is written. A failing trial
+    never stops the others; the caller prints ``print_failures`` and exits with
+    ``result.exit_code`` (``report_outcome`` does both).
+    """
+    from etgl_cli.rundir import RunLock, atomic_write
+
+    command = list(sys.argv if command is None else command)
+    _check_trials(trials)
+    _check_options(options)
+    existing = _check_out(out, kind, trials)
+    if existing:
+        _check_not_running(out, trials)
+    progress = _Progress(kind, out, trials, console, options.live)
+    todo = [spec for spec in trials if not progress.outcomes[spec.id].reused]
+    # Ray starts (or joins its cluster) before the plan is written: a wrong address writes
+    # nothing. With nothing left to run, no executor starts at all.
+    backend = _make_executor(options) if todo else _NothingToRun()
+    start = time.perf_counter()
+    try:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise UserError(f"Cannot create the sweep folder '{out}': {err.strerror}.") from None
+        lock = RunLock(out).acquire()
+        try:
+            if not existing:
+                document = _plan_document(kind, trials, command)
+                atomic_write(out / PLAN_FILE, json.dumps(document, indent=2) + "\n")
+            result = SweepResult(kind, out, [], command)
+            progress.announce(len(todo), backend.describe())
+            with progress.showing():
+                result.interrupted = backend.run(todo, out, progress)
+            result.outcomes = [progress.outcomes[spec.id] for spec in trials]
+            result.wall_s = time.perf_counter() - start
+            progress.farewell(result)
+            return result
+        finally:
+            lock.release()
+    finally:
+        backend.close()
+
+
+def _make_executor(options: SweepOptions) -> _Backend:
+    if options.executor == "ray":
+        return _RayBackend(options.workers, options.ray_address)
+    workers = options.workers or os.cpu_count() or 1
+    return _InProcessBackend() if workers == 1 else _LocalPoolBackend(workers)
+
+
+# --------------------------------------------------------------------------- progress
+
+
+class _Progress:
+    """Every trial's outcome so far, one line per finished trial, and the live view."""
+
+    def __init__(
+        self, kind: str, out: Path, trials: list[TrialSpec], console: Console, live: bool
+    ) -> None:
+        self.kind, self.out, self.console = kind, out, console
+        self.live = live and console.is_terminal
+        self.trials = {spec.id: spec for spec in trials}
+        self.outcomes: dict[str, TrialOutcome] = {}
+        self.running: set[str] = set()
+        self.start_frames: dict[str, int] = {}
+        for spec in trials:
+            outcome = _outcome_from_folder(out, spec)
+            if outcome.status == "finished":
+                outcome.reused = True
+                self.outcomes[spec.id] = outcome
+            else:
+                status = _status_of(trial_dir(out, spec.id))
+                self.start_frames[spec.id] = int(status.get("checkpoint_frames") or 0)
+                self.outcomes[spec.id] = TrialOutcome(
+                    spec.id, spec.labels, "pending", trial_dir(out, spec.id)
+                )
+        self.reused = sum(o.reused for o in self.outcomes.values())
+        self.clock = time.perf_counter()
+        self._statuses: dict[str, dict[str, Any]] = {}
+        self._polled = 0.0
+        self._lock = threading.Lock()
+
+    # events from the executors
+    def started(self, ident: str) -> None:
+        with self._lock:
+            self.running.add(ident)
+            self.outcomes[ident].status = "running"
+
+    def finished(self, ident: str, job: dict[str, Any]) -> None:
+        from etgl_cli.rundir import atomic_write
+
+        with self._lock:
+            self.running.discard(ident)
+            outcome = self.outcomes[ident]
+            outcome.status = job["status"]
+            outcome.summary = job.get("summary")
+            outcome.error = job.get("error")
+        error_file = self.out / ERRORS_DIR / f"{ident}.txt"
+        if outcome.status == "failed":
+            error_file.parent.mkdir(exist_ok=True)
+            atomic_write(error_file, (outcome.error or "failed") + "\n")
+        elif outcome.status == "finished":
+            error_file.unlink(missing_ok=True)
+        if outcome.status in ("finished", "failed"):
+            self.console.print(self._line(outcome), highlight=False, soft_wrap=True)
+
+    def _line(self, outcome: TrialOutcome) -> str:
+        done = sum(o.status in ("finished", "failed") for o in self.outcomes.values())
+        head = f"[{done}/{len(self.outcomes)}] {outcome.status:<8} {outcome.id}"
+        if outcome.status == "failed":
+            return f"{head}: {outcome.error_line} ({outcome.run_dir})"
+        summary = outcome.summary or {}
+        parts = [f"{summary.get('frames', 0):,} frames"]
+        for key, label in (("final_success", "success"), ("final_coverage", "coverage")):
+            if isinstance(summary.get(key), int | float):
+                parts.append(f"{label} {summary[key]:.3f}")
+        if isinstance(summary.get("wall_s"), int | float):
+            parts.append(_duration(summary["wall_s"]))
+        return f"{head}: {', '.join(parts)}"
+
+    def announce(self, todo: int, where: str) -> None:
+        kept = f", {self.reused} finished before" if self.reused else ""
+        self.console.print(
+            f"sweep {self.kind}: {len(self.outcomes)} trials ({todo} to run{kept}) on {where} "
+            f"-> {self.out}",
+            highlight=False,
+            soft_wrap=True,
+        )
+
+    def farewell(self, result: SweepResult) -> None:
+        counts = {s: 0 for s in ("finished", "failed", "interrupted", "pending")}
+        for outcome in result.outcomes:
+            counts[outcome.status] = counts.get(outcome.status, 0) + 1
+        text = ", ".join(f"{n} {s}" for s, n in counts.items() if n)
+        self.console.print(
+            f"sweep {self.kind}: {text} in {_duration(result.wall_s)}", highlight=False
+        )
+
+    # the live view
+    @contextlib.contextmanager
+    def showing(self) -> Iterator[None]:
+        if not self.live:
+            yield
+            return
+        from rich.live import Live
+
+        with Live(
+            console=self.console,
+            get_renderable=self.render,
+            refresh_per_second=1,
+            transient=True,
+            redirect_stderr=False,
+        ):
+            yield
+
+    def _poll(self) -> dict[str, dict[str, Any]]:
+        now = time.perf_counter()
+        if now - self._polled >= 0.9 * POLL_S:
+            with self._lock:
+                running = sorted(self.running)
+            self._statuses = {i: _status_of(trial_dir(self.out, i)) for i in running}
+            self._polled = now
+        return self._statuses
+
+    def counts(self) -> dict[str, int]:
+        with self._lock:
+            states = [o.status for o in self.outcomes.values()]
+        return {s: states.count(s) for s in ("finished", "running", "failed", "pending")}
+
+    def eta_s(self) -> float | None:
+        """Frames left over frames/s made by this sweep so far (all its trials together)."""
+        statuses = self._poll()
+        done = left = 0.0
+        for ident, outcome in self.outcomes.items():
+            total = self.trials[ident].config.schedule.frames
+            if outcome.reused or outcome.status == "failed":
+                continue
+            if outcome.status == "finished":
+                now = total
+            else:
+                now = int(statuses.get(ident, {}).get("frames") or 0)
+                now = max(now, self.start_frames.get(ident, 0))
+            done += now - self.start_frames.get(ident, 0)
+            left += total - now
+        elapsed = time.perf_counter() - self.clock
+        return left / (done / elapsed) if done > 0 and elapsed > 0 else None
+
+    def render(self) -> RenderableType:
+        from rich.console import Group
+        from rich.table import Table
+
+        statuses = self._poll()
+        counts = self.counts()
+        eta = self.eta_s()
+        header = (
+            f"[bold]sweep {self.kind}[/]: {counts['finished']} done, {counts['running']} "
+            f"running, {counts['failed']} failed, {counts['pending']} left  "
+            f"elapsed {_duration(time.perf_counter() - self.clock)}  "
+            f"ETA {_duration(eta) if eta is not None else '-'}"
+        )
+        table = Table(box=None, pad_edge=False, show_edge=False)
+        for column in ("trial", "frames", "of", "eval success"):
+            table.add_column(column, justify="left" if column == "trial" else "right")
+        for ident, status in statuses.items():
+            success = status.get("eval_success")
+            table.add_row(
+                ident,
+                f"{int(status.get('frames') or 0):,}",
+                f"{self.trials[ident].config.schedule.frames:,}",
+                "-" if success is None else f"{success:.2f}",
+            )
+        return Group(header, table) if statuses else Group(header)
+
+
+def _status_of(run_dir: Path) -> dict[str, Any]:
+    from etgl_cli.rundir import read_status
+
+    return read_status(run_dir) or {}
+
+
+def _duration(seconds: float) -> str:
+    total = max(0, round(seconds))
+    hours, rest = divmod(total, 3600)
+    minutes, secs = divmod(rest, 60)
+    if hours:
+        return f"{hours}h{minutes:02d}m"
+    return f"{minutes}m{secs:02d}s" if minutes else f"{secs}s"
+
+
+# --------------------------------------------------------------------------- executors
+
+
+class _Backend:
+    def describe(self) -> str:
+        raise NotImplementedError
+
+    def run(self, todo: list[TrialSpec], out: Path, progress: _Progress) -> bool:
+        """Run ``todo``, reporting to ``progress``; True when stopped by a signal."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+
+class _NothingToRun(_Backend):
+    def describe(self) -> str:
+        return "no executor (nothing to run)"
+
+    def run(self, todo: list[TrialSpec], out: Path, progress: _Progress) -> bool:
+        return False
+
+
+def _job_args(spec: TrialSpec, out: Path) -> tuple[dict[str, Any], str]:
+    # Absolute: a Ray worker (or a node of a cluster) need not share this process's cwd.
+    return spec.config.model_dump(mode="json"), str(trial_dir(out, spec.id).resolve())
+
+
+class _InProcessBackend(_Backend):
+    """``workers=1``: trials one after another in this process (its main thread, so each
+    trial's own SIGINT/SIGTERM handlers work)."""
+
+    def describe(self) -> str:
+        return "this process (1 worker)"
+
+    def run(self, todo: list[TrialSpec], out: Path, progress: _Progress) -> bool:
+        with _signal_handlers(_raise_keyboard_interrupt, (signal.SIGTERM,)):
+            for spec in todo:
+                try:
+                    progress.started(spec.id)
+                    job = run_trial_job(*_job_args(spec, out))
+                except KeyboardInterrupt:
+                    job = {"status": "interrupted", "error": "interrupted"}
+                progress.finished(spec.id, job)
+                if job["status"] == "interrupted":
+                    return True
+        return False
+
+
+def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _signal_handlers(
+    handler: Callable[[int, Any], None], signals: tuple[signal.Signals, ...]
+) -> Iterator[None]:
+    """Install ``handler`` for ``signals`` (main thread only; elsewhere leave them)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {sig: signal.signal(sig, handler) for sig in signals}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+class _StopRequests:
+    """SIGINT/SIGTERM handler of a sweep whose trials run elsewhere: counts the signals and
+    calls ``on_signal`` (which only sends signals on), never raises, so the sweep's own
+    bookkeeping is never cut in half."""
+
+    def __init__(self, on_signal: Callable[[], None] | None = None) -> None:
+        self.count = 0
+        self.announced = 0
+        self.on_signal = on_signal
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        self.count += 1
+        if self.on_signal is not None:
+            self.on_signal()
+
+    def first_news(self) -> bool:
+        """True once, after the first signal (for the one 'stopping' line)."""
+        fresh = self.count > 0 and self.announced == 0
+        self.announced = self.count
+        return fresh
+
+
+@dataclass
+class _LocalJob:
+    spec: TrialSpec
+    process: Any
+    result: Connection
+    job: dict[str, Any] | None = None
+    signals_sent: int = 0
+
+
+class _LocalPoolBackend(_Backend):
+    """A fresh process per trial, at most ``workers`` at once, forked from a forkserver that
+    imported torch once (single-threaded); each death is the dead trial's alone."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self.jobs: dict[str, _LocalJob] = {}
+        self.stops = _StopRequests(self._forward)
+        self._forwarding = False
+
+    def describe(self) -> str:
+        return f"{self.workers} local worker processes"
+
+    def run(self, todo: list[TrialSpec], out: Path, progress: _Progress) -> bool:
+        ctx = _process_context()
+        alive_read, alive_write = ctx.Pipe(duplex=False)
+        queue = list(todo)
+        jobs, stops = self.jobs, self.stops
+        try:
+            with _signal_handlers(stops, (signal.SIGINT, signal.SIGTERM)):
+                while (queue and not stops.count) or jobs:
+                    while queue and not stops.count and len(jobs) < self.workers:
+                        spec = queue.pop(0)
+                        jobs[spec.id] = self._start(ctx, spec, out, alive_read)
+                        progress.started(spec.id)
+                    self._forward()  # a trial started as a signal arrived gets it too
+                    handles = [j.result for j in jobs.values()]
+                    handles += [j.process.sentinel for j in jobs.values()]
+                    wait(handles, timeout=POLL_S)
+                    for ident, job in list(jobs.items()):
+                        if self._collect(job):
+                            del jobs[ident]
+                            progress.finished(ident, job.job or {})
+                    if stops.first_news() and jobs:
+                        progress.console.print(
+                            f"stopping: {len(jobs)} running trial(s) checkpoint at their next "
+                            "episode boundary; Ctrl-C again stops them at once (keeping their "
+                            "last checkpoints).",
+                            highlight=False,
+                        )
+        finally:
+            for job in jobs.values():  # only on a bug in this loop: leave no trial behind
+                with contextlib.suppress(OSError):
+                    job.process.kill()
+            alive_write.close()
+            alive_read.close()
+        return stops.count > 0
+
+    @staticmethod
+    def _start(ctx: Any, spec: TrialSpec, out: Path, alive: Connection) -> _LocalJob:
+        reader, writer = ctx.Pipe(duplex=False)
+        config, run_dir = _job_args(spec, out)
+        process = ctx.Process(
+            target=_trial_process_main,
+            args=(config, run_dir, writer, alive),
+            name=f"etgl-trial-{spec.id}",
+            daemon=False,
+        )
+        process.start()
+        writer.close()  # the trial holds the only write end: EOF means it is gone
+        return _LocalJob(spec, process, reader)
+
+    @staticmethod
+    def _collect(job: _LocalJob) -> bool:
+        """Read the trial's outcome if it sent one; True once its process has ended."""
+        if job.job is None and job.result.poll():
+            with contextlib.suppress(EOFError, OSError):
+                job.job = job.result.recv()
+        if job.process.is_alive():
+            return False
+        job.process.join()
+        if job.job is None and job.result.poll():
+            with contextlib.suppress(EOFError, OSError):
+                job.job = job.result.recv()
+        if job.job is None:
+            code = job.process.exitcode
+            how = (
+                f"killed by {signal.Signals(-code).name}"
+                if code is not None and code < 0
+                else f"exit code {code}"
+            )
+            job.job = {
+                "status": "failed",
+                "error": f"The trial's process died ({how}) before it reported a result; rerun "
+                "the sweep to resume the trial from its last checkpoint.",
+            }
+        job.result.close()
+        return True
+
+    def _forward(self) -> None:
+        """Each trial gets as many signals as the sweep did, at once (also from the signal
+        handler): the first SIGINT checkpoints at the next episode boundary, a second stops
+        at once keeping the last checkpoint, a third is SIGKILL."""
+        if self._forwarding:  # the handler fired while the loop was here: the loop goes on
+            return
+        self._forwarding = True
+        try:
+            for job in list(self.jobs.values()):
+                while job.signals_sent < min(self.stops.count, 3) and job.process.pid:
+                    job.signals_sent += 1
+                    sig = signal.SIGKILL if job.signals_sent >= 3 else signal.SIGINT
+                    with contextlib.suppress(ProcessLookupError, OSError):
+                        os.kill(job.process.pid, sig)
+        finally:
+            self._forwarding = False
+
+
+def _process_context() -> Any:
+    """forkserver (torch imported once, before any thread) where the OS has it, else spawn."""
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(PRELOAD)
+    from multiprocessing import forkserver
+
+    # The server imports torch: its OpenMP/MKL read their thread counts from the environment
+    # at that moment, and every trial process inherits them.
+    with _environment({var: "1" for var in THREAD_VARS}):
+        forkserver.ensure_running()
+    return ctx
+
+
+@contextlib.contextmanager
+def _environment(values: dict[str, str]) -> Iterator[None]:
+    """Set environment variables not already set by the user, for the block only."""
+    added = {k: v for k, v in values.items() if k not in os.environ}
+    os.environ.update(added)
+    try:
+        yield
+    finally:
+        for key in added:
+            os.environ.pop(key, None)
+
+
+class _RayBackend(_Backend):
+    """One Ray task per trial (``num_cpus=1``); a local Ray instance unless ``address``."""
+
+    def __init__(self, workers: int | None, address: str | None) -> None:
+        import ray
+
+        self.ray = ray
+        self.address = address
+        self.started_here = not ray.is_initialized()
+        if self.started_here:
+            self._init(workers, address)
+        cpus = int(ray.cluster_resources().get("CPU", 1))
+        self.limit = max(1, min(workers, cpus) if workers else cpus)
+
+    def _init(self, workers: int | None, address: str | None) -> None:
+        import logging
+
+        quiet: dict[str, Any] = {
+            "include_dashboard": False,
+            "log_to_driver": False,  # trials print nothing; Ray's worker noise stays in its logs
+            "logging_level": logging.WARNING,
+        }
+        try:
+            if address:
+                self.ray.init(address=address, **quiet)
+            else:
+                self.ray.init(num_cpus=workers or os.cpu_count() or 1, **quiet)
+        except (ConnectionError, ValueError, RuntimeError) as err:
+            where = f"the Ray cluster at {address}" if address else "a local Ray instance"
+            raise UserError(
+                f"Cannot start or join {where}: {str(err).splitlines()[0] if str(err) else err}. "
+                "Start a cluster with `ray start --head` (and `ray start --address=HEAD:6379` "
+                "on the other nodes), or leave --ray-address off for a local instance."
+            ) from None
+
+    def describe(self) -> str:
+        where = f"the Ray cluster at {self.address}" if self.address else "a local Ray instance"
+        return f"{where} ({self.limit} at once)"
+
+    def run(self, todo: list[TrialSpec], out: Path, progress: _Progress) -> bool:
+        ray = self.ray
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_trial_job)
+        queue = list(todo)
+        refs: dict[Any, TrialSpec] = {}
+        stops = _StopRequests()
+        cancelled = 0
+        with _signal_handlers(stops, (signal.SIGINT, signal.SIGTERM)):
+            while (queue and not stops.count) or refs:
+                while queue and not stops.count and len(refs) < self.limit:
+                    spec = queue.pop(0)
+                    refs[remote.remote(*_job_args(spec, out))] = spec
+                    progress.started(spec.id)
+                ready, _ = ray.wait(list(refs), num_returns=1, timeout=POLL_S)
+                for ref in ready:
+                    spec = refs.pop(ref)
+                    progress.finished(spec.id, self._result(ref, trial_dir(out, spec.id)))
+                if stops.count > cancelled:
+                    # Ray raises KeyboardInterrupt in the task through its SIGINT handler, so
+                    # a running trial checkpoints; a second signal forces the workers out.
+                    cancelled = stops.count
+                    for ref in refs:
+                        ray.cancel(ref, force=cancelled >= 2)
+                if stops.first_news() and refs:
+                    progress.console.print(
+                        f"stopping: {len(refs)} running trial(s) checkpoint at their next "
+                        "episode boundary; Ctrl-C again stops them at once.",
+                        highlight=False,
+                    )
+        return stops.count > 0
+
+    def _result(self, ref: Any, run_dir: Path) -> dict[str, Any]:
+        from ray.exceptions import RayError, TaskCancelledError
+
+        try:
+            return self.ray.get(ref)
+        except TaskCancelledError:
+            started = _status_of(run_dir).get("status") is not None
+            return {"status": "interrupted" if started else "pending", "error": "cancelled"}
+        except RayError as err:
+            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            return {
+                "status": "failed",
+                "error": f"The Ray task running the trial failed ({type(err).__name__}: "
+                f"{first}); rerun the sweep to resume the trial from its last checkpoint.",
+            }
+
+    def close(self) -> None:
+        if self.started_here and self.ray.is_initialized():
+            self.ray.shutdown()
+
+
+# --------------------------------------------------------------------------- reporting
+
+
+def print_failures(result: SweepResult, console: Console) -> None:
+    """The failed trials as a table: id, the error's first line, the trial's folder."""
+    from rich.table import Table
+
+    if not result.failed:
+        return
+    table = Table(title=f"failed trials ({len(result.failed)} of {len(result.outcomes)})")
+    table.add_column("trial", style="bold", no_wrap=True)
+    table.add_column("error")
+    table.add_column("folder", overflow="fold")
+    for outcome in result.failed:
+        table.add_row(outcome.id, outcome.error_line, str(outcome.run_dir))
+    console.print(table)
+    console.print(
+        f"Full errors: {result.out / ERRORS_DIR}/<trial>.txt. Rerunning the same command "
+        "reruns the failed trials and keeps the finished ones.",
+        highlight=False,
+        soft_wrap=True,
+    )
+
+
+def resume_hint(result: SweepResult) -> str:
+    """The one line an interrupted sweep ends with: how to resume it."""
+    command = list(result.command)
+    if not any(arg == "--out" or arg.startswith("--out=") for arg in command):
+        command += ["--out", str(result.out)]
+    left = sum(o.status in ("interrupted", "pending", "running") for o in result.outcomes)
+    return (
+        f"Interrupted with {left} trial(s) unfinished (checkpointed where they stopped); "
+        f"rerun the same command to resume: {shlex.join(command)}"
+    )
+
+
+def report_outcome(result: SweepResult, console: Console) -> int:
+    """Print what went wrong (the resume line, the failure table); return the exit code:
+    130 interrupted, 1 a trial failed, 0 all finished."""
+    if result.interrupted:
+        console.print(resume_hint(result), highlight=False, soft_wrap=True)
+    elif result.failed:
+        print_failures(result, console)
+    return result.exit_code

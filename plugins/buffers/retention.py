@@ -1,0 +1,112 @@
+"""Retention policies of one episode storage, by name: FIFO, reservoir and random eviction.
+
+A retention decides which whole episodes make room for a new one (design.md section 4:
+windows must never read an evicted transition; capacity is counted in transitions). Each has
+``add(episode) -> episode slot | None`` (None: not stored), ``state_dict`` and
+``load_state_dict``, and draws only from the buffer's own generator. ``make_retention`` builds
+one by name, so a buffer offering a retention option (GDRB's D_beta) gets every policy here.
+
+- ``fifo``: evict the oldest episodes until the new one fits (``fifo.evict_oldest_until_fits``).
+- ``reservoir``: random-key reservoir over whole episodes (``reservoir.ReservoirRetention``):
+  every transition of the whole training is kept with about equal probability.
+- ``random``: while the new episode does not fit, evict a stored episode drawn uniformly
+  (the new one always enters). This is the authors' D_beta: a ``deque(maxlen=1e6)`` shuffled
+  every 5e5 pushes, so a push into a full deque drops a random transition of the older data.
+
+Why uniform over episodes, not by length. Dropping a random *transition* ends its episode's
+life with probability proportional to the episode's length, and it is the transitions'
+survival that must match: in a full storage of S transitions and E episodes (mean length
+S / E), each insertion of L transitions takes about L / (S / E) draws (Wald's identity: the
+stopping rule does not bias the draws' mean length), each of which hits a given episode with
+probability 1 / E, so every episode, whatever its length, is evicted at a rate of 1 / S per
+transition pushed: the rate at which transition-level random eviction drops any one
+transition. Its stored transitions are then aged about exponentially, P(age > a) = exp(-a / S)
+in transitions pushed (mean age S), and hold the episodes' length mix as inserted. Drawing
+episodes in proportion to their length would evict each transition at a rate proportional to
+its episode's length, so short (often successful) episodes would pile up: with lengths 2 and
+18 alternating, they would hold half the stored transitions instead of a tenth (a test checks
+both numbers).
+
+Deviation from the authors' code: they shuffle once every 5e5 pushes, so the newest 0-5e5
+transitions are never evicted and each older one survives a period with probability 1/2
+(mean age about 0.75 x capacity); here every insertion evicts at random among all older
+episodes (mean age about 1 x capacity). Both keep mostly recent data, where a reservoir's
+mean age is half the training (3M transitions of 6M).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal, Protocol
+
+import numpy as np
+
+from etgl_cli.storage import Episode, EpisodeStorage
+from etgl_plugins.buffers.fifo import evict_oldest_until_fits
+from etgl_plugins.buffers.reservoir import ReservoirRetention
+
+RetentionName = Literal["reservoir", "fifo", "random"]
+
+
+class Retention(Protocol):
+    """Decides which whole episodes of one storage make room for a new one."""
+
+    def add(self, episode: Episode) -> int | None: ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+class FIFORetention:
+    """Oldest episodes out first; the new episode always enters."""
+
+    def __init__(self, storage: EpisodeStorage, rng: np.random.Generator) -> None:
+        self.storage = storage
+
+    def add(self, episode: Episode) -> int | None:
+        if len(episode) > self.storage.capacity:
+            return None
+        evict_oldest_until_fits(self.storage, len(episode))
+        return self.storage.insert(episode)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        pass
+
+
+class RandomRetention:
+    """Uniformly random stored episodes out until the new one fits (see module doc)."""
+
+    def __init__(self, storage: EpisodeStorage, rng: np.random.Generator) -> None:
+        self.storage = storage
+        self.rng = rng
+
+    def add(self, episode: Episode) -> int | None:
+        storage = self.storage
+        length = len(episode)
+        if length > storage.capacity:  # never fits (capacity below the horizon)
+            return None
+        while not storage.fits(length):
+            live = np.flatnonzero(storage.order >= 0)  # slot order: reproducible draws
+            storage.evict(int(live[int(self.rng.random() * live.shape[0])]))
+        return storage.insert(episode)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}  # the generator is the buffer's, saved with it
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        pass
+
+
+RETENTIONS: dict[str, type[Any]] = {
+    "fifo": FIFORetention,
+    "reservoir": ReservoirRetention,
+    "random": RandomRetention,
+}
+
+
+def make_retention(name: str, storage: EpisodeStorage, rng: np.random.Generator) -> Retention:
+    """The retention ``name`` (``RetentionName``) over ``storage``, drawing from ``rng``."""
+    return RETENTIONS[name](storage, rng)

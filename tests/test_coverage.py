@@ -1,0 +1,520 @@
+"""Coverage (thesis 5.3): the visit grid, the threshold, ``etgl coverage``'s parsing and report."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from etgl_cli import config as cfg
+from etgl_cli.coverage import (
+    CoverageConfig,
+    VisitGrid,
+    coverage_of,
+    effective_threshold,
+    env_threshold,
+)
+from etgl_cli.errors import UserError
+from etgl_cli.experiments import coverage as exp
+from etgl_cli.protocols import CoverageSpec
+
+# A 4 x 3 grid of 0.5 cells over x in [0, 2], y in [0, 1.5]; cell (3, 0) is not free.
+FREE = np.ones((4, 3), dtype=bool)
+FREE[3, 0] = False
+SPEC = CoverageSpec(bounds=(0.0, 2.0, 0.0, 1.5), cell=0.5, free=FREE)
+
+
+def counts_after(points: list[tuple[float, float]]) -> np.ndarray:
+    grid = VisitGrid(SPEC)
+    for p in points:
+        grid.add(np.asarray(p, dtype=np.float32))
+    return grid.counts
+
+
+def only(i: int, j: int) -> np.ndarray:
+    out = np.zeros((4, 3))
+    out[i, j] = 1
+    return out
+
+
+# --------------------------------------------------------------------------- cell indexing
+
+
+@pytest.mark.parametrize(
+    ("point", "cell"),
+    [
+        ((0.0, 0.0), (0, 0)),  # the box's lower-left corner
+        ((0.25, 0.25), (0, 0)),
+        ((0.49, 0.99), (0, 1)),
+        ((0.5, 0.0), (1, 0)),  # on the border x = 0.5: the right cell (its lower-left corner)
+        ((0.5, 1.0), (1, 2)),  # on two borders at once: the upper-right cell
+        ((1.99, 0.5), (3, 1)),
+        ((2.0, 0.7), (3, 1)),  # on the box's right edge: the last column
+        ((1.2, 1.5), (2, 2)),  # on the box's top edge: the last row
+        ((2.0, 1.5), (3, 2)),  # the box's upper-right corner
+    ],
+)
+def test_add_indexes_cells_by_their_lower_left_corner(point, cell) -> None:
+    np.testing.assert_array_equal(counts_after([point]), only(*cell))
+
+
+@pytest.mark.parametrize(
+    "point", [(-0.01, 0.5), (2.01, 0.5), (1.0, -1e-6), (1.0, 1.6), (math.nan, 0.5)]
+)
+def test_points_outside_the_box_count_in_no_cell(point) -> None:
+    grid = VisitGrid(SPEC)
+    grid.add(np.asarray(point))
+    assert grid.counts.sum() == 0
+    assert grid.outside == 1
+
+
+def test_each_cells_lower_left_corner_lands_in_that_cell_on_the_wallmaze_grid() -> None:
+    from etgl_plugins.envs.wallmaze import WallMaze
+
+    spec = WallMaze().coverage_spec()
+    x0, _, y0, _ = spec.bounds
+    nx, ny = spec.free.shape
+    assert (nx, ny) == (20, 20)
+    grid = VisitGrid(spec)
+    # the corner of (i, j) and a point just inside its upper-right corner: 2 visits each
+    for i in range(nx):
+        for j in range(ny):
+            grid.add(np.array([x0 + i * spec.cell, y0 + j * spec.cell]))
+            grid.add(np.array([x0 + (i + 1) * spec.cell - 1e-9, y0 + (j + 1) * spec.cell - 1e-9]))
+    np.testing.assert_array_equal(grid.counts, np.full((nx, ny), 2.0))
+    # Wall-maze's cell centres (integers) are the corners of the 0.5 cells (1 + 2k, 1 + 2k)
+    one = VisitGrid(spec)
+    one.add(np.array([0.0, 0.0], np.float32))
+    one.add(np.array([9.0, 3.0], np.float32))
+    assert one.counts[1, 1] == 1 and one.counts[19, 7] == 1 and one.counts.sum() == 2
+
+
+def test_add_batch_counts_as_many_adds() -> None:
+    rng = np.random.default_rng(3)
+    points = rng.uniform(-0.2, 2.2, size=(500, 2))
+    points[:5] = [[0.5, 1.0], [2.0, 1.5], [0.0, 0.0], [np.nan, 1.0], [2.0, 0.0]]
+    one_by_one = VisitGrid(SPEC)
+    for p in points:
+        one_by_one.add(p)
+    batched = VisitGrid(SPEC)
+    batched.add_batch(points[:123])
+    batched.add_batch(points[123:])
+    np.testing.assert_array_equal(batched.counts, one_by_one.counts)
+    assert batched.outside == one_by_one.outside > 0
+    assert batched.total + batched.outside == 500
+    assert batched.counts.dtype == np.float64
+
+
+# --------------------------------------------------------------------------- coverage value
+
+
+def test_coverage_of_a_hand_made_grid() -> None:
+    grid = VisitGrid(SPEC)
+    # visits per cell, by hand: (0,0) x3, (0,1) x2, (1,2) x5, (3,0) x9 (not free), (2,1) x3
+    for cell, times in {(0, 0): 3, (0, 1): 2, (1, 2): 5, (3, 0): 9, (2, 1): 3}.items():
+        for _ in range(times):
+            grid.add(np.array([cell[0] * 0.5 + 0.1, cell[1] * 0.5 + 0.1]))
+    # 11 free cells; at K = 3: (0,0), (1,2), (2,1) -> 3/11; the non-free (3,0) never counts
+    assert grid.coverage(3) == pytest.approx(3 / 11)
+    assert grid.coverage(2) == pytest.approx(4 / 11)
+    assert grid.coverage(5) == pytest.approx(1 / 11)
+    assert grid.coverage(6) == 0.0
+    assert grid.coverage(0.5) == pytest.approx(4 / 11)  # a scaled K below 1: any visit
+    assert coverage_of(grid.counts, FREE, 3) == grid.coverage(3)
+
+
+def test_coverage_of_refuses_a_grid_of_the_wrong_shape() -> None:
+    with pytest.raises(ValueError, match="do not match"):
+        coverage_of(np.zeros((3, 4)), FREE, 1)
+
+
+# --------------------------------------------------------------------------- state
+
+
+def test_state_round_trip_continues_identically(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    first, second = rng.uniform(-0.1, 2.1, (200, 2)), rng.uniform(-0.1, 2.1, (200, 2))
+    straight = VisitGrid(SPEC)
+    for p in [*first, *second]:
+        straight.add(p)
+    before = VisitGrid(SPEC)
+    for p in first:
+        before.add(p)
+    state = before.state_dict()
+    resumed = VisitGrid(SPEC)
+    resumed.load_state_dict(state)
+    for p in second:
+        resumed.add(p)
+    np.testing.assert_array_equal(resumed.counts, straight.counts)
+    assert resumed.outside == straight.outside
+    resumed.save(tmp_path / "visits.npy")
+    saved = np.load(tmp_path / "visits.npy")
+    assert saved.dtype == np.float64 and saved.shape == (4, 3)
+    np.testing.assert_array_equal(saved, straight.counts)
+    other = VisitGrid(CoverageSpec(bounds=(0, 1, 0, 1), cell=0.5, free=np.ones((2, 2), bool)))
+    with pytest.raises(ValueError, match="shape"):
+        other.load_state_dict(state)
+
+
+# --------------------------------------------------------------------------- threshold
+
+
+def test_env_thresholds_follow_table_5_5() -> None:
+    assert [env_threshold(e) for e in ("wallmaze", "wallmaze-s1", "umaze", "pointpush")] == [
+        1000,
+        1000,
+        250,
+        200,
+    ]
+
+
+@pytest.mark.parametrize(
+    ("env", "sets", "frames", "expected"),
+    [
+        ("wallmaze", {}, 300_000, 1000.0),  # unscaled: K whatever the frames
+        ("wallmaze", {"scale_threshold": True}, 300_000, 300.0),  # 1000 x 0.3
+        ("wallmaze", {"scale_threshold": True}, 3_000, 3.0),
+        ("umaze", {"scale_threshold": True}, 100_000, 25.0),  # 250 x 0.1
+        ("pointpush", {"scale_threshold": True}, 2_000_000, 400.0),  # 200 x 2
+        ("wallmaze", {"threshold": 40, "scale_threshold": True}, 500_000, 20.0),
+        ("umaze", {"threshold": 40}, 500_000, 40.0),
+    ],
+)
+def test_effective_threshold_scales_k_with_the_frame_budget(env, sets, frames, expected) -> None:
+    config = cfg.resolve(
+        set_data={"coverage": sets},
+        flag_data={"env": {"name": env}, "schedule": {"frames": frames}},
+    )
+    assert effective_threshold(config, env) == pytest.approx(expected)
+    assert effective_threshold(config, env, frames) == pytest.approx(expected)
+
+
+def test_coverage_config_is_validated_and_round_trips_through_toml() -> None:
+    import tomllib
+
+    config = cfg.resolve(set_data={"coverage": {"threshold": 300, "scale_threshold": True}})
+    again = cfg.RunConfig.model_validate(tomllib.loads(config.to_toml()))
+    assert again.coverage == CoverageConfig(threshold=300, scale_threshold=True)
+    for bad in ({"threshold": 0}, {"thresh": 5}, {"scale_threshold": "yes"}):
+        with pytest.raises(UserError, match="coverage"):
+            cfg.resolve(set_data={"coverage": bad})
+
+
+# --------------------------------------------------------------------------- budgets
+
+
+@pytest.mark.parametrize(
+    ("text", "budgets"),
+    [
+        ("5..50", [5, 10, 15, 20, 25, 30, 35, 40, 45, 50]),
+        ("5..50:10", [5, 15, 25, 35, 45]),
+        ("10..30:10", [10, 20, 30]),
+        ("5..5", [5]),
+        ("5,20,50", [5, 20, 50]),
+        (" 50, 5 ,20", [5, 20, 50]),
+        ("7", [7]),
+    ],
+)
+def test_parse_budgets(text, budgets) -> None:
+    assert exp.parse_budgets(text) == budgets
+
+
+@pytest.mark.parametrize(
+    ("text", "why"),
+    [
+        ("50..5", "reversed"),
+        ("", "empty"),
+        ("..", "empty part"),
+        ("5..", "empty part"),
+        ("0..50", "0 is not allowed"),
+        ("5..50:0", "step of 0"),
+        ("0", "0 is not allowed"),
+        ("5,0", "0 is not allowed"),
+        ("5.5..10", "not a whole-number"),
+        ("5..10.5", "not a whole-number"),
+        ("-5..10", "not a whole-number"),
+        ("5,x", "'x' is not a whole-number"),
+        ("5,,10", "empty part"),
+        ("5,20,5", "more than once"),
+        ("5:10", "needs a range"),
+        ("5...50", "not a whole-number"),
+    ],
+)
+def test_bad_budgets_are_user_errors(text, why) -> None:
+    with pytest.raises(UserError, match=why) as err:
+        exp.parse_budgets(text)
+    assert "\n" not in str(err.value)
+
+
+def test_parse_explorers() -> None:
+    labels = [c.label for c in exp.parse_explorers(exp.DEFAULT_EXPLORERS)]
+    assert labels == ["et-greedy:env", "et-greedy:buffer", "ez-greedy"]
+    for bad, why in (
+        ("et-greedy:model", "Did you mean"),
+        ("ez-greedy,ez-greedy", "twice"),
+        ("", "empty"),
+        ("gaussian", "not an explorer"),
+    ):
+        with pytest.raises(UserError, match=why):
+            exp.parse_explorers(bad)
+
+
+# --------------------------------------------------------------------------- trial configs
+
+
+def plan_of(**overrides) -> exp.CoveragePlan:
+    values = {
+        "env": "wallmaze",
+        "budgets": [5, 20],
+        "explorers": exp.parse_explorers(exp.DEFAULT_EXPLORERS),
+        "frames": 3000,
+        "seeds": 1,
+        "pure": True,
+        "scale_threshold": False,
+    }
+    values.update(overrides)
+    return exp.CoveragePlan(**values)
+
+
+def test_trial_configs_set_the_budget_and_the_pure_protocol() -> None:
+    plan = plan_of()
+    by_label = {c.label: c for c in plan.explorers}
+    model = exp.trial_config(plan, by_label["et-greedy:env"], 20, 2, {})
+    assert model.preset == "etgl-model" and model.seed == 2
+    assert model.explorer["name"] == "et-greedy" and model.explorer["model"] == "env"
+    assert model.explorer["budget"] == 20
+    assert (model.explorer["epsilon"], model.explorer["decay"], model.explorer["floor"]) == (
+        1.0,
+        1.0,
+        1.0,
+    )
+    schedule = model.schedule
+    assert schedule.frames == 3000 and schedule.warmup == 3000
+    assert schedule.updates_per_episode == 0 and schedule.update_every is None
+    assert schedule.warmup_acting == "explorer"
+    assert schedule.eval_every == 300 and schedule.eval_episodes == 1
+    buffer = exp.trial_config(plan, by_label["et-greedy:buffer"], 5, 0, {})
+    assert buffer.preset == "etgl-buffer" and buffer.explorer["model"] == "buffer"
+    assert buffer.explorer["budget"] == 5
+    ez = exp.trial_config(plan, by_label["ez-greedy"], 5, 0, {})
+    # the ETGL agent of etgl-model with epsilon_z-greedy: same buffer, returns and updates
+    assert ez.preset == "etgl-model" and ez.explorer["name"] == "ez-greedy"
+    assert ez.explorer["budget"] == 5 and ez.explorer["epsilon"] == 1.0
+    assert (ez.buffer, ez.returns, ez.algo) == (model.buffer, model.returns, model.algo)
+
+
+def test_thesis_protocol_keeps_the_presets_learning_schedule() -> None:
+    plan = plan_of(pure=False, frames=1_000_000)
+    choice = plan.explorers[0]
+    config = exp.trial_config(plan, choice, 30, 0, exp.parse_sets(["coverage.threshold=7"], False))
+    preset = cfg.resolve(file_data={"preset": "etgl-model"})
+    assert config.explorer["budget"] == 30
+    assert config.explorer["decay"] == preset.explorer["decay"]
+    assert config.schedule.warmup == preset.schedule.warmup
+    assert config.schedule.updates_per_episode == preset.schedule.updates_per_episode
+    assert config.schedule.eval_every == 100_000 and config.coverage.threshold == 7
+
+
+@pytest.mark.parametrize(
+    ("item", "flag"),
+    [("explorer.budget=3", "--budget"), ("seed=3", "--seeds"), ("schedule.frames=9", "--frames")],
+)
+def test_set_may_not_change_what_the_command_sets(item, flag) -> None:
+    with pytest.raises(UserError, match=flag):
+        exp.parse_sets([item], pure=False)
+    with pytest.raises(UserError, match="--pure"):
+        exp.parse_sets(["explorer.decay=0.5"], pure=True)
+    assert exp.parse_sets(["explorer.decay=0.5"], pure=False) == {"explorer": {"decay": 0.5}}
+
+
+def test_trial_ids_are_readable_and_filesystem_safe() -> None:
+    choice = exp.EXPLORERS["et-greedy:env"]
+    assert exp.coverage_trial_id(choice, 5, 0) == "et-greedy-env_N05_s0"
+    assert exp.coverage_trial_id(exp.EXPLORERS["ez-greedy"], 50, 2, width=3) == "ez-greedy_N050_s2"
+
+
+# --------------------------------------------------------------------------- bootstrap
+
+
+def test_bootstrap_of_equal_samples_has_zero_width() -> None:
+    assert exp.bootstrap_ci([0.4, 0.4, 0.4]) == (pytest.approx(0.4),) * 3
+    assert exp.bootstrap_ci([0.7]) == (0.7, 0.7, 0.7)
+
+
+def test_bootstrap_of_two_samples_matches_the_enumerated_distribution() -> None:
+    # Resamples of [0, 1] (2 draws with replacement): mean 0 w.p. 1/4, 0.5 w.p. 1/2, 1 w.p. 1/4.
+    # The 2.5% / 97.5% quantiles fall inside the outer atoms: (0, 1); the 30% / 70% quantiles
+    # (confidence 0.4) fall inside the middle atom: (0.5, 0.5).
+    assert exp.bootstrap_ci([0.0, 1.0]) == (0.5, 0.0, 1.0)
+    assert exp.bootstrap_ci([0.0, 1.0], confidence=0.4) == (0.5, 0.5, 0.5)
+    # 3 samples [0, 0, 1]: mean 1/3; P(resampled mean = 0) = (2/3)^3 = 0.296 > 2.5%, and
+    # P(mean = 1) = 1/27 = 0.037 > 2.5%, so the 95% interval is (0, 1).
+    mean, low, high = exp.bootstrap_ci([0.0, 0.0, 1.0])
+    assert (mean, low, high) == (pytest.approx(1 / 3), 0.0, 1.0)
+
+
+def test_bootstrap_is_deterministic_and_brackets_the_mean() -> None:
+    samples = [0.31, 0.52, 0.44, 0.61, 0.38]
+    first = exp.bootstrap_ci(samples)
+    assert first == exp.bootstrap_ci(samples)
+    mean, low, high = first
+    assert low < mean < high and min(samples) <= low and high <= max(samples)
+
+
+# --------------------------------------------------------------------------- thesis data
+
+
+def test_thesis_table_holds_every_cell_of_table_5_6() -> None:
+    for env in ("wallmaze", "umaze", "pointpush"):
+        for explorer in ("ez-greedy", "et-greedy:env", "et-greedy:buffer"):
+            column = exp.THESIS_TABLE_5_6[env][explorer]
+            assert sorted(column) == list(range(5, 55, 5))
+    assert exp.thesis_value("wallmaze", "ez-greedy", 20) == 0.30
+    assert exp.thesis_value("wallmaze", "et-greedy:env", 15) == 0.65
+    assert exp.thesis_value("umaze", "et-greedy:buffer", 40) == 0.70
+    assert exp.thesis_value("pointpush", "et-greedy:env", 50) == 0.73
+    assert exp.thesis_value("wallmaze-s1", "ez-greedy", 20) is None
+    assert exp.thesis_value("wallmaze", "et-greedy:realtime", 20) is None
+
+
+# --------------------------------------------------------------------------- reports
+
+
+def fake_results(plan: exp.CoveragePlan, spec: CoverageSpec) -> list[exp.TrialCoverage]:
+    out = []
+    for k, choice in enumerate(plan.explorers):
+        for budget in plan.budgets:
+            for seed in range(plan.seeds):
+                visits = np.full(spec.free.shape, float(10 * (k + seed + 1)))
+                value = coverage_of(visits, spec.free, 20.0)
+                curve = [(1000, value / 2), (2000, value)]
+                out.append(
+                    exp.TrialCoverage(choice.label, budget, seed, 2000, 20.0, value, visits, curve)
+                )
+    return out
+
+
+def test_reports_hold_the_table_and_say_how_they_were_made(tmp_path: Path) -> None:
+    from etgl_plugins.envs.wallmaze import WallMaze
+
+    env = WallMaze()
+    spec = env.coverage_spec()
+    plan = plan_of(seeds=2, budgets=[5, 20])
+    results = fake_results(plan, spec)
+    cells = exp.summarise(results)
+    ctx = exp.ReportContext(plan, spec, 20.0, "K = 20 (test)")
+    exp.write_reports(tmp_path, ctx, env, results, cells, [], 20)
+    with open(tmp_path / "coverage.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert tuple(rows[0]) == exp.CSV_COLUMNS
+    assert len(rows) == 3 * 2 * 2
+    assert {r["explorer"] for r in rows} == {"et-greedy:env", "et-greedy:buffer", "ez-greedy"}
+    # explorer 0 seeds see 10 and 20 visits per cell: coverage 0 and 1 at K = 20
+    first = [r for r in rows if r["explorer"] == "et-greedy:env" and r["budget"] == "5"]
+    assert [float(r["coverage"]) for r in first] == [0.0, 1.0]
+    assert cells[("et-greedy:env", 5)].mean == 0.5
+    md = (tmp_path / "coverage.md").read_text()
+    assert "| 20 | 0.50 [0.00, 1.00] | 0.83 |" in md  # ours, then the thesis's 0.83
+    for fact in ("protocol: pure", "frames: 3,000", "seeds: 2", "K = 20", "bootstrap", "--pure"):
+        assert fact in md
+    for name in ("coverage.png", "coverage_curves.png", "coverage_visits.png"):
+        assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
+
+
+# --------------------------------------------------------------------------- the command
+
+
+def _why_not_ready() -> str | None:
+    """Why the end-to-end run cannot work yet (None once the trial keeps a visit grid)."""
+    import importlib.util
+    import inspect
+
+    if importlib.util.find_spec("etgl_cli.experiments.sweep") is None:
+        return "etgl_cli.experiments.sweep (run_sweep) has not landed"
+    from etgl_cli import trial
+
+    if not hasattr(trial, "run_or_resume"):
+        return "etgl_cli.trial.run_or_resume has not landed"
+    source = inspect.getsource(trial)
+    if "VisitGrid" not in source or "visits.npy" not in source:
+        return "the trial does not keep a VisitGrid / write visits.npy and a coverage column yet"
+    return None
+
+
+def invoke(args: list[str]):
+    from typer.testing import CliRunner
+
+    from etgl_cli.cli import app
+
+    return CliRunner().invoke(app, args)
+
+
+@pytest.mark.skipif(_why_not_ready() is not None, reason=str(_why_not_ready()))
+def test_etgl_coverage_pure_end_to_end(tmp_path: Path) -> None:
+    out = tmp_path / "cov"
+    args = ["coverage", "--env", "wallmaze", "--budget", "5,10", "--pure", "--frames", "3000"]
+    args += ["--seeds", "1", "--workers", "1", "--out", str(out)]
+    result = invoke(args)
+    assert result.exit_code == 0, result.output
+    with open(out / "coverage.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert tuple(rows[0]) == exp.CSV_COLUMNS
+    assert sorted((r["explorer"], r["budget"]) for r in rows) == sorted(
+        (e, b) for e in ("et-greedy:env", "et-greedy:buffer", "ez-greedy") for b in ("5", "10")
+    )
+    for row in rows:
+        assert row["env"] == "wallmaze" and row["seed"] == "0" and row["K"] == "1000"
+        assert int(row["frames"]) >= 3000
+        # 3000 frames over 400 cells never reach K = 1000 visits in one cell ... except near
+        # the start, where et-greedy's short options pile up; coverage stays a fraction
+        assert 0.0 <= float(row["coverage"]) <= 1.0
+        trial = out / "trials" / f"{row['explorer'].replace(':', '-')}_N{int(row['budget']):02d}_s0"
+        visits = np.load(trial / "visits.npy")
+        assert visits.shape == (20, 20) and visits.sum() == int(row["frames"])
+        curve = exp.read_curve(trial / "metrics.csv")
+        assert len(curve) == 10 and curve[-1][0] == int(row["frames"])
+    md = (out / "coverage.md").read_text()
+    assert "| 5 |" in md and "| 10 |" in md and "protocol: pure" in md
+    for name in ("coverage.png", "coverage_curves.png", "coverage_visits.png", "sweep.json"):
+        assert (out / name).is_file()
+    # the same command again: every trial is reused, the table is rebuilt identically
+    again = invoke(args)
+    assert again.exit_code == 0, again.output
+    with open(out / "coverage.csv", newline="") as handle:
+        assert list(csv.DictReader(handle)) == rows
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--budget", "50..5"], "reversed"),
+        (["--budget", "5..50:0"], "step of 0"),
+        (["--budget", "2.5"], "whole-number"),
+        (["--explorers", "et-greedy:env,gaussian"], "not an explorer"),
+        (["--env", "nosuchenv"], "Unknown environment"),
+        (["--set", "explorer.budget=7"], "--budget"),
+        (["--explorers", "et-greedy:realtime", "--env", "pointpush"], "reversible"),
+        (["--executor", "dask"], "not an executor"),
+    ],
+)
+def test_bad_input_exits_2_and_writes_nothing(tmp_path: Path, args, message) -> None:
+    out = tmp_path / "cov"
+    result = invoke(["coverage", "--pure", "--frames", "1000", "--out", str(out), *args])
+    assert result.exit_code == 2, result.output
+    assert message in " ".join(result.output.split())
+    assert "Traceback" not in result.output
+    assert not out.exists()
+
+
+def test_env_without_a_coverage_spec_is_refused(tmp_path: Path) -> None:
+    pytest.importorskip("gymnasium_robotics")
+    out = tmp_path / "cov"
+    args = ["coverage", "--env", "gym:PointMaze_UMaze-v3", "--explorers", "ez-greedy"]
+    result = invoke([*args, "--pure", "--frames", "1000", "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    text = " ".join(result.output.split())
+    assert "has no coverage_spec" in text and "wallmaze" in text and "umaze" in text
+    assert not out.exists()

@@ -1,0 +1,325 @@
+"""Durable runs: kill a training at any moment, resume it, and get the numbers of a run never
+stopped; signals checkpoint; one writer per folder; faults leave the last checkpoint intact."""
+
+from __future__ import annotations
+
+import csv
+import errno
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from etgl_cli import trial as trial_module
+from etgl_cli.cli import app
+from etgl_cli.config import parse_set, resolve
+from etgl_cli.rundir import create_run_dir, read_status
+from etgl_cli.trial import Trial, TrialFailed, run_or_resume
+
+runner = CliRunner()
+# Short but real: ETGL-DDPG (tree search, GDRB, longest returns) on Wall-maze, with a
+# checkpoint every few episodes, so kills land before, between and during checkpoints.
+RUN = [
+    "--env",
+    "wallmaze",
+    "--preset",
+    "etgl-model",
+    "--frames",
+    "8000",
+    "--eval-every",
+    "1000",
+    "--checkpoint-every",
+    "600",
+    "--set",
+    "schedule.warmup=1000",
+    "--set",
+    "schedule.eval_episodes=2",
+    "--set",
+    "schedule.updates_per_episode=4",
+    "--set",
+    "buffer.beta_capacity=20000",
+    "--set",
+    "buffer.e_capacity=5000",
+    "--set",
+    "seed=3",
+]
+TIMING = ("fps", "wall_s")
+
+
+def etgl(*args: str) -> list[str]:
+    return [sys.executable, "-m", "etgl_cli.cli", *args]
+
+
+def rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        data = list(csv.DictReader(f))
+    for row in data:
+        for key in TIMING:
+            row.pop(key, None)
+    return data
+
+
+def summary(run_dir: Path) -> dict:
+    data = json.loads((run_dir / "summary.json").read_text())
+    for key in (*TIMING, "run_dir"):
+        data.pop(key)
+    return data
+
+
+def assert_same_run(a: Path, b: Path) -> None:
+    for name in ("metrics.csv", "episodes.csv"):
+        assert rows(a / name) == rows(b / name), name
+    assert summary(a) == summary(b)
+    assert not list(b.glob("*.tmp"))
+
+
+def count_rows(path: Path) -> int:
+    try:
+        return max(path.read_bytes().count(b"\n") - 1, 0)
+    except OSError:
+        return 0
+
+
+def run_until(cmd: list[str], run_dir: Path, episodes: int, sig: int) -> int:
+    """Start ``cmd``, send ``sig`` once episodes.csv has ``episodes`` rows; its exit code."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while proc.poll() is None and time.monotonic() < deadline:
+        if count_rows(run_dir / "episodes.csv") >= episodes:
+            proc.send_signal(sig)
+            break
+        time.sleep(0.01)
+    proc.wait(timeout=120)
+    return proc.returncode
+
+
+@pytest.fixture(scope="module")
+def straight(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("straight") / "run"
+    result = runner.invoke(app, ["train", *RUN, "--quiet", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def test_sigkill_at_random_moments_then_resume_equals_the_straight_run(straight, tmp_path):
+    run_dir = tmp_path / "run"
+    total_episodes = count_rows(straight / "episodes.csv")
+    rng = np.random.default_rng(11)
+    targets = sorted(rng.choice(np.arange(3, total_episodes - 2), size=4, replace=False))
+    cmd = etgl("train", *RUN, "--quiet", "--out", str(run_dir))
+    for target in targets:
+        code = run_until(cmd, run_dir, int(target), signal.SIGKILL)
+        assert code == -signal.SIGKILL, f"the run ended before episode {target}"
+        assert read_status(run_dir)["status"] == "running"  # killed: nobody could say more
+        cmd = etgl("train", "--resume", str(run_dir), "--quiet")
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert read_status(run_dir)["status"] == "finished"
+    assert_same_run(straight, run_dir)
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_checkpoints_marks_interrupted_and_resumes(straight, tmp_path, sig, code):
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen(
+        etgl("train", *RUN, "--quiet", "--out", str(run_dir)),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    while count_rows(run_dir / "episodes.csv") < 25 and proc.poll() is None:
+        time.sleep(0.01)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == code
+    status = read_status(run_dir)
+    assert status["status"] == "interrupted"
+    assert f"etgl train --resume {run_dir}" in err and "Traceback" not in err
+    # The checkpoint was taken at the episode boundary after the signal.
+    saved = torch.load(run_dir / "checkpoint.pt", weights_only=False)["loop"]
+    assert saved["episodes"] >= 25 and saved["csv_rows"]["episodes.csv"] == saved["episodes"]
+    result = runner.invoke(app, ["train", "--resume", str(run_dir), "--quiet"])
+    assert result.exit_code == 0, result.output
+    assert_same_run(straight, run_dir)
+
+
+def test_a_live_run_has_one_writer_and_a_stale_lock_is_taken_over(tmp_path):
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen(
+        etgl("train", *RUN, "--frames", "200000", "--quiet", "--out", str(run_dir)),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        while count_rows(run_dir / "episodes.csv") < 12:
+            assert proc.poll() is None
+            time.sleep(0.01)
+        second = runner.invoke(app, ["train", "--resume", str(run_dir), "--quiet"])
+        assert second.exit_code == 2
+        assert f"pid {proc.pid}" in second.output and "Traceback" not in second.output
+        other = runner.invoke(app, ["train", *RUN, "--quiet", "--out", str(run_dir)])
+        assert other.exit_code == 2 and "already holds a run" in other.output
+    finally:
+        proc.kill()
+        proc.wait()
+    # The holder is dead: its lock file still names it, and --resume takes the folder over.
+    assert (run_dir / ".lock").read_text().split()[0] == str(proc.pid)
+    resumed = runner.invoke(app, ["train", "--resume", str(run_dir), "--quiet", "--frames", "9000"])
+    assert resumed.exit_code == 0, resumed.output
+    assert read_status(run_dir)["status"] == "finished"
+
+
+def test_runs_started_in_the_same_second_get_their_own_folders(tmp_path, monkeypatch):
+    first = create_run_dir(tmp_path / "wallmaze-ddpg-s0-20261215-020000", unique=True)
+    second = create_run_dir(tmp_path / "wallmaze-ddpg-s0-20261215-020000", unique=True)
+    assert first != second and first.is_dir() and second.is_dir()
+    # And through the CLI, without --out, when the clock does not move.
+    monkeypatch.chdir(tmp_path)
+    fixed = tmp_path / "runs" / "same-second"
+    monkeypatch.setattr(trial_module, "default_run_dir", lambda config: fixed)
+    short = ["--preset", "ddpg", "--frames", "300", "--set", "schedule.warmup=100"]
+    for _ in range(2):
+        result = runner.invoke(app, ["train", *short, "--quiet"])
+        assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["same-second", "same-second-2"]
+
+
+def _config(*extra: str):
+    settings = [
+        "schedule.frames=3000",
+        "schedule.warmup=500",
+        "schedule.eval_every=1000",
+        "schedule.eval_episodes=1",
+        "schedule.updates_per_episode=4",
+        "schedule.checkpoint_every=1000",
+        "buffer.capacity=5000",
+        *extra,
+    ]
+    return resolve(set_data=parse_set(settings), flag_data={"preset": "ddpg"})
+
+
+def test_a_non_finite_loss_fails_the_run_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
+    from etgl_cli.algorithms.ddpg import DDPG
+
+    original = DDPG.update
+
+    def poisoned(self, targets):
+        if self.updates == 40:  # frame ~1,500: after the 1,000-frame checkpoint
+            with torch.no_grad():
+                self.critic.net[0].weight.fill_(float("nan"))
+        return original(self, targets)
+
+    monkeypatch.setattr(DDPG, "update", poisoned)
+    run_dir = tmp_path / "run"
+    with pytest.raises(TrialFailed, match=r"critic_loss.*non-finite.*at frame") as failure:
+        Trial.start(_config(), run_dir).run()
+    status = read_status(run_dir)
+    assert status["status"] == "failed" and "critic_loss" in status["error"]
+    assert "last good checkpoint (1,000 frames)" in str(failure.value)
+    saved = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    assert saved["loop"]["frames"] == 1000
+    assert all(torch.isfinite(t).all() for t in saved["algo"]["critic"].values())
+
+
+def test_a_full_disk_mid_run_fails_cleanly_and_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
+    saves = {"n": 0}
+    real_save = torch.save
+
+    def save_until_full(obj, f, *args, **kwargs):
+        saves["n"] += 1
+        if saves["n"] == 2:
+            f.write(b"partial")
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_save(obj, f, *args, **kwargs)
+
+    monkeypatch.setattr(torch, "save", save_until_full)
+    run_dir = tmp_path / "run"
+    with pytest.raises(TrialFailed, match="No space left on device") as failure:
+        Trial.start(_config(), run_dir).run()
+    assert "last good checkpoint (1,000 frames)" in str(failure.value)
+    assert not list(run_dir.glob("*.tmp"))
+    assert read_status(run_dir)["status"] == "failed"
+    monkeypatch.setattr(torch, "save", real_save)
+    saved = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    assert saved["loop"]["frames"] == 1000
+    # The failed run resumes from that checkpoint and finishes as a straight run does.
+    resumed = run_or_resume(None, run_dir)
+    straight = Trial.start(_config(), tmp_path / "straight").run()
+    assert resumed.frames == straight.frames and resumed.final_return == straight.final_return
+    assert_same_run(tmp_path / "straight", run_dir)
+
+
+def test_the_cli_says_a_failure_in_one_paragraph_and_exits_1(tmp_path, monkeypatch):
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(torch, "save", full)
+    result = runner.invoke(
+        app,
+        [
+            "train",
+            "--preset",
+            "ddpg",
+            "--frames",
+            "400",
+            "--set",
+            "schedule.warmup=100",
+            "--quiet",
+            "--out",
+            str(tmp_path / "run"),
+        ],
+    )
+    assert result.exit_code == 1
+    assert "No space left on device" in result.output and "Traceback" not in result.output
+
+
+def test_resume_finished_extend_and_restart_without_checkpoint(tmp_path):
+    run_dir = tmp_path / "run"
+    Trial.start(_config(), run_dir).run()
+    again = runner.invoke(app, ["train", "--resume", str(run_dir)])
+    assert again.exit_code == 0 and "already finished" in again.output
+    longer = runner.invoke(app, ["train", "--resume", str(run_dir), "--frames", "4000", "--quiet"])
+    assert longer.exit_code == 0, longer.output
+    assert json.loads((run_dir / "summary.json").read_text())["frames"] >= 4000
+    assert "frames = 4000" in (run_dir / "config.toml").read_text()
+    # A folder whose trial never reached a checkpoint restarts from scratch, saying so.
+    fresh = tmp_path / "fresh"
+    started = Trial.start(_config(), fresh)
+    started.lock.release()
+    assert (fresh / "metrics.csv").read_text().startswith("frames,episodes,eval_success")
+    restarted = runner.invoke(app, ["train", "--resume", str(fresh), "--quiet"])
+    assert restarted.exit_code == 0, restarted.output
+    assert "restarting that trial from scratch" in restarted.output
+    reference = tmp_path / "reference"
+    Trial.start(_config(), reference).run()
+    assert_same_run(reference, fresh)
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--resume", "{dir}", "--set", "seed=1"], "cannot be combined"),
+        (["--resume", "{dir}/nothing"], "holds no etgl run"),
+        (["--out", ""], "--out is empty"),
+        (["--out", "{dir}/only-status"], "already holds a run"),
+        (["--out", "{dir}/only-tensorboard"], "already holds a run"),
+    ],
+)
+def test_run_folder_mistakes_exit_2_and_touch_nothing(tmp_path, monkeypatch, args, needle):
+    monkeypatch.chdir(tmp_path)  # `--out ""` would have written into the current folder
+    (tmp_path / "only-status").mkdir()
+    (tmp_path / "only-status" / "run.json").write_text('{"status": "failed"}')
+    (tmp_path / "only-tensorboard" / "tensorboard").mkdir(parents=True)
+    before = sorted(str(p) for p in tmp_path.rglob("*"))
+    result = runner.invoke(app, ["train", *(a.replace("{dir}", str(tmp_path)) for a in args)])
+    assert result.exit_code == 2, result.output
+    assert needle in result.output and "Traceback" not in result.output
+    assert sorted(str(p) for p in tmp_path.rglob("*")) == before
+    assert (tmp_path / "only-status" / "run.json").read_text() == '{"status": "failed"}'

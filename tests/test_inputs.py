@@ -1,0 +1,395 @@
+"""Inputs a new user tries that used to break: each exits 2 with one paragraph, writes nothing.
+
+Every case runs ``etgl train`` for real (not ``--print-config``) with ``--out`` inside a
+scratch folder that is also the working directory, and checks the exit code, that there is
+no traceback, that the message names the value, and that no file or folder was created.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, get_args
+
+import gymnasium
+import numpy as np
+import pytest
+import tomllib
+from gymnasium import spaces
+from pydantic import BaseModel, ValidationError
+from typer.testing import CliRunner
+
+from etgl_cli import registry
+from etgl_cli.cli import app
+from etgl_cli.config import RunConfig, ScheduleConfig
+
+runner = CliRunner()
+FAST = ["--frames", "300", "--set", "schedule.warmup=100", "--eval-every", "300"]
+
+
+def tree(root: Path) -> list[str]:
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*"))
+
+
+def refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, *args: str) -> str:
+    """Run ``etgl train ARGS --out tmp/run``; assert exit 2 and nothing written; the message."""
+    monkeypatch.chdir(tmp_path)
+    before = tree(tmp_path)
+    out = tmp_path / "run"
+    result = runner.invoke(app, ["train", *args, "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    assert result.output.startswith("error: ") and result.output.count("error:") == 1
+    assert "\n\n" not in result.output.strip(), "one paragraph"
+    assert not out.exists(), "a run folder was created"
+    assert tree(tmp_path) == before, "a file was written"
+    return " ".join(result.output.split())
+
+
+def test_a_config_file_that_is_not_utf8(tmp_path, monkeypatch):
+    garbage = tmp_path / "run.toml"
+    garbage.write_bytes(bytes(range(128, 256)) * 3)
+    text = refused(tmp_path, monkeypatch, *FAST, "--config", str(garbage))
+    assert "run.toml' is not UTF-8 text" in text and "byte 0 is 0x80" in text
+
+
+@pytest.mark.parametrize(
+    ("args", "needles"),
+    [
+        (["--set", "algo.actor_lr=inf"], ["'algo.actor_lr' = inf is not a finite number", "> 0"]),
+        (["--set", "algo.critic_lr=-inf"], ["'algo.critic_lr' = -inf is not a finite number"]),
+        (
+            ["--explore", "gaussian", "--set", "explorer.sigma=nan"],
+            ["'explorer.sigma' = nan is not a number"],
+        ),
+        (
+            ["--explore", "gaussian", "--set", "explorer.sigma=[0.1, nan]"],
+            ["'explorer.sigma' = [0.1, nan]", "finite"],
+        ),
+        (["--set", "gamma=nan"], ["'gamma' = nan is not a number", "> 0.0 and <= 1.0"]),
+        (
+            ["--explore", "count-bonus", "--set", "explorer.density.cell=inf"],
+            ["explorer.density", "cell: Input should be a finite number"],
+        ),
+        # A dict option no Config field types: caught by the run-config-wide check.
+        (
+            ["--env", "gym:PointMaze_UMaze-v3", "--set", "env.kwargs.reward_scale=inf"],
+            ["'env.kwargs.reward_scale' = inf is not a finite number"],
+        ),
+    ],
+)
+def test_non_finite_numbers_are_refused(tmp_path, monkeypatch, args, needles):
+    text = refused(tmp_path, monkeypatch, "--preset", "ddpg", *FAST, *args)
+    for needle in needles:
+        assert needle in text
+
+
+@pytest.mark.parametrize(
+    ("hidden", "needle"),
+    [
+        ("[-3, 5]", "'algo.hidden[0]' = -3: Input should be greater than or equal to 1"),
+        (
+            "[200000, 200000]",
+            "'algo.hidden[0]' = 200000: Input should be less than or equal to 4096",
+        ),
+        ("[0]", "'algo.hidden[0]' = 0"),
+        ("[]", "at least 1 item"),
+        ("[64, 64, 64, 64, 64, 64, 64, 64, 64]", "at most 8 items"),
+        ("[4096, 4096, 4096, 4096]", "50,331,648 weights between hidden layers, more than"),
+        ("[128, true]", "'algo.hidden[1]' = true"),
+    ],
+)
+def test_layer_sizes_are_positive_and_bounded(tmp_path, monkeypatch, hidden, needle):
+    text = refused(
+        tmp_path, monkeypatch, "--preset", "ddpg", *FAST, "--set", f"algo.hidden={hidden}"
+    )
+    assert needle in text
+
+
+@pytest.mark.parametrize(
+    ("args", "needles"),
+    [
+        # Found while building, before the run folder exists.
+        (["--set", "explorer.density.cell=1e-9"], ["1e+20 cells (cell = 1e-09", "max_cells"]),
+        (["--set", "explorer.density.cell=0.001"], ["1e+08 cells", "Use a larger cell"]),
+        (
+            ["--buffer", "fifo", "--set", "buffer.capacity=10000000000000"],
+            ["replay storage of 10,000,000,000,000 transitions", "GiB of memory"],
+        ),
+        (
+            ["--set", "explorer.model=buffer", "--set", "explorer.max_groups=1000000000000"],
+            ["B_M (1,000,000,000,000 groups", "explorer.max_groups"],
+        ),
+        # Bounded in the config.
+        (
+            ["--explore", "ez-greedy", "--set", "explorer.budget=1000000000"],
+            ["'explorer.budget' = 1000000000", "less than or equal to 100000"],
+        ),
+        (
+            ["--set", "schedule.batch_size=100000000"],
+            ["'schedule.batch_size' = 100000000", "65536"],
+        ),
+        (
+            ["--buffer", "fifo", "--set", "buffer.capacity=120"],
+            ["capacity of 120 transitions", "schedule.batch_size = 128"],
+        ),
+        (
+            [
+                "--buffer",
+                "rs-drb",
+                "--set",
+                "buffer.capacity=100",
+                "--set",
+                "schedule.batch_size=256",
+            ],
+            ["capacity of 100 transitions", "schedule.batch_size = 256"],
+        ),
+        (["--set", "explorer.density.max_cells=1000000000000"], ["explorer.density", "max_cells"]),
+    ],
+)
+def test_sizes_that_cannot_fit_are_refused_before_anything_is_written(
+    tmp_path, monkeypatch, args, needles
+):
+    text = refused(tmp_path, monkeypatch, *FAST, *args)
+    for needle in needles:
+        assert needle in text
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="ETGreedyConfig.budget (plugins/explorers/et_greedy.py, another owner) needs an "
+    "upper bound: N = 1e9 allocates 24 GB at the first tree search",
+)
+def test_tree_budget_is_bounded_in_the_config():
+    # --print-config never builds a tree, so this cannot allocate anything while unbounded.
+    result = runner.invoke(app, ["train", "--set", "explorer.budget=1000000000", "--print-config"])
+    assert result.exit_code == 2 and "'explorer.budget' = 1000000000" in result.output
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (
+            ["--set", "schedule.frames=true"],
+            "'schedule.frames' = true: Input should be a valid integer",
+        ),
+        (["--set", 'schedule.frames="5"'], "'schedule.frames' = \"5\""),
+        (["--set", "schedule.frames=5.0"], "without a decimal point"),
+        (["--set", "tensorboard=1"], "'tensorboard' = 1: Input should be a valid boolean"),
+        (["--set", "algo.tau=true"], "'algo.tau' = true"),
+        (["--set", "seed=false"], "'seed' = false"),
+    ],
+)
+def test_types_are_strict(tmp_path, monkeypatch, args, needle):
+    text = refused(tmp_path, monkeypatch, "--preset", "ddpg", *args)
+    assert needle in text
+
+
+@pytest.mark.parametrize(
+    ("name", "content", "needle"),
+    [
+        ("c.toml", "[schedule]\nframes = true\n", "'schedule.frames' = true"),
+        ("c.yaml", "schedule:\n  frames: '5'\n", "write numbers without quotes"),
+        ("c.toml", "[env]\nname = 5\n", "'env.name' = 5 is not a name"),
+        ("c.toml", "env = 5\n", "'env' = 5 is not a name"),
+        ("c.toml", "preset = 7\n", "'preset' = 7 is not a name"),
+    ],
+)
+def test_config_files_are_checked_the_same_way(tmp_path, monkeypatch, name, content, needle):
+    path = tmp_path / name
+    path.write_text(content)
+    text = refused(tmp_path, monkeypatch, "--config", str(path))
+    assert needle in text
+
+
+def test_ints_still_fill_float_fields_and_yaml_reads_exponents(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("algo:\n  actor_lr: 1e-4\n  critic_lr: 2E-3\nschedule:\n  frames: 5000\n")
+    result = runner.invoke(
+        app, ["train", "--config", str(path), "--set", "gamma=1", "--print-config"]
+    )
+    assert result.exit_code == 0, result.output
+    data = tomllib.loads(result.output)
+    assert data["gamma"] == 1.0 and data["schedule"]["frames"] == 5000
+    assert data["algo"]["actor_lr"] == 1e-4 and data["algo"]["critic_lr"] == 2e-3
+    # A section may be named by a string, as the env is.
+    result = runner.invoke(app, ["train", "--set", "env=umaze", "--print-config"])
+    assert result.exit_code == 0 and tomllib.loads(result.output)["env"]["name"] == "umaze"
+
+
+def test_env_name_that_is_not_a_string(tmp_path, monkeypatch):
+    text = refused(tmp_path, monkeypatch, "--set", "env=5")
+    assert "'env' = 5 is not a name" in text and "wallmaze" in text
+
+
+# --------------------------------------------------------------------------- gym: envs
+
+
+class _AssertingEnv(gymnasium.Env):
+    """Fails inside its own constructor, as gymnasium-robotics' Fetch envs do on some MuJoCo
+    versions (``assert joint_type in (...)`` in ``set_joint_qpos``)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        joint_type = kwargs.get("joint_type", "ball")
+        assert joint_type in ("hinge", "slide")
+
+
+class _ResetFailsEnv(gymnasium.Env):
+    """Builds, but its first ``reset`` (the adapter's probe) raises."""
+
+    def __init__(self) -> None:
+        box = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_space = spaces.Dict(
+            {"observation": box, "achieved_goal": box, "desired_goal": box}
+        )
+        self.action_space = box
+
+    def reset(self, *, seed: int | None = None, options: Any = None) -> Any:
+        raise RuntimeError("simulator handle is closed")
+
+    def compute_reward(self, achieved: Any, desired: Any, info: Any) -> Any:
+        return -np.ones(np.shape(achieved)[:-1])
+
+    def compute_terminated(self, achieved: Any, desired: Any, info: Any) -> Any:
+        return np.zeros(np.shape(achieved)[:-1], bool)
+
+
+@pytest.fixture
+def broken_gym_envs():
+    ids = {"etgltest/Asserting-v0": _AssertingEnv, "etgltest/ResetFails-v0": _ResetFailsEnv}
+    for env_id, cls in ids.items():
+        gymnasium.register(id=env_id, entry_point=cls, max_episode_steps=50)
+    yield
+    for env_id in ids:
+        del gymnasium.registry[env_id]
+
+
+@pytest.mark.parametrize(
+    ("env_id", "needles"),
+    [
+        (
+            "etgltest/Asserting-v0",
+            [
+                "'gym:etgltest/Asserting-v0' could not be built",
+                "raised AssertionError",
+                "test_inputs.py:",
+                "in __init__",
+            ],
+        ),
+        (
+            "etgltest/ResetFails-v0",
+            [
+                "'gym:etgltest/ResetFails-v0' could not be built",
+                "RuntimeError: simulator handle is closed",
+            ],
+        ),
+    ],
+)
+def test_any_failure_while_building_a_gym_env_is_a_user_error(
+    tmp_path, monkeypatch, broken_gym_envs, env_id, needles
+):
+    text = refused(tmp_path, monkeypatch, "--preset", "ddpg", *FAST, "--env", f"gym:{env_id}")
+    for needle in needles:
+        assert needle in text
+
+
+# --------------------------------------------------------------------------- printing
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--env", "[bold red]x[/]"], "Unknown environment '[bold red]x[/]'"),
+        (
+            ["--set", 'explorer.name=""'],
+            "The explorer section ([explorer] in a config file) needs a 'name' (got \"\")",
+        ),
+        (["--set", "explorer.name=5"], "needs a 'name' (got 5)"),
+    ],
+)
+def test_user_text_is_printed_literally(tmp_path, monkeypatch, args, needle):
+    text = refused(tmp_path, monkeypatch, "--preset", "ddpg", *args)
+    assert needle in text
+
+
+def test_the_tensorboard_hint_keeps_its_brackets(tmp_path, monkeypatch):
+    try:
+        import tensorboard  # noqa: F401
+
+        pytest.skip("tensorboard is installed here")
+    except ImportError:
+        pass
+    text = refused(tmp_path, monkeypatch, "--preset", "ddpg", *FAST, "--tensorboard")
+    assert "pip install -e '.[tensorboard]'" in text
+
+
+def test_the_console_script_prints_markup_literally_too():
+    import subprocess
+    import sys
+
+    bad = subprocess.run(
+        [sys.executable, "-m", "etgl_cli", "train", "--env", "[red]x[/]", "--print-config"],
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2 and "Unknown environment '[red]x[/]'" in bad.stderr
+    assert "Traceback" not in bad.stderr
+
+
+# --------------------------------------------------------------------------- every config
+
+
+def _configs() -> list[Any]:
+    """Every registered strategy's Config model, plus the run config's own models."""
+    models: list[Any] = [
+        pytest.param(RunConfig, id="run"),
+        pytest.param(ScheduleConfig, id="schedule"),
+    ]
+    pending = {("buffers", "gdrb"), ("buffers", "reservoir")}  # owned elsewhere; see report
+    for kind in registry.KINDS:
+        for name in registry.names(kind):
+            model = getattr(registry.get(kind, name).obj, "Config", None)
+            if model is None:  # presets have no options
+                continue
+            marks = []
+            if (kind, name) in pending:
+                marks = [
+                    pytest.mark.xfail(strict=True, reason=f"{name}: Config not on ConfigModel yet")
+                ]
+            models.append(pytest.param(model, id=f"{kind}:{name}", marks=marks))
+    return models
+
+
+def _kinds(annotation: Any) -> set[type]:
+    """The plain types a field annotation admits (``float | list[float]`` -> {float, list})."""
+    args = get_args(annotation)
+    if not args:
+        return {annotation} if isinstance(annotation, type) else set()
+    if getattr(annotation, "__origin__", None) in (list, tuple, dict):
+        return {annotation.__origin__}
+    return set().union(*(_kinds(a) for a in args))
+
+
+@pytest.mark.parametrize("model", _configs())
+def test_every_config_refuses_non_finite_numbers_bools_and_unknown_keys(model: type[BaseModel]):
+    from etgl_cli.config import resolve
+
+    base = resolve().model_dump(mode="json") if model is RunConfig else {}
+    model.model_validate(base)  # the defaults pass, so every refusal below is the value's
+    with pytest.raises(ValidationError):
+        model.model_validate({**base, "no_such_option": 1})
+    checked = 0
+    for name, info in model.model_fields.items():
+        kinds = _kinds(info.annotation)
+        bad_values: list[Any] = []
+        if float in kinds:
+            bad_values += [math.inf, -math.inf, math.nan]
+        if int in kinds or float in kinds:
+            bad_values += [True, "5"]
+        for bad in bad_values:
+            with pytest.raises(ValidationError):
+                model.model_validate({**base, name: bad})
+            checked += 1
+    assert checked or not any(
+        {int, float} & _kinds(i.annotation) for i in model.model_fields.values()
+    )

@@ -1,0 +1,60 @@
+"""Schedule options of the loop: updates per frames (SAC's 'every 12 steps') and who acts
+during warm-up."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+
+from etgl_cli.config import parse_set, resolve
+from etgl_cli.trial import Trial
+
+
+def _config(*settings: str, preset: str = "etgl-model"):
+    base = ["schedule.eval_episodes=1", "buffer.beta_capacity=5000", "buffer.e_capacity=1000"]
+    if preset == "ddpg":
+        base = ["schedule.eval_episodes=1", "buffer.capacity=5000"]
+    return resolve(set_data=parse_set([*base, *settings]), flag_data={"preset": preset})
+
+
+def test_update_every_runs_one_update_per_that_many_stored_frames(tmp_path):
+    # Wall-maze episodes of an untrained agent run to the 100-step limit: after episode E,
+    # floor(100 E / 12) updates in all (the remainder carries over): 6 episodes -> 50.
+    config = _config(
+        "schedule.frames=600",
+        "schedule.warmup=0",
+        "schedule.update_every=12",
+        "schedule.eval_every=600",
+        preset="ddpg",
+    )
+    result = Trial.start(config, tmp_path / "run").run()
+    assert result.episodes == 6 and result.frames == 600
+    assert result.updates == 50
+
+
+def _episodes(run_dir):
+    with (run_dir / "episodes.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def test_warmup_acting_actor_takes_the_noiseless_actor_and_never_asks_the_explorer(tmp_path):
+    settings = ["schedule.frames=500", "schedule.warmup=600", "schedule.eval_every=500"]
+    actor = Trial.start(
+        _config(*settings, "schedule.warmup_acting=actor"), tmp_path / "actor"
+    ).run()
+    explorer = Trial.start(_config(*settings), tmp_path / "explorer").run()
+    assert actor.updates == explorer.updates == 0
+    by_actor, by_explorer = _episodes(tmp_path / "actor"), _episodes(tmp_path / "explorer")
+    # No decision was asked of epsilon_t-greedy: epsilon never decayed.
+    assert {row["epsilon"] for row in by_actor} == {"1.0"}
+    assert float(by_explorer[-1]["epsilon"]) < 1.0
+    # The same deterministic actor from Wall-maze's start (jittered by a few hundredths):
+    # every episode ends at nearly the same place; the explorer's episodes spread out.
+    assert _spread(by_actor) < 0.05
+    assert _spread(by_explorer) > 0.5
+
+
+def _spread(rows) -> float:
+    xy = np.array([[float(r["final_x"]), float(r["final_y"])] for r in rows])
+    return float(np.linalg.norm(xy - xy.mean(axis=0), axis=1).max())

@@ -1,0 +1,460 @@
+"""The sweep engine: the plan comes first, reruns do only what is missing, a failing or killed
+trial never stops the others, a killed sweep resumes to the numbers of one never stopped, and
+the Ray executor gives the local pool's numbers."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import typer
+from rich.console import Console
+from typer.testing import CliRunner
+
+from etgl_cli import trial
+from etgl_cli.config import RunConfig, parse_set, resolve
+from etgl_cli.errors import UserError
+from etgl_cli.experiments import sweep
+from etgl_cli.experiments.options import (
+    ExecutorOpt,
+    NoLiveOpt,
+    OutOpt,
+    RayAddressOpt,
+    WorkersOpt,
+    sweep_options,
+)
+from etgl_cli.experiments.sweep import (
+    SweepOptions,
+    TrialSpec,
+    load_sweep,
+    report_outcome,
+    run_sweep,
+    trial_id,
+)
+from etgl_cli.rundir import lock_holder, read_status
+
+# Tiny but real Wall-maze trials (about a second each), with checkpoints along the way.
+TINY = [
+    "schedule.frames=1200",
+    "schedule.warmup=200",
+    "schedule.eval_every=400",
+    "schedule.eval_episodes=2",
+    "schedule.checkpoint_every=400",
+    "schedule.updates_per_episode=5",
+    "schedule.batch_size=32",
+    "algo.hidden=[32, 32]",
+]
+# Learning rates this large make the losses non-finite in the first update phase: the trial
+# fails at run time (TrialFailed), after its config validated.
+EXPLODES = ["algo.actor_lr=1e300", "algo.critic_lr=1e300"]
+TIMING = ("fps", "wall_s")
+needs_resume = pytest.mark.skipif(
+    not hasattr(trial, "run_or_resume"), reason="needs trial.run_or_resume (the lead's)"
+)
+
+
+def tiny_trial(seed: int, *extra: str, name: str = "ddpg") -> TrialSpec:
+    config = resolve(
+        set_data=parse_set([*TINY, *extra]), flag_data={"preset": "ddpg", "seed": seed}
+    )
+    return TrialSpec(trial_id(name, f"s{seed}"), config, {"method": name, "seed": seed})
+
+
+def quiet() -> Console:
+    return Console(file=io.StringIO(), width=200)
+
+
+def output(console: Console) -> str:
+    return console.file.getvalue()  # type: ignore[attr-defined]
+
+
+def csv_rows(path: Path, drop: tuple[str, ...] = ()) -> list[dict[str, str]]:
+    with path.open() as f:
+        return [{k: v for k, v in row.items() if k not in drop} for row in csv.DictReader(f)]
+
+
+def numbers(run_dir: Path) -> dict[str, Any]:
+    """Everything a trial produced that must not depend on how or where it ran."""
+    summary = json.loads((run_dir / "summary.json").read_text())
+    return {
+        "summary": {k: v for k, v in summary.items() if k not in (*TIMING, "run_dir")},
+        "metrics": csv_rows(run_dir / "metrics.csv", TIMING),
+        "episodes": csv_rows(run_dir / "episodes.csv"),
+    }
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """A finished 3-trial sweep (in-process), and the plan as it was when trial 1 started."""
+    out = tmp_path_factory.mktemp("sweep") / "finished"
+    trials = [tiny_trial(seed) for seed in range(3)]
+    seen: dict[str, Any] = {}
+    real = trial.run_or_resume
+
+    def spying(config: RunConfig, run_dir: Path, *args: Any, **kwargs: Any) -> Any:
+        if not seen:
+            seen["plan"] = json.loads((out / "sweep.json").read_text())
+            seen["folders"] = sorted(p.name for p in (out / "trials").glob("*"))
+        return real(config, run_dir, *args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(trial, "run_or_resume", spying)
+        result = run_sweep(
+            "test", trials, out, SweepOptions(workers=1), quiet(), command=["etgl", "test"]
+        )
+    return {"out": out, "trials": trials, "result": result, **seen}
+
+
+# --------------------------------------------------------------------------- the plan
+
+
+def test_the_plan_is_written_before_any_trial_starts(finished: dict[str, Any]) -> None:
+    plan, trials = finished["plan"], finished["trials"]
+    assert finished["folders"] == []  # no trial folder existed yet
+    assert plan["kind"] == "test"
+    assert plan["command"] == ["etgl", "test"]
+    assert plan["created"]
+    assert [t["id"] for t in plan["trials"]] == ["ddpg_s0", "ddpg_s1", "ddpg_s2"]
+    for saved, spec in zip(plan["trials"], trials, strict=True):
+        assert saved["config"] == spec.config.model_dump(mode="json")
+        assert saved["labels"] == spec.labels
+    # Human-readable: indented JSON, as a person would open it.
+    assert (finished["out"] / "sweep.json").read_text().startswith('{\n  "format": 1,')
+    result = finished["result"]
+    assert [o.status for o in result.outcomes] == ["finished"] * 3
+    assert result.exit_code == 0
+    assert all(o.summary and o.summary["frames"] == 1200 for o in result.outcomes)
+
+
+def test_trial_ids_are_readable_and_filesystem_safe() -> None:
+    assert trial_id("et-greedy:env", 20, "s0") == "et-greedy-env_20_s0"
+    assert trial_id("ez greedy/max", "N5", 1) == "ez-greedy-max_N5_1"
+    assert trial_id("a_b", "c") == "a-b_c"
+
+
+def test_a_rerun_of_a_finished_sweep_does_no_work(
+    finished: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = finished["out"]
+
+    def stamps() -> dict[Path, int]:  # .lock: the sweep's own lock, rewritten by each sweep
+        return {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.name != ".lock"}
+
+    before = stamps()
+
+    def no_work(*args: Any, **kwargs: Any) -> Any:
+        raise AssertionError("a finished trial was run again")
+
+    monkeypatch.setattr(trial, "run_or_resume", no_work)
+    monkeypatch.setattr(sweep, "_process_context", no_work)  # no trial process either
+    console = quiet()
+    result = run_sweep("test", finished["trials"], out, SweepOptions(workers=2), console)
+    assert [(o.status, o.reused) for o in result.outcomes] == [("finished", True)] * 3
+    assert [o.summary for o in result.outcomes] == [o.summary for o in finished["result"].outcomes]
+    assert "0 to run, 3 finished before" in output(console)
+    assert stamps() == before  # nothing rewritten, not even the plan
+
+
+def test_a_changed_plan_is_refused_and_nothing_is_written(finished: dict[str, Any]) -> None:
+    out = finished["out"]
+    plan_text = (out / "sweep.json").read_text()
+    s0, s1, _ = finished["trials"]
+    longer = tiny_trial(1, "schedule.frames=2400")
+    changed = [s0, longer, tiny_trial(7)]  # s1 changed, s2 removed, s7 added
+    with pytest.raises(UserError) as err:
+        run_sweep("test", changed, out, SweepOptions(workers=1), quiet())
+    message = str(err.value)
+    assert "trials added: ddpg_s7" in message
+    assert "trials removed: ddpg_s2" in message
+    assert "ddpg_s1 (schedule.frames 1200 -> 2400)" in message
+    assert "etgl test" in message  # the command that made the folder
+    with pytest.raises(UserError, match="'test' sweep, not 'coverage'"):
+        run_sweep("coverage", [s0, s1, finished["trials"][2]], out, SweepOptions(), quiet())
+    assert (out / "sweep.json").read_text() == plan_text
+    assert not (out / "trials" / "ddpg_s7").exists()
+
+
+def test_bad_options_and_folders_are_refused_before_anything_is_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    trials = [tiny_trial(0)]
+    out = tmp_path / "new"
+    with pytest.raises(UserError, match="add --executor ray"):
+        run_sweep("test", trials, out, SweepOptions(ray_address="10.0.0.5:6379"), quiet())
+    with pytest.raises(UserError, match="--workers 0"):
+        run_sweep("test", trials, out, SweepOptions(workers=0), quiet())
+    with pytest.raises(UserError, match="share the id 'ddpg_s0'"):
+        run_sweep("test", [trials[0], trials[0]], out, SweepOptions(), quiet())
+    with pytest.raises(UserError, match="cannot name a folder"):
+        run_sweep("test", [TrialSpec("../up", trials[0].config)], out, SweepOptions(), quiet())
+    import importlib.util
+
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name: None if name == "ray" else real_find_spec(name)
+    )
+    with pytest.raises(UserError, match=r"pip install -e '\.\[ray\]'"):
+        run_sweep("test", trials, out, SweepOptions(executor="ray"), quiet())
+    assert not out.exists()
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    with pytest.raises(UserError, match=r"not empty and holds no sweep\.json"):
+        run_sweep("test", trials, other, SweepOptions(), quiet())
+    assert sorted(p.name for p in other.iterdir()) == ["notes.txt"]
+    # The shared flags: --ray-address alone means Ray.
+    assert sweep_options(ray_address="auto").executor == "ray"
+    assert sweep_options(no_live=True) == SweepOptions(executor="local", live=False)
+
+
+# --------------------------------------------------------------------------- failures
+
+
+def test_a_trial_that_raises_does_not_stop_the_sweep(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    real = trial.run_or_resume
+
+    def breaks_first(config: RunConfig, run_dir: Path, *args: Any, **kwargs: Any) -> Any:
+        if run_dir.name == "ddpg_s0":
+            raise RuntimeError("boom in the trial")
+        return real(config, run_dir, *args, **kwargs)
+
+    monkeypatch.setattr(trial, "run_or_resume", breaks_first)
+    out = tmp_path / "sweep"
+    console = quiet()
+    result = run_sweep(
+        "test", [tiny_trial(0), tiny_trial(1)], out, SweepOptions(workers=1), console
+    )
+    failed, done = result.outcomes
+    assert (failed.status, done.status) == ("failed", "finished")
+    assert failed.error_line == "RuntimeError: boom in the trial"
+    saved = (out / "errors" / "ddpg_s0.txt").read_text()
+    assert saved.startswith("RuntimeError: boom in the trial") and "Traceback" in saved
+    assert report_outcome(result, console) == 1
+    assert "failed trials (1 of 2)" in output(console)
+
+
+def _command_app(trials: list[TrialSpec]) -> typer.Typer:
+    """An experiment command as a real one is written: the shared flags, run_sweep, exit."""
+    app = typer.Typer()
+
+    @app.command()
+    def demo(
+        out: OutOpt = None,
+        workers: WorkersOpt = None,
+        executor: ExecutorOpt = None,
+        ray_address: RayAddressOpt = None,
+        no_live: NoLiveOpt = False,
+    ) -> None:
+        console = Console(width=200)
+        options = sweep_options(workers, executor, ray_address, no_live)
+        command = ["etgl", "test"]
+        result = run_sweep("test", trials, out or Path("unused"), options, console, command=command)
+        code = report_outcome(result, console)
+        if code:
+            raise typer.Exit(code)
+
+    return app
+
+
+@needs_resume
+def test_a_failing_trial_in_a_worker_is_recorded_and_the_command_exits_1(
+    tmp_path: Path, finished: dict[str, Any]
+) -> None:
+    out = tmp_path / "sweep"
+    app = _command_app([tiny_trial(0), tiny_trial(0, *EXPLODES, name="exploding")])
+    run = CliRunner().invoke(app, ["--out", str(out), "--workers", "2", "--no-live"])
+    assert run.exit_code == 1, run.output
+    assert "failed trials (1 of 2)" in run.output
+    assert "exploding_s0" in run.output and "non-finite" in run.output
+    assert "became non-finite" in (out / "errors" / "exploding_s0.txt").read_text()
+    # The other finished, with the numbers the in-process sweep got for the same config.
+    assert numbers(out / "trials" / "ddpg_s0") == numbers(finished["out"] / "trials" / "ddpg_s0")
+    _, outcomes = load_sweep(out)
+    assert [(o.id, o.status) for o in outcomes] == [
+        ("ddpg_s0", "finished"),
+        ("exploding_s0", "failed"),
+    ]
+    assert "became non-finite" in (outcomes[1].error or "")
+
+
+@needs_resume
+def test_a_killed_trial_process_is_recorded_failed_and_the_others_finish(tmp_path: Path) -> None:
+    out = tmp_path / "sweep"
+    long = tiny_trial(0, "schedule.frames=400000", name="long")
+    short = tiny_trial(1)
+    killed: list[int] = []
+
+    def kill_the_long_trial() -> None:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not killed:
+            status = read_status(out / "trials" / long.id) or {}
+            if status.get("status") == "running" and status.get("pid"):
+                os.kill(status["pid"], signal.SIGKILL)
+                killed.append(status["pid"])
+            time.sleep(0.05)
+
+    killer = threading.Thread(target=kill_the_long_trial)
+    killer.start()
+    result = run_sweep("test", [long, short], out, SweepOptions(workers=2), quiet())
+    killer.join()
+    assert killed, "the long trial never started"
+    died, done = result.outcomes
+    assert died.status == "failed" and "killed by SIGKILL" in died.error_line
+    assert done.status == "finished" and done.summary and done.summary["frames"] == 1200
+    assert result.exit_code == 1
+
+
+# --------------------------------------------------------------------------- killed sweeps
+
+DRIVER = """
+import json, sys
+from pathlib import Path
+from rich.console import Console
+from etgl_cli.config import RunConfig
+from etgl_cli.experiments.sweep import SweepOptions, TrialSpec, report_outcome, run_sweep
+
+if __name__ == "__main__":
+    plan = json.loads(Path(sys.argv[1]).read_text())
+    trials = [TrialSpec(t["id"], RunConfig.model_validate(t["config"]), t["labels"])
+              for t in plan]
+    options = SweepOptions(workers=int(sys.argv[3]), live=False)
+    console = Console()
+    result = run_sweep("test", trials, Path(sys.argv[2]), options, console,
+                       command=["etgl", "test"])
+    sys.exit(report_outcome(result, console))
+"""
+
+
+def _start_driver(
+    tmp_path: Path, trials: list[TrialSpec], out: Path, workers: int
+) -> subprocess.Popen[str]:
+    specs = tmp_path / "trials.json"
+    specs.write_text(json.dumps([sweep._trial_entry(t) for t in trials]))
+    script = tmp_path / "driver.py"
+    script.write_text(DRIVER)
+    return subprocess.Popen(
+        [sys.executable, str(script), str(specs), str(out), str(workers)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+def _wait_for_checkpoint(run_dir: Path, process: subprocess.Popen[str] | None = None) -> None:
+    """Until the trial runs with a checkpoint behind it (and before it finishes)."""
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline:
+        status = read_status(run_dir) or {}
+        if status.get("status") == "running" and status.get("checkpoint_frames"):
+            return
+        assert status.get("status") != "finished", f"{run_dir.name} finished too soon"
+        assert process is None or process.poll() is None, process.communicate()[0]
+        time.sleep(0.005)
+    raise AssertionError(f"{run_dir.name} reached no checkpoint")
+
+
+@needs_resume
+def test_a_killed_sweep_rerun_finishes_only_the_missing_trials_identically(
+    tmp_path: Path, finished: dict[str, Any]
+) -> None:
+    out = tmp_path / "sweep"
+    trials = finished["trials"]
+    driver = _start_driver(tmp_path, trials, out, workers=1)  # the trials run inside it
+    _wait_for_checkpoint(out / "trials" / "ddpg_s1", driver)
+    driver.kill()  # SIGKILL in the middle of the second trial: nothing gets to clean up
+    driver.wait()
+    first_summary = (out / "trials" / "ddpg_s0" / "summary.json").stat().st_mtime_ns
+    assert (read_status(out / "trials" / "ddpg_s1") or {}).get("status") == "running"
+    assert not (out / "trials" / "ddpg_s2").exists()
+    result = run_sweep("test", trials, out, SweepOptions(workers=2), quiet())
+    assert [(o.status, o.reused) for o in result.outcomes] == [
+        ("finished", True),
+        ("finished", False),
+        ("finished", False),
+    ]
+    assert (out / "trials" / "ddpg_s0" / "summary.json").stat().st_mtime_ns == first_summary
+    resumed = [(read_status(out / "trials" / t.id) or {}).get("resumed", 0) for t in trials]
+    assert resumed == [0, 1, 0]  # s1 continued from its checkpoint; s2 started fresh
+    for spec in trials:
+        assert numbers(out / "trials" / spec.id) == numbers(finished["out"] / "trials" / spec.id)
+
+
+@needs_resume
+def test_ctrl_c_checkpoints_the_running_trials_and_exits_130(tmp_path: Path) -> None:
+    out = tmp_path / "sweep"
+    long = "schedule.frames=400000"
+    trials = [tiny_trial(0, long), tiny_trial(1, long), tiny_trial(2)]
+
+    def ctrl_c_after_a_checkpoint() -> None:
+        _wait_for_checkpoint(out / "trials" / "ddpg_s0")
+        os.kill(os.getpid(), signal.SIGINT)  # as the terminal does; the sweep's handler has it
+
+    presser = threading.Thread(target=ctrl_c_after_a_checkpoint)
+    presser.start()
+    args = ["--out", str(out), "--workers", "2", "--no-live"]
+    run = CliRunner().invoke(_command_app(trials), args)
+    presser.join()
+    assert run.exit_code == 130, run.output
+    assert "stopping: 2 running trial(s) checkpoint at their next episode boundary" in run.output
+    assert f"rerun the same command to resume: etgl test --out {out}" in run.output
+    _, outcomes = load_sweep(out)
+    assert [o.status for o in outcomes] == ["interrupted", "interrupted", "pending"]
+    for spec in trials[:2]:
+        status = read_status(out / "trials" / spec.id) or {}
+        # It checkpointed at the episode where it stopped: nothing it recorded is lost.
+        last_episode = csv_rows(out / "trials" / spec.id / "episodes.csv")[-1]
+        assert status["checkpoint_frames"] == status["frames"] == int(last_episode["frames"])
+        assert status["signal"] == "SIGINT"
+
+
+@needs_resume
+def test_a_trial_process_stops_with_a_checkpoint_when_its_sweep_dies(tmp_path: Path) -> None:
+    spec = tiny_trial(0, "schedule.frames=400000")
+    run_dir = tmp_path / "trials" / spec.id
+    ctx = sweep._process_context()
+    sweep_alive, sweep_end = ctx.Pipe(duplex=False)
+    job = sweep._LocalPoolBackend._start(ctx, spec, tmp_path, sweep_alive)
+    try:
+        _wait_for_checkpoint(run_dir)
+        sweep_end.close()  # what the kernel does when the sweep process is SIGKILLed
+        job.process.join(timeout=30)
+        assert job.process.exitcode == 0
+    finally:
+        if job.process.is_alive():
+            job.process.kill()
+    status = read_status(run_dir) or {}
+    assert status["status"] == "interrupted" and status["signal"] == "SIGTERM"
+    assert status["checkpoint_frames"] == status["frames"] > 0
+    assert lock_holder(run_dir) is None
+
+
+# --------------------------------------------------------------------------- Ray
+
+
+@needs_resume
+def test_the_ray_executor_runs_a_sweep_on_a_local_instance(
+    tmp_path: Path, finished: dict[str, Any]
+) -> None:
+    import ray
+
+    out = tmp_path / "sweep"
+    trials = finished["trials"][:2]
+    console = quiet()
+    result = run_sweep("test", trials, out, SweepOptions(workers=2, executor="ray"), console)
+    assert [o.status for o in result.outcomes] == ["finished", "finished"]
+    assert "a local Ray instance" in output(console)
+    assert not ray.is_initialized()  # the instance it started is shut down
+    for spec in trials:
+        assert numbers(out / "trials" / spec.id) == numbers(finished["out"] / "trials" / spec.id)
