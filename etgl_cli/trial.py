@@ -336,6 +336,7 @@ class Trial:
                 episode_return += float(reward)
             else:
                 s.tree_steps += 1
+                builder.cut()  # no return window may run across an unstored step
                 builder.cut()  # no window may run across an unstored step
             explorer.observe(
                 Transition(obs, action, float(reward), next_obs, terminated, truncated), stored

@@ -155,11 +155,6 @@ def test_sizes_that_cannot_fit_are_refused_before_anything_is_written(
         assert needle in text
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="ETGreedyConfig.budget (plugins/explorers/et_greedy.py, another owner) needs an "
-    "upper bound: N = 1e9 allocates 24 GB at the first tree search",
-)
 def test_tree_budget_is_bounded_in_the_config():
     # --print-config never builds a tree, so this cannot allocate anything while unbounded.
     result = runner.invoke(app, ["train", "--set", "explorer.budget=1000000000", "--print-config"])
@@ -345,18 +340,12 @@ def _configs() -> list[Any]:
         pytest.param(RunConfig, id="run"),
         pytest.param(ScheduleConfig, id="schedule"),
     ]
-    pending = {("buffers", "gdrb"), ("buffers", "reservoir")}  # owned elsewhere; see report
     for kind in registry.KINDS:
         for name in registry.names(kind):
             model = getattr(registry.get(kind, name).obj, "Config", None)
             if model is None:  # presets have no options
                 continue
-            marks = []
-            if (kind, name) in pending:
-                marks = [
-                    pytest.mark.xfail(strict=True, reason=f"{name}: Config not on ConfigModel yet")
-                ]
-            models.append(pytest.param(model, id=f"{kind}:{name}", marks=marks))
+            models.append(pytest.param(model, id=f"{kind}:{name}"))
     return models
 
 

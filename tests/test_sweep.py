@@ -24,7 +24,7 @@ from typer.testing import CliRunner
 from etgl_cli import trial
 from etgl_cli.config import RunConfig, parse_set, resolve
 from etgl_cli.errors import UserError
-from etgl_cli.experiments import sweep
+from etgl_cli.experiments import executors
 from etgl_cli.experiments.options import (
     ExecutorOpt,
     NoLiveOpt,
@@ -156,7 +156,7 @@ def test_a_rerun_of_a_finished_sweep_does_no_work(
         raise AssertionError("a finished trial was run again")
 
     monkeypatch.setattr(trial, "run_or_resume", no_work)
-    monkeypatch.setattr(sweep, "_process_context", no_work)  # no trial process either
+    monkeypatch.setattr(executors, "process_context", no_work)  # no trial process either
     console = quiet()
     result = run_sweep("test", finished["trials"], out, SweepOptions(workers=2), console)
     assert [(o.status, o.reused) for o in result.outcomes] == [("finished", True)] * 3
@@ -341,7 +341,10 @@ def _start_driver(
     tmp_path: Path, trials: list[TrialSpec], out: Path, workers: int
 ) -> subprocess.Popen[str]:
     specs = tmp_path / "trials.json"
-    specs.write_text(json.dumps([sweep._trial_entry(t) for t in trials]))
+    plan = [
+        {"id": t.id, "labels": t.labels, "config": t.config.model_dump(mode="json")} for t in trials
+    ]
+    specs.write_text(json.dumps(plan))
     script = tmp_path / "driver.py"
     script.write_text(DRIVER)
     return subprocess.Popen(
@@ -423,9 +426,11 @@ def test_ctrl_c_checkpoints_the_running_trials_and_exits_130(tmp_path: Path) -> 
 def test_a_trial_process_stops_with_a_checkpoint_when_its_sweep_dies(tmp_path: Path) -> None:
     spec = tiny_trial(0, "schedule.frames=400000")
     run_dir = tmp_path / "trials" / spec.id
-    ctx = sweep._process_context()
+    ctx = executors.process_context()
     sweep_alive, sweep_end = ctx.Pipe(duplex=False)
-    job = sweep._LocalPoolBackend._start(ctx, spec, tmp_path, sweep_alive)
+    job = executors.start_trial_process(
+        ctx, executors.Job(spec.id, spec.config.model_dump(mode="json"), str(run_dir)), sweep_alive
+    )
     try:
         _wait_for_checkpoint(run_dir)
         sweep_end.close()  # what the kernel does when the sweep process is SIGKILLed

@@ -553,3 +553,31 @@ def test_cli_algo_flag_and_its_mistakes():
     assert foreign.exit_code == 2
     assert "'algo.policy_delay' is an option of td3, not sac" in foreign.output
     assert "Traceback" not in foreign.output
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the explorers' greedy steps (plugins/explorers/ez_greedy.py OptionExplorer.act, "
+    "et_greedy.py's real-time branch, gaussian.py's noise-free steps; another owner) call "
+    "policy(obs), which on SAC's behaviour policy samples; the fix is "
+    "getattr(policy, 'greedy', policy)(obs)",
+)
+@pytest.mark.parametrize(
+    ("explorer", "options"),
+    [("ez-greedy", {"epsilon": 0.0, "floor": 0.0}), ("gaussian", {"noise_probability": 0.0})],
+)
+def test_greedy_explorer_steps_take_sacs_mean_action(box_ctx, explorer, options):
+    from etgl_cli import registry
+
+    algo = sac_with_probes(box_ctx)
+    algo.sync_inference()
+    entry = registry.get("explorers", explorer)
+    chooser = entry.obj(entry.config_model.model_validate(options), box_ctx)
+    obs = {
+        "observation": np.array([4.0, 1.0], np.float32),
+        "achieved_goal": np.array([4.0, 1.0], np.float32),
+        "desired_goal": np.array([9.0, 9.0], np.float32),
+    }
+    chooser.begin_episode(obs)
+    action = chooser.act(obs, algo.behaviour_policy()).action
+    np.testing.assert_allclose(action, algo.policy()(obs), rtol=1e-6)

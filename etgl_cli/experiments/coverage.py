@@ -531,7 +531,8 @@ class ReportContext:
     spec: Any  # CoverageSpec
     threshold: float
     threshold_text: str
-    wall_s: float | None = None
+    wall_s: float | None = None  # this invocation of the sweep
+    trial_wall_s: float | None = None  # the trials' own wall times, summed
 
     def lines(self) -> list[str]:
         p = self.plan
@@ -553,8 +554,13 @@ class ReportContext:
         ]
         if p.env in THESIS_TABLE_5_6:
             out.append(f"thesis values: {THESIS_SOURCE}")
-        if self.wall_s is not None:
-            out.append(f"wall time: {self.wall_s:,.0f} s")
+        if self.wall_s is not None or self.trial_wall_s is not None:
+            parts = []
+            if self.trial_wall_s is not None:
+                parts.append(f"{self.trial_wall_s:,.0f} s summed over the trials")
+            if self.wall_s is not None:
+                parts.append(f"{self.wall_s:,.0f} s for this invocation of the sweep")
+            out.append(f"wall time: {'; '.join(parts)}")
         out.append(f"command: {p.command()}")
         return out
 
@@ -577,12 +583,12 @@ def threshold_text(plan: CoveragePlan, config: RunConfig) -> tuple[float, str]:
     return value, f"K = {origin}"
 
 
-def _cell_text(cell: Cell | None) -> str:
+def _cell_text(cell: Cell | None, sep: str = " ") -> str:
     if cell is None:
         return "-"
     if len(cell.values) == 1:
         return f"{cell.mean:.2f}"
-    return f"{cell.mean:.2f} [{cell.low:.2f}, {cell.high:.2f}]"
+    return f"{cell.mean:.2f}{sep}[{cell.low:.2f}, {cell.high:.2f}]"
 
 
 def _thesis_text(value: float | None) -> str:
@@ -595,15 +601,16 @@ def table_rows(
     """Header and rows laid out as Table 5.6: budget rows, per explorer ours (and thesis)."""
     with_thesis = plan.env in THESIS_TABLE_5_6
     header = ["budget N"]
+    statistic = "mean [95% CI]" if plan.seeds > 1 else "1 seed"
     for choice in plan.explorers:
-        header.append(f"{choice.label}{sep}mean [95% CI]")
+        header.append(f"{choice.label}{sep}{statistic}")
         if with_thesis:
             header.append("thesis")
     rows = []
     for budget in plan.budgets:
         row = [str(budget)]
         for choice in plan.explorers:
-            row.append(_cell_text(cells.get((choice.label, budget))))
+            row.append(_cell_text(cells.get((choice.label, budget)), sep))
             if with_thesis:
                 row.append(_thesis_text(thesis_value(plan.env, choice.label, budget)))
         rows.append(row)
@@ -735,16 +742,15 @@ def plot_curves(path: Path, ctx: ReportContext, results: list[TrialCoverage]) ->
     budgets = ctx.plan.budgets
     ncols = min(len(budgets), 5)
     nrows = math.ceil(len(budgets) / ncols)
-    fig = _figure(3.0 * ncols + 0.6, 2.6 * nrows + 1.6)
-    bottom = 1.4 / (2.6 * nrows + 1.6)
+    height = 2.6 * nrows + 2.2  # 1.6 in of footnote and axis label below the panels
+    fig = _figure(max(8.0, 3.0 * ncols + 0.6), height)
     colours = _colours(ctx.plan)
     axes = fig.subplots(
         nrows,
         ncols,
         squeeze=False,
-        sharex=True,
         sharey=True,
-        gridspec_kw={"bottom": bottom + 0.06, "top": 0.9},
+        gridspec_kw={"bottom": 1.9 / height, "top": 1 - 0.5 / height, "hspace": 0.45},
     )
     for k, budget in enumerate(budgets):
         ax = axes[k // ncols][k % ncols]
@@ -768,11 +774,12 @@ def plot_curves(path: Path, ctx: ReportContext, results: list[TrialCoverage]) ->
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=7)
+        ax.set_xlabel("frames", fontsize=7)
+        if k % ncols == 0:
+            ax.set_ylabel("coverage", fontsize=8)
     for k in range(len(budgets), nrows * ncols):
         axes[k // ncols][k % ncols].set_visible(False)
     axes[0][0].legend(fontsize=6, loc="lower right")
-    fig.supxlabel("frames", fontsize=8, y=bottom + 0.01)
-    fig.supylabel("coverage", fontsize=8)
     fig.suptitle(f"{ctx.plan.env}: coverage during training (Fig 5.4), mean and 95% CI", fontsize=9)
     _footnote(fig, ctx)
     fig.savefig(path, format="png")
@@ -981,7 +988,8 @@ def run_plan(
         )
         results, unfinished = collect(plan, spec, configs, result.outcomes)
         if results:
-            ctx = ReportContext(plan, spec, threshold, text, wall_s=result.wall_s)
+            trial_wall = sum(float((o.summary or {}).get("wall_s", 0.0)) for o in result.finished)
+            ctx = ReportContext(plan, spec, threshold, text, result.wall_s, trial_wall)
             cells = summarise(results)
             write_reports(out, ctx, env, results, cells, unfinished, _preset_budget(trials))
             print_table(console, ctx, cells)

@@ -13,24 +13,16 @@ kept, interrupted ones resume from their checkpoints and failed ones rerun, all 
 trial's ``run_or_resume``. A different plan on an existing folder is refused (``UserError``,
 naming the trials added, removed or changed) rather than mixed in.
 
-Executors (one trial per task; a trial never depends on which process ran it):
+Executors (``executors.py``; one trial per task, and a trial never depends on which process
+ran it): ``workers=1`` in this process; ``workers=N`` (default one per core) a fresh local
+process per trial, at most N at once; ``executor="ray"`` one Ray task per trial on a local Ray
+instance or, with ``ray_address``, on an existing cluster, whose nodes must all see the sweep
+folder (each trial writes its own run folder there, and the live view reads them). A trial
+that raises, or whose process dies, is recorded ``failed`` and never stops the others.
 
-- ``workers=1``: in this process, one trial after another.
-- local, ``workers=N`` (default one per core): a fresh process per trial, at most N at once,
-  forked from a ``forkserver`` that imported torch once (not ``fork``: torch and threads), one
-  torch/OpenMP/MKL thread each. A trial that raises is recorded ``failed`` with its error; a
-  process that dies (killed, out of memory) is recorded ``failed`` too, and neither stops the
-  others. (A ``ProcessPoolExecutor`` would not do: one dead worker breaks the whole pool, fails
-  every running trial and terminates their workers.)
-- ``executor="ray"``: one Ray task per trial (``num_cpus=1``), on a local Ray instance or, with
-  ``ray_address``, on an existing cluster; the sweep folder must then be on storage every node
-  sees, since each trial writes its own run folder and the live view reads them.
-
-Ctrl-C (SIGINT) or SIGTERM: every running trial gets one SIGINT and checkpoints at its next
-episode boundary (a second Ctrl-C stops them at once, keeping their last checkpoints), no new
-trial starts, and the result says ``interrupted``: rerunning the same command resumes. Trial
-processes run in their own process group, so only the sweep forwards signals to them, and
-each one stops (checkpointing) by itself if the sweep process dies.
+Ctrl-C (SIGINT) or SIGTERM: every running trial checkpoints at its next episode boundary (a
+second Ctrl-C stops them at once, keeping their last checkpoints), no new trial starts, and
+the result says ``interrupted``: rerunning the same command resumes.
 
 The live view (``rich.live.Live``, on a terminal) shows trials done / running / failed / left,
 each running trial's frames and last eval success (its ``run.json``, polled about once a
@@ -43,22 +35,18 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
-import multiprocessing
-import os
 import re
 import shlex
-import signal
 import sys
 import threading
 import time
-import traceback
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from multiprocessing.connection import Connection, wait
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from etgl_cli.errors import UserError
+from etgl_cli.experiments.executors import Job, NothingToRun, make_executor
 
 if TYPE_CHECKING:
     from rich.console import Console, RenderableType
@@ -71,19 +59,7 @@ TRIALS_DIR = "trials"
 ERRORS_DIR = "errors"
 # Readable and filesystem-safe on every OS: method, budget, seed joined by '_' (see trial_id).
 TRIAL_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+=-]{0,127}$")
-THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
-# Modules the forkserver imports once, so a trial process starts in milliseconds, not seconds
-# (torch._dynamo: the first optimiser built imports it, 2.5 s on this CPU).
-PRELOAD = [
-    "torch",
-    "torch._dynamo",
-    "gymnasium",
-    "etgl_cli.config",
-    "etgl_cli.build",
-    "etgl_cli.trial",
-    "etgl_cli.experiments.sweep",
-]
-POLL_S = 1.0
+POLL_S = 1.0  # how often the live view reads the running trials' run.json
 
 Executor = Literal["local", "ray"]
 TrialStatus = Literal["finished", "failed", "interrupted", "running", "pending"]
@@ -429,57 +405,6 @@ def _read_summary(run_dir: Path) -> dict[str, Any] | None:
     return data if isinstance(data, dict) else None
 
 
-# --------------------------------------------------------------------------- one trial
-
-
-def run_trial_job(config: dict[str, Any], run_dir: str) -> dict[str, Any]:
-    """Run (or resume, or read back) one trial wherever this is called: in this process, a
-    local trial process or a Ray task. Plain data in and out, so nothing unpicklable crosses.
-
-    Returns ``{"status": "finished", "summary": {...}}``, or ``"failed"`` / ``"interrupted"``
-    with ``"error"``; it never raises for a trial's own failure.
-    """
-    from etgl_cli import trial
-    from etgl_cli.config import RunConfig
-
-    try:
-        result = trial.run_or_resume(RunConfig.model_validate(config), Path(run_dir))
-        return {"status": "finished", "summary": result.as_dict()}
-    except trial.TrialInterrupted as err:
-        return {"status": "interrupted", "error": str(err)}
-    except KeyboardInterrupt:  # a signal before the trial's own handlers were installed
-        return {"status": "interrupted", "error": "interrupted before the trial started"}
-    except (UserError, trial.TrialFailed) as err:
-        return {"status": "failed", "error": str(err)}
-    except Exception as err:
-        lines = traceback.format_exception(type(err), err, err.__traceback__)
-        return {"status": "failed", "error": f"{type(err).__name__}: {err}\n\n{''.join(lines)}"}
-
-
-def _trial_process_main(
-    config: dict[str, Any], run_dir: str, result: Connection, sweep_alive: Connection
-) -> None:
-    """Body of a local trial process (forked from the forkserver)."""
-    os.setpgrp()  # Ctrl-C reaches the sweep only; it forwards exactly one SIGINT per trial
-    for var in THREAD_VARS:
-        os.environ[var] = "1"
-    import torch
-
-    torch.set_num_threads(1)  # the trial sets config.torch_threads again
-    threading.Thread(target=_stop_when_sweep_dies, args=(sweep_alive,), daemon=True).start()
-    outcome = run_trial_job(config, run_dir)
-    with contextlib.suppress(OSError):
-        result.send(outcome)
-
-
-def _stop_when_sweep_dies(sweep_alive: Connection) -> None:
-    """The sweep never writes to this pipe: it ends only when the sweep process is gone. Then
-    SIGTERM makes the trial checkpoint at its next episode boundary and stop."""
-    with contextlib.suppress(EOFError, OSError):
-        sweep_alive.recv()
-    os.kill(os.getpid(), signal.SIGTERM)
-
-
 # --------------------------------------------------------------------------- run_sweep
 
 
@@ -508,10 +433,18 @@ def run_sweep(
     if existing:
         _check_not_running(out, trials)
     progress = _Progress(kind, out, trials, console, options.live)
-    todo = [spec for spec in trials if not progress.outcomes[spec.id].reused]
+    todo = [
+        Job(spec.id, spec.config.model_dump(mode="json"), str(trial_dir(out, spec.id).resolve()))
+        for spec in trials
+        if not progress.outcomes[spec.id].reused
+    ]
     # Ray starts (or joins its cluster) before the plan is written: a wrong address writes
     # nothing. With nothing left to run, no executor starts at all.
-    backend = _make_executor(options) if todo else _NothingToRun()
+    executor = (
+        make_executor(options.workers, options.executor, options.ray_address)
+        if todo
+        else NothingToRun()
+    )
     start = time.perf_counter()
     try:
         try:
@@ -524,9 +457,9 @@ def run_sweep(
                 document = _plan_document(kind, trials, command)
                 atomic_write(out / PLAN_FILE, json.dumps(document, indent=2) + "\n")
             result = SweepResult(kind, out, [], command)
-            progress.announce(len(todo), backend.describe())
+            progress.announce(len(todo), executor.describe())
             with progress.showing():
-                result.interrupted = backend.run(todo, out, progress)
+                result.interrupted = executor.run(todo, progress)
             result.outcomes = [progress.outcomes[spec.id] for spec in trials]
             result.wall_s = time.perf_counter() - start
             progress.farewell(result)
@@ -534,14 +467,7 @@ def run_sweep(
         finally:
             lock.release()
     finally:
-        backend.close()
-
-
-def _make_executor(options: SweepOptions) -> _Backend:
-    if options.executor == "ray":
-        return _RayBackend(options.workers, options.ray_address)
-    workers = options.workers or os.cpu_count() or 1
-    return _InProcessBackend() if workers == 1 else _LocalPoolBackend(workers)
+        executor.close()
 
 
 # --------------------------------------------------------------------------- progress
@@ -598,7 +524,7 @@ class _Progress:
         elif outcome.status == "finished":
             error_file.unlink(missing_ok=True)
         if outcome.status in ("finished", "failed"):
-            self.console.print(self._line(outcome), highlight=False, soft_wrap=True)
+            self.console.print(self._line(outcome), markup=False, highlight=False, soft_wrap=True)
 
     def _line(self, outcome: TrialOutcome) -> str:
         done = sum(o.status in ("finished", "failed") for o in self.outcomes.values())
@@ -619,6 +545,7 @@ class _Progress:
         self.console.print(
             f"sweep {self.kind}: {len(self.outcomes)} trials ({todo} to run{kept}) on {where} "
             f"-> {self.out}",
+            markup=False,
             highlight=False,
             soft_wrap=True,
         )
@@ -645,7 +572,6 @@ class _Progress:
             get_renderable=self.render,
             refresh_per_second=1,
             transient=True,
-            redirect_stderr=False,
         ):
             yield
 
@@ -723,337 +649,13 @@ def _duration(seconds: float) -> str:
     return f"{minutes}m{secs:02d}s" if minutes else f"{secs}s"
 
 
-# --------------------------------------------------------------------------- executors
-
-
-class _Backend:
-    def describe(self) -> str:
-        raise NotImplementedError
-
-    def run(self, todo: list[TrialSpec], out: Path, progress: _Progress) -> bool:
-        """Run ``todo``, reporting to ``progress``; True when stopped by a signal."""
-        raise NotImplementedError
-
-    def close(self) -> None:
-        pass
-
-
-class _NothingToRun(_Backend):
-    def describe(self) -> str:
-        return "no executor (nothing to run)"
-
-    def run(self, todo: list[TrialSpec], out: Path, progress: _Progress) -> bool:
-        return False
-
-
-def _job_args(spec: TrialSpec, out: Path) -> tuple[dict[str, Any], str]:
-    # Absolute: a Ray worker (or a node of a cluster) need not share this process's cwd.
-    return spec.config.model_dump(mode="json"), str(trial_dir(out, spec.id).resolve())
-
-
-class _InProcessBackend(_Backend):
-    """``workers=1``: trials one after another in this process (its main thread, so each
-    trial's own SIGINT/SIGTERM handlers work)."""
-
-    def describe(self) -> str:
-        return "this process (1 worker)"
-
-    def run(self, todo: list[TrialSpec], out: Path, progress: _Progress) -> bool:
-        with _signal_handlers(_raise_keyboard_interrupt, (signal.SIGTERM,)):
-            for spec in todo:
-                try:
-                    progress.started(spec.id)
-                    job = run_trial_job(*_job_args(spec, out))
-                except KeyboardInterrupt:
-                    job = {"status": "interrupted", "error": "interrupted"}
-                progress.finished(spec.id, job)
-                if job["status"] == "interrupted":
-                    return True
-        return False
-
-
-def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
-
-
-@contextlib.contextmanager
-def _signal_handlers(
-    handler: Callable[[int, Any], None], signals: tuple[signal.Signals, ...]
-) -> Iterator[None]:
-    """Install ``handler`` for ``signals`` (main thread only; elsewhere leave them)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = {sig: signal.signal(sig, handler) for sig in signals}
-    try:
-        yield
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
-
-
-class _StopRequests:
-    """SIGINT/SIGTERM handler of a sweep whose trials run elsewhere: counts the signals and
-    calls ``on_signal`` (which only sends signals on), never raises, so the sweep's own
-    bookkeeping is never cut in half."""
-
-    def __init__(self, on_signal: Callable[[], None] | None = None) -> None:
-        self.count = 0
-        self.announced = 0
-        self.on_signal = on_signal
-
-    def __call__(self, signum: int, frame: Any) -> None:
-        self.count += 1
-        if self.on_signal is not None:
-            self.on_signal()
-
-    def first_news(self) -> bool:
-        """True once, after the first signal (for the one 'stopping' line)."""
-        fresh = self.count > 0 and self.announced == 0
-        self.announced = self.count
-        return fresh
-
-
-@dataclass
-class _LocalJob:
-    spec: TrialSpec
-    process: Any
-    result: Connection
-    job: dict[str, Any] | None = None
-    signals_sent: int = 0
-
-
-class _LocalPoolBackend(_Backend):
-    """A fresh process per trial, at most ``workers`` at once, forked from a forkserver that
-    imported torch once (single-threaded); each death is the dead trial's alone."""
-
-    def __init__(self, workers: int) -> None:
-        self.workers = workers
-        self.jobs: dict[str, _LocalJob] = {}
-        self.stops = _StopRequests(self._forward)
-        self._forwarding = False
-
-    def describe(self) -> str:
-        return f"{self.workers} local worker processes"
-
-    def run(self, todo: list[TrialSpec], out: Path, progress: _Progress) -> bool:
-        ctx = _process_context()
-        alive_read, alive_write = ctx.Pipe(duplex=False)
-        queue = list(todo)
-        jobs, stops = self.jobs, self.stops
-        try:
-            with _signal_handlers(stops, (signal.SIGINT, signal.SIGTERM)):
-                while (queue and not stops.count) or jobs:
-                    while queue and not stops.count and len(jobs) < self.workers:
-                        spec = queue.pop(0)
-                        jobs[spec.id] = self._start(ctx, spec, out, alive_read)
-                        progress.started(spec.id)
-                    self._forward()  # a trial started as a signal arrived gets it too
-                    handles = [j.result for j in jobs.values()]
-                    handles += [j.process.sentinel for j in jobs.values()]
-                    wait(handles, timeout=POLL_S)
-                    for ident, job in list(jobs.items()):
-                        if self._collect(job):
-                            del jobs[ident]
-                            progress.finished(ident, job.job or {})
-                    if stops.first_news() and jobs:
-                        progress.console.print(
-                            f"stopping: {len(jobs)} running trial(s) checkpoint at their next "
-                            "episode boundary; Ctrl-C again stops them at once (keeping their "
-                            "last checkpoints).",
-                            highlight=False,
-                        )
-        finally:
-            for job in jobs.values():  # only on a bug in this loop: leave no trial behind
-                with contextlib.suppress(OSError):
-                    job.process.kill()
-            alive_write.close()
-            alive_read.close()
-        return stops.count > 0
-
-    @staticmethod
-    def _start(ctx: Any, spec: TrialSpec, out: Path, alive: Connection) -> _LocalJob:
-        reader, writer = ctx.Pipe(duplex=False)
-        config, run_dir = _job_args(spec, out)
-        process = ctx.Process(
-            target=_trial_process_main,
-            args=(config, run_dir, writer, alive),
-            name=f"etgl-trial-{spec.id}",
-            daemon=False,
-        )
-        process.start()
-        writer.close()  # the trial holds the only write end: EOF means it is gone
-        return _LocalJob(spec, process, reader)
-
-    @staticmethod
-    def _collect(job: _LocalJob) -> bool:
-        """Read the trial's outcome if it sent one; True once its process has ended."""
-        if job.job is None and job.result.poll():
-            with contextlib.suppress(EOFError, OSError):
-                job.job = job.result.recv()
-        if job.process.is_alive():
-            return False
-        job.process.join()
-        if job.job is None and job.result.poll():
-            with contextlib.suppress(EOFError, OSError):
-                job.job = job.result.recv()
-        if job.job is None:
-            code = job.process.exitcode
-            how = (
-                f"killed by {signal.Signals(-code).name}"
-                if code is not None and code < 0
-                else f"exit code {code}"
-            )
-            job.job = {
-                "status": "failed",
-                "error": f"The trial's process died ({how}) before it reported a result; rerun "
-                "the sweep to resume the trial from its last checkpoint.",
-            }
-        job.result.close()
-        return True
-
-    def _forward(self) -> None:
-        """Each trial gets as many signals as the sweep did, at once (also from the signal
-        handler): the first SIGINT checkpoints at the next episode boundary, a second stops
-        at once keeping the last checkpoint, a third is SIGKILL."""
-        if self._forwarding:  # the handler fired while the loop was here: the loop goes on
-            return
-        self._forwarding = True
-        try:
-            for job in list(self.jobs.values()):
-                while job.signals_sent < min(self.stops.count, 3) and job.process.pid:
-                    job.signals_sent += 1
-                    sig = signal.SIGKILL if job.signals_sent >= 3 else signal.SIGINT
-                    with contextlib.suppress(ProcessLookupError, OSError):
-                        os.kill(job.process.pid, sig)
-        finally:
-            self._forwarding = False
-
-
-def _process_context() -> Any:
-    """forkserver (torch imported once, before any thread) where the OS has it, else spawn."""
-    if "forkserver" not in multiprocessing.get_all_start_methods():
-        return multiprocessing.get_context("spawn")
-    ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(PRELOAD)
-    from multiprocessing import forkserver
-
-    # The server imports torch: its OpenMP/MKL read their thread counts from the environment
-    # at that moment, and every trial process inherits them.
-    with _environment({var: "1" for var in THREAD_VARS}):
-        forkserver.ensure_running()
-    return ctx
-
-
-@contextlib.contextmanager
-def _environment(values: dict[str, str]) -> Iterator[None]:
-    """Set environment variables not already set by the user, for the block only."""
-    added = {k: v for k, v in values.items() if k not in os.environ}
-    os.environ.update(added)
-    try:
-        yield
-    finally:
-        for key in added:
-            os.environ.pop(key, None)
-
-
-class _RayBackend(_Backend):
-    """One Ray task per trial (``num_cpus=1``); a local Ray instance unless ``address``."""
-
-    def __init__(self, workers: int | None, address: str | None) -> None:
-        import ray
-
-        self.ray = ray
-        self.address = address
-        self.started_here = not ray.is_initialized()
-        if self.started_here:
-            self._init(workers, address)
-        cpus = int(ray.cluster_resources().get("CPU", 1))
-        self.limit = max(1, min(workers, cpus) if workers else cpus)
-
-    def _init(self, workers: int | None, address: str | None) -> None:
-        import logging
-
-        quiet: dict[str, Any] = {
-            "include_dashboard": False,
-            "log_to_driver": False,  # trials print nothing; Ray's worker noise stays in its logs
-            "logging_level": logging.WARNING,
-        }
-        try:
-            if address:
-                self.ray.init(address=address, **quiet)
-            else:
-                self.ray.init(num_cpus=workers or os.cpu_count() or 1, **quiet)
-        except (ConnectionError, ValueError, RuntimeError) as err:
-            where = f"the Ray cluster at {address}" if address else "a local Ray instance"
-            raise UserError(
-                f"Cannot start or join {where}: {str(err).splitlines()[0] if str(err) else err}. "
-                "Start a cluster with `ray start --head` (and `ray start --address=HEAD:6379` "
-                "on the other nodes), or leave --ray-address off for a local instance."
-            ) from None
-
-    def describe(self) -> str:
-        where = f"the Ray cluster at {self.address}" if self.address else "a local Ray instance"
-        return f"{where} ({self.limit} at once)"
-
-    def run(self, todo: list[TrialSpec], out: Path, progress: _Progress) -> bool:
-        ray = self.ray
-        remote = ray.remote(num_cpus=1, max_retries=0)(run_trial_job)
-        queue = list(todo)
-        refs: dict[Any, TrialSpec] = {}
-        stops = _StopRequests()
-        cancelled = 0
-        with _signal_handlers(stops, (signal.SIGINT, signal.SIGTERM)):
-            while (queue and not stops.count) or refs:
-                while queue and not stops.count and len(refs) < self.limit:
-                    spec = queue.pop(0)
-                    refs[remote.remote(*_job_args(spec, out))] = spec
-                    progress.started(spec.id)
-                ready, _ = ray.wait(list(refs), num_returns=1, timeout=POLL_S)
-                for ref in ready:
-                    spec = refs.pop(ref)
-                    progress.finished(spec.id, self._result(ref, trial_dir(out, spec.id)))
-                if stops.count > cancelled:
-                    # Ray raises KeyboardInterrupt in the task through its SIGINT handler, so
-                    # a running trial checkpoints; a second signal forces the workers out.
-                    cancelled = stops.count
-                    for ref in refs:
-                        ray.cancel(ref, force=cancelled >= 2)
-                if stops.first_news() and refs:
-                    progress.console.print(
-                        f"stopping: {len(refs)} running trial(s) checkpoint at their next "
-                        "episode boundary; Ctrl-C again stops them at once.",
-                        highlight=False,
-                    )
-        return stops.count > 0
-
-    def _result(self, ref: Any, run_dir: Path) -> dict[str, Any]:
-        from ray.exceptions import RayError, TaskCancelledError
-
-        try:
-            return self.ray.get(ref)
-        except TaskCancelledError:
-            started = _status_of(run_dir).get("status") is not None
-            return {"status": "interrupted" if started else "pending", "error": "cancelled"}
-        except RayError as err:
-            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            return {
-                "status": "failed",
-                "error": f"The Ray task running the trial failed ({type(err).__name__}: "
-                f"{first}); rerun the sweep to resume the trial from its last checkpoint.",
-            }
-
-    def close(self) -> None:
-        if self.started_here and self.ray.is_initialized():
-            self.ray.shutdown()
-
-
 # --------------------------------------------------------------------------- reporting
 
 
 def print_failures(result: SweepResult, console: Console) -> None:
     """The failed trials as a table: id, the error's first line, the trial's folder."""
     from rich.table import Table
+    from rich.text import Text
 
     if not result.failed:
         return
@@ -1062,11 +664,12 @@ def print_failures(result: SweepResult, console: Console) -> None:
     table.add_column("error")
     table.add_column("folder", overflow="fold")
     for outcome in result.failed:
-        table.add_row(outcome.id, outcome.error_line, str(outcome.run_dir))
+        table.add_row(outcome.id, Text(outcome.error_line), Text(str(outcome.run_dir)))
     console.print(table)
     console.print(
         f"Full errors: {result.out / ERRORS_DIR}/<trial>.txt. Rerunning the same command "
         "reruns the failed trials and keeps the finished ones.",
+        markup=False,
         highlight=False,
         soft_wrap=True,
     )
@@ -1088,7 +691,7 @@ def report_outcome(result: SweepResult, console: Console) -> int:
     """Print what went wrong (the resume line, the failure table); return the exit code:
     130 interrupted, 1 a trial failed, 0 all finished."""
     if result.interrupted:
-        console.print(resume_hint(result), highlight=False, soft_wrap=True)
+        console.print(resume_hint(result), markup=False, highlight=False, soft_wrap=True)
     elif result.failed:
         print_failures(result, console)
     return result.exit_code

@@ -35,8 +35,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample
 from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode
@@ -44,9 +45,7 @@ from etgl_plugins.buffers.fifo import evict_oldest_until_fits, storage_for, unif
 from etgl_plugins.buffers.retention import RetentionName, make_retention
 
 
-class GDRBConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class GDRBConfig(ConfigModel):
     beta_capacity: int = Field(
         500_000,
         ge=1,

@@ -47,17 +47,16 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample
 from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode, EpisodeStorage
 from etgl_plugins.buffers.fifo import storage_for, uniform_sample
 
 
-class ReservoirConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class ReservoirConfig(ConfigModel):
     capacity: int = Field(1_000_000, ge=1, description="Capacity in transitions.")
 
 

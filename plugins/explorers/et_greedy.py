@@ -102,7 +102,9 @@ SEARCH_STATS = {reason: "search_" + reason.replace("-", "_") for reason in SEARC
 
 
 class ETGreedyConfig(ScheduleFields):
-    budget: int = Field(20, ge=1, description="Tree budget N: nodes added per search.")
+    budget: int = Field(
+        20, ge=1, le=100_000, description="Tree budget N: nodes added per search (1 to 100,000)."
+    )
     stop: StopRule = Field(
         "unvisited",
         description="When a search stops before N nodes: unvisited (thesis Algorithm 1: at "
