@@ -251,8 +251,14 @@ class Algorithm(Stateful, Protocol):
     """The learner: networks, optimisers and the update rule."""
 
     def policy(self) -> Policy:
-        """The deterministic actor's inference copy (refreshed by ``sync_inference``)."""
+        """The deterministic actor's inference copy (refreshed by ``sync_inference``): what
+        evaluation and noise-free warm-up use."""
         ...
+
+    # Optional: ``behaviour_policy() -> Policy``, what the explorer gets in training when the
+    # algorithm acts stochastically (SAC samples from pi); its ``greedy`` attribute is the
+    # deterministic policy, which explorers take for their greedy steps. Without it the
+    # trial hands the explorer ``policy()``.
 
     def update(self, targets: Targets) -> dict[str, Any]:
         """One gradient step; returns statistics (tensors allowed: no ``.item()`` syncs)."""

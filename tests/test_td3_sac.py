@@ -555,13 +555,6 @@ def test_cli_algo_flag_and_its_mistakes():
     assert "Traceback" not in foreign.output
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the explorers' greedy steps (plugins/explorers/ez_greedy.py OptionExplorer.act, "
-    "et_greedy.py's real-time branch, gaussian.py's noise-free steps; another owner) call "
-    "policy(obs), which on SAC's behaviour policy samples; the fix is "
-    "getattr(policy, 'greedy', policy)(obs)",
-)
 @pytest.mark.parametrize(
     ("explorer", "options"),
     [("ez-greedy", {"epsilon": 0.0, "floor": 0.0}), ("gaussian", {"noise_probability": 0.0})],

@@ -333,7 +333,8 @@ class EpsilonTGreedy(OptionExplorer):
             step = self.tree.next_action(obs, self._state(obs))
             assert step is not None  # a new tree always expands or walks first
             return ActionChoice(step[0], stored=step[1], exploratory=True)
-        return ActionChoice(np.asarray(policy(obs), dtype=np.float32))
+        # A greedy step takes the deterministic action (SAC: its mean, not a sample).
+        return ActionChoice(np.asarray(getattr(policy, "greedy", policy)(obs), dtype=np.float32))
 
     def observe(self, transition: Transition, stored: bool) -> None:
         next_goal = np.asarray(transition.next_obs["achieved_goal"])[None]

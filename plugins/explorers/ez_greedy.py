@@ -115,7 +115,8 @@ class OptionExplorer:
             option = self.make_option(obs)
             self.queue.extend(option[1:])
             return ActionChoice(option[0], exploratory=True)
-        return ActionChoice(np.asarray(policy(obs), dtype=np.float32))
+        # A greedy step takes the deterministic action (SAC: its mean, not a sample).
+        return ActionChoice(np.asarray(getattr(policy, "greedy", policy)(obs), dtype=np.float32))
 
     def observe(self, transition: Transition, stored: bool) -> None:
         pass

@@ -76,7 +76,8 @@ class GaussianNoise:
     def act(self, obs: Obs, policy: Policy) -> ActionChoice:
         # p = 1 draws no coin, so DDPG's stream (and its numbers) stay as they were.
         if self.noise_probability < 1.0 and self.rng.random() >= self.noise_probability:
-            return ActionChoice(np.clip(policy(obs), self.low, self.high))
+            greedy = getattr(policy, "greedy", policy)  # SAC: its mean action
+            return ActionChoice(np.clip(greedy(obs), self.low, self.high))
         noise = self.rng.standard_normal(self.sigma.shape[0]).astype(np.float32) * self.sigma
         action = np.clip(policy(obs) + noise, self.low, self.high)
         return ActionChoice(action, exploratory=self.noisy)

@@ -15,7 +15,7 @@
   GDRB, longest n-step returns; Table 5.2's budget, decay and buffer sizes) on that base.
   ``etgl-td3`` updates as ETGL-DDPG does (Table 5.2: 10 per episode, 20 on Point-push);
   ``etgl-sac`` keeps SAC's schedule (an update every 12 frames). epsilon_t-greedy's greedy
-  steps are meant to take SAC's mean action (pending in the explorers; see ``sac.py``).
+  steps take SAC's mean action (see ``sac.py``).
 
 Not in the thesis: TD3 and the ETGL-on-SAC/TD3 combinations (the authors' release runs TD3).
 """
