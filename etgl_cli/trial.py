@@ -30,6 +30,7 @@ import torch
 
 from etgl_cli.build import Components, build_components
 from etgl_cli.config import RunConfig, dump_for_file
+from etgl_cli.coverage import VisitGrid, effective_threshold
 from etgl_cli.errors import UserError
 from etgl_cli.protocols import Transition
 from etgl_cli.records import EPISODE_COLUMNS, METRIC_COLUMNS, CsvSink, Sink, TensorBoardSink
@@ -183,10 +184,17 @@ class Trial:
         self.status, self.lock = status, lock
         ctx = comps.ctx
         self.explorer_keys = sorted(comps.explorer.stats())
+        # Coverage (thesis 5.3): visits of real stored steps, on envs with a coverage spec.
+        self.visits: VisitGrid | None = None
+        coverage_columns: list[str] = []
+        if ctx.coverage is not None:
+            self.visits = VisitGrid(ctx.coverage)
+            self.coverage_threshold = effective_threshold(config, ctx.env_name)
+            coverage_columns = ["coverage"]
         self.csv = CsvSink(
             run_dir,
             [*EPISODE_COLUMNS, *self.explorer_keys],
-            [*METRIC_COLUMNS, *self.explorer_keys],
+            [*METRIC_COLUMNS, *coverage_columns, *self.explorer_keys],
             resume_rows=resume_rows,
         )
         self.sinks: list[Sink] = [self.csv, *sinks]
@@ -253,9 +261,12 @@ class Trial:
             status = RunStatus(run_dir, config.schedule.frames, started=previous.get("started"))
             status.data["resumed"] = previous.get("resumed", 0) + 1
             status.update("running", frames=state.frames)
-            return cls(
+            trial = cls(
                 config, run_dir, comps, state, status, lock, sinks, resume_rows=state.csv_rows
             )
+            if trial.visits is not None and "visits" in saved:
+                trial.visits.load_state_dict(saved["visits"])
+            return trial
         except BaseException:
             lock.release()
             raise
@@ -348,7 +359,10 @@ class Trial:
         s.episodes += 1
         self.episode_length = builder.length
         if builder.length:
-            comps.buffer.add_episode(builder.finish(truncated=not terminated, success=success))
+            episode = builder.finish(truncated=not terminated, success=success)
+            if self.visits is not None:
+                self.visits.add_batch(episode.next_achieved)
+            comps.buffer.add_episode(episode)
         final = next_obs["achieved_goal"]
         row = {
             "episode": s.episodes,
@@ -419,6 +433,8 @@ class Trial:
             "wall_s": wall,
             **comps.explorer.stats(),
         }
+        if self.visits is not None:
+            row["coverage"] = self.visits.coverage(self.coverage_threshold)
         for sink in self.sinks:
             sink.on_eval(row)
         s.loss_sums, s.loss_count, s.last_eval_frames = {}, 0, s.frames
@@ -434,6 +450,9 @@ class Trial:
         s.csv_rows = dict(self.csv.rows)
         s.wall_s = self.wall_s()  # what a resumed run starts counting from
         state = checkpoint_state(self.comps, asdict(s))
+        if self.visits is not None:
+            state["visits"] = self.visits.state_dict()
+            atomic_write_with(self.run_dir / "visits.npy", lambda f: np.save(f, self.visits.counts))
         atomic_write_with(self.run_dir / CHECKPOINT, lambda f: torch.save(state, f))
         self.checkpoint_frames = s.frames
         self.status.update(frames=s.frames, checkpoint_frames=s.frames)
@@ -456,6 +475,11 @@ class Trial:
             updates=s.updates,
             wall_s=wall,
             fps=s.frames / max(wall, 1e-9),
+            extra=(
+                {"final_coverage": self.visits.coverage(self.coverage_threshold)}
+                if self.visits is not None
+                else {}
+            ),
         )
 
     # ----------------------------------------------------------------- faults and signals
