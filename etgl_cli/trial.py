@@ -264,8 +264,11 @@ class Trial:
             trial = cls(
                 config, run_dir, comps, state, status, lock, sinks, resume_rows=state.csv_rows
             )
-            if trial.visits is not None and "visits" in saved:
-                trial.visits.load_state_dict(saved["visits"])
+            if trial.visits is not None:
+                if "visits" in saved:
+                    trial.visits.load_state_dict(saved["visits"])
+                else:  # a checkpoint from before coverage: leave the column blank, not wrong
+                    trial.visits = None
             return trial
         except BaseException:
             lock.release()

@@ -77,6 +77,7 @@ def assert_same_run(a: Path, b: Path) -> None:
     for name in ("metrics.csv", "episodes.csv"):
         assert rows(a / name) == rows(b / name), name
     assert summary(a) == summary(b)
+    assert np.array_equal(np.load(a / "visits.npy"), np.load(b / "visits.npy"))
     assert not list(b.glob("*.tmp"))
 
 
