@@ -296,6 +296,10 @@ def test_trial_configs_set_the_budget_and_the_pure_protocol() -> None:
     assert schedule.updates_per_episode == 0 and schedule.update_every is None
     assert schedule.warmup_acting == "explorer"
     assert schedule.eval_every == 300 and schedule.eval_episodes == 1
+    # nothing reads the buffer: it keeps a few episodes, not 5e5 transitions
+    assert model.buffer["beta_capacity"] == model.buffer["e_capacity"] == 5_000
+    mine = exp.trial_config(plan, by_label["et-greedy:env"], 20, 2, {"buffer": {"e_capacity": 700}})
+    assert mine.buffer["e_capacity"] == 700 and mine.buffer["beta_capacity"] == 5_000
     buffer = exp.trial_config(plan, by_label["et-greedy:buffer"], 5, 0, {})
     assert buffer.preset == "etgl-buffer" and buffer.explorer["model"] == "buffer"
     assert buffer.explorer["budget"] == 5
@@ -316,6 +320,7 @@ def test_thesis_protocol_keeps_the_presets_learning_schedule() -> None:
     assert config.schedule.warmup == preset.schedule.warmup
     assert config.schedule.updates_per_episode == preset.schedule.updates_per_episode
     assert config.schedule.eval_every == 100_000 and config.coverage.threshold == 7
+    assert config.buffer == preset.buffer
 
 
 @pytest.mark.parametrize(
@@ -383,6 +388,25 @@ def test_thesis_table_holds_every_cell_of_table_5_6() -> None:
 # --------------------------------------------------------------------------- reports
 
 
+def test_trial_coverage_reads_a_run_folder(tmp_path: Path) -> None:
+    visits = np.zeros((4, 3))
+    visits[0, 0], visits[1, 1], visits[2, 2] = 3.0, 2.0, 1.0
+    visits[3, 0] = 99.0  # not free
+    np.save(tmp_path / "visits.npy", visits)
+    (tmp_path / "metrics.csv").write_text(
+        "frames,eval_success,coverage\n1000,0.0,0.0\n2000,0.0,0.0909\n2003,0.0,0.0909\n"
+    )
+    plan = plan_of(frames=2000, scale_threshold=True)
+    config = exp.trial_config(plan, plan.explorers[0], 5, 1, {})
+    labels = {"explorer": "et-greedy:env", "budget": 5, "seed": 1}
+    found = exp.trial_coverage("wallmaze", FREE, labels, config, tmp_path, {"frames": 2003})
+    # K = 1000 x 2000 / 1e6 = 2 visits: (0, 0) and (1, 1) pass, of 11 free cells
+    assert found.threshold == 2.0
+    assert found.coverage == pytest.approx(2 / 11)
+    assert (found.explorer, found.budget, found.seed, found.frames) == ("et-greedy:env", 5, 1, 2003)
+    assert found.curve == [(1000, 0.0), (2000, 0.0909), (2003, 0.0909)]
+
+
 def fake_results(plan: exp.CoveragePlan, spec: CoverageSpec) -> list[exp.TrialCoverage]:
     out = []
     for k, choice in enumerate(plan.explorers):
@@ -427,23 +451,6 @@ def test_reports_hold_the_table_and_say_how_they_were_made(tmp_path: Path) -> No
 # --------------------------------------------------------------------------- the command
 
 
-def _why_not_ready() -> str | None:
-    """Why the end-to-end run cannot work yet (None once the trial keeps a visit grid)."""
-    import importlib.util
-    import inspect
-
-    if importlib.util.find_spec("etgl_cli.experiments.sweep") is None:
-        return "etgl_cli.experiments.sweep (run_sweep) has not landed"
-    from etgl_cli import trial
-
-    if not hasattr(trial, "run_or_resume"):
-        return "etgl_cli.trial.run_or_resume has not landed"
-    source = inspect.getsource(trial)
-    if "VisitGrid" not in source or "visits.npy" not in source:
-        return "the trial does not keep a VisitGrid / write visits.npy and a coverage column yet"
-    return None
-
-
 def invoke(args: list[str]):
     from typer.testing import CliRunner
 
@@ -452,7 +459,6 @@ def invoke(args: list[str]):
     return CliRunner().invoke(app, args)
 
 
-@pytest.mark.skipif(_why_not_ready() is not None, reason=str(_why_not_ready()))
 def test_etgl_coverage_pure_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "cov"
     args = ["coverage", "--env", "wallmaze", "--budget", "5,10", "--pure", "--frames", "3000"]
@@ -497,7 +503,7 @@ def test_etgl_coverage_pure_end_to_end(tmp_path: Path) -> None:
         (["--env", "nosuchenv"], "Unknown environment"),
         (["--set", "explorer.budget=7"], "--budget"),
         (["--explorers", "et-greedy:realtime", "--env", "pointpush"], "reversible"),
-        (["--executor", "dask"], "not an executor"),
+        (["--executor", "dask"], "'dask' is not one of"),
     ],
 )
 def test_bad_input_exits_2_and_writes_nothing(tmp_path: Path, args, message) -> None:

@@ -58,9 +58,6 @@ TINY = [
 # fails at run time (TrialFailed), after its config validated.
 EXPLODES = ["algo.actor_lr=1e300", "algo.critic_lr=1e300"]
 TIMING = ("fps", "wall_s")
-needs_resume = pytest.mark.skipif(
-    not hasattr(trial, "run_or_resume"), reason="needs trial.run_or_resume (the lead's)"
-)
 
 
 def tiny_trial(seed: int, *extra: str, name: str = "ddpg") -> TrialSpec:
@@ -268,7 +265,6 @@ def _command_app(trials: list[TrialSpec]) -> typer.Typer:
     return app
 
 
-@needs_resume
 def test_a_failing_trial_in_a_worker_is_recorded_and_the_command_exits_1(
     tmp_path: Path, finished: dict[str, Any]
 ) -> None:
@@ -289,10 +285,9 @@ def test_a_failing_trial_in_a_worker_is_recorded_and_the_command_exits_1(
     assert "became non-finite" in (outcomes[1].error or "")
 
 
-@needs_resume
 def test_a_killed_trial_process_is_recorded_failed_and_the_others_finish(tmp_path: Path) -> None:
     out = tmp_path / "sweep"
-    long = tiny_trial(0, "schedule.frames=400000", name="long")
+    long = tiny_trial(0, "schedule.frames=100000", name="long")
     short = tiny_trial(1)
     killed: list[int] = []
 
@@ -368,7 +363,6 @@ def _wait_for_checkpoint(run_dir: Path, process: subprocess.Popen[str] | None = 
     raise AssertionError(f"{run_dir.name} reached no checkpoint")
 
 
-@needs_resume
 def test_a_killed_sweep_rerun_finishes_only_the_missing_trials_identically(
     tmp_path: Path, finished: dict[str, Any]
 ) -> None:
@@ -394,21 +388,27 @@ def test_a_killed_sweep_rerun_finishes_only_the_missing_trials_identically(
         assert numbers(out / "trials" / spec.id) == numbers(finished["out"] / "trials" / spec.id)
 
 
-@needs_resume
 def test_ctrl_c_checkpoints_the_running_trials_and_exits_130(tmp_path: Path) -> None:
     out = tmp_path / "sweep"
-    long = "schedule.frames=400000"
+    long = "schedule.frames=100000"
     trials = [tiny_trial(0, long), tiny_trial(1, long), tiny_trial(2)]
 
+    problems: list[AssertionError] = []
+
     def ctrl_c_after_a_checkpoint() -> None:
-        _wait_for_checkpoint(out / "trials" / "ddpg_s0")
-        os.kill(os.getpid(), signal.SIGINT)  # as the terminal does; the sweep's handler has it
+        try:
+            _wait_for_checkpoint(out / "trials" / "ddpg_s0")
+        except AssertionError as err:
+            problems.append(err)
+        finally:  # as the terminal does; the sweep's handler has it
+            os.kill(os.getpid(), signal.SIGINT)
 
     presser = threading.Thread(target=ctrl_c_after_a_checkpoint)
     presser.start()
     args = ["--out", str(out), "--workers", "2", "--no-live"]
     run = CliRunner().invoke(_command_app(trials), args)
     presser.join()
+    assert not problems, problems
     assert run.exit_code == 130, run.output
     assert "stopping: 2 running trial(s) checkpoint at their next episode boundary" in run.output
     assert f"rerun the same command to resume: etgl test --out {out}" in run.output
@@ -422,7 +422,6 @@ def test_ctrl_c_checkpoints_the_running_trials_and_exits_130(tmp_path: Path) -> 
         assert status["signal"] == "SIGINT"
 
 
-@needs_resume
 def test_a_trial_process_stops_with_a_checkpoint_when_its_sweep_dies(tmp_path: Path) -> None:
     spec = tiny_trial(0, "schedule.frames=400000")
     run_dir = tmp_path / "trials" / spec.id
@@ -448,7 +447,6 @@ def test_a_trial_process_stops_with_a_checkpoint_when_its_sweep_dies(tmp_path: P
 # --------------------------------------------------------------------------- Ray
 
 
-@needs_resume
 def test_the_ray_executor_runs_a_sweep_on_a_local_instance(
     tmp_path: Path, finished: dict[str, Any]
 ) -> None:

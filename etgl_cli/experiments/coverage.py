@@ -22,8 +22,10 @@ Protocols:
   preset's schedule, and coverage is read at the end;
 - ``--pure``: exploration alone: epsilon = 1 throughout (``epsilon = decay = floor = 1``),
   no update (``updates_per_episode = 0``, ``warmup = frames``, the explorer acting during
-  warm-up), so every action comes from the explorer; minutes instead of hours. It is not the
-  thesis's protocol (the thesis's agent learns and epsilon decays), and the outputs say so.
+  warm-up), so every action comes from the explorer; minutes instead of hours. The replay
+  buffer's capacities shrink to ``PURE_BUFFER_CAPACITY`` transitions (nothing reads them;
+  checkpoints stay small), unless ``--set`` gives one. It is not the thesis's protocol (the
+  thesis's agent learns and epsilon decays), and the outputs say so.
 
 Both evaluate every ``frames / 10`` (so Fig 5.4's curve has ten points; ``--set
 schedule.eval_every=...`` overrides it); ``--pure`` evaluates with one episode, as the policy
@@ -44,11 +46,19 @@ import re
 import shlex
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Literal, cast
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from etgl_cli.errors import UserError, did_you_mean
+from etgl_cli.experiments.options import (
+    ExecutorOpt,
+    NoLiveOpt,
+    RayAddressOpt,
+    SeedsOpt,
+    SetOpt,
+    WorkersOpt,
+)
 
 if TYPE_CHECKING:
     from etgl_cli.config import RunConfig
@@ -133,6 +143,9 @@ EXPLORERS: dict[str, ExplorerChoice] = {
 }
 DEFAULT_EXPLORERS = "et-greedy:env,et-greedy:buffer,ez-greedy"
 DEFAULT_STEP = 5  # ``5..50`` steps by 5, as Table 5.6's rows
+# --pure: transitions each replay storage holds (no update reads them; one MuJoCo episode is
+# 500 steps, a batch 128).
+PURE_BUFFER_CAPACITY = 5_000
 
 # --------------------------------------------------------------------------- parsing
 
@@ -319,6 +332,22 @@ def trial_config(
     }
     if plan.scale_threshold:
         flags["coverage"] = {"scale_threshold": True}
+    config = cfg.resolve(file_data=base, set_data=set_data, flag_data=flags)
+    if not plan.pure:
+        return config
+    # No update ever reads the buffer: hold a few episodes, not 5e5 transitions (a 1M-frame
+    # checkpoint of 72 MB -> about 1 MB), unless --set chose a capacity.
+    user_buffer = set_data.get("buffer", {})
+    small = {
+        key: PURE_BUFFER_CAPACITY
+        for key, value in config.buffer.items()
+        if (key == "capacity" or key.endswith("_capacity"))
+        and isinstance(value, int)
+        and key not in user_buffer
+    }
+    if not small:
+        return config
+    flags["buffer"] = small
     return cfg.resolve(file_data=base, set_data=set_data, flag_data=flags)
 
 
@@ -474,12 +503,18 @@ def read_curve(metrics_csv: Path) -> list[tuple[int, float]]:
 
 
 def trial_coverage(
-    env_name: str, labels: dict[str, Any], config: RunConfig, run_dir: Path, summary: dict
+    env_name: str,
+    free: Any,
+    labels: dict[str, Any],
+    config: RunConfig,
+    run_dir: Path,
+    summary: dict[str, Any],
 ) -> TrialCoverage:
-    """Read one finished trial's coverage from its run folder (``visits.npy``, metrics.csv)."""
+    """One finished trial's coverage from its run folder: ``visits.npy`` read with the run's
+    K over the ``free`` cells, and the curve from ``metrics.csv``."""
     import numpy as np
 
-    from etgl_cli.coverage import effective_threshold
+    from etgl_cli.coverage import coverage_of, effective_threshold
 
     visits_path = run_dir / "visits.npy"
     if not visits_path.is_file():
@@ -492,7 +527,7 @@ def trial_coverage(
         seed=int(labels["seed"]),
         frames=int(summary.get("frames", config.schedule.frames)),
         threshold=threshold,
-        coverage=float("nan"),  # filled by the caller, which knows the free cells
+        coverage=coverage_of(visits, free, threshold),
         visits=visits,
         curve=read_curve(run_dir / "metrics.csv"),
     )
@@ -877,7 +912,6 @@ ExplorersOpt = Annotated[
 CovFramesOpt = Annotated[
     int, typer.Option("--frames", min=1, help="Training frames per trial (Table 5.6: 1M).")
 ]
-SeedsOpt = Annotated[int, typer.Option("--seeds", min=1, help="Seeds per cell (0..seeds-1).")]
 PureOpt = Annotated[
     bool,
     typer.Option(
@@ -891,17 +925,6 @@ ScaleOpt = Annotated[
         help="Scale K by frames / 1e6 (for runs shorter than Table 5.6's 1M frames).",
     ),
 ]
-WorkersOpt = Annotated[
-    int | None,
-    typer.Option("--workers", min=1, help="Local worker processes (default: one per core)."),
-]
-ExecutorOpt = Annotated[
-    str, typer.Option("--executor", help="Where trials run: local (process pool) or ray.")
-]
-RayAddressOpt = Annotated[
-    str | None,
-    typer.Option("--ray-address", help="Join this Ray cluster (default: start a local one)."),
-]
 CovOutOpt = Annotated[
     Path | None,
     typer.Option(
@@ -909,10 +932,6 @@ CovOutOpt = Annotated[
         help="Sweep folder (default runs/coverage-<env>-<plan hash>); rerunning the same "
         "command finishes what is missing.",
     ),
-]
-CovSetOpt = Annotated[
-    list[str] | None,
-    typer.Option("--set", help="Override a setting of every trial: dotted.key=value."),
 ]
 
 
@@ -925,14 +944,16 @@ def coverage(
     pure: PureOpt = False,
     scale_threshold: ScaleOpt = False,
     workers: WorkersOpt = None,
-    executor: ExecutorOpt = "local",
+    executor: ExecutorOpt = None,
     ray_address: RayAddressOpt = None,
+    no_live: NoLiveOpt = False,
     out: CovOutOpt = None,
-    set_: CovSetOpt = None,
+    set_: SetOpt = None,
 ) -> None:
     """Coverage per explorer and budget N (thesis Table 5.6, Fig 5.4) over a sweep of trials."""
-    if executor not in ("local", "ray"):
-        raise UserError(f"--executor '{executor}' is not an executor; use local or ray.")
+    from etgl_cli.experiments.options import sweep_options
+
+    options = sweep_options(workers, executor, ray_address, no_live)
     plan = CoveragePlan(
         env=env,
         budgets=parse_budgets(budget),
@@ -943,19 +964,11 @@ def coverage(
         scale_threshold=scale_threshold,
         sets=list(set_ or []),
     )
-    chosen = cast(Literal["local", "ray"], executor)
-    run_plan(plan, out, workers=workers, executor=chosen, ray_address=ray_address)
+    run_plan(plan, out, options)
 
 
 def run_plan(
-    plan: CoveragePlan,
-    out: Path | None = None,
-    *,
-    workers: int | None = None,
-    executor: Literal["local", "ray"] = "local",
-    ray_address: str | None = None,
-    console: Any = None,
-    live: bool = True,
+    plan: CoveragePlan, out: Path | None = None, options: Any = None, console: Any = None
 ) -> list[TrialCoverage]:
     """Plan, run (``run_sweep``), read and report; exit 1 if a trial failed (130 if stopped).
 
@@ -972,6 +985,7 @@ def run_plan(
     )
 
     console = console or Console()
+    options = options if options is not None else SweepOptions()
     trials = build_plan(plan)  # every check happens here: nothing is written before it
     out = out if out is not None else default_sweep_dir(f"coverage-{plan.env}", trials)
     configs = {t.id: t.config for t in trials}
@@ -982,7 +996,7 @@ def run_plan(
             "coverage",
             trials,
             out,
-            SweepOptions(workers=workers, executor=executor, ray_address=ray_address, live=live),
+            options,
             console,
             command=shlex.split(plan.command()),
         )
@@ -1020,20 +1034,18 @@ def collect(
     plan: CoveragePlan, spec: Any, configs: dict[str, RunConfig], outcomes: list[Any]
 ) -> tuple[list[TrialCoverage], list[str]]:
     """Each finished trial's coverage; the ids of the trials that did not finish."""
-    from etgl_cli.coverage import coverage_of
-
     results: list[TrialCoverage] = []
     unfinished: list[str] = []
     for outcome in outcomes:
         if outcome.status != "finished":
             unfinished.append(outcome.id)
             continue
-        config = configs[outcome.id]
-        found = trial_coverage(
-            plan.env, outcome.labels, config, Path(outcome.run_dir), outcome.summary or {}
+        run_dir, summary = Path(outcome.run_dir), outcome.summary or {}
+        results.append(
+            trial_coverage(
+                plan.env, spec.free, outcome.labels, configs[outcome.id], run_dir, summary
+            )
         )
-        found.coverage = coverage_of(found.visits, spec.free, found.threshold)
-        results.append(found)
     return results, unfinished
 
 

@@ -16,9 +16,9 @@
 Signals: the sweep's handler only counts SIGINT/SIGTERM and passes them on, one per trial per
 signal: the first makes each running trial checkpoint at its next episode boundary, a second
 stops them at once (keeping their last checkpoints), a third (local) is SIGKILL; no new trial
-starts. Local trial processes run in their own process group, so a terminal's Ctrl-C reaches
-only the sweep, and each one stops by itself (SIGTERM, so it checkpoints) when the sweep
-process dies, however it dies.
+starts. Local trial processes run in their own sessions, so a terminal's Ctrl-C reaches only
+the sweep, and each one stops by itself (SIGTERM, so it checkpoints) when the sweep process
+dies, however it dies.
 
 Every executor calls ``run_trial_job``, which goes through the trial's ``run_or_resume``:
 plain data in and out, so nothing unpicklable crosses a process or a node.
@@ -93,7 +93,7 @@ def run_trial_job(config: dict[str, Any], run_dir: str) -> dict[str, Any]:
     except trial.TrialInterrupted as err:
         return {"status": "interrupted", "error": str(err)}
     except KeyboardInterrupt:  # a signal before the trial's own handlers were installed
-        return {"status": "interrupted", "error": "interrupted before the trial started"}
+        return _stopped_early(run_dir)
     except (UserError, trial.TrialFailed) as err:
         return {"status": "failed", "error": str(err)}
     except Exception as err:
@@ -101,11 +101,25 @@ def run_trial_job(config: dict[str, Any], run_dir: str) -> dict[str, Any]:
         return {"status": "failed", "error": f"{type(err).__name__}: {err}\n\n{''.join(lines)}"}
 
 
+def _stopped_early(run_dir: str) -> dict[str, Any]:
+    """A trial stopped before it ran (or before its handlers were set): pending if it never
+    wrote its run folder, else interrupted (it resumes from whatever checkpoint it has)."""
+    from etgl_cli.rundir import read_status
+
+    started = read_status(Path(run_dir)) is not None
+    return {"status": "interrupted" if started else "pending", "error": "interrupted"}
+
+
 def _trial_process_main(
     config: dict[str, Any], run_dir: str, result: Connection, sweep_alive: Connection
 ) -> None:
     """Body of a local trial process (forked from the forkserver)."""
-    os.setpgrp()  # Ctrl-C reaches the sweep only; it forwards exactly one SIGINT per trial
+    # Its own session: a terminal's Ctrl-C (or hang-up) reaches only the sweep, which forwards
+    # one SIGINT per trial; and with the kernel's autogroup scheduling (on by default) each
+    # trial gets a session's fair share of the CPU, as N separate jobs would. In the sweep's
+    # session, N trials would share one share: 0.85x instead of 1.89x for 2 workers on this
+    # loaded 2-core machine.
+    os.setsid()
     for var in THREAD_VARS:
         os.environ[var] = "1"
     import torch
@@ -175,9 +189,9 @@ class InProcessExecutor:
                     progress.started(job.id)
                     outcome = run_trial_job(job.config, job.run_dir)
                 except KeyboardInterrupt:
-                    outcome = {"status": "interrupted", "error": "interrupted"}
+                    outcome = _stopped_early(job.run_dir)
                 progress.finished(job.id, outcome)
-                if outcome["status"] == "interrupted":
+                if outcome["status"] in ("interrupted", "pending"):  # stopped by a signal
                     return True
         return False
 

@@ -51,7 +51,7 @@ ExecutorOpt = Annotated[
     typer.Option(
         "--executor",
         help="local: a process per trial on this machine; ray: one Ray task per trial "
-        "(extra [ray]). Default local, or ray with --ray-address.",
+        "(the 'ray' extra: pip install -e '.\\[ray]'). Default local, or ray with --ray-address.",
     ),
 ]
 RayAddressOpt = Annotated[

@@ -680,9 +680,10 @@ def resume_hint(result: SweepResult) -> str:
     command = list(result.command)
     if not any(arg == "--out" or arg.startswith("--out=") for arg in command):
         command += ["--out", str(result.out)]
-    left = sum(o.status in ("interrupted", "pending", "running") for o in result.outcomes)
+    stopped = sum(o.status in ("interrupted", "running") for o in result.outcomes)
+    waiting = sum(o.status == "pending" for o in result.outcomes)
     return (
-        f"Interrupted with {left} trial(s) unfinished (checkpointed where they stopped); "
+        f"Interrupted: {stopped} trial(s) stopped (checkpointed), {waiting} not started; "
         f"rerun the same command to resume: {shlex.join(command)}"
     )
 

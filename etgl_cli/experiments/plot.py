@@ -1,0 +1,550 @@
+"""``etgl plot DIR...``: the figures of run or sweep folders (thesis Figs 5.2-5.3, 5.5-5.9).
+
+- ``success.<fmt>``: evaluation success rate against training frames, one panel per
+  environment (and protocol), one curve per method: the mean with one standard deviation
+  shaded, as the thesis (``--stat mean``), or the IQM with its 95% stratified bootstrap CI
+  (``--stat iqm``, ``stats.iqm_intervals`` at every evaluation point);
+- ``coverage.<fmt>``: the same for the ``coverage`` column (envs with a coverage spec);
+- ``terminal-<env>.<fmt>`` (Figs 5.7-5.9): where training episodes ended (``final_x``,
+  ``final_y`` of ``episodes.csv``) drawn over the maze layout (the env's ``plot_layout``),
+  coloured by training progress (frames / planned frames), one panel per method, all of its
+  runs pooled; as the thesis, only some episodes are drawn (``--points`` per panel, spread
+  evenly over each run's training).
+
+Curves are drawn on the evaluation grid k x eval_every (k = 1, 2, ...): a run's value at a
+grid point is its first evaluation at or after it (evaluations land at episode ends). A curve
+uses the finished runs of its method (every run with evaluations, if none finished) and stops
+at the last grid point all of them reached; when runs differ in length, the figure's notes say
+so. Titles say the protocol ("quick protocol" for ``--quick`` trials), the notes the frames,
+seeds, statistic and the commands. Matplotlib runs on its Agg canvas only (no display).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+
+from etgl_cli.errors import UserError
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from etgl_cli.experiments.report import RunRecord
+    from etgl_cli.experiments.stats import Backend
+
+FORMATS = ("png", "svg", "pdf")
+STATS = ("mean", "iqm")
+MAX_POINTS = 2_000
+PALETTE = (
+    "tab:blue",
+    "tab:orange",
+    "tab:green",
+    "tab:red",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:gray",
+    "tab:olive",
+    "tab:cyan",
+)
+
+
+# --------------------------------------------------------------------------- data
+
+
+@dataclass
+class Curve:
+    """One method's curve in one panel: grid frames, statistic, band, runs used."""
+
+    method: str
+    frames: list[int]
+    centre: list[float]
+    low: list[float]
+    high: list[float]
+    runs: int
+    cut: str | None  # why the curve stops before some runs' ends, if it does
+
+
+def _runs_for_curves(runs: list[RunRecord]) -> list[RunRecord]:
+    finished = [r for r in runs if r.finished]
+    return finished or [r for r in runs if r.evals]
+
+
+def _value(run: RunRecord, frames: int, metric: str) -> float | None:
+    for e in run.evals:
+        if e.frames >= frames:
+            value = e.success if metric == "success" else e.coverage
+            if value is not None:
+                return value
+    return None
+
+
+def curve_matrix(runs: list[RunRecord], metric: str) -> tuple[list[int], Any, str | None]:
+    """(grid frames, values[run, point], note): the grid k x eval_every up to the last point
+    every run has a value at."""
+    import numpy as np
+
+    if not runs:
+        return [], np.zeros((0, 0)), None
+    step = max(r.eval_every for r in runs)
+    longest = max(r.frames_done for r in runs) // step
+    grid: list[int] = []
+    columns: list[list[float]] = []
+    for k in range(1, longest + 1):
+        values = [_value(r, k * step, metric) for r in runs]
+        if any(v is None for v in values):
+            break
+        grid.append(k * step)
+        columns.append([float(v) for v in values if v is not None])
+    note = None
+    ends = sorted({r.frames_done for r in runs})
+    if grid and ends[-1] - grid[-1] >= step:
+        note = (
+            f"curve stops at {grid[-1]:,} frames, the last evaluation all {len(runs)} runs "
+            f"reached (runs end between {ends[0]:,} and {ends[-1]:,})"
+        )
+    matrix = np.array(columns, dtype=np.float64).T if columns else np.zeros((len(runs), 0))
+    return grid, matrix, note
+
+
+def make_curve(
+    method: str,
+    runs: list[RunRecord],
+    metric: str,
+    stat: str,
+    reps: int,
+    seed: int,
+    backend: Backend,
+) -> Curve | None:
+    from etgl_cli.experiments.stats import iqm_intervals
+
+    used = _runs_for_curves(runs)
+    grid, matrix, note = curve_matrix(used, metric)
+    if not grid:
+        return None
+    if stat == "iqm":
+        intervals = iqm_intervals(matrix, reps=reps, seed=seed, backend=backend)
+        centre = [i.point for i in intervals]
+        low = [i.low for i in intervals]
+        high = [i.high for i in intervals]
+    else:
+        mean, std = matrix.mean(axis=0), matrix.std(axis=0)
+        centre, low, high = mean.tolist(), (mean - std).tolist(), (mean + std).tolist()
+    return Curve(method, grid, centre, low, high, len(used), note)
+
+
+def sections(runs: list[RunRecord]) -> dict[tuple[str, str], dict[str, list[RunRecord]]]:
+    """(env, protocol) -> method -> runs, in the order the runs come."""
+    out: dict[tuple[str, str], dict[str, list[RunRecord]]] = {}
+    for run in runs:
+        out.setdefault((run.env, run.protocol), {}).setdefault(run.method, []).append(run)
+    return out
+
+
+def colours(runs: list[RunRecord]) -> dict[str, str]:
+    methods = list(dict.fromkeys(r.method for r in runs))
+    return {m: PALETTE[i % len(PALETTE)] for i, m in enumerate(methods)}
+
+
+# --------------------------------------------------------------------------- notes
+
+
+def source_lines(
+    runs: list[RunRecord], statistic: str, command: str, keys: list[tuple[str, str]]
+) -> list[str]:
+    """Protocol, frames and seeds per panel, the statistic and the commands."""
+    from etgl_cli.experiments.quick import protocol_text
+
+    lines = []
+    for env, protocol in keys:
+        mine = [r for r in runs if (r.env, r.protocol) == (env, protocol)]
+        planned = sorted({r.planned_frames for r in mine})
+        seeds = sorted({r.seed for r in mine})
+        one = planned[0] if len(planned) == 1 else None
+        lines.append(
+            f"{env}: {protocol_text(protocol, one)}; frames {', '.join(f'{p:,}' for p in planned)}"
+            f"; seeds {len(seeds)}"
+        )
+    lines.append(f"statistic: {statistic}")
+    for made in dict.fromkeys(r.command for r in runs if r.command):
+        lines.append(f"runs made by: {made}")
+    lines.append(f"figure: {command}")
+    return lines
+
+
+def _statistic_text(stat: str, reps: int, seed: int, backend: Backend) -> str:
+    from etgl_cli.experiments.stats import backend_text
+
+    if stat == "iqm":
+        return (
+            f"IQM over runs, shaded 95% stratified bootstrap CI ({reps:,} resamples, seed "
+            f"{seed}; {backend_text(backend)})"
+        )
+    return "mean over runs, shaded one standard deviation (as the thesis)"
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def _figure(width: float, height: float) -> Figure:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=110)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+FOOT_LINE_IN = 0.1  # height of one 6 pt footnote line, inches
+FOOT_CHARS_PER_IN = 19  # 6 pt monospace characters per inch
+
+
+def _wrap(lines: list[str], width_in: float) -> list[str]:
+    """The notes wrapped to the figure's width (continuation lines indented)."""
+    import textwrap
+
+    width = max(40, int(width_in * FOOT_CHARS_PER_IN))
+    out: list[str] = []
+    for line in lines:
+        out += textwrap.wrap(line, width, subsequent_indent="  ") or [""]
+    return out
+
+
+def _footnote(fig: Figure, lines: list[str]) -> None:
+    fig.text(0.01, 0.005, "\n".join(lines), fontsize=6, va="bottom", ha="left", family="monospace")
+
+
+def _grid(n: int, ncols_max: int) -> tuple[int, int]:
+    ncols = min(n, ncols_max)
+    return math.ceil(n / ncols), ncols
+
+
+def curves_figure(
+    runs: list[RunRecord],
+    metric: str,
+    *,
+    stat: str = "mean",
+    reps: int | None = None,
+    seed: int | None = None,
+    backend: Backend | None = None,
+    command: str = "etgl plot",
+) -> Figure | None:
+    """Success (``metric="success"``) or coverage curves: a panel per (env, protocol) with
+    data, a curve per method. None when no run has any such value."""
+    from etgl_cli.experiments.quick import protocol_title
+    from etgl_cli.experiments.stats import BOOTSTRAP_REPS, BOOTSTRAP_SEED, default_backend
+
+    reps = reps or BOOTSTRAP_REPS
+    seed = BOOTSTRAP_SEED if seed is None else seed
+    backend = backend or default_backend()
+    panels: list[tuple[tuple[str, str], list[Curve]]] = []
+    for key, methods in sections(runs).items():
+        curves = [
+            c
+            for m, mine in methods.items()
+            if (c := make_curve(m, mine, metric, stat, reps, seed, backend)) is not None
+        ]
+        if curves:
+            panels.append((key, curves))
+    if not panels:
+        return None
+    keys = [key for key, _ in panels]
+    notes = [f"{key[0]}, {c.method}: {c.cut}" for key, curves in panels for c in curves if c.cut]
+    lines = [*source_lines(runs, _statistic_text(stat, reps, seed, backend), command, keys), *notes]
+    nrows, ncols = _grid(len(panels), 3)
+    width = max(6.5, 4.6 * ncols)
+    lines = _wrap(lines, width)
+    foot = FOOT_LINE_IN * (len(lines) + 1)
+    height = 3.4 * nrows + 1.0 + foot
+    fig = _figure(width, height)
+    axes = fig.subplots(
+        nrows,
+        ncols,
+        squeeze=False,
+        gridspec_kw={"bottom": (foot + 0.55) / height, "top": 1 - 0.55 / height, "hspace": 0.5},
+    )
+    palette = colours(runs)
+    for k, ((env, protocol), curves) in enumerate(panels):
+        ax = axes[k // ncols][k % ncols]
+        ax.set_label(f"panel:{env}:{protocol}")
+        planned = sorted({r.planned_frames for r in runs if (r.env, r.protocol) == (env, protocol)})
+        for c in curves:
+            colour = palette[c.method]
+            ax.plot(c.frames, c.centre, "-", color=colour, label=f"{c.method} ({c.runs})")
+            ax.fill_between(c.frames, c.low, c.high, color=colour, alpha=0.18, linewidth=0)
+        ax.set_ylim(-0.03, 1.03)
+        ax.set_xlabel("training frames", fontsize=8)
+        ax.set_ylabel("success rate" if metric == "success" else "coverage", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+        ax.set_title(f"{env}: {protocol_title(protocol, planned)}", fontsize=8)
+        ax.legend(fontsize=6, loc="best", title="method (runs)", title_fontsize=6)
+    for k in range(len(panels), nrows * ncols):
+        axes[k // ncols][k % ncols].remove()
+    what = "evaluation success rate" if metric == "success" else "coverage"
+    head = "quick protocol: " if all(protocol == "quick" for _, protocol in keys) else ""
+    shown = "IQM, 95% CI" if stat == "iqm" else "mean +- 1 std"
+    fig.suptitle(f"{head}{what} during training ({shown})", fontsize=9)
+    _footnote(fig, lines)
+    return fig
+
+
+def _layout_env(run: RunRecord) -> Any:
+    from etgl_cli.build import make_env
+
+    try:
+        return make_env(run.config)
+    except UserError:
+        return None
+
+
+def read_final_positions(run: RunRecord) -> Any:
+    """[episodes, 3]: final_x, final_y, training progress (frames / planned frames)."""
+    import csv
+
+    import numpy as np
+
+    path = run.run_dir / "episodes.csv"
+    if not path.is_file():
+        return np.zeros((0, 3))
+    rows = []
+    with open(path, newline="") as handle:
+        for row in csv.DictReader(handle):
+            try:
+                x, y, f = float(row["final_x"]), float(row["final_y"]), float(row["frames"])
+            except (KeyError, TypeError, ValueError):
+                continue
+            if math.isfinite(x) and math.isfinite(y):
+                rows.append((x, y, f / run.planned_frames))
+    return np.array(rows, dtype=np.float64).reshape(-1, 3)
+
+
+def _spread(points: Any, count: int) -> Any:
+    """``count`` rows spread evenly over ``points`` (all of them if fewer)."""
+    import numpy as np
+
+    if len(points) <= count:
+        return points
+    return points[np.linspace(0, len(points) - 1, count).round().astype(int)]
+
+
+def terminal_figure(
+    env: str,
+    protocol: str,
+    methods: dict[str, list[RunRecord]],
+    *,
+    max_points: int = MAX_POINTS,
+    command: str = "etgl plot",
+) -> Figure:
+    """Figs 5.7-5.9: training episodes' final positions over the layout, a panel per method."""
+    import numpy as np
+
+    from etgl_cli.experiments.quick import protocol_title
+
+    runs = [r for mine in methods.values() for r in mine]
+    lines = source_lines(
+        runs,
+        "final position of training episodes (episodes.csv), colour = frames / planned frames;"
+        f" at most {max_points:,} episodes per panel, spread evenly over each run",
+        command,
+        [(env, protocol)],
+    )
+    nrows, ncols = _grid(len(methods), 4)
+    width = max(6.5, 3.3 * ncols + 1.3)
+    lines = _wrap(lines, width)
+    foot = FOOT_LINE_IN * (len(lines) + 1)
+    height = 3.3 * nrows + 0.9 + foot
+    fig = _figure(width, height)
+    axes = fig.subplots(
+        nrows,
+        ncols,
+        squeeze=False,
+        gridspec_kw={"bottom": (foot + 0.2) / height, "top": 1 - 0.6 / height, "hspace": 0.35},
+    )
+    layout = _layout_env(runs[0])
+    spec = None
+    if layout is not None and callable(getattr(layout.unwrapped, "coverage_spec", None)):
+        spec = layout.unwrapped.coverage_spec()
+    scatter = None
+    try:
+        for k, (method, mine) in enumerate(methods.items()):
+            ax = axes[k // ncols][k % ncols]
+            ax.set_label(f"panel:{method}")
+            if layout is not None and callable(getattr(layout.unwrapped, "plot_layout", None)):
+                layout.unwrapped.plot_layout(ax)
+            per_run = max(1, max_points // max(1, len(mine)))
+            chunks = [read_final_positions(r) for r in mine]
+            total = sum(len(c) for c in chunks)
+            shown = [_spread(c, per_run) for c in chunks if len(c)]
+            points = np.concatenate(shown) if shown else np.zeros((0, 3))
+            if len(points):
+                order = np.argsort(points[:, 2], kind="stable")  # late episodes on top
+                points = points[order]
+                scatter = ax.scatter(
+                    points[:, 0],
+                    points[:, 1],
+                    c=points[:, 2],
+                    cmap="viridis",
+                    vmin=0.0,
+                    vmax=1.0,
+                    s=6,
+                    alpha=0.8,
+                    linewidths=0,
+                    zorder=3,
+                )
+            if spec is not None:
+                x0, x1, y0, y1 = spec.bounds
+                ax.set_xlim(x0 - 0.1, x1 + 0.1)
+                ax.set_ylim(y0 - 0.1, y1 + 0.1)
+            ax.set_aspect("equal")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            ax.set_title(
+                f"{method}\n{len(mine)} runs, {len(points):,} of {total:,} episodes", fontsize=7
+            )
+    finally:
+        if layout is not None:
+            layout.close()
+    for k in range(len(methods), nrows * ncols):
+        axes[k // ncols][k % ncols].remove()
+    if scatter is not None:
+        panels = [a for a in fig.axes if a.get_label().startswith("panel:")]
+        bar = fig.colorbar(scatter, ax=panels, shrink=0.8, pad=0.02)
+        bar.set_label("training progress (frames / planned frames)", fontsize=7)
+        bar.ax.set_label("colorbar")
+    planned = sorted({r.planned_frames for r in runs})
+    fig.suptitle(
+        f"{env}: {protocol_title(protocol, planned)}: where training episodes ended (Figs 5.7-5.9)",
+        fontsize=9,
+    )
+    _footnote(fig, lines)
+    return fig
+
+
+def _safe(name: str) -> str:
+    from etgl_cli.experiments.sweep import trial_id
+
+    return trial_id(name) or "env"
+
+
+def write_figures(
+    runs: list[RunRecord],
+    out: Path,
+    *,
+    stat: str = "mean",
+    fmt: str = "png",
+    reps: int | None = None,
+    backend: Backend | None = None,
+    max_points: int = MAX_POINTS,
+    command_dirs: list[Path] | None = None,
+    command_args: list[str] | None = None,
+) -> list[Path]:
+    """Every figure of ``runs`` into ``out``; returns the files written."""
+    import shlex
+
+    dirs = command_dirs if command_dirs is not None else sorted({r.run_dir for r in runs})
+    command = shlex.join(["etgl", "plot", *map(str, dirs), *(command_args or [])])
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for metric, name in (("success", "success"), ("coverage", "coverage")):
+        fig = curves_figure(runs, metric, stat=stat, reps=reps, backend=backend, command=command)
+        if fig is not None:
+            path = out / f"{name}.{fmt}"
+            fig.savefig(path, format=fmt)
+            written.append(path)
+    grouped = sections(runs)
+    envs = [env for env, _ in grouped]
+    for (env, protocol), methods in grouped.items():
+        if not any(read_final_positions(r).size for mine in methods.values() for r in mine):
+            continue
+        fig = terminal_figure(env, protocol, methods, max_points=max_points, command=command)
+        suffix = f"-{protocol}" if envs.count(env) > 1 else ""
+        path = out / f"terminal-{_safe(env)}{suffix}.{fmt}"
+        fig.savefig(path, format=fmt)
+        written.append(path)
+    return written
+
+
+# --------------------------------------------------------------------------- the command
+
+PlotDirsArg = Annotated[
+    list[Path],
+    typer.Argument(
+        help="Run folders, sweep folders, or folders holding them (e.g. runs/).",
+        show_default=False,
+    ),
+]
+StatOpt = Annotated[
+    str,
+    typer.Option(
+        "--stat", help="mean: mean +- 1 std shaded (the thesis); iqm: IQM with a 95% CI band."
+    ),
+]
+FormatOpt = Annotated[str, typer.Option("--format", help="png, svg or pdf.")]
+PlotOutOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--out", help="Where the figures go (default: the folder given, if it is a sweep folder)."
+    ),
+]
+PointsOpt = Annotated[
+    int,
+    typer.Option("--points", min=1, help="Terminal-state figures: episodes drawn per panel."),
+]
+
+
+def plot(
+    dirs: PlotDirsArg,
+    stat: StatOpt = "mean",
+    fmt: FormatOpt = "png",
+    out: PlotOutOpt = None,
+    points: PointsOpt = MAX_POINTS,
+    reps: Annotated[
+        int | None,
+        typer.Option("--reps", min=10, help="--stat iqm: bootstrap resamples (default 2000)."),
+    ] = None,
+    backend: Annotated[
+        str | None, typer.Option("--backend", help="--stat iqm: rliable or numpy.")
+    ] = None,
+) -> None:
+    """Figures of runs: success and coverage curves, where episodes ended (Figs 5.7-5.9)."""
+    from rich.console import Console
+
+    from etgl_cli.experiments.report import collect_runs, output_folder, parse_backend
+
+    if stat not in STATS:
+        raise UserError(f"--stat '{stat}' is not a statistic; use mean (the thesis's) or iqm.")
+    if fmt not in FORMATS:
+        raise UserError(f"--format '{fmt}' is not a figure format; use png, svg or pdf.")
+    chosen = parse_backend(backend)
+    target = output_folder(dirs, out, "plot")
+    runs = collect_runs(dirs)
+    args: list[str] = []
+    if stat != "mean":
+        args += ["--stat", stat]
+    if fmt != "png":
+        args += ["--format", fmt]
+    if out is not None:
+        args += ["--out", str(out)]
+    written = write_figures(
+        runs,
+        target,
+        stat=stat,
+        fmt=fmt,
+        reps=reps,
+        backend=chosen,
+        max_points=points,
+        command_dirs=dirs,
+        command_args=args,
+    )
+    console = Console()
+    if not written:
+        console.print("nothing to draw: no run has an evaluation or a training episode yet")
+        return
+    console.print(
+        f"{', '.join(p.name for p in written)} written to {target}", highlight=False, markup=False
+    )

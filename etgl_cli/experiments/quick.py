@@ -1,0 +1,125 @@
+"""The quick protocol (``--quick``): the thesis's experiments shrunk to a laptop's budget.
+
+The thesis trains every agent 6M frames, 10 seeds, evaluating every 1e5 frames (Figs 5.2-5.6).
+``--quick`` trains ``QUICK_FRAMES`` (300k) frames and ``QUICK_SEEDS`` (3) seeds unless
+``--frames`` / ``--seeds`` say otherwise, and rescales what is tied to the frame budget F so
+that a quick run goes through the same stages at the same share of its training:
+
+- epsilon decay (explorers whose config has ``decay``, applied once per decision: epsilon_t-
+  and epsilon_z-greedy): ``decay_quick = decay ** (6e6 / F)``, so epsilon after a share p of
+  the run, ``decay ** (p * decisions)``, is the thesis's epsilon after the same share p (the
+  decisions per frame being the same);
+- warm-up: ``warmup * F / 6e6`` (200k -> 10k at 300k frames), at least
+  ``min(QUICK_WARMUP_FLOOR, F // 10)`` so a few dozen episodes are stored before the first
+  update even on a tiny budget;
+- replay capacities (every buffer key ``capacity`` or ``*_capacity``): ``capacity * F / 6e6``,
+  at least ``QUICK_CAPACITY_FLOOR`` (or the capacity itself, if smaller) and a batch, so a
+  buffer holds the same share of the training's frames (FIFO's 1e6 of 6M: a sixth) and
+  retention (GDRB's reservoir vs FIFO D_beta) still decides something; unscaled, nothing is
+  ever evicted in 300k frames;
+- evaluation every ``F // QUICK_EVALUATIONS`` frames (30 points per curve; the thesis has 60;
+  fewer keep evaluation a small share of a short run);
+- coverage threshold: ``coverage.scale_threshold = true`` (K x F / 1e6, Table 5.5's K being
+  tied to Table 5.6's 1M frames).
+
+Everything else (learning rates, updates per episode, tree budget N, batch size, epsilon's
+floor) keeps the thesis's values. Settings a variant gives are thesis-protocol values and are
+rescaled too; settings given with ``--set`` are taken as they are (``--set`` has the last word).
+Every table and figure made from quick trials says "quick protocol" in its title.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from etgl_cli.config import RunConfig
+
+THESIS_FRAMES = 6_000_000
+THESIS_SEEDS = 10
+THESIS_EVAL_EVERY = 100_000
+QUICK_FRAMES = 300_000
+QUICK_SEEDS = 3
+QUICK_EVALUATIONS = 30
+QUICK_WARMUP_FLOOR = 5_000
+QUICK_CAPACITY_FLOOR = 5_000
+
+QUICK_SUMMARY = (
+    "quick protocol: epsilon decay ** (6M / frames), warm-up and replay capacities x "
+    "frames / 6M (floors 5k), evaluation every frames / 30, coverage K x frames / 1M"
+)
+
+
+def scaled_warmup(warmup: int, frames: int) -> int:
+    """The thesis's warm-up at ``frames``: ``warmup * frames / 6e6``, with the floor."""
+    floor = min(QUICK_WARMUP_FLOOR, frames // 10)
+    return max(round(warmup * frames / THESIS_FRAMES), floor)
+
+
+def scaled_capacity(capacity: int, frames: int, batch_size: int) -> int:
+    """A replay capacity at ``frames``: ``capacity * frames / 6e6``, with the floor (never
+    above the capacity itself, never below a batch)."""
+    floor = min(QUICK_CAPACITY_FLOOR, capacity)
+    return max(round(capacity * frames / THESIS_FRAMES), floor, batch_size)
+
+
+def scaled_decay(decay: float, frames: int) -> float:
+    """A per-decision epsilon decay at ``frames``: ``decay ** (6e6 / frames)``."""
+    return float(decay ** (THESIS_FRAMES / frames))
+
+
+def quick_settings(config: RunConfig, frames: int, fixed: set[str]) -> dict[str, Any]:
+    """The settings ``--quick`` changes in ``config`` (a thesis-protocol config), as nested
+    data for ``config.resolve``; dotted keys in ``fixed`` (given with ``--set``) are left out.
+    """
+    out: dict[str, Any] = {}
+
+    def put(dotted: str, value: Any) -> None:
+        if dotted in fixed:
+            return
+        section, key = dotted.split(".")
+        out.setdefault(section, {})[key] = value
+
+    decay = config.explorer.get("decay")
+    if isinstance(decay, float) and not isinstance(decay, bool):
+        put("explorer.decay", scaled_decay(decay, frames))
+    put("schedule.warmup", scaled_warmup(config.schedule.warmup, frames))
+    put("schedule.eval_every", max(1, frames // QUICK_EVALUATIONS))
+    for key, value in config.buffer.items():
+        if (key == "capacity" or key.endswith("_capacity")) and type(value) is int:
+            put(f"buffer.{key}", scaled_capacity(value, frames, config.schedule.batch_size))
+    put("coverage.scale_threshold", True)
+    return out
+
+
+def protocol_text(protocol: str, frames: int | None) -> str:
+    """How trials of ``protocol`` ("quick", "thesis", or anything else) were made."""
+    shown = f"{frames:,}" if frames else "?"
+    if protocol == "quick":
+        return (
+            f"quick protocol ({shown} frames; {QUICK_SUMMARY.removeprefix('quick protocol: ')}); "
+            f"not the thesis's {THESIS_FRAMES:,} frames x {THESIS_SEEDS} seeds"
+        )
+    if protocol == "thesis":
+        if frames == THESIS_FRAMES:
+            return (
+                f"thesis protocol ({THESIS_FRAMES:,} frames, Tables 5.1-5.3's settings, "
+                f"evaluation every {THESIS_EVAL_EVERY:,})"
+            )
+        return (
+            f"thesis settings at {shown} frames (not rescaled: warm-up, epsilon decay and "
+            f"buffer sizes are the thesis's for {THESIS_FRAMES:,} frames; --quick rescales them)"
+        )
+    return "not recorded (runs not made by etgl compare or etgl ablate)"
+
+
+def protocol_title(protocol: str, planned: list[int]) -> str:
+    """The words a title carries: "quick protocol", "thesis protocol", ..."""
+    frames = ", ".join(f"{p:,}" for p in planned)
+    if protocol == "quick":
+        return f"quick protocol ({frames} frames)"
+    if protocol == "thesis":
+        if planned == [THESIS_FRAMES]:
+            return "thesis protocol"
+        return f"thesis settings at {frames} frames (not the thesis's protocol)"
+    return f"protocol not recorded ({frames} frames)"
