@@ -3,8 +3,10 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 TORCH_PIN ?= torch==2.13.0
-# A real default training on Wall-maze that finishes within a few minutes on a 2-core CPU.
-TRAIN_ARGS ?= --env wallmaze --frames 150000 --set schedule.warmup=20000 --eval-every 25000
+# The main job: ETGL-DDPG (perfect model) learns U-maze in about five minutes on one core,
+# ending at eval success 1.0 (examples/configs/quickstart-umaze.toml says how it differs from
+# the thesis's protocol); the run folder, with success_curve.png, lands in runs/.
+TRAIN_ARGS ?= --config examples/configs/quickstart-umaze.toml
 
 .PHONY: setup train test lint format bench clean
 

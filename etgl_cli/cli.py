@@ -18,7 +18,11 @@ from rich.console import Console
 from rich.table import Table
 
 from etgl_cli.errors import UserError
+from etgl_cli.experiments.ablate import ablate as ablate_command
+from etgl_cli.experiments.compare import compare as compare_command
 from etgl_cli.experiments.coverage import coverage as coverage_command
+from etgl_cli.experiments.plot import plot as plot_command
+from etgl_cli.experiments.report import report as report_command
 
 app = typer.Typer(
     name="etgl",
@@ -30,6 +34,42 @@ app = typer.Typer(
 )
 console = Console()
 err_console = Console(stderr=True)
+
+
+def examples_epilog(*commands: str) -> str:
+    """The end of a command's ``--help``: real command lines to copy (tests run them)."""
+    return "[bold]Examples[/]\n\n" + "\n\n".join(f"  {command}" for command in commands)
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            typer.echo(f"etgl {version('etgl')}")
+        except PackageNotFoundError:  # run from a source tree that was never installed
+            from etgl_cli import __version__
+
+            typer.echo(f"etgl {__version__}")
+        raise typer.Exit()
+
+
+@app.callback(
+    epilog=examples_epilog(
+        "etgl train --config examples/configs/quickstart-umaze.toml",
+        "etgl strategies et-greedy",
+    )
+)
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", is_eager=True, callback=_print_version, help="Print the version and exit."
+        ),
+    ] = False,
+) -> None:
+    """Options of ``etgl`` itself (the app's help text is the ``Typer(help=...)`` above)."""
+
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -157,7 +197,12 @@ CheckpointOpt = Annotated[
 ]
 
 
-@app.command()
+@app.command(
+    epilog=examples_epilog(
+        "etgl train --config examples/configs/quickstart-umaze.toml",
+        "etgl train --env wallmaze --explore ez-greedy --frames 1000000 --seed 1",
+    )
+)
 @reports_user_errors
 def train(
     env: EnvOpt = None,
@@ -265,6 +310,9 @@ def train(
     except TrialFailed as failure:
         err_console.print(f"error: {failure}", markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(1) from None
+    from etgl_cli.plots import plot_success_curve
+
+    curve = plot_success_curve(run_dir)  # never raises; None when it could not draw
     if quiet:
         typer.echo(str(run_dir))
         typer.echo(
@@ -287,6 +335,7 @@ def train(
         ("frames/s", f"{result.fps:,.0f}"),
         ("wall time (s)", f"{result.wall_s:,.1f}"),
         ("run folder", str(run_dir)),
+        ("success curve", str(curve) if curve else "-"),
     ):
         table.add_row(key, value)
     console.print(table)
@@ -336,43 +385,73 @@ def _resume_trial(run_dir: Path, frames: int | None, quiet: bool, progress: Any)
 
 
 # Experiments: each command lives in etgl_cli/experiments/ (heavy imports inside it).
-app.command("coverage")(reports_user_errors(coverage_command))
+app.command(
+    "coverage",
+    epilog=examples_epilog(
+        "etgl coverage --env wallmaze --budget 5..50 --pure --seeds 3",
+        "etgl coverage --env umaze --budget 20,40 --frames 1000000 --workers 2",
+    ),
+)(reports_user_errors(coverage_command))
+for _name, _command, _examples in (
+    (
+        "ablate",
+        ablate_command,
+        (
+            "etgl ablate --env umaze --quick --dry-run",
+            "etgl ablate --env wallmaze --study returns --seeds 10 --workers 8",
+        ),
+    ),
+    (
+        "compare",
+        compare_command,
+        (
+            "etgl compare --env wallmaze-s2 --quick --methods etgl-model,etgl-buffer,ddpg",
+            "etgl compare --env umaze --executor ray --ray-address auto",
+        ),
+    ),
+    ("report", report_command, ("etgl report runs/compare-umaze-1a2b3c4d --at 1M,3M,6M",)),
+    ("plot", plot_command, ("etgl plot runs/compare-umaze-1a2b3c4d --stat iqm --format pdf",)),
+):
+    app.command(_name, epilog=examples_epilog(*_examples))(reports_user_errors(_command))
 
 
-@app.command()
+StrategyArg = Annotated[
+    str | None,
+    typer.Argument(
+        help="A kind (explorers, buffers, returns, algorithms, relabellers, densities, "
+        "presets, envs) or a strategy name; leave out to list everything.",
+        show_default=False,
+    ),
+]
+StrategyPresetOpt = Annotated[
+    str | None,
+    typer.Option("--preset", help="Whose per-environment values to show (default: etgl-model)."),
+]
+
+
+@app.command(
+    epilog=examples_epilog(
+        "etgl strategies explorers",
+        "etgl strategies et-greedy --preset etgl-buffer",
+    )
+)
 @reports_user_errors
-def strategies() -> None:
-    """List every registered strategy per kind: name, description, config fields."""
-    from etgl_cli import registry
+def strategies(target: StrategyArg = None, preset: StrategyPresetOpt = None) -> None:
+    """List strategies, or show one kind or one strategy in full (options, per-env values).
 
-    for kind, label in registry.KINDS.items():
-        if kind == "envs":
-            continue
-        names = registry.names(kind)
-        if not names:
-            continue
-        table = Table(title=f"{label}s ({kind})", show_lines=False, expand=False)
-        table.add_column("name", style="bold", no_wrap=True)
-        table.add_column("description")
-        table.add_column("config (defaults)")
-        for name in names:
-            entry = registry.get(kind, name)
-            table.add_row(name, entry.description, _fields_text(entry))
-        console.print(table)
+    In full: every option's type, default, range and meaning, and the value the preset gives
+    it on each registered environment.
+    """
+    from etgl_cli.describe import describe
+
+    describe(target, preset, console)
 
 
-def _fields_text(entry: Any) -> str:
-    model = getattr(entry.obj, "Config", None)
-    if model is None:
-        return "-"
-    parts = []
-    for field_name, info in model.model_fields.items():
-        default = info.get_default(call_default_factory=True)
-        parts.append(f"{field_name}={default!r}")
-    return ", ".join(parts) or "-"
-
-
-envs_app = typer.Typer(help="Environments: list them, or show one.", invoke_without_command=True)
+envs_app = typer.Typer(
+    help="Environments: list them, or show one.",
+    invoke_without_command=True,
+    epilog=examples_epilog("etgl envs", "etgl envs show umaze --png umaze.png"),
+)
 app.add_typer(envs_app, name="envs")
 
 
@@ -417,7 +496,9 @@ PngOpt = Annotated[
 ]
 
 
-@envs_app.command("show")
+@envs_app.command(
+    "show", epilog=examples_epilog("etgl envs show wallmaze-s2 --png wallmaze-s2.png")
+)
 @reports_user_errors
 def envs_show(
     name: Annotated[str, typer.Argument(help="Environment name (see `etgl envs`), or gym:ID.")],

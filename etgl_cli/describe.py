@@ -149,8 +149,10 @@ def type_text(annotation: Any) -> str:
         text = " or ".join(dict.fromkeys(type_text(a) for a in members))
         optional = len(members) < len(typing.get_args(annotation))
         return text + (" (optional)" if optional else "")
-    if origin is tuple and typing.get_args(annotation) and Ellipsis not in typing.get_args(
-        annotation
+    if (
+        origin is tuple
+        and typing.get_args(annotation)
+        and Ellipsis not in typing.get_args(annotation)
     ):
         args = typing.get_args(annotation)
         kinds = " or ".join(dict.fromkeys(type_text(a) for a in args))
@@ -257,7 +259,7 @@ def field_rows(facts: list[FieldFacts], preset: str, env_count: int) -> Table:
         if fact.description:
             text.append(f"\n{fact.description}")
         if fact.presets:
-            text.append(f"\n{preset}: ", style="green")
+            text.append(f"\npreset {preset}: ", style="green")
             text.append(_groups_text(fact.presets, env_count))
         grid.add_row(fact.name, text)
     return grid
@@ -294,22 +296,24 @@ def strategy_panel(entry: registry.Entry, preset: str) -> Group:
     return Group(*parts)
 
 
+# How ``etgl train`` picks a strategy of each kind.
+_FLAGS = {
+    "envs": "--env",
+    "explorers": "--explore",
+    "buffers": "--buffer",
+    "returns": "--returns",
+    "algorithms": "--algo",
+    "presets": "--preset",
+    "relabellers": "--set relabel.name=",
+    "densities": "--set explorer.density.name=",
+}
+
+
 def _usage(entry: registry.Entry) -> str:
-    flags = {
-        "envs": "--env",
-        "explorers": "--explore",
-        "buffers": "--buffer",
-        "returns": "--returns",
-        "algorithms": "--algo",
-        "presets": "--preset",
-    }
-    if entry.kind in flags:
-        return f"etgl train {flags[entry.kind]} {entry.name}"
-    if entry.kind == "relabellers":
-        return f"etgl train --set relabel.name={entry.name}"
-    if entry.kind == "densities":
-        return f"etgl train --set explorer.density.name={entry.name}"
-    return ""
+    flag = _FLAGS.get(entry.kind)
+    if flag is None:
+        return ""
+    return f"etgl train {flag}{'' if flag.endswith('=') else ' '}{entry.name}"
 
 
 def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -344,10 +348,12 @@ def overview_table(kind: str) -> Table | None:
     names = registry.names(kind)
     if not names:
         return None
-    table = Table(title=f"{registry.KINDS[kind]}s ({kind})", show_lines=True, expand=False)
+    flag = _FLAGS.get(kind)
+    title = f"{registry.KINDS[kind]}s" + (f" ({flag} NAME)" if flag else "")
+    table = Table(title=title, show_lines=True, expand=True)
     table.add_column("name", style="bold", no_wrap=True)
-    table.add_column("description")
-    table.add_column("options (default: meaning)")
+    table.add_column("description", ratio=2)
+    table.add_column("options (default: meaning)", ratio=3)
     for name in names:
         try:
             entry = registry.get(kind, name)
@@ -372,7 +378,9 @@ def matches(name: str) -> list[registry.Entry]:
     """Every registered strategy called ``name``, over all kinds (envs included)."""
     found = []
     for kind in registry.KINDS:
-        if name in registry.names(kind) or (kind == "envs" and name.startswith(registry.GYM_PREFIX)):
+        if name in registry.names(kind) or (
+            kind == "envs" and name.startswith(registry.GYM_PREFIX)
+        ):
             found.append(registry.get(kind, name))
     return found
 
@@ -407,9 +415,7 @@ def describe(target: str | None, preset: str | None, console: Console) -> None:
         return
     found = matches(target)
     if not found:
-        words = sorted(
-            {n for k in registry.KINDS for n in registry.names(k)} | set(KIND_ALIASES)
-        )
+        words = sorted({n for k in registry.KINDS for n in registry.names(k)} | set(KIND_ALIASES))
         raise UserError(
             f"No strategy or kind is called '{target}'.{did_you_mean(target, words)} "
             f"Kinds: {', '.join(k for k in registry.KINDS)}; `etgl strategies` lists every "

@@ -110,7 +110,8 @@ def preset_method(name: str) -> Method:
     return Method(name, {"preset": name}, entry.description, "preset")
 
 
-# Keys a method may not set: the command sets them from its flags.
+# Keys a method may not set: the command sets them from its flags ("env" as a name, e.g.
+# env = "umaze"; the env's own options, env.blocks = "original", are a method's to set).
 METHOD_OWNED = {
     "seed": "--seeds",
     "env": "--env",
@@ -119,15 +120,18 @@ METHOD_OWNED = {
 }
 SET_OWNED = {**METHOD_OWNED, "preset": "--methods (or a variant's preset)"}
 VARIANT_EXTRA_KEYS = {"description"}
+MAX_NAME = 100  # a trial id adds _s<seed>, and ids hold at most 128 characters
 
 
 def _keys(data: dict[str, Any], prefix: str = "") -> list[str]:
+    """Every dotted key that holds a value (not a table): {"a": {"b": 1}} -> ["a.b"]."""
     keys = []
     for key, value in data.items():
         dotted = f"{prefix}{key}"
-        keys.append(dotted)
         if isinstance(value, dict):
             keys += _keys(value, f"{dotted}.")
+        else:
+            keys.append(dotted)
     return keys
 
 
@@ -139,7 +143,7 @@ def load_variants(path: Path, env: str) -> dict[str, Method]:
     """
     from etgl_cli import config as cfg
     from etgl_cli import registry
-    from etgl_cli.experiments.sweep import TRIAL_ID, trial_id
+    from etgl_cli.experiments.sweep import trial_id
 
     data = cfg.load_config_file(path)
     if not data:
@@ -159,10 +163,11 @@ def load_variants(path: Path, env: str) -> dict[str, Method]:
                 f"{where}: a variant is a table of settings (e.g. [{name}] then "
                 f"explorer.budget = 40), not {cfg._literal(body)}."
             )
-        if not TRIAL_ID.match(trial_id(name)) or not trial_id(name):
+        ident = trial_id(name)
+        if not ident or len(ident) > MAX_NAME:
             raise UserError(
-                f"{where}: the name cannot name a folder; use letters, digits and . _ + = - "
-                "(up to 100 characters)."
+                f"{where}: the name cannot name the trials' folders; give it a letter or digit "
+                f"and at most {MAX_NAME} characters (e.g. etgl-n40)."
             )
         if name in presets or name in builtin:
             what = "a preset" if name in presets else "a built-in variant of etgl ablate"
@@ -213,10 +218,12 @@ def parse_methods(text: str, variants: dict[str, Method]) -> list[Method]:
     for name in names:
         if name not in known:
             shown = f"'{name}'" if name else "an empty name"
-            extra = "" if variants else " (or a name from a --variants FILE)"
+            kinds = "presets, ablation variants and the variants file's"
+            if not variants:
+                kinds = "presets and ablation variants (or a --variants FILE's names)"
             raise UserError(
                 f"--methods '{text}': {shown} is not a method.{did_you_mean(name, known)} "
-                f"Methods: presets and ablation variants{extra}: {', '.join(known)}."
+                f"Methods: {kinds}: {', '.join(known)}."
             )
         if any(m.name == name for m in chosen):
             raise UserError(f"--methods '{text}' names '{name}' twice; name each once.")
@@ -272,7 +279,11 @@ def parse_sets(sets: list[str], command: str) -> dict[str, Any]:
                 f"--set {key}=... cannot be used with etgl {command}: the command sets it "
                 f"itself from {SET_OWNED[key]}; use that instead."
             )
-    return data
+    # ``--set explorer=ez-greedy`` names a strategy: as a table, the quick protocol's settings
+    # merge into it instead of replacing it.
+    return {
+        k: {"name": v} if k in cfg.SECTIONS and isinstance(v, str) else v for k, v in data.items()
+    }
 
 
 def trial_config(
@@ -287,7 +298,7 @@ def trial_config(
     config = cfg.resolve(file_data=method.data, set_data=set_data, flag_data=flags)
     if not plan.quick:
         return config
-    fixed = {k for k in _keys(set_data)}
+    fixed = set(_keys(set_data))
     changes = quick_settings(config, plan.frames, fixed)
     return cfg.resolve(
         file_data=method.data, set_data=cfg.merge(set_data, changes), flag_data=flags
@@ -371,6 +382,10 @@ def plan_lines(plan: ExperimentPlan, trials: list[TrialSpec]) -> list[str]:
     return lines
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" + ("" if n == 1 else "s")
+
+
 def print_plan(console: Console, plan: ExperimentPlan, trials: list[TrialSpec], out: Path) -> None:
     from rich.table import Table
     from rich.text import Text
@@ -379,7 +394,8 @@ def print_plan(console: Console, plan: ExperimentPlan, trials: list[TrialSpec], 
     if plan.study:
         title += f" --study {plan.study}"
     title += (
-        f" on {plan.env}: {len(plan.methods)} methods x {plan.seeds} seeds = {len(trials)} trials"
+        f" on {plan.env}: {_count(len(plan.methods), 'method')} x {_count(plan.seeds, 'seed')}"
+        f" = {_count(len(trials), 'trial')}"
     )
     if plan.quick:
         title += " (quick protocol)"
@@ -407,7 +423,7 @@ class MethodCost:
     trials_left: int
     frames: int
     fps: float
-    source: str  # how fps was measured
+    source: str  # how fps was measured: "trials" (finished ones), "probe" or "-"
 
 
 @dataclass
@@ -482,7 +498,7 @@ def estimate_cost(
             left += 1
         if rates:
             fps = sum(rates) / len(rates)
-            source = f"mean of {len(rates)} finished trials in {out}"
+            source = f"{len(rates)} trials"
         elif left:
             if console is not None:
                 console.print(
@@ -491,7 +507,7 @@ def estimate_cost(
                     markup=False,
                 )
             fps = probe_fps(mine[0].config)
-            source = f"{PROBE_FRAMES:,}-frame probe (updates from {PROBE_WARMUP:,}, epsilon = 1)"
+            source = "probe"
         else:
             fps, source = 0.0, "-"
         costs.append(MethodCost(method.name, left, plan.frames, fps, source))
@@ -517,8 +533,9 @@ def print_cost(console: Console, estimate: CostEstimate, options: SweepOptions) 
     from rich.table import Table
 
     table = Table(title="estimated cost (--dry-run: nothing was run or written)")
-    for column in ("method", "trials left", "frames each", "frames/s", "CPU time", "measured by"):
-        table.add_column(column, justify="left" if column in ("method", "measured by") else "right")
+    table.add_column("method", overflow="fold")
+    for column in ("trials left", "frames each", "frames/s", "CPU time", "from"):
+        table.add_column(column, justify="left" if column == "from" else "right")
     for m in estimate.methods:
         cpu = m.trials_left * m.frames / m.fps if m.fps > 0 else 0.0
         table.add_row(
@@ -530,16 +547,27 @@ def print_cost(console: Console, estimate: CostEstimate, options: SweepOptions) 
             m.source,
         )
     console.print(table)
+    plural = "s" if estimate.workers != 1 else ""
     where = (
-        f"{estimate.workers} workers"
+        f"{estimate.workers} worker{plural}"
         if options.executor == "local"
         else "Ray (wall time: CPU time / the cluster's free CPUs)"
     )
+    sources = {m.source.split()[-1] for m in estimate.methods}
+    how = []
+    if "trials" in sources:
+        how.append("'N trials': the mean frames/s of this plan's finished trials in the folder")
+    if "probe" in sources:
+        how.append(
+            f"'probe': a {PROBE_FRAMES:,}-frame run of the method's first trial config, updates "
+            f"from frame {PROBE_WARMUP:,}, epsilon as at the start (epsilon_t-greedy's trees "
+            "cost most there, so ETGL methods cost less later in training)"
+        )
     console.print(
-        f"total: {estimate.trials_left} trials, {_hours(estimate.cpu_s)} of CPU time; about "
-        f"{_hours(estimate.wall_s)} of wall time on {where}, one core per worker. The probe "
-        "runs epsilon at its start (epsilon_t-greedy's trees cost most there), so ETGL "
-        "methods cost less than this later in training; on a busy machine, more.",
+        f"total: {_count(estimate.trials_left, 'trial')}, {_hours(estimate.cpu_s)} of CPU time; "
+        "about "
+        f"{_hours(estimate.wall_s)} of wall time on {where}, one core each (more on a busy "
+        f"machine). frames/s from {'; '.join(how) or 'nothing (no trial left)'}.",
         highlight=False,
         markup=False,
         soft_wrap=True,
@@ -572,7 +600,7 @@ def run_experiment(
         print_cost(console, estimate_cost(plan, trials, out, options, console), options)
         return out
     result = run_sweep(plan.kind, trials, out, options, console, command=plan.command())
-    if result.finished:
+    if result.finished and not result.interrupted:  # stopped: exit now (etgl report later)
         write_outputs(out, console)
     code = report_outcome(result, console)
     if code:

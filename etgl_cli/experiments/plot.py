@@ -376,10 +376,10 @@ def terminal_figure(
             ax.set_label(f"panel:{method}")
             if layout is not None and callable(getattr(layout.unwrapped, "plot_layout", None)):
                 layout.unwrapped.plot_layout(ax)
-            per_run = max(1, max_points // max(1, len(mine)))
-            chunks = [read_final_positions(r) for r in mine]
+            chunks = [c for c in (read_final_positions(r) for r in mine) if len(c)]
+            per_run = max(1, max_points // max(1, len(chunks)))
             total = sum(len(c) for c in chunks)
-            shown = [_spread(c, per_run) for c in chunks if len(c)]
+            shown = [_spread(c, per_run) for c in chunks]
             points = np.concatenate(shown) if shown else np.zeros((0, 3))
             if len(points):
                 order = np.argsort(points[:, 2], kind="stable")  # late episodes on top
@@ -395,6 +395,7 @@ def terminal_figure(
                     alpha=0.8,
                     linewidths=0,
                     zorder=3,
+                    gid="final-positions",
                 )
             if spec is not None:
                 x0, x1, y0, y1 = spec.bounds

@@ -35,6 +35,7 @@ Outputs, in ``--out`` (default: the folder given, when one sweep folder or folde
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
 import re
@@ -165,29 +166,38 @@ def run_method(config: RunConfig) -> str:
 
 
 def _sweep_method(labels: dict[str, Any], ident: str) -> str:
+    """A trial's ``method`` label; else its other labels (``et-greedy:env budget=5``)."""
     if "method" in labels:
         return str(labels["method"])
-    parts = [f"{k}={v}" for k, v in labels.items() if k not in LABEL_KEYS_NOT_METHOD]
-    return ", ".join(parts) or ident
+    parts = [(k, v) for k, v in labels.items() if k not in LABEL_KEYS_NOT_METHOD]
+    if not parts:
+        return ident
+    return " ".join([str(parts[0][1]), *(f"{k}={v}" for k, v in parts[1:])])
 
 
 def _read_sweep(folder: Path) -> list[RunRecord]:
     from etgl_cli.experiments.sweep import load_sweep
+    from etgl_cli.trial import load_run_config
 
     plan, outcomes = load_sweep(folder)
     command = shlex.join(plan.command) if plan.command else None
     records = []
     for spec, outcome in zip(plan.trials, outcomes, strict=True):
         labels = spec.labels or {}
+        config = spec.config
+        if (Path(outcome.run_dir) / "config.toml").is_file():
+            # The trial's own config: an extended run (--resume --frames) says its new length.
+            with contextlib.suppress(UserError):
+                config = load_run_config(Path(outcome.run_dir))
         records.append(
             RunRecord(
                 run_dir=Path(outcome.run_dir),
-                env=str(spec.config.env["name"]),
+                env=str(config.env["name"]),
                 method=_sweep_method(labels, spec.id),
-                seed=int(labels.get("seed", spec.config.seed)),
+                seed=int(labels.get("seed", config.seed)),
                 protocol=str(labels.get("protocol", UNRECORDED)),
                 status=outcome.status,
-                config=spec.config,
+                config=config,
                 evals=read_evaluations(Path(outcome.run_dir) / "metrics.csv"),
                 sweep=folder,
                 command=command,
@@ -398,21 +408,16 @@ def _fill(
             f"{len(unfinished)} of {len(group.runs)} runs not finished ({'; '.join(parts)}): "
             "left out of final and best"
         )
-    lengths = sorted({r.frames_done for r in group.finished})
-    if len(lengths) > 1:
-        group.notes.append(
-            f"finished runs of different lengths ({lengths[0]:,} to {lengths[-1]:,} frames): "
-            "their final values are read at different frames"
-        )
     planned = group.planned
     if len(planned) > 1:
         group.notes.append(
-            f"runs planned for different frames ({', '.join(f'{p:,}' for p in planned)})"
+            f"runs of different lengths (planned for {', '.join(f'{p:,}' for p in planned)} "
+            "frames): their final values are read at different frames"
         )
     for c in checkpoints:
         name = f"success@{frames_text(c)}"
         got = len(values[name])
-        if 0 < got < len(group.runs) or (got == 0 and group.runs):
+        if got < len(group.runs):
             group.notes.append(f"{name}: {got} of {len(group.runs)} runs reached {c:,} frames")
     return values, at_frames
 
@@ -653,12 +658,10 @@ def table_rows(
     header = ["method", "runs", "frames", *columns]
     rows = []
     for g in section.groups:
-        done = sorted({r.frames_done for r in g.finished})
-        frames = frames_text(g.planned[-1]) if len(g.planned) == 1 else "mixed"
-        if done and (len(done) > 1 or done[0] < g.planned[-1]):
-            frames += f" (ran {frames_text(done[0])}" + (
-                f"-{frames_text(done[-1])})" if len(done) > 1 else ")"
-            )
+        # Planned frames (a finished run overshoots them by less than one episode).
+        frames = frames_text(g.planned[0])
+        if len(g.planned) > 1:
+            frames += f"-{frames_text(g.planned[-1])} (mixed)"
         rows.append(
             [g.method, g.runs_text(), frames, *(_cell_text(g.cells[c], sep) for c in columns)]
         )
@@ -832,7 +835,10 @@ def print_report(console: Console, report: Report) -> None:
                 caption_justify="left",
             )
             for i, name in enumerate(header):
-                table.add_column(name, justify="left" if i == 0 else "right", no_wrap=i == 0)
+                if i == 0:
+                    table.add_column(name, max_width=24, overflow="fold")
+                else:
+                    table.add_column(name, justify="right")
             for row in rows:
                 table.add_row(*(Text(c) for c in row))
             console.print(table)

@@ -1,0 +1,590 @@
+"""etgl ablate / compare / report / plot: statistics by hand, the quick protocol, the plans,
+end-to-end runs on tiny budgets, and bad input (exit 2, one paragraph, nothing written)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from etgl_cli import config as cfg
+from etgl_cli.cli import app
+from etgl_cli.errors import UserError
+from etgl_cli.experiments import compare as cmp
+from etgl_cli.experiments import plot as plt_
+from etgl_cli.experiments import report as rep
+from etgl_cli.experiments import stats
+from etgl_cli.experiments.ablate import STUDIES
+from etgl_cli.experiments.quick import scaled_decay
+
+HAS_RLIABLE = stats.default_backend() == "rliable"
+BACKENDS = [
+    "numpy",
+    pytest.param("rliable", marks=pytest.mark.skipif(not HAS_RLIABLE, reason="no rliable")),
+]
+# Tiny budgets: a few evaluations of one episode each.
+TINY = ["--quick", "--frames", "1500", "--seeds", "2", "--workers", "1", "--no-live"]
+TINY += ["--set", "schedule.eval_episodes=1"]
+
+
+def invoke(args: list[str]):
+    return CliRunner().invoke(app, args)
+
+
+def one_paragraph(output: str) -> str:
+    text = output.strip()
+    assert "Traceback" not in text
+    assert "\n\n" not in text, text  # one paragraph
+    return " ".join(text.split())
+
+
+@pytest.fixture(autouse=True)
+def few_resamples(monkeypatch):
+    """The tables' bootstraps with 200 resamples (2,000 by default): same code, less time."""
+    monkeypatch.setattr(stats, "BOOTSTRAP_REPS", 200)
+
+
+# --------------------------------------------------------------------------- statistics
+
+
+@pytest.mark.parametrize(
+    ("values", "expected"),
+    [
+        # n = 10: drop int(2.5) = 2 at each end -> mean(0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
+        ([0, 0.2, 0.4, 0.6, 0.8, 1.0, 0.1, 0.3, 0.5, 0.7], 0.45),
+        # n = 8: drop 2 at each end of 0, .1, .2, .4, .6, .8, .9, 1 -> mean(.2, .4, .6, .8)
+        ([0, 0.2, 0.4, 0.6, 0.8, 1.0, 0.1, 0.9], 0.5),
+        ([0.0, 0.0, 1.0], 1 / 3),  # n = 3: int(0.75) = 0 dropped: the mean
+        ([0.3], 0.3),
+    ],
+)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_iqm_by_hand(values, expected, backend) -> None:
+    assert stats.iqm(values) == pytest.approx(expected)
+    interval = stats.iqm_intervals(np.array(values)[:, None], reps=200, backend=backend)[0]
+    assert interval.point == pytest.approx(expected)
+    assert interval.low <= interval.point <= interval.high
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_equal_scores_give_a_zero_width_interval(backend) -> None:
+    scores = np.full((5, 3), 0.4)
+    for interval in stats.iqm_intervals(scores, reps=300, backend=backend):
+        assert (interval.point, interval.low, interval.high) == pytest.approx((0.4, 0.4, 0.4))
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_two_runs_interval_is_the_whole_range(backend) -> None:
+    # Resamples of (0, 1): IQM (= mean for n = 2) 0 with p 1/4, 0.5 with p 1/2, 1 with p 1/4;
+    # the 2.5% and 97.5% percentiles are 0 and 1.
+    interval = stats.iqm_intervals([[0.0], [1.0]], reps=2000, backend=backend)[0]
+    assert (interval.point, interval.low, interval.high) == pytest.approx((0.5, 0.0, 1.0))
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_intervals_are_reproducible_and_leave_numpys_global_state_alone(backend) -> None:
+    scores = np.random.default_rng(7).random((9, 2))
+    np.random.seed(123)
+    before = np.random.get_state()[1].copy()
+    first = stats.iqm_intervals(scores, reps=300, seed=4, backend=backend)
+    assert np.array_equal(np.random.get_state()[1], before)
+    assert stats.iqm_intervals(scores, reps=300, seed=4, backend=backend) == first
+    for column, interval in enumerate(first):
+        assert interval.point == pytest.approx(stats.iqm(scores[:, column]))
+        assert interval.low < interval.point < interval.high
+
+
+@pytest.mark.skipif(not HAS_RLIABLE, reason="no rliable")
+def test_the_two_backends_agree_up_to_monte_carlo_error() -> None:
+    scores = np.random.default_rng(3).random((10, 3))
+    a = stats.iqm_intervals(scores, reps=2000, backend="rliable")
+    b = stats.iqm_intervals(scores, reps=2000, backend="numpy")
+    for x, y in zip(a, b, strict=True):
+        assert x.point == y.point
+        assert abs(x.low - y.low) < 0.05 and abs(x.high - y.high) < 0.05
+
+
+def test_probability_of_improvement_by_hand() -> None:
+    # pairs (x, y): 0.8 beats 0.5 twice, loses to 0.9; 0.2 loses three times -> 2 / 6
+    assert stats.probability_of_improvement([0.2, 0.8], [0.5, 0.5, 0.9]) == pytest.approx(1 / 3)
+    # a tie counts one half: (0.5 vs 0.5) 0.5 + (1 vs 0.5) 1 -> 1.5 / 2
+    assert stats.probability_of_improvement([0.5, 1.0], [0.5]) == pytest.approx(0.75)
+    x, y = [0.1, 0.4, 0.4, 0.9], [0.4, 0.2, 0.7]
+    assert stats.probability_of_improvement(x, y) + stats.probability_of_improvement(
+        y, x
+    ) == pytest.approx(1.0)
+    if HAS_RLIABLE:
+        from rliable import metrics
+
+        rl = metrics.probability_of_improvement(np.array(x)[:, None], np.array(y)[:, None])
+        assert stats.probability_of_improvement(x, y) == pytest.approx(rl)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_improvement_interval_of_separated_methods_is_certain(backend) -> None:
+    interval = stats.improvement_interval([0.8, 0.9, 1.0], [0.0, 0.1], reps=300, backend=backend)
+    assert (interval.point, interval.low, interval.high) == pytest.approx((1.0, 1.0, 1.0))
+
+
+# --------------------------------------------------------------------------- quick protocol
+
+
+def plan_of(methods: str = "etgl-model", env: str = "wallmaze", **kw) -> cmp.ExperimentPlan:
+    args = {"kind": "compare", "env": env, "seeds": 2, "frames": 300_000, "quick": True} | kw
+    return cmp.ExperimentPlan(methods=cmp.parse_methods(methods, {}), **args)
+
+
+def test_quick_protocol_rescales_what_is_tied_to_the_frame_budget() -> None:
+    plan = plan_of("etgl-model,ddpg-ez,ddpg")
+    etgl, ez, ddpg = (cmp.trial_config(plan, m, 0, {}) for m in plan.methods)
+    assert etgl.explorer["decay"] == pytest.approx(0.9999988**20)  # 6M / 300k = 20
+    assert ez.explorer["decay"] == pytest.approx(0.9999988**20)
+    assert etgl.schedule.warmup == 10_000  # 200k x 300k / 6M
+    assert etgl.schedule.eval_every == 10_000  # 300k / 30
+    assert etgl.schedule.frames == 300_000
+    assert etgl.buffer["beta_capacity"] == 25_000  # 5e5 x 0.05
+    assert etgl.buffer["e_capacity"] == 5_000  # 5e4 x 0.05 = 2,500 -> the floor
+    assert ddpg.buffer["capacity"] == 50_000  # 1e6 x 0.05
+    assert "decay" not in ddpg.explorer  # Gaussian noise has no schedule
+    assert etgl.coverage.scale_threshold and ddpg.coverage.scale_threshold
+    # Untouched: learning, the tree budget, epsilon's floor.
+    assert etgl.schedule.updates_per_episode == 10 and etgl.explorer["budget"] == 20
+    assert etgl.explorer["floor"] == 0.01
+    # Epsilon after half the decisions is the thesis's after half of its decisions.
+    thesis_decisions, quick_decisions = 6_000_000, 300_000
+    assert scaled_decay(0.9999988, 300_000) ** (quick_decisions / 2) == pytest.approx(
+        0.9999988 ** (thesis_decisions / 2)
+    )
+
+
+def test_quick_warmup_has_a_floor_and_set_has_the_last_word() -> None:
+    plan = plan_of(frames=3_000)
+    method = plan.methods[0]
+    assert cmp.trial_config(plan, method, 0, {}).schedule.warmup == 300  # floor: frames / 10
+    sets = cmp.parse_sets(["schedule.warmup=123", "explorer.decay=0.9"], "compare")
+    config = cmp.trial_config(plan, method, 0, sets)
+    assert config.schedule.warmup == 123 and config.explorer["decay"] == 0.9
+    assert config.schedule.eval_every == 100  # still rescaled
+
+
+def test_set_may_switch_a_strategy_and_set_env_options_but_not_the_commands_keys() -> None:
+    plan = plan_of()
+    sets = cmp.parse_sets(["explorer=ez-greedy"], "compare")
+    config = cmp.trial_config(plan, plan.methods[0], 0, sets)
+    assert config.explorer["name"] == "ez-greedy"
+    assert config.explorer["decay"] == pytest.approx(0.9999988**20)  # still rescaled
+    assert cmp.parse_sets(["env.max_steps=50"], "compare") == {"env": {"max_steps": 50}}
+    for item in ("env=umaze", "env.name=umaze", "preset=ddpg"):
+        with pytest.raises(UserError):
+            cmp.parse_sets([item], "compare")
+
+
+def test_thesis_protocol_is_the_default() -> None:
+    assert cmp.resolve_counts(False, None, None) == (10, 6_000_000)
+    assert cmp.resolve_counts(True, None, None) == (3, 300_000)
+    plan = plan_of(quick=False, frames=6_000_000)
+    config = cmp.trial_config(plan, plan.methods[0], 3, {})
+    assert config.schedule.eval_every == 100_000 and config.schedule.warmup == 200_000
+    assert config.explorer["decay"] == 0.9999988 and config.seed == 3
+    assert not config.coverage.scale_threshold
+
+
+# --------------------------------------------------------------------------- ablation plans
+
+
+def test_components_study_is_ddpg_plus_one_and_etgl_minus_one() -> None:
+    methods = STUDIES["components"].methods
+    plan = cmp.ExperimentPlan("ablate", "umaze", methods, 1, 6_000_000, False, study="components")
+    got = {m.name: cmp.trial_config(plan, m, 0, {}) for m in methods}
+    names = {
+        n: (c.explorer["name"], c.explorer.get("model"), c.buffer["name"], c.returns["name"])
+        for n, c in got.items()
+    }
+    assert names == {
+        "ddpg": ("gaussian", None, "fifo", "one-step"),
+        "ddpg+et-greedy:env": ("et-greedy", "env", "fifo", "one-step"),
+        "ddpg+et-greedy:buffer": ("et-greedy", "buffer", "fifo", "one-step"),
+        "ddpg+gdrb": ("gaussian", None, "gdrb", "one-step"),
+        "ddpg+longest": ("gaussian", None, "fifo", "longest"),
+        "etgl-model": ("et-greedy", "env", "gdrb", "longest"),
+        "etgl-without-et-greedy": ("gaussian", None, "gdrb", "longest"),
+        "etgl-without-gdrb": ("et-greedy", "env", "fifo", "longest"),
+        "etgl-without-longest": ("et-greedy", "env", "gdrb", "one-step"),
+    }
+    # A component switched in takes the base preset's U-maze values (Tables 5.2-5.3) ...
+    assert got["ddpg+et-greedy:env"].explorer["budget"] == 40
+    assert got["ddpg+et-greedy:buffer"].explorer["delta"] == 0.2
+    assert got["etgl-without-et-greedy"].explorer["sigma"] == [0.3, 0.05]
+    assert got["etgl-without-gdrb"].buffer["capacity"] == 1_000_000
+    # ... and the rest stays the base's: DDPG's 20 updates per episode, ETGL's 10.
+    assert got["ddpg+gdrb"].schedule.updates_per_episode == 20
+    assert got["etgl-without-longest"].schedule.updates_per_episode == 10
+
+
+def test_returns_and_retention_studies() -> None:
+    returns = {m.name: m for m in STUDIES["returns"].methods}
+    retention = {m.name: m for m in STUDIES["retention"].methods}
+    plan = cmp.ExperimentPlan("ablate", "wallmaze", [], 1, 6_000_000, False)
+    avg8 = cmp.trial_config(plan, returns["etgl-avg-8"], 0, {})
+    assert avg8.returns == {"name": "avg-n", "n": 8}
+    assert avg8.explorer["name"] == "et-greedy" and avg8.buffer["name"] == "gdrb"
+    for name, retention_name in (
+        ("etgl-model", "reservoir"),
+        ("etgl-beta-fifo", "fifo"),
+        ("etgl-beta-random", "random"),
+    ):
+        config = cmp.trial_config(plan, retention[name], 0, {})
+        assert config.buffer["beta_retention"] == retention_name
+
+
+def test_a_variants_file_gives_methods_for_compare(tmp_path: Path) -> None:
+    path = tmp_path / "mine.toml"
+    path.write_text(
+        '["etgl-n40"]\npreset = "etgl-model"\ndescription = "N = 40"\nexplorer.budget = 40\n'
+        '["her-longest"]\npreset = "ddpg-her"\nreturns = { name = "longest" }\n'
+    )
+    variants = cmp.load_variants(path, "wallmaze")
+    methods = cmp.parse_methods("her-longest,ddpg,etgl-n40,ddpg+gdrb", variants)
+    assert [m.name for m in methods] == ["her-longest", "ddpg", "etgl-n40", "ddpg+gdrb"]
+    plan = plan_of("ddpg", quick=False, frames=6_000_000)
+    n40 = cmp.trial_config(plan, variants["etgl-n40"], 0, {})
+    assert n40.explorer["budget"] == 40 and n40.preset == "etgl-model"
+    her = cmp.trial_config(plan, variants["her-longest"], 0, {})
+    assert her.relabel["name"] == "her" and her.returns["name"] == "longest"
+    assert variants["etgl-n40"].changes() == "explorer.budget=40"
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+@pytest.mark.parametrize(
+    ("args", "variants", "message"),
+    [
+        (["compare", "--methods", "etgl-model,nosuch"], None, "'nosuch' is not a method"),
+        (["compare", "--methods", "ddpg,ddpg"], None, "names 'ddpg' twice"),
+        (["ablate", "--study", "components2"], None, "not a study of etgl ablate"),
+        (["compare", "--set", "seed=3"], None, "--seeds"),
+        (["ablate", "--set", "schedule.frames=9"], None, "--frames"),
+        (["compare"], "[mine]\nexplorer.budgett = 3\n", "unknown key 'explorer.budgett'"),
+        (["ablate"], "[mine]\nseed = 3\n", "set by the command itself"),
+        (["compare"], "[mine]\nlearning_rate = 3\n", "Unknown setting 'learning_rate'"),
+        (["compare"], "[ddpg]\nexplorer.sigma = 0.1\n", "already a preset"),
+        (["compare"], "mine = 3\n", "a variant is a table of settings"),
+    ],
+)
+def test_bad_input_exits_2_with_one_paragraph_and_writes_nothing(
+    tmp_path: Path, args, variants, message
+) -> None:
+    out = tmp_path / "sweep"
+    extra = ["--out", str(out), "--frames", "1000", "--seeds", "1"]
+    if variants is not None:
+        path = tmp_path / "variants.toml"
+        path.write_text(variants)
+        extra += ["--variants", str(path)]
+        if args == ["compare"]:
+            extra += ["--methods", "ddpg"]
+    result = invoke([*args, *extra])
+    assert result.exit_code == 2, result.output
+    text = one_paragraph(result.output)
+    assert message in text
+    if variants is not None:
+        assert "variants.toml" in text and ("'mine'" in text or "'ddpg'" in text)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["report", "{empty}"], "holds no etgl runs"),
+        (["plot", "{empty}"], "holds no etgl runs"),
+        (["report", "{missing}"], "does not exist"),
+        (["report", "{runs}", "--at", "1x"], "is not a frame count"),
+        (["plot", "{runs}", "--format", "gif"], "not a figure format"),
+        (["plot", "{runs}", "--stat", "median"], "not a statistic"),
+        (["report", "{runs}/ddpg-s0"], "say where with --out"),
+        (["report", "{runs}", "--reference", "sac"], "--reference 'sac' is not a method"),
+    ],
+)
+def test_bad_report_and_plot_input_exits_2_and_writes_nothing(
+    tmp_path: Path, args, message
+) -> None:
+    empty, runs = tmp_path / "empty", tmp_path / "runs"
+    empty.mkdir()
+    write_run(runs / "ddpg-s0", "ddpg", 0, [(1000, 0.5, None)])
+    before = sorted(p.name for p in runs.iterdir())
+    fill = {"{empty}": str(empty), "{missing}": str(tmp_path / "nope"), "{runs}": str(runs)}
+    words = [next((w.replace(k, v) for k, v in fill.items() if k in w), w) for w in args]
+    result = invoke([*words, "--backend", "numpy"] if words[0] == "report" else words)
+    assert result.exit_code == 2, result.output
+    assert message in one_paragraph(result.output)
+    assert list(empty.iterdir()) == []
+    assert sorted(p.name for p in runs.iterdir()) == before
+
+
+# --------------------------------------------------------------------------- report, by hand
+
+
+def write_run(
+    folder: Path,
+    preset: str,
+    seed: int,
+    evals: list[tuple[int, float, float | None]],
+    *,
+    status: str = "finished",
+    planned: int = 3000,
+    episodes: list[tuple[int, float, float]] | None = None,
+) -> Path:
+    """A run folder as etgl train leaves it: config.toml, run.json, metrics.csv (and
+    summary.json when finished, episodes.csv when given)."""
+    folder.mkdir(parents=True)
+    config = cfg.resolve(
+        file_data={"preset": preset},
+        flag_data={
+            "env": {"name": "wallmaze"},
+            "seed": seed,
+            "schedule": {"frames": planned, "eval_every": 1000},
+        },
+    )
+    (folder / "config.toml").write_text(config.to_toml())
+    (folder / "run.json").write_text(json.dumps({"status": status, "frames": evals[-1][0]}))
+    if status == "finished":
+        (folder / "summary.json").write_text(json.dumps({"frames": evals[-1][0]}))
+    with open(folder / "metrics.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["frames", "episodes", "eval_success", "coverage"])
+        for frames, success, coverage in evals:
+            writer.writerow([frames, frames // 100, success, "" if coverage is None else coverage])
+    if episodes is not None:
+        with open(folder / "episodes.csv", "w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(["episode", "frames", "final_x", "final_y"])
+            for i, (frames, x, y) in enumerate(episodes):
+                writer.writerow([i + 1, frames, x, y])
+    return folder
+
+
+@pytest.fixture
+def hand_runs(tmp_path: Path) -> Path:
+    """Two methods on Wall-maze, their numbers chosen so every statistic is easy by hand.
+
+    ddpg (4 finished runs; seed 3 lacks its 2,000-frame evaluation):
+        finals 0.4 0.5 0.9 0.0 -> IQM mean(0.4, 0.5) = 0.45; bests .4 .6 .9 .2 -> 0.5;
+        success at 1k: 0 .1 0 .2 -> 0.05; final coverage .1 .2 .3 .4 -> 0.25
+    etgl-model (2 finished, one at 3,000 and one at 4,000 frames; seed 2 interrupted at 1,000):
+        finals 1.0 0.5 -> 0.75; success at 1k: .5 .5 .8 -> 0.6; at 3k: 1.0 .5 (2 of 3) -> 0.75
+    P(ddpg > etgl-model) on finals: (0 + 0.5 + 1 + 0) / 8 = 0.1875.
+    """
+    root = tmp_path / "runs"
+    for seed, values, coverage in (
+        (0, [0.0, 0.2, 0.4], 0.1),
+        (1, [0.1, 0.6, 0.5], 0.2),
+        (2, [0.0, 0.3, 0.9], 0.3),
+    ):
+        evals = [(1000 * (k + 1), v, coverage) for k, v in enumerate(values)]
+        episodes = [(100 * (k + 1), 0.5 * k % 9, 1.0) for k in range(30)]
+        write_run(root / f"ddpg-s{seed}", "ddpg", seed, evals, episodes=episodes)
+    write_run(root / "ddpg-s3", "ddpg", 3, [(1000, 0.2, 0.4), (3000, 0.0, 0.4)])
+    write_run(
+        root / "etgl-s0", "etgl-model", 0, [(1000, 0.5, None), (2000, 1.0, None), (3000, 1.0, None)]
+    )
+    write_run(
+        root / "etgl-s1",
+        "etgl-model",
+        1,
+        [(1000 * k, 0.5, None) for k in range(1, 5)],
+        planned=4000,
+        episodes=[(100 * (k + 1), 1.0, 0.5 * k % 9) for k in range(40)],
+    )
+    write_run(root / "etgl-s2", "etgl-model", 2, [(1000, 0.8, None)], status="interrupted")
+    return root
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_report_numbers_match_the_hand_computed_ones(hand_runs: Path, backend) -> None:
+    result = invoke(["report", str(hand_runs), "--at", "1k,3k", "--backend", backend])
+    assert result.exit_code == 0, result.output
+    rows = {r["method"]: r for r in read_rows(hand_runs / "report.csv")}
+    assert list(rows) == ["ddpg", "etgl-model"]
+    ddpg, etgl = rows["ddpg"], rows["etgl-model"]
+    assert (ddpg["runs"], ddpg["finished"], etgl["runs"], etgl["finished"]) == ("4", "4", "3", "2")
+    assert ddpg["protocol"] == "unrecorded"
+    expected = {
+        ("ddpg", "final_success"): 0.45,
+        ("ddpg", "best_success"): 0.5,
+        ("ddpg", "success_at_1k"): 0.05,
+        ("ddpg", "final_coverage"): 0.25,
+        ("etgl-model", "final_success"): 0.75,
+        ("etgl-model", "success_at_1k"): 0.6,
+        ("etgl-model", "success_at_3k"): 0.75,
+    }
+    for (method, key), value in expected.items():
+        assert float(rows[method][f"{key}_iqm"]) == pytest.approx(value), (method, key)
+    assert float(ddpg["final_success_mean"]) == pytest.approx(0.45)
+    assert float(ddpg["final_success_std"]) == pytest.approx(math.sqrt(0.1025))
+    assert etgl["final_coverage_n"] == "0" and etgl["final_coverage_iqm"] == ""
+    assert (etgl["success_at_1k_n"], etgl["success_at_3k_n"]) == ("3", "2")
+    # Never silently averaged: every irregularity is written beside the numbers.
+    assert "1 evaluation(s) missing" in ddpg["notes"]
+    for note in ("1 of 3 runs not finished", "different lengths", "success@3k: 2 of 3 runs"):
+        assert note in etgl["notes"], note
+    poi = {(r["method_x"], r["method_y"]): r for r in read_rows(hand_runs / "improvement.csv")}
+    assert float(poi[("ddpg", "etgl-model")]["p_x_better"]) == pytest.approx(0.1875)
+    assert float(poi[("etgl-model", "ddpg")]["p_x_better"]) == pytest.approx(0.8125)
+    low, high = (
+        float(poi[("ddpg", "etgl-model")]["low"]),
+        float(poi[("ddpg", "etgl-model")]["high"]),
+    )
+    assert 0.0 <= low <= 0.1875 <= high <= 1.0  # the reference (first method) gets a CI
+    md = (hand_runs / "report.md").read_text()
+    assert "| ddpg | 4/4 | 3k | 0.45 [" in md
+    assert "| etgl-model | 2/3 (1 interrupted) | 3k-4k (mixed) |" in md
+    for fact in ("protocol not recorded", "interquartile mean", "seed 0", "etgl report"):
+        assert fact in md
+
+
+def test_plot_draws_every_figure_with_its_panels(hand_runs: Path) -> None:
+    result = invoke(["plot", str(hand_runs), "--format", "svg", "--backend", "numpy"])
+    assert result.exit_code == 0, result.output
+    for name in ("success.svg", "coverage.svg", "terminal-wallmaze.svg"):
+        assert (hand_runs / name).read_text().lstrip().startswith("<?xml"), name
+    runs = rep.collect_runs([hand_runs])
+    by_method = plt_.sections(runs)[("wallmaze", "unrecorded")]
+    # etgl-model's curve: its finished runs (3,000 and 4,000 frames) up to 3,000 frames:
+    # means (0.5, 0.75, 0.75), one std (0, 0.25, 0.25).
+    curve = plt_.make_curve(
+        "etgl-model", by_method["etgl-model"], "success", "mean", 10, 0, "numpy"
+    )
+    assert curve is not None and curve.frames == [1000, 2000, 3000]
+    assert curve.centre == pytest.approx([0.5, 0.75, 0.75])
+    assert curve.low == pytest.approx([0.5, 0.5, 0.5]) and curve.high == pytest.approx([0.5, 1, 1])
+    assert curve.cut is not None and "3,000" in curve.cut
+    fig = plt_.curves_figure(runs, "success", backend="numpy")
+    panels = [a for a in fig.axes if a.get_label().startswith("panel:")]
+    assert len(panels) == 1 and len(panels[0].get_lines()) == 2  # a curve per method
+    coverage = plt_.curves_figure(runs, "coverage", backend="numpy")
+    assert [len(a.get_lines()) for a in coverage.axes] == [1]  # only ddpg has coverage
+    terminal = plt_.terminal_figure("wallmaze", "unrecorded", by_method, max_points=10)
+    labels = sorted(a.get_label() for a in terminal.axes)
+    assert labels == ["colorbar", "panel:ddpg", "panel:etgl-model"]
+    # at most 10 points a panel, spread over the runs with episodes: 3 x 3 and 1 x 10
+    scatter = [c for a in terminal.axes for c in a.collections if c.get_gid() == "final-positions"]
+    assert sorted(len(c.get_offsets()) for c in scatter) == [9, 10]
+
+
+# --------------------------------------------------------------------------- end to end
+
+
+def test_etgl_compare_end_to_end(tmp_path: Path) -> None:
+    out = tmp_path / "cmp"
+    args = [
+        "compare",
+        "--env",
+        "wallmaze",
+        "--methods",
+        "etgl-model,ddpg",
+        *TINY,
+        "--out",
+        str(out),
+    ]
+    result = invoke(args)
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in (out / "trials").iterdir()) == [
+        "ddpg_s0",
+        "ddpg_s1",
+        "etgl-model_s0",
+        "etgl-model_s1",
+    ]
+    plan = json.loads((out / "sweep.json").read_text())
+    assert plan["kind"] == "compare" and "--quick" in plan["command"]
+    assert {t["labels"]["protocol"] for t in plan["trials"]} == {"quick"}
+    rows = read_rows(out / "report.csv")
+    assert [(r["method"], r["runs"], r["finished"]) for r in rows] == [
+        ("etgl-model", "2", "2"),
+        ("ddpg", "2", "2"),
+    ]
+    assert set(rep.csv_header(rep.build_report(rep.collect_runs([out])))) == set(rows[0])
+    for row in rows:
+        assert 0.0 <= float(row["final_success_iqm"]) <= 1.0
+        assert 0.0 <= float(row["final_coverage_iqm"]) <= 1.0  # Wall-maze has a coverage spec
+        assert row["success_at_250_n"] == "2" and row["success_at_1.5k_n"] == "2"
+    assert len(read_rows(out / "improvement.csv")) == 2
+    md = (out / "report.md").read_text()
+    assert "## wallmaze: quick protocol (1,500 frames)" in md
+    assert "| etgl-model | 2/2 | 1.5k |" in md and "runs made by: etgl compare" in md
+    for name in ("success.png", "coverage.png", "terminal-wallmaze.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG", name
+    runs = rep.collect_runs([out])
+    fig = plt_.curves_figure(runs, "success", backend="numpy")
+    assert "quick protocol" in fig._suptitle.get_text()
+    assert [len(a.get_lines()) for a in fig.axes] == [2]
+    terminal = plt_.terminal_figure("wallmaze", "quick", plt_.sections(runs)[("wallmaze", "quick")])
+    assert len([a for a in terminal.axes if a.get_label().startswith("panel:")]) == 2
+    # The same command with --dry-run reads frames/s from the finished trials: nothing left.
+    dry = invoke([*args, "--dry-run"])
+    assert dry.exit_code == 0, dry.output
+    text = " ".join(dry.output.split())
+    assert "total: 0 trials" in text and "this plan's finished trials" in text
+
+
+def test_etgl_ablate_end_to_end(tmp_path: Path) -> None:
+    out = tmp_path / "abl"
+    result = invoke(["ablate", "--env", "wallmaze", "--study", "returns", *TINY, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "etgl-avg-8" in result.output and "returns.name=avg-n" in result.output  # the plan
+    plan = json.loads((out / "sweep.json").read_text())
+    assert plan["kind"] == "ablate"
+    assert {t["labels"]["study"] for t in plan["trials"]} == {"returns"}
+    configs = {t["id"]: t["config"] for t in plan["trials"]}
+    assert configs["etgl-avg-8_s1"]["returns"] == {"name": "avg-n", "n": 8}
+    assert configs["etgl-model_s0"]["returns"]["name"] == "longest"
+    rows = read_rows(out / "report.csv")
+    assert [(r["method"], r["finished"]) for r in rows] == [
+        ("etgl-model", "2"),
+        ("etgl-avg-8", "2"),
+    ]
+    assert "quick protocol" in (out / "report.md").read_text()
+    for name in ("success.png", "coverage.png", "terminal-wallmaze.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG", name
+
+
+def test_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
+    tmp_path: Path, monkeypatch
+) -> None:
+    monkeypatch.setattr(cmp, "PROBE_FRAMES", 400)
+    monkeypatch.setattr(cmp, "PROBE_WARMUP", 200)
+    out = tmp_path / "abl"
+    args = ["ablate", "--env", "wallmaze", "--study", "retention", "--quick", "--seeds", "4"]
+    result = invoke([*args, "--dry-run", "--out", str(out), "--workers", "2"])
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.output.split())
+    for name in ("etgl-model", "etgl-beta-fifo", "etgl-beta-random", "quick protocol"):
+        assert name in text
+    assert "3 methods x 4 seeds = 12 trials" in text
+    assert "a 400-frame run" in text and "total: 12 trials" in text
+    assert not out.exists()
+
+
+def test_help_of_the_experiment_commands_imports_nothing_heavy() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\nfrom etgl_cli.cli import app\n"
+        "for args in (['--help'], ['compare', '--help'], ['report', '--help']):\n"
+        "    try:\n        app(args)\n    except SystemExit:\n        pass\n"
+        "heavy = [m for m in ('torch', 'mujoco', 'matplotlib', 'scipy', 'rliable', 'numpy')"
+        " if m in sys.modules]\n"
+        "assert not heavy, heavy"
+    )
+    probe = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert probe.returncode == 0, probe.stderr

@@ -1,0 +1,43 @@
+"""Learning regression: ETGL-DDPG must still find and learn the goal, measured, not assumed.
+
+U-maze with the quick schedule of the main job (examples/configs/quickstart-umaze.toml) for
+200k frames: about 100 s of one core. Measured on this project's 2-core CPU
+(`etgl train --config examples/configs/quickstart-umaze.toml --frames 200000`): eval success
+0.2 at 125k frames, 0.9 at 150k and 175k, 0.7 at 200k. An explorer that stops reaching the goal
+(a broken tree search, density or stop rule), a buffer that drops successes or a return
+estimator that stops propagating them leaves the greedy policy at 0.
+"""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from etgl_cli.config import parse_set, resolve
+from etgl_cli.trial import Trial
+
+QUICK_UMAZE = [
+    "schedule.frames=200000",
+    "schedule.warmup=20000",
+    "schedule.warmup_acting=actor",
+    "schedule.eval_every=25000",
+    "schedule.eval_episodes=10",
+    "schedule.checkpoint_every=200000",
+    "explorer.decay=0.999988",  # 0.9999988 ** (6e6 / 6e5): the thesis's curve over 600k frames
+    "explorer.stop=goal",
+    "seed=0",
+]
+
+
+@pytest.mark.slow
+def test_etgl_ddpg_learns_umaze_on_the_quick_schedule(tmp_path):
+    config = resolve(
+        set_data=parse_set(QUICK_UMAZE),
+        flag_data={"preset": "etgl-model", "env": {"name": "umaze"}},
+    )
+    result = Trial.start(config, tmp_path / "run").run()
+    with (tmp_path / "run" / "episodes.csv").open() as f:
+        successes = sum(int(row["success"]) for row in csv.DictReader(f))
+    assert successes >= 50, "exploration stopped reaching the goal"
+    assert result.best_success >= 0.5, "the greedy policy did not learn the goal"
