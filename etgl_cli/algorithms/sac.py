@@ -33,9 +33,9 @@ a ~ pi(.|s, g) from the algorithm's own numpy stream (SAC's stochastic acting), 
 ``greedy`` attribute is ``policy()``, the mean action, for the explorers that take the greedy
 action (epsilon_t-greedy and epsilon_z-greedy between their options, a noise-free Gaussian
 step: ``getattr(policy, "greedy", policy)(obs)``). Explorers that perturb the policy's
-action (``gaussian``, ``count-bonus``) perturb the sample: a = clip(sample + N(0, sigma^2), box). Table 5.1's
-per-environment action noise (N(0, 0.2) Wall-maze, N(0, (0.3, 0.05)) MuJoCo) is therefore
-added to a sampled action, as Stable-Baselines3 adds ``action_noise`` to SAC's sample (there
+action (``gaussian``, ``count-bonus``) perturb the sample: a = clip(sample + N(0, sigma^2),
+box). Table 5.1's per-environment action noise (N(0, 0.2) Wall-maze, N(0, (0.3, 0.05))
+MuJoCo) is therefore added to a sampled action, as Stable-Baselines3 adds ``action_noise`` to SAC's sample (there
 in units of the [-1, 1] box, here in the env's action units, as for DDPG); with
 ``explorer.sigma = 0`` SAC acts with its own stochastic policy alone.
 
