@@ -28,15 +28,15 @@ actor loss sees alpha detached and the temperature loss sees log pi detached).
 
 Acting. ``policy()`` is a numpy copy of the actor (refreshed after each update phase) whose
 call gives the deterministic action tanh(m) * h + o, the mean action; evaluation uses it.
-``behaviour_policy()`` is what the trial hands the explorer in training: its call draws
-a ~ pi(.|s, g) from the algorithm's own numpy stream (SAC's stochastic acting), and its
-``greedy`` attribute is ``policy()``, the mean action, for the explorers that take the greedy
-action (epsilon_t-greedy and epsilon_z-greedy between their options, a noise-free Gaussian
-step: ``getattr(policy, "greedy", policy)(obs)``). Explorers that perturb the policy's
-action (``gaussian``, ``count-bonus``) perturb the sample: a = clip(sample + N(0, sigma^2),
-box). Table 5.1's per-environment action noise (N(0, 0.2) Wall-maze, N(0, (0.3, 0.05))
-MuJoCo) is therefore added to a sampled action, as Stable-Baselines3 adds ``action_noise`` to SAC's sample (there
-in units of the [-1, 1] box, here in the env's action units, as for DDPG); with
+``behaviour_policy()`` is what the trial hands the explorer in training: its call draws a ~
+pi(.|s, g) from the algorithm's own numpy stream (SAC's stochastic acting), and its ``greedy``
+attribute is ``policy()``, the mean action, for the explorers that take the greedy action
+(epsilon_t-greedy and epsilon_z-greedy between their options, a noise-free Gaussian step:
+``getattr(policy, "greedy", policy)(obs)``). Explorers that perturb the policy's action
+(``gaussian``, ``count-bonus``) perturb the sample: a = clip(sample + N(0, sigma^2), box).
+Table 5.1's per-environment action noise (N(0, 0.2) Wall-maze, N(0, (0.3, 0.05)) MuJoCo) is
+therefore added to a sampled action, as Stable-Baselines3 adds ``action_noise`` to SAC's sample
+(there in units of the [-1, 1] box, here in the env's action units, as for DDPG); with
 ``explorer.sigma = 0`` SAC acts with its own stochastic policy alone.
 
 Episode start, termination and truncation are the return estimator's business (the
