@@ -14,7 +14,9 @@ stopped (every column but ``fps`` and ``wall_s``).
 
 from __future__ import annotations
 
+import json
 import math
+import shutil
 import signal
 import threading
 import time
@@ -35,6 +37,7 @@ from etgl_cli.errors import UserError
 from etgl_cli.protocols import Transition
 from etgl_cli.records import EPISODE_COLUMNS, METRIC_COLUMNS, CsvSink, Sink, TensorBoardSink
 from etgl_cli.rundir import (
+    RUN_FILES,
     RunLock,
     RunStatus,
     atomic_write,
@@ -69,6 +72,10 @@ CHECKPOINT = "checkpoint.pt"
 class TrialFailed(Exception):
     """The trial stopped at run time (a non-finite loss, a full disk...): ``run.json`` says
     ``failed`` with this message, and the last good checkpoint is kept."""
+
+
+class NonFiniteError(Exception):
+    """A loss or a network parameter became NaN or inf (turned into ``TrialFailed``)."""
 
 
 class TrialInterrupted(Exception):
@@ -298,7 +305,7 @@ class Trial:
                     self.record_eval()
                 self.checkpoint()
                 result = self.result()
-                atomic_write(self.run_dir / "summary.json", _json(result.as_dict()))
+                atomic_write(self.run_dir / "summary.json", json.dumps(result.as_dict(), indent=2))
                 self.status.update("finished", frames=s.frames)
                 return result
         except TrialInterrupted:
@@ -548,16 +555,6 @@ class Trial:
         return TrialInterrupted(signum, self.run_dir, self.state.frames, checkpoint)
 
 
-class NonFiniteError(Exception):
-    pass
-
-
-def _json(data: dict[str, Any]) -> str:
-    import json
-
-    return json.dumps(data, indent=2)
-
-
 def _tensors(state: Any, prefix: str = "") -> Iterator[tuple[str, torch.Tensor]]:
     if isinstance(state, torch.Tensor):
         yield prefix, state
@@ -661,8 +658,6 @@ def run_or_resume(
     status = read_status(run_dir) or {}
     has_checkpoint = (run_dir / CHECKPOINT).is_file()
     if status.get("status") == "finished" and (run_dir / "summary.json").is_file():
-        import json
-
         summary = json.loads((run_dir / "summary.json").read_text())
         if frames is None or frames <= summary["frames"]:
             return TrialResult.from_dict(summary)
@@ -694,10 +689,6 @@ def _comparable(config: RunConfig) -> dict[str, Any]:
 
 
 def _clear_run_files(run_dir: Path) -> None:
-    import shutil
-
-    from etgl_cli.rundir import RUN_FILES
-
     for name in RUN_FILES:
         path = run_dir / name
         if path.is_dir():

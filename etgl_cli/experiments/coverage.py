@@ -867,7 +867,9 @@ def plot_visits(
                 markersize=2,
                 zorder=1,
             )
-        env.unwrapped.plot_layout(ax)
+        draw_layout = getattr(env.unwrapped, "plot_layout", None)
+        if callable(draw_layout):  # optional: the heat map stands without the walls
+            draw_layout(ax)
         ax.set_xlim(x0 - 0.1, x1 + 0.1)
         ax.set_ylim(y0 - 0.1, y1 + 0.1)
         seeds = sum(1 for r in results if r.explorer == choice.label and r.budget == budget)
