@@ -322,7 +322,9 @@ def parse_checkpoints(text: str) -> list[int]:
 def default_checkpoints(runs: list[RunRecord]) -> list[int]:
     """1/6, 1/2 and all of the most common planned frames (1M, 3M, 6M for 6M)."""
     budget = Counter(r.planned_frames for r in runs).most_common(1)[0][0]
-    return sorted({max(1, budget // 6), max(1, budget // 2), budget})
+    # Readable columns: 400k gives 67k, 200k, 400k rather than 66666.
+    sixth = round(budget / 6, -3) if budget >= 6_000 else budget // 6
+    return sorted({max(1, int(sixth)), max(1, budget // 2), budget})
 
 
 # --------------------------------------------------------------------------- statistics
