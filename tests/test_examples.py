@@ -197,3 +197,12 @@ def test_the_curve_never_fails_a_run(tmp_path):
     (tmp_path / "metrics.csv").write_text("frames,eval_success\n100,0.5\n200,1.0\n")
     assert plot_success_curve(tmp_path, tmp_path / "missing" / "curve.png") is None  # unwritable
     assert plot_success_curve(tmp_path) == tmp_path / "success_curve.png"
+
+
+@pytest.mark.parametrize("path", sorted((EXAMPLES / "variants").glob("*.toml")), ids=str)
+def test_example_variants_files_load_for_every_thesis_env(path):
+    from etgl_cli.experiments.compare import load_variants
+
+    for env in ("wallmaze", "umaze", "pointpush"):  # each variant's config resolves there
+        methods = load_variants(path, env)
+        assert methods and all(m.source.startswith("variants") for m in methods.values())
