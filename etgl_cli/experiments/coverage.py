@@ -875,7 +875,8 @@ def plot_visits(
         seeds = sum(1 for r in results if r.explorer == choice.label and r.budget == budget)
         cell = [r.coverage for r in results if r.explorer == choice.label and r.budget == budget]
         cov = f"coverage {np.mean(cell):.2f}" if cell else "no finished trial"
-        ax.set_title(f"{choice.label}, N = {budget}\n{cov} ({seeds} seeds)", fontsize=8)
+        noun = "seed" if seeds == 1 else "seeds"
+        ax.set_title(f"{choice.label}, N = {budget}\n{cov} ({seeds} {noun})", fontsize=8)
     if image is not None:
         bar = fig.colorbar(image, ax=list(axes), shrink=0.8, pad=0.02)
         bar.set_label("log10(1 + mean visits per cell); dots: >= K", fontsize=7)
