@@ -298,9 +298,9 @@ class Trial:
                     if self._signal is not None:
                         raise self._interrupted(checkpoint=True)
                     if s.frames >= s.next_checkpoint:
-                        self.checkpoint()
-                        while s.next_checkpoint <= s.frames:
+                        while s.next_checkpoint <= s.frames:  # saved: the next one to take
                             s.next_checkpoint += schedule.checkpoint_every
+                        self.checkpoint()
                 if s.last_eval_frames != s.frames:
                     self.record_eval()
                 self.checkpoint()

@@ -119,6 +119,9 @@ def test_sigkill_at_random_moments_then_resume_equals_the_straight_run(straight,
         code = run_until(cmd, run_dir, int(target), signal.SIGKILL)
         assert code == -signal.SIGKILL, f"the run ended before episode {target}"
         assert read_status(run_dir)["status"] == "running"  # killed: nobody could say more
+        if (run_dir / "checkpoint.pt").exists():  # it names the next checkpoint, not itself
+            loop = torch.load(run_dir / "checkpoint.pt", weights_only=False)["loop"]
+            assert loop["next_checkpoint"] > loop["frames"]
         cmd = etgl("train", "--resume", str(run_dir), "--quiet")
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
