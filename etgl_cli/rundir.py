@@ -13,6 +13,7 @@ import fcntl
 import json
 import os
 import socket
+import time
 from collections.abc import Mapping
 from datetime import datetime, timezone
 from pathlib import Path
@@ -213,7 +214,15 @@ class RunLock:
                 f"Cannot lock the run folder '{self.run_dir}': {err.strerror}."
             ) from None
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            # A few tries: a reader probing the lock (``lock_holder``) holds it for an instant.
+            for attempt in range(10):
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    break
+                except BlockingIOError:
+                    if attempt == 9:
+                        raise
+                    time.sleep(0.01)
         except OSError as err:
             holder = os.read(fd, 200).decode(errors="replace").split()
             os.close(fd)

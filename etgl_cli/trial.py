@@ -143,6 +143,7 @@ class LoopState:
     loss_sums: dict[str, Any] = field(default_factory=dict)  # tensors: no sync per update
     loss_count: int = 0
     wall_s: float = 0.0  # wall time of the sessions before this one
+    coverage_threshold: float | None = None  # K, fixed at the start (envs with coverage)
     csv_rows: dict[str, int] = field(default_factory=dict)
 
 
@@ -196,7 +197,10 @@ class Trial:
         coverage_columns: list[str] = []
         if ctx.coverage is not None:
             self.visits = VisitGrid(ctx.coverage)
-            self.coverage_threshold = effective_threshold(config, ctx.env_name)
+            # Fixed when the run starts: extending a run must not move K mid-curve.
+            if state.coverage_threshold is None:
+                state.coverage_threshold = effective_threshold(config, ctx.env_name)
+            self.coverage_threshold = state.coverage_threshold
             coverage_columns = ["coverage"]
         self.csv = CsvSink(
             run_dir,
@@ -217,10 +221,17 @@ class Trial:
 
     @classmethod
     def start(
-        cls, config: RunConfig, run_dir: Path, sinks: Sequence[Sink] = (), *, unique: bool = False
+        cls,
+        config: RunConfig,
+        run_dir: Path,
+        sinks: Sequence[Sink] = (),
+        *,
+        unique: bool = False,
+        lock: RunLock | None = None,
     ) -> Trial:
         """A fresh trial. Every check (names, values, capabilities, the folder) happens before
-        anything is written, so a mistake never leaves a half-made run folder behind."""
+        anything is written, so a mistake never leaves a half-made run folder behind.
+        ``lock``: the folder's lock, already held (a restart in place)."""
         torch.set_num_threads(config.torch_threads)
         if not unique:
             check_new_run_dir(run_dir)
@@ -228,7 +239,7 @@ class Trial:
         if config.tensorboard:
             TensorBoardSink.check_available()
         run_dir = create_run_dir(run_dir, unique=unique)
-        lock = RunLock(run_dir).acquire()
+        lock = lock or RunLock(run_dir).acquire()
         try:
             atomic_write(run_dir / "config.toml", dump_for_file(config))
             status = RunStatus(run_dir, config.schedule.frames)
@@ -358,7 +369,6 @@ class Trial:
             else:
                 s.tree_steps += 1
                 builder.cut()  # no return window may run across an unstored step
-                builder.cut()  # no window may run across an unstored step
             explorer.observe(
                 Transition(obs, action, float(reward), next_obs, terminated, truncated), stored
             )
@@ -672,8 +682,13 @@ def restart_trial(
     """A run folder with no checkpoint yet has nothing to continue: start it again, in place."""
     if frames is not None:
         config = _with_frames(config, frames)
-    _clear_run_files(run_dir)
-    return Trial.start(config, run_dir, sinks)
+    lock = RunLock(run_dir).acquire()  # before anything is deleted: one writer only
+    try:
+        _clear_run_files(run_dir)
+        return Trial.start(config, run_dir, sinks, lock=lock)
+    except BaseException:
+        lock.release()
+        raise
 
 
 def _with_frames(config: RunConfig, frames: int) -> RunConfig:

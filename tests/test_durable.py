@@ -327,3 +327,17 @@ def test_run_folder_mistakes_exit_2_and_touch_nothing(tmp_path, monkeypatch, arg
     assert needle in result.output and "Traceback" not in result.output
     assert sorted(str(p) for p in tmp_path.rglob("*")) == before
     assert (tmp_path / "only-status" / "run.json").read_text() == '{"status": "failed"}'
+
+
+def test_extending_a_run_keeps_its_coverage_threshold(tmp_path):
+    # K x frames / 1e6 with frames the budget the run started with: 1000 x 3000 / 1e6 = 3.
+    run_dir = tmp_path / "run"
+    Trial.start(_config("coverage.scale_threshold=true"), run_dir).run()
+    before = rows(run_dir / "metrics.csv")
+    result = run_or_resume(None, run_dir, frames=6000)
+    assert result.frames >= 6000
+    loop = torch.load(run_dir / "checkpoint.pt", weights_only=False)["loop"]
+    assert loop["coverage_threshold"] == 3.0
+    after = rows(run_dir / "metrics.csv")
+    assert after[: len(before)] == before
+    assert [float(r["coverage"]) for r in after] == sorted(float(r["coverage"]) for r in after)

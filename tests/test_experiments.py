@@ -588,3 +588,11 @@ def test_help_of_the_experiment_commands_imports_nothing_heavy() -> None:
     )
     probe = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert probe.returncode == 0, probe.stderr
+
+
+def test_a_metrics_row_cut_by_a_kill_is_not_read_as_an_evaluation(tmp_path):
+    from etgl_cli.experiments.report import read_evaluations
+
+    path = tmp_path / "metrics.csv"
+    path.write_text("frames,eval_success,coverage\n1000,0.5,0.2\n2000,0.3")  # "0.35" cut short
+    assert [(e.frames, e.success) for e in read_evaluations(path)] == [(1000, 0.5)]

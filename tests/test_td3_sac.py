@@ -362,7 +362,7 @@ def test_sac_losses_and_temperature_step_by_hand(box_ctx, kind):
     action, log_prob = sac_hand_sample(x, xi_pi)
     min_q = np.minimum(linear_q(W1, x, action), linear_q(W2, x, action))
     actor_loss = np.mean(alpha * log_prob - min_q)
-    target_entropy = -2.0  # -|A|
+    target_entropy = -2.0 + math.log(2.0) + math.log(0.5)  # -|A| + sum log h, h = (2, 0.5)
     alpha_loss = -np.mean(math.log(alpha) * (log_prob + target_entropy))
     np.testing.assert_allclose(float(stats["critic_loss"]), critic_loss, rtol=1e-5)
     np.testing.assert_allclose(float(stats["actor_loss"]), actor_loss, rtol=1e-5)
@@ -574,3 +574,13 @@ def test_greedy_explorer_steps_take_sacs_mean_action(box_ctx, explorer, options)
     chooser.begin_episode(obs)
     action = chooser.act(obs, algo.behaviour_policy()).action
     np.testing.assert_allclose(action, algo.policy()(obs), rtol=1e-6)
+
+
+def test_sacs_default_target_entropy_is_minus_a_on_the_normalised_box(ctx):
+    # U-maze's point robot: half-widths (1, 0.25). log pi is in action units, so -|A| on the
+    # [-1, 1] box is -2 + log 1 + log 0.25 here; a set target is taken as given.
+    low, high = np.array([-1.0, -0.25], np.float32), np.array([1.0, 0.25], np.float32)
+    point_robot = SimpleNamespace(**{**vars(ctx), "action_low": low, "action_high": high})
+    algo = SAC(SACConfig(), point_robot)
+    assert algo.target_entropy == pytest.approx(-2.0 + math.log(0.25), rel=1e-6)
+    assert SAC(SACConfig(target_entropy=-1.5), point_robot).target_entropy == -1.5

@@ -120,7 +120,9 @@ class SACConfig(ConfigModel):
         True, description="Learn alpha towards the target entropy; false keeps init_alpha."
     )
     target_entropy: float | None = Field(
-        None, description="Entropy the temperature aims for, in nats; None means -|A|."
+        None,
+        description="Entropy the temperature aims for, in nats of the env's action units; "
+        "None means -|A| on the [-1, 1] box, i.e. -|A| + sum(log half-width) here.",
     )
     log_std_min: float = Field(-20.0, description="Lower clamp of the actor's log-std.")
     log_std_max: float = Field(2.0, description="Upper clamp of the actor's log-std.")
@@ -229,8 +231,12 @@ class SAC:
         self.log_alpha = nn.Parameter(
             torch.tensor(math.log(config.init_alpha)), requires_grad=config.autotune
         )
+        # log pi is a density in the env's action units; -|A| is the rule for the [-1, 1]
+        # box, so the default target moves with the box (-|A| + sum log h), keeping alpha's
+        # equilibrium that of Stable-Baselines3 / Haarnoja et al. whatever the action box.
+        default_target = -float(act_dim) + float(self.actor.log_scale_sum)
         self.target_entropy = (
-            -float(act_dim) if config.target_entropy is None else float(config.target_entropy)
+            default_target if config.target_entropy is None else float(config.target_entropy)
         )
         self.critic_opt = adam(self.critic.parameters(), config.critic_lr)
         groups: list[dict[str, Any]] = [{"params": list(self.actor.parameters())}]

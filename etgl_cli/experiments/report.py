@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import io
 import math
 import re
 import shlex
@@ -133,7 +134,10 @@ def read_evaluations(metrics_csv: Path) -> list[Evaluation]:
     if not metrics_csv.is_file():
         return []
     out = []
-    with open(metrics_csv, newline="") as handle:
+    text = metrics_csv.read_text()
+    if text and not text.endswith("\n"):  # a row cut by a kill mid-write: not an evaluation
+        text = text[: text.rfind("\n") + 1]
+    with io.StringIO(text, newline="") as handle:
         for row in csv.DictReader(handle):
             frames = _number(row.get("frames"))
             if frames is None:

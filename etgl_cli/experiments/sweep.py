@@ -388,6 +388,8 @@ def _outcome_from_folder(out: Path, spec: TrialSpec) -> TrialOutcome:
         outcome.status, outcome.summary = "finished", summary
     elif state == "running" and lock_holder(run_dir) is not None:
         outcome.status = "running"
+    elif state == "interrupted":  # a rerun after an old failure: the error is stale
+        outcome.status = "interrupted"
     elif error_file.is_file():
         outcome.status, outcome.error = "failed", error_file.read_text()
     elif state == "failed":
@@ -453,6 +455,12 @@ def run_sweep(
             raise UserError(f"Cannot create the sweep folder '{out}': {err.strerror}.") from None
         lock = RunLock(out).acquire()
         try:
+            # Again under the lock: another sweep may have written its plan since the check.
+            if _check_out(out, kind, trials) != existing:
+                raise UserError(
+                    f"Another etgl sweep wrote a plan into '{out}' while this one started; "
+                    "rerun the command to check the plan against it."
+                )
             if not existing:
                 document = _plan_document(kind, trials, command)
                 atomic_write(out / PLAN_FILE, json.dumps(document, indent=2) + "\n")
