@@ -17,7 +17,7 @@ discount from ``etgl_cli.returns``), alpha = exp(log_alpha) as it stands before 
     L_Q   = sum_i mean_j w_j (y_j - Q_i(s_j, g_j, a_j))^2
     a~    ~ pi(.|s_j, g_j)  (reparameterised)
     L_pi  = mean_j [ alpha log pi(a~|s_j) - min(Q_1, Q_2)(s_j, g_j, a~) ]
-    L_alpha = -mean_j log_alpha * (log pi(a~|s_j) + H_target)        H_target = -|A| by default
+    L_alpha = -mean_j log_alpha * (log pi(a~|s_j) + H_target)   H_target = -|A| + sum_i log h_i
     theta' <- tau * theta + (1 - tau) * theta'                     both critic targets
 
 ``discount`` already holds gamma^k, or 0 where the window reached the goal, so a window that
