@@ -511,7 +511,7 @@ def envs_show(
     if png is not None:
         _check_png_path(png)
         if not callable(getattr(entry.obj, "plot_layout", None)):
-            drawable = ", ".join(_envs_with_layout()) or "none"
+            drawable = ", ".join(registry.envs_offering("plot_layout")) or "none"
             raise UserError(
                 f"Environment '{name}' has no layout drawing (plot_layout), so --png cannot "
                 f"draw it; drop --png to see its facts. Environments with one: {drawable}."
@@ -537,20 +537,6 @@ def _check_png_path(png: Path) -> None:
         raise UserError(
             f"--png {png}: the folder {png.parent} {problem}; create it or pick another path."
         )
-
-
-def _envs_with_layout() -> list[str]:
-    from etgl_cli import registry
-
-    found = []
-    for env_name in registry.names("envs"):
-        try:
-            entry = registry.get("envs", env_name)
-        except UserError:  # a plugin whose optional dependency is missing
-            continue
-        if callable(getattr(entry.obj, "plot_layout", None)):
-            found.append(env_name)
-    return found
 
 
 def _env_facts(name: str, entry: Any, env: Any) -> Table:

@@ -93,6 +93,20 @@ def get(kind: str, name: str) -> Entry:
     return Entry(kind, name, obj)
 
 
+def envs_offering(method: str) -> list[str]:
+    """Registered environments whose class has ``method`` (e.g. ``coverage_spec``); plugins
+    whose optional dependency is missing are skipped."""
+    found = []
+    for name in names("envs"):
+        try:
+            entry = get("envs", name)
+        except UserError:
+            continue
+        if callable(getattr(entry.obj, method, None)):
+            found.append(name)
+    return found
+
+
 def check_capabilities(entry: Entry, env_name: str, capabilities: frozenset[str]) -> None:
     """Stop before the first frame when a strategy needs what the env lacks."""
     missing = entry.requires - capabilities

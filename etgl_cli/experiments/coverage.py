@@ -366,23 +366,9 @@ def parse_sets(sets: list[str], pure: bool) -> dict[str, Any]:
     return data
 
 
-def coverage_envs() -> list[str]:
-    """Registered environments whose class offers ``coverage_spec``."""
-    from etgl_cli import registry
-
-    found = []
-    for name in registry.names("envs"):
-        try:
-            entry = registry.get("envs", name)
-        except UserError:  # a plugin whose optional dependency is missing
-            continue
-        if callable(getattr(entry.obj, "coverage_spec", None)):
-            found.append(name)
-    return found
-
-
 def check_env(config: RunConfig) -> tuple[Any, Any]:
     """The env (built once) and its coverage spec; an env without one is a ``UserError``."""
+    from etgl_cli import registry
     from etgl_cli.build import make_env
     from etgl_cli.protocols import HasCoverage
 
@@ -394,7 +380,7 @@ def check_env(config: RunConfig) -> tuple[Any, Any]:
         raise UserError(
             f"Environment '{name}' has no coverage_spec (the reachable 0.5 x 0.5 cells "
             "coverage is measured on), so etgl coverage cannot measure it. Environments with "
-            f"one: {', '.join(coverage_envs()) or 'none'}."
+            f"one: {', '.join(registry.envs_offering('coverage_spec')) or 'none'}."
         )
     return env, base.coverage_spec()
 
