@@ -143,6 +143,14 @@ class RunConfig(ConfigModel):
     """Everything one trial needs; ``etgl train --print-config`` shows it as TOML."""
 
     preset: str = Field(DEFAULT_PRESET, description="Preset the defaults came from.")
+    preset_values: str | None = Field(
+        None,
+        description="Which of the preset's value sets filled what the config does not set; "
+        "the built-in presets have 'fidelity' (the default, measured to reproduce Fig 5.2a "
+        "over seeds: GDRB's D_beta a FIFO of 1e6, which keeps recent data as the authors' "
+        "code does, and for ETGL the authors' 2e4 warm-up) and 'thesis-text' (Tables 5.1-5.3 "
+        "as printed: a reservoir D_beta of 5e5, 1e6 on Point-push, and a 2e5 warm-up).",
+    )
     seed: int = Field(0, ge=0, description="Run seed; every component's stream derives from it.")
     gamma: float = Field(0.99, gt=0.0, le=1.0, description="Discount factor.")
     env: dict[str, Any] = Field(description="Environment: name and its options.")
@@ -552,8 +560,10 @@ def resolve(
     preset_name = _pick("preset", file_data, set_data, flag_data) or DEFAULT_PRESET
     env_name = _pick("env", file_data, set_data, flag_data) or DEFAULT_ENV
     preset = registry.get("presets", preset_name).obj()
-    base = preset.defaults(env_name)
+    value_set = _value_set(preset, preset_name, file_data, set_data, flag_data)
+    base = preset.defaults(env_name, value_set) if value_set else preset.defaults(env_name)
     base["preset"] = preset_name
+    base["preset_values"] = value_set
     base.setdefault("env", {})
     base["env"] = {"name": env_name, **{k: v for k, v in base["env"].items() if k != "name"}}
     data = base
@@ -571,6 +581,26 @@ def resolve(
         raise UserError(_explain(err, "", RunConfig)) from None
 
 
+def _value_set(preset: Any, preset_name: str, *sources: dict[str, Any]) -> str | None:
+    """The preset value set a config asks for (``preset_values``), else the preset's first;
+    ``None`` for a preset that has no value sets."""
+    offered: tuple[str, ...] = tuple(getattr(preset, "value_sets", ()))
+    asked = None
+    for source in sources:
+        if source.get("preset_values") is not None:
+            asked = source["preset_values"]
+    if asked is None:
+        return offered[0] if offered else None
+    if not isinstance(asked, str) or asked not in offered:
+        sets = f"one of: {', '.join(offered)}" if offered else "it has none"
+        raise UserError(
+            f"preset_values = {_literal(asked)} is not a value set of preset '{preset_name}' "
+            f"({sets}). 'fidelity' reproduces the thesis's figures; 'thesis-text' is Tables "
+            "5.1-5.3 as printed (e.g. --set preset_values=thesis-text)."
+        )
+    return asked
+
+
 def _with_strategy_defaults(
     preset: Any, env_name: str, current: dict[str, Any], source: dict[str, Any]
 ) -> dict[str, Any]:
@@ -586,7 +616,9 @@ def _with_strategy_defaults(
             continue
         if new["name"] == current.get(section, {}).get("name"):
             continue
-        defaults = preset.strategy_defaults(env_name, section, new["name"])
+        value_set = current.get("preset_values")
+        extra = (value_set,) if value_set else ()
+        defaults = preset.strategy_defaults(env_name, section, new["name"], *extra)
         source[section] = {**defaults, **new}
     return source
 

@@ -60,6 +60,8 @@ class FieldFacts:
     range: str
     description: str
     presets: list[tuple[list[str], str]]  # (environments, value) groups; empty: none set
+    # The preset's other value sets (``preset_values``), where they give other values.
+    other_sets: list[tuple[str, list[tuple[list[str], str]]]]
 
 
 # --------------------------------------------------------------------------- fields
@@ -187,7 +189,18 @@ def group_by_value(values: dict[str, Any]) -> list[tuple[list[str], str]]:
     return [(envs, text) for text, envs in groups.items()]
 
 
-def preset_field_values(kind: str, name: str, preset: str) -> dict[str, dict[str, Any]]:
+def value_sets(maker: Any) -> tuple[str, ...]:
+    """The preset's value sets (``preset_values``); the first is its default."""
+    return tuple(getattr(maker, "value_sets", ()))
+
+
+def _defaults(maker: Any, env: str, value_set: str | None) -> dict[str, Any]:
+    return maker.defaults(env, value_set) if value_set else maker.defaults(env)
+
+
+def preset_field_values(
+    kind: str, name: str, preset: str, value_set: str | None = None
+) -> dict[str, dict[str, Any]]:
     """``{field: {env: value}}``: what ``preset`` gives strategy ``name`` on each env.
 
     Where the preset itself uses the strategy, its own section (``preset.defaults(env)``, with
@@ -199,12 +212,13 @@ def preset_field_values(kind: str, name: str, preset: str) -> dict[str, dict[str
         return {}
     maker = registry.get("presets", preset).obj()
     out: dict[str, dict[str, Any]] = {}
+    extra = (value_set,) if value_set else ()
     for env in env_names():
-        own = maker.defaults(env).get(section)
+        own = _defaults(maker, env, value_set).get(section)
         if isinstance(own, dict) and own.get("name") == name:
             values = {k: v for k, v in own.items() if k != "name"}
         else:
-            values = maker.strategy_defaults(env, section, name)
+            values = maker.strategy_defaults(env, section, name, *extra)
         for field, value in values.items():
             out.setdefault(field, {})[env] = value
     return out
@@ -216,9 +230,19 @@ def field_facts(entry: registry.Entry, preset: str) -> list[FieldFacts]:
     if model is None:
         return []
     by_env = preset_field_values(entry.kind, entry.name, preset)
+    others = {
+        value_set: preset_field_values(entry.kind, entry.name, preset, value_set)
+        for value_set in value_sets(registry.get("presets", preset).obj())[1:]
+    }
     facts = []
     for field, info in model.model_fields.items():
         default = info.get_default(call_default_factory=True)
+        mine = group_by_value(by_env.get(field, {}))
+        other_sets = [
+            (value_set, groups)
+            for value_set, values in others.items()
+            if (groups := group_by_value(values.get(field, {}))) and groups != mine
+        ]
         facts.append(
             FieldFacts(
                 name=field,
@@ -226,7 +250,8 @@ def field_facts(entry: registry.Entry, preset: str) -> list[FieldFacts]:
                 default="required" if info.is_required() else value_text(default),
                 range=range_text(info),
                 description=info.description or "",
-                presets=group_by_value(by_env.get(field, {})),
+                presets=mine,
+                other_sets=other_sets,
             )
         )
     return facts
@@ -261,6 +286,9 @@ def field_rows(facts: list[FieldFacts], preset: str, env_count: int) -> Table:
         if fact.presets:
             text.append(f"\npreset {preset}: ", style="green")
             text.append(_groups_text(fact.presets, env_count))
+        for value_set, groups in fact.other_sets:
+            text.append(f"\npreset {preset} with preset_values={value_set}: ", style="green")
+            text.append(_groups_text(groups, env_count))
         grid.add_row(fact.name, text)
     return grid
 
@@ -332,14 +360,32 @@ def preset_table(entry: registry.Entry) -> Table:
     """Every setting a preset makes, with its value per env (envs grouped where equal)."""
     maker = entry.obj()
     envs = env_names()
-    per_env = {env: flatten(maker.defaults(env)) for env in envs}
+    sets = value_sets(maker)
+    per_set = {
+        value_set: {env: flatten(_defaults(maker, env, value_set)) for env in envs}
+        for value_set in (sets or (None,))
+    }
+    per_env = next(iter(per_set.values()))
     keys = list(dict.fromkeys(k for values in per_env.values() for k in values))
-    table = Table(title=f"{entry.name}: settings per environment", show_lines=False)
+    title = f"{entry.name}: settings per environment"
+    if sets:
+        title += f" (preset_values={sets[0]}; other value sets in the rows they change)"
+    table = Table(title=title, show_lines=False)
     table.add_column("setting", style="bold", no_wrap=True)
     table.add_column("value per environment")
     for key in keys:
-        values = {env: per_env[env][key] for env in envs if key in per_env[env]}
-        table.add_row(key, _groups_text(group_by_value(values), len(envs)))
+        if key == "preset_values":
+            continue
+        text = ""
+        shown = None
+        for value_set, by_env in per_set.items():
+            values = {env: by_env[env][key] for env in envs if key in by_env[env]}
+            groups = _groups_text(group_by_value(values), len(envs))
+            if shown is None:
+                text, shown = groups, groups
+            elif groups != shown:
+                text += f"\n{value_set}: {groups}"
+        table.add_row(key, text)
     return table
 
 

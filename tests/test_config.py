@@ -15,9 +15,49 @@ def test_default_preset_is_etgl_with_the_perfect_model():
     assert config.preset == "etgl-model" and config.env["name"] == "wallmaze"
     assert config.explorer["name"] == "et-greedy" and config.explorer["model"] == "env"
     assert config.explorer["budget"] == 20 and config.explorer["decay"] == 0.9999988
-    assert config.buffer["name"] == "gdrb" and config.buffer["beta_capacity"] == 500_000
+    assert config.buffer["name"] == "gdrb" and config.buffer["beta_capacity"] == 1_000_000
+    assert config.buffer["beta_retention"] == "fifo" and config.schedule.warmup == 20_000
+    assert config.preset_values == "fidelity"
     assert config.returns["name"] == "longest"
     assert config.schedule.updates_per_episode == 10  # Table 5.2, Wall-maze
+
+
+@pytest.mark.parametrize(
+    ("env", "capacity"), [("wallmaze", 500_000), ("umaze", 500_000), ("pointpush", 1_000_000)]
+)
+def test_thesis_text_values_are_one_set_away(env: str, capacity: int) -> None:
+    """Table 5.2 as printed: a reservoir D_beta of 5e5 (1e6 on Point-push), warm-up 2e5."""
+    text = cfg.resolve(set_data={"preset_values": "thesis-text"}, flag_data={"env": env})
+    assert text.preset_values == "thesis-text"
+    assert text.buffer["beta_capacity"] == capacity
+    assert text.buffer["beta_retention"] == "reservoir" and text.schedule.warmup == 200_000
+    fidelity = cfg.resolve(flag_data={"env": env})
+    assert fidelity.buffer["beta_capacity"] == 1_000_000
+    assert fidelity.buffer["beta_retention"] == "fifo" and fidelity.schedule.warmup == 20_000
+    # Everything else is the same in both value sets.
+    a, b = text.model_dump(), fidelity.model_dump()
+    for data in (a, b):
+        data.pop("preset_values")
+        data["schedule"].pop("warmup")
+        data["buffer"] = {k: v for k, v in data["buffer"].items() if not k.startswith("beta_")}
+    assert a == b
+
+
+def test_value_set_reaches_a_strategy_switched_by_flag_and_baselines_keep_their_warmup() -> None:
+    switched = cfg.resolve(
+        set_data={"preset_values": "thesis-text"},
+        flag_data={**DDPG, "buffer": {"name": "gdrb"}},
+    )
+    assert switched.buffer["beta_capacity"] == 500_000
+    assert switched.buffer["beta_retention"] == "reservoir"
+    ddpg = cfg.resolve(flag_data={**DDPG, "buffer": {"name": "gdrb"}})
+    assert ddpg.buffer["beta_retention"] == "fifo" and ddpg.schedule.warmup == 200_000
+
+
+@pytest.mark.parametrize("value", ["paper", 3, ""])
+def test_unknown_value_set_is_a_user_error_naming_the_sets(value: object) -> None:
+    with pytest.raises(UserError, match="fidelity, thesis-text"):
+        cfg.resolve(set_data={"preset_values": value})
 
 
 def test_ddpg_preset_defaults_for_wallmaze_and_mujoco_noise():

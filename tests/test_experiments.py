@@ -21,6 +21,7 @@ from etgl_cli.experiments import report as rep
 from etgl_cli.experiments import stats
 from etgl_cli.experiments.ablate import STUDIES
 from etgl_cli.experiments.quick import scaled_decay
+from etgl_cli.trial import load_run_config
 
 HAS_RLIABLE = stats.default_backend() == "rliable"
 BACKENDS = [
@@ -144,10 +145,11 @@ def test_quick_protocol_rescales_what_is_tied_to_the_frame_budget() -> None:
     etgl, ez, ddpg = (cmp.trial_config(plan, m, 0, {}) for m in plan.methods)
     assert etgl.explorer["decay"] == pytest.approx(0.9999988**20)  # 6M / 300k = 20
     assert ez.explorer["decay"] == pytest.approx(0.9999988**20)
-    assert etgl.schedule.warmup == 10_000  # 200k x 300k / 6M
+    assert etgl.schedule.warmup == 5_000  # 20k x 300k / 6M = 1k -> the 5k floor
+    assert ddpg.schedule.warmup == 10_000  # 200k x 300k / 6M
     assert etgl.schedule.eval_every == 10_000  # 300k / 30
     assert etgl.schedule.frames == 300_000
-    assert etgl.buffer["beta_capacity"] == 25_000  # 5e5 x 0.05
+    assert etgl.buffer["beta_capacity"] == 50_000  # 1e6 x 0.05
     assert etgl.buffer["e_capacity"] == 5_000  # 5e4 x 0.05 = 2,500 -> the floor
     assert ddpg.buffer["capacity"] == 50_000  # 1e6 x 0.05
     assert "decay" not in ddpg.explorer  # Gaussian noise has no schedule
@@ -189,7 +191,7 @@ def test_thesis_protocol_is_the_default() -> None:
     assert cmp.resolve_counts(True, None, None) == (3, 300_000)
     plan = plan_of(quick=False, frames=6_000_000)
     config = cmp.trial_config(plan, plan.methods[0], 3, {})
-    assert config.schedule.eval_every == 100_000 and config.schedule.warmup == 200_000
+    assert config.schedule.eval_every == 100_000 and config.schedule.warmup == 20_000
     assert config.explorer["decay"] == 0.9999988 and config.seed == 3
     assert not config.coverage.scale_threshold
 
@@ -234,8 +236,8 @@ def test_returns_and_retention_studies() -> None:
     assert avg8.returns == {"name": "avg-n", "n": 8}
     assert avg8.explorer["name"] == "et-greedy" and avg8.buffer["name"] == "gdrb"
     for name, retention_name in (
-        ("etgl-model", "reservoir"),
-        ("etgl-beta-fifo", "fifo"),
+        ("etgl-model", "fifo"),
+        ("etgl-beta-reservoir", "reservoir"),
         ("etgl-beta-random", "random"),
     ):
         config = cmp.trial_config(plan, retention[name], 0, {})
@@ -567,7 +569,7 @@ def test_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
     result = invoke([*args, "--dry-run", "--out", str(out), "--workers", "2"])
     assert result.exit_code == 0, result.output
     text = " ".join(result.output.split())
-    for name in ("etgl-model", "etgl-beta-fifo", "etgl-beta-random", "quick protocol"):
+    for name in ("etgl-model", "etgl-beta-reservoir", "etgl-beta-random", "quick protocol"):
         assert name in text
     assert "3 methods x 4 seeds = 12 trials" in text
     assert "a 400-frame run" in text and "total: 12 trials" in text
@@ -596,3 +598,20 @@ def test_a_metrics_row_cut_by_a_kill_is_not_read_as_an_evaluation(tmp_path):
     path = tmp_path / "metrics.csv"
     path.write_text("frames,eval_success,coverage\n1000,0.5,0.2\n2000,0.3")  # "0.35" cut short
     assert [(e.frames, e.success) for e in read_evaluations(path)] == [(1000, 0.5)]
+
+
+def test_report_keeps_runs_set_apart_by_options_in_their_own_rows(tmp_path: Path) -> None:
+    root = tmp_path / "runs"
+    write_run(root / "thesis", "etgl-model", 0, [(1000, 0.0, None), (3000, 0.0, None)])
+    fifo = write_run(root / "fifo", "etgl-model", 0, [(1000, 1.0, None), (3000, 1.0, None)])
+    config = load_run_config(fifo).model_dump(mode="json")
+    config["explorer"]["stop"] = "goal"
+    config["buffer"]["beta_retention"] = "random"
+    (fifo / "config.toml").write_text(cfg.RunConfig.model_validate(config).to_toml())
+    result = invoke(["report", str(root), "--backend", "numpy"])
+    assert result.exit_code == 0, result.output
+    rows = {r["method"]: r for r in read_rows(root / "report.csv")}
+    variant = "etgl-model[explorer.stop=goal,buffer.beta_retention=random]"
+    assert sorted(rows) == ["etgl-model", variant]
+    assert float(rows["etgl-model"]["final_success_iqm"]) == 0.0
+    assert float(rows[variant]["final_success_iqm"]) == 1.0

@@ -26,6 +26,12 @@ QUICK_UMAZE = [
     "schedule.checkpoint_every=200000",
     "explorer.decay=0.999988",  # 0.9999988 ** (6e6 / 6e5): the thesis's curve over 600k frames
     "explorer.stop=goal",
+    # The D_beta this test was measured with. Below 5e5 stored frames a reservoir and the
+    # preset's FIFO of 1e6 hold the same data, but the reservoir's keys draw from the buffer's
+    # generator, so the two sample different batches: the FIFO stream of seed 0 first succeeds
+    # later than 200k frames (see the main job's numbers in docs/reproducing.md).
+    "buffer.beta_retention=reservoir",
+    "buffer.beta_capacity=500000",
     "seed=0",
 ]
 

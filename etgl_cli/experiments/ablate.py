@@ -16,9 +16,9 @@ Studies (``--study``):
   the whole, as single additions cannot.
 - ``returns`` (Fig 5.6): longest n-step vs avg-8 (MMDDPG's mean of the 1..8-step targets)
   inside ETGL-DDPG with the perfect model.
-- ``retention``: GDRB's D_beta retention inside ETGL-DDPG: reservoir (the default, Table
-  5.2's reading), FIFO (thesis 5.4: "similar results") and random eviction (the authors'
-  code).
+- ``retention``: GDRB's D_beta retention inside ETGL-DDPG: FIFO (the presets' default, the
+  recent window the authors' code keeps), reservoir (Table 5.2's reading) and random
+  eviction (the authors' code), each at the preset's D_beta capacity.
 
 ``--variants FILE`` adds a user's own variants (the format of ``compare.load_variants``); with
 ``--variants`` and no ``--study``, the plan is the file's variants alone.
@@ -118,10 +118,10 @@ RETURNS = [
 RETENTION = [
     FULL,
     _variant(
-        "etgl-beta-fifo",
-        "ETGL-DDPG, GDRB's D_beta FIFO (oldest out) instead of reservoir",
+        "etgl-beta-reservoir",
+        "ETGL-DDPG, GDRB's D_beta a reservoir (Table 5.2's reading) instead of FIFO",
         preset="etgl-model",
-        buffer={"beta_retention": "fifo"},
+        buffer={"beta_retention": "reservoir"},
     ),
     _variant(
         "etgl-beta-random",

@@ -103,8 +103,8 @@ def protocol_text(protocol: str, frames: int | None) -> str:
     if protocol == "thesis":
         if frames == THESIS_FRAMES:
             return (
-                f"thesis protocol ({THESIS_FRAMES:,} frames, Tables 5.1-5.3's settings, "
-                f"evaluation every {THESIS_EVAL_EVERY:,})"
+                f"thesis protocol ({THESIS_FRAMES:,} frames, the presets' settings of Tables "
+                f"5.1-5.3, evaluation every {THESIS_EVAL_EVERY:,})"
             )
         return (
             f"thesis settings at {shown} frames (not rescaled: warm-up, epsilon decay and "

@@ -150,15 +150,46 @@ def read_evaluations(metrics_csv: Path) -> list[Evaluation]:
     return out
 
 
+# How long a run trains, how it is measured and how often it checkpoints: runs that differ
+# only in these are the same method (the report notes different lengths and eval grids).
+SCHEDULE_KEYS_NOT_METHOD = ("frames", "checkpoint_every", "eval_every", "eval_episodes")
+
+
+def _flat(options: dict[str, Any], prefix: str) -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in options.items():
+        if isinstance(value, dict):
+            flat.update(_flat(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def _option_text(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, list):
+        return "[" + ",".join(_option_text(v) for v in value) + "]"
+    return str(value)
+
+
 def run_method(config: RunConfig) -> str:
-    """A lone run's method: its preset, with the strategies it switched from the preset's."""
+    """A lone run's method: its preset, with the strategies it switched from the preset's and
+    the options it set (``etgl-model[buffer.beta_retention=fifo]``), so that runs set apart by
+    ``--set`` are never pooled under one label."""
     from etgl_cli import config as cfg
 
     try:
-        base = cfg.resolve(file_data={"preset": config.preset}, flag_data={"env": config.env})
+        asked = {"preset_values": config.preset_values} if config.preset_values else {}
+        base = cfg.resolve(
+            file_data={"preset": config.preset, **asked}, flag_data={"env": config.env}
+        )
+        first = cfg.resolve(file_data={"preset": config.preset}, flag_data={"env": config.env})
     except UserError:
         return config.preset
     changed = []
+    if base.preset_values != first.preset_values:
+        changed.append(f"preset_values={base.preset_values}")
     for section in ("algo", "explorer", "buffer", "returns", "relabel"):
         mine, theirs = getattr(config, section), getattr(base, section)
         if mine.get("name") != theirs.get("name") or mine.get("model") != theirs.get("model"):
@@ -166,6 +197,20 @@ def run_method(config: RunConfig) -> str:
             if "model" in mine:
                 name += f":{mine['model']}"
             changed.append(f"{section}={name}")
+            continue
+        ours, preset = _flat(mine, f"{section}."), _flat(theirs, f"{section}.")
+        changed += [
+            f"{key}={_option_text(value)}"
+            for key, value in ours.items()
+            if key in preset and preset[key] != value
+        ]
+    ours = config.schedule.model_dump()
+    preset = base.schedule.model_dump()
+    changed += [
+        f"schedule.{key}={_option_text(value)}"
+        for key, value in ours.items()
+        if key not in SCHEDULE_KEYS_NOT_METHOD and preset.get(key) != value
+    ]
     return f"{config.preset}[{','.join(changed)}]" if changed else config.preset
 
 

@@ -18,9 +18,11 @@ retention keeps it) and, when ``success`` is set (it terminated at the goal), al
 truncated episodes never enter D_e. Windows read only within an episode of one storage.
 
 Capacities: Table 5.2 gives D_beta 5e5 transitions (Wall-maze, U-maze; the default) and 1e6
-(Point-push), D_e 5e4; the authors' code keeps a D_beta ("memory") of 1e6 transitions, a deque
-shuffled every 5e5 pushes, so a full one drops a random transition and keeps mostly recent
-data: ``--set buffer.beta_capacity=1000000 --set buffer.beta_retention=random``.
+(Point-push), D_e 5e4; the authors' Wall-maze code keeps a D_beta ("memory") of 5e5
+transitions, a deque shuffled every 2.5e5 pushes (1e6 / 5e5 in their later code), so a full
+one drops a random transition and keeps mostly recent data: ``--set
+buffer.beta_retention=random``. The presets' "fidelity" values (``preset_values``) keep a
+recent window too, with FIFO and 1e6, the setting measured to reproduce Fig 5.2a here.
 
 Deviations from the thesis: tau_e = n / M with episode n of M is replaced by frames done /
 total frames (the loop's ``progress``; M is not known in advance when episodes end early);
@@ -50,15 +52,16 @@ class GDRBConfig(ConfigModel):
         500_000,
         ge=1,
         description="Capacity of D_beta (every episode) in transitions: 5e5 (thesis Table "
-        "5.2, Wall-maze and U-maze), 1e6 (Table 5.2 Point-push, and the authors' code).",
+        "5.2, Wall-maze and U-maze, and the authors' Wall-maze code), 1e6 (Table 5.2 "
+        "Point-push, the authors' later code, and the presets' fidelity values).",
     )
     beta_retention: RetentionName = Field(
         "reservoir",
         description="Retention of D_beta: reservoir (thesis Table 5.2's reading: every "
         "transition of training kept about equally likely), fifo (oldest out; thesis 4.4 "
-        "reports it works similarly) or random (the authors' code, a deque shuffled every "
-        "5e5 pushes: a full D_beta evicts uniformly random whole episodes, keeping mostly "
-        "recent data).",
+        "reports it works similarly; the presets' fidelity values) or random (the authors' "
+        "code, a deque shuffled every half capacity of pushes: a full D_beta evicts "
+        "uniformly random whole episodes, keeping mostly recent data).",
     )
     e_capacity: int = Field(
         50_000, ge=1, description="Capacity of D_e (successful episodes, FIFO) in transitions."

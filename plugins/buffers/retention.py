@@ -10,8 +10,10 @@ one by name, so a buffer offering a retention option (GDRB's D_beta) gets every 
 - ``reservoir``: random-key reservoir over whole episodes (``reservoir.ReservoirRetention``):
   every transition of the whole training is kept with about equal probability.
 - ``random``: while the new episode does not fit, evict a stored episode drawn uniformly
-  (the new one always enters). This is the authors' D_beta: a ``deque(maxlen=1e6)`` shuffled
-  every 5e5 pushes, so a push into a full deque drops a random transition of the older data.
+  (the new one always enters). This is the authors' D_beta: in the Wall-maze code behind
+  Fig 5.2a a ``deque(maxlen=5e5)`` shuffled every 2.5e5 pushes (1e6 and 5e5 in their later
+  multi-environment code), so a push into a full deque drops a random transition of the
+  older data.
 
 Why uniform over episodes, not by length. Dropping a random *transition* ends its episode's
 life with probability proportional to the episode's length, and it is the transitions'
@@ -27,7 +29,8 @@ its episode's length, so short (often successful) episodes would pile up: with l
 18 alternating, they would hold half the stored transitions instead of a tenth (a test checks
 both numbers).
 
-Deviation from the authors' code: they shuffle once every 5e5 pushes, so the newest 0-5e5
+Deviation from the authors' code: they shuffle once every half capacity of pushes, so the
+newest 0-0.5 capacity
 transitions are never evicted and each older one survives a period with probability 1/2
 (mean age about 0.75 x capacity); here every insertion evicts at random among all older
 episodes (mean age about 1 x capacity). Both keep mostly recent data, where a reservoir's

@@ -39,6 +39,25 @@ ETGL_DECAY = _by_env(0.9999988, 0.9999988, 0.9999992)
 ETGL_BUDGET = _by_env(20, 40, 40)
 BM_DELTA = _by_env(0.1, 0.2, 0.2)
 GDRB_BETA_CAPACITY = _by_env(500_000, 500_000, 1_000_000)
+ETGL_WARMUP = 200_000
+
+# Where the thesis text and the authors' code disagree, the config's ``preset_values`` picks
+# the value set: "fidelity" (the default) holds the values that reproduced Fig 5.2a over
+# seeds here, "thesis-text" Tables 5.1-5.3 as printed (docs/reproducing.md, "Wall-maze
+# fidelity"). The authors' D_beta is a deque (5e5 in their Wall-maze code, 1e6 later) that
+# evicts at random from the older data, so it keeps a recent window, as FIFO does.
+VALUE_SETS: dict[str, dict[str, Any]] = {
+    "fidelity": {
+        "gdrb": {"beta_capacity": _by_env(*[1_000_000] * 3), "beta_retention": "fifo"},
+        "etgl_warmup": 20_000,
+    },
+    "thesis-text": {
+        "gdrb": {"beta_capacity": GDRB_BETA_CAPACITY, "beta_retention": "reservoir"},
+        "etgl_warmup": ETGL_WARMUP,
+    },
+}
+VALUE_SET_NAMES = tuple(VALUE_SETS)
+DEFAULT_VALUE_SET = "fidelity"
 GDRB_E_CAPACITY = 50_000
 # Table 5.3 (DDPG variants) and 5.1.
 ACTION_NOISE = _by_env(0.2, [0.3, 0.05], [0.3, 0.05])
@@ -83,9 +102,13 @@ SCHEDULE = {
 }
 
 
-def strategy_values(env: str) -> dict[str, dict[str, dict[str, Any]]]:
-    """The thesis's settings of every strategy on ``env``, by section and strategy name."""
+def strategy_values(
+    env: str, value_set: str = DEFAULT_VALUE_SET
+) -> dict[str, dict[str, dict[str, Any]]]:
+    """The thesis's settings of every strategy on ``env``, by section and strategy name;
+    ``value_set`` picks between the values the text and the authors' code disagree on."""
     f = family(env)
+    gdrb = VALUE_SETS[value_set]["gdrb"]
     density = {"name": "grid", "cell": 0.5}
     return {
         "algo": {
@@ -111,26 +134,34 @@ def strategy_values(env: str) -> dict[str, dict[str, dict[str, Any]]]:
         "buffer": {
             "fifo": {"capacity": 1_000_000},
             "reservoir": {"capacity": 1_000_000},
-            "gdrb": {"beta_capacity": GDRB_BETA_CAPACITY[f], "e_capacity": GDRB_E_CAPACITY},
+            "gdrb": {
+                "beta_capacity": gdrb["beta_capacity"][f],
+                "beta_retention": gdrb["beta_retention"],
+                "e_capacity": GDRB_E_CAPACITY,
+            },
         },
         "relabel": {"her": {"strategy": "future", "k": HER_K[f]}},
         "returns": {"avg-n": {"n": 8}},
     }
 
 
-def strategy_defaults(env: str, section: str, name: str) -> dict[str, Any]:
-    return copy.deepcopy(strategy_values(env).get(section, {}).get(name, {}))
+def strategy_defaults(
+    env: str, section: str, name: str, value_set: str = DEFAULT_VALUE_SET
+) -> dict[str, Any]:
+    return copy.deepcopy(strategy_values(env, value_set).get(section, {}).get(name, {}))
 
 
-def compose(env: str, updates: int, algo: str = "ddpg", **names: str) -> dict[str, Any]:
+def compose(
+    env: str, updates: int, algo: str = "ddpg", value_set: str = DEFAULT_VALUE_SET, **names: str
+) -> dict[str, Any]:
     """A preset's config: the named algorithm and strategies with their per-env values."""
     config: dict[str, Any] = {
         "gamma": 0.99,
-        "algo": {"name": algo, **strategy_defaults(env, "algo", algo)},
+        "algo": {"name": algo, **strategy_defaults(env, "algo", algo, value_set)},
         "schedule": {**SCHEDULE, "updates_per_episode": updates},
     }
     for section, name in names.items():
-        config[section] = {"name": name, **strategy_defaults(env, section, name)}
+        config[section] = {"name": name, **strategy_defaults(env, section, name, value_set)}
     return config
 
 
@@ -145,21 +176,28 @@ class TablePreset:
     etgl = False
     explorer_options: ClassVar[dict[str, Any]] = {}
     schedule_options: ClassVar[dict[str, Any]] = {}
+    # The value sets a config picks with ``preset_values`` (the first is the default).
+    value_sets: ClassVar[tuple[str, ...]] = VALUE_SET_NAMES
 
-    def defaults(self, env: str) -> dict[str, Any]:
+    def defaults(self, env: str, value_set: str = DEFAULT_VALUE_SET) -> dict[str, Any]:
         updates = ETGL_UPDATES[family(env)] if self.etgl else DDPG_UPDATES
         config = compose(
             env,
             updates,
             algo=self.algo,
+            value_set=value_set,
             explorer=self.explorer,
             buffer=self.buffer,
             returns=self.returns,
             relabel=self.relabel,
         )
         config["explorer"].update(self.explorer_options)
+        if self.etgl:
+            config["schedule"]["warmup"] = VALUE_SETS[value_set]["etgl_warmup"]
         config["schedule"].update(self.schedule_options)
         return config
 
-    def strategy_defaults(self, env: str, section: str, name: str) -> dict[str, Any]:
-        return strategy_defaults(env, section, name)
+    def strategy_defaults(
+        self, env: str, section: str, name: str, value_set: str = DEFAULT_VALUE_SET
+    ) -> dict[str, Any]:
+        return strategy_defaults(env, section, name, value_set)
