@@ -615,3 +615,17 @@ def test_report_keeps_runs_set_apart_by_options_in_their_own_rows(tmp_path: Path
     assert sorted(rows) == ["etgl-model", variant]
     assert float(rows["etgl-model"]["final_success_iqm"]) == 0.0
     assert float(rows[variant]["final_success_iqm"]) == 1.0
+
+
+def test_report_reads_a_running_run_whose_process_died_as_interrupted(tmp_path: Path) -> None:
+    from etgl_cli.rundir import RunLock
+
+    root = tmp_path / "runs"
+    alive = write_run(root / "alive", "etgl-model", 0, [(1000, 0.5, None)], status="running")
+    write_run(root / "dead", "etgl-model", 1, [(1000, 0.5, None)], status="running")
+    lock = RunLock(alive).acquire()
+    try:
+        status = {r.seed: r.status for r in rep.collect_runs([root])}
+    finally:
+        lock.release()
+    assert status == {0: "running", 1: "interrupted"}

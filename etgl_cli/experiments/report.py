@@ -256,12 +256,16 @@ def _read_sweep(folder: Path) -> list[RunRecord]:
 
 
 def _read_run(folder: Path) -> RunRecord:
-    from etgl_cli.rundir import read_status
+    from etgl_cli.rundir import lock_holder, read_status
     from etgl_cli.trial import load_run_config
 
     config = load_run_config(folder)
     status = str((read_status(folder) or {}).get("status") or "pending")
     if status == "finished" and not (folder / "summary.json").is_file():
+        status = "interrupted"
+    # "running" with nobody holding the folder's lock: its process died (a kill, a reboot)
+    # without writing its end, as a sweep reads its trials.
+    if status == "running" and lock_holder(folder) is None:
         status = "interrupted"
     return RunRecord(
         run_dir=folder,
