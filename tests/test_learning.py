@@ -28,8 +28,9 @@ QUICK_UMAZE = [
     "explorer.stop=goal",
     # The D_beta this test was measured with. Below 5e5 stored frames a reservoir and the
     # preset's FIFO of 1e6 hold the same data, but the reservoir's keys draw from the buffer's
-    # generator, so the two sample different batches: the FIFO stream of seed 0 first succeeds
-    # later than 200k frames (see the main job's numbers in docs/reproducing.md).
+    # generator, so the two sample different batches. Measured with the FIFO: best eval 0.1
+    # by 200k frames on this schedule (the main job's 600k schedule, whose D_e share grows 3x
+    # slower, reached 0.7 at 200k and 1.0 at 350k frames on the same seed).
     "buffer.beta_retention=reservoir",
     "buffer.beta_capacity=500000",
     "seed=0",
