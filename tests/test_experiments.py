@@ -629,3 +629,20 @@ def test_report_reads_a_running_run_whose_process_died_as_interrupted(tmp_path: 
     finally:
         lock.release()
     assert status == {0: "running", 1: "interrupted"}
+
+
+def test_a_run_is_labelled_against_the_value_set_it_is_closest_to() -> None:
+    text = cfg.resolve(set_data={"preset_values": "thesis-text"}, flag_data={"env": "wallmaze"})
+    assert rep.run_method(text) == "etgl-model[preset_values=thesis-text]"
+    # A run made before value sets were recorded: the thesis text's values, no preset_values.
+    old = text.model_dump(mode="json")
+    old.pop("preset_values")
+    assert rep.run_method(cfg.RunConfig.model_validate(old)) == (
+        "etgl-model[preset_values=thesis-text]"
+    )
+    goal = cfg.resolve(
+        set_data={"preset_values": "thesis-text", "explorer": {"stop": "goal"}},
+        flag_data={"env": "wallmaze"},
+    )
+    assert rep.run_method(goal) == "etgl-model[preset_values=thesis-text,explorer.stop=goal]"
+    assert rep.run_method(cfg.resolve(flag_data={"env": "wallmaze"})) == "etgl-model"

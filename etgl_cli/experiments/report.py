@@ -173,23 +173,9 @@ def _option_text(value: Any) -> str:
     return str(value)
 
 
-def run_method(config: RunConfig) -> str:
-    """A lone run's method: its preset, with the strategies it switched from the preset's and
-    the options it set (``etgl-model[buffer.beta_retention=fifo]``), so that runs set apart by
-    ``--set`` are never pooled under one label."""
-    from etgl_cli import config as cfg
-
-    try:
-        asked = {"preset_values": config.preset_values} if config.preset_values else {}
-        base = cfg.resolve(
-            file_data={"preset": config.preset, **asked}, flag_data={"env": config.env}
-        )
-        first = cfg.resolve(file_data={"preset": config.preset}, flag_data={"env": config.env})
-    except UserError:
-        return config.preset
+def _differences(config: RunConfig, base: RunConfig) -> list[str]:
+    """What ``config`` sets apart from ``base``: switched strategies, then options."""
     changed = []
-    if base.preset_values != first.preset_values:
-        changed.append(f"preset_values={base.preset_values}")
     for section in ("algo", "explorer", "buffer", "returns", "relabel"):
         mine, theirs = getattr(config, section), getattr(base, section)
         if mine.get("name") != theirs.get("name") or mine.get("model") != theirs.get("model"):
@@ -211,6 +197,39 @@ def run_method(config: RunConfig) -> str:
         for key, value in ours.items()
         if key not in SCHEDULE_KEYS_NOT_METHOD and preset.get(key) != value
     ]
+    return changed
+
+
+def run_method(config: RunConfig) -> str:
+    """A lone run's method: its preset, with the strategies it switched from the preset's and
+    the options it set (``etgl-model[buffer.beta_retention=reservoir]``), so that runs set
+    apart by ``--set`` are never pooled under one label. It is read against the preset value
+    set (``preset_values``) it is closest to, so a run of the thesis text's values made before
+    value sets were recorded reads ``etgl-model[preset_values=thesis-text]`` too."""
+    from etgl_cli import config as cfg
+    from etgl_cli import registry
+
+    flags = {"env": config.env}
+    try:
+        default = cfg.resolve(file_data={"preset": config.preset}, flag_data=flags)
+        offered = registry.get("presets", config.preset).obj()
+    except UserError:
+        return config.preset
+    value_sets = tuple(getattr(offered, "value_sets", ())) or (None,)
+    recorded = config.preset_values or value_sets[0]
+    candidates: list[tuple[int, int, list[str]]] = []
+    for rank, value_set in enumerate(value_sets):
+        base = default
+        if value_set is not None and value_set != default.preset_values:
+            base = cfg.resolve(
+                file_data={"preset": config.preset, "preset_values": value_set}, flag_data=flags
+            )
+        changed = _differences(config, base)
+        if value_set != default.preset_values:
+            changed.insert(0, f"preset_values={value_set}")
+        # Fewest differences wins; on a tie the recorded value set, then the preset's order.
+        candidates.append((len(changed), 0 if value_set == recorded else 1 + rank, changed))
+    changed = min(candidates, key=lambda c: (c[0], c[1]))[2]
     return f"{config.preset}[{','.join(changed)}]" if changed else config.preset
 
 
