@@ -158,3 +158,15 @@ def test_unknown_names_exit_2_with_a_near_match(args, needle):
     assert result.exit_code == 2
     assert needle in result.output
     assert "Traceback" not in result.output
+
+
+def test_strategies_show_the_thesis_text_values_where_they_differ() -> None:
+    result = invoke("strategies", "gdrb")
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.output.split())
+    assert 'preset etgl-model: every env: "fifo"' in text
+    assert 'preset etgl-model with preset_values=thesis-text: every env: "reservoir"' in text
+    # e_capacity is the same in both sets: no second line for it.
+    assert text.count("preset_values=thesis-text") == 2
+    preset = " ".join(invoke("strategies", "etgl-model").output.split())
+    assert "thesis-text: every env: 200000" in preset
