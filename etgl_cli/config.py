@@ -581,10 +581,15 @@ def resolve(
         raise UserError(_explain(err, "", RunConfig)) from None
 
 
+def preset_value_sets(preset: Any) -> tuple[str, ...]:
+    """A preset's value sets (``preset_values``), the first its default; () for none."""
+    return tuple(getattr(preset, "value_sets", ()))
+
+
 def _value_set(preset: Any, preset_name: str, *sources: dict[str, Any]) -> str | None:
     """The preset value set a config asks for (``preset_values``), else the preset's first;
     ``None`` for a preset that has no value sets."""
-    offered: tuple[str, ...] = tuple(getattr(preset, "value_sets", ()))
+    offered = preset_value_sets(preset)
     asked = None
     for source in sources:
         if source.get("preset_values") is not None:

@@ -26,7 +26,7 @@ from rich.table import Table
 from rich.text import Text
 
 from etgl_cli import registry
-from etgl_cli.config import DEFAULT_PRESET, SECTIONS
+from etgl_cli.config import DEFAULT_PRESET, SECTIONS, preset_value_sets
 from etgl_cli.errors import UserError, did_you_mean
 
 KIND_OF_SECTION: dict[str, str] = dict(SECTIONS)
@@ -189,11 +189,6 @@ def group_by_value(values: dict[str, Any]) -> list[tuple[list[str], str]]:
     return [(envs, text) for text, envs in groups.items()]
 
 
-def value_sets(maker: Any) -> tuple[str, ...]:
-    """The preset's value sets (``preset_values``); the first is its default."""
-    return tuple(getattr(maker, "value_sets", ()))
-
-
 def _defaults(maker: Any, env: str, value_set: str | None) -> dict[str, Any]:
     return maker.defaults(env, value_set) if value_set else maker.defaults(env)
 
@@ -232,7 +227,7 @@ def field_facts(entry: registry.Entry, preset: str) -> list[FieldFacts]:
     by_env = preset_field_values(entry.kind, entry.name, preset)
     others = {
         value_set: preset_field_values(entry.kind, entry.name, preset, value_set)
-        for value_set in value_sets(registry.get("presets", preset).obj())[1:]
+        for value_set in preset_value_sets(registry.get("presets", preset).obj())[1:]
     }
     facts = []
     for field, info in model.model_fields.items():
@@ -360,7 +355,7 @@ def preset_table(entry: registry.Entry) -> Table:
     """Every setting a preset makes, with its value per env (envs grouped where equal)."""
     maker = entry.obj()
     envs = env_names()
-    sets = value_sets(maker)
+    sets = preset_value_sets(maker)
     per_set = {
         value_set: {env: flatten(_defaults(maker, env, value_set)) for env in envs}
         for value_set in (sets or (None,))

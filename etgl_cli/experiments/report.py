@@ -155,16 +155,6 @@ def read_evaluations(metrics_csv: Path) -> list[Evaluation]:
 SCHEDULE_KEYS_NOT_METHOD = ("frames", "checkpoint_every", "eval_every", "eval_episodes")
 
 
-def _flat(options: dict[str, Any], prefix: str) -> dict[str, Any]:
-    flat: dict[str, Any] = {}
-    for key, value in options.items():
-        if isinstance(value, dict):
-            flat.update(_flat(value, f"{prefix}{key}."))
-        else:
-            flat[f"{prefix}{key}"] = value
-    return flat
-
-
 def _option_text(value: Any) -> str:
     if isinstance(value, float):
         return f"{value:g}"
@@ -175,6 +165,8 @@ def _option_text(value: Any) -> str:
 
 def _differences(config: RunConfig, base: RunConfig) -> list[str]:
     """What ``config`` sets apart from ``base``: switched strategies, then options."""
+    from etgl_cli.describe import flatten
+
     changed = []
     for section in ("algo", "explorer", "buffer", "returns", "relabel"):
         mine, theirs = getattr(config, section), getattr(base, section)
@@ -184,7 +176,7 @@ def _differences(config: RunConfig, base: RunConfig) -> list[str]:
                 name += f":{mine['model']}"
             changed.append(f"{section}={name}")
             continue
-        ours, preset = _flat(mine, f"{section}."), _flat(theirs, f"{section}.")
+        ours, preset = flatten({section: mine}), flatten({section: theirs})
         changed += [
             f"{key}={_option_text(value)}"
             for key, value in ours.items()
@@ -215,7 +207,7 @@ def run_method(config: RunConfig) -> str:
         offered = registry.get("presets", config.preset).obj()
     except UserError:
         return config.preset
-    value_sets = tuple(getattr(offered, "value_sets", ())) or (None,)
+    value_sets: tuple[str | None, ...] = cfg.preset_value_sets(offered) or (None,)
     recorded = config.preset_values or value_sets[0]
     candidates: list[tuple[int, int, list[str]]] = []
     for rank, value_set in enumerate(value_sets):
