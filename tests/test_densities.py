@@ -80,25 +80,52 @@ def test_grid_refuses_a_table_past_max_cells():
         d.increment(np.array([[1000.0, 1000.0]]))
 
 
+def test_grid_origin_shifts_the_cells_by_hand():
+    # The authors' Wall-maze grid: side 1 from -0.5, so cell (0, 0) is [-0.5, 0.5)^2, the
+    # maze cell around (0, 0), and x = 0.5 (a wall line) starts cell (1, 0).
+    d = grid(1.0, origin=-0.5)
+    d.increment(np.array([[0.4, 0.4], [-0.4, 0.3], [0.5, 0.0]]))
+    assert d.value(np.array([[0.0, 0.0], [0.6, -0.2], [-0.6, 0.0]])).tolist() == [2.0, 1.0, 0.0]
+    lookup = d.scalar_lookup()
+    assert [lookup(np.array([[x, 0.1]])) for x in (-0.49, 0.49, 0.5, 1.49)] == [2, 2, 1, 1]
+    plain = grid(1.0)  # from 0: (0.4, 0.4) and (-0.4, 0.3) are in different cells
+    plain.increment(np.array([[0.4, 0.4], [-0.4, 0.3]]))
+    assert plain.value(np.array([[0.0, 0.0]]))[0] == 1.0
+    per_axis = grid(1.0, origin=[-0.5, 0.25])
+    per_axis.increment(np.array([[0.4, 0.3], [0.4, 1.2]]))  # y cells [0.25, 1.25): one
+    assert per_axis.value_one(np.array([-0.2, 0.9])) == 2.0
+    with pytest.raises(UserError, match="origin"):
+        grid(1.0, origin=[0.0, 1.0, 2.0])
+    with pytest.raises(ValueError, match="origin"):
+        grid(1.0, origin=[float("nan"), 0.0])
+
+
 @settings(max_examples=40, deadline=None)
 @given(
     st.lists(st.tuples(st.floats(-20, 20), st.floats(-20, 20)), min_size=1, max_size=40),
     st.sampled_from([0.25, 0.5, 1.0]),
+    st.sampled_from([0.0, -0.5, 0.3]),
 )
-def test_grid_matches_a_naive_dictionary(points, cell):
-    d = grid(cell)
+def test_grid_matches_a_naive_dictionary(points, cell, origin):
+    d = grid(cell, origin=origin)
     naive: Counter = Counter()
+
+    def key(x: float, y: float) -> tuple[int, int]:
+        return math.floor((x - origin) / cell), math.floor((y - origin) / cell)
+
     for i, p in enumerate(points):
         if i % 2:
             d.increment(np.array([p]))
         else:
             d.increment(np.array([p, p]))
-            naive[(math.floor(p[0] / cell), math.floor(p[1] / cell))] += 1
-        naive[(math.floor(p[0] / cell), math.floor(p[1] / cell))] += 1
+            naive[key(*p)] += 1
+        naive[key(*p)] += 1
     probe = np.array([*points, (25.0, 25.0)])
-    expected = [naive[(math.floor(x / cell), math.floor(y / cell))] for x, y in probe]
+    expected = [naive[key(x, y)] for x, y in probe]
     assert d.value(probe).tolist() == expected
     assert [d.value_one(p) for p in probe] == expected
+    lookup = d.scalar_lookup()
+    assert [lookup(p[None]) for p in probe] == expected
 
 
 def test_grid_state_round_trip():

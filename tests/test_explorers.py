@@ -898,7 +898,12 @@ def test_presets_resolve(preset):
     assert explorer["name"] == expected[0]
     assert expected[1].items() <= explorer.items()
     if "density" in explorer:
-        assert explorer["density"] == {"name": "grid", "cell": 0.5, "max_cells": 1 << 22}
+        assert explorer["density"] == {
+            "name": "grid",
+            "cell": 0.5,
+            "origin": 0.0,
+            "max_cells": 1 << 22,
+        }
 
 
 @pytest.mark.parametrize("preset", PRESETS)

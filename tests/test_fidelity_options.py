@@ -34,7 +34,14 @@ from etgl_plugins.buffers.retention import FIFORetention, RandomRetention, make_
 from etgl_plugins.envs.wallmaze import WallMaze
 from etgl_plugins.explorers.buffer_model import BufferModel
 from etgl_plugins.explorers.et_greedy import EpsilonTGreedy, ETGreedyConfig
-from etgl_plugins.explorers.tree_search import draw_plan, search_buffer, search_model
+from etgl_plugins.explorers.tree_search import (
+    RealtimeTree,
+    draw_plan,
+    least_node,
+    path_to,
+    search_buffer,
+    search_model,
+)
 
 SEARCH_KEYS = ["search_goal", "search_unvisited", "search_least_phi", "search_random"]
 
@@ -79,6 +86,21 @@ HAND_ACTIONS = np.array([[0, 1], [1, 0], [1, 0.2]], np.float32)
 HAND_COUNTS = {(2, 2): 5, (3, 2): 3, (4, 2): 4}
 
 
+def hand_search(counts: dict, batch: str, **options: Any) -> Any:
+    """``search_model`` from (2, 2) on the hand plan (HAND_PARENTS, HAND_ACTIONS)."""
+    return search_model(
+        GridWorld(),
+        [2, 2],
+        [2, 2],
+        counts_phi(counts),
+        HAND_PARENTS,
+        HAND_ACTIONS,
+        np.random.default_rng(0),
+        batch,
+        **options,
+    )
+
+
 @pytest.mark.parametrize("batch", ["nodes", "levels"])
 @pytest.mark.parametrize(
     ("stop", "target", "reason", "actions"),
@@ -89,14 +111,8 @@ HAND_COUNTS = {(2, 2): 5, (3, 2): 3, (4, 2): 4}
     ],
 )
 def test_goal_stop_by_hand(batch, stop, target, reason, actions):
-    res = search_model(
-        GridWorld(),
-        [2, 2],
-        [2, 2],
-        counts_phi(HAND_COUNTS),
-        HAND_PARENTS,
-        HAND_ACTIONS,
-        np.random.default_rng(0),
+    res = hand_search(
+        HAND_COUNTS,
         batch,
         stop_unvisited=stop != "goal",
         reaches_goal=None if stop == "unvisited" else at_cell((4, 2)),
@@ -133,25 +149,14 @@ def test_goal_rule_without_a_goal_grows_n_nodes_and_takes_the_first_least_phi(ba
     # No node reaches (0, 0): all 3 nodes are grown although node 1 is unvisited (phi = 0):
     # the least phi is 0, first reached at node 1 (node 3 at (4, 2) is unvisited too here).
     counts = {(2, 2): 5, (3, 2): 3}
-    res = search_model(
-        GridWorld(),
-        [2, 2],
-        [2, 2],
-        counts_phi(counts),
-        HAND_PARENTS,
-        HAND_ACTIONS,
-        np.random.default_rng(0),
-        batch,
-        stop_unvisited=False,
-        reaches_goal=at_cell((0, 0)),
-    )
+    res = hand_search(counts, batch, stop_unvisited=False, reaches_goal=at_cell((0, 0)))
     assert (res.target, res.reason) == (1, "least-phi")
     assert not np.isnan(res.phi).any() and len(res.phi) == 4  # every node computed
     assert res.goals[1:].tolist() == [[2, 3], [3, 2], [4, 2]]
 
 
-def naive_search(world, root, phi, reaches, parents, actions, stop):
-    """Algorithm 1 with the stop rules, one node at a time (deterministic model)."""
+def naive_search(world, root, phi, reaches, parents, actions, stop, least="first"):
+    """Algorithm 1 with the stop and least rules, one node at a time (deterministic model)."""
     nodes, best, best_phi = [np.asarray(root, float)], 0, phi([root])[0]
     for n, (p, a) in enumerate(zip(parents, actions, strict=True), start=1):
         child = world.simulate(nodes[p][None], a[None], None)[0][0]
@@ -161,13 +166,14 @@ def naive_search(world, root, phi, reaches, parents, actions, stop):
         value = phi([child])[0]
         if stop != "goal" and value == 0:
             return n, "unvisited"
-        if value < best_phi:
+        if value < best_phi or (least == "last" and value <= best_phi):  # the code's <=
             best, best_phi = n, value
     return (best, "least-phi") if best else (None, "random")
 
 
+@pytest.mark.parametrize("least", ["first", "last"])
 @pytest.mark.parametrize("stop", ["unvisited", "goal", "both"])
-def test_stop_rules_equal_a_plain_loop_on_random_plans(stop):
+def test_stop_rules_equal_a_plain_loop_on_random_plans(stop, least):
     world = GridWorld()
     plan_rng = np.random.default_rng(7)
     low, high = np.full(2, -1, "f"), np.full(2, 1, "f")
@@ -179,7 +185,7 @@ def test_stop_rules_equal_a_plain_loop_on_random_plans(stop):
         goal = tuple(int(v) for v in plan_rng.integers(0, 5, 2))
         parents, actions = draw_plan(plan_rng, 12, low, high)
         phi, reaches = counts_phi(counts), at_cell(goal)
-        expected = naive_search(world, root, phi, reaches, parents, actions, stop)
+        expected = naive_search(world, root, phi, reaches, parents, actions, stop, least)
         for batch in ("nodes", "levels"):
             res = search_model(
                 world,
@@ -192,12 +198,16 @@ def test_stop_rules_equal_a_plain_loop_on_random_plans(stop):
                 batch,
                 stop_unvisited=stop != "goal",
                 reaches_goal=None if stop == "unvisited" else reaches,
+                least=least,
             )
             assert res.reason == expected[1], (trial, batch)
             if expected[0] is not None:
                 assert res.target == expected[0], (trial, batch)
         reasons.add(expected[1])
-    assert {"least-phi", "random"} <= reasons and (stop == "goal") == ("unvisited" not in reasons)
+    assert "least-phi" in reasons and (stop == "goal") == ("unvisited" not in reasons)
+    # The root's cell holds 2, the most any cell holds: under "last" some child always ties
+    # with the root, so a random node is never needed; under "first" it often is.
+    assert ("random" in reasons) == (least == "first")
     assert (stop != "unvisited") == ("goal" in reasons)
 
 
@@ -234,7 +244,93 @@ def test_goal_rule_on_raw_counts_chooses_as_counts_from_0_01(batch):
         assert out[0] == out[1]
 
 
+# Root (2, 2) visited 5 times; node 1 (2, 3) and node 3 (4, 2) are both least visited (1).
+LEAST_COUNTS = {(2, 2): 5, (2, 3): 1, (3, 2): 2, (4, 2): 1}
+
+
+@pytest.mark.parametrize("batch", ["nodes", "levels"])
+@pytest.mark.parametrize(
+    ("least", "counts", "target", "reason"),
+    [
+        ("first", LEAST_COUNTS, 1, "least-phi"),  # thesis: the first of the two
+        ("last", LEAST_COUNTS, 3, "least-phi"),  # code: the last of the two
+        ("first", {(2, 2): 3, (2, 3): 3, (3, 2): 4, (4, 2): 3}, None, "random"),
+        ("last", {(2, 2): 3, (2, 3): 3, (3, 2): 4, (4, 2): 3}, 3, "least-phi"),  # ties the root
+        ("last", {(2, 2): 2, (2, 3): 3, (3, 2): 4, (4, 2): 3}, None, "random"),  # all above it
+    ],
+)
+def test_least_rule_by_hand(batch, least, counts, target, reason):
+    for stop_unvisited in (True, False):  # no child is unvisited: the stop plays no part
+        res = hand_search(counts, batch, stop_unvisited=stop_unvisited, least=least)
+        assert res.reason == reason
+        if target is not None:
+            assert res.target == target
+    if target == 3:  # root -> (3, 2) -> (4, 2)
+        np.testing.assert_allclose(res.actions, HAND_ACTIONS[1:])
+
+
+def test_least_node_by_hand():
+    phi = np.array([2.0, 3.0, 1.0, 2.0, 1.0])
+    assert (least_node(phi, "first"), least_node(phi, "last")) == (2, 4)
+    tied = np.array([2.0, 2.0, 5.0, 2.0])
+    assert (least_node(tied, "first"), least_node(tied, "last")) == (0, 3)
+    above = np.array([1.0, 2.0, 5.0])
+    assert (least_node(above, "first"), least_node(above, "last")) == (0, 0)
+
+
 # --------------------------------------------------------------------------- B_M
+
+
+def test_buffer_model_least_rule_returns_the_last_tie_with_the_root():
+    # Root (0, 0); node 1 is (1, 0) (the root's only move), node 2 is (1, 0) or (2, 0). Every
+    # cell holds 2: the thesis rule finds no child below the root and takes a random node;
+    # the code's <= takes node 2, the last tie.
+    bm = chain_model()
+    low, high = np.full(2, -1, "f"), np.full(2, 1, "f")
+    root = np.array([0.0, 0.0])
+    phi = counts_phi({(x, 0): 2 for x in range(4)})
+    for seed in range(10):
+        first = search_buffer(bm, root, root, phi, 2, low, high, np.random.default_rng(seed))
+        last = search_buffer(
+            bm, root, root, phi, 2, low, high, np.random.default_rng(seed), least="last"
+        )
+        assert first.reason == "random" and first.target in (1, 2)
+        assert (last.reason, last.target) == ("least-phi", 2)
+        assert last.actions.tolist() == [[1.0, 0.0]] * len(path_to(last.parents, 2))
+
+
+def test_realtime_least_rule_takes_the_last_tie_with_the_root():
+    # Every cell holds 3, the root's too: the thesis rule walks to a random node, the code's
+    # to the last child grown.
+    counts = counts_phi({(x, y): 3 for x in range(5) for y in range(5)})
+    for least, reason in (("first", "random"), ("last", "least-phi")):
+        for seed in range(5):
+            moves = iter(np.array([[1, 0], [0, 1], [1, 0]], np.float32))
+            world = GridWorld(start=(1, 1))
+            obs, _ = world.reset()
+            tree = RealtimeTree(
+                world.get_state(),
+                obs["achieved_goal"],
+                3.0,
+                3,
+                world.action_towards,
+                lambda moves=moves: next(moves),
+                np.random.default_rng(seed),
+                tolerance=0.1,
+                max_walk_steps=8,
+                least=least,
+            )
+            decided = ""
+            for _ in range(100):
+                step = tree.next_action(obs, world.get_state())
+                if step is None:
+                    break
+                obs, *_ = world.step(step[0])
+                phi = float(counts(np.asarray(obs["achieved_goal"])[None])[0])
+                decided = tree.on_step(obs, world.get_state(), step[0], phi) or decided
+            assert decided == reason == tree.reason
+            if least == "last":
+                assert tree.s_min == 3
 
 
 def chain_model() -> BufferModel:
@@ -610,6 +706,14 @@ def test_realtime_goal_stop_from_the_cli_stores_the_terminal_step(tmp_path):
     assert wins
     for e in wins:
         assert math.isclose(float(e["return"]), 10 - (int(e["length"]) - 1))
+
+
+@pytest.mark.parametrize("preset", ["etgl-model", "etgl-buffer"])
+def test_the_code_least_rule_trains_from_the_cli(tmp_path, preset):
+    row, _ = _train(tmp_path, "--set", "explorer.least=last", preset=preset)
+    assert float(row["search_least_phi"]) > 0
+    result = runner.invoke(app, ["train", "--set", "explorer.least=middle", "--print-config"])
+    assert result.exit_code == 2 and "explorer.least" in result.output
 
 
 def test_random_beta_retention_trains_from_the_cli(tmp_path):

@@ -1,9 +1,12 @@
-"""Grid visit counts: phi(p) = the count of the cubic cell floor(p / cell) holding goal p.
+"""Grid visit counts: phi(p) = the count of the cubic cell floor((p - origin) / cell) holding p.
 
 The thesis's density estimator (4.1, Table 5.5: cells of side 0.5 on every environment; the
 authors' code used side 1, with which epsilon_t-greedy covers less, spec section 6). Cells are
-integer index vectors k = floor(p / cell) over the whole goal space (cell k covers
-[k * cell, (k + 1) * cell) on each axis), so no bounds need to be known in advance.
+integer index vectors k = floor((p - origin) / cell) over the whole goal space (cell k covers
+[origin + k * cell, origin + (k + 1) * cell) on each axis), so no bounds need to be known in
+advance. ``origin`` (0 by default) shifts the grid: the authors' Wall-maze estimator has cells
+of side 1 from -0.5, exactly the maze's cells (``cell = 1, origin = -0.5``), where cells of
+side 1 from 0 would straddle the maze's walls.
 
 Storage: a dense float64 table over the box of cell indices seen so far, grown (with a margin)
 when an increment lands outside it; a lookup outside the box is 0. Lookups and increments are
@@ -34,6 +37,11 @@ MAX_CELLS = 1 << 28
 
 class GridConfig(ConfigModel):
     cell: float = Field(0.5, gt=0, description="Side of the cubic cells, in goal units.")
+    origin: float | list[float] = Field(
+        0.0,
+        description="Corner of cell 0: one number for every axis or one per goal axis "
+        "(the authors' Wall-maze grid: cell 1, origin -0.5, the maze's own cells).",
+    )
     max_cells: int = Field(
         1 << 22,
         ge=1,
@@ -52,6 +60,14 @@ class GridDensity:
         self.cell = float(config.cell)
         self.max_cells = int(config.max_cells)
         self.dim = int(ctx.goal_dim)
+        origin = config.origin if isinstance(config.origin, list) else [config.origin] * self.dim
+        if len(origin) != self.dim:
+            raise UserError(
+                f"The grid density's origin {config.origin!r} needs one number, or one for "
+                f"each of the {self.dim} goal axes: for example density.origin = -0.5."
+            )
+        self.origin = np.asarray(origin, dtype=np.float64)
+        self._origin_list = [float(v) for v in origin]
         self.lo = np.zeros(self.dim, dtype=np.int64)  # cell index of table[0, ..., 0]
         self.table = np.zeros((0,) * self.dim, dtype=np.float64)
         self._lo_list = self.lo.tolist()
@@ -59,8 +75,8 @@ class GridDensity:
         if coverage is not None and self.dim == 2:
             x0, x1, y0, y1 = coverage.bounds
             # Floats, not cell indices: a tiny cell would overflow int64 here.
-            low = np.floor(np.array([x0, y0]) / self.cell)
-            high = np.floor(np.array([x1, y1]) / self.cell)
+            low = np.floor((np.array([x0, y0]) - self.origin) / self.cell)
+            high = np.floor((np.array([x1, y1]) - self.origin) / self.cell)
             self._check_size(low - GROW_MARGIN, high + GROW_MARGIN, low, high)
 
     # ----------------------------------------------------------------- lookups
@@ -70,7 +86,7 @@ class GridDensity:
         pts = np.asarray(points, dtype=np.float64)
         if pts.shape[-1] != self.dim:
             raise ValueError(f"points have {pts.shape[-1]} coordinates, the goals {self.dim}")
-        return np.floor(pts / self.cell).astype(np.int64)
+        return np.floor((pts - self.origin) / self.cell).astype(np.int64)
 
     def _one(self, points: np.ndarray) -> tuple[int, ...] | None:
         """Table index of a single point (plain floats: ~5x faster than numpy), or None."""
@@ -78,8 +94,10 @@ class GridDensity:
         if len(coords) != self.dim:
             return None
         cell, out = self.cell, []
-        for v, lo, n in zip(coords, self._lo_list, self.table.shape, strict=False):
-            i = math.floor(v / cell) - lo
+        for v, o, lo, n in zip(
+            coords, self._origin_list, self._lo_list, self.table.shape, strict=False
+        ):
+            i = math.floor((v - o) / cell) - lo
             if i < 0 or i >= n:
                 return None
             out.append(i)
@@ -95,12 +113,12 @@ class GridDensity:
         table, cell, lows, shape = self.table, self.cell, self._lo_list, self.table.shape
         if self.dim != 2 or not table.size:
             return self.value_one
-        (lo0, lo1), (n0, n1) = lows, shape
+        (lo0, lo1), (n0, n1), (o0, o1) = lows, shape, self._origin_list
         floor = math.floor
 
         def lookup(goal: np.ndarray) -> float:
             x, y = goal.tolist()[0] if goal.ndim == 2 else goal.tolist()
-            i, j = floor(x / cell) - lo0, floor(y / cell) - lo1
+            i, j = floor((x - o0) / cell) - lo0, floor((y - o1) / cell) - lo1
             if 0 <= i < n0 and 0 <= j < n1:
                 return float(table[i, j])
             return 0.0

@@ -15,7 +15,9 @@ default); ``"goal"`` is the authors' released code, which never stops at phi = 0
 grid starts at 0.01) and always grows N nodes, but stops at the first new node that reaches
 the desired goal (the env's own ``compute_terminated``, from the build context's goal
 functions) and returns the path to it; ``"both"`` stops at whichever comes first. It applies to
-every model (env, buffer, realtime). How each search ended is counted over the whole training
+every model (env, buffer, realtime), as does ``least``: which node of least phi a full tree
+returns, the first (thesis, strict ``<``) or the last with ties to the root allowed (the
+authors' ``<=``). How each search ended is counted over the whole training
 in ``stats()`` (``search_goal``, ``search_unvisited``, ``search_least_phi``, ``search_random``,
 ``search_frontier``: columns of metrics.csv and episodes.csv; kept in ``state_dict``, so a
 resumed run goes on counting). With ``model = "realtime"`` a tree is counted when its end is
@@ -89,6 +91,7 @@ from etgl_plugins.explorers.ez_greedy import OptionExplorer, ScheduleFields
 from etgl_plugins.explorers.tree_search import (
     SEARCH_ENDS,
     GoalTest,
+    LeastRule,
     RealtimeTree,
     StopRule,
     TreeResult,
@@ -112,6 +115,12 @@ class ETGreedyConfig(ScheduleFields):
         "visit grid starts at 0.01; at the first new node that reaches the desired goal, by "
         "the env's compute_terminated) or both (whichever comes first). Otherwise: the first "
         "node of least phi, or a random non-root node if that is the root.",
+    )
+    least: LeastRule = Field(
+        "first",
+        description="Which node of least phi a full tree returns: first (thesis: the first "
+        "one, if strictly below the root's phi; else a random non-root node) or last (the "
+        "authors' code, a <= test from the root: the last one, if at most the root's).",
     )
     model: Literal["env", "buffer", "realtime"] = Field(
         "env",
@@ -164,6 +173,7 @@ class EpsilonTGreedy(OptionExplorer):
         caps = frozenset(getattr(ctx, "capabilities", ()))
         env_name = getattr(ctx, "env_name", "this environment")
         self.stop = config.stop
+        self.least = config.least
         self.stop_unvisited = config.stop in ("unvisited", "both")
         self.goal_fns: GoalFunctions | None = None
         if config.stop in ("goal", "both"):
@@ -271,6 +281,7 @@ class EpsilonTGreedy(OptionExplorer):
                 self._phi_one(),
                 self.stop_unvisited,
                 reaches_goal,
+                self.least,
             )
         else:
             assert self.bm is not None
@@ -286,6 +297,7 @@ class EpsilonTGreedy(OptionExplorer):
                 self._phi_one(),
                 self.stop_unvisited,
                 reaches_goal,
+                self.least,
             )
         self.last_search = result
         self.searches[result.reason] += 1
@@ -312,6 +324,7 @@ class EpsilonTGreedy(OptionExplorer):
             self.max_walk_steps,
             self.stop_unvisited,
             self.reaches_goal(self.tree_desired),
+            self.least,
         )
 
     # ----------------------------------------------------------------- Explorer protocol
@@ -395,7 +408,7 @@ class EpsilonTGreedy(OptionExplorer):
             self.rng,
         )
         tree.tolerance, tree.max_walk_steps = self.reach_tolerance, self.max_walk_steps
-        tree.stop_unvisited = self.stop_unvisited
+        tree.stop_unvisited, tree.least = self.stop_unvisited, self.least
         tree.reaches_goal = None
         if self.goal_fns is not None:
             if self.tree_desired is None:

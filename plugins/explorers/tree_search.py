@@ -11,6 +11,12 @@ Algorithm 1 with budget N, from the root s (the current state)::
     if s_min is root: s_min = a uniformly random non-root node  (authors' code)
     return actions(root -> s_min)
 
+Which least-phi node (``least``). ``"first"`` is the listing above: the first node of least phi,
+if it is strictly below the root's. ``"last"`` is the authors' code at the commit behind the
+stored Wall-maze runs (``if visits[child] <= visits[s_min]: s_min = child``, from the root): the
+last node of least phi, if it is at most the root's, so a child in a cell tied with the root's
+is returned rather than a random node, and later (deeper) nodes win ties.
+
 Stopping rules (``stop``, the explorer's option). ``"unvisited"`` is the listing above (the
 thesis text). ``"goal"`` is the authors' released code (``our_method/agent.py`` ``RRT``): no
 stop at phi = 0 (their visit grid starts every cell at 0.01, so phi is never 0), but a stop at
@@ -77,6 +83,10 @@ GoalTest = Callable[[np.ndarray], np.ndarray]
 
 StopRule = Literal["unvisited", "goal", "both"]
 """When a search stops early: at an unvisited child (thesis), at the goal (authors' code), both."""
+
+LeastRule = Literal["first", "last"]
+"""Which node of least phi a full tree returns: the first, strictly below the root's phi (the
+thesis's strict argmin), or the last, at most the root's (the authors' ``<=`` test)."""
 
 SEARCH_ENDS = ("goal", "unvisited", "least-phi", "random", "frontier")
 """Every ``TreeResult.reason``, in the order the explorer reports them."""
@@ -147,6 +157,19 @@ def draw_plan(
     return parents, actions
 
 
+def least_node(phi: np.ndarray, least: LeastRule = "first") -> int:
+    """The node of least phi among children 1.. of ``phi`` [nodes] (0: none qualifies).
+
+    ``"first"``: the first child of least phi, if strictly below the root's (``phi[0]``);
+    ``"last"``: the last child of least phi, if at most the root's.
+    """
+    children = phi[1:]
+    low = float(children.min())
+    if least == "first":
+        return 1 + int(np.argmin(children)) if low < phi[0] else 0
+    return int(np.flatnonzero(children == low)[-1]) + 1 if low <= phi[0] else 0
+
+
 def first_goal(reaches_goal: GoalTest | None, goals: np.ndarray) -> int:
     """Index (from 1) of the first of ``goals`` [K, g] (nodes 1..K) at the goal; 0 if none."""
     if reaches_goal is None or not goals.shape[0]:
@@ -162,17 +185,19 @@ def _finish(
     stop: int,
     rng: np.random.Generator,
     goal: int = 0,
+    least: LeastRule = "first",
 ) -> tuple[np.ndarray, int, str]:
     """Option actions, target and reason, given the first unvisited node ``stop`` (or none,
-    ``stop`` >= nodes) and the first node at the goal ``goal`` (or none, 0)."""
+    ``stop`` >= nodes), the first node at the goal ``goal`` (or none, 0) and the ``least``
+    rule."""
     n_nodes = parents.shape[0]
     if goal and goal <= stop:
         target, reason = goal, "goal"
     elif stop < n_nodes:
         target, reason = stop, "unvisited"
     else:
-        child = 1 + int(np.argmin(phi[1:]))  # first node of least phi, in iteration order
-        if phi[child] < phi[0]:
+        child = least_node(phi, least)
+        if child:
             target, reason = child, "least-phi"
         else:
             target, reason = int(rng.integers(1, n_nodes)), "random"
@@ -192,17 +217,27 @@ def search_model(
     phi_one: Callable[[np.ndarray], float] | None = None,
     stop_unvisited: bool = True,
     reaches_goal: GoalTest | None = None,
+    least: LeastRule = "first",
 ) -> TreeResult:
     """Algorithm 1 on a perfect model, with the plan from ``draw_plan`` (see module doc).
 
     ``phi_one(goal [1, g]) -> float`` is an optional scalar form of ``phi`` for ``nodes``.
     ``stop_unvisited`` stops at the first child with phi = 0; ``reaches_goal`` (None: no goal
-    stop) stops at the first child at the goal.
+    stop) stops at the first child at the goal; ``least`` picks the least-phi node.
     """
     if batch == "nodes":
         one = phi_one if phi_one is not None else (lambda goal: float(phi(goal)[0]))
         return _search_nodes(
-            model, root_state, root_goal, one, parents, actions, rng, stop_unvisited, reaches_goal
+            model,
+            root_state,
+            root_goal,
+            one,
+            parents,
+            actions,
+            rng,
+            stop_unvisited,
+            reaches_goal,
+            least,
         )
     budget = parents.shape[0]
     n_nodes = budget + 1
@@ -238,7 +273,7 @@ def search_model(
             if hit.shape[0]:
                 goal = min(goal, int(hit.min()))
     option, target, reason = _finish(
-        tree_parents, actions, values, stop, rng, goal if goal < n_nodes else 0
+        tree_parents, actions, values, stop, rng, goal if goal < n_nodes else 0, least
     )
     return TreeResult(option, target, reason, tree_parents, goals, values, states)
 
@@ -253,6 +288,7 @@ def _search_nodes(
     rng: np.random.Generator,
     stop_unvisited: bool = True,
     reaches_goal: GoalTest | None = None,
+    least: LeastRule = "first",
 ) -> TreeResult:
     """Algorithm 1 one ``simulate`` call per node, in plain Python lists.
 
@@ -272,6 +308,7 @@ def _search_nodes(
     action_rows = actions.astype(np.float64)[:, None, :]
     simulate = model.simulate
     stop = 0
+    last = least == "last"
     for node, parent in enumerate(parent_of, start=1):
         nxt, goal = simulate(rows[parent], action_rows[node - 1], rng)
         rows.append(nxt)
@@ -281,7 +318,7 @@ def _search_nodes(
         if value == 0.0 and stop_unvisited:  # the first unvisited child: stop
             stop = node
             break
-        if value < best_value:  # strict: the first node of least phi wins
+        if value < best_value or (last and value == best_value):
             best, best_value = node, value
     at_goal = 0
     if reaches_goal is not None:
@@ -315,12 +352,14 @@ def search_buffer(
     phi_one: Callable[[np.ndarray], float] | None = None,
     stop_unvisited: bool = True,
     reaches_goal: GoalTest | None = None,
+    least: LeastRule = "first",
 ) -> TreeResult:
     """Algorithm 1 on B_M (``next_state_from_buffer``), one node at a time.
 
     ``phi_one(goal [1, g]) -> float`` is an optional scalar form of ``phi``;
-    ``stop_unvisited`` and ``reaches_goal`` as in ``search_model``. The goal test runs once,
-    when the search ends (budget, unvisited child or frontier), on the children computed.
+    ``stop_unvisited``, ``reaches_goal`` and ``least`` as in ``search_model``. The goal test
+    runs once, when the search ends (budget, unvisited child or frontier), on the children
+    computed.
     """
     one = phi_one if phi_one is not None else (lambda goal: float(phi(goal)[0]))
     n_nodes = budget + 1
@@ -337,7 +376,7 @@ def search_buffer(
         """The option of a tree of nodes 0..last whose first unvisited node is ``stop``."""
         at_goal = first_goal(reaches_goal, goals[1 : last + 1])
         option, target, reason = _finish(
-            parents[: last + 1], edge_actions, values[: last + 1], stop, rng, at_goal
+            parents[: last + 1], edge_actions, values[: last + 1], stop, rng, at_goal, least
         )
         return TreeResult(
             option, target, reason, parents[: last + 1], goals[: last + 1], values[: last + 1]
@@ -406,9 +445,11 @@ class RealtimeTree:
         max_walk_steps: int,
         stop_unvisited: bool = True,
         reaches_goal: GoalTest | None = None,
+        least: LeastRule = "first",
     ) -> None:
         self.budget = budget
         self.stop_unvisited, self.reaches_goal = stop_unvisited, reaches_goal
+        self.least = least
         self.towards, self.random_action, self.rng = towards, random_action, rng
         self.tolerance, self.max_walk_steps = tolerance, max_walk_steps
         self.states = [np.array(root_state, dtype=np.float64)]  # env states (get_state)
@@ -505,7 +546,7 @@ class RealtimeTree:
         if phi == 0.0 and self.stop_unvisited:  # the agent stands on an unvisited node: done
             self.phase, self.reason = "done", "unvisited"
             return self.reason
-        if phi < self.phi[self.s_min]:
+        if phi < self.phi[self.s_min] or (self.least == "last" and phi == self.phi[self.s_min]):
             self.s_min = child
         if self.iterations < self.budget:
             self._next_iteration()
