@@ -144,11 +144,15 @@ class ProgressSink:
 class TensorBoardSink:
     """TensorBoard event files under ``<run>/tensorboard`` (optional extra ``tensorboard``)."""
 
-    def __init__(self, run_dir: Path) -> None:
+    def __init__(self, run_dir: Path, resume_frames: int | None = None) -> None:
+        """``resume_frames``: the checkpoint a resumed run goes on from. Events a killed run
+        wrote after it are purged (TensorBoard drops steps >= ``purge_step``), as the CSV
+        files drop their rows, so no curve shows a stretch twice."""
         self.check_available()
         from torch.utils.tensorboard import SummaryWriter
 
-        self.writer = SummaryWriter(str(run_dir / "tensorboard"))
+        purge = None if resume_frames is None else resume_frames + 1
+        self.writer = SummaryWriter(str(run_dir / "tensorboard"), purge_step=purge)
 
     @staticmethod
     def check_available() -> None:

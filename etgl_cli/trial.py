@@ -208,13 +208,13 @@ class Trial:
             [*METRIC_COLUMNS, *coverage_columns, *self.explorer_keys],
             resume_rows=resume_rows,
         )
+        self.checkpoint_frames = state.frames if resume_rows is not None else None
         self.sinks: list[Sink] = [self.csv, *sinks]
         if config.tensorboard:
-            self.sinks.append(TensorBoardSink(run_dir))
+            self.sinks.append(TensorBoardSink(run_dir, self.checkpoint_frames))
         self.builder = EpisodeBuilder(ctx.obs_dim, ctx.goal_dim, ctx.act_dim, ctx.horizon)
         self.env_seed = component_seed(config.seed, "env")
         self.eval_seed = component_seed(config.seed, "eval_env")
-        self.checkpoint_frames = state.frames if resume_rows is not None else None
         self._signal: int | None = None
 
     # ----------------------------------------------------------------- construction

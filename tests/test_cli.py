@@ -80,13 +80,8 @@ def test_a_mistake_found_while_building_leaves_no_run_folder(tmp_path):
     assert not out.exists()
 
 
-def test_tensorboard_without_the_package_is_a_clear_error(tmp_path):
-    try:
-        import tensorboard  # noqa: F401
-
-        pytest.skip("tensorboard is installed here")
-    except ImportError:
-        pass
+def test_tensorboard_without_the_package_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "tensorboard", None)  # import tensorboard fails
     out = tmp_path / "tb"
     result = invoke("train", *SHORT, "--tensorboard", "--out", str(out))
     assert result.exit_code == 2 and "tensorboard" in result.output

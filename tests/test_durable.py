@@ -129,6 +129,28 @@ def test_sigkill_at_random_moments_then_resume_equals_the_straight_run(straight,
     assert_same_run(straight, run_dir)
 
 
+def test_tensorboard_after_a_kill_and_resume_shows_each_episode_once(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run_dir = tmp_path / "run"
+    cmd = etgl("train", *RUN, "--frames", "4000", "--tensorboard", "--quiet", "--out", str(run_dir))
+    assert run_until(cmd, run_dir, 25, signal.SIGKILL) == -signal.SIGKILL
+    saved = torch.load(run_dir / "checkpoint.pt", weights_only=False)["loop"]
+    assert count_rows(run_dir / "episodes.csv") > saved["episodes"]  # rows past the checkpoint
+    time.sleep(1.1)  # event files are named by the second they open in
+    done = subprocess.run(
+        etgl("train", "--resume", str(run_dir), "--quiet"), capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    assert len(list((run_dir / "tensorboard").glob("events.out.tfevents.*"))) == 2
+    events = EventAccumulator(str(run_dir / "tensorboard"))
+    events.Reload()
+    steps = [e.step for e in events.Scalars("train/success")]
+    assert steps == [int(r["frames"]) for r in rows(run_dir / "episodes.csv")]
+    evals = [e.step for e in events.Scalars("eval/eval_success")]
+    assert evals == [int(r["frames"]) for r in rows(run_dir / "metrics.csv")]
+
+
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_signal_checkpoints_marks_interrupted_and_resumes(straight, tmp_path, sig, code):
     run_dir = tmp_path / "run"
