@@ -8,6 +8,7 @@ no traceback, that the message names the value, and that no file or folder was c
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 from typing import Any, get_args
 
@@ -308,12 +309,7 @@ def test_user_text_is_printed_literally(tmp_path, monkeypatch, args, needle):
 
 
 def test_the_tensorboard_hint_keeps_its_brackets(tmp_path, monkeypatch):
-    try:
-        import tensorboard  # noqa: F401
-
-        pytest.skip("tensorboard is installed here")
-    except ImportError:
-        pass
+    monkeypatch.setitem(sys.modules, "tensorboard", None)  # import tensorboard fails
     text = refused(tmp_path, monkeypatch, "--preset", "ddpg", *FAST, "--tensorboard")
     assert "pip install -e '.[tensorboard]'" in text
 

@@ -396,8 +396,9 @@ def test_ctrl_c_checkpoints_the_running_trials_and_exits_130(tmp_path: Path) -> 
     problems: list[AssertionError] = []
 
     def ctrl_c_after_a_checkpoint() -> None:
-        try:
-            _wait_for_checkpoint(out / "trials" / "ddpg_s0")
+        try:  # both workers' trials: on a loaded machine the second may start seconds later
+            for spec in trials[:2]:
+                _wait_for_checkpoint(out / "trials" / spec.id)
         except AssertionError as err:
             problems.append(err)
         finally:  # as the terminal does; the sweep's handler has it
