@@ -3,20 +3,32 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 TORCH_PIN ?= torch==2.13.0
-# The main job: ETGL-DDPG (perfect model) learns U-maze in about five minutes on one core,
-# ending at eval success 1.0 (examples/configs/quickstart-umaze.toml says how it differs from
-# the thesis's protocol); the run folder, with success_curve.png, lands in runs/.
+# The main job: ETGL-DDPG (perfect model) learns U-maze in about five minutes on one core
+# (README: k of 10 seeds, on which CPU; examples/configs/quickstart-umaze.toml says how it
+# differs from the thesis's protocol); the run folder, with success_curve.png, lands in runs/.
 TRAIN_ARGS ?= --config examples/configs/quickstart-umaze.toml
 
-.PHONY: setup train test lint format bench clean
+.PHONY: setup train test lint format bench clean lock
 
 setup: $(VENV)/.installed
 
-$(VENV)/.installed: pyproject.toml
+# requirements.lock: the exact versions every measured number was made with (make lock).
+$(VENV)/.installed: pyproject.toml requirements.lock
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install --quiet $(TORCH_PIN)
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet -c requirements.lock -e '.[dev]'
 	touch $@
+
+# Upgrade the locked versions on purpose: the newest releases the project admits, installed in a
+# scratch venv beside torch and frozen into requirements.lock (then rerun what the README quotes).
+LOCK_VENV ?= /tmp/etgl-lock-venv
+lock:
+	rm -rf $(LOCK_VENV) && python3 -m venv $(LOCK_VENV)
+	$(LOCK_VENV)/bin/python -m pip install --quiet $(TORCH_PIN)
+	$(LOCK_VENV)/bin/python -m pip install --quiet -e '.[dev]'
+	{ sed -n '/^#/p' requirements.lock; $(LOCK_VENV)/bin/python -m pip freeze --exclude-editable \
+	    | grep -v -i '^torch=='; } > requirements.lock.new
+	mv requirements.lock.new requirements.lock
 
 train: setup
 	$(VENV)/bin/etgl train $(TRAIN_ARGS)

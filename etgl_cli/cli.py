@@ -8,6 +8,7 @@ strategies) are imported inside the commands, so ``etgl --help`` stays fast.
 from __future__ import annotations
 
 import functools
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -343,8 +344,9 @@ def train(
 
 def _resume_trial(run_dir: Path, frames: int | None, quiet: bool, progress: Any) -> Any:
     """The trial ``--resume`` continues, or None when there is nothing to do (said why)."""
+    from etgl_cli.checkpoints import has_checkpoint
     from etgl_cli.rundir import holds_run, lock_holder, read_status
-    from etgl_cli.trial import CHECKPOINT, Trial, load_run_config, restart_trial
+    from etgl_cli.trial import Trial, load_run_config, restart_trial
 
     if not holds_run(run_dir):
         raise UserError(
@@ -371,10 +373,17 @@ def _resume_trial(run_dir: Path, frames: int | None, quiet: bool, progress: Any)
     total = frames or config.schedule.frames
     if not quiet:
         sinks.append(progress(total, console=console))
-    if not (run_dir / CHECKPOINT).is_file():
+    if not has_checkpoint(run_dir):
         typer.echo(f"{run_dir} has no checkpoint yet: restarting that trial from scratch.")
         return restart_trial(config, run_dir, sinks, frames=frames)
     trial = Trial.from_checkpoint(run_dir, sinks, frames=frames)
+    for problem in trial.passed_over:
+        err_console.print(
+            f"warning: {problem}; continuing from the previous checkpoint instead.",
+            highlight=False,
+            markup=False,
+            soft_wrap=True,
+        )
     if not quiet:
         console.print(
             f"[bold]etgl train --resume[/] {run_dir}: continuing from "
@@ -653,8 +662,17 @@ def _draw_layout(name: str, env: Any, png: Path) -> None:
 
 def main() -> None:
     """Console entry point."""
+    from etgl_cli.numerics import RestartWithPortableNumerics, restart_command
+
     try:
         app()
+    except RestartWithPortableNumerics:
+        # Nothing has been written yet: the same command again, in a process that starts
+        # with the pins in its environment (the libraries read them only when they load).
+        argv, env = restart_command()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os.execve(argv[0], argv, env)
     except UserError as err:  # raised outside a command (e.g. while parsing)
         from rich.text import Text
 

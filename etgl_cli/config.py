@@ -32,6 +32,7 @@ from pydantic import (
 from etgl_cli import registry
 from etgl_cli.coverage import CoverageConfig
 from etgl_cli.errors import UserError, did_you_mean
+from etgl_cli.numerics import NUMERICS_TEXT, NumericsName
 
 # Section of the run config -> registry kind that names its strategies.
 SECTIONS: dict[str, str] = {
@@ -168,6 +169,7 @@ class RunConfig(ConfigModel):
         description="Coverage (thesis 5.3): visits K per cell, optionally scaled by frames.",
     )
     torch_threads: int = Field(1, ge=1, description="Torch threads per process.")
+    numerics: NumericsName = Field("native", description=NUMERICS_TEXT)
     tensorboard: bool = Field(False, description="Also write TensorBoard event files.")
 
     @model_validator(mode="after")
@@ -248,8 +250,22 @@ def _key_path(loc: tuple[Any, ...]) -> tuple[Any, ...]:
     return tuple(p for p in loc if not (isinstance(p, str) and _UNION_TAG.match(p)))
 
 
+MESSAGE_VALUE_CHARS = 80  # a value echoed in an error is cut to this (a 100 KB --set...)
+
+
 def _literal(value: Any) -> str:
-    """A value as it is written in TOML (``true``, ``"5"``, ``nan``), for messages."""
+    """A value as it is written in TOML (``true``, ``"5"``, ``nan``), for messages; a long
+    one is cut, saying how long it was."""
+    return cut_for_message(_full_literal(value))
+
+
+def cut_for_message(text: str) -> str:
+    if len(text) <= MESSAGE_VALUE_CHARS:
+        return text
+    return f"{text[: MESSAGE_VALUE_CHARS - 20]}... ({len(text):,} characters)"
+
+
+def _full_literal(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if value is None:
@@ -396,44 +412,74 @@ def _explain(
 # --------------------------------------------------------------------------- sources
 
 
-def load_config_file(path: Path) -> dict[str, Any]:
-    """Read a TOML (``.toml``) or YAML (``.yaml``/``.yml``) config file."""
+def load_config_file(path: Path, what: str = "Config file") -> dict[str, Any]:
+    """Read a TOML (``.toml``), YAML (``.yaml``/``.yml``) or JSON file of settings; ``what``
+    names it in messages (a variants file is not a config file)."""
+    if not path.exists():
+        raise UserError(f"{what} '{path}' does not exist.")
     if not path.is_file():
-        raise UserError(f"Config file '{path}' does not exist or is not a file.")
+        kind = "a folder" if path.is_dir() else "not a regular file (a device, pipe or socket)"
+        raise UserError(f"{what} '{path}' is {kind}; give a TOML, YAML or JSON file.")
     try:
         raw = path.read_bytes()
     except OSError as err:
-        raise UserError(f"Config file '{path}' cannot be read: {err.strerror}.") from None
+        raise UserError(f"{what} '{path}' cannot be read: {err.strerror}.") from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as err:
         raise UserError(
-            f"Config file '{path}' is not UTF-8 text (byte {err.start} is {raw[err.start]:#04x}); "
+            f"{what} '{path}' is not UTF-8 text (byte {err.start} is {raw[err.start]:#04x}); "
             f"give a {_format(path)} file saved as UTF-8, such as a run folder's config.toml."
         ) from None
     try:
         if path.suffix in (".yaml", ".yml"):
             data = yaml.load(text, Loader=_YamlLoader) or {}  # a SafeLoader
         elif path.suffix == ".json":
-            data = json.loads(text)
+            data = json.loads(text, object_pairs_hook=_json_object)
         else:
-            data = tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, yaml.YAMLError, json.JSONDecodeError) as err:
+            data = tomllib.loads(text)  # TOML refuses a duplicate key itself
+    except (tomllib.TOMLDecodeError, yaml.YAMLError, json.JSONDecodeError, DuplicateKey) as err:
         msg = str(err).splitlines()[0]
-        raise UserError(f"Config file '{path}' is not valid {_format(path)}: {msg}.") from None
+        raise UserError(f"{what} '{path}' is not valid {_format(path)}: {msg}.") from None
     if not isinstance(data, dict):
         raise UserError(
-            f"Config file '{path}' must hold a table of settings, not {type(data).__name__}."
+            f"{what} '{path}' must hold a table of settings, not {type(data).__name__}."
         )
     return data
 
 
+class DuplicateKey(ValueError):
+    """A key given twice in one table: the last would win silently, so it is refused."""
+
+
+def _json_object(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise DuplicateKey(f"the key '{key}' is given twice in one object")
+        out[key] = value
+    return out
+
+
 class _YamlLoader(yaml.SafeLoader):
-    """PyYAML's safe loader, reading ``1e-4`` as a float (YAML 1.2) rather than a string.
+    """PyYAML's safe loader, reading ``1e-4`` as a float (YAML 1.2) rather than a string,
+    and refusing a key given twice in one mapping (PyYAML keeps the last silently).
 
     YAML 1.1, which PyYAML follows, needs a dot in a float (``1.0e-4``); a string would now
     be refused where a number is meant, since config types are strict.
     """
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> dict[Any, Any]:
+        seen: set[Any] = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise DuplicateKey(
+                    f"the key '{key}' is given twice in one mapping "
+                    f"(line {key_node.start_mark.line + 1})"
+                )
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
 
 
 _YamlLoader.add_implicit_resolver(
@@ -460,7 +506,7 @@ def parse_set(assignments: list[str]) -> dict[str, Any]:
         key = key.strip()
         if not sep or not key or any(not part for part in key.split(".")):
             raise UserError(
-                f"--set '{item}' is malformed: write dotted.key=value, e.g. "
+                f"--set '{cut_for_message(item)}' is malformed: write dotted.key=value, e.g. "
                 "--set explorer.sigma=0.3 or --set schedule.frames=50000."
             )
         set_dotted(out, key, parse_value(raw.strip()))

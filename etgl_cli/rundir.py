@@ -27,6 +27,8 @@ RUN_FILES = (
     "metrics.csv",
     "episodes.csv",
     "checkpoint.pt",
+    "checkpoint.prev.pt",
+    "checkpoints.json",
     "summary.json",
     "run.json",
     "tensorboard",

@@ -30,7 +30,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from etgl_cli import numerics
 from etgl_cli.build import Components, build_components
+from etgl_cli.checkpoints import CHECKPOINT, has_checkpoint, load_checkpoint, write_checkpoint
 from etgl_cli.config import RunConfig, dump_for_file
 from etgl_cli.coverage import VisitGrid, effective_threshold
 from etgl_cli.errors import UserError
@@ -65,8 +67,6 @@ __all__ = [
     "run_or_resume",
     "run_trial",
 ]
-
-CHECKPOINT = "checkpoint.pt"
 
 
 class TrialFailed(Exception):
@@ -216,6 +216,7 @@ class Trial:
         self.env_seed = component_seed(config.seed, "env")
         self.eval_seed = component_seed(config.seed, "eval_env")
         self._signal: int | None = None
+        self.passed_over: list[str] = []  # damaged checkpoints a resume skipped (said why)
 
     # ----------------------------------------------------------------- construction
 
@@ -232,6 +233,7 @@ class Trial:
         """A fresh trial. Every check (names, values, capabilities, the folder) happens before
         anything is written, so a mistake never leaves a half-made run folder behind.
         ``lock``: the folder's lock, already held (a restart in place)."""
+        numerics.require(config.numerics)
         torch.set_num_threads(config.torch_threads)
         if not unique:
             check_new_run_dir(run_dir)
@@ -243,6 +245,7 @@ class Trial:
         try:
             atomic_write(run_dir / "config.toml", dump_for_file(config))
             status = RunStatus(run_dir, config.schedule.frames)
+            status.data["machine"] = numerics.machine()
             status.update("running")
             state = LoopState(
                 next_eval=config.schedule.eval_every,
@@ -259,10 +262,13 @@ class Trial:
     ) -> Trial:
         """Continue the run in ``run_dir`` from its last checkpoint (``frames``: a new total)."""
         config = load_run_config(run_dir)
+        numerics.require(config.numerics)
         lock = RunLock(run_dir).acquire()
         try:
             remove_stale_temporaries(run_dir)
-            saved = torch.load(run_dir / CHECKPOINT, weights_only=False)
+            loaded = load_checkpoint(run_dir)
+            saved = loaded.state
+            _check_unchanged(run_dir, config, saved.get("config"))
             state = LoopState(**saved["loop"])
             if frames is not None:
                 if frames <= state.frames:
@@ -278,10 +284,15 @@ class Trial:
             previous = read_status(run_dir) or {}
             status = RunStatus(run_dir, config.schedule.frames, started=previous.get("started"))
             status.data["resumed"] = previous.get("resumed", 0) + 1
+            status.data["machine"] = numerics.machine()  # this session's: it may be another
+            status.data["resumed_from"] = loaded.name
+            if loaded.passed_over:
+                status.data["passed_over"] = loaded.passed_over
             status.update("running", frames=state.frames)
             trial = cls(
                 config, run_dir, comps, state, status, lock, sinks, resume_rows=state.csv_rows
             )
+            trial.passed_over = loaded.passed_over
             if trial.visits is not None:
                 if "visits" in saved:
                     trial.visits.load_state_dict(saved["visits"])
@@ -294,24 +305,37 @@ class Trial:
 
     # ----------------------------------------------------------------- the loop
 
-    def run(self) -> TrialResult:
-        """Train to ``schedule.frames``; checkpoints on the way and at the end."""
+    def run(self, stop_at: int | None = None) -> TrialResult:
+        """Train to ``schedule.frames``; checkpoints on the way and at the end.
+
+        ``stop_at``: pause at the first episode boundary at or past this many frames instead
+        (checkpointed, ``interrupted``; ``--resume`` continues it): the part run is exactly
+        that part of the whole schedule, and so is its continuation.
+        """
         s, schedule = self.state, self.config.schedule
+        end = schedule.frames if stop_at is None else min(stop_at, schedule.frames)
         self._session_start, self._wall_before = time.perf_counter(), s.wall_s
         try:
             with self._signals():
-                while s.frames < schedule.frames:
-                    self.run_episode()  # Algorithm 2
-                    self.update_phase()  # Algorithm 3
-                    while s.frames >= s.next_eval:
-                        self.record_eval()
-                        s.next_eval += schedule.eval_every
+                while s.frames < end:
+                    length = self.run_episode()  # Algorithm 2
+                    self.update_phase(length)  # Algorithm 3
+                    if s.frames >= s.next_eval:  # one evaluation per boundary, however long
+                        self.record_eval()  # the episode was against eval_every
+                        while s.next_eval <= s.frames:
+                            s.next_eval += schedule.eval_every
                     if self._signal is not None:
                         raise self._interrupted(checkpoint=True)
                     if s.frames >= s.next_checkpoint:
                         while s.next_checkpoint <= s.frames:  # saved: the next one to take
                             s.next_checkpoint += schedule.checkpoint_every
                         self.checkpoint()
+                if s.frames < schedule.frames:  # paused at stop_at: no extra evaluation, so
+                    if not s.evals:  # (unless none was due yet: a result needs one)
+                        self.record_eval()
+                    self.checkpoint()  # the continuation equals the whole run
+                    self.status.update("interrupted", frames=s.frames)
+                    return self.result()
                 if s.last_eval_frames != s.frames:
                     self.record_eval()
                 self.checkpoint()
@@ -342,8 +366,9 @@ class Trial:
                     sink.close()
             self.lock.release()
 
-    def run_episode(self) -> None:
-        """Algorithm 2: act until success or the time limit; store the episode."""
+    def run_episode(self) -> int:
+        """Algorithm 2: act until success or the time limit; store the episode. Returns its
+        stored length (the frames it added)."""
         comps, s, builder = self.comps, self.state, self.builder
         env, explorer, algo = comps.env, comps.explorer, comps.algo
         schedule = self.config.schedule
@@ -377,8 +402,8 @@ class Trial:
             obs = next_obs
         success = bool(info.get("is_success", terminated))
         s.episodes += 1
-        self.episode_length = builder.length
-        if builder.length:
+        length = builder.length
+        if length:
             episode = builder.finish(truncated=not terminated, success=success)
             if self.visits is not None:
                 self.visits.add_batch(episode.next_achieved)
@@ -396,21 +421,21 @@ class Trial:
         }
         for sink in self.sinks:
             sink.on_episode(row)
+        return length
 
-    def update_phase(self) -> None:
-        """Algorithm 3: C updates after the episode, once warm-up is over."""
+    def update_phase(self, episode_length: int) -> None:
+        """Algorithm 3: C updates after an episode of ``episode_length`` stored frames, once
+        warm-up is over."""
         comps, s, schedule = self.comps, self.state, self.config.schedule
         buffer = comps.buffer
         count = 0
         if s.frames >= schedule.warmup and len(buffer):
             if schedule.update_every is not None:
-                s.update_credit += self.episode_length / schedule.update_every
+                s.update_credit += episode_length / schedule.update_every
                 count = int(s.update_credit)
                 s.update_credit -= count
             elif schedule.update_scale == "frames":
-                s.update_credit += (
-                    schedule.updates_per_episode * self.episode_length / comps.ctx.horizon
-                )
+                s.update_credit += schedule.updates_per_episode * episode_length / comps.ctx.horizon
                 count = int(s.update_credit)
                 s.update_credit -= count
             else:
@@ -470,10 +495,11 @@ class Trial:
         s.csv_rows = dict(self.csv.rows)
         s.wall_s = self.wall_s()  # what a resumed run starts counting from
         state = checkpoint_state(self.comps, asdict(s))
+        state["config"] = self.config.model_dump(mode="json")  # a resume refuses another one
         if self.visits is not None:
             state["visits"] = self.visits.state_dict()
             atomic_write_with(self.run_dir / "visits.npy", lambda f: np.save(f, self.visits.counts))
-        atomic_write_with(self.run_dir / CHECKPOINT, lambda f: torch.save(state, f))
+        write_checkpoint(self.run_dir, state)
         self.checkpoint_frames = s.frames
         self.status.update(frames=s.frames, checkpoint_frames=s.frames)
 
@@ -666,12 +692,11 @@ def run_or_resume(
             f"{holder['pid']} on {holder['host']}); one run folder has one writer."
         )
     status = read_status(run_dir) or {}
-    has_checkpoint = (run_dir / CHECKPOINT).is_file()
     if status.get("status") == "finished" and (run_dir / "summary.json").is_file():
         summary = json.loads((run_dir / "summary.json").read_text())
         if frames is None or frames <= summary["frames"]:
             return TrialResult.from_dict(summary)
-    if not has_checkpoint:
+    if not has_checkpoint(run_dir):
         return restart_trial(config or saved, run_dir, sinks, frames=frames).run()
     return Trial.from_checkpoint(run_dir, sinks, frames=frames).run()
 
@@ -694,6 +719,42 @@ def restart_trial(
 def _with_frames(config: RunConfig, frames: int) -> RunConfig:
     schedule = config.schedule.model_copy(update={"frames": frames})
     return config.model_copy(update={"schedule": schedule})
+
+
+# What a resume may change in config.toml: --frames rewrites it (docs/concepts.md).
+CHANGEABLE_ON_RESUME = ("schedule.frames",)
+
+
+def _flatten(data: Any, prefix: str = "") -> dict[str, Any]:
+    if not isinstance(data, dict):
+        return {prefix: data}
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        out.update(_flatten(value, f"{prefix}.{key}" if prefix else str(key)))
+    return out
+
+
+def _check_unchanged(run_dir: Path, config: RunConfig, saved: dict[str, Any] | None) -> None:
+    """Refuse a config.toml edited since the checkpoint (checkpoints from before this check
+    carry no config: nothing to compare). Keys only one side has are new or retired options."""
+    if saved is None:
+        return
+    now, then = _flatten(config.model_dump(mode="json")), _flatten(saved)
+    changed = [
+        f"{key} (was {then[key]!r}, now {now[key]!r})"
+        for key in sorted(now.keys() & then.keys())
+        if now[key] != then[key] and key not in CHANGEABLE_ON_RESUME
+    ]
+    if changed:
+        shown = "; ".join(changed[:5]) + (
+            f"; and {len(changed) - 5} more" if len(changed) > 5 else ""
+        )
+        raise UserError(
+            f"'{run_dir / 'config.toml'}' was changed since the run's last checkpoint: {shown}. "
+            "A resumed run continues the run it was, so it refuses another config (only "
+            "--frames may change on resume). Undo the edit, or start a new run with the new "
+            f"settings: etgl train --config {run_dir / 'config.toml'} --out NEW_FOLDER."
+        )
 
 
 def _comparable(config: RunConfig) -> dict[str, Any]:

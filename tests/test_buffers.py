@@ -594,3 +594,14 @@ def test_chi_square_table_values_are_the_ones_used():
         z = 3.090232  # standard normal 0.999 quantile
         approx = df * (1 - 2 / (9 * df) + z * math.sqrt(2 / (9 * df))) ** 3
         assert abs(approx - value) / value < 0.02
+
+
+def test_evicting_from_an_empty_storage_that_cannot_fit_says_so():
+    from etgl_plugins.buffers.fifo import evict_oldest_until_fits
+
+    storage = EpisodeStorage(4, 2, 2, 2, horizon=10, page=4)
+    storage.insert(make_episode([0.0, 0.0, 0.0]))
+    evict_oldest_until_fits(storage, 4)  # the 3-step episode goes, 4 steps fit
+    assert storage.num_episodes == 0 and storage.fits(4)
+    with pytest.raises(ValueError, match="does not fit in an empty storage of 4"):
+        evict_oldest_until_fits(storage, 5)

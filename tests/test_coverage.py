@@ -524,3 +524,19 @@ def test_env_without_a_coverage_spec_is_refused(tmp_path: Path) -> None:
     text = " ".join(result.output.split())
     assert "has no coverage_spec" in text and "wallmaze" in text and "umaze" in text
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("text", "budgets"),
+    [("1..100000:1", 100_000), ("1..100000000", 20_000_000), (",".join(["7"] * 299), 299)],
+)
+def test_a_huge_budget_plan_is_refused_at_once_with_its_size(text, budgets) -> None:
+    import time
+
+    start = time.perf_counter()
+    with pytest.raises(UserError, match="a coverage plan takes at most 200 budgets") as err:
+        exp.parse_budgets(text, trials_per_budget=9, frames=1_000_000)
+    assert time.perf_counter() - start < 1.0  # sized before it is built (it took 18 s)
+    message = str(err.value)
+    assert f"{budgets:,} budgets, {budgets * 9:,} trials" in message
+    assert "CPU-hours" in message and len(message) < 400

@@ -115,3 +115,71 @@ def test_same_seed_same_networks(ctx):
     a, b = DDPG(DDPGConfig(), ctx), DDPG(DDPGConfig(), ctx)
     for p, q in zip(a.actor.parameters(), b.actor.parameters(), strict=True):
         assert torch.equal(p, q)
+
+
+def _saturated_actor(ctx, bias: float):
+    """An actor with hidden [1] whose tanh input is z = bias for every state (saturated)."""
+    from etgl_cli.algorithms.common import Actor
+
+    actor = Actor(4, 2, [1], ctx.action_low, ctx.action_high)
+    first, last = actor.net._etgl_linears
+    with torch.no_grad():
+        first.weight.zero_()
+        first.bias.zero_()
+        last.weight.zero_()
+        last.bias.fill_(bias)
+    return actor
+
+
+def test_actor_objective_adds_the_preactivation_penalty_by_hand(ctx):
+    from etgl_cli.algorithms.common import actor_objective
+
+    actor = _saturated_actor(ctx, 2.0)
+    x = torch.zeros(3, 4)
+    q_of = lambda s, a: -a.sum(dim=-1)  # noqa: E731  Q prefers the low corner
+    # By hand: a = tanh(2) on both axes, Q = -2 tanh(2) = -1.92806; z^2 = 4 on every entry
+    plain = float(actor_objective(q_of, actor, x, 0.0))
+    penalised = float(actor_objective(q_of, actor, x, 0.01))
+    assert abs(plain - 2 * np.tanh(2.0)) < 1e-6
+    assert abs(penalised - (2 * np.tanh(2.0) + 0.01 * 4.0)) < 1e-6
+
+
+def test_preactivation_penalty_brings_a_saturated_actor_back(ctx):
+    """Saturated at the high corner (z = 16, as measured in a main-job seed whose greedy policy
+    never learned) while the critic prefers the low one: the tanh gradient (~1e-14) is far
+    below Adam's epsilon, so without the penalty the actor never moves; with it, it follows."""
+    from etgl_cli.algorithms.common import actor_objective
+
+    q_of = lambda s, a: -a.sum(dim=-1)  # noqa: E731
+    x = torch.zeros(8, 4)
+    finals = {}
+    for l2 in (0.0, 1e-3):
+        actor = _saturated_actor(ctx, 16.0)
+        opt = torch.optim.Adam(actor.parameters(), lr=1e-2)
+        for _ in range(2000):
+            opt.zero_grad()
+            actor_objective(q_of, actor, x, l2).backward()
+            opt.step()
+        finals[l2] = actor(x)[0].detach().numpy()
+    assert (finals[0.0] > 0.999).all(), finals  # stuck in the corner it started in
+    assert (finals[1e-3] < 0.0).all(), finals  # back through zero, towards the critic's corner
+
+
+def test_ddpg_update_uses_preact_l2(ctx):
+    """The option reaches the update: one step from the same start differs by the penalty."""
+    targets = Targets(
+        inputs=np.ones((4, 4), np.float32),
+        actions=np.zeros((4, 2), np.float32),
+        ret=np.zeros(4, np.float32),
+        discount=np.zeros(4, np.float32),
+        bootstrap_input=np.ones((4, 4), np.float32),
+    )
+    actors = []
+    for l2 in (0.0, 10.0):
+        algo = DDPG(DDPGConfig(hidden=[8], preact_l2=l2), ctx)
+        before = algo.actor.with_preactivation(torch.ones(1, 4))[1].abs().sum()
+        algo.update(targets)
+        after = algo.actor.with_preactivation(torch.ones(1, 4))[1].abs().sum()
+        actors.append(float(after - before))
+    # a large penalty shrinks |z|; without it the step follows the critic alone
+    assert actors[1] < 0 and actors[1] < actors[0]

@@ -363,3 +363,32 @@ def test_extending_a_run_keeps_its_coverage_threshold(tmp_path):
     after = rows(run_dir / "metrics.csv")
     assert after[: len(before)] == before
     assert [float(r["coverage"]) for r in after] == sorted(float(r["coverage"]) for r in after)
+
+
+def test_a_run_paused_with_stop_at_then_resumed_equals_the_straight_run(straight, tmp_path):
+    run_dir = tmp_path / "run"
+    config = resolve(
+        flag_data={"preset": "etgl-model", "env": {"name": "wallmaze"}},
+        file_data=None,
+        set_data=parse_set(
+            [
+                "schedule.frames=8000",
+                "schedule.eval_every=1000",
+                "schedule.checkpoint_every=600",
+                "schedule.warmup=1000",
+                "schedule.eval_episodes=2",
+                "schedule.updates_per_episode=4",
+                "buffer.beta_capacity=20000",
+                "buffer.e_capacity=5000",
+                "seed=3",
+            ]
+        ),
+    )
+    paused = Trial.start(config, run_dir).run(stop_at=3000)
+    assert 3000 <= paused.frames < 8000
+    assert read_status(run_dir)["status"] == "interrupted"
+    assert not (run_dir / "summary.json").exists()
+    straight_evals = rows(straight / "metrics.csv")
+    assert rows(run_dir / "metrics.csv") == straight_evals[: len(rows(run_dir / "metrics.csv"))]
+    Trial.from_checkpoint(run_dir).run()
+    assert_same_run(straight, run_dir)

@@ -277,6 +277,9 @@ def test_a_variants_file_gives_methods_for_compare(tmp_path: Path) -> None:
         (["compare"], "[mine]\nlearning_rate = 3\n", "Unknown setting 'learning_rate'"),
         (["compare"], "[ddpg]\nexplorer.sigma = 0.1\n", "already a preset"),
         (["compare"], "mine = 3\n", "a variant is a table of settings"),
+        (["compare"], '[mine]\nexplorer.budget = 3\n["MINE"]\n', "differ only in case"),
+        (["compare"], '["mine/../x"]\nexplorer.budget = 3\n', "named 'mine-..-x_s0'"),
+        (["compare"], '["minev\u00e9"]\nexplorer.budget = 3\n', "named 'minev_s0'"),
     ],
 )
 def test_bad_input_exits_2_with_one_paragraph_and_writes_nothing(
@@ -295,7 +298,8 @@ def test_bad_input_exits_2_with_one_paragraph_and_writes_nothing(
     text = one_paragraph(result.output)
     assert message in text
     if variants is not None:
-        assert "variants.toml" in text and ("'mine'" in text or "'ddpg'" in text)
+        assert "variants.toml" in text
+        assert "variant 'mine" in text.lower() or "'ddpg'" in text
     assert not out.exists()
 
 
@@ -454,6 +458,14 @@ def test_report_numbers_match_the_hand_computed_ones(hand_runs: Path, backend) -
         assert fact in md
 
 
+def test_plot_format_is_read_in_any_case(hand_runs: Path, tmp_path: Path) -> None:
+    result = invoke(
+        ["plot", str(hand_runs), "--format", "PNG", "--backend", "numpy", "--out", str(tmp_path)]
+    )
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "success.png").read_bytes().startswith(b"\x89PNG")
+
+
 def test_plot_draws_every_figure_with_its_panels(hand_runs: Path) -> None:
     result = invoke(["plot", str(hand_runs), "--format", "svg", "--backend", "numpy"])
     assert result.exit_code == 0, result.output
@@ -574,6 +586,34 @@ def test_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
     assert "3 methods x 4 seeds = 12 trials" in text
     assert "a 400-frame run" in text and "total: 12 trials" in text
     assert not out.exists()
+
+
+def test_a_variants_file_without_methods_runs_the_files_methods(tmp_path: Path) -> None:
+    path = tmp_path / "mine.toml"
+    path.write_text('["n30"]\nexplorer.budget = 30\n["n50"]\nexplorer.budget = 50\n')
+    args = ["compare", "--env", "wallmaze", "--variants", str(path), "--quick", "--seeds", "1"]
+    result = invoke([*args, "--dry-run", "--out", str(tmp_path / "sweep")])
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.output.split())
+    assert "2 methods x 1 seed = 2 trials" in text and "n30" in text and "n50" in text
+    assert "ddpg-her" not in text  # not the thesis's seven
+
+
+def test_coverage_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
+    tmp_path: Path, monkeypatch
+) -> None:
+    monkeypatch.setattr(cmp, "PROBE_FRAMES", 400)
+    monkeypatch.setattr(cmp, "PROBE_WARMUP", 200)
+    monkeypatch.chdir(tmp_path)
+    args = ["coverage", "--env", "wallmaze", "--budget", "5,20", "--seeds", "2", "--pure"]
+    result = invoke([*args, "--frames", "20000", "--dry-run", "--workers", "2"])
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.output.split())
+    assert "12 trials (3 explorers x 2 budgets x 2 seeds), 20,000 frames each, --pure" in text
+    for explorer in ("et-greedy:env", "et-greedy:buffer", "ez-greedy"):
+        assert explorer in text
+    assert "a 400-frame run" in text and "total: 12 trials" in text and "2 workers" in text
+    assert not list(tmp_path.iterdir())  # nothing written
 
 
 def test_help_of_the_experiment_commands_imports_nothing_heavy() -> None:

@@ -378,3 +378,50 @@ def test_every_config_refuses_non_finite_numbers_bools_and_unknown_keys(model: t
     assert checked or not any(
         {int, float} & _kinds(i.annotation) for i in model.model_fields.values()
     )
+
+
+@pytest.mark.parametrize(
+    ("name", "text", "message"),
+    [
+        (
+            "dup.yaml",
+            "schedule:\n  batch_size: 64\n  batch_size: 32\n",
+            "'batch_size' is given twice",
+        ),
+        ("dup.yml", "seed: 1\nseed: 2\n", "the key 'seed' is given twice in one mapping (line 2)"),
+        ("dup.json", '{"schedule": {"warmup": 1, "warmup": 2}}', "'warmup' is given twice"),
+    ],
+)
+def test_a_key_given_twice_is_refused_in_every_format(tmp_path, monkeypatch, name, text, message):
+    path = tmp_path / name
+    path.write_text(text)
+    assert message in refused(tmp_path, monkeypatch, "--config", str(path), *FAST)
+
+
+def test_a_yaml_variants_file_with_a_key_given_twice_is_refused(tmp_path):
+    path = tmp_path / "mine.yaml"
+    path.write_text("mine:\n  preset: etgl-model\n  preset: ddpg\n")
+    result = runner.invoke(
+        app, ["compare", "--variants", str(path), "--methods", "mine", "--dry-run"]
+    )
+    assert result.exit_code == 2, result.output
+    assert "'preset' is given twice" in result.output and "Traceback" not in result.output
+
+
+def test_a_huge_set_value_is_cut_in_the_error(tmp_path, monkeypatch):
+    message = refused(tmp_path, monkeypatch, "--set", "seed=" + "x" * 100_000, *FAST)
+    assert len(message) < 400 and "(100,002 characters)" in message and "'seed'" in message
+    message = refused(tmp_path, monkeypatch, "--set", "y" * 50_000, *FAST)
+    assert len(message) < 400 and "malformed" in message
+
+
+def test_a_device_as_config_is_named_for_what_it_is(tmp_path, monkeypatch):
+    message = refused(tmp_path, monkeypatch, "--config", "/dev/null", *FAST)
+    assert "Config file '/dev/null' is not a regular file" in message
+
+
+def test_a_missing_variants_file_is_called_a_variants_file(tmp_path):
+    missing = tmp_path / "nope.toml"
+    result = runner.invoke(app, ["compare", "--variants", str(missing), "--dry-run"])
+    assert result.exit_code == 2
+    assert f"Variants file '{missing}' does not exist" in " ".join(result.output.split())

@@ -1,50 +1,55 @@
-"""Learning regression: ETGL-DDPG must still find and learn the goal, measured, not assumed.
+"""Learning regression: ETGL-DDPG must still find and learn the goal, over seeds, on any CPU.
 
-U-maze with the quick schedule of the main job (examples/configs/quickstart-umaze.toml) for
-200k frames: about 100 s of one core. Measured on this project's 2-core CPU
-(`etgl train --config examples/configs/quickstart-umaze.toml --frames 200000`): eval success
-0.2 at 125k frames, 0.9 at 150k and 175k, 0.7 at 200k. An explorer that stops reaching the goal
-(a broken tree search, density or stop rule), a buffer that drops successes or a return
-estimator that stops propagating them leaves the greedy policy at 0.
+A seed's trajectory depends on the CPU's numerics, so this test never rests on one seed: it
+trains ``SEEDS`` (tests/learning_probe.py: U-maze, the main job paused at 300k of its 600k
+frames), two at a time, and asks
+- of every seed, what does not depend on the greedy policy: exploration reached the goal,
+  D_e kept the successful episodes, and the critic fits their longest-return targets;
+- of a majority of seeds, that the greedy policy learned (best evaluation >= 0.5).
+An explorer that stops reaching the goal, a buffer that drops successes or a return estimator
+that stops propagating them fails the first; an update that stops learning, the second.
+The thresholds and the rule were sized from the per-seed rates measured over seeds and numeric
+settings (benchmarks/learning_test_reliability.py; the numbers are in docs/reproducing.md).
 """
 
 from __future__ import annotations
 
-import csv
+import os
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from typing import Any
 
 import pytest
+from learning_probe import probe
 
-from etgl_cli.config import parse_set, resolve
-from etgl_cli.trial import Trial
+SEEDS = tuple(range(4))
+LEARNED_AT_LEAST = 2  # of the four seeds
 
-QUICK_UMAZE = [
-    "schedule.frames=200000",
-    "schedule.warmup=20000",
-    "schedule.warmup_acting=actor",
-    "schedule.eval_every=25000",
-    "schedule.eval_episodes=10",
-    "schedule.checkpoint_every=200000",
-    "explorer.decay=0.999988",  # 0.9999988 ** (6e6 / 6e5): the thesis's curve over 600k frames
-    "explorer.stop=goal",
-    # The D_beta this test was measured with. Below 5e5 stored frames a reservoir and the
-    # preset's FIFO of 1e6 hold the same data, but the reservoir's keys draw from the buffer's
-    # generator, so the two sample different batches. Measured with the FIFO: best eval 0.1
-    # by 200k frames on this schedule (the main job's 600k schedule, whose D_e share grows 3x
-    # slower, reached 0.7 at 200k and 1.0 at 350k frames on the same seed).
-    "buffer.beta_retention=reservoir",
-    "buffer.beta_capacity=500000",
-    "seed=0",
-]
+
+def per_seed_checks(r: dict[str, Any]) -> dict[str, bool]:
+    """The checks of one seed (those its record has: run folders carry no critic fit)."""
+    checks = {
+        "explored": r["explore_successes"] >= 50,
+        "kept": r["de_episodes"] >= 20,
+        "learned": r["best_success"] >= 0.5,
+    }
+    if "critic_r2" in r:
+        checks["critic_fits"] = r["critic_r2"] >= 0.5
+    return checks
 
 
 @pytest.mark.slow
-def test_etgl_ddpg_learns_umaze_on_the_quick_schedule(tmp_path):
-    config = resolve(
-        set_data=parse_set(QUICK_UMAZE),
-        flag_data={"preset": "etgl-model", "env": {"name": "umaze"}},
+def test_etgl_ddpg_learns_umaze_on_most_seeds(tmp_path):
+    workers = min(2, os.cpu_count() or 1)
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+        results = list(pool.map(probe, SEEDS, [str(tmp_path / f"s{s}") for s in SEEDS]))
+    for r in results:  # the run folder's count, which the reliability script reads, is D_e's
+        assert r["de_episodes"] == r["de_episodes_in_buffer"], r
+    checks = {r["seed"]: per_seed_checks(r) for r in results}
+    for name in ("explored", "kept", "critic_fits"):
+        failed = [(r["seed"], r) for r in results if not checks[r["seed"]][name]]
+        assert not failed, f"{name} failed on seeds {failed}"
+    learned = [s for s, c in checks.items() if c["learned"]]
+    assert len(learned) >= LEARNED_AT_LEAST, (
+        f"the greedy policy learned on {len(learned)} of {len(SEEDS)} seeds: {results}"
     )
-    result = Trial.start(config, tmp_path / "run").run()
-    with (tmp_path / "run" / "episodes.csv").open() as f:
-        successes = sum(int(row["success"]) for row in csv.DictReader(f))
-    assert successes >= 50, "exploration stopped reaching the goal"
-    assert result.best_success >= 0.5, "the greedy policy did not learn the goal"

@@ -58,3 +58,19 @@ def test_warmup_acting_actor_takes_the_noiseless_actor_and_never_asks_the_explor
 def _spread(rows) -> float:
     xy = np.array([[float(r["final_x"]), float(r["final_y"])] for r in rows])
     return float(np.linalg.norm(xy - xy.mean(axis=0), axis=1).max())
+
+
+def test_an_eval_interval_shorter_than_an_episode_evaluates_once_per_boundary(tmp_path):
+    # Wall-maze episodes of an untrained agent run to the 100-step limit: with an evaluation
+    # due every 30 frames, each boundary is one evaluation (at 100, 200, ... frames), not 3-4.
+    config = _config(
+        "schedule.frames=600",
+        "schedule.warmup=600",
+        "schedule.eval_every=30",
+        preset="ddpg",
+    )
+    result = Trial.start(config, tmp_path / "run").run()
+    assert result.episodes == 6
+    with (tmp_path / "run" / "metrics.csv").open() as f:
+        frames = [int(r["frames"]) for r in csv.DictReader(f)]
+    assert frames == [100, 200, 300, 400, 500, 600]

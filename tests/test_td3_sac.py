@@ -520,6 +520,7 @@ def test_td3_preset_is_table_5_3_with_smoothing_and_delay():
         "target_noise": 0.2,
         "noise_clip": 0.5,
         "policy_delay": 2,
+        "preact_l2": 0.0,  # off: Table 5.3 has no such penalty
     }
     assert config.schedule.updates_per_episode == 20 and config.schedule.update_every is None
 

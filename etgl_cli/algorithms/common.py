@@ -80,6 +80,31 @@ class Actor(BoxScaled):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.tanh(relu_mlp(self.net, x)) * self.scale + self.offset
 
+    def with_preactivation(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The action and the tanh's input z (what ``preact_l2`` penalises)."""
+        z = relu_mlp(self.net, x)
+        return torch.tanh(z) * self.scale + self.offset, z
+
+
+def actor_objective(q_of: Any, actor: Actor, x: torch.Tensor, preact_l2: float) -> torch.Tensor:
+    """-mean Q(s, mu(s)), plus ``preact_l2 * mean(z^2)`` on the tanh's input when set.
+
+    A saturated tanh passes back almost no gradient (tanh' ~ 1e-12 at |z| = 14, below Adam's
+    epsilon), so an actor driven into a corner of the action box stays there whatever the
+    critic learns next; the penalty's own gradient brings z back to where the critic's acts
+    (docs/reproducing.md, the main job).
+    """
+    if not preact_l2:
+        return -q_of(x, actor(x)).mean()
+    action, z = actor.with_preactivation(x)
+    return -q_of(x, action).mean() + preact_l2 * z.square().mean()
+
+
+PREACT_L2_TEXT = (
+    "L2 penalty on the actor's tanh input z, preact_l2 * mean(z^2): keeps the actor out of tanh "
+    "saturation, where it stops following the critic (0: off, the thesis and the authors' code)."
+)
+
 
 class Critic(nn.Module):
     """Q(s, g, a): an MLP on observation, goal and action side by side."""

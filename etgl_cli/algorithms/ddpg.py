@@ -6,7 +6,7 @@ target specs (``etgl_cli.returns``)::
 
     y      = R + discount * Q'(s_boot, g, mu'(s_boot, g))      (mean over K windows: avg-n)
     L_Q    = mean_j w_j (y_j - Q(s_j, g_j, a_j))^2
-    L_mu   = -mean_j Q(s_j, g_j, mu(s_j, g_j))
+    L_mu   = -mean_j Q(s_j, g_j, mu(s_j, g_j))   (+ preact_l2 * mean z^2, off by default)
 
 ``discount`` already holds gamma^k, or 0 where the window reached the goal, so the loss never
 special-cases n, "longest", success or truncation.
@@ -26,9 +26,11 @@ import torch
 from pydantic import Field
 
 from etgl_cli.algorithms.common import (
+    PREACT_L2_TEXT,
     Actor,
     Critic,
     NumpyActor,
+    actor_objective,
     adam,
     flat_bootstrap,
     frozen,
@@ -52,6 +54,7 @@ class DDPGConfig(ConfigModel):
     actor_lr: float = Field(1e-4, gt=0, description="Actor Adam learning rate.")
     critic_lr: float = Field(1e-3, gt=0, description="Critic Adam learning rate.")
     tau: float = Field(0.01, gt=0, le=1, description="Soft target update rate.")
+    preact_l2: float = Field(0.0, ge=0, description=PREACT_L2_TEXT)
 
 
 class DDPG:
@@ -104,7 +107,7 @@ class DDPG:
         self.critic_opt.step()
 
         with frozen(self._critic_params):
-            actor_loss = -self.critic(x, self.actor(x)).mean()
+            actor_loss = actor_objective(self.critic, self.actor, x, self.config.preact_l2)
             self.actor_opt.zero_grad(set_to_none=True)
             actor_loss.backward()
             self.actor_opt.step()

@@ -44,9 +44,11 @@ import torch
 from pydantic import Field
 
 from etgl_cli.algorithms.common import (
+    PREACT_L2_TEXT,
     Actor,
     NumpyActor,
     TwinCritic,
+    actor_objective,
     adam,
     flat_bootstrap,
     frozen,
@@ -87,6 +89,7 @@ class TD3Config(ConfigModel):
     policy_delay: int = Field(
         2, ge=1, description="One actor and target update every this many critic updates."
     )
+    preact_l2: float = Field(0.0, ge=0, description=PREACT_L2_TEXT)
 
 
 class TD3:
@@ -156,7 +159,7 @@ class TD3:
         self.updates += 1
         if self.updates % self.config.policy_delay == 0:
             with frozen(self._critic_params):
-                actor_loss = -self.critic.q1(x, self.actor(x)).mean()
+                actor_loss = actor_objective(self.critic.q1, self.actor, x, self.config.preact_l2)
                 self.actor_opt.zero_grad(set_to_none=True)
                 actor_loss.backward()
                 self.actor_opt.step()

@@ -34,7 +34,6 @@ import typer
 
 from etgl_cli.errors import UserError, did_you_mean
 from etgl_cli.experiments.compare import (
-    DryRunOpt,
     EnvOpt,
     ExperimentPlan,
     ExpFramesOpt,
@@ -48,6 +47,7 @@ from etgl_cli.experiments.compare import (
     run_experiment,
 )
 from etgl_cli.experiments.options import (
+    DryRunOpt,
     ExecutorOpt,
     NoLiveOpt,
     RayAddressOpt,

@@ -32,6 +32,7 @@ settings at fewer frames (and every output says so).
 from __future__ import annotations
 
 import os
+import re
 import shlex
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,6 +42,7 @@ import typer
 
 from etgl_cli.errors import UserError, did_you_mean
 from etgl_cli.experiments.options import (
+    DryRunOpt,
     ExecutorOpt,
     NoLiveOpt,
     RayAddressOpt,
@@ -57,6 +59,7 @@ if TYPE_CHECKING:
 # Figs 5.2-5.3's methods: ETGL-DDPG (perfect model, replay-buffer model), DDPG, DDPG + HER,
 # DDPG + intrinsic motivation, DDPG + epsilon_z-greedy, SAC.
 DEFAULT_METHODS = "etgl-model,etgl-buffer,ddpg,ddpg-her,ddpg-count,ddpg-ez,sac"
+VARIANT_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+=-]*$")  # a folder name on every system
 DEFAULT_BASE = "etgl-model"  # the preset of a variants-file entry that names none
 PROBE_FRAMES = 3_000  # --dry-run: frames of the probe that measures a method's frames/s
 PROBE_WARMUP = 1_000  # ... updates from here on, so the probe's rate includes them
@@ -145,7 +148,7 @@ def load_variants(path: Path, env: str) -> dict[str, Method]:
     from etgl_cli import registry
     from etgl_cli.experiments.sweep import trial_id
 
-    data = cfg.load_config_file(path)
+    data = cfg.load_config_file(path, "Variants file")
     if not data:
         raise UserError(
             f"--variants {path} holds no variants; write one table per method, e.g. "
@@ -168,6 +171,18 @@ def load_variants(path: Path, env: str) -> dict[str, Method]:
             raise UserError(
                 f"{where}: the name cannot name the trials' folders; give it a letter or digit "
                 f"and at most {MAX_NAME} characters (e.g. etgl-n40)."
+            )
+        if not VARIANT_NAME.match(name):
+            raise UserError(
+                f"{where}: its trials' folders would be named '{ident}_s0' and so on, not "
+                f"after '{name}'; name variants with letters, digits and . _ + = - only, "
+                f"starting with a letter or digit (e.g. '{ident}')."
+            )
+        same_folder = next((other for other in methods if other.lower() == name.lower()), None)
+        if same_folder is not None:
+            raise UserError(
+                f"{where}: '{name}' and '{same_folder}' differ only in case, so their folders "
+                "would be one on a case-insensitive filesystem (macOS, Windows); rename one."
             )
         if name in presets or name in builtin:
             what = "a preset" if name in presets else "a built-in variant of etgl ablate"
@@ -511,14 +526,14 @@ def estimate_cost(
         else:
             fps, source = 0.0, "-"
         costs.append(MethodCost(method.name, left, plan.frames, fps, source))
-    workers = (
-        options.workers
-        if options.workers is not None
-        else (os.cpu_count() or 1)
-        if options.executor == "local"
-        else 1
-    )
-    return CostEstimate(costs, workers)
+    return CostEstimate(costs, planned_workers(options))
+
+
+def planned_workers(options: SweepOptions) -> int:
+    """How many trials the sweep runs at once (Ray's: 1 per task, the cluster decides)."""
+    if options.workers is not None:
+        return options.workers
+    return (os.cpu_count() or 1) if options.executor == "local" else 1
 
 
 def _hours(seconds: float) -> str:
@@ -637,11 +652,12 @@ def resolve_counts(quick: bool, seeds: int | None, frames: int | None) -> tuple[
 
 EnvOpt = Annotated[str, typer.Option("--env", help="Environment (see `etgl envs`), or gym:ID.")]
 MethodsOpt = Annotated[
-    str,
+    str | None,
     typer.Option(
         "--methods",
         help="Comma-separated methods: presets (see `etgl strategies presets`), ablation "
-        "variants (ddpg+gdrb, etgl-without-longest...) or --variants entries.",
+        "variants (ddpg+gdrb, etgl-without-longest...) or --variants entries (default: "
+        f"{DEFAULT_METHODS}; with --variants, the file's methods).",
     ),
 ]
 VariantsOpt = Annotated[
@@ -667,12 +683,6 @@ QuickOpt = Annotated[
         "buffer sizes, evaluation and coverage threshold rescaled to the frames.",
     ),
 ]
-DryRunOpt = Annotated[
-    bool,
-    typer.Option(
-        "--dry-run", help="Print the plan and its estimated cost (a short probe), then exit."
-    ),
-]
 ExpOutOpt = Annotated[
     Path | None,
     typer.Option(
@@ -685,7 +695,7 @@ ExpOutOpt = Annotated[
 
 def compare(
     env: EnvOpt = "wallmaze",
-    methods: MethodsOpt = DEFAULT_METHODS,
+    methods: MethodsOpt = None,
     variants: VariantsOpt = None,
     seeds: ExpSeedsOpt = None,
     frames: ExpFramesOpt = None,
@@ -703,6 +713,8 @@ def compare(
 
     options = sweep_options(workers, executor, ray_address, no_live)
     file_methods = load_variants(variants, env) if variants is not None else {}
+    if methods is None:  # a variants file is run for its own methods, not the thesis's
+        methods = ",".join(file_methods) if file_methods else DEFAULT_METHODS
     chosen = parse_methods(methods, file_methods)
     seeds, frames = resolve_counts(quick, seeds, frames)
     args = ["--methods", ",".join(m.name for m in chosen)]

@@ -50,8 +50,10 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from etgl_cli.config import cut_for_message
 from etgl_cli.errors import UserError, did_you_mean
 from etgl_cli.experiments.options import (
+    DryRunOpt,
     ExecutorOpt,
     NoLiveOpt,
     RayAddressOpt,
@@ -167,7 +169,11 @@ def _whole(part: str, text: str, what: str = "budget") -> int:
     return value
 
 
-def parse_budgets(text: str) -> list[int]:
+MAX_BUDGETS = 200  # budgets of one plan: above this a typo (a missing step) is likelier
+PLANNING_FPS = 2_000  # frames/s of a typical trial here, to say what a refused plan would cost
+
+
+def parse_budgets(text: str, trials_per_budget: int = 1, frames: int | None = None) -> list[int]:
     """``5..50`` -> 5, 10, ..., 50; ``5..50:10`` -> 5, 15, ..., 45; ``5,20,50`` -> [5, 20, 50].
 
     ``a..b[:step]`` counts from a by step (5 when left out, as Table 5.6's rows) up to b
@@ -189,9 +195,13 @@ def parse_budgets(text: str) -> list[int]:
                 f"--budget '{raw}' is reversed ({low} > {high}); write {high}..{low}. "
                 f"{_BUDGET_HINT}"
             )
-        return list(range(low, high + 1, step))
+        budgets = range(low, high + 1, step)  # sized before anything is built
+        hint = f"Give a larger step (e.g. {low}..{high}:{max(step, (high - low) // 10 or 1)})."
+        _check_size(raw, len(budgets), trials_per_budget, frames, hint)
+        return list(budgets)
     if ":" in raw:
         raise UserError(f"--budget '{raw}': a step (':') needs a range (a..b:step). {_BUDGET_HINT}")
+    _check_size(raw, raw.count(",") + 1, trials_per_budget, frames, "List fewer budgets.")
     values = [_whole(part, raw) for part in raw.split(",")]
     repeated = sorted({v for v in values if values.count(v) > 1})
     if repeated:
@@ -200,6 +210,22 @@ def parse_budgets(text: str) -> list[int]:
             "budget once."
         )
     return sorted(values)
+
+
+def _check_size(raw: str, count: int, per_budget: int, frames: int | None, hint: str) -> None:
+    if count <= MAX_BUDGETS:
+        return
+    trials = count * per_budget
+    cost = (
+        f", about {trials * frames / PLANNING_FPS / 3600:,.0f} CPU-hours at "
+        f"{PLANNING_FPS:,} frames/s"
+        if frames
+        else ""
+    )
+    raise UserError(
+        f"--budget '{cut_for_message(raw)}' gives {count:,} budgets, {trials:,} trials{cost}; "
+        f"a coverage plan takes at most {MAX_BUDGETS} budgets. {hint}"
+    )
 
 
 def parse_explorers(text: str) -> list[ExplorerChoice]:
@@ -938,22 +964,66 @@ def coverage(
     no_live: NoLiveOpt = False,
     out: CovOutOpt = None,
     set_: SetOpt = None,
+    dry_run: DryRunOpt = False,
 ) -> None:
     """Coverage per explorer and budget N (thesis Table 5.6, Fig 5.4) over a sweep of trials."""
     from etgl_cli.experiments.options import sweep_options
 
     options = sweep_options(workers, executor, ray_address, no_live)
+    chosen = parse_explorers(explorers)
     plan = CoveragePlan(
         env=env,
-        budgets=parse_budgets(budget),
-        explorers=parse_explorers(explorers),
+        budgets=parse_budgets(budget, len(chosen) * seeds, frames),
+        explorers=chosen,
         frames=frames,
         seeds=seeds,
         pure=pure,
         scale_threshold=scale_threshold,
         sets=list(set_ or []),
     )
+    if dry_run:
+        print_dry_run(plan, out, options)
+        return
     run_plan(plan, out, options)
+
+
+def print_dry_run(plan: CoveragePlan, out: Path | None, options: Any) -> None:
+    """The plan and its estimated cost: a short probe of each explorer (nothing is written)."""
+    from rich.console import Console
+
+    from etgl_cli.experiments.compare import (
+        CostEstimate,
+        MethodCost,
+        planned_workers,
+        print_cost,
+        probe_fps,
+    )
+    from etgl_cli.experiments.sweep import default_sweep_dir, trial_dir
+    from etgl_cli.rundir import read_status
+
+    console = Console()
+    trials = build_plan(plan)  # every check, as a real run makes them
+    out = out if out is not None else default_sweep_dir(f"coverage-{plan.env}", trials)
+    by_explorer: dict[str, list[Any]] = {}
+    for trial in trials:
+        by_explorer.setdefault(str(trial.labels["explorer"]), []).append(trial)
+    console.print(
+        f"coverage plan: {len(trials)} trials ({len(by_explorer)} explorers x "
+        f"{len(plan.budgets)} budgets x {plan.seeds} seeds), {plan.frames:,} frames each"
+        f"{', --pure' if plan.pure else ''}; sweep folder {out}",
+        highlight=False,
+        markup=False,
+        soft_wrap=True,
+    )
+    costs = []
+    for label, mine in by_explorer.items():
+        left = [
+            t for t in mine if (read_status(trial_dir(out, t.id)) or {}).get("status") != "finished"
+        ]
+        console.print(f"probing {label} ...", highlight=False, markup=False)
+        fps = probe_fps(left[0].config) if left else 0.0
+        costs.append(MethodCost(label, len(left), plan.frames, fps, "probe" if left else "-"))
+    print_cost(console, CostEstimate(costs, planned_workers(options)), options)
 
 
 def run_plan(

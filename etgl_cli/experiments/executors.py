@@ -405,11 +405,15 @@ class RayExecutor:
     def _init(self, workers: int | None, address: str | None) -> None:
         import logging
 
+        from etgl_cli import numerics
+
         quiet: dict[str, Any] = {
             "include_dashboard": False,
             "log_to_driver": False,  # trials print nothing; Ray's worker noise stays in its logs
             "logging_level": logging.WARNING,
         }
+        if numerics.active() == "portable":  # a cluster's workers start with the pins too
+            quiet["runtime_env"] = {"env_vars": dict(numerics.PORTABLE_ENV)}
         try:
             if address:
                 self.ray.init(address=address, **quiet)

@@ -103,3 +103,11 @@ def sweep_options(
         ray_address=ray_address,
         live=not no_live,
     )
+
+
+DryRunOpt = Annotated[
+    bool,
+    typer.Option(
+        "--dry-run", help="Print the plan and its estimated cost (a short probe), then exit."
+    ),
+]

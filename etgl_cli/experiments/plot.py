@@ -519,6 +519,7 @@ def plot(
 
     if stat not in STATS:
         raise UserError(f"--stat '{stat}' is not a statistic; use mean (the thesis's) or iqm.")
+    fmt = fmt.lower()  # PNG, Png: the same format
     if fmt not in FORMATS:
         raise UserError(f"--format '{fmt}' is not a figure format; use png, svg or pdf.")
     chosen = parse_backend(backend)

@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
+from etgl_cli import numerics
 from etgl_cli.errors import UserError
 from etgl_cli.experiments.executors import Job, NothingToRun, make_executor
 
@@ -430,6 +431,8 @@ def run_sweep(
 
     command = list(sys.argv if command is None else command)
     _check_trials(trials)
+    for spec in trials:  # before the forkserver starts: its trials inherit this environment
+        numerics.require(spec.config.numerics)
     _check_options(options)
     existing = _check_out(out, kind, trials)
     if existing:

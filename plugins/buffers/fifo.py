@@ -44,8 +44,15 @@ def storage_for(ctx: Any, capacity: int) -> EpisodeStorage:
 
 
 def evict_oldest_until_fits(storage: EpisodeStorage, length: int) -> None:
+    """Evict the oldest episodes until one of ``length`` steps fits; ValueError if even an
+    empty storage could not hold it (``storage_for`` refuses such capacities up front)."""
     while not storage.fits(length):
         live = np.flatnonzero(storage.order >= 0)
+        if not len(live):
+            raise ValueError(
+                f"an episode of {length} steps does not fit in an empty storage of "
+                f"{storage.capacity} transitions"
+            )
         storage.evict(int(live[np.argmin(storage.order[live])]))  # the oldest, without a sort
 
 

@@ -1,0 +1,121 @@
+"""The learning test's false-failure rate, measured over seeds and numeric settings.
+
+The test (tests/test_learning.py) trains the main job to 300k frames on a few seeds and applies
+per-seed checks and a majority rule. Its per-seed outcomes are read here from
+- the main job's own run folders (``--runs``: e.g. the folder of benchmarks/seeds_table.py,
+  every seed x numeric setting): the checks read from the CSV files (best evaluation by 300k
+  frames, exploration successes, D_e's episodes) are exactly the test's, since the test runs
+  the same schedule paused at 300k;
+- and probes run here (``--probe-seeds``, tests/learning_probe.py), which also measure the
+  critic's fit to D_e's Monte-Carlo returns.
+Then, from the pooled per-seed rates: the chance that the test fails with learning intact,
+at the measured rate and at the lower end of its 95% Wilson interval.
+
+    python benchmarks/learning_test_reliability.py --runs runs/seeds-main-job \
+        --probe-seeds 0..3 --out runs/learning-reliability
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from learning_probe import STOP_AT, csv_checks, probe
+from seeds_table import parse_seeds
+from test_learning import LEARNED_AT_LEAST, SEEDS, per_seed_checks
+
+from etgl_cli.config import load_config_file
+from etgl_cli.numerics import machine
+
+
+def binomial_below(n: int, k: int, p: float) -> float:
+    """P(X < k) for X ~ Binomial(n, p)."""
+    return sum(math.comb(n, i) * p**i * (1 - p) ** (n - i) for i in range(k))
+
+
+def wilson_low(successes: int, n: int, z: float = 1.96) -> float:
+    if n == 0:
+        return 0.0
+    p = successes / n
+    centre = p + z * z / (2 * n)
+    margin = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return (centre - margin) / (1 + z * z / n)
+
+
+def from_runs(root: Path) -> list[dict]:
+    rows = []
+    for config in sorted(root.glob("*/s*/config.toml")):
+        run_dir = config.parent
+        lines = (run_dir / "episodes.csv").read_text().splitlines()[1:]
+        if not lines or int(lines[-1].split(",")[1]) < STOP_AT:
+            continue  # not that far yet
+        capacity = load_config_file(config)["buffer"]["e_capacity"]
+        rows.append({"source": str(run_dir), **csv_checks(run_dir, STOP_AT, capacity)})
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=Path, help="A folder of main-job runs (setting/sN/).")
+    parser.add_argument("--probe-seeds", default="", help="Seeds to probe here, e.g. 0..3.")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=Path("runs/learning-reliability"))
+    args = parser.parse_args()
+    rows = from_runs(args.runs) if args.runs else []
+    seeds = parse_seeds(args.probe_seeds) if args.probe_seeds else []
+    done = args.out / "probes.jsonl"
+    have = {}
+    if done.exists():
+        have = {r["seed"]: r for r in map(json.loads, done.read_text().splitlines())}
+    todo = [s for s in seeds if s not in have]
+    if todo:
+        args.out.mkdir(parents=True, exist_ok=True)
+        with ProcessPoolExecutor(args.workers, mp_context=get_context("spawn")) as pool:
+            dirs = [str(args.out / f"s{s}") for s in todo]
+            for result in pool.map(probe, todo, dirs):
+                have[result["seed"]] = result
+                with done.open("a") as f:
+                    f.write(json.dumps(result) + "\n")
+    probes = [{"source": f"probe s{s}", **have[s]} for s in seeds]
+    rows += probes
+
+    print(f"machine: {machine()}")
+    for r in rows:
+        checks = per_seed_checks(r)
+        print(
+            f"  {r['source']}: "
+            + ", ".join(f"{k}={'ok' if v else 'FAIL'}" for k, v in checks.items())
+        )
+    names = sorted({k for r in rows for k in per_seed_checks(r)})
+    rates = {}
+    for name in names:
+        measured = [per_seed_checks(r)[name] for r in rows if name in per_seed_checks(r)]
+        rates[name] = (sum(measured), len(measured))
+        print(f"{name}: {sum(measured)} of {len(measured)}")
+    ok, n = rates["learned"]
+    for label, p in (("measured", ok / n), ("95% Wilson lower bound", wilson_low(ok, n))):
+        fail = binomial_below(len(SEEDS), LEARNED_AT_LEAST, p)
+        print(
+            f"per-seed learned rate {p:.3f} ({label}): P(fewer than {LEARNED_AT_LEAST} of "
+            f"{len(SEEDS)} seeds learn) = {fail:.4f}"
+        )
+    for name in names:
+        if name == "learned":
+            continue
+        ok, n = rates[name]
+        p = wilson_low(ok, n)
+        print(
+            f"{name} (every seed must pass): {ok} of {n}; at the Wilson lower bound {p:.3f}, "
+            f"P(a failure among {len(SEEDS)} seeds) <= {1 - p ** len(SEEDS):.4f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
