@@ -591,6 +591,13 @@ def resolve(
     unknown -= set(RunConfig.model_fields)
     if unknown:
         key = sorted(unknown)[0]
+        section, dot, rest = key.partition(".")
+        if dot and section in RunConfig.model_fields:  # YAML and JSON keys do not nest by dots
+            raise UserError(
+                f"Unknown setting '{key}': in a YAML or JSON file a dotted key is one name, not "
+                f"a path; nest it instead ({section}: then {rest}: on the next line, indented; "
+                f'in JSON {{"{section}": {{"{rest}": ...}}}}). TOML and --set read dots as paths.'
+            )
         raise UserError(
             f"Unknown setting '{key}'.{did_you_mean(key, RunConfig.model_fields)} "
             f"Top-level settings: {', '.join(RunConfig.model_fields)}."

@@ -203,8 +203,9 @@ class RunLock:
     pid in the file) is simply taken over.
     """
 
-    def __init__(self, run_dir: Path) -> None:
+    def __init__(self, run_dir: Path, what: str = "run folder") -> None:
         self.run_dir = run_dir
+        self.what = what  # "run folder" or "sweep folder", for messages
         self.path = run_dir / LOCK_FILE
         self.fd: int | None = None
 
@@ -213,7 +214,7 @@ class RunLock:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         except OSError as err:
             raise UserError(
-                f"Cannot lock the run folder '{self.run_dir}': {err.strerror}."
+                f"Cannot lock the {self.what} '{self.run_dir}': {err.strerror}."
             ) from None
         try:
             # A few tries: a reader probing the lock (``lock_holder``) holds it for an instant.
@@ -233,8 +234,8 @@ class RunLock:
             pid = holder[0] if holder else "unknown"
             host = holder[1] if len(holder) > 1 else "this host"
             raise UserError(
-                f"The run folder '{self.run_dir}' is in use by a live etgl process (pid {pid} "
-                f"on {host}); one run folder has one writer. Wait for it to finish, or stop it "
+                f"The {self.what} '{self.run_dir}' is in use by a live etgl process (pid {pid} "
+                f"on {host}); one {self.what} has one writer. Wait for it to finish, or stop it "
                 f"(kill -INT {pid}: it checkpoints) and then resume it."
             ) from None
         os.ftruncate(fd, 0)

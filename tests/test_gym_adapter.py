@@ -282,6 +282,11 @@ def test_unfit_envs_are_user_errors_naming_what_works():
     assert fine.max_episode_steps == 9 and "model" not in env_capabilities(fine)
     with pytest.raises(UserError, match="Did you mean 'PointMaze_UMaze-v3'"):
         GymGoalEnv(env_id="PointMaze_UMaz-v3")
+    with pytest.raises(UserError, match="Did you mean 'PointMaze_UMaze-v3'"):
+        GymGoalEnv(env_id="pointmaze_umaze-v3")  # another case: named as registered
+    with pytest.raises(UserError, match="no environment 'NoSuchEnv-v0'") as far:
+        GymGoalEnv(env_id="NoSuchEnv-v0")
+    assert "Did you mean" not in str(far.value)  # nothing close: no far-fetched guess
     with pytest.raises(UserError, match="needs an id"):
         GymGoalEnv()
     with pytest.raises(UserError, match="rejected its arguments"):

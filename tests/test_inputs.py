@@ -425,3 +425,10 @@ def test_a_missing_variants_file_is_called_a_variants_file(tmp_path):
     result = runner.invoke(app, ["compare", "--variants", str(missing), "--dry-run"])
     assert result.exit_code == 2
     assert f"Variants file '{missing}' does not exist" in " ".join(result.output.split())
+
+
+def test_a_dotted_key_in_yaml_says_yaml_needs_nesting(tmp_path, monkeypatch):
+    path = tmp_path / "c.yaml"
+    path.write_text("schedule.batch_size: 64\n")
+    message = refused(tmp_path, monkeypatch, "--config", str(path), *FAST)
+    assert "'schedule.batch_size'" in message and "nest it instead" in message

@@ -462,3 +462,28 @@ def test_the_ray_executor_runs_a_sweep_on_a_local_instance(
     assert not ray.is_initialized()  # the instance it started is shut down
     for spec in trials:
         assert numbers(out / "trials" / spec.id) == numbers(finished["out"] / "trials" / spec.id)
+
+
+def test_a_ray_address_nobody_answers_is_refused_at_once_naming_it(tmp_path: Path) -> None:
+    import time
+
+    out = tmp_path / "sweep"
+    options = SweepOptions(executor="ray", ray_address="127.0.0.1:1")  # loopback: refused
+    start = time.perf_counter()
+    with pytest.raises(UserError, match=r"Nothing answers at the Ray address 127\.0\.0\.1:1"):
+        run_sweep("test", [tiny_trial(0)], out, options, quiet())
+    assert time.perf_counter() - start < 30  # it hung for 9.5 minutes before
+    assert not out.exists()
+
+
+def test_a_sweep_folder_in_use_is_called_a_sweep_folder(tmp_path: Path) -> None:
+    from etgl_cli.rundir import RunLock
+
+    out = tmp_path / "sweep"
+    out.mkdir()
+    held = RunLock(out).acquire()  # another sweep, say
+    try:
+        with pytest.raises(UserError, match=r"The sweep folder '.*' is in use .* one sweep folder"):
+            run_sweep("test", [tiny_trial(0)], out, SweepOptions(workers=1), quiet())
+    finally:
+        held.release()

@@ -388,10 +388,40 @@ def _environment(values: dict[str, str]) -> Iterator[None]:
             os.environ.pop(key, None)
 
 
+RAY_CONNECT_TIMEOUT_S = float(os.environ.get("ETGL_RAY_CONNECT_TIMEOUT", "10"))
+
+
+def check_reachable(address: str, timeout: float = RAY_CONNECT_TIMEOUT_S) -> None:
+    """A TCP connection to ``host:port`` (or ``ray://host:port``), or ``UserError`` naming
+    it; other forms (``auto``, ``local``) are Ray's to resolve."""
+    import socket
+
+    target = address.removeprefix("ray://")
+    host, sep, port = target.rpartition(":")
+    if not sep or not port.isdigit():
+        return
+    try:
+        with socket.create_connection((host.strip("[]") or "127.0.0.1", int(port)), timeout):
+            pass
+    except OSError as err:
+        why = (
+            f"no answer within {timeout:g} s; set ETGL_RAY_CONNECT_TIMEOUT to wait longer"
+            if isinstance(err, TimeoutError)
+            else err.strerror or str(err)
+        )
+        raise UserError(
+            f"Nothing answers at the Ray address {address} ({why}). Start a cluster there "
+            "with `ray start --head --port PORT`, give the address `ray start` printed, or "
+            "leave --ray-address off for a local Ray instance."
+        ) from None
+
+
 class RayExecutor:
     """One Ray task per trial (``num_cpus=1``); a local Ray instance unless ``address``."""
 
     def __init__(self, workers: int | None, address: str | None) -> None:
+        if address:
+            check_reachable(address)  # ray.init waits minutes for an address nobody answers
         import ray
 
         self.ray = ray

@@ -456,7 +456,7 @@ def run_sweep(
             out.mkdir(parents=True, exist_ok=True)
         except OSError as err:
             raise UserError(f"Cannot create the sweep folder '{out}': {err.strerror}.") from None
-        lock = RunLock(out).acquire()
+        lock = RunLock(out, "sweep folder").acquire()
         try:
             # Again under the lock: another sweep may have written its plan since the check.
             if _check_out(out, kind, trials) != existing:

@@ -320,8 +320,9 @@ def _make(env_id: str, config: GymGoalEnvConfig, render_mode: str | None) -> gym
         robotics_note = _import_robotics(env_id)
     if env_id not in gymnasium.registry and ":" not in env_id:  # module:ID imports itself
         hint = did_you_mean(env_id, gymnasium.registry.keys())
-        if not hint:
-            hint = did_you_mean(env_id.lower(), {k.lower(): k for k in gymnasium.registry})
+        if not hint:  # a case slip: the same id in another case, named as registered
+            same = [k for k in gymnasium.registry if k.lower() == env_id.lower()]
+            hint = f" Did you mean '{same[0]}'?" if same else ""
         listing = robotics_note or (
             "List the registered ids with: "
             "python -c 'import gymnasium; gymnasium.pprint_registry()'."
