@@ -7,7 +7,8 @@ Haswell kernels), and ``numerics=portable`` alone and with the same stand-ins on
 each run's fingerprint (a hash of episodes.csv and the last losses: equal fingerprints are
 equal runs) and its CPU time against native's.
 
-    python benchmarks/bench_numerics.py --frames 8000 --warmup 1000
+    python benchmarks/bench_numerics.py --frames 4000 --warmup 1000
+    python benchmarks/bench_numerics.py --frames 30000 --warmup 5000 --cost-only  # the cost
 """
 
 from __future__ import annotations
@@ -60,12 +61,16 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=8000)
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--cost-only", action="store_true", help="native and portable alone (for a longer run)"
+    )
     args = parser.parse_args()
+    stand_ins = {"": {}} if args.cost_only else STAND_INS
     print(f"machine: {machine()}; {args.frames} frames, warm-up {args.warmup}")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for numerics in ("native", "portable"):
-            for i, (label, extra) in enumerate(STAND_INS.items()):
+            for i, (label, extra) in enumerate(stand_ins.items()):
                 out = Path(tmp) / f"{numerics}-{i}"
                 rows.append((f"{numerics} {label}".strip(), run(numerics, extra, out, args)))
     base = rows[0][1]["cpu_s"]
@@ -76,7 +81,7 @@ def main() -> None:
     portable = {r["fingerprint"] for name, r in rows if name.startswith("portable")}
     native = {r["fingerprint"] for name, r in rows if name.startswith("native")}
     print(
-        f"portable: {len(portable)} distinct run(s) over {len(STAND_INS)} kernel stand-ins; "
+        f"portable: {len(portable)} distinct run(s) over {len(stand_ins)} kernel stand-ins; "
         f"native: {len(native)}"
     )
 

@@ -27,7 +27,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from learning_probe import STOP_AT, csv_checks, probe
+from learning_probe import STOP_AT, csv_checks, probe, probe_config
 from seeds_table import parse_seeds
 from test_learning import LEARNED_AT_LEAST, SEEDS, per_seed_checks
 
@@ -56,7 +56,10 @@ def from_runs(root: Path) -> list[dict]:
         lines = (run_dir / "episodes.csv").read_text().splitlines()[1:]
         if not lines or int(lines[-1].split(",")[1]) < STOP_AT:
             continue  # not that far yet
-        capacity = load_config_file(config)["buffer"]["e_capacity"]
+        data = load_config_file(config)
+        if data["schedule"].get("eval_actor", "online") != probe_config(0).schedule.eval_actor:
+            continue  # its evaluations were of the other actor: not the test's criterion
+        capacity = data["buffer"]["e_capacity"]
         rows.append({"source": str(run_dir), **csv_checks(run_dir, STOP_AT, capacity)})
     return rows
 

@@ -27,6 +27,7 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from etgl_cli.config import load_config_file
 from etgl_cli.numerics import machine
 
 SETTINGS: dict[str, dict[str, str]] = {
@@ -65,6 +66,23 @@ def run_one(run_dir: Path, seed: int, setting: str, args: argparse.Namespace) ->
     cpu.write_text(f"{usage.ru_utime + usage.ru_stime:.1f}\n")
 
 
+def final_with_target_actor(run_dir: Path, episodes: int) -> float:
+    """The final policy's success with the target actor, from the final checkpoint (for runs
+    whose logged evaluations used the online actor; training does not depend on which)."""
+    cached = run_dir.parent / f"{run_dir.name}.target_final"
+    if cached.exists():
+        return float(cached.read_text())
+    from etgl_cli.build import build_components
+    from etgl_cli.checkpoints import load_checkpoint
+    from etgl_cli.trial import evaluate, load_run_config, restore_checkpoint
+
+    comps = build_components(load_run_config(run_dir))
+    restore_checkpoint(comps, load_checkpoint(run_dir).state)
+    success, _ = evaluate(comps, episodes, None, "target")
+    cached.write_text(f"{success}\n")
+    return success
+
+
 def read_run(run_dir: Path, threshold: float) -> dict[str, object] | None:
     summary = run_dir / "summary.json"
     if not summary.exists():
@@ -74,8 +92,14 @@ def read_run(run_dir: Path, threshold: float) -> dict[str, object] | None:
         evals = [(int(r["frames"]), float(r["eval_success"])) for r in csv.DictReader(f)]
     first = next((frames for frames, success in evals if success >= threshold), None)
     cpu = run_dir.parent / f"{run_dir.name}.cpu_s"
+    schedule = load_config_file(run_dir / "config.toml")["schedule"]
+    logged = schedule.get("eval_actor", "online")
+    final = result["final_success"]
+    if logged == "online":  # the main job's final number is the target actor's
+        final = final_with_target_actor(run_dir, int(schedule["eval_episodes"]))
     return {
-        "final_success": result["final_success"],
+        "final_success": final,
+        "final_online": result["final_success"] if logged == "online" else "",
         "best_success": result["best_success"],
         "first_at_threshold": first if first is not None else "",
         "frames": result["frames"],
@@ -121,13 +145,13 @@ def main() -> None:
     lines = [
         f"config {args.config} {' '.join(args.set)}; machine: {machine()}",
         "",
-        f"| setting | seed | final | best | first >= {args.threshold} | frames | wall s "
-        "| CPU s | fps |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        f"| setting | seed | final | final, online actor | best | first >= {args.threshold} "
+        "| frames | wall s | CPU s | fps |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for r in rows:
         lines.append(
-            f"| {r['setting']} | {r['seed']} | {r['final_success']:.2f} | "
+            f"| {r['setting']} | {r['seed']} | {r['final_success']:.2f} | {r['final_online']} | "
             f"{r['best_success']:.2f} | {r['first_at_threshold']} | {r['frames']} | "
             f"{r['wall_s']} | {r['cpu_s']} | {r['fps']} |"
         )

@@ -152,6 +152,11 @@ def build_components(config: RunConfig) -> Components:
             ctx.algorithm = built[section]
         if section == "explorer" and hasattr(built[section], "reward_bonus"):
             ctx.extras["reward_bonus"] = built[section].reward_bonus  # count-based shaping
+    if config.schedule.eval_actor == "target" and not hasattr(built["algo"], "target_policy"):
+        raise UserError(
+            f"schedule.eval_actor = 'target' needs an algorithm with a target actor (ddpg, "
+            f"td3); {config.algo['name']} has none. Use schedule.eval_actor = 'online'."
+        )
     return Components(
         env,
         eval_env,

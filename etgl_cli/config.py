@@ -138,6 +138,12 @@ class ScheduleConfig(ConfigModel):
     eval_episodes: int = Field(
         10, ge=1, description="Episodes of the deterministic policy per evaluation."
     )
+    eval_actor: Literal["online", "target"] = Field(
+        "online",
+        description="Which actor evaluations run: online (the thesis) or target, the "
+        "Polyak-averaged copy (DDPG, TD3), which does not follow the online actor's swings "
+        "from one update phase to the next. Training acts with the online actor either way.",
+    )
 
 
 class RunConfig(ConfigModel):

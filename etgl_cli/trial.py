@@ -156,10 +156,13 @@ def default_run_dir(config: RunConfig, root: Path = Path("runs")) -> Path:
 check_run_dir = check_new_run_dir
 
 
-def evaluate(comps: Components, episodes: int, seed: int | None) -> tuple[float, float]:
-    """Success rate and mean return of the deterministic policy on the evaluation env."""
+def evaluate(
+    comps: Components, episodes: int, seed: int | None, actor: str = "online"
+) -> tuple[float, float]:
+    """Success rate and mean return of the deterministic policy on the evaluation env
+    (``actor``: the online actor, or the target one: ``schedule.eval_actor``)."""
     env = comps.eval_env
-    policy = comps.algo.policy()
+    policy = comps.algo.target_policy() if actor == "target" else comps.algo.policy()
     successes = 0
     total_return = 0.0
     for i in range(episodes):
@@ -458,7 +461,10 @@ class Trial:
     def record_eval(self) -> None:
         comps, s, schedule = self.comps, self.state, self.config.schedule
         success, mean_return = evaluate(
-            comps, schedule.eval_episodes, self.eval_seed if not s.evals else None
+            comps,
+            schedule.eval_episodes,
+            self.eval_seed if not s.evals else None,
+            schedule.eval_actor,
         )
         s.evals.append((success, mean_return))
         wall = self.wall_s()

@@ -686,3 +686,40 @@ def test_a_run_is_labelled_against_the_value_set_it_is_closest_to() -> None:
     )
     assert rep.run_method(goal) == "etgl-model[preset_values=thesis-text,explorer.stop=goal]"
     assert rep.run_method(cfg.resolve(flag_data={"env": "wallmaze"})) == "etgl-model"
+
+
+@pytest.mark.parametrize(
+    ("damage", "said", "status"),
+    [
+        ("junk", "2 row(s) are not evaluations", "finished"),
+        ("cut", "its last line is cut short", "interrupted"),
+        ("empty", "ends at no evaluation but the run finished at 3,000 frames", "interrupted"),
+        ("status", "run.json is not readable JSON", "interrupted"),
+    ],
+)
+def test_report_names_each_damaged_file_and_never_shows_a_cut_run_as_finished(
+    tmp_path: Path, capsys, damage: str, said: str, status: str
+) -> None:
+    run = write_run(
+        tmp_path / "r", "ddpg", 0, [(1000, 0.2, None), (2000, 0.4, None), (3000, 0.6, None)]
+    )
+    metrics = run / "metrics.csv"
+    text = metrics.read_text()
+    if damage == "junk":
+        metrics.write_text(text + "oops,,,\n3000,30,notanumber,\n")
+    elif damage == "cut":
+        metrics.write_text(text[: text.rfind("3000")] + "30")  # the final row cut mid-write
+    elif damage == "empty":
+        metrics.write_text(text.splitlines()[0] + "\n")
+    else:
+        (run / "run.json").write_text("{not json")
+    records = rep.collect_runs([run])
+    assert records[0].status == status
+    assert any(said in problem for problem in records[0].problems), records[0].problems
+    result = invoke(["report", str(run), "--backend", "numpy", "--out", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    assert "warning: " in result.output and said in " ".join(result.output.split())
+    notes = " ".join((tmp_path / "out" / "report.md").read_text().split())
+    assert "damaged" in notes and said in notes
+    if status != "finished":
+        assert "1 finished" not in notes

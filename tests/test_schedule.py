@@ -74,3 +74,55 @@ def test_an_eval_interval_shorter_than_an_episode_evaluates_once_per_boundary(tm
     with (tmp_path / "run" / "metrics.csv").open() as f:
         frames = [int(r["frames"]) for r in csv.DictReader(f)]
     assert frames == [100, 200, 300, 400, 500, 600]
+
+
+def test_eval_actor_target_evaluates_the_averaged_actor_and_leaves_training_alone(tmp_path):
+    runs, calls = {}, {}
+    for actor in ("online", "target"):
+        config = _config(
+            "schedule.frames=1500",
+            "schedule.warmup=300",
+            "schedule.eval_every=500",
+            "schedule.eval_episodes=2",
+            f"schedule.eval_actor={actor}",
+            preset="ddpg",
+        )
+        trial = Trial.start(config, tmp_path / actor)
+        algo, calls[actor] = trial.comps.algo, []
+        real = algo.target_policy
+        algo.target_policy = lambda real=real, seen=calls[actor]: seen.append(1) or real()
+        trial.run()
+        runs[actor] = tmp_path / actor
+    assert _episodes(runs["online"]) == _episodes(runs["target"])  # training is the same
+    assert len(calls["online"]) == 0 and len(calls["target"]) == 3  # one per evaluation
+
+
+def test_target_policy_acts_with_the_target_actor(tmp_path):
+    import torch
+
+    config = _config("schedule.frames=300", preset="ddpg")
+    trial = Trial.start(config, tmp_path / "run")
+    algo = trial.comps.algo
+    obs, _ = trial.comps.eval_env.reset(seed=0)
+    with torch.no_grad():
+        for p in algo.actor.parameters():
+            p.add_(0.5)  # the online actor moves away; the target stays where it was
+    x = torch.from_numpy(np.concatenate([obs["observation"], obs["desired_goal"]]))[None]
+    expected = algo.actor_target(x.float())[0].detach().numpy()
+    assert np.allclose(algo.target_policy()(obs), expected, atol=1e-6)
+    assert not np.allclose(algo.target_policy()(obs), algo.actor(x.float())[0].detach().numpy())
+    trial.lock.release()
+
+
+def test_eval_actor_target_is_refused_where_there_is_no_target_actor(tmp_path):
+    import pytest
+
+    from etgl_cli.errors import UserError
+
+    config = resolve(
+        set_data=parse_set(["schedule.eval_actor=target", "buffer.capacity=5000"]),
+        flag_data={"preset": "sac"},
+    )
+    with pytest.raises(UserError, match="needs an algorithm with a target actor"):
+        Trial.start(config, tmp_path / "run")
+    assert not (tmp_path / "run").exists()

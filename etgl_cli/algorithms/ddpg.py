@@ -87,6 +87,10 @@ class DDPG:
     def sync_inference(self) -> None:
         self._inference.refresh(self.actor)
 
+    def target_policy(self) -> NumpyActor:
+        """The target (Polyak-averaged) actor's deterministic policy, as it is now."""
+        return NumpyActor(self.actor_target)
+
     @torch.no_grad()
     def target_values(self, targets: Targets) -> torch.Tensor:
         """y = R + discount * Q'(s_boot, g, mu'(s_boot, g)), averaged over K windows."""

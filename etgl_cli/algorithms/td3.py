@@ -128,6 +128,10 @@ class TD3:
     def sync_inference(self) -> None:
         self._inference.refresh(self.actor)
 
+    def target_policy(self) -> NumpyActor:
+        """The target (Polyak-averaged) actor's deterministic policy, as it is now."""
+        return NumpyActor(self.actor_target)
+
     def smoothing_noise(self, shape: tuple[int, ...]) -> torch.Tensor:
         """clip(N(0, (sigma h)^2), -c h, c h), drawn from the algorithm's own stream."""
         noise = torch.randn(shape, generator=self.generator) * self.noise_std

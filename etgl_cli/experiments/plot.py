@@ -515,7 +515,12 @@ def plot(
     """Figures of runs: success and coverage curves, where episodes ended (Figs 5.7-5.9)."""
     from rich.console import Console
 
-    from etgl_cli.experiments.report import collect_runs, output_folder, parse_backend
+    from etgl_cli.experiments.report import (
+        collect_runs,
+        output_folder,
+        parse_backend,
+        warn_damaged,
+    )
 
     if stat not in STATS:
         raise UserError(f"--stat '{stat}' is not a statistic; use mean (the thesis's) or iqm.")
@@ -525,6 +530,7 @@ def plot(
     chosen = parse_backend(backend)
     target = output_folder(dirs, out, "plot")
     runs = collect_runs(dirs)
+    warn_damaged(runs)
     args: list[str] = []
     if stat != "mean":
         args += ["--stat", stat]

@@ -38,6 +38,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
+import json
 import math
 import re
 import shlex
@@ -84,6 +85,7 @@ class RunRecord:
     evals: list[Evaluation] = field(default_factory=list)
     sweep: Path | None = None
     command: str | None = None  # the sweep's command line, as recorded in sweep.json
+    problems: list[str] = field(default_factory=list)  # damaged files, each named
 
     @property
     def planned_frames(self) -> int:
@@ -129,25 +131,54 @@ def _number(text: Any) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def read_evaluations(metrics_csv: Path) -> list[Evaluation]:
-    """Every evaluation row of a ``metrics.csv`` (a half-written last line is skipped)."""
+def read_evaluations(metrics_csv: Path, problems: list[str] | None = None) -> list[Evaluation]:
+    """Every evaluation row of a ``metrics.csv``. A half-written last line (a kill mid-write)
+    and rows that are not evaluations are skipped, and said in ``problems`` when given."""
     if not metrics_csv.is_file():
         return []
     out = []
-    text = metrics_csv.read_text()
+    try:
+        text = metrics_csv.read_text()
+    except (OSError, UnicodeDecodeError) as err:
+        if problems is not None:
+            problems.append(f"{metrics_csv} cannot be read ({err})")
+        return []
     if text and not text.endswith("\n"):  # a row cut by a kill mid-write: not an evaluation
         text = text[: text.rfind("\n") + 1]
+        if problems is not None:
+            problems.append(f"{metrics_csv}: its last line is cut short (skipped)")
+    junk = 0
     with io.StringIO(text, newline="") as handle:
         for row in csv.DictReader(handle):
             frames = _number(row.get("frames"))
-            if frames is None:
+            success = _number(row.get("eval_success"))
+            unreadable = success is None and (row.get("eval_success") or "").strip() != ""
+            if frames is None or frames != int(frames) or unreadable:
+                junk += 1
                 continue
-            out.append(
-                Evaluation(
-                    int(frames), _number(row.get("eval_success")), _number(row.get("coverage"))
-                )
-            )
+            out.append(Evaluation(int(frames), success, _number(row.get("coverage"))))
+    if junk and problems is not None:
+        problems.append(f"{metrics_csv}: {junk} row(s) are not evaluations (skipped)")
     return out
+
+
+def _checked_status(folder: Path, status: str, evals: list[Evaluation], problems: list[str]) -> str:
+    """A finished run whose metrics.csv stops short of its summary is not shown as finished."""
+    if status != "finished":
+        return status
+    try:
+        total = int(json.loads((folder / "summary.json").read_text())["frames"])
+    except (OSError, ValueError, KeyError, TypeError):
+        problems.append(f"{folder / 'summary.json'} is missing or not etgl's summary")
+        return "interrupted"
+    if not evals or evals[-1].frames != total:
+        last = f"{evals[-1].frames:,} frames" if evals else "no evaluation"
+        problems.append(
+            f"{folder / 'metrics.csv'} ends at {last} but the run finished at {total:,} "
+            "frames: it was cut or changed, so the run is shown as interrupted"
+        )
+        return "interrupted"
+    return status
 
 
 # How long a run trains, how it is measured and how often it checkpoints: runs that differ
@@ -249,6 +280,9 @@ def _read_sweep(folder: Path) -> list[RunRecord]:
             # The trial's own config: an extended run (--resume --frames) says its new length.
             with contextlib.suppress(UserError):
                 config = load_run_config(Path(outcome.run_dir))
+        problems: list[str] = []
+        evals = read_evaluations(Path(outcome.run_dir) / "metrics.csv", problems)
+        status = _checked_status(Path(outcome.run_dir), outcome.status, evals, problems)
         records.append(
             RunRecord(
                 run_dir=Path(outcome.run_dir),
@@ -256,11 +290,12 @@ def _read_sweep(folder: Path) -> list[RunRecord]:
                 method=_sweep_method(labels, spec.id),
                 seed=int(labels.get("seed", config.seed)),
                 protocol=str(labels.get("protocol", UNRECORDED)),
-                status=outcome.status,
+                status=status,
                 config=config,
-                evals=read_evaluations(Path(outcome.run_dir) / "metrics.csv"),
+                evals=evals,
                 sweep=folder,
                 command=command,
+                problems=problems,
             )
         )
     return records
@@ -271,12 +306,19 @@ def _read_run(folder: Path) -> RunRecord:
     from etgl_cli.trial import load_run_config
 
     config = load_run_config(folder)
-    status = str((read_status(folder) or {}).get("status") or "pending")
+    problems: list[str] = []
+    recorded = read_status(folder)
+    if recorded is None and (folder / "run.json").exists():
+        problems.append(f"{folder / 'run.json'} is not readable JSON; status unknown")
+    status = str((recorded or {}).get("status") or "pending")
     if status == "finished" and not (folder / "summary.json").is_file():
         status = "interrupted"
     # "running" with nobody holding the folder's lock: its process died (a kill, a reboot)
     # without writing its end, as a sweep reads its trials.
     if status == "running" and lock_holder(folder) is None:
+        status = "interrupted"
+    evals = read_evaluations(folder / "metrics.csv", problems)
+    if recorded is None and problems and evals:  # it ran, whatever its status file says
         status = "interrupted"
     return RunRecord(
         run_dir=folder,
@@ -284,9 +326,10 @@ def _read_run(folder: Path) -> RunRecord:
         method=run_method(config),
         seed=config.seed,
         protocol=UNRECORDED,
-        status=status,
+        status=_checked_status(folder, status, evals, problems),
         config=config,
-        evals=read_evaluations(folder / "metrics.csv"),
+        evals=evals,
+        problems=problems,
     )
 
 
@@ -461,6 +504,7 @@ def _fill(
                 name = f"success@{frames_text(c)}"
                 values[name].append((i, found.success))
                 at_frames.setdefault(name, []).append(found.frames)
+        group.notes += [f"seed {run.seed}: damaged: {problem}" for problem in run.problems]
         if run.missing_evaluations:
             group.notes.append(
                 f"seed {run.seed}: {run.missing_evaluations} evaluation(s) missing from its "
@@ -978,6 +1022,16 @@ BackendOpt = Annotated[
 ]
 
 
+def warn_damaged(runs: list[RunRecord]) -> None:
+    """Each damaged file on stderr, by name (the report's notes say it too)."""
+    from rich.console import Console
+
+    err = Console(stderr=True)
+    for run in runs:
+        for problem in run.problems:
+            err.print(f"warning: {problem}", highlight=False, markup=False, soft_wrap=True)
+
+
 def parse_backend(text: str | None) -> Backend | None:
     from etgl_cli.experiments.stats import _rliable
 
@@ -1006,6 +1060,7 @@ def report(
     chosen = parse_backend(backend)
     target = output_folder(dirs, out, "report")
     runs = collect_runs(dirs)
+    warn_damaged(runs)
     args: list[str] = []
     for flag, value in (("--at", at), ("--reps", reps), ("--reference", reference)):
         if value is not None:
