@@ -605,3 +605,22 @@ def test_evicting_from_an_empty_storage_that_cannot_fit_says_so():
     assert storage.num_episodes == 0 and storage.fits(4)
     with pytest.raises(ValueError, match="does not fit in an empty storage of 4"):
         evict_oldest_until_fits(storage, 5)
+
+
+@pytest.mark.parametrize(
+    ("progress", "from_e"),
+    [(0.0, 0), (0.05, 0), (0.1, 1), (0.19, 1), (0.5, 5), (0.95, 9), (1.0, 10)],
+)
+def test_gdrb_authors_share_is_floor_of_progress_times_c(progress, from_e):
+    # The authors' code: the first floor(10 x progress) of the 10 updates read D_e, so none
+    # before a tenth of the run; the thesis's Eq. 4.2 gives one from the first success.
+    buffer = build("gdrb", options={"e_share": "authors"})
+    buffer.add_episode(tagged_episode(1, 5, success=False))
+    buffer.add_episode(tagged_episode(2, 4, success=True))
+    sources = [s.source for s in buffer.sample_batches(10, 8, progress)]
+    assert sources == ["D_beta"] * (10 - from_e) + ["D_e"] * from_e
+    thesis = build("gdrb", options={})
+    thesis.add_episode(tagged_episode(1, 5, success=False))
+    thesis.add_episode(tagged_episode(2, 4, success=True))
+    if 0 < progress < 0.1:
+        assert [s.source for s in thesis.sample_batches(10, 8, progress)].count("D_e") == 1

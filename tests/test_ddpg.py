@@ -183,3 +183,30 @@ def test_ddpg_update_uses_preact_l2(ctx):
         actors.append(float(after - before))
     # a large penalty shrinks |z|; without it the step follows the critic alone
     assert actors[1] < 0 and actors[1] < actors[0]
+
+
+def test_actor_first_steps_the_actor_on_the_critic_before_its_update(ctx):
+    targets = Targets(
+        inputs=np.random.default_rng(0).normal(size=(16, 4)).astype(np.float32),
+        actions=np.random.default_rng(1).uniform(-1, 1, size=(16, 2)).astype(np.float32),
+        ret=np.ones(16, np.float32),
+        discount=np.zeros(16, np.float32),
+        bootstrap_input=np.zeros((16, 4), np.float32),
+    )
+    algos = {
+        order: DDPG(DDPGConfig(hidden=[8], update_order=order), ctx)
+        for order in ("critic-first", "actor-first")
+    }
+    alone = DDPG(DDPGConfig(hidden=[8]), ctx)  # the same start: only the actor's step
+    alone._actor_step(torch.from_numpy(targets.inputs))
+    for algo in algos.values():
+        algo.update(targets)
+    first, second = algos["critic-first"], algos["actor-first"]
+    for p, q in zip(first.critic.parameters(), second.critic.parameters(), strict=True):
+        assert torch.equal(p, q)  # the critic's step does not depend on the order
+    for p, q in zip(second.actor.parameters(), alone.actor.parameters(), strict=True):
+        assert torch.equal(p, q)  # actor-first: the step on the critic as it was
+    assert any(
+        not torch.equal(p, q)
+        for p, q in zip(first.actor.parameters(), second.actor.parameters(), strict=True)
+    )

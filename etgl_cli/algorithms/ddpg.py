@@ -19,7 +19,7 @@ and these update pieces live in ``common.py``, shared with TD3 and SAC.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -55,6 +55,12 @@ class DDPGConfig(ConfigModel):
     critic_lr: float = Field(1e-3, gt=0, description="Critic Adam learning rate.")
     tau: float = Field(0.01, gt=0, le=1, description="Soft target update rate.")
     preact_l2: float = Field(0.0, ge=0, description=PREACT_L2_TEXT)
+    update_order: Literal["critic-first", "actor-first"] = Field(
+        "critic-first",
+        description="critic-first: the actor steps on the just-updated critic (this code's "
+        "reading of Algorithm 3); actor-first: on the critic before this update (the authors' "
+        "code). The critic's step is the same either way.",
+    )
 
 
 class DDPG:
@@ -103,18 +109,17 @@ class DDPG:
     def update(self, targets: Targets) -> dict[str, Any]:
         x = torch.from_numpy(targets.inputs)
         a = torch.from_numpy(targets.actions)
+        actor_first = self.config.update_order == "actor-first"
+        if actor_first:
+            actor_loss = self._actor_step(x)
         y = self.target_values(targets)
         td = y - self.critic(x, a)
         critic_loss = squared_td(td, targets.weights)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
-
-        with frozen(self._critic_params):
-            actor_loss = actor_objective(self.critic, self.actor, x, self.config.preact_l2)
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
-            self.actor_opt.step()
+        if not actor_first:
+            actor_loss = self._actor_step(x)
 
         soft_update(self._target, self._online, self.config.tau)
         self.updates += 1
@@ -123,6 +128,14 @@ class DDPG:
             "actor_loss": actor_loss.detach(),
             "td_error": td.detach(),
         }
+
+    def _actor_step(self, x: torch.Tensor) -> torch.Tensor:
+        with frozen(self._critic_params):
+            actor_loss = actor_objective(self.critic, self.actor, x, self.config.preact_l2)
+            self.actor_opt.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            self.actor_opt.step()
+        return actor_loss
 
     @torch.no_grad()
     def policy_change(self, inputs: np.ndarray) -> float:

@@ -35,7 +35,7 @@ probability (``reservoir.py``), and random eviction draws whole episodes, unifor
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import Field
 
@@ -66,12 +66,21 @@ class GDRBConfig(ConfigModel):
     e_capacity: int = Field(
         50_000, ge=1, description="Capacity of D_e (successful episodes, FIFO) in transitions."
     )
+    e_share: Literal["thesis", "authors"] = Field(
+        "thesis",
+        description="How many of the C batches D_e gives: thesis (Eq. 4.2: "
+        "C - max(floor((1 - progress) C), 1), so one from the first success) or authors (their "
+        "code: floor(progress C), none before a tenth of the run with C = 10).",
+    )
 
 
-def gdrb_split(count: int, progress: float) -> int:
-    """How many of ``count`` mini-batches come from D_beta (Eq. 4.2, tau_e = progress)."""
-    tau_beta = 1.0 - min(max(progress, 0.0), 1.0)
-    return min(count, max(math.floor(tau_beta * count + 1e-9), 1))
+def gdrb_split(count: int, progress: float, e_share: str = "thesis") -> int:
+    """How many of ``count`` mini-batches come from D_beta (Eq. 4.2, tau_e = progress; or the
+    authors' code, ``floor(progress * count)`` from D_e)."""
+    progress = min(max(progress, 0.0), 1.0)
+    if e_share == "authors":
+        return count - math.floor(progress * count + 1e-9)
+    return min(count, max(math.floor((1.0 - progress) * count + 1e-9), 1))
 
 
 class GDRBuffer:
@@ -98,7 +107,7 @@ class GDRBuffer:
         elif not len(self.beta):  # only when beta_capacity is below an episode's length
             n_beta = 0
         else:
-            n_beta = gdrb_split(count, progress)
+            n_beta = gdrb_split(count, progress, self.config.e_share)
         out = []
         for i in range(count):
             storage, source = (self.beta, "D_beta") if i < n_beta else (self.e, "D_e")
