@@ -731,21 +731,14 @@ def _with_frames(config: RunConfig, frames: int) -> RunConfig:
 CHANGEABLE_ON_RESUME = ("schedule.frames",)
 
 
-def _flatten(data: Any, prefix: str = "") -> dict[str, Any]:
-    if not isinstance(data, dict):
-        return {prefix: data}
-    out: dict[str, Any] = {}
-    for key, value in data.items():
-        out.update(_flatten(value, f"{prefix}.{key}" if prefix else str(key)))
-    return out
-
-
 def _check_unchanged(run_dir: Path, config: RunConfig, saved: dict[str, Any] | None) -> None:
     """Refuse a config.toml edited since the checkpoint (checkpoints from before this check
     carry no config: nothing to compare). Keys only one side has are new or retired options."""
+    from etgl_cli.describe import flatten
+
     if saved is None:
         return
-    now, then = _flatten(config.model_dump(mode="json")), _flatten(saved)
+    now, then = flatten(config.model_dump(mode="json")), flatten(saved)
     changed = [
         f"{key} (was {then[key]!r}, now {now[key]!r})"
         for key in sorted(now.keys() & then.keys())

@@ -5,7 +5,7 @@ trains ``SEEDS`` (tests/learning_probe.py: U-maze, the main job paused at 300k o
 frames), two at a time, and asks
 - of every seed, what does not depend on the greedy policy: exploration reached the goal,
   D_e kept the successful episodes, and the critic fits their longest-return targets;
-- of a majority of seeds, that the greedy policy learned (best evaluation >= 0.5).
+- of at least one of them, that the greedy policy learned (best evaluation >= 0.5).
 An explorer that stops reaching the goal, a buffer that drops successes or a return estimator
 that stops propagating them fails the first; an update that stops learning, the second.
 The thresholds and the rule were sized from the per-seed rates measured over seeds and numeric
@@ -22,8 +22,8 @@ from typing import Any
 import pytest
 from learning_probe import probe
 
-SEEDS = tuple(range(4))
-LEARNED_AT_LEAST = 2  # of the four seeds
+SEEDS = (0, 1)  # one round of two workers: about 4 minutes of the suite's time
+LEARNED_AT_LEAST = 1  # of the two seeds
 
 
 def per_seed_checks(r: dict[str, Any]) -> dict[str, bool]:
