@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -76,9 +77,15 @@ def plot_success_curve(run_dir: Path, path: Path | None = None) -> Path | None:
     Returns the file written, or None when there is nothing to draw or drawing failed; never
     raises, so a finished run is never turned into a failed one by its figure.
     """
+    target = Path(path) if path else Path(run_dir) / SUCCESS_CURVE
     try:
-        return _draw(Path(run_dir), Path(path) if path else Path(run_dir) / SUCCESS_CURVE)
-    except Exception:  # a figure is never worth failing a run for
+        return _draw(Path(run_dir), target)
+    except Exception as err:  # a figure is never worth failing a run for; say why it is missing
+        print(
+            f"warning: the success curve {target} was not drawn ({type(err).__name__}: "
+            f"{str(err)[:200]}); the run's numbers are in its metrics.csv.",
+            file=sys.stderr,
+        )
         return None
 
 

@@ -188,14 +188,17 @@ def test_training_success_is_averaged_in_windows_of_frames(monkeypatch):
     assert centres == [10.0, 30.0] and means == [0.5, 1.0]
 
 
-def test_the_curve_never_fails_a_run(tmp_path):
+def test_the_curve_never_fails_a_run(tmp_path, capsys):
     from etgl_cli.plots import plot_success_curve
 
     assert plot_success_curve(tmp_path) is None  # no metrics.csv
     (tmp_path / "metrics.csv").write_text("frames,eval_success\nnot,numbers\n")
     assert plot_success_curve(tmp_path) is None  # nothing to draw
     (tmp_path / "metrics.csv").write_text("frames,eval_success\n100,0.5\n200,1.0\n")
+    capsys.readouterr()
     assert plot_success_curve(tmp_path, tmp_path / "missing" / "curve.png") is None  # unwritable
+    said = capsys.readouterr().err
+    assert "warning: the success curve" in said and "curve.png was not drawn" in said
     assert plot_success_curve(tmp_path) == tmp_path / "success_curve.png"
 
 

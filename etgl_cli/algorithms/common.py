@@ -75,7 +75,7 @@ class Actor(BoxScaled):
         self, in_dim: int, act_dim: int, hidden: list[int], low: np.ndarray, high: np.ndarray
     ) -> None:
         super().__init__(low, high)
-        self.net = mlp([in_dim, *hidden, act_dim], nn.Tanh())
+        self.net = mlp([in_dim, *hidden, act_dim])  # the tanh is applied in forward
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.tanh(relu_mlp(self.net, x)) * self.scale + self.offset
