@@ -14,9 +14,11 @@ settings (benchmarks/learning_test_reliability.py; the numbers are in docs/repro
 
 from __future__ import annotations
 
+import json
 import os
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -43,6 +45,8 @@ def test_etgl_ddpg_learns_umaze_on_most_seeds(tmp_path):
     workers = min(2, os.cpu_count() or 1)
     with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
         results = list(pool.map(probe, SEEDS, [str(tmp_path / f"s{s}") for s in SEEDS]))
+    if os.environ.get("ETGL_LEARNING_RESULTS"):  # keep the per-seed numbers (docs quote them)
+        Path(os.environ["ETGL_LEARNING_RESULTS"]).write_text(json.dumps(results, indent=1))
     for r in results:  # the run folder's count, which the reliability script reads, is D_e's
         assert r["de_episodes"] == r["de_episodes_in_buffer"], r
     checks = {r["seed"]: per_seed_checks(r) for r in results}
