@@ -9,6 +9,24 @@ import pytest
 
 from etgl_cli.storage import Episode
 
+LEARNING_TEST = "test_learning.py::test_etgl_ddpg_learns_umaze_on_most_seeds"
+
+
+def pytest_collection_finish(session):
+    """The learning test's probes take minutes: start them as soon as it is known to run
+    (after -k and -m have deselected what they deselect)."""
+    if any(item.nodeid.endswith(LEARNING_TEST) for item in session.items):
+        import learning_probe
+
+        learning_probe.start_in_background()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    import sys
+
+    if "learning_probe" in sys.modules:
+        sys.modules["learning_probe"].stop_background()
+
 
 def make_episode(rewards, obs_start=0.0, success=False, goal=(9.0, 9.0), truncated=None):
     """A tiny episode with observation = step index (+ obs_start), as in SB3's n-step test."""

@@ -11,6 +11,11 @@ critic fits the longest-return (Monte-Carlo) targets of those episodes (R^2 over
 from __future__ import annotations
 
 import csv
+import os
+import shutil
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -93,3 +98,43 @@ def probe(seed: int, run_dir: str) -> dict[str, Any]:
         "critic_r2": monte_carlo_fit(trial.comps, trial.comps.ctx.gamma),
         "wall_s": result.wall_s,
     }
+
+
+# ----------------------------------------------------------------- run beside the suite
+
+SEEDS = (0, 1)  # the learning test's seeds
+_background: dict[str, Any] = {}
+
+
+def _lower_priority() -> None:
+    os.nice(10)  # the rest of the suite first; the probes take the core it leaves idle
+
+
+def start_in_background() -> None:
+    """Start the learning test's probes now (at collection), two workers at a low priority,
+    so they run beside the rest of the suite instead of after it."""
+    if _background:
+        return
+    folder = Path(tempfile.mkdtemp(prefix="etgl-learning-"))
+    pool = ProcessPoolExecutor(
+        min(2, os.cpu_count() or 1), mp_context=get_context("spawn"), initializer=_lower_priority
+    )
+    futures = [pool.submit(probe, seed, str(folder / f"s{seed}")) for seed in SEEDS]
+    _background.update(pool=pool, folder=folder, futures=futures)
+
+
+def results() -> list[dict[str, Any]]:
+    """The probes' results: those started in the background, else run now."""
+    start_in_background()
+    return [future.result() for future in _background["futures"]]
+
+
+def stop_background() -> None:
+    """End the probes with the session, finished or not (a failed suite does not wait)."""
+    if _background:
+        pool = _background["pool"]
+        for process in list(getattr(pool, "_processes", {}).values()):
+            process.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        shutil.rmtree(_background["folder"], ignore_errors=True)
+        _background.clear()

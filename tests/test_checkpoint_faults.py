@@ -58,11 +58,10 @@ def resume(run_dir: Path) -> subprocess.CompletedProcess:
     )
 
 
-@pytest.mark.parametrize("how", ["truncate", "zero", "random"])
-def test_a_damaged_latest_checkpoint_resumes_from_the_previous_one(straight, killed, tmp_path, how):
+def test_a_damaged_latest_checkpoint_resumes_from_the_previous_one(straight, killed, tmp_path):
     run_dir = tmp_path / "run"
     shutil.copytree(killed, run_dir)
-    damage(run_dir / CHECKPOINT, how, np.random.default_rng(0))
+    damage(run_dir / CHECKPOINT, "truncate", np.random.default_rng(0))
     done = resume(run_dir)
     assert done.returncode == 0, done.stderr
     said = " ".join(done.stderr.split())
@@ -72,15 +71,17 @@ def test_a_damaged_latest_checkpoint_resumes_from_the_previous_one(straight, kil
     assert_same_run(straight, run_dir)  # the previous checkpoint's continuation is exact
 
 
-def test_byte_flips_anywhere_are_caught_by_the_checksum(killed, tmp_path):
+def test_byte_flips_anywhere_zeroed_or_random_files_pass_to_the_previous_one(killed, tmp_path):
     size = (killed / CHECKPOINT).stat().st_size
-    for offset in np.linspace(0, size - 1, 7).astype(int):
-        run_dir = tmp_path / f"flip{offset}"
+    damages = [str(offset) for offset in np.linspace(0, size - 1, 7).astype(int)]
+    for how in [*damages, "zero", "random"]:
+        run_dir = tmp_path / f"damaged-{how}"
         shutil.copytree(killed, run_dir)
-        damage(run_dir / CHECKPOINT, str(offset), np.random.default_rng(0))
+        damage(run_dir / CHECKPOINT, how, np.random.default_rng(0))
         loaded = load_checkpoint(run_dir)
-        assert loaded.name == PREVIOUS, offset
-        assert "checksum" in loaded.passed_over[0]
+        assert loaded.name == PREVIOUS, how
+        said = "empty (0 bytes)" if how == "zero" else "checksum"
+        assert said in loaded.passed_over[0], (how, loaded.passed_over)
 
 
 @pytest.mark.parametrize("how", ["truncate", "zero", "random"])

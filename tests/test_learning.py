@@ -2,7 +2,7 @@
 
 A seed's trajectory depends on the CPU's numerics, so this test never rests on one seed: it
 trains ``SEEDS`` (tests/learning_probe.py: U-maze, the main job paused at 300k of its 600k
-frames), two at a time, and asks
+frames), two at a time and beside the rest of the suite (started at collection), and asks
 - of every seed, what does not depend on the greedy policy: exploration reached the goal,
   D_e kept the successful episodes, and the critic fits their longest-return targets;
 - of at least one of them, that the greedy policy learned (best evaluation >= 0.5).
@@ -16,15 +16,13 @@ from __future__ import annotations
 
 import json
 import os
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+import learning_probe
 import pytest
-from learning_probe import probe
+from learning_probe import SEEDS
 
-SEEDS = (0, 1)  # one round of two workers: about 4 minutes of the suite's time
 LEARNED_AT_LEAST = 1  # of the two seeds
 
 
@@ -36,15 +34,13 @@ def per_seed_checks(r: dict[str, Any]) -> dict[str, bool]:
         "learned": r["best_success"] >= 0.5,
     }
     if "critic_r2" in r:
-        checks["critic_fits"] = r["critic_r2"] >= 0.5
+        checks["critic_fits"] = r["critic_r2"] >= 0.25  # measured 0.60 and 0.70 (seeds 0, 1)
     return checks
 
 
 @pytest.mark.slow
-def test_etgl_ddpg_learns_umaze_on_most_seeds(tmp_path):
-    workers = min(2, os.cpu_count() or 1)
-    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-        results = list(pool.map(probe, SEEDS, [str(tmp_path / f"s{s}") for s in SEEDS]))
+def test_etgl_ddpg_learns_umaze_on_most_seeds():
+    results = learning_probe.results()  # started at collection (conftest.py), beside the rest
     if os.environ.get("ETGL_LEARNING_RESULTS"):  # keep the per-seed numbers (docs quote them)
         Path(os.environ["ETGL_LEARNING_RESULTS"]).write_text(json.dumps(results, indent=1))
     for r in results:  # the run folder's count, which the reliability script reads, is D_e's

@@ -50,7 +50,6 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from etgl_cli.config import cut_for_message
 from etgl_cli.errors import UserError, did_you_mean
 from etgl_cli.experiments.options import (
     DryRunOpt,
@@ -215,6 +214,7 @@ def parse_budgets(text: str, trials_per_budget: int = 1, frames: int | None = No
 def _check_size(raw: str, count: int, per_budget: int, frames: int | None, hint: str) -> None:
     if count <= MAX_BUDGETS:
         return
+    from etgl_cli.config import cut_for_message  # not at import: --help stays light
     trials = count * per_budget
     cost = (
         f", about {trials * frames / PLANNING_FPS / 3600:,.0f} CPU-hours at "
