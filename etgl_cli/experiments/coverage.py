@@ -215,6 +215,7 @@ def _check_size(raw: str, count: int, per_budget: int, frames: int | None, hint:
     if count <= MAX_BUDGETS:
         return
     from etgl_cli.config import cut_for_message  # not at import: --help stays light
+
     trials = count * per_budget
     cost = (
         f", about {trials * frames / PLANNING_FPS / 3600:,.0f} CPU-hours at "
