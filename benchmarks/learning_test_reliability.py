@@ -28,7 +28,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from learning_probe import STOP_AT, csv_checks, probe, probe_config
-from seeds_table import parse_seeds
+from seeds_table import SETTINGS, parse_seeds
 from test_learning import LEARNED_AT_LEAST, SEEDS, per_seed_checks
 
 from etgl_cli.config import load_config_file
@@ -49,18 +49,41 @@ def wilson_low(successes: int, n: int, z: float = 1.96) -> float:
     return (centre - margin) / (1 + z * z / n)
 
 
-def from_runs(root: Path) -> list[dict]:
+def _same_training(data: dict) -> bool:
+    """The probe's config but for the seed and how evaluations are made."""
+    from etgl_cli.config import RunConfig
+
+    def comparable(config: dict) -> dict:
+        config = json.loads(json.dumps(config))
+        config.pop("seed", None)
+        for key in ("eval_actor", "eval_episodes", "checkpoint_every"):
+            config["schedule"].pop(key, None)
+        return config
+
+    mine = RunConfig.model_validate(data).model_dump(mode="json")
+    return comparable(mine) == comparable(probe_config(0).model_dump(mode="json"))
+
+
+def from_runs(root: Path, any_actor: bool) -> list[dict]:
     rows = []
-    for config in sorted(root.glob("*/s*/config.toml")):
+    wanted = probe_config(0).schedule.eval_actor
+    for config in sorted(root.glob("**/s*/config.toml")):
         run_dir = config.parent
         lines = (run_dir / "episodes.csv").read_text().splitlines()[1:]
         if not lines or int(lines[-1].split(",")[1]) < STOP_AT:
             continue  # not that far yet
         data = load_config_file(config)
-        if data["schedule"].get("eval_actor", "online") != probe_config(0).schedule.eval_actor:
+        actor = data["schedule"].get("eval_actor", "online")
+        if actor != wanted and not any_actor:
             continue  # its evaluations were of the other actor: not the test's criterion
+        if not _same_training(data):
+            continue  # another config (e.g. before the actor penalty): not the test's runs
         capacity = data["buffer"]["e_capacity"]
-        rows.append({"source": str(run_dir), **csv_checks(run_dir, STOP_AT, capacity)})
+        episodes = data["schedule"]["eval_episodes"]
+        source = f"{run_dir} ({actor} actor, {episodes} episodes)"
+        setting = run_dir.parent.name if run_dir.parent.name in SETTINGS else "native"
+        key = (setting, int(data.get("seed", 0)))
+        rows.append({"source": source, "key": key, **csv_checks(run_dir, STOP_AT, capacity)})
     return rows
 
 
@@ -68,10 +91,24 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=Path, help="A folder of main-job runs (setting/sN/).")
     parser.add_argument("--probe-seeds", default="", help="Seeds to probe here, e.g. 0..3.")
+    parser.add_argument(
+        "--any-actor",
+        action="store_true",
+        help="Also count runs whose evaluations used the other actor (said per run).",
+    )
+    parser.add_argument(
+        "--probe-results", type=Path, help="A JSON list of probe results (ETGL_LEARNING_RESULTS)."
+    )
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("runs/learning-reliability"))
     args = parser.parse_args()
-    rows = from_runs(args.runs) if args.runs else []
+    rows = from_runs(args.runs, args.any_actor) if args.runs else []
+    if args.probe_results:
+        given = json.loads(args.probe_results.read_text())
+        rows += [
+            {"source": f"{args.probe_results} s{r['seed']}", "key": ("native", r["seed"]), **r}
+            for r in given
+        ]
     seeds = parse_seeds(args.probe_seeds) if args.probe_seeds else []
     done = args.out / "probes.jsonl"
     have = {}
@@ -86,8 +123,15 @@ def main() -> None:
                 have[result["seed"]] = result
                 with done.open("a") as f:
                     f.write(json.dumps(result) + "\n")
-    probes = [{"source": f"probe s{s}", **have[s]} for s in seeds]
+    probes = [{"source": f"probe s{s}", "key": ("native", s), **have[s]} for s in seeds]
     rows += probes
+    # One trajectory per (numeric setting, seed): runs that differ only in how they were
+    # evaluated trained identically, so they are one draw, not several.
+    draws: dict[tuple, dict] = {}
+    for r in rows:
+        draws.setdefault(r["key"], {}).update(r)
+    print(f"{len(rows)} runs, {len(draws)} distinct trajectories (setting, seed)")
+    rows = list(draws.values())
 
     print(f"machine: {machine()}")
     for r in rows:

@@ -138,8 +138,8 @@ def test_actor_objective_adds_the_preactivation_penalty_by_hand(ctx):
     x = torch.zeros(3, 4)
     q_of = lambda s, a: -a.sum(dim=-1)  # noqa: E731  Q prefers the low corner
     # By hand: a = tanh(2) on both axes, Q = -2 tanh(2) = -1.92806; z^2 = 4 on every entry
-    plain = float(actor_objective(q_of, actor, x, 0.0))
-    penalised = float(actor_objective(q_of, actor, x, 0.01))
+    plain = float(actor_objective(q_of, actor, x, 0.0).detach())
+    penalised = float(actor_objective(q_of, actor, x, 0.01).detach())
     assert abs(plain - 2 * np.tanh(2.0)) < 1e-6
     assert abs(penalised - (2 * np.tanh(2.0) + 0.01 * 4.0)) < 1e-6
 
