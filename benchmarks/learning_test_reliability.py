@@ -8,8 +8,8 @@ per-seed checks and a majority rule. Its per-seed outcomes are read here from
   the same schedule paused at 300k;
 - and probes run here (``--probe-seeds``, tests/learning_probe.py), which also measure the
   critic's fit to D_e's Monte-Carlo returns.
-Then, from the pooled per-seed rates: the chance that the test fails with learning intact,
-at the measured rate and at the lower end of its 95% Wilson interval.
+Then, from the pooled per-seed rates at the lower ends of their 95% Wilson intervals: a
+bound on the chance that the test fails with learning intact.
 
     python benchmarks/learning_test_reliability.py --runs runs/seeds-main-job \
         --probe-seeds 0..3 --out runs/learning-reliability
@@ -27,17 +27,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from learning_probe import STOP_AT, csv_checks, probe, probe_config
+from learning_probe import SEEDS, STOP_AT, csv_checks, probe, probe_config
 from seeds_table import SETTINGS, parse_seeds
-from test_learning import LEARNED_AT_LEAST, SEEDS, per_seed_checks
+from test_learning import per_seed_checks
 
 from etgl_cli.config import load_config_file
 from etgl_cli.numerics import machine
-
-
-def binomial_below(n: int, k: int, p: float) -> float:
-    """P(X < k) for X ~ Binomial(n, p)."""
-    return sum(math.comb(n, i) * p**i * (1 - p) ** (n - i) for i in range(k))
 
 
 def wilson_low(successes: int, n: int, z: float = 1.96) -> float:
@@ -97,18 +92,24 @@ def main() -> None:
         help="Also count runs whose evaluations used the other actor (said per run).",
     )
     parser.add_argument(
-        "--probe-results", type=Path, help="A JSON list of probe results (ETGL_LEARNING_RESULTS)."
+        "--probe-results",
+        type=Path,
+        action="append",
+        default=[],
+        help="SETTING=FILE: a JSON list of probe results (ETGL_LEARNING_RESULTS) made under "
+        "that numeric setting, e.g. aten-default=/tmp/learning.json (repeatable).",
     )
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("runs/learning-reliability"))
     args = parser.parse_args()
     rows = from_runs(args.runs, args.any_actor) if args.runs else []
-    if args.probe_results:
-        given = json.loads(args.probe_results.read_text())
-        rows += [
-            {"source": f"{args.probe_results} s{r['seed']}", "key": ("native", r["seed"]), **r}
-            for r in given
-        ]
+    for item in args.probe_results:
+        setting, _, path = str(item).rpartition("=")
+        setting = setting or "native"
+        for r in json.loads(Path(path).read_text()):
+            rows.append(
+                {"source": f"{path} s{r['seed']} ({setting})", "key": (setting, r["seed"]), **r}
+            )
     seeds = parse_seeds(args.probe_seeds) if args.probe_seeds else []
     done = args.out / "probes.jsonl"
     have = {}
@@ -146,22 +147,19 @@ def main() -> None:
         measured = [per_seed_checks(r)[name] for r in rows if name in per_seed_checks(r)]
         rates[name] = (sum(measured), len(measured))
         print(f"{name}: {sum(measured)} of {len(measured)}")
-    ok, n = rates["learned"]
-    for label, p in (("measured", ok / n), ("95% Wilson lower bound", wilson_low(ok, n))):
-        fail = binomial_below(len(SEEDS), LEARNED_AT_LEAST, p)
-        print(
-            f"per-seed learned rate {p:.3f} ({label}): P(fewer than {LEARNED_AT_LEAST} of "
-            f"{len(SEEDS)} seeds learn) = {fail:.4f}"
-        )
-    for name in names:
-        if name == "learned":
-            continue
+    p_pass_all = 1.0
+    for name in names:  # every check must pass on every seed of the test
         ok, n = rates[name]
-        p = wilson_low(ok, n)
+        low = wilson_low(ok, n)
+        p_pass_all *= low ** len(SEEDS)
         print(
-            f"{name} (every seed must pass): {ok} of {n}; at the Wilson lower bound {p:.3f}, "
-            f"P(a failure among {len(SEEDS)} seeds) <= {1 - p ** len(SEEDS):.4f}"
+            f"{name}: {ok} of {n}; per-seed rate at its 95% Wilson lower bound {low:.3f}: "
+            f"P(it fails on one of {len(SEEDS)} seeds) <= {1 - low ** len(SEEDS):.4f}"
         )
+    print(
+        f"the test fails with learning intact with probability <= {1 - p_pass_all:.4f} "
+        "(checks taken as independent, each at its lower bound)"
+    )
 
 
 if __name__ == "__main__":
