@@ -21,7 +21,7 @@ from typing import Any
 import torch
 
 from etgl_cli.errors import UserError
-from etgl_cli.rundir import _fsync_dir, atomic_write
+from etgl_cli.rundir import atomic_write, fsync_dir
 
 CHECKPOINT = "checkpoint.pt"
 PREVIOUS = "checkpoint.prev.pt"
@@ -66,7 +66,7 @@ def write_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    _fsync_dir(run_dir)
+    fsync_dir(run_dir)
 
 
 @dataclass

@@ -226,41 +226,26 @@ def train(
 ) -> None:
     """Train one agent and write its run folder (config, metrics, episodes, checkpoint)."""
     from etgl_cli.records import ProgressSink
-    from etgl_cli.trial import Trial, TrialFailed, TrialInterrupted
+    from etgl_cli.trial import TrialFailed, TrialInterrupted
 
     if resume is not None:
-        given = (
-            [
-                flag
-                for flag, value in (
-                    ("--env", env),
-                    ("--explore", explore),
-                    ("--buffer", buffer),
-                    ("--returns", returns),
-                    ("--algo", algo),
-                    ("--preset", preset),
-                    ("--seed", seed),
-                    ("--out", out),
-                    ("--set", set_),
-                    ("--config", config),
-                    ("--eval-every", eval_every),
-                    ("--checkpoint-every", checkpoint_every),
-                )
-                if value
-            ]
-            + (["--tensorboard"] if tensorboard else [])
-            + (["--print-config"] if print_config else [])
+        _refuse_beside_resume(
+            ("--env", env),
+            ("--explore", explore),
+            ("--buffer", buffer),
+            ("--returns", returns),
+            ("--algo", algo),
+            ("--preset", preset),
+            ("--seed", seed),
+            ("--out", out),
+            ("--set", set_),
+            ("--config", config),
+            ("--eval-every", eval_every),
+            ("--checkpoint-every", checkpoint_every),
+            ("--tensorboard", tensorboard),
+            ("--print-config", print_config),
         )
-        if given:
-            raise UserError(
-                f"--resume continues a run with the config saved in its folder, so "
-                f"{', '.join(given)} cannot be combined with it; only --frames (a new, larger "
-                "total) and --quiet can. Start a new run to change settings."
-            )
         trial = _resume_trial(resume, frames, quiet, ProgressSink)
-        if trial is None:
-            return
-        run_dir = resume
     else:
         run_config = build_config(
             env=env,
@@ -280,29 +265,9 @@ def train(
         if print_config:
             typer.echo(run_config.to_toml(), nl=False)
             return
-        from etgl_cli.trial import check_run_dir, default_run_dir
-
-        if out is not None and not str(out).strip():
-            raise UserError(
-                "--out is empty; give a folder for the run (it is created), or leave --out "
-                "off for a fresh one under runs/."
-            )
-        # A taken default name gets a suffix when the folder is created.
-        run_dir = check_run_dir(Path(out)) if out is not None else default_run_dir(run_config)
-        sinks: list[Any] = []
-        if not quiet:
-            sinks.append(ProgressSink(run_config.schedule.frames, console=console))
-        trial = Trial.start(run_config, run_dir, sinks, unique=out is None)
-        run_dir = trial.run_dir
-        if not quiet:
-            console.print(
-                f"[bold]etgl train[/] env={run_config.env['name']} "
-                f"preset={run_config.preset} explore={run_config.explorer['name']} "
-                f"buffer={run_config.buffer['name']} returns={run_config.returns['name']} "
-                f"seed={run_config.seed} frames={run_config.schedule.frames:,} -> {run_dir}",
-                markup=True,
-                highlight=False,
-            )
+        trial = _start_trial(run_config, out, quiet, ProgressSink)
+    if trial is None:
+        return
     try:
         result = trial.run()
     except TrialInterrupted as stop:
@@ -311,6 +276,45 @@ def train(
     except TrialFailed as failure:
         err_console.print(f"error: {failure}", markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(1) from None
+    _print_summary(result, trial.run_dir, quiet)
+
+
+def _refuse_beside_resume(*flags: tuple[str, Any]) -> None:
+    given = [flag for flag, value in flags if value]
+    if given:
+        raise UserError(
+            f"--resume continues a run with the config saved in its folder, so "
+            f"{', '.join(given)} cannot be combined with it; only --frames (a new, larger "
+            "total) and --quiet can. Start a new run to change settings."
+        )
+
+
+def _start_trial(run_config: Any, out: Path | None, quiet: bool, progress: Any) -> Any:
+    from etgl_cli.trial import Trial, check_run_dir, default_run_dir
+
+    if out is not None and not str(out).strip():
+        raise UserError(
+            "--out is empty; give a folder for the run (it is created), or leave --out "
+            "off for a fresh one under runs/."
+        )
+    # A taken default name gets a suffix when the folder is created.
+    run_dir = check_run_dir(Path(out)) if out is not None else default_run_dir(run_config)
+    sinks: list[Any] = [] if quiet else [progress(run_config.schedule.frames, console=console)]
+    trial = Trial.start(run_config, run_dir, sinks, unique=out is None)
+    if not quiet:
+        console.print(
+            f"[bold]etgl train[/] env={run_config.env['name']} "
+            f"preset={run_config.preset} explore={run_config.explorer['name']} "
+            f"buffer={run_config.buffer['name']} returns={run_config.returns['name']} "
+            f"seed={run_config.seed} frames={run_config.schedule.frames:,} -> {trial.run_dir}",
+            markup=True,
+            highlight=False,
+        )
+    return trial
+
+
+def _print_summary(result: Any, run_dir: Path, quiet: bool) -> None:
+    """The result (summary.json holds the same numbers) and the success curve, drawn now."""
     from etgl_cli.plots import plot_success_curve
 
     curve = plot_success_curve(run_dir)  # never raises; None when it could not draw
@@ -344,26 +348,25 @@ def train(
 
 def _resume_trial(run_dir: Path, frames: int | None, quiet: bool, progress: Any) -> Any:
     """The trial ``--resume`` continues, or None when there is nothing to do (said why)."""
-    from etgl_cli.checkpoints import has_checkpoint
-    from etgl_cli.rundir import holds_run, lock_holder, read_status
+    from etgl_cli.run_folder import inspect_run
     from etgl_cli.trial import Trial, load_run_config, restart_trial
 
-    if not holds_run(run_dir):
+    folder = inspect_run(run_dir)
+    if not folder.holds_run:
         raise UserError(
             f"--resume '{run_dir}' holds no etgl run (no config.toml, metrics.csv or "
             "checkpoint.pt); give the folder a run was written to."
         )
     config = load_run_config(run_dir)
-    holder = lock_holder(run_dir)
+    holder = folder.holder
     if holder is not None:
         raise UserError(
             f"The run folder '{run_dir}' is in use by a live etgl process (pid "
             f"{holder['pid']} on {holder['host']}); one run folder has one writer. Wait for "
             f"it, or stop it (kill -INT {holder['pid']}: it checkpoints) and resume then."
         )
-    status = read_status(run_dir) or {}
-    done = int(status.get("frames") or 0)
-    if status.get("status") == "finished" and (frames is None or frames <= done):
+    done = folder.frames
+    if folder.recorded == "finished" and (frames is None or frames <= done):
         typer.echo(
             f"{run_dir} already finished at {done:,} frames; nothing to do. Give --frames N "
             f"(N > {done:,}) to extend it."
@@ -373,7 +376,7 @@ def _resume_trial(run_dir: Path, frames: int | None, quiet: bool, progress: Any)
     total = frames or config.schedule.frames
     if not quiet:
         sinks.append(progress(total, console=console))
-    if not has_checkpoint(run_dir):
+    if not folder.has_checkpoint:
         typer.echo(f"{run_dir} has no checkpoint yet: restarting that trial from scratch.")
         return restart_trial(config, run_dir, sinks, frames=frames)
     trial = Trial.from_checkpoint(run_dir, sinks, frames=frames)

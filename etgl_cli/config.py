@@ -30,7 +30,6 @@ from pydantic import (
 )
 
 from etgl_cli import registry
-from etgl_cli.coverage import CoverageConfig
 from etgl_cli.errors import UserError, did_you_mean
 from etgl_cli.numerics import NUMERICS_TEXT, NumericsName
 
@@ -52,6 +51,14 @@ MAX_HIDDEN_LAYERS = 8
 MAX_HIDDEN_WEIGHTS = 2 * MAX_LAYER_WIDTH * MAX_LAYER_WIDTH
 """Weights between hidden layers: two 4096 x 4096 layers, about 1.5 GB once the networks,
 their target copies, gradients and Adam's moments are counted (~11 floats a weight)."""
+
+
+def applies_when(**conditions: tuple[Any, ...]) -> dict[str, Any]:
+    """A field's ``json_schema_extra``: the field applies only while each named field of the
+    same config holds one of the given values (``applies_when(model=("buffer",))``). A
+    setting given by the user where it does not apply is refused (``refuse_inapplicable``),
+    never ignored; a preset may carry it for every mode."""
+    return {"applies_when": {field: list(values) for field, values in conditions.items()}}
 
 
 class ConfigModel(BaseModel):
@@ -91,6 +98,22 @@ LAYER_SIZES_TEXT = (
 )
 
 
+class CoverageConfig(ConfigModel):
+    """How coverage is read from a run's visit grid (thesis 5.3; etgl_cli/coverage.py)."""
+
+    threshold: int | None = Field(
+        None,
+        ge=1,
+        description="Visits K for a cell to count as visited; unset: the env's own "
+        "coverage_threshold (the built-in envs declare Table 5.5's) or 200.",
+    )
+    scale_threshold: bool = Field(
+        False,
+        description="Use K x frames / 1e6 (frames: the run's frame budget), so a reduced run "
+        "reads coverage on the scale of Table 5.6's 1M frames.",
+    )
+
+
 class ScheduleConfig(ConfigModel):
     """How long to train, when to update and when to evaluate (thesis Algorithms 2-3)."""
 
@@ -99,13 +122,19 @@ class ScheduleConfig(ConfigModel):
     )
     warmup: int = Field(200_000, ge=0, description="Frames collected before the first update.")
     updates_per_episode: int = Field(
-        20, ge=0, description="Gradient updates C after each episode (once warm-up is over)."
+        20,
+        ge=0,
+        description="Gradient updates C after each episode (once warm-up is over; not with "
+        "update_every).",
+        json_schema_extra=applies_when(update_every=(None,)),
     )
     update_scale: Literal["episode", "frames"] = Field(
         "episode",
         description="'episode': C updates after every episode (thesis Algorithm 3); 'frames': "
         "C updates per horizon of stored frames, carried over between episodes, so short "
-        "episodes (real-time trees, early successes) do not multiply the updates.",
+        "episodes (real-time trees, early successes) do not multiply the updates (not with "
+        "update_every).",
+        json_schema_extra=applies_when(update_every=(None,)),
     )
     update_every: int | None = Field(
         None,
@@ -635,9 +664,71 @@ def resolve(
     for source in (file_data, set_data, flag_data):
         data = merge(data, _with_strategy_defaults(preset, env_name, data, source))
     try:
-        return RunConfig.model_validate(data)
+        config = RunConfig.model_validate(data)
     except ValidationError as err:
         raise UserError(_explain(err, "", RunConfig)) from None
+    extra = (value_set,) if value_set else ()
+
+    def preset_section(section: str, name: str | None) -> dict[str, Any]:
+        if section not in SECTIONS:
+            return dict(base.get(section) or {})
+        if base.get(section, {}).get("name") == name:
+            return dict(base[section])
+        return dict(preset.strategy_defaults(env_name, section, name, *extra))
+
+    refuse_inapplicable(config, (file_data, set_data, flag_data), preset_section)
+    return config
+
+
+def refuse_inapplicable(
+    config: RunConfig,
+    sources: tuple[dict[str, Any], ...],
+    preset_section: Any = None,
+) -> None:
+    """Exit 2 for a setting the user gave (file, --set, flags) whose field says it does not
+    apply to the config's other values (``applies_when``). A value equal to the preset's own
+    (``preset_section(section, name)``; else the field's default) changes nothing and passes,
+    so a run's saved config.toml can be fed back whole."""
+    given: dict[str, set[str]] = {}
+    for source in sources:
+        for section, body in source.items():
+            if isinstance(body, dict):
+                given.setdefault(section, set()).update(body)
+    for section in sorted(given):
+        if section == "schedule":
+            model: type[BaseModel] = ScheduleConfig
+            values = config.schedule.model_dump()
+        elif section in SECTIONS:
+            values = dict(getattr(config, section))
+            model = registry.get(SECTIONS[section], values["name"]).config_model
+        else:
+            continue
+        preset = preset_section(section, values.get("name")) if preset_section else {}
+        for key in sorted(given[section]):
+            field = model.model_fields.get(key)
+            extra = field.json_schema_extra if field is not None else None
+            conditions = extra.get("applies_when") if isinstance(extra, dict) else None
+            if not conditions or values.get(key) == preset.get(key, field.default):
+                continue
+            for other, allowed in conditions.items():
+                if values.get(other) not in allowed:
+                    raise UserError(_inapplicable(section, key, other, allowed, values.get(other)))
+
+
+def _inapplicable(section: str, key: str, other: str, allowed: list[Any], now: Any) -> str:
+    def shown(value: Any) -> str:
+        return "unset" if value is None else _literal(value)
+
+    wanted = " or ".join(shown(v) for v in allowed)
+    fix = (
+        f"set {section}.{other}={_literal(allowed[0])} too"
+        if allowed[0] is not None
+        else f"drop {section}.{other} (a preset may set it: see --print-config)"
+    )
+    return (
+        f"{section}.{key} applies only when {section}.{other} is {wanted} (here it is "
+        f"{shown(now)}), so it would do nothing; remove {section}.{key}, or {fix}."
+    )
 
 
 def preset_value_sets(preset: Any) -> tuple[str, ...]:

@@ -6,12 +6,11 @@ squares (0.5 x 0.5 for the built-ins) over the spec's bounds, counting real stor
 
     coverage = |{c free : visits(c) >= K}| / |{c free}|
 
-with K = 1000 (Wall-maze and its variants), 250 (U-maze), 200 (Point-push) (Table 5.5). K ties
+with K the env's ``coverage_threshold`` (the built-in envs declare Table 5.5's values). K ties
 Table 5.6 to its 1M frames: an explorer that spreads its visits evenly passes K everywhere only
-once frames / reachable cells is well above K, so at 300k frames the order of the explorers on
-Wall-maze inverts. ``coverage.scale_threshold = true`` uses K x frames / 1e6 for reduced runs
-(the frames being the run's frame budget, fixed for the whole run so a coverage curve never
-drops), and every table made that way says so.
+once frames / reachable cells is well above K. ``coverage.scale_threshold = true`` uses
+K x frames / 1e6 for reduced runs (the frames being the run's frame budget, fixed for the whole
+run so a coverage curve never drops), and every table made that way says so.
 
 Cell indexing follows ``CoverageSpec.free``: the cell ``(i, j)`` has lower-left corner
 ``(x_min + i * cell, y_min + j * cell)`` and holds the points with
@@ -29,56 +28,41 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
 from etgl_cli.protocols import CoverageSpec
 
 if TYPE_CHECKING:
     from etgl_cli.config import RunConfig
 
-# Thesis Table 5.5: visits for a cell to count as visited, at Table 5.6's 1M frames.
-THESIS_THRESHOLDS: dict[str, int] = {
-    "wallmaze": 1000,
-    "wallmaze-s1": 1000,
-    "wallmaze-s2": 1000,
-    "umaze": 250,
-    "pointpush": 200,
-}
-# Any other env (a user's own, gym:ID) without a ``coverage_threshold`` class attribute: the
-# Point-push value, as the presets give unlisted envs the MuJoCo (Point-push) column.
+# An env without a ``coverage_threshold`` class attribute (a user's own, gym:ID): the
+# Point-push value of Table 5.5, as the presets give unlisted envs the MuJoCo column. The
+# built-in envs declare Table 5.5's K themselves.
 DEFAULT_THRESHOLD = 200
 # The frames Table 5.6's thresholds belong to (coverage read after 1M training frames).
 REFERENCE_FRAMES = 1_000_000
 
 
-class CoverageConfig(BaseModel):
-    """How coverage is read from a run's visit grid (thesis 5.3)."""
-
-    # The rules of ``config.ConfigModel`` (not its subclass: config.py imports this module).
-    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
-
-    threshold: int | None = Field(
-        None,
-        ge=1,
-        description="Visits K for a cell to count as visited; unset: the env's value "
-        "(Table 5.5: 1000 Wall-maze, 250 U-maze, 200 Point-push; an env's own "
-        f"coverage_threshold; else {DEFAULT_THRESHOLD}).",
-    )
-    scale_threshold: bool = Field(
-        False,
-        description="Use K x frames / 1e6 (frames: the run's frame budget), so a reduced run "
-        "reads coverage on the scale of Table 5.6's 1M frames.",
-    )
-
-
 def env_threshold(env_name: str) -> int:
-    """The env's K: its class's ``coverage_threshold``, else Table 5.5, else the default."""
-    from etgl_cli import registry
-
-    declared = getattr(registry.get("envs", env_name).obj, "coverage_threshold", None)
+    """The env's K: its class's ``coverage_threshold``, else ``DEFAULT_THRESHOLD``."""
+    declared = getattr(_env_class(env_name), "coverage_threshold", None)
     if isinstance(declared, int) and declared >= 1:
         return declared
-    return THESIS_THRESHOLDS.get(env_name, DEFAULT_THRESHOLD)
+    return DEFAULT_THRESHOLD
+
+
+def env_threshold_origin(env_name: str) -> str:
+    """Where the env's K comes from, for tables: the env's ``coverage_threshold_source`` (the
+    built-ins say "thesis Table 5.5"), else that it is the env's own, else etgl's default."""
+    cls = _env_class(env_name)
+    if env_threshold(env_name) != getattr(cls, "coverage_threshold", None):
+        return "etgl's default for this env"
+    return str(getattr(cls, "coverage_threshold_source", "the env's coverage_threshold"))
+
+
+def _env_class(env_name: str) -> Any:
+    from etgl_cli import registry
+
+    return registry.get("envs", env_name).obj
 
 
 def effective_threshold(config: RunConfig, env_name: str, frames: int | None = None) -> float:

@@ -66,7 +66,11 @@ def window_returns(
         achieved = storage.next_achieved[window[rows]]
         goal = np.broadcast_to(sample.goals[rows, None, :], achieved.shape)
         reward[rows] = goal_fns.compute_reward(achieved, goal, None)
-        done[rows] = goal_fns.compute_terminated(achieved, goal, None)
+        # A new goal moves where the episode succeeds, not where it failed: a termination
+        # that was no success (a gym env's robot fell) stays terminal under every goal.
+        steps = window[rows]
+        failed = storage.terminated[steps] & ~storage.episode_success[storage.slot_episode[steps]]
+        done[rows] = goal_fns.compute_terminated(achieved, goal, None) | failed
     done &= valid
     reaches = done.any(axis=1)
     k_eff = np.where(reaches, done.argmax(axis=1) + 1, k)

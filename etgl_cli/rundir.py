@@ -84,7 +84,7 @@ def create_run_dir(path: Path, *, unique: bool) -> Path:
 # --------------------------------------------------------------------------- durable writes
 
 
-def _fsync_dir(path: Path) -> None:
+def fsync_dir(path: Path) -> None:
     with contextlib.suppress(OSError):
         fd = os.open(path, os.O_RDONLY)
         try:
@@ -112,7 +112,7 @@ def atomic_write_with(path: Path, write: Any) -> None:
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise
-    _fsync_dir(path.parent)
+    fsync_dir(path.parent)
 
 
 def remove_stale_temporaries(run_dir: Path) -> None:
@@ -137,13 +137,18 @@ def truncate_csv(path: Path, rows: int) -> None:
 # --------------------------------------------------------------------------- status
 
 
-def read_status(run_dir: Path) -> dict[str, Any] | None:
-    """The parsed ``run.json`` of a run folder, or None if there is none (or it is unreadable)."""
+def read_json_object(path: Path) -> dict[str, Any] | None:
+    """A JSON object file, or None if there is none (or it is unreadable, or not an object)."""
     try:
-        data = json.loads((run_dir / "run.json").read_text())
+        data = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
     return data if isinstance(data, dict) else None
+
+
+def read_status(run_dir: Path) -> dict[str, Any] | None:
+    """The parsed ``run.json`` of a run folder, or None if there is none (or it is unreadable)."""
+    return read_json_object(run_dir / "run.json")
 
 
 def pid_alive(pid: Any, host: Any) -> bool:

@@ -1,29 +1,25 @@
-"""One trial, one resumable object: ``Trial.start(...)`` or ``Trial.from_checkpoint(...)``, then
-``run()`` (design.md section 1).
+"""The trial: the thesis's loop, one resumable object. ``Trial.start(...)`` or
+``Trial.from_checkpoint(...)``, then ``run()`` (design.md section 1).
+
+``run()`` reads as the loop and nothing else: Algorithm 2 (act until success or the time limit)
+then Algorithm 3 (store the episode, then C updates), an evaluation every ``eval_every`` frames
+and a checkpoint every ``checkpoint_every`` frames, both at episode boundaries. Only this module
+steps the real environment. The run folder it writes (lock, run.json, sinks, checkpoint files,
+faults and signals) is a ``RunFolder`` (``run_folder.py``).
 
 ``etgl train``, ``--resume`` and the sweep executors all go through ``run_or_resume``: nothing a
-trial needs lives outside its config and its run folder. ``run()`` reads as the thesis's loop:
-Algorithm 2 (act until success or the time limit) then Algorithm 3 (store the episode, then C
-updates), an evaluation every ``eval_every`` frames and a checkpoint every ``checkpoint_every``
-frames, both at episode boundaries. Only this module steps the real environment.
-
-A checkpoint holds every component's state, the loop's counters and how many CSV rows were
-written, so a run killed at any moment and resumed from it gives the same numbers as a run never
-stopped (every column but ``fps`` and ``wall_s``).
+trial needs lives outside its config and its run folder. A checkpoint holds every component's
+state, the loop's counters and how many CSV rows were written, so a run killed at any moment and
+resumed from it gives the same numbers as a run never stopped (every column but ``fps`` and
+``wall_s``).
 """
 
 from __future__ import annotations
 
-import json
 import math
-import shutil
-import signal
-import threading
 import time
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager, suppress
 from dataclasses import asdict, dataclass, field
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -32,25 +28,24 @@ import torch
 
 from etgl_cli import numerics
 from etgl_cli.build import Components, build_components
-from etgl_cli.checkpoints import CHECKPOINT, has_checkpoint, load_checkpoint, write_checkpoint
-from etgl_cli.config import RunConfig, dump_for_file
+from etgl_cli.config import RunConfig
 from etgl_cli.coverage import VisitGrid, effective_threshold
 from etgl_cli.errors import UserError
 from etgl_cli.protocols import Transition
-from etgl_cli.records import EPISODE_COLUMNS, METRIC_COLUMNS, CsvSink, Sink, TensorBoardSink
-from etgl_cli.rundir import (
-    RUN_FILES,
-    RunLock,
-    RunStatus,
-    atomic_write,
-    atomic_write_with,
-    check_new_run_dir,
-    create_run_dir,
-    holds_run,
-    lock_holder,
-    read_status,
-    remove_stale_temporaries,
+from etgl_cli.records import EPISODE_COLUMNS, METRIC_COLUMNS, Sink, TensorBoardSink
+from etgl_cli.run_folder import (
+    NonFiniteError,
+    RunFolder,
+    TrialFailed,
+    TrialInterrupted,
+    clear_run_files,
+    comparable,
+    default_run_dir,
+    inspect_run,
+    load_run_config,
+    with_frames,
 )
+from etgl_cli.rundir import RunLock, check_new_run_dir, read_status
 from etgl_cli.seeding import component_seed
 from etgl_cli.storage import EpisodeBuilder
 
@@ -61,6 +56,7 @@ __all__ = [
     "TrialResult",
     "check_run_dir",
     "default_run_dir",
+    "load_run_config",
     "read_status",
     "restart_trial",
     "restore_checkpoint",
@@ -68,33 +64,7 @@ __all__ = [
     "run_trial",
 ]
 
-
-class TrialFailed(Exception):
-    """The trial stopped at run time (a non-finite loss, a full disk...): ``run.json`` says
-    ``failed`` with this message, and the last good checkpoint is kept."""
-
-
-class NonFiniteError(Exception):
-    """A loss or a network parameter became NaN or inf (turned into ``TrialFailed``)."""
-
-
-class TrialInterrupted(Exception):
-    """SIGINT or SIGTERM: the trial checkpointed (unless a second signal stopped it at once)
-    and marked itself ``interrupted``; ``exit_code`` is 130 or 143."""
-
-    def __init__(self, signum: int, run_dir: Path, frames: int, checkpointed: bool) -> None:
-        self.signum, self.run_dir, self.frames, self.checkpointed = (
-            signum,
-            run_dir,
-            frames,
-            checkpointed,
-        )
-        self.exit_code = 128 + signum
-        where = f"at {frames:,} frames" if checkpointed else "at once, from its last checkpoint"
-        super().__init__(
-            f"interrupted ({signal.Signals(signum).name}); resume {where} with: "
-            f"etgl train --resume {run_dir}"
-        )
+check_run_dir = check_new_run_dir
 
 
 @dataclass
@@ -147,15 +117,6 @@ class LoopState:
     csv_rows: dict[str, int] = field(default_factory=dict)
 
 
-def default_run_dir(config: RunConfig, root: Path = Path("runs")) -> Path:
-    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    env = config.env["name"].replace(":", "-").replace("/", "-")
-    return root / f"{env}-{config.preset}-s{config.seed}-{stamp}"
-
-
-check_run_dir = check_new_run_dir
-
-
 def evaluate(
     comps: Components, episodes: int, seed: int | None, actor: str = "online"
 ) -> tuple[float, float]:
@@ -177,22 +138,20 @@ def evaluate(
 
 
 class Trial:
-    """One agent trained from ``config`` into ``run_dir``; build with ``start`` or
-    ``from_checkpoint``, then ``run()``."""
+    """One agent trained from ``config`` into its run folder: the thesis's loop. Build it with
+    ``start`` or ``from_checkpoint``, then ``run()``; the folder (``RunFolder``) owns the lock,
+    the files and what a fault or a signal leaves in them."""
 
     def __init__(
         self,
         config: RunConfig,
-        run_dir: Path,
         comps: Components,
         state: LoopState,
-        status: RunStatus,
-        lock: RunLock,
+        folder: RunFolder,
         sinks: Sequence[Sink],
         resume_rows: dict[str, int] | None,
     ) -> None:
-        self.config, self.run_dir, self.comps, self.state = config, run_dir, comps, state
-        self.status, self.lock = status, lock
+        self.config, self.comps, self.state, self.folder = config, comps, state, folder
         ctx = comps.ctx
         self.explorer_keys = sorted(comps.explorer.stats())
         # Coverage (thesis 5.3): visits of real stored steps, on envs with a coverage spec.
@@ -205,21 +164,29 @@ class Trial:
                 state.coverage_threshold = effective_threshold(config, ctx.env_name)
             self.coverage_threshold = state.coverage_threshold
             coverage_columns = ["coverage"]
-        self.csv = CsvSink(
-            run_dir,
+        folder.open_sinks(
             [*EPISODE_COLUMNS, *self.explorer_keys],
             [*METRIC_COLUMNS, *coverage_columns, *self.explorer_keys],
-            resume_rows=resume_rows,
+            resume_rows,
+            sinks,
+            tensorboard=config.tensorboard,
         )
-        self.checkpoint_frames = state.frames if resume_rows is not None else None
-        self.sinks: list[Sink] = [self.csv, *sinks]
-        if config.tensorboard:
-            self.sinks.append(TensorBoardSink(run_dir, self.checkpoint_frames))
         self.builder = EpisodeBuilder(ctx.obs_dim, ctx.goal_dim, ctx.act_dim, ctx.horizon)
         self.env_seed = component_seed(config.seed, "env")
         self.eval_seed = component_seed(config.seed, "eval_env")
-        self._signal: int | None = None
-        self.passed_over: list[str] = []  # damaged checkpoints a resume skipped (said why)
+
+    @property
+    def run_dir(self) -> Path:
+        return self.folder.path
+
+    @property
+    def lock(self) -> RunLock:
+        return self.folder.lock
+
+    @property
+    def passed_over(self) -> list[str]:
+        """Damaged checkpoints ``from_checkpoint`` skipped (each says why)."""
+        return self.folder.passed_over
 
     # ----------------------------------------------------------------- construction
 
@@ -239,24 +206,19 @@ class Trial:
         numerics.require(config.numerics)
         torch.set_num_threads(config.torch_threads)
         if not unique:
-            check_new_run_dir(run_dir)
+            RunFolder.check_new(run_dir)
         comps = build_components(config)
         if config.tensorboard:
             TensorBoardSink.check_available()
-        run_dir = create_run_dir(run_dir, unique=unique)
-        lock = lock or RunLock(run_dir).acquire()
+        folder = RunFolder.create(config, run_dir, unique=unique, lock=lock)
+        state = LoopState(
+            next_eval=config.schedule.eval_every,
+            next_checkpoint=config.schedule.checkpoint_every,
+        )
         try:
-            atomic_write(run_dir / "config.toml", dump_for_file(config))
-            status = RunStatus(run_dir, config.schedule.frames)
-            status.data["machine"] = numerics.machine()
-            status.update("running")
-            state = LoopState(
-                next_eval=config.schedule.eval_every,
-                next_checkpoint=config.schedule.checkpoint_every,
-            )
-            return cls(config, run_dir, comps, state, status, lock, sinks, resume_rows=None)
+            return cls(config, comps, state, folder, sinks, resume_rows=None)
         except BaseException:
-            lock.release()
+            folder.release()
             raise
 
     @classmethod
@@ -266,36 +228,14 @@ class Trial:
         """Continue the run in ``run_dir`` from its last checkpoint (``frames``: a new total)."""
         config = load_run_config(run_dir)
         numerics.require(config.numerics)
-        lock = RunLock(run_dir).acquire()
+        folder, config, saved = RunFolder.reopen(run_dir, config, frames)
         try:
-            remove_stale_temporaries(run_dir)
-            loaded = load_checkpoint(run_dir)
-            saved = loaded.state
-            _check_unchanged(run_dir, config, saved.get("config"))
             state = LoopState(**saved["loop"])
-            if frames is not None:
-                if frames <= state.frames:
-                    raise UserError(
-                        f"--frames {frames:,} is not above the {state.frames:,} frames the "
-                        f"checkpoint in '{run_dir}' already has; give a larger total."
-                    )
-                config = _with_frames(config, frames)
-                atomic_write(run_dir / "config.toml", dump_for_file(config))
             torch.set_num_threads(config.torch_threads)
             comps = build_components(config)
             restore_checkpoint(comps, saved)
-            previous = read_status(run_dir) or {}
-            status = RunStatus(run_dir, config.schedule.frames, started=previous.get("started"))
-            status.data["resumed"] = previous.get("resumed", 0) + 1
-            status.data["machine"] = numerics.machine()  # this session's: it may be another
-            status.data["resumed_from"] = loaded.name
-            if loaded.passed_over:
-                status.data["passed_over"] = loaded.passed_over
-            status.update("running", frames=state.frames)
-            trial = cls(
-                config, run_dir, comps, state, status, lock, sinks, resume_rows=state.csv_rows
-            )
-            trial.passed_over = loaded.passed_over
+            folder.begin(state.frames)
+            trial = cls(config, comps, state, folder, sinks, resume_rows=state.csv_rows)
             if trial.visits is not None:
                 if "visits" in saved:
                     trial.visits.load_state_dict(saved["visits"])
@@ -303,7 +243,7 @@ class Trial:
                     trial.visits = None
             return trial
         except BaseException:
-            lock.release()
+            folder.release()
             raise
 
     # ----------------------------------------------------------------- the loop
@@ -315,59 +255,36 @@ class Trial:
         (checkpointed, ``interrupted``; ``--resume`` continues it): the part run is exactly
         that part of the whole schedule, and so is its continuation.
         """
-        s, schedule = self.state, self.config.schedule
+        s, schedule, folder = self.state, self.config.schedule, self.folder
         end = schedule.frames if stop_at is None else min(stop_at, schedule.frames)
         self._session_start, self._wall_before = time.perf_counter(), s.wall_s
-        try:
-            with self._signals():
-                while s.frames < end:
-                    length = self.run_episode()  # Algorithm 2
-                    self.update_phase(length)  # Algorithm 3
-                    if s.frames >= s.next_eval:  # one evaluation per boundary, however long
-                        self.record_eval()  # the episode was against eval_every
-                        while s.next_eval <= s.frames:
-                            s.next_eval += schedule.eval_every
-                    if self._signal is not None:
-                        raise self._interrupted(checkpoint=True)
-                    if s.frames >= s.next_checkpoint:
-                        while s.next_checkpoint <= s.frames:  # saved: the next one to take
-                            s.next_checkpoint += schedule.checkpoint_every
-                        self.checkpoint()
-                if s.frames < schedule.frames:  # paused at stop_at: no extra evaluation, so
-                    if not s.evals:  # (unless none was due yet: a result needs one)
-                        self.record_eval()
-                    self.checkpoint()  # the continuation equals the whole run
-                    self.status.update("interrupted", frames=s.frames)
-                    return self.result()
-                if s.last_eval_frames != s.frames:
+        with folder.writing(lambda: s.frames):
+            while s.frames < end:
+                length = self.run_episode()  # Algorithm 2
+                self.update_phase(length)  # Algorithm 3
+                if s.frames >= s.next_eval:  # one evaluation per boundary, however long
+                    self.record_eval()  # the episode was against eval_every
+                    while s.next_eval <= s.frames:
+                        s.next_eval += schedule.eval_every
+                if folder.stop_signal is not None:  # SIGINT/SIGTERM: checkpoint, then stop
+                    self.checkpoint()
+                    raise folder.interrupted(s.frames, checkpointed=True)
+                if s.frames >= s.next_checkpoint:
+                    while s.next_checkpoint <= s.frames:  # saved: the next one to take
+                        s.next_checkpoint += schedule.checkpoint_every
+                    self.checkpoint()
+            if s.frames < schedule.frames:  # paused at stop_at: no extra evaluation, so
+                if not s.evals:  # (unless none was due yet: a result needs one)
                     self.record_eval()
-                self.checkpoint()
-                result = self.result()
-                atomic_write(self.run_dir / "summary.json", json.dumps(result.as_dict(), indent=2))
-                self.status.update("finished", frames=s.frames)
-                return result
-        except TrialInterrupted:
-            raise
-        except KeyboardInterrupt:  # a second Ctrl-C: stop at once, keep the last checkpoint
-            raise self._interrupted(checkpoint=False) from None
-        except NonFiniteError as err:
-            self.status.try_update("failed", error=str(err))
-            raise TrialFailed(str(err)) from None
-        except OSError as err:
-            message = (
-                f"Writing to the run folder '{self.run_dir}' failed: {err.strerror or err} "
-                f"({getattr(err, 'filename', None) or 'a run file'}). {self._kept()}"
-            )
-            self.status.try_update("failed", error=message)
-            raise TrialFailed(message) from None
-        except BaseException as err:
-            self.status.try_update("failed", error=f"{type(err).__name__}: {err}")
-            raise
-        finally:
-            for sink in self.sinks:
-                with suppress(OSError):
-                    sink.close()
-            self.lock.release()
+                self.checkpoint()  # the continuation equals the whole run
+                folder.pause(s.frames)
+                return self.result()
+            if s.last_eval_frames != s.frames:
+                self.record_eval()
+            self.checkpoint()
+            result = self.result()
+            folder.finish(result.as_dict(), s.frames)
+            return result
 
     def run_episode(self) -> int:
         """Algorithm 2: act until success or the time limit; store the episode. Returns its
@@ -422,8 +339,7 @@ class Trial:
             "final_y": float(final[1]) if len(final) > 1 else "",
             **explorer.stats(),
         }
-        for sink in self.sinks:
-            sink.on_episode(row)
+        self.folder.episode(row)
         return length
 
     def update_phase(self, episode_length: int) -> None:
@@ -486,28 +402,24 @@ class Trial:
         }
         if self.visits is not None:
             row["coverage"] = self.visits.coverage(self.coverage_threshold)
-        for sink in self.sinks:
-            sink.on_eval(row)
+        self.folder.evaluation(row)
         s.loss_sums, s.loss_count, s.last_eval_frames = {}, 0, s.frames
-        self.status.update(frames=s.frames, eval_success=success)
 
     # ----------------------------------------------------------------- checkpoints
 
     def checkpoint(self) -> None:
-        """Write everything a continuation needs, atomically; CSVs reach the disk first."""
+        """Hand the folder everything a continuation needs; the CSVs reach the disk first."""
         self._check_parameters()
         s = self.state
-        self.csv.flush(durable=True)
-        s.csv_rows = dict(self.csv.rows)
+        s.csv_rows = self.folder.flush_rows()
         s.wall_s = self.wall_s()  # what a resumed run starts counting from
         state = checkpoint_state(self.comps, asdict(s))
         state["config"] = self.config.model_dump(mode="json")  # a resume refuses another one
+        visits = None
         if self.visits is not None:
             state["visits"] = self.visits.state_dict()
-            atomic_write_with(self.run_dir / "visits.npy", lambda f: np.save(f, self.visits.counts))
-        write_checkpoint(self.run_dir, state)
-        self.checkpoint_frames = s.frames
-        self.status.update(frames=s.frames, checkpoint_frames=s.frames)
+            visits = self.visits.counts
+        self.folder.save_checkpoint(state, s.frames, visits)
 
     def wall_s(self) -> float:
         return self._wall_before + time.perf_counter() - self._session_start
@@ -534,7 +446,7 @@ class Trial:
             ),
         )
 
-    # ----------------------------------------------------------------- faults and signals
+    # ----------------------------------------------------------------- faults
 
     def _check_losses(self) -> None:
         """One sync per episode (not per update): a NaN or inf anywhere makes the sum non-finite."""
@@ -548,7 +460,7 @@ class Trial:
         raise NonFiniteError(
             f"The {' and '.join(bad)} became non-finite (NaN or inf) in the updates after "
             f"episode {self.state.episodes:,}, at frame {self.state.frames:,}, so the run "
-            f"stopped. {self._kept()} Lower the learning rates (algo.actor_lr, "
+            f"stopped. {self.folder.kept()} Lower the learning rates (algo.actor_lr, "
             "algo.critic_lr) or check the reward scale, then start a new run."
         )
 
@@ -557,44 +469,9 @@ class Trial:
             if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
                 raise NonFiniteError(
                     f"The network parameter '{name}' became non-finite (NaN or inf) by frame "
-                    f"{self.state.frames:,}, so the run stopped. {self._kept()} Lower the "
+                    f"{self.state.frames:,}, so the run stopped. {self.folder.kept()} Lower the "
                     "learning rates (algo.actor_lr, algo.critic_lr), then start a new run."
                 )
-
-    def _kept(self) -> str:
-        if self.checkpoint_frames is None:
-            return "No checkpoint had been written yet."
-        return (
-            f"The last good checkpoint ({self.checkpoint_frames:,} frames) is kept in "
-            f"'{self.run_dir / CHECKPOINT}'."
-        )
-
-    @contextmanager
-    def _signals(self) -> Iterator[None]:
-        """SIGINT/SIGTERM ask for a checkpoint at the next episode boundary; a second one
-        stops at once. Handlers can only be set in the main thread (elsewhere: none)."""
-        if threading.current_thread() is not threading.main_thread():
-            yield
-            return
-
-        def handle(signum: int, frame: Any) -> None:
-            if self._signal is not None:
-                raise KeyboardInterrupt
-            self._signal = signum
-
-        previous = {sig: signal.signal(sig, handle) for sig in (signal.SIGINT, signal.SIGTERM)}
-        try:
-            yield
-        finally:
-            for sig, old in previous.items():
-                signal.signal(sig, old)
-
-    def _interrupted(self, checkpoint: bool) -> TrialInterrupted:
-        signum = self._signal or signal.SIGINT
-        if checkpoint:
-            self.checkpoint()
-        self.status.try_update("interrupted", signal=signal.Signals(signum).name)
-        return TrialInterrupted(signum, self.run_dir, self.state.frames, checkpoint)
 
 
 def _tensors(state: Any, prefix: str = "") -> Iterator[tuple[str, torch.Tensor]]:
@@ -646,21 +523,6 @@ def _env_state(env: Any) -> np.ndarray | None:
     return base.get_state() if hasattr(base, "get_state") else None
 
 
-def load_run_config(run_dir: Path) -> RunConfig:
-    """The config a run folder was started with (its ``config.toml``)."""
-    from etgl_cli.config import load_config_file
-
-    path = run_dir / "config.toml"
-    if not path.is_file():
-        raise UserError(f"'{run_dir}' holds no config.toml, so it is not an etgl run folder.")
-    try:
-        return RunConfig.model_validate(load_config_file(path))
-    except Exception as err:  # pydantic's error, or a strategy that is no longer installed
-        if isinstance(err, UserError):
-            raise
-        raise UserError(f"'{path}' no longer validates: {err}") from None
-
-
 # --------------------------------------------------------------------------- entry points
 
 
@@ -681,28 +543,25 @@ def run_or_resume(
     equal the folder's, so a sweep never mixes two plans in one folder. ``frames`` above a
     finished run's total extends it.
     """
-    if not holds_run(run_dir):
+    folder = inspect_run(run_dir)
+    if not folder.holds_run:
         if config is None:
             raise UserError(f"'{run_dir}' holds no etgl run to resume.")
         return run_trial(config, run_dir, sinks)
     saved = load_run_config(run_dir)
-    if config is not None and _comparable(config) != _comparable(saved):
+    if config is not None and comparable(config) != comparable(saved):
         raise UserError(
             f"'{run_dir}' holds a run of a different config; etgl never mixes two configs in "
             "one folder. Use another folder, or resume it with its own config."
         )
-    holder = lock_holder(run_dir)
-    if holder is not None:
+    if folder.holder is not None:
         raise UserError(
             f"The run folder '{run_dir}' is in use by a live etgl process (pid "
-            f"{holder['pid']} on {holder['host']}); one run folder has one writer."
+            f"{folder.holder['pid']} on {folder.holder['host']}); one run folder has one writer."
         )
-    status = read_status(run_dir) or {}
-    if status.get("status") == "finished" and (run_dir / "summary.json").is_file():
-        summary = json.loads((run_dir / "summary.json").read_text())
-        if frames is None or frames <= summary["frames"]:
-            return TrialResult.from_dict(summary)
-    if not has_checkpoint(run_dir):
+    if folder.summary is not None and (frames is None or frames <= folder.summary["frames"]):
+        return TrialResult.from_dict(folder.summary)
+    if not folder.has_checkpoint:
         return restart_trial(config or saved, run_dir, sinks, frames=frames).run()
     return Trial.from_checkpoint(run_dir, sinks, frames=frames).run()
 
@@ -712,61 +571,11 @@ def restart_trial(
 ) -> Trial:
     """A run folder with no checkpoint yet has nothing to continue: start it again, in place."""
     if frames is not None:
-        config = _with_frames(config, frames)
+        config = with_frames(config, frames)
     lock = RunLock(run_dir).acquire()  # before anything is deleted: one writer only
     try:
-        _clear_run_files(run_dir)
+        clear_run_files(run_dir)
         return Trial.start(config, run_dir, sinks, lock=lock)
     except BaseException:
         lock.release()
         raise
-
-
-def _with_frames(config: RunConfig, frames: int) -> RunConfig:
-    schedule = config.schedule.model_copy(update={"frames": frames})
-    return config.model_copy(update={"schedule": schedule})
-
-
-# What a resume may change in config.toml: --frames rewrites it (docs/concepts.md).
-CHANGEABLE_ON_RESUME = ("schedule.frames",)
-
-
-def _check_unchanged(run_dir: Path, config: RunConfig, saved: dict[str, Any] | None) -> None:
-    """Refuse a config.toml edited since the checkpoint (checkpoints from before this check
-    carry no config: nothing to compare). Keys only one side has are new or retired options."""
-    from etgl_cli.describe import flatten
-
-    if saved is None:
-        return
-    now, then = flatten(config.model_dump(mode="json")), flatten(saved)
-    changed = [
-        f"{key} (was {then[key]!r}, now {now[key]!r})"
-        for key in sorted(now.keys() & then.keys())
-        if now[key] != then[key] and key not in CHANGEABLE_ON_RESUME
-    ]
-    if changed:
-        shown = "; ".join(changed[:5]) + (
-            f"; and {len(changed) - 5} more" if len(changed) > 5 else ""
-        )
-        raise UserError(
-            f"'{run_dir / 'config.toml'}' was changed since the run's last checkpoint: {shown}. "
-            "A resumed run continues the run it was, so it refuses another config (only "
-            "--frames may change on resume). Undo the edit, or start a new run with the new "
-            f"settings: etgl train --config {run_dir / 'config.toml'} --out NEW_FOLDER."
-        )
-
-
-def _comparable(config: RunConfig) -> dict[str, Any]:
-    data = config.model_dump(mode="json")
-    data["schedule"].pop("frames")  # a longer run of the same config is the same trial
-    data["schedule"].pop("checkpoint_every")
-    return data
-
-
-def _clear_run_files(run_dir: Path) -> None:
-    for name in RUN_FILES:
-        path = run_dir / name
-        if path.is_dir():
-            shutil.rmtree(path)
-        elif path.exists():
-            path.unlink()

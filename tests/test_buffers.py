@@ -291,6 +291,21 @@ def test_gdrb_d_e_holds_successful_episodes_only():
     assert len(buffer.beta) == total  # below capacity, D_beta keeps every episode
 
 
+def test_gdrb_d_e_takes_the_envs_success_not_the_way_the_episode_ended():
+    # success is info["is_success"] at the last step (gdrb.py): a continuing task's episode
+    # whose time ran out at the goal enters D_e; a failure termination never does.
+    buffer = build("gdrb", options={"e_capacity": 1000, "beta_capacity": 1000})
+    at_goal_when_time_ran_out = make_episode([1.0] * 4, success=True, truncated=True)
+    at_goal_when_time_ran_out.terminated[:] = False
+    fell = make_episode([2.0] * 3, success=False, truncated=False)
+    fell.terminated[-1] = True
+    buffer.add_episode(at_goal_when_time_ran_out)
+    buffer.add_episode(fell)
+    e = buffer.e
+    assert e.reward[e.live[: e.size]].tolist() == [1.0] * 4
+    assert len(buffer.beta) == 7
+
+
 def test_gdrb_d_e_is_fifo_and_d_beta_may_be_fifo():
     # 20-step episodes fill whole 32-row pages' worth of transitions, so capacity binds
     options = {"beta_capacity": 160, "e_capacity": 80, "beta_retention": "fifo"}
@@ -597,7 +612,7 @@ def test_chi_square_table_values_are_the_ones_used():
 
 
 def test_evicting_from_an_empty_storage_that_cannot_fit_says_so():
-    from etgl_plugins.buffers.fifo import evict_oldest_until_fits
+    from etgl_plugins.buffers.episodes import evict_oldest_until_fits
 
     storage = EpisodeStorage(4, 2, 2, 2, horizon=10, page=4)
     storage.insert(make_episode([0.0, 0.0, 0.0]))

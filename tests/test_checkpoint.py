@@ -53,7 +53,10 @@ def test_checkpoint_restores_networks_buffer_and_streams(tmp_path, preset):
     act_a = fresh.explorer.act(obs, fresh.algo.policy()).action
     act_b = other.explorer.act(obs, other.algo.policy()).action
     assert np.array_equal(act_a, act_b)
-    # And a fresh build without the checkpoint would not have drawn those.
+    # And a fresh build without the checkpoint would not have drawn those: its explorer acts
+    # from the first draws of its stream (and an untrained actor), not from where training was.
     untouched = build_components(config)
-    c = untouched.buffer
-    assert len(c) == 0
+    assert len(untouched.buffer) == 0
+    untouched.env.reset()  # the model explorer reads the env's state
+    act_u = untouched.explorer.act(obs, untouched.algo.policy()).action
+    assert not np.array_equal(act_u, act_a)

@@ -212,11 +212,12 @@ def test_update_scale_frames_ties_updates_to_stored_frames(tmp_path):
         "--quiet",
     )
     assert result.exit_code == 0, result.output
-    credit, expected = 0.0, 0
-    for row in _rows(out / "episodes.csv"):
-        if int(row["frames"]) >= 200:
-            credit += 2 * int(row["length"]) / 100
-            expected += int(credit)
-            credit -= int(credit)
-    assert any(int(r["length"]) < 100 for r in _rows(out / "episodes.csv"))
-    assert torch.load(out / "checkpoint.pt", weights_only=False)["loop"]["updates"] == expected
+    rows = _rows(out / "episodes.csv")
+    after_warmup = [int(r["length"]) for r in rows if int(r["frames"]) >= 200]
+    assert any(length < 100 for length in after_warmup)
+    # Credit is carried over, so the whole run gets C per 100 stored frames once warm-up is
+    # over, whatever the episode lengths: floor(2 x stored frames / 100) (its remainder < 1
+    # is still owed), fewer than C per episode.
+    updates = torch.load(out / "checkpoint.pt", weights_only=False)["loop"]["updates"]
+    assert updates == (2 * sum(after_warmup)) // 100
+    assert updates < 2 * len(after_warmup)

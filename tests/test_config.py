@@ -186,3 +186,37 @@ def test_switching_a_strategy_drops_the_old_options():
     assert data == {"explorer": {"name": "b"}}
     data = cfg.merge({"explorer": {"name": "a", "sigma": 1}}, {"explorer": {"sigma": 2}})
     assert data == {"explorer": {"name": "a", "sigma": 2}}
+
+
+# ------------------------------------------------------------------ settings that do not apply
+
+
+@pytest.mark.parametrize(
+    ("sets", "needle"),
+    [
+        (["explorer.delta=0.3"], 'explorer.delta applies only when explorer.model is "buffer"'),
+        (["explorer.max_groups=5"], "explorer.max_groups applies only when explorer.model"),
+        (["explorer.model=buffer", "explorer.batch=levels"], "explorer.batch applies only when"),
+        (["explorer.max_walk_steps=3"], "explorer.max_walk_steps applies only when"),
+        (["preset=sac", "schedule.updates_per_episode=5"], "is unset (here it is 12)"),
+        (["schedule.update_every=4", "schedule.update_scale=frames"], "schedule.update_scale"),
+    ],
+)
+def test_a_setting_that_does_not_apply_is_refused(sets: list[str], needle: str) -> None:
+    with pytest.raises(UserError, match="so it would do nothing") as err:
+        cfg.resolve(set_data=cfg.parse_set(sets))
+    assert needle in str(err.value)
+
+
+def test_a_setting_that_applies_is_taken_and_the_presets_own_values_pass(tmp_path) -> None:
+    buffer = cfg.resolve(set_data=cfg.parse_set(["explorer.model=buffer", "explorer.delta=0.3"]))
+    assert buffer.explorer["delta"] == 0.3
+    realtime = cfg.parse_set(["explorer.model=realtime", "explorer.max_walk_steps=3"])
+    assert cfg.resolve(set_data=realtime).explorer["max_walk_steps"] == 3
+    # The preset carries delta for every model: its own value changes nothing, so it passes,
+    # and a run's saved config (every field written out) can be fed back whole.
+    for preset in ("etgl-model", "sac"):
+        saved = cfg.resolve(set_data=cfg.parse_set([f"preset={preset}"]))
+        path = tmp_path / f"{preset}.toml"
+        path.write_text(cfg.dump_for_file(saved))
+        assert cfg.resolve(file_data=cfg.load_config_file(path)) == saved

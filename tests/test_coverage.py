@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from etgl_cli import config as cfg
+from etgl_cli.config import CoverageConfig
 from etgl_cli.coverage import (
-    CoverageConfig,
     VisitGrid,
     coverage_of,
     effective_threshold,

@@ -99,7 +99,20 @@ def test_soft_update_moves_targets_by_tau(ctx):
 
 def test_actor_step_leaves_the_critic_trainable_and_numpy_policy_matches_torch(ctx):
     algo = DDPG(DDPGConfig(hidden=[16, 16]), ctx)
-    assert all(p.requires_grad for p in algo.critic.parameters())
+    rng = np.random.default_rng(1)
+    x = torch.from_numpy(rng.standard_normal((32, 4)).astype(np.float32))
+    critic_before = [p.detach().clone() for p in algo.critic.parameters()]
+    actor_before = [p.detach().clone() for p in algo.actor.parameters()]
+    algo._actor_step(x)  # the actor's half of an update: through the critic, not into it
+    for old, new in zip(critic_before, algo.critic.parameters(), strict=True):
+        assert torch.equal(old, new.detach())
+    assert all(p.grad is None for p in algo.critic.parameters())
+    assert any(
+        not torch.equal(o, n.detach())
+        for o, n in zip(actor_before, algo.actor.parameters(), strict=True)
+    )
+    assert all(p.requires_grad for p in algo.critic.parameters())  # and trainable again after
+    algo.sync_inference()  # the numpy policy follows the actor once synced (per update phase)
     obs = {
         "observation": np.array([0.3, -0.2], np.float32),
         "achieved_goal": np.array([0.3, -0.2], np.float32),

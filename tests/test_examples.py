@@ -32,11 +32,11 @@ TINY = [
     "schedule.warmup=100",
     "schedule.eval_every=200",
     "schedule.eval_episodes=1",
-    "schedule.updates_per_episode=1",
     "schedule.batch_size=8",
     "schedule.checkpoint_every=1000000",
     "env.max_steps=40",
 ]
+ONE_UPDATE = "schedule.updates_per_episode=1"  # (update_every configs take another)
 
 
 def _name(path: Path) -> str:
@@ -75,8 +75,14 @@ def test_config_loads_with_etgl_train_and_says_what_it_is(path):
 @pytest.mark.slow
 def test_every_config_trains_a_few_hundred_frames(tmp_path):
     for i, path in enumerate(CONFIGS):
-        config = build_config(config_file=path, sets=TINY)
-        smaller = [f"buffer.{k}=2000" for k in config.buffer if k.endswith("capacity")]
+        config = build_config(config_file=path)
+        # SAC's configs update once per update_every frames, so updates_per_episode would be
+        # refused there (it would do nothing): shrink the setting the config uses.
+        if config.schedule.update_every is not None:
+            updates = "schedule.update_every=40"
+        else:
+            updates = ONE_UPDATE
+        smaller = [updates, *(f"buffer.{k}=2000" for k in config.buffer if k.endswith("capacity"))]
         if "budget" in config.explorer:
             smaller.append("explorer.budget=5")
         config = build_config(config_file=path, sets=TINY + smaller)
@@ -136,7 +142,7 @@ def test_plugins_show_up_and_train_together_from_the_cli(plugin_python, tmp_path
     envs = _run(plugin_python, "-m", "etgl_cli", "envs")
     assert envs.returncode == 0 and "two-rooms" in envs.stdout
     out = tmp_path / "run"
-    sets = [a for item in TINY for a in ("--set", item)]
+    sets = [a for item in [*TINY, ONE_UPDATE] for a in ("--set", item)]
     trained = _run(
         plugin_python,
         "-m",
@@ -171,7 +177,7 @@ def test_plugins_show_up_and_train_together_from_the_cli(plugin_python, tmp_path
 def test_the_main_job_config_trains_and_draws_its_success_curve(tmp_path):
     out = tmp_path / "run"
     args = ["train", "--config", str(EXAMPLES / "configs" / "quickstart-umaze.toml")]
-    args += [a for item in TINY for a in ("--set", item)] + ["--out", str(out)]
+    args += [a for item in [*TINY, ONE_UPDATE] for a in ("--set", item)] + ["--out", str(out)]
     result = CliRunner().invoke(app, args, env={"COLUMNS": "200"})
     assert result.exit_code == 0, result.output
     png = out / "success_curve.png"
@@ -204,7 +210,7 @@ def test_the_curve_never_fails_a_run(tmp_path, capsys):
 
 @pytest.mark.parametrize("path", sorted((EXAMPLES / "variants").glob("*.toml")), ids=str)
 def test_example_variants_files_load_for_every_thesis_env(path):
-    from etgl_cli.experiments.compare import load_variants
+    from etgl_cli.experiments.plan import load_variants
 
     for env in ("wallmaze", "umaze", "pointpush"):  # each variant's config resolves there
         methods = load_variants(path, env)

@@ -15,11 +15,11 @@ from typer.testing import CliRunner
 from etgl_cli import config as cfg
 from etgl_cli.cli import app
 from etgl_cli.errors import UserError
-from etgl_cli.experiments import compare as cmp
+from etgl_cli.experiments import plan as cmp
 from etgl_cli.experiments import plot as plt_
 from etgl_cli.experiments import report as rep
 from etgl_cli.experiments import stats
-from etgl_cli.experiments.ablate import STUDIES
+from etgl_cli.experiments.plan import registered_studies
 from etgl_cli.experiments.quick import scaled_decay
 from etgl_cli.trial import load_run_config
 
@@ -200,7 +200,7 @@ def test_thesis_protocol_is_the_default() -> None:
 
 
 def test_components_study_is_ddpg_plus_one_and_etgl_minus_one() -> None:
-    methods = STUDIES["components"].methods
+    methods = registered_studies()["components"].methods
     plan = cmp.ExperimentPlan("ablate", "umaze", methods, 1, 6_000_000, False, study="components")
     got = {m.name: cmp.trial_config(plan, m, 0, {}) for m in methods}
     names = {
@@ -229,8 +229,8 @@ def test_components_study_is_ddpg_plus_one_and_etgl_minus_one() -> None:
 
 
 def test_returns_and_retention_studies() -> None:
-    returns = {m.name: m for m in STUDIES["returns"].methods}
-    retention = {m.name: m for m in STUDIES["retention"].methods}
+    returns = {m.name: m for m in registered_studies()["returns"].methods}
+    retention = {m.name: m for m in registered_studies()["retention"].methods}
     plan = cmp.ExperimentPlan("ablate", "wallmaze", [], 1, 6_000_000, False)
     avg8 = cmp.trial_config(plan, returns["etgl-avg-8"], 0, {})
     assert avg8.returns == {"name": "avg-n", "n": 8}
@@ -269,7 +269,7 @@ def test_a_variants_file_gives_methods_for_compare(tmp_path: Path) -> None:
     [
         (["compare", "--methods", "etgl-model,nosuch"], None, "'nosuch' is not a method"),
         (["compare", "--methods", "ddpg,ddpg"], None, "names 'ddpg' twice"),
-        (["ablate", "--study", "components2"], None, "not a study of etgl ablate"),
+        (["ablate", "--study", "components2"], None, "is not a registered study"),
         (["compare", "--set", "seed=3"], None, "--seeds"),
         (["ablate", "--set", "schedule.frames=9"], None, "--frames"),
         (["compare"], "[mine]\nexplorer.budgett = 3\n", "unknown key 'explorer.budgett'"),
@@ -466,6 +466,43 @@ def test_plot_format_is_read_in_any_case(hand_runs: Path, tmp_path: Path) -> Non
     assert (tmp_path / "success.png").read_bytes().startswith(b"\x89PNG")
 
 
+def test_plot_env_steps_axis_counts_the_tree_steps(tmp_path: Path) -> None:
+    # Two real-time runs, evaluated every 1,000 frames; their trees walked extra env steps.
+    root = tmp_path / "runs"
+    for seed, rows in (
+        (0, [(1000, 0.2, 500), (2000, 0.6, 1500), (3000, 1.0, 2500)]),
+        (1, [(1000, 0.4, 0), (2000, 0.4, 100), (3000, 0.8, 4000)]),
+    ):
+        folder = write_run(
+            root / f"rt-s{seed}", "etgl-realtime", seed, [(f, v, None) for f, v, _ in rows]
+        )
+        with open(folder / "metrics.csv", "w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(["frames", "episodes", "eval_success", "coverage", "tree_steps"])
+            writer.writerows([f, f // 100, v, "", t] for f, v, t in rows)
+    runs = rep.collect_runs([root])
+    frames_grid, frames_values, _ = plt_.curve_matrix(runs, "success")
+    assert frames_grid == [1000, 2000, 3000]
+    assert frames_values.tolist() == [[0.2, 0.6, 1.0], [0.4, 0.4, 0.8]]
+    # Env steps = frames + tree steps: run 0 at 1.5k, 3.5k, 5.5k; run 1 at 1k, 2.1k, 7k. At
+    # grid point x a run shows its first evaluation at or past x; the grid ends at 5k, the
+    # last point both reach.
+    grid, values, note = plt_.curve_matrix(runs, "success", "env-steps")
+    assert grid == [1000, 2000, 3000, 4000, 5000]
+    assert values.tolist() == [[0.2, 0.6, 0.6, 1.0, 1.0], [0.4, 0.4, 0.8, 0.8, 0.8]]
+    assert note is not None and "env steps" in note
+    fig = plt_.curves_figure(runs, "success", backend="numpy", axis="env-steps")
+    (panel,) = [a for a in fig.axes if a.get_label().startswith("panel:")]
+    assert panel.get_xlabel() == "environment steps (frames + tree steps)"
+    result = invoke(
+        ["plot", str(root), "--x", "env-steps", "--backend", "numpy", "--out", str(tmp_path)]
+    )
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "success.png").read_bytes().startswith(b"\x89PNG")
+    bad = invoke(["plot", str(root), "--x", "steps", "--out", str(tmp_path / "no")])
+    assert bad.exit_code == 2 and "not an x-axis" in bad.output
+
+
 def test_plot_draws_every_figure_with_its_panels(hand_runs: Path) -> None:
     result = invoke(["plot", str(hand_runs), "--format", "svg", "--backend", "numpy"])
     assert result.exit_code == 0, result.output
@@ -526,7 +563,24 @@ def test_etgl_compare_end_to_end(tmp_path: Path) -> None:
         ("etgl-model", "2", "2"),
         ("ddpg", "2", "2"),
     ]
-    assert set(rep.csv_header(rep.build_report(rep.collect_runs([out])))) == set(rows[0])
+    head = list(rows[0])
+    assert head[:9] == [
+        "env",
+        "method",
+        "protocol",
+        "runs",
+        "finished",
+        "seeds",
+        "planned_frames",
+        "frames_min",
+        "frames_max",
+    ]
+    assert head[-1] == "notes"
+    for metric in ("final_success", "best_success", "final_coverage", "success_at_250"):
+        assert {f"{metric}_{part}" for part in ("iqm", "low", "high", "mean", "std", "n")} <= set(
+            head
+        ), metric
+    assert "success_at_1.5k_frames" in head  # the frames of the evaluations a checkpoint used
     for row in rows:
         assert 0.0 <= float(row["final_success_iqm"]) <= 1.0
         assert 0.0 <= float(row["final_coverage_iqm"]) <= 1.0  # Wall-maze has a coverage spec

@@ -215,14 +215,28 @@ def test_least_phi_by_hand(batch):
     parents = np.array([0, 0, 1])
     actions = np.array([[1, 0], [-1, 0], [1, 0.5]], np.float32)
     res = search_model(
-        world, [2, 2], [2, 2], counts_phi(counts), parents, actions, np.random.default_rng(0), batch
+        world,
+        [2, 2],
+        [2, 2],
+        counts_phi(counts),
+        parents,
+        actions,
+        np.random.default_rng(0),
+        batch=batch,
     )
     assert (res.target, res.reason) == (3, "least-phi")
     assert res.actions.tolist() == [[1, 0], [1, 0.5]]
     # A tie: (3, 2) and (1, 2) both 5 -> the first in iteration order (node 1).
     counts = {(2, 2): 10, (3, 2): 5, (1, 2): 5, (4, 2): 6}
     res = search_model(
-        world, [2, 2], [2, 2], counts_phi(counts), parents, actions, np.random.default_rng(0), batch
+        world,
+        [2, 2],
+        [2, 2],
+        counts_phi(counts),
+        parents,
+        actions,
+        np.random.default_rng(0),
+        batch=batch,
     )
     assert (res.target, res.reason) == (1, "least-phi")
 
@@ -244,7 +258,7 @@ def test_random_non_root_when_the_root_is_least(batch):
             parents,
             actions,
             np.random.default_rng(seed),
-            batch,
+            batch=batch,
         )
         assert res.reason == "random" and res.target != 0
         seen[res.target] += 1
@@ -267,7 +281,14 @@ def test_first_unvisited_child_in_iteration_order(batch):
     parents = np.array([0, 1, 0])
     actions = np.array([[1, 0], [1, 0], [-1, 0]], np.float32)
     res = search_model(
-        world, [2, 2], [2, 2], counts_phi(counts), parents, actions, np.random.default_rng(0), batch
+        world,
+        [2, 2],
+        [2, 2],
+        counts_phi(counts),
+        parents,
+        actions,
+        np.random.default_rng(0),
+        batch=batch,
     )
     assert (res.target, res.reason) == (2, "unvisited")
     assert res.actions.tolist() == [[1, 0], [1, 0]]
@@ -289,7 +310,7 @@ def test_batched_levels_equal_the_naive_algorithm_on_random_plans():
             world, root, lambda g, f=one: f(np.array([g]))[0], parents, actions
         )
         for batch in ("nodes", "levels"):
-            res = search_model(world, root, root, phi, parents, actions, rng, batch)
+            res = search_model(world, root, root, phi, parents, actions, rng, batch=batch)
             if expected is None:
                 assert res.reason == "random", trial
             else:
@@ -342,8 +363,8 @@ def test_perfect_model_finds_the_one_unvisited_wallmaze_cell():
         parents,
         actions,
         noise,
-        "nodes",
-        ex.density.value_one,
+        batch="nodes",
+        phi_one=ex.density.value_one,
     )
     assert res.reason == "unvisited"
     assert WallMaze.cell_of(res.goals[res.target]) == (1, 0)

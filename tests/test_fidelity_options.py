@@ -96,7 +96,7 @@ def hand_search(counts: dict, batch: str, **options: Any) -> Any:
         HAND_PARENTS,
         HAND_ACTIONS,
         np.random.default_rng(0),
-        batch,
+        batch=batch,
         **options,
     )
 
@@ -136,7 +136,7 @@ def test_goal_before_an_unvisited_node_wins_under_both(batch):
             parents,
             actions,
             np.random.default_rng(0),
-            batch,
+            batch=batch,
             stop_unvisited=stop_unvisited,
             reaches_goal=at_cell((4, 2)),
         )
@@ -195,7 +195,7 @@ def test_stop_rules_equal_a_plain_loop_on_random_plans(stop, least):
                 parents,
                 actions,
                 np.random.default_rng(trial),
-                batch,
+                batch=batch,
                 stop_unvisited=stop != "goal",
                 reaches_goal=None if stop == "unvisited" else reaches,
                 least=least,
@@ -236,7 +236,7 @@ def test_goal_rule_on_raw_counts_chooses_as_counts_from_0_01(batch):
                 parents,
                 actions,
                 np.random.default_rng(trial),
-                batch,
+                batch=batch,
                 stop_unvisited=False,
                 reaches_goal=at_cell((4, 4)),
             )

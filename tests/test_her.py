@@ -142,6 +142,27 @@ def test_relabelled_goal_overrides_the_stored_reward_and_terminal(goal_ctx):
     assert t.bootstrap_input[1, 0] == 3
 
 
+def test_a_failure_termination_stays_terminal_under_relabelling(goal_ctx):
+    # An episode that ended by failure (terminated without success, as a gym env's robot that
+    # falls): a relabelled goal may end a window sooner, never let it bootstrap past the end.
+    storage = EpisodeStorage(50, 2, 2, 2, horizon=10, page=4)
+    episode = make_episode([-1, -1, -1], success=False, goal=(9, 9), truncated=False)
+    episode.terminated[-1] = True
+    ep = storage.insert(episode)
+    slots = _episode_slots(storage, ep)
+    longest = LongestNStepReturns(LongestConfig(), goal_ctx)
+    one_step = OneStepReturns(OneStepConfig(), goal_ctx)
+    never = [(50, 50)] * 3  # a goal no step reaches
+    t = longest.targets(_sample(storage, slots, goals=never, relabelled=[1, 1, 1]))
+    np.testing.assert_allclose(t.ret, [-2.71, -1.9, -1.0], rtol=1e-6)
+    np.testing.assert_allclose(t.discount, [0.0, 0.0, 0.0])
+    last = one_step.targets(_sample(storage, slots[2:], goals=never[:1], relabelled=[1]))
+    np.testing.assert_allclose((last.ret[0], last.discount[0]), (-1.0, 0.0))
+    # A goal reached on the way still ends the window there: (2, 2) after step 1.
+    t = longest.targets(_sample(storage, slots[:1], goals=[(2, 2)], relabelled=[1]))
+    np.testing.assert_allclose((t.ret[0], t.discount[0]), (-1 + 0.9 * 10, 0.0), rtol=1e-6)
+
+
 # --------------------------------------------------------------------------- the relabeller
 
 

@@ -615,15 +615,18 @@ class ReportContext:
 
 def threshold_text(plan: CoveragePlan, config: RunConfig) -> tuple[float, str]:
     """K of the plan's trials and how it was chosen (every trial shares it)."""
-    from etgl_cli.coverage import REFERENCE_FRAMES, effective_threshold, env_threshold
+    from etgl_cli.coverage import (
+        REFERENCE_FRAMES,
+        effective_threshold,
+        env_threshold,
+        env_threshold_origin,
+    )
 
     value = effective_threshold(config, plan.env, plan.frames)
     if config.coverage.threshold is not None:
         origin = f"{config.coverage.threshold:g} (coverage.threshold)"
-    elif plan.env in THESIS_TABLE_5_6 or plan.env.startswith("wallmaze"):
-        origin = f"{env_threshold(plan.env)} (thesis Table 5.5)"
     else:
-        origin = f"{env_threshold(plan.env)} (etgl's default for this env)"
+        origin = f"{env_threshold(plan.env)} ({env_threshold_origin(plan.env)})"
     if config.coverage.scale_threshold:
         return value, (
             f"K = {origin} x frames / {REFERENCE_FRAMES:,} = {value:g} (scaled threshold)"
@@ -992,7 +995,7 @@ def print_dry_run(plan: CoveragePlan, out: Path | None, options: Any) -> None:
     """The plan and its estimated cost: a short probe of each explorer (nothing is written)."""
     from rich.console import Console
 
-    from etgl_cli.experiments.compare import (
+    from etgl_cli.experiments.plan import (
         CostEstimate,
         MethodCost,
         planned_workers,

@@ -12,7 +12,9 @@
   evenly over each run's training).
 
 Curves are drawn on the evaluation grid k x eval_every (k = 1, 2, ...): a run's value at a
-grid point is its first evaluation at or after it (evaluations land at episode ends). A curve
+grid point is its first evaluation at or after it (evaluations land at episode ends). The
+x-axis is training frames, or with ``--x env-steps`` every env step (frames + the tree steps
+real-time trees walk, which are not frames), and the axis label says which. A curve
 uses the finished runs of its method (every run with evaluations, if none finished) and stops
 at the last grid point all of them reached; when runs differ in length, the figure's notes say
 so. Titles say the protocol ("quick protocol" for ``--quick`` trials), the notes the frames,
@@ -74,37 +76,42 @@ def _runs_for_curves(runs: list[RunRecord]) -> list[RunRecord]:
     return finished or [r for r in runs if r.evals]
 
 
-def _value(run: RunRecord, frames: int, metric: str) -> float | None:
+AXES = {"frames": "training frames", "env-steps": "environment steps (frames + tree steps)"}
+
+
+def _value(run: RunRecord, x: int, metric: str, axis: str = "frames") -> float | None:
     for e in run.evals:
-        if e.frames >= frames:
+        if e.at_axis(axis) >= x:
             value = e.success if metric == "success" else e.coverage
             if value is not None:
                 return value
     return None
 
 
-def curve_matrix(runs: list[RunRecord], metric: str) -> tuple[list[int], Any, str | None]:
-    """(grid frames, values[run, point], note): the grid k x eval_every up to the last point
-    every run has a value at."""
+def curve_matrix(
+    runs: list[RunRecord], metric: str, axis: str = "frames"
+) -> tuple[list[int], Any, str | None]:
+    """(grid points, values[run, point], note): the grid k x eval_every on ``axis`` (frames,
+    or env steps) up to the last point every run has a value at."""
     import numpy as np
 
     if not runs:
         return [], np.zeros((0, 0)), None
     step = max(r.eval_every for r in runs)
-    longest = max(r.frames_done for r in runs) // step
+    ends = sorted({r.evals[-1].at_axis(axis) if r.evals else 0 for r in runs})
     grid: list[int] = []
     columns: list[list[float]] = []
-    for k in range(1, longest + 1):
-        values = [_value(r, k * step, metric) for r in runs]
+    for k in range(1, ends[-1] // step + 1):
+        values = [_value(r, k * step, metric, axis) for r in runs]
         if any(v is None for v in values):
             break
         grid.append(k * step)
         columns.append([float(v) for v in values if v is not None])
     note = None
-    ends = sorted({r.frames_done for r in runs})
+    unit = "frames" if axis == "frames" else "env steps"
     if grid and ends[-1] - grid[-1] >= step:
         note = (
-            f"curve stops at {grid[-1]:,} frames, the last evaluation all {len(runs)} runs "
+            f"curve stops at {grid[-1]:,} {unit}, the last evaluation all {len(runs)} runs "
             f"reached (runs end between {ends[0]:,} and {ends[-1]:,})"
         )
     matrix = np.array(columns, dtype=np.float64).T if columns else np.zeros((len(runs), 0))
@@ -119,11 +126,12 @@ def make_curve(
     reps: int,
     seed: int,
     backend: Backend,
+    axis: str = "frames",
 ) -> Curve | None:
     from etgl_cli.experiments.stats import iqm_intervals
 
     used = _runs_for_curves(runs)
-    grid, matrix, note = curve_matrix(used, metric)
+    grid, matrix, note = curve_matrix(used, metric, axis)
     if not grid:
         return None
     if stat == "iqm":
@@ -232,9 +240,10 @@ def curves_figure(
     seed: int | None = None,
     backend: Backend | None = None,
     command: str = "etgl plot",
+    axis: str = "frames",
 ) -> Figure | None:
     """Success (``metric="success"``) or coverage curves: a panel per (env, protocol) with
-    data, a curve per method. None when no run has any such value."""
+    data, a curve per method, against ``axis`` (``AXES``). None when no run has any value."""
     from etgl_cli.experiments.quick import protocol_title
     from etgl_cli.experiments.stats import BOOTSTRAP_REPS, BOOTSTRAP_SEED, default_backend
 
@@ -246,7 +255,7 @@ def curves_figure(
         curves = [
             c
             for m, mine in methods.items()
-            if (c := make_curve(m, mine, metric, stat, reps, seed, backend)) is not None
+            if (c := make_curve(m, mine, metric, stat, reps, seed, backend, axis)) is not None
         ]
         if curves:
             panels.append((key, curves))
@@ -277,7 +286,7 @@ def curves_figure(
             ax.plot(c.frames, c.centre, "-", color=colour, label=f"{c.method} ({c.runs})")
             ax.fill_between(c.frames, c.low, c.high, color=colour, alpha=0.18, linewidth=0)
         ax.set_ylim(-0.03, 1.03)
-        ax.set_xlabel("training frames", fontsize=8)
+        ax.set_xlabel(AXES[axis], fontsize=8)
         ax.set_ylabel("success rate" if metric == "success" else "coverage", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3)
@@ -443,6 +452,7 @@ def write_figures(
     max_points: int = MAX_POINTS,
     command_dirs: list[Path] | None = None,
     command_args: list[str] | None = None,
+    axis: str = "frames",
 ) -> list[Path]:
     """Every figure of ``runs`` into ``out``; returns the files written."""
     import shlex
@@ -452,7 +462,9 @@ def write_figures(
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for metric, name in (("success", "success"), ("coverage", "coverage")):
-        fig = curves_figure(runs, metric, stat=stat, reps=reps, backend=backend, command=command)
+        fig = curves_figure(
+            runs, metric, stat=stat, reps=reps, backend=backend, command=command, axis=axis
+        )
         if fig is not None:
             path = out / f"{name}.{fmt}"
             fig.savefig(path, format=fmt)
@@ -496,6 +508,15 @@ PointsOpt = Annotated[
     int,
     typer.Option("--points", min=1, help="Terminal-state figures: episodes drawn per panel."),
 ]
+AxisOpt = Annotated[
+    str,
+    typer.Option(
+        "--x",
+        help="The curves' x-axis: frames (stored steps, the thesis's) or env-steps (frames + "
+        "the extra env steps real-time trees walk, so etgl-realtime compares fairly with "
+        "methods that only interact).",
+    ),
+]
 
 
 def plot(
@@ -504,6 +525,7 @@ def plot(
     fmt: FormatOpt = "png",
     out: PlotOutOpt = None,
     points: PointsOpt = MAX_POINTS,
+    x: AxisOpt = "frames",
     reps: Annotated[
         int | None,
         typer.Option("--reps", min=10, help="--stat iqm: bootstrap resamples (default 2000)."),
@@ -527,6 +549,9 @@ def plot(
     fmt = fmt.lower()  # PNG, Png: the same format
     if fmt not in FORMATS:
         raise UserError(f"--format '{fmt}' is not a figure format; use png, svg or pdf.")
+    axis = x.lower()
+    if axis not in AXES:
+        raise UserError(f"--x '{x}' is not an x-axis; use frames or env-steps.")
     chosen = parse_backend(backend)
     target = output_folder(dirs, out, "plot")
     runs = collect_runs(dirs)
@@ -536,6 +561,8 @@ def plot(
         args += ["--stat", stat]
     if fmt != "png":
         args += ["--format", fmt]
+    if axis != "frames":
+        args += ["--x", axis]
     if out is not None:
         args += ["--out", str(out)]
     written = write_figures(
@@ -548,6 +575,7 @@ def plot(
         max_points=points,
         command_dirs=dirs,
         command_args=args,
+        axis=axis,
     )
     console = Console()
     if not written:

@@ -69,6 +69,12 @@ class Evaluation:
     frames: int
     success: float | None
     coverage: float | None
+    tree_steps: int = 0  # env steps real-time trees walked beyond the frames (not stored)
+
+    def at_axis(self, axis: str) -> int:
+        """Where the evaluation lies on an x-axis: ``frames`` (stored steps, the thesis's) or
+        ``env-steps`` (every step the env took: frames + tree steps)."""
+        return self.frames + self.tree_steps if axis == "env-steps" else self.frames
 
 
 @dataclass
@@ -156,7 +162,10 @@ def read_evaluations(metrics_csv: Path, problems: list[str] | None = None) -> li
             if frames is None or frames != int(frames) or unreadable:
                 junk += 1
                 continue
-            out.append(Evaluation(int(frames), success, _number(row.get("coverage"))))
+            tree_steps = _number(row.get("tree_steps")) or 0.0
+            out.append(
+                Evaluation(int(frames), success, _number(row.get("coverage")), int(tree_steps))
+            )
     if junk and problems is not None:
         problems.append(f"{metrics_csv}: {junk} row(s) are not evaluations (skipped)")
     return out
@@ -302,20 +311,20 @@ def _read_sweep(folder: Path) -> list[RunRecord]:
 
 
 def _read_run(folder: Path) -> RunRecord:
-    from etgl_cli.rundir import lock_holder, read_status
-    from etgl_cli.trial import load_run_config
+    from etgl_cli.run_folder import inspect_run, load_run_config
 
     config = load_run_config(folder)
     problems: list[str] = []
-    recorded = read_status(folder)
+    found = inspect_run(folder)
+    recorded = found.recorded
     if recorded is None and (folder / "run.json").exists():
         problems.append(f"{folder / 'run.json'} is not readable JSON; status unknown")
-    status = str((recorded or {}).get("status") or "pending")
+    status = recorded or "pending"
     if status == "finished" and not (folder / "summary.json").is_file():
         status = "interrupted"
     # "running" with nobody holding the folder's lock: its process died (a kill, a reboot)
     # without writing its end, as a sweep reads its trials.
-    if status == "running" and lock_holder(folder) is None:
+    if status == "running" and found.holder is None:
         status = "interrupted"
     evals = read_evaluations(folder / "metrics.csv", problems)
     if recorded is None and problems and evals:  # it ran, whatever its status file says

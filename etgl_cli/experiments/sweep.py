@@ -111,6 +111,7 @@ class TrialOutcome:
     summary: dict[str, Any] | None = None
     error: str | None = None
     reused: bool = False
+    checkpoint_frames: int = 0  # where a resumed trial starts (the sweep's ETA counts from it)
 
     @property
     def error_line(self) -> str:
@@ -377,35 +378,27 @@ def load_sweep(out: Path) -> tuple[SweepPlan, list[TrialOutcome]]:
 
 
 def _outcome_from_folder(out: Path, spec: TrialSpec) -> TrialOutcome:
-    from etgl_cli.rundir import lock_holder, read_status
+    from etgl_cli.run_folder import inspect_run
 
     run_dir = trial_dir(out, spec.id)
     outcome = TrialOutcome(spec.id, spec.labels, "pending", run_dir)
-    status = read_status(run_dir) or {}
-    state = status.get("status")
-    summary = _read_summary(run_dir) if state == "finished" else None
+    folder = inspect_run(run_dir)
+    recorded = folder.recorded
     error_file = out / ERRORS_DIR / f"{spec.id}.txt"
-    if summary is not None:
-        outcome.status, outcome.summary = "finished", summary
-    elif state == "running" and lock_holder(run_dir) is not None:
+    if folder.finished:
+        outcome.status, outcome.summary = "finished", folder.summary
+    elif recorded == "running" and folder.holder is not None:
         outcome.status = "running"
-    elif state == "interrupted":  # a rerun after an old failure: the error is stale
+    elif recorded == "interrupted":  # a rerun after an old failure: the error is stale
         outcome.status = "interrupted"
     elif error_file.is_file():
         outcome.status, outcome.error = "failed", error_file.read_text()
-    elif state == "failed":
-        outcome.status, outcome.error = "failed", str(status.get("error") or "failed")
-    elif state in ("running", "interrupted"):
+    elif recorded == "failed":
+        outcome.status, outcome.error = "failed", str(folder.status.get("error") or "failed")
+    elif recorded in ("running", "interrupted"):
         outcome.status = "interrupted"
+    outcome.checkpoint_frames = folder.checkpoint_frames
     return outcome
-
-
-def _read_summary(run_dir: Path) -> dict[str, Any] | None:
-    try:
-        data = json.loads((run_dir / "summary.json").read_text())
-    except (OSError, ValueError):
-        return None
-    return data if isinstance(data, dict) else None
 
 
 # --------------------------------------------------------------------------- run_sweep
@@ -502,8 +495,7 @@ class _Progress:
                 outcome.reused = True
                 self.outcomes[spec.id] = outcome
             else:
-                status = _status_of(trial_dir(out, spec.id))
-                self.start_frames[spec.id] = int(status.get("checkpoint_frames") or 0)
+                self.start_frames[spec.id] = outcome.checkpoint_frames
                 self.outcomes[spec.id] = TrialOutcome(
                     spec.id, spec.labels, "pending", trial_dir(out, spec.id)
                 )

@@ -25,7 +25,7 @@ from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample
 from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode
-from etgl_plugins.buffers.fifo import evict_oldest_until_fits, storage_for, uniform_sample
+from etgl_plugins.buffers.episodes import evict_oldest_until_fits, storage_for, uniform_sample
 
 
 class CERConfig(ConfigModel):

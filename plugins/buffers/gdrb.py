@@ -14,8 +14,11 @@ its storage in ``source`` ("D_beta" or "D_e"); sampling within a storage is unif
 its transitions.
 
 Episode start, termination and truncation: an episode is stored whole in D_beta (if its
-retention keeps it) and, when ``success`` is set (it terminated at the goal), also in D_e;
-truncated episodes never enter D_e. Windows read only within an episode of one storage.
+retention keeps it) and, when ``success`` is set, also in D_e. ``success`` is the env's
+``info["is_success"]`` at the episode's last step: on the built-in envs that is termination at
+the goal; a continuing gym task (which never terminates) counts an episode whose time ran out
+at the goal, and a failure termination (terminated, not is_success) never enters D_e. Windows
+read only within an episode of one storage.
 
 Capacities: Table 5.2 gives D_beta 5e5 transitions (Wall-maze, U-maze; the default) and 1e6
 (Point-push), D_e 5e4; the authors' Wall-maze code keeps a D_beta ("memory") of 5e5
@@ -43,23 +46,29 @@ from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample
 from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode
-from etgl_plugins.buffers.fifo import evict_oldest_until_fits, storage_for, uniform_sample
+from etgl_plugins.buffers.episodes import evict_oldest_until_fits, split_sample, storage_for
 from etgl_plugins.buffers.retention import RetentionName, make_retention
+
+# The defaults are the presets' (their "fidelity" value set, the authors' later code); the
+# thesis text's Table 5.2 reading is beta_capacity 5e5 with a reservoir (``preset_values =
+# "thesis-text"``). plugins/presets/tables.py takes these two constants from here.
+DEFAULT_BETA_CAPACITY = 1_000_000
+DEFAULT_BETA_RETENTION: RetentionName = "fifo"
 
 
 class GDRBConfig(ConfigModel):
     beta_capacity: int = Field(
-        500_000,
+        DEFAULT_BETA_CAPACITY,
         ge=1,
-        description="Capacity of D_beta (every episode) in transitions: 5e5 (thesis Table "
-        "5.2, Wall-maze and U-maze, and the authors' Wall-maze code), 1e6 (Table 5.2 "
-        "Point-push, the authors' later code, and the presets' fidelity values).",
+        description="Capacity of D_beta (every episode) in transitions: 1e6 (the presets' "
+        "fidelity values, Table 5.2 Point-push, the authors' later code) or 5e5 (thesis Table "
+        "5.2, Wall-maze and U-maze, and the authors' Wall-maze code).",
     )
     beta_retention: RetentionName = Field(
-        "reservoir",
-        description="Retention of D_beta: reservoir (thesis Table 5.2's reading: every "
-        "transition of training kept about equally likely), fifo (oldest out; thesis 4.4 "
-        "reports it works similarly; the presets' fidelity values) or random (the authors' "
+        DEFAULT_BETA_RETENTION,
+        description="Retention of D_beta: fifo (oldest out; thesis 4.4 reports it works "
+        "similarly; the presets' fidelity values), reservoir (thesis Table 5.2's reading: "
+        "every transition of training kept about equally likely) or random (the authors' "
         "code, a deque shuffled every half capacity of pushes: a full D_beta evicts "
         "uniformly random whole episodes, keeping mostly recent data).",
     )
@@ -108,13 +117,9 @@ class GDRBuffer:
             n_beta = 0
         else:
             n_beta = gdrb_split(count, progress, self.config.e_share)
-        out = []
-        for i in range(count):
-            storage, source = (self.beta, "D_beta") if i < n_beta else (self.e, "D_e")
-            sample = uniform_sample(storage, self.rng, batch_size)
-            sample.source = source
-            out.append(sample)
-        return out
+        return split_sample(
+            (self.beta, "D_beta"), (self.e, "D_e"), n_beta, count, self.rng, batch_size
+        )
 
     def feedback(self, sample: Sample, td_error: Any) -> None:
         pass

@@ -53,7 +53,7 @@ from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample
 from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode, EpisodeStorage
-from etgl_plugins.buffers.fifo import storage_for, uniform_sample
+from etgl_plugins.buffers.episodes import storage_for, uniform_sample
 
 
 class ReservoirConfig(ConfigModel):

@@ -6,7 +6,7 @@ windows must never read an evicted transition; capacity is counted in transition
 ``load_state_dict``, and draws only from the buffer's own generator. ``make_retention`` builds
 one by name, so a buffer offering a retention option (GDRB's D_beta) gets every policy here.
 
-- ``fifo``: evict the oldest episodes until the new one fits (``fifo.evict_oldest_until_fits``).
+- ``fifo``: evict the oldest episodes until the new one fits (``episodes.evict_oldest_until_fits``).
 - ``reservoir``: random-key reservoir over whole episodes (``reservoir.ReservoirRetention``):
   every transition of the whole training is kept with about equal probability.
 - ``random``: while the new episode does not fit, evict a stored episode drawn uniformly
@@ -44,7 +44,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from etgl_cli.storage import Episode, EpisodeStorage
-from etgl_plugins.buffers.fifo import evict_oldest_until_fits
+from etgl_plugins.buffers.episodes import evict_oldest_until_fits
 from etgl_plugins.buffers.reservoir import ReservoirRetention
 
 RetentionName = Literal["reservoir", "fifo", "random"]

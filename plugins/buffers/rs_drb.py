@@ -56,7 +56,7 @@ from etgl_cli.protocols import Sample
 from etgl_cli.returns import network_input
 from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode
-from etgl_plugins.buffers.fifo import evict_oldest_until_fits, storage_for, uniform_sample
+from etgl_plugins.buffers.episodes import evict_oldest_until_fits, split_sample, storage_for
 from etgl_plugins.buffers.reservoir import ReservoirRetention
 
 _EPISODE_BITS = ("truncated", "success", "exploratory", "cut")
@@ -163,16 +163,14 @@ class RSDRBuffer:
         return min(count, math.floor(share * count + 0.5 + 1e-9))
 
     def sample_batches(self, count: int, batch_size: int, progress: float) -> list[Sample]:
-        n_explore = self.split(count)
-        out = []
-        for i in range(count):
-            storage, source = (
-                (self.explore, "explore") if i < n_explore else (self.exploit, "exploit")
-            )
-            sample = uniform_sample(storage, self.rng, batch_size)
-            sample.source = source
-            out.append(sample)
-        return out
+        return split_sample(
+            (self.explore, "explore"),
+            (self.exploit, "exploit"),
+            self.split(count),
+            count,
+            self.rng,
+            batch_size,
+        )
 
     def feedback(self, sample: Sample, td_error: Any) -> None:
         pass

@@ -153,6 +153,10 @@ class PointPush(PointMazeEnv):
     passable ones). See the module docstring.
     """
 
+    # Coverage (thesis 5.3): visits for a cell to count as visited (Table 5.5).
+    coverage_threshold: ClassVar[int] = 200
+    coverage_threshold_source: ClassVar[str] = "thesis Table 5.5"
+
     Config: ClassVar[type[PointPushConfig]] = PointPushConfig
     LAYOUT: ClassVar[MazeLayout] = LAYOUT
     GOAL: ClassVar[tuple[float, float]] = (4.0, 24.8)

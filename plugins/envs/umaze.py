@@ -56,6 +56,10 @@ class UMaze(PointMazeEnv):
     module docstring.
     """
 
+    # Coverage (thesis 5.3): visits for a cell to count as visited (Table 5.5).
+    coverage_threshold: ClassVar[int] = 250
+    coverage_threshold_source: ClassVar[str] = "thesis Table 5.5"
+
     Config: ClassVar[type[UMazeConfig]] = UMazeConfig
     LAYOUT: ClassVar[MazeLayout] = LAYOUT
     GOAL: ClassVar[tuple[float, float]] = (0.0, 16.0)

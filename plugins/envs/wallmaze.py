@@ -429,6 +429,9 @@ class WallMaze(gymnasium.Env):
     """
 
     Config: ClassVar[type[WallMazeConfig]] = WallMazeConfig
+    # Coverage (thesis 5.3): visits for a cell to count as visited (Table 5.5; S1, S2 too).
+    coverage_threshold: ClassVar[int] = 1000
+    coverage_threshold_source: ClassVar[str] = "thesis Table 5.5"
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
     source: ClassVar[str] = "Trott et al. 2019 square_large (sibling-rivalry); etgl leak-free"
     reversible: ClassVar[bool] = True

@@ -82,12 +82,13 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field, field_validator
 
+from etgl_cli.config import applies_when
 from etgl_cli.errors import UserError
 from etgl_cli.protocols import ActionChoice, Obs, Policy, Reversible, Transition
 from etgl_cli.returns import GoalFunctions
 from etgl_plugins.densities import DEFAULT_DENSITY, validate_density_spec
 from etgl_plugins.explorers.buffer_model import BufferModel
-from etgl_plugins.explorers.ez_greedy import OptionExplorer, ScheduleFields
+from etgl_plugins.explorers.options import OptionExplorer, ScheduleFields
 from etgl_plugins.explorers.tree_search import (
     SEARCH_ENDS,
     GoalTest,
@@ -132,26 +133,44 @@ class ETGreedyConfig(ScheduleFields):
         description="phi: a density estimator {name, ...options} over achieved goals.",
     )
     delta: float = Field(
-        0.1, gt=0.0, description="B_M group radius (L2; 0.1 Wall-maze, 0.2 MuJoCo)."
+        0.1,
+        gt=0.0,
+        description="B_M group radius (L2; 0.1 Wall-maze, 0.2 MuJoCo).",
+        json_schema_extra=applies_when(model=("buffer",)),
     )
     group_on: Literal["achieved_goal", "observation"] = Field(
-        "achieved_goal", description="B_M: the state vector transitions are grouped on."
+        "achieved_goal",
+        description="B_M: the state vector transitions are grouped on.",
+        json_schema_extra=applies_when(model=("buffer",)),
     )
     max_group_size: int = Field(
-        80, ge=1, description="B_M: transitions kept per group (reservoir sample)."
+        80,
+        ge=1,
+        description="B_M: transitions kept per group (reservoir sample).",
+        json_schema_extra=applies_when(model=("buffer",)),
     )
-    max_groups: int = Field(100_000, ge=1, description="B_M: most groups (memory cap).")
+    max_groups: int = Field(
+        100_000,
+        ge=1,
+        description="B_M: most groups (memory cap).",
+        json_schema_extra=applies_when(model=("buffer",)),
+    )
     batch: Literal["nodes", "levels"] = Field(
         "nodes",
         description="Perfect model: one simulate call per node, or per tree level (speculative).",
+        json_schema_extra=applies_when(model=("env",)),
     )
     reach_tolerance: float = Field(
         0.1,
         gt=0.0,
         description="Real-time: a waypoint is reached within this distance (achieved goal).",
+        json_schema_extra=applies_when(model=("realtime",)),
     )
     max_walk_steps: int = Field(
-        8, ge=1, description="Real-time: actions spent on one waypoint before moving on."
+        8,
+        ge=1,
+        description="Real-time: actions spent on one waypoint before moving on.",
+        json_schema_extra=applies_when(model=("realtime",)),
     )
 
     @field_validator("density", mode="before")
@@ -277,11 +296,11 @@ class EpsilonTGreedy(OptionExplorer):
                 parents,
                 actions,
                 self.rng,
-                self.batch,
-                self._phi_one(),
-                self.stop_unvisited,
-                reaches_goal,
-                self.least,
+                batch=self.batch,
+                phi_one=self._phi_one(),
+                stop_unvisited=self.stop_unvisited,
+                reaches_goal=reaches_goal,
+                least=self.least,
             )
         else:
             assert self.bm is not None
@@ -294,10 +313,10 @@ class EpsilonTGreedy(OptionExplorer):
                 self.low,
                 self.high,
                 self.rng,
-                self._phi_one(),
-                self.stop_unvisited,
-                reaches_goal,
-                self.least,
+                phi_one=self._phi_one(),
+                stop_unvisited=self.stop_unvisited,
+                reaches_goal=reaches_goal,
+                least=self.least,
             )
         self.last_search = result
         self.searches[result.reason] += 1
@@ -320,11 +339,11 @@ class EpsilonTGreedy(OptionExplorer):
             self.env.action_towards,
             self.random_action,
             self.rng,
-            self.reach_tolerance,
-            self.max_walk_steps,
-            self.stop_unvisited,
-            self.reaches_goal(self.tree_desired),
-            self.least,
+            tolerance=self.reach_tolerance,
+            max_walk_steps=self.max_walk_steps,
+            stop_unvisited=self.stop_unvisited,
+            reaches_goal=self.reaches_goal(self.tree_desired),
+            least=self.least,
         )
 
     # ----------------------------------------------------------------- Explorer protocol
@@ -400,19 +419,20 @@ class EpsilonTGreedy(OptionExplorer):
             self.tree = self._start_tree_from_state(state["tree"])
 
     def _start_tree_from_state(self, tree_state: dict[str, Any]) -> RealtimeTree:
-        tree = RealtimeTree.__new__(RealtimeTree)
         assert self.env is not None
-        tree.towards, tree.random_action, tree.rng = (
-            self.env.action_towards,
-            self.random_action,
-            self.rng,
-        )
-        tree.tolerance, tree.max_walk_steps = self.reach_tolerance, self.max_walk_steps
-        tree.stop_unvisited, tree.least = self.stop_unvisited, self.least
-        tree.reaches_goal = None
+        reaches_goal = None
         if self.goal_fns is not None:
             if self.tree_desired is None:
                 raise ValueError("a real-time tree with the goal stop needs its desired goal")
-            tree.reaches_goal = self.reaches_goal(self.tree_desired)
-        tree.load_state_dict(tree_state)
-        return tree
+            reaches_goal = self.reaches_goal(self.tree_desired)
+        return RealtimeTree.restore(
+            tree_state,
+            self.env.action_towards,
+            self.random_action,
+            self.rng,
+            tolerance=self.reach_tolerance,
+            max_walk_steps=self.max_walk_steps,
+            stop_unvisited=self.stop_unvisited,
+            reaches_goal=reaches_goal,
+            least=self.least,
+        )

@@ -213,6 +213,7 @@ def search_model(
     parents: np.ndarray,
     actions: np.ndarray,
     rng: np.random.Generator,
+    *,
     batch: Literal["levels", "nodes"] = "levels",
     phi_one: Callable[[np.ndarray], float] | None = None,
     stop_unvisited: bool = True,
@@ -235,9 +236,9 @@ def search_model(
             parents,
             actions,
             rng,
-            stop_unvisited,
-            reaches_goal,
-            least,
+            stop_unvisited=stop_unvisited,
+            reaches_goal=reaches_goal,
+            least=least,
         )
     budget = parents.shape[0]
     n_nodes = budget + 1
@@ -286,6 +287,7 @@ def _search_nodes(
     parents: np.ndarray,
     actions: np.ndarray,
     rng: np.random.Generator,
+    *,
     stop_unvisited: bool = True,
     reaches_goal: GoalTest | None = None,
     least: LeastRule = "first",
@@ -349,6 +351,7 @@ def search_buffer(
     low: np.ndarray,
     high: np.ndarray,
     rng: np.random.Generator,
+    *,
     phi_one: Callable[[np.ndarray], float] | None = None,
     stop_unvisited: bool = True,
     reaches_goal: GoalTest | None = None,
@@ -441,17 +444,18 @@ class RealtimeTree:
         towards: Callable[[np.ndarray, np.ndarray], np.ndarray],
         random_action: Callable[[], np.ndarray],
         rng: np.random.Generator,
+        *,
         tolerance: float,
         max_walk_steps: int,
         stop_unvisited: bool = True,
         reaches_goal: GoalTest | None = None,
         least: LeastRule = "first",
     ) -> None:
-        self.budget = budget
-        self.stop_unvisited, self.reaches_goal = stop_unvisited, reaches_goal
+        self._configure(
+            towards, random_action, rng, tolerance, max_walk_steps, stop_unvisited, reaches_goal
+        )
         self.least = least
-        self.towards, self.random_action, self.rng = towards, random_action, rng
-        self.tolerance, self.max_walk_steps = tolerance, max_walk_steps
+        self.budget = budget
         self.states = [np.array(root_state, dtype=np.float64)]  # env states (get_state)
         self.goals = [np.array(root_goal, dtype=np.float64)]
         self.parents = [-1]
@@ -467,6 +471,44 @@ class RealtimeTree:
         self.s_min = 0
         self.reason = ""  # how the tree ended, once decided (``SEARCH_ENDS``)
         self._next_iteration()
+
+    @classmethod
+    def restore(
+        cls,
+        state: dict[str, Any],
+        towards: Callable[[np.ndarray, np.ndarray], np.ndarray],
+        random_action: Callable[[], np.ndarray],
+        rng: np.random.Generator,
+        *,
+        tolerance: float,
+        max_walk_steps: int,
+        stop_unvisited: bool = True,
+        reaches_goal: GoalTest | None = None,
+        least: LeastRule = "first",
+    ) -> RealtimeTree:
+        """A tree from ``state_dict()`` (a checkpoint), with the explorer's callables and rules
+        (which a checkpoint does not hold)."""
+        tree = cls.__new__(cls)
+        tree._configure(
+            towards, random_action, rng, tolerance, max_walk_steps, stop_unvisited, reaches_goal
+        )
+        tree.least = least
+        tree.load_state_dict(state)
+        return tree
+
+    def _configure(
+        self,
+        towards: Callable[[np.ndarray, np.ndarray], np.ndarray],
+        random_action: Callable[[], np.ndarray],
+        rng: np.random.Generator,
+        tolerance: float,
+        max_walk_steps: int,
+        stop_unvisited: bool,
+        reaches_goal: GoalTest | None,
+    ) -> None:
+        self.towards, self.random_action, self.rng = towards, random_action, rng
+        self.tolerance, self.max_walk_steps = tolerance, max_walk_steps
+        self.stop_unvisited, self.reaches_goal = stop_unvisited, reaches_goal
 
     # ----------------------------------------------------------------- tree helpers
 

@@ -14,6 +14,8 @@ from __future__ import annotations
 import copy
 from typing import Any, ClassVar
 
+from etgl_plugins.buffers.gdrb import DEFAULT_BETA_CAPACITY, DEFAULT_BETA_RETENTION
+
 WALLMAZE_FAMILY = ("wallmaze", "wallmaze-s1", "wallmaze-s2")
 
 
@@ -48,7 +50,10 @@ ETGL_WARMUP = 200_000
 # evicts at random from the older data, so it keeps a recent window, as FIFO does.
 VALUE_SETS: dict[str, dict[str, Any]] = {
     "fidelity": {
-        "gdrb": {"beta_capacity": _by_env(*[1_000_000] * 3), "beta_retention": "fifo"},
+        "gdrb": {
+            "beta_capacity": _by_env(*[DEFAULT_BETA_CAPACITY] * 3),
+            "beta_retention": DEFAULT_BETA_RETENTION,
+        },
         "etgl_warmup": 20_000,
     },
     "thesis-text": {

@@ -1,0 +1,707 @@
+"""The experiment machinery every sweep command shares: methods (a config over a preset),
+studies (named lists of methods that plugins register), the plan of method x seed trials, its
+printed form and cost, and ``run_experiment``, which runs it and writes the report and figures.
+
+A method is a config: a preset (``etgl strategies presets``), a variant of a registered study
+(``etgl ablate``), or an entry of a variants file (``--variants FILE``: TOML, YAML or JSON, one
+table per method, its keys config settings over a base preset)::
+
+    ["my-n40"]                        # a method: settings over a preset
+    preset = "etgl-model"             # the base (default etgl-model)
+    description = "ETGL, N = 40"      # optional, shown in the plan
+    explorer.budget = 40              # any config setting (dotted keys or tables)
+
+Settings come, later winning, from the method's preset (its per-environment values), the
+method's own settings, ``--set`` (every trial) and the command's flags (``--env``, seed,
+``--frames``); ``--quick`` rescales the schedule first (``quick.py``).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+
+from etgl_cli.errors import UserError, did_you_mean
+
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from etgl_cli.config import RunConfig
+    from etgl_cli.experiments.sweep import SweepOptions, TrialSpec
+
+VARIANT_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+=-]*$")  # a folder name on every system
+DEFAULT_BASE = "etgl-model"  # the preset of a variants-file entry that names none
+PROBE_FRAMES = 3_000  # --dry-run: frames of the probe that measures a method's frames/s
+PROBE_WARMUP = 1_000  # ... updates from here on, so the probe's rate includes them
+
+
+# --------------------------------------------------------------------------- methods
+
+
+@dataclass(frozen=True)
+class Method:
+    """One method of a plan: config settings over a base preset."""
+
+    name: str
+    data: dict[str, Any] = field(hash=False)  # {"preset": base, ...settings}
+    description: str = ""
+    source: str = "preset"  # "preset", "etgl ablate" or "variants FILE"
+
+    @property
+    def base(self) -> str:
+        return str(self.data.get("preset", DEFAULT_BASE))
+
+    def changes(self) -> str:
+        """The method's own settings over its base, as ``dotted.key=value`` pairs."""
+        pairs = [f"{k}={_literal(v)}" for k, v in _flat(self.data).items() if k != "preset"]
+        return ", ".join(pairs) or "-"
+
+
+def _flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{dotted}."))
+        else:
+            out[dotted] = value
+    return out
+
+
+def _literal(value: Any) -> str:
+    if isinstance(value, str):
+        return value
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def preset_method(name: str) -> Method:
+    from etgl_cli import registry
+
+    entry = registry.get("presets", name)
+    return Method(name, {"preset": name}, entry.description, "preset")
+
+
+# Keys a method may not set: the command sets them from its flags ("env" as a name, e.g.
+# env = "umaze"; the env's own options, env.blocks = "original", are a method's to set).
+METHOD_OWNED = {
+    "seed": "--seeds",
+    "env": "--env",
+    "env.name": "--env",
+    "schedule.frames": "--frames",
+}
+SET_OWNED = {**METHOD_OWNED, "preset": "--methods (or a variant's preset)"}
+VARIANT_EXTRA_KEYS = {"description"}
+MAX_NAME = 100  # a trial id adds _s<seed>, and ids hold at most 128 characters
+
+
+def _keys(data: dict[str, Any], prefix: str = "") -> list[str]:
+    """Every dotted key that holds a value (not a table): {"a": {"b": 1}} -> ["a.b"]."""
+    keys = []
+    for key, value in data.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, dict):
+            keys += _keys(value, f"{dotted}.")
+        else:
+            keys.append(dotted)
+    return keys
+
+
+def load_variants(path: Path, env: str) -> dict[str, Method]:
+    """The methods of a variants file, each checked by resolving its config on ``env``.
+
+    Unknown keys, keys the command owns, a name a preset already has, or a config that does
+    not validate raise ``UserError`` naming the file, the variant and the key.
+    """
+    from etgl_cli import config as cfg
+    from etgl_cli import registry
+    from etgl_cli.experiments.sweep import trial_id
+
+    data = cfg.load_config_file(path, "Variants file")
+    if not data:
+        raise UserError(
+            f"--variants {path} holds no variants; write one table per method, e.g. "
+            '[my-variant] with preset = "etgl-model" and explorer.budget = 40.'
+        )
+    presets = set(registry.names("presets"))
+    builtin = set(study_variants())
+    methods: dict[str, Method] = {}
+    for name, body in data.items():
+        where = f"--variants {path}, variant '{name}'"
+        if not isinstance(body, dict):
+            raise UserError(
+                f"{where}: a variant is a table of settings (e.g. [{name}] then "
+                f"explorer.budget = 40), not {cfg._literal(body)}."
+            )
+        ident = trial_id(name)
+        if not ident or len(ident) > MAX_NAME:
+            raise UserError(
+                f"{where}: the name cannot name the trials' folders; give it a letter or digit "
+                f"and at most {MAX_NAME} characters (e.g. etgl-n40)."
+            )
+        if not VARIANT_NAME.match(name):
+            raise UserError(
+                f"{where}: its trials' folders would be named '{ident}_s0' and so on, not "
+                f"after '{name}'; name variants with letters, digits and . _ + = - only, "
+                f"starting with a letter or digit (e.g. '{ident}')."
+            )
+        same_folder = next((other for other in methods if other.lower() == name.lower()), None)
+        if same_folder is not None:
+            raise UserError(
+                f"{where}: '{name}' and '{same_folder}' differ only in case, so their folders "
+                "would be one on a case-insensitive filesystem (macOS, Windows); rename one."
+            )
+        if name in presets or name in builtin:
+            what = "a preset" if name in presets else "a built-in variant of etgl ablate"
+            raise UserError(
+                f"{where}: '{name}' is already {what}; give the variant its own name (a base "
+                'preset goes in preset = "...").'
+            )
+        description = body.get("description", "")
+        if not isinstance(description, str):
+            raise UserError(f"{where}: description must be a string.")
+        settings = {k: v for k, v in body.items() if k not in VARIANT_EXTRA_KEYS}
+        for key in _keys(settings):
+            if key in METHOD_OWNED:
+                raise UserError(
+                    f"{where}: '{key}' is set by the command itself ({METHOD_OWNED[key]}); "
+                    "remove it from the variant."
+                )
+        settings.setdefault("preset", DEFAULT_BASE)
+        try:
+            cfg.resolve(file_data=settings, flag_data={"env": {"name": env}})
+        except UserError as err:
+            raise UserError(f"{where}: {err}") from None
+        methods[name] = Method(name, settings, description, f"variants {path}")
+    return methods
+
+
+def known_methods(variants: dict[str, Method]) -> dict[str, Method]:
+    """Every name ``--methods`` takes: presets, built-in ablation variants, the file's."""
+    from etgl_cli import registry
+
+    found: dict[str, Method] = {}
+    for name in registry.names("presets"):
+        found[name] = preset_method(name)
+    for name, method in study_variants().items():
+        found.setdefault(name, method)
+    found.update(variants)
+    return found
+
+
+def parse_methods(text: str, variants: dict[str, Method]) -> list[Method]:
+    """``etgl-model,ddpg`` -> their ``Method``; an unknown or repeated name is a UserError."""
+    known = known_methods(variants)
+    names = [part.strip() for part in text.split(",")]
+    if not any(names):
+        raise UserError(f"--methods is empty; name one or more of: {', '.join(known)}.")
+    chosen: list[Method] = []
+    for name in names:
+        if name not in known:
+            shown = f"'{name}'" if name else "an empty name"
+            kinds = "presets, ablation variants and the variants file's"
+            if not variants:
+                kinds = "presets and ablation variants (or a --variants FILE's names)"
+            raise UserError(
+                f"--methods '{text}': {shown} is not a method.{did_you_mean(name, known)} "
+                f"Methods: {kinds}: {', '.join(known)}."
+            )
+        if any(m.name == name for m in chosen):
+            raise UserError(f"--methods '{text}' names '{name}' twice; name each once.")
+        chosen.append(known[name])
+    return chosen
+
+
+# --------------------------------------------------------------------------- the plan
+
+
+# --------------------------------------------------------------------------- studies
+
+
+@dataclass(frozen=True)
+class Study:
+    """A named list of methods ``etgl ablate --study NAME`` runs, registered by a plugin under
+    the ``etgl.studies`` entry-point group (the built-in ones reproduce thesis figures).
+    ``default``: the study ``etgl ablate`` runs when given none."""
+
+    name: str
+    figure: str
+    methods: list[Method]
+    default: bool = False
+
+
+def registered_studies() -> dict[str, Study]:
+    """Every study the installed plugins register, by name (a plugin whose study cannot be
+    loaded is left out: its name is not offered)."""
+    return dict(_studies())
+
+
+@cache
+def _studies() -> tuple[tuple[str, Study], ...]:
+    from importlib.metadata import entry_points
+
+    found: dict[str, Study] = {}
+    for point in sorted(entry_points(group="etgl.studies"), key=lambda ep: ep.name):
+        try:
+            study = point.load()
+        except ImportError:
+            continue
+        if isinstance(study, Study):
+            found[point.name] = study
+    return tuple(found.items())
+
+
+def study_variants() -> dict[str, Method]:
+    """Every variant of every registered study, by name (``etgl compare --methods`` takes
+    them); a preset's own name stays the preset's."""
+    found: dict[str, Method] = {}
+    for study in registered_studies().values():
+        for method in study.methods:
+            found.setdefault(method.name, method)
+    return found
+
+
+# --------------------------------------------------------------------------- plans
+
+
+@dataclass
+class ExperimentPlan:
+    """What ``etgl compare`` / ``etgl ablate`` was asked for (its outputs say it too)."""
+
+    kind: str  # "compare" or "ablate"
+    env: str
+    methods: list[Method]
+    seeds: int
+    frames: int
+    quick: bool
+    sets: list[str] = field(default_factory=list)
+    args: list[str] = field(default_factory=list)  # the command's own flags (--methods...)
+    study: str | None = None
+
+    @property
+    def protocol(self) -> str:
+        return "quick" if self.quick else "thesis"
+
+    def command(self) -> list[str]:
+        """The command line that makes this plan (recorded in sweep.json and every output)."""
+        out = ["etgl", self.kind, "--env", self.env, *self.args]
+        out += ["--seeds", str(self.seeds), "--frames", str(self.frames)]
+        if self.quick:
+            out.append("--quick")
+        for item in self.sets:
+            out += ["--set", item]
+        return out
+
+    def folder_name(self) -> str:
+        if self.kind == "ablate":
+            return f"ablate-{self.study or 'variants'}-{self.env}"
+        return f"{self.kind}-{self.env}"
+
+
+def parse_sets(sets: list[str], command: str) -> dict[str, Any]:
+    """``--set`` items as data, refusing the keys the command sets from its own flags."""
+    from etgl_cli import config as cfg
+
+    data = cfg.parse_set(sets)
+    for key in _keys(data):
+        if key in SET_OWNED:
+            raise UserError(
+                f"--set {key}=... cannot be used with etgl {command}: the command sets it "
+                f"itself from {SET_OWNED[key]}; use that instead."
+            )
+    # ``--set explorer=ez-greedy`` names a strategy: as a table, the quick protocol's settings
+    # merge into it instead of replacing it.
+    return {
+        k: {"name": v} if k in cfg.SECTIONS and isinstance(v, str) else v for k, v in data.items()
+    }
+
+
+def trial_config(
+    plan: ExperimentPlan, method: Method, seed: int, set_data: dict[str, Any]
+) -> RunConfig:
+    """One trial's config: the method (over its preset), ``--set``, then the plan's flags;
+    with ``--quick``, the schedule rescaled to the plan's frames (``quick.quick_settings``)."""
+    from etgl_cli import config as cfg
+    from etgl_cli.experiments.quick import quick_settings
+
+    flags = {"env": {"name": plan.env}, "seed": seed, "schedule": {"frames": plan.frames}}
+    config = cfg.resolve(file_data=method.data, set_data=set_data, flag_data=flags)
+    if not plan.quick:
+        return config
+    fixed = set(_keys(set_data))
+    changes = quick_settings(config, plan.frames, fixed)
+    return cfg.resolve(
+        file_data=method.data, set_data=cfg.merge(set_data, changes), flag_data=flags
+    )
+
+
+def method_trial_id(method: Method, seed: int) -> str:
+    from etgl_cli.experiments.sweep import trial_id
+
+    return trial_id(method.name, f"s{seed}")
+
+
+def build_trials(plan: ExperimentPlan) -> list[TrialSpec]:
+    """Every trial of the plan, every config resolved and its components built once first,
+    so a mistake (or a capability the env lacks) stops the command before anything runs."""
+    from etgl_cli.build import build_components
+    from etgl_cli.experiments.sweep import TrialSpec
+
+    set_data = parse_sets(plan.sets, plan.kind)
+    seen: dict[str, str] = {}
+    for method in plan.methods:
+        ident = method_trial_id(method, 0)
+        if ident in seen:
+            raise UserError(
+                f"Methods '{seen[ident]}' and '{method.name}' give their trials the same folder "
+                f"name ({ident}); rename one of them."
+            )
+        seen[ident] = method.name
+    for method in plan.methods:
+        try:
+            comps = build_components(trial_config(plan, method, 0, set_data))
+        except UserError as err:
+            raise UserError(f"Method '{method.name}' on {plan.env}: {err}") from None
+        comps.env.close()
+        comps.eval_env.close()
+    labels_extra = {"study": plan.study} if plan.study else {}
+    return [
+        TrialSpec(
+            id=method_trial_id(method, seed),
+            config=trial_config(plan, method, seed, set_data),
+            labels={"method": method.name, "seed": seed, "protocol": plan.protocol} | labels_extra,
+        )
+        for method in plan.methods
+        for seed in range(plan.seeds)
+    ]
+
+
+# --------------------------------------------------------------------------- printing
+
+
+def strategies_text(config: RunConfig) -> str:
+    """``et-greedy:env / gdrb / longest / C=10`` (explorer, buffer, returns, updates)."""
+    explorer = config.explorer["name"]
+    if "model" in config.explorer:
+        explorer += f":{config.explorer['model']}"
+    parts = [explorer, config.buffer["name"], config.returns["name"]]
+    if config.relabel.get("name", "none") != "none":
+        parts.append(f"+{config.relabel['name']}")
+    if config.algo["name"] != "ddpg":
+        parts.insert(0, config.algo["name"])
+    schedule = config.schedule
+    updates = (
+        f"1/{schedule.update_every} frames"
+        if schedule.update_every
+        else f"C={schedule.updates_per_episode}"
+    )
+    return " / ".join(parts) + f" / {updates}"
+
+
+def plan_lines(plan: ExperimentPlan, trials: list[TrialSpec]) -> list[str]:
+    from etgl_cli.experiments.quick import protocol_text
+
+    first = trials[0].config
+    lines = [
+        f"protocol: {protocol_text(plan.protocol, plan.frames)}",
+        f"frames: {plan.frames:,} per trial; seeds: {plan.seeds} (0..{plan.seeds - 1}); "
+        f"warm-up {first.schedule.warmup:,}; evaluation every {first.schedule.eval_every:,} "
+        f"frames, {first.schedule.eval_episodes} episodes",
+        f"command: {shlex.join(plan.command())}",
+    ]
+    return lines
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" + ("" if n == 1 else "s")
+
+
+def print_plan(console: Console, plan: ExperimentPlan, trials: list[TrialSpec], out: Path) -> None:
+    from rich.table import Table
+    from rich.text import Text
+
+    title = f"etgl {plan.kind}"
+    if plan.study:
+        title += f" --study {plan.study}"
+    title += (
+        f" on {plan.env}: {_count(len(plan.methods), 'method')} x {_count(plan.seeds, 'seed')}"
+        f" = {_count(len(trials), 'trial')}"
+    )
+    if plan.quick:
+        title += " (quick protocol)"
+    table = Table(title=title, caption="\n".join(plan_lines(plan, trials)), caption_justify="left")
+    for column in ("method", "base", "settings over the base", "explorer / buffer / returns / C"):
+        table.add_column(column, overflow="fold")
+    configs = {t.labels["method"]: t.config for t in trials if t.labels["seed"] == 0}
+    for method in plan.methods:
+        table.add_row(
+            Text(method.name, style="bold"),
+            Text(method.base),
+            Text(method.changes()),
+            Text(strategies_text(configs[method.name])),
+        )
+    console.print(table)
+    console.print(f"sweep folder: {out}", highlight=False, markup=False, soft_wrap=True)
+
+
+# --------------------------------------------------------------------------- cost
+
+
+@dataclass
+class MethodCost:
+    method: str
+    trials_left: int
+    frames: int
+    fps: float
+    source: str  # how fps was measured: "trials" (finished ones), "probe" or "-"
+
+
+@dataclass
+class CostEstimate:
+    methods: list[MethodCost]
+    workers: int
+
+    @property
+    def cpu_s(self) -> float:
+        return sum(m.trials_left * m.frames / m.fps for m in self.methods if m.fps > 0)
+
+    @property
+    def trials_left(self) -> int:
+        return sum(m.trials_left for m in self.methods)
+
+    @property
+    def wall_s(self) -> float:
+        # Whole trials run one per worker: never faster than the longest single trial.
+        longest = max((m.frames / m.fps for m in self.methods if m.trials_left), default=0.0)
+        return max(self.cpu_s / max(1, min(self.workers, self.trials_left)), longest)
+
+
+def probe_fps(config: RunConfig) -> float:
+    """Frames/s of ``config`` over a ``PROBE_FRAMES`` run in a temporary folder (updates from
+    ``PROBE_WARMUP``, epsilon as at the start: for epsilon_t-greedy, the most trees)."""
+    import tempfile
+
+    from etgl_cli.trial import Trial
+
+    schedule = config.schedule.model_copy(
+        update={
+            "frames": PROBE_FRAMES,
+            "warmup": min(config.schedule.warmup, PROBE_WARMUP),
+            "eval_every": PROBE_FRAMES,
+            "eval_episodes": 1,
+            "checkpoint_every": 10 * PROBE_FRAMES,
+        }
+    )
+    probe = config.model_copy(update={"schedule": schedule, "tensorboard": False})
+    with tempfile.TemporaryDirectory(prefix="etgl-probe-") as tmp:
+        result = Trial.start(probe, Path(tmp) / "probe").run()
+    return float(result.fps)
+
+
+def estimate_cost(
+    plan: ExperimentPlan,
+    trials: list[TrialSpec],
+    out: Path,
+    options: SweepOptions,
+    console: Console | None = None,
+) -> CostEstimate:
+    """Trials left x frames / frames/s per method: frames/s from this plan's finished trials
+    in ``out`` where there are some, else from a ``PROBE_FRAMES`` probe run."""
+    import json
+
+    from etgl_cli.experiments.sweep import trial_dir
+    from etgl_cli.rundir import read_status
+
+    costs = []
+    for method in plan.methods:
+        mine = [t for t in trials if t.labels["method"] == method.name]
+        rates, left = [], 0
+        for spec in mine:
+            folder = trial_dir(out, spec.id)
+            status = read_status(folder) or {}
+            summary_path = folder / "summary.json"
+            if status.get("status") == "finished" and summary_path.is_file():
+                summary = json.loads(summary_path.read_text())
+                if summary.get("fps"):
+                    rates.append(float(summary["fps"]))
+                continue
+            left += 1
+        if rates:
+            fps = sum(rates) / len(rates)
+            source = f"{len(rates)} trials"
+        elif left:
+            if console is not None:
+                console.print(
+                    f"probing {method.name}: {PROBE_FRAMES:,} frames ...",
+                    highlight=False,
+                    markup=False,
+                )
+            fps = probe_fps(mine[0].config)
+            source = "probe"
+        else:
+            fps, source = 0.0, "-"
+        costs.append(MethodCost(method.name, left, plan.frames, fps, source))
+    return CostEstimate(costs, planned_workers(options))
+
+
+def planned_workers(options: SweepOptions) -> int:
+    """How many trials the sweep runs at once (Ray's: 1 per task, the cluster decides)."""
+    if options.workers is not None:
+        return options.workers
+    return (os.cpu_count() or 1) if options.executor == "local" else 1
+
+
+def _hours(seconds: float) -> str:
+    if seconds < 60:
+        return f"{seconds:.0f} s"
+    if seconds < 3600:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def print_cost(console: Console, estimate: CostEstimate, options: SweepOptions) -> None:
+    from rich.table import Table
+
+    table = Table(title="estimated cost (--dry-run: nothing was run or written)")
+    table.add_column("method", overflow="fold")
+    for column in ("trials left", "frames each", "frames/s", "CPU time", "from"):
+        table.add_column(column, justify="left" if column == "from" else "right")
+    for m in estimate.methods:
+        cpu = m.trials_left * m.frames / m.fps if m.fps > 0 else 0.0
+        table.add_row(
+            m.method,
+            str(m.trials_left),
+            f"{m.frames:,}",
+            f"{m.fps:,.0f}" if m.fps else "-",
+            _hours(cpu),
+            m.source,
+        )
+    console.print(table)
+    plural = "s" if estimate.workers != 1 else ""
+    where = (
+        f"{estimate.workers} worker{plural}"
+        if options.executor == "local"
+        else "Ray (wall time: CPU time / the cluster's free CPUs)"
+    )
+    sources = {m.source.split()[-1] for m in estimate.methods}
+    how = []
+    if "trials" in sources:
+        how.append("'N trials': the mean frames/s of this plan's finished trials in the folder")
+    if "probe" in sources:
+        how.append(
+            f"'probe': a {PROBE_FRAMES:,}-frame run of the method's first trial config, updates "
+            f"from frame {PROBE_WARMUP:,}, epsilon as at the start (epsilon_t-greedy's trees "
+            "cost most there, so ETGL methods cost less later in training)"
+        )
+    console.print(
+        f"total: {_count(estimate.trials_left, 'trial')}, {_hours(estimate.cpu_s)} of CPU time; "
+        "about "
+        f"{_hours(estimate.wall_s)} of wall time on {where}, one core each (more on a busy "
+        f"machine). frames/s from {'; '.join(how) or 'nothing (no trial left)'}.",
+        highlight=False,
+        markup=False,
+        soft_wrap=True,
+    )
+
+
+# --------------------------------------------------------------------------- running
+
+
+def run_experiment(
+    plan: ExperimentPlan,
+    out: Path | None,
+    options: SweepOptions,
+    console: Console | None = None,
+    *,
+    dry_run: bool = False,
+) -> Path:
+    """Plan, print, run (``run_sweep``), then write the report and figures into the sweep
+    folder; exit 1 if a trial failed, 130 if interrupted. ``dry_run``: plan, print the
+    estimated cost, and return without writing anything."""
+    from rich.console import Console
+
+    from etgl_cli.experiments.sweep import default_sweep_dir, report_outcome, run_sweep
+
+    console = console or Console()
+    trials = build_trials(plan)  # every check happens here: nothing is written before it
+    out = out if out is not None else default_sweep_dir(plan.folder_name(), trials)
+    print_plan(console, plan, trials, out)
+    if dry_run:
+        print_cost(console, estimate_cost(plan, trials, out, options, console), options)
+        return out
+    result = run_sweep(plan.kind, trials, out, options, console, command=plan.command())
+    if result.finished and not result.interrupted:  # stopped: exit now (etgl report later)
+        write_outputs(out, console)
+    code = report_outcome(result, console)
+    if code:
+        raise typer.Exit(code)
+    return out
+
+
+def write_outputs(out: Path, console: Console) -> None:
+    """The report (tables) and figures of a sweep folder, written into it."""
+    from etgl_cli.experiments.plot import write_figures
+    from etgl_cli.experiments.report import build_report, collect_runs, print_report
+
+    runs = collect_runs([out])
+    report = build_report(runs, command_dirs=[out])
+    written = report.write(out)
+    print_report(console, report)
+    figures = write_figures(runs, out, command_dirs=[out])
+    names = ", ".join(p.name for p in [*written, *figures])
+    console.print(f"{names} written to {out}", highlight=False, markup=False, soft_wrap=True)
+
+
+def resolve_counts(quick: bool, seeds: int | None, frames: int | None) -> tuple[int, int]:
+    """Seeds and frames: the flags, else the quick protocol's or the thesis's."""
+    from etgl_cli.experiments.quick import QUICK_FRAMES, QUICK_SEEDS, THESIS_FRAMES, THESIS_SEEDS
+
+    if seeds is None:
+        seeds = QUICK_SEEDS if quick else THESIS_SEEDS
+    if frames is None:
+        frames = QUICK_FRAMES if quick else THESIS_FRAMES
+    return seeds, frames
+
+
+# --------------------------------------------------------------------------- shared options
+
+EnvOpt = Annotated[str, typer.Option("--env", help="Environment (see `etgl envs`), or gym:ID.")]
+VariantsOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--variants",
+        help="A TOML (or YAML) file of your own methods: one table per name, its keys config "
+        'settings over a preset (preset = "etgl-model", explorer.budget = 40).',
+    ),
+]
+ExpSeedsOpt = Annotated[
+    int | None,
+    typer.Option("--seeds", min=1, help="Seeds per method, 0..N-1 (thesis 10; --quick 3)."),
+]
+ExpFramesOpt = Annotated[
+    int | None, typer.Option("--frames", min=1, help="Frames per trial (thesis 6M; --quick 300k).")
+]
+QuickOpt = Annotated[
+    bool,
+    typer.Option(
+        "--quick",
+        help="The reduced protocol for a laptop: 300k frames, 3 seeds, epsilon decay, warm-up, "
+        "buffer sizes, evaluation and coverage threshold rescaled to the frames.",
+    ),
+]
+ExpOutOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--out",
+        help="Sweep folder (default runs/<command>-<env>-<plan hash>); rerunning the same "
+        "command finishes what is missing.",
+    ),
+]

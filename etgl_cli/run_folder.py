@@ -1,0 +1,405 @@
+"""The run folder as one object: ``inspect_run`` says once what a folder holds, and
+``RunFolder`` is everything a trial writes except the loop itself: the one-writer lock,
+``run.json``, the sinks, checkpoints, the summary, and the faults and signals turned into a
+status (docs/concepts.md, "Run folders").
+
+The low-level pieces (atomic writes, the lock, ``run.json``'s fields) are in ``rundir``; the
+checkpoint files and their ledger in ``checkpoints``.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import threading
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager, suppress
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from etgl_cli import numerics
+from etgl_cli.checkpoints import CHECKPOINT, has_checkpoint, load_checkpoint, write_checkpoint
+from etgl_cli.config import RunConfig, dump_for_file
+from etgl_cli.errors import UserError
+from etgl_cli.records import CsvSink, Sink, TensorBoardSink
+from etgl_cli.rundir import (
+    RUN_FILES,
+    RunLock,
+    RunStatus,
+    atomic_write,
+    atomic_write_with,
+    check_new_run_dir,
+    create_run_dir,
+    holds_run,
+    lock_holder,
+    read_json_object,
+    read_status,
+    remove_stale_temporaries,
+)
+
+# What a resume may change in config.toml: --frames rewrites it (docs/concepts.md).
+CHANGEABLE_ON_RESUME = ("schedule.frames",)
+
+
+class TrialFailed(Exception):
+    """The trial stopped at run time (a non-finite loss, a full disk...): ``run.json`` says
+    ``failed`` with this message, and the last good checkpoint is kept."""
+
+
+class NonFiniteError(Exception):
+    """A loss or a network parameter became NaN or inf (turned into ``TrialFailed``)."""
+
+
+class TrialInterrupted(Exception):
+    """SIGINT or SIGTERM: the trial checkpointed (unless a second signal stopped it at once)
+    and marked itself ``interrupted``; ``exit_code`` is 130 or 143."""
+
+    def __init__(self, signum: int, run_dir: Path, frames: int, checkpointed: bool) -> None:
+        self.signum, self.run_dir, self.frames = signum, run_dir, frames
+        self.checkpointed = checkpointed
+        self.exit_code = 128 + signum
+        where = f"at {frames:,} frames" if checkpointed else "at once, from its last checkpoint"
+        super().__init__(
+            f"interrupted ({signal.Signals(signum).name}); resume {where} with: "
+            f"etgl train --resume {run_dir}"
+        )
+
+
+# --------------------------------------------------------------------------- reading a folder
+
+
+@dataclass(frozen=True)
+class RunFolderState:
+    """What a run folder holds, read once: its recorded status, who holds its lock now, its
+    summary when it finished, and whether it has a checkpoint to continue from."""
+
+    path: Path
+    holds_run: bool
+    status: dict[str, Any]  # run.json ({} when there is none or it is unreadable)
+    holder: Mapping[str, Any] | None  # the live process holding the lock, if any
+    summary: dict[str, Any] | None  # summary.json, read only when run.json says finished
+    has_checkpoint: bool
+
+    @property
+    def recorded(self) -> str | None:
+        """run.json's status as written: running, interrupted, failed, finished (or None)."""
+        value = self.status.get("status")
+        return str(value) if value is not None else None
+
+    @property
+    def finished(self) -> bool:
+        return self.recorded == "finished" and self.summary is not None
+
+    @property
+    def frames(self) -> int:
+        return int(self.status.get("frames") or 0)
+
+    @property
+    def checkpoint_frames(self) -> int:
+        return int(self.status.get("checkpoint_frames") or 0)
+
+    @property
+    def state(self) -> str:
+        """What the folder is now: ``empty`` (no run), ``running`` (a live writer holds it),
+        ``finished``, or ``interrupted`` (a run that stopped, or died, before its end)."""
+        if not self.holds_run:
+            return "empty"
+        if self.holder is not None:
+            return "running"
+        if self.finished:
+            return "finished"
+        if self.recorded == "failed":
+            return "failed"
+        return "interrupted"
+
+
+def inspect_run(path: Path) -> RunFolderState:
+    status = read_status(path)
+    summary = None
+    if status is not None and status.get("status") == "finished":
+        summary = read_summary(path)
+    return RunFolderState(
+        path=path,
+        holds_run=holds_run(path),
+        status=status or {},
+        holder=lock_holder(path),
+        summary=summary,
+        has_checkpoint=has_checkpoint(path),
+    )
+
+
+def read_summary(run_dir: Path) -> dict[str, Any] | None:
+    return read_json_object(run_dir / "summary.json")
+
+
+def load_run_config(run_dir: Path) -> RunConfig:
+    """The config a run folder was started with (its ``config.toml``)."""
+    from etgl_cli.config import load_config_file
+
+    path = run_dir / "config.toml"
+    if not path.is_file():
+        raise UserError(f"'{run_dir}' holds no config.toml, so it is not an etgl run folder.")
+    try:
+        return RunConfig.model_validate(load_config_file(path))
+    except Exception as err:  # pydantic's error, or a strategy that is no longer installed
+        if isinstance(err, UserError):
+            raise
+        raise UserError(f"'{path}' no longer validates: {err}") from None
+
+
+def default_run_dir(config: RunConfig, root: Path = Path("runs")) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    env = config.env["name"].replace(":", "-").replace("/", "-")
+    return root / f"{env}-{config.preset}-s{config.seed}-{stamp}"
+
+
+def comparable(config: RunConfig) -> dict[str, Any]:
+    """A config as a trial's identity: a longer run of the same config is the same trial."""
+    data = config.model_dump(mode="json")
+    data["schedule"].pop("frames")
+    data["schedule"].pop("checkpoint_every")
+    return data
+
+
+def with_frames(config: RunConfig, frames: int) -> RunConfig:
+    schedule = config.schedule.model_copy(update={"frames": frames})
+    return config.model_copy(update={"schedule": schedule})
+
+
+# --------------------------------------------------------------------------- writing a folder
+
+
+class RunFolder:
+    """The folder one trial writes, held under its lock from ``create``/``reopen`` to the end
+    of ``writing()``; the trial hands it rows, checkpoint states and its result."""
+
+    def __init__(self, path: Path, lock: RunLock, status: RunStatus) -> None:
+        self.path, self.lock, self.status = path, lock, status
+        self.csv: CsvSink | None = None
+        self.sinks: list[Sink] = []
+        self.checkpoint_frames: int | None = None  # the last good checkpoint's frames
+        self.passed_over: list[str] = []  # damaged checkpoints a reopen skipped (said why)
+        self.stop_signal: int | None = None  # SIGINT/SIGTERM received, not yet acted on
+
+    @staticmethod
+    def check_new(path: Path) -> None:
+        """Refuse a folder that already holds a run (before anything is built or written)."""
+        check_new_run_dir(path)
+
+    @classmethod
+    def create(
+        cls, config: RunConfig, path: Path, *, unique: bool, lock: RunLock | None = None
+    ) -> RunFolder:
+        """A new run folder with its config.toml and run.json (``unique``: a fresh name next to
+        ``path`` if it is taken; ``lock``: already held, for a restart in place)."""
+        path = create_run_dir(path, unique=unique)
+        lock = lock or RunLock(path).acquire()
+        try:
+            atomic_write(path / "config.toml", dump_for_file(config))
+            status = RunStatus(path, config.schedule.frames)
+            status.data["machine"] = numerics.machine()
+            status.update("running")
+            return cls(path, lock, status)
+        except BaseException:
+            lock.release()
+            raise
+
+    @classmethod
+    def reopen(
+        cls, path: Path, config: RunConfig, frames: int | None
+    ) -> tuple[RunFolder, RunConfig, dict[str, Any]]:
+        """Lock a folder to continue it from its last good checkpoint: returns the folder, the
+        config (with ``frames`` as its new total) and the checkpoint's state. run.json says
+        ``running`` only once ``begin`` is called (after the components are restored)."""
+        lock = RunLock(path).acquire()
+        try:
+            remove_stale_temporaries(path)
+            loaded = load_checkpoint(path)
+            saved = loaded.state
+            check_unchanged(path, config, saved.get("config"))
+            done = int(saved["loop"]["frames"])
+            if frames is not None:
+                if frames <= done:
+                    raise UserError(
+                        f"--frames {frames:,} is not above the {done:,} frames the "
+                        f"checkpoint in '{path}' already has; give a larger total."
+                    )
+                config = with_frames(config, frames)
+                atomic_write(path / "config.toml", dump_for_file(config))
+            previous = read_status(path) or {}
+            status = RunStatus(path, config.schedule.frames, started=previous.get("started"))
+            status.data["resumed"] = previous.get("resumed", 0) + 1
+            status.data["machine"] = numerics.machine()  # this session's: it may be another
+            status.data["resumed_from"] = loaded.name
+            if loaded.passed_over:
+                status.data["passed_over"] = loaded.passed_over
+            folder = cls(path, lock, status)
+            folder.passed_over = loaded.passed_over
+            folder.checkpoint_frames = done
+            return folder, config, saved
+        except BaseException:
+            lock.release()
+            raise
+
+    def begin(self, frames: int) -> None:
+        self.status.update("running", frames=frames)
+
+    def release(self) -> None:
+        """Give the folder up without running (a trial built but never run)."""
+        self.lock.release()
+
+    # ----------------------------------------------------------------- what the trial writes
+
+    def open_sinks(
+        self,
+        episode_columns: Sequence[str],
+        metric_columns: Sequence[str],
+        resume_rows: dict[str, int] | None,
+        extra: Sequence[Sink],
+        tensorboard: bool,
+    ) -> None:
+        """episodes.csv and metrics.csv (cut back to ``resume_rows`` on a resume), then the
+        caller's sinks, then TensorBoard's if asked for."""
+        self.csv = CsvSink(self.path, episode_columns, metric_columns, resume_rows=resume_rows)
+        self.sinks = [self.csv, *extra]
+        if tensorboard:
+            self.sinks.append(TensorBoardSink(self.path, self.checkpoint_frames))
+
+    def episode(self, row: dict[str, Any]) -> None:
+        for sink in self.sinks:
+            sink.on_episode(row)
+
+    def evaluation(self, row: dict[str, Any]) -> None:
+        for sink in self.sinks:
+            sink.on_eval(row)
+        self.status.update(frames=row["frames"], eval_success=row["eval_success"])
+
+    def flush_rows(self) -> dict[str, int]:
+        """The CSVs on disk now (a checkpoint records how many rows they hold)."""
+        assert self.csv is not None
+        self.csv.flush(durable=True)
+        return dict(self.csv.rows)
+
+    def save_checkpoint(self, state: dict[str, Any], frames: int, visits: Any = None) -> None:
+        """``state`` as the new checkpoint (the previous one kept), ``visits`` (a coverage
+        count grid) as visits.npy; call ``flush_rows`` first."""
+        if visits is not None:
+            atomic_write_with(self.path / "visits.npy", lambda f: np.save(f, visits))
+        write_checkpoint(self.path, state)
+        self.checkpoint_frames = frames
+        self.status.update(frames=frames, checkpoint_frames=frames)
+
+    def finish(self, summary: dict[str, Any], frames: int) -> None:
+        atomic_write(self.path / "summary.json", json.dumps(summary, indent=2))
+        self.status.update("finished", frames=frames)
+
+    def pause(self, frames: int) -> None:
+        self.status.update("interrupted", frames=frames)
+
+    def kept(self) -> str:
+        """What survives a failure, for its message."""
+        if self.checkpoint_frames is None:
+            return "No checkpoint had been written yet."
+        return (
+            f"The last good checkpoint ({self.checkpoint_frames:,} frames) is kept in "
+            f"'{self.path / CHECKPOINT}'."
+        )
+
+    # ----------------------------------------------------------------- faults and signals
+
+    @contextmanager
+    def writing(self, frames: Callable[[], int]) -> Iterator[RunFolder]:
+        """The trial's session: SIGINT/SIGTERM set ``stop_signal`` (the loop checkpoints at the
+        next episode boundary; a second one stops at once); a fault becomes ``failed`` in
+        run.json with one message; the sinks close and the lock goes, whatever happens."""
+        try:
+            with self._signals():
+                yield self
+        except TrialInterrupted:
+            raise
+        except KeyboardInterrupt:  # a second Ctrl-C: stop at once, keep the last checkpoint
+            raise self.interrupted(frames(), checkpointed=False) from None
+        except NonFiniteError as err:
+            self.status.try_update("failed", error=str(err))
+            raise TrialFailed(str(err)) from None
+        except OSError as err:
+            message = (
+                f"Writing to the run folder '{self.path}' failed: {err.strerror or err} "
+                f"({getattr(err, 'filename', None) or 'a run file'}). {self.kept()}"
+            )
+            self.status.try_update("failed", error=message)
+            raise TrialFailed(message) from None
+        except BaseException as err:
+            self.status.try_update("failed", error=f"{type(err).__name__}: {err}")
+            raise
+        finally:
+            for sink in self.sinks:
+                with suppress(OSError):
+                    sink.close()
+            self.lock.release()
+
+    def interrupted(self, frames: int, checkpointed: bool) -> TrialInterrupted:
+        """Mark the run interrupted; the exception the trial raises for it."""
+        signum = self.stop_signal or signal.SIGINT
+        self.status.try_update("interrupted", signal=signal.Signals(signum).name)
+        return TrialInterrupted(signum, self.path, frames, checkpointed)
+
+    @contextmanager
+    def _signals(self) -> Iterator[None]:
+        """Handlers can only be set in the main thread (elsewhere: none)."""
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+
+        def handle(signum: int, frame: Any) -> None:
+            if self.stop_signal is not None:
+                raise KeyboardInterrupt
+            self.stop_signal = signum
+
+        previous = {sig: signal.signal(sig, handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for sig, old in previous.items():
+                signal.signal(sig, old)
+
+
+def check_unchanged(run_dir: Path, config: RunConfig, saved: dict[str, Any] | None) -> None:
+    """Refuse a config.toml edited since the checkpoint (checkpoints from before this check
+    carry no config: nothing to compare). Keys only one side has are new or retired options."""
+    from etgl_cli.describe import flatten
+
+    if saved is None:
+        return
+    now, then = flatten(config.model_dump(mode="json")), flatten(saved)
+    changed = [
+        f"{key} (was {then[key]!r}, now {now[key]!r})"
+        for key in sorted(now.keys() & then.keys())
+        if now[key] != then[key] and key not in CHANGEABLE_ON_RESUME
+    ]
+    if changed:
+        shown = "; ".join(changed[:5]) + (
+            f"; and {len(changed) - 5} more" if len(changed) > 5 else ""
+        )
+        raise UserError(
+            f"'{run_dir / 'config.toml'}' was changed since the run's last checkpoint: {shown}. "
+            "A resumed run continues the run it was, so it refuses another config (only "
+            "--frames may change on resume). Undo the edit, or start a new run with the new "
+            f"settings: etgl train --config {run_dir / 'config.toml'} --out NEW_FOLDER."
+        )
+
+
+def clear_run_files(run_dir: Path) -> None:
+    """Empty a folder of its run files (a restart in place, under its lock)."""
+    import shutil
+
+    for name in RUN_FILES:
+        path = run_dir / name
+        if path.is_dir():
+            shutil.rmtree(path)
+        elif path.exists():
+            path.unlink()

@@ -1,0 +1,100 @@
+"""What epsilon_z- and epsilon_t-greedy share: the epsilon schedule (its config fields) and the
+explorer that, with probability epsilon, runs an option (an action sequence, open-loop)."""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import numpy as np
+from pydantic import Field
+
+from etgl_cli.config import ConfigModel
+from etgl_cli.protocols import ActionChoice, Obs, Policy, Transition
+from etgl_cli.seeding import generator_state, set_generator_state
+
+
+class ScheduleFields(ConfigModel):
+    """The epsilon schedule shared by epsilon_z- and epsilon_t-greedy."""
+
+    epsilon: float = Field(1.0, ge=0.0, le=1.0, description="Initial exploration probability.")
+    decay: float = Field(
+        0.9999988, gt=0.0, le=1.0, description="epsilon *= decay after every decision."
+    )
+    floor: float = Field(0.01, ge=0.0, le=1.0, description="epsilon never decays below this.")
+
+
+class OptionExplorer:
+    """Decisions with probability epsilon of an option (an action sequence run open-loop).
+
+    Subclasses implement ``make_option(obs) -> float32 [L, act_dim]`` (L >= 1).
+    """
+
+    def __init__(self, config: ScheduleFields, ctx: Any) -> None:
+        self.epsilon = float(config.epsilon)
+        self.decay = float(config.decay)
+        self.floor = float(config.floor)
+        self.low = np.asarray(ctx.action_low, dtype=np.float32)
+        self.high = np.asarray(ctx.action_high, dtype=np.float32)
+        self.act_dim = int(ctx.act_dim)
+        self.span = self.high.astype(np.float64) - self.low
+        self.rng = ctx.rng("explorer")
+        self.queue: deque[np.ndarray] = deque()
+        self.options = 0
+        self.decisions = 0
+
+    # ----------------------------------------------------------------- the schedule
+
+    def decide(self) -> bool:
+        """One decision: True = explore (probability epsilon); then epsilon decays once."""
+        explore = bool(self.rng.random() < self.epsilon)
+        self.epsilon = max(self.epsilon * self.decay, self.floor)
+        self.decisions += 1
+        if explore:
+            self.options += 1
+        return explore
+
+    def random_action(self) -> np.ndarray:
+        """Uniform in the action box (low + span * U[0, 1); ~5x faster than rng.uniform)."""
+        return (self.low + self.span * self.rng.random(self.act_dim)).astype(np.float32)
+
+    def make_option(self, obs: Obs) -> np.ndarray:
+        raise NotImplementedError
+
+    # ----------------------------------------------------------------- Explorer protocol
+
+    def begin_episode(self, obs: Obs) -> None:
+        self.queue.clear()
+
+    def act(self, obs: Obs, policy: Policy) -> ActionChoice:
+        if self.queue:
+            return ActionChoice(self.queue.popleft(), exploratory=True)
+        if self.decide():
+            option = self.make_option(obs)
+            self.queue.extend(option[1:])
+            return ActionChoice(option[0], exploratory=True)
+        # A greedy step takes the deterministic action (SAC: its mean, not a sample).
+        return ActionChoice(np.asarray(getattr(policy, "greedy", policy)(obs), dtype=np.float32))
+
+    def observe(self, transition: Transition, stored: bool) -> None:
+        pass
+
+    def stats(self) -> dict[str, float]:
+        return {"epsilon": self.epsilon, "options": float(self.options)}
+
+    def state_dict(self) -> dict[str, Any]:
+        queue = np.array(list(self.queue), dtype=np.float32).reshape(-1, self.act_dim)
+        return {
+            "rng": generator_state(self.rng),
+            "epsilon": self.epsilon,
+            "options": self.options,
+            "decisions": self.decisions,
+            "queue": queue,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        set_generator_state(self.rng, state["rng"])
+        self.epsilon = float(state["epsilon"])
+        self.options = int(state["options"])
+        self.decisions = int(state["decisions"])
+        self.queue = deque(np.asarray(row, dtype=np.float32) for row in state["queue"])

@@ -1,0 +1,1 @@
+"""Studies (named lists of methods) for ``etgl ablate``."""
