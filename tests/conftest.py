@@ -51,23 +51,30 @@ def make_episode(rewards, obs_start=0.0, success=False, goal=(9.0, 9.0), truncat
     )
 
 
-@pytest.fixture
-def ctx():
-    """A minimal build context: 2-D obs, 2-D goal, 2-D action, horizon 10."""
+def context_for(seed: int = 0, **overrides):
+    """A minimal build context for run seed ``seed``: 2-D obs, 2-D goal, 2-D action, horizon
+    10 (``overrides`` replace any of its fields)."""
     from etgl_cli.seeding import component_rng, component_seed
 
-    return SimpleNamespace(
-        obs_dim=2,
-        goal_dim=2,
-        act_dim=2,
-        horizon=10,
-        gamma=0.9,
-        action_low=np.array([-1, -1], np.float32),
-        action_high=np.array([1, 1], np.float32),
-        rng=lambda name: component_rng(0, name),
-        seed_for=lambda name: component_seed(0, name),
-        goal_fns=None,
-        extras={},
-        total_frames=1000,
-        capabilities=frozenset(),
-    )
+    fields = {
+        "obs_dim": 2,
+        "goal_dim": 2,
+        "act_dim": 2,
+        "horizon": 10,
+        "gamma": 0.9,
+        "action_low": np.array([-1, -1], np.float32),
+        "action_high": np.array([1, 1], np.float32),
+        "rng": lambda name: component_rng(seed, name),
+        "seed_for": lambda name: component_seed(seed, name),
+        "goal_fns": None,
+        "extras": {},
+        "total_frames": 1000,
+        "capabilities": frozenset(),
+    }
+    return SimpleNamespace(**{**fields, **overrides})
+
+
+@pytest.fixture
+def ctx():
+    """The context of run seed 0 (``context_for``)."""
+    return context_for(0)

@@ -1,0 +1,92 @@
+"""The population update against single runs: K DDPG members updated as one (stacked networks,
+``PopulationDDPG``) against K single ``DDPG.update`` calls, side by side in one process on one
+torch thread. Prints CPU milliseconds per member-update and the ratio for each K, plus a single
+run's time at small and large batches (what is per-call overhead and what is arithmetic).
+
+    python benchmarks/bench_population_update.py --ks 1,2,5,10,20 --rounds 40
+
+The networks are the presets' (3 x 128 ReLU layers, batch 128, preact_l2 = 1e-3, the main
+job's); only the update is timed (acting, envs and the explorer are not batched yet).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import torch
+
+from etgl_cli.algorithms.ddpg import DDPG, DDPGConfig
+from etgl_cli.algorithms.population import PopulationDDPG
+from etgl_cli.numerics import machine
+from etgl_cli.protocols import Targets
+from etgl_cli.seeding import component_rng, component_seed
+
+
+def member_ctx(seed: int) -> SimpleNamespace:
+    return SimpleNamespace(
+        obs_dim=6,
+        goal_dim=2,
+        act_dim=2,
+        horizon=500,
+        gamma=0.99,
+        action_low=np.array([-1.0, -0.25], np.float32),
+        action_high=np.array([1.0, 0.25], np.float32),
+        rng=lambda name: component_rng(seed, name),
+        seed_for=lambda name: component_seed(seed, name),
+    )
+
+
+def random_targets(rng: np.random.Generator, batch: int) -> Targets:
+    return Targets(
+        inputs=rng.standard_normal((batch, 8)).astype(np.float32),
+        actions=rng.uniform(-1, 1, (batch, 2)).astype(np.float32),
+        ret=rng.standard_normal(batch).astype(np.float32),
+        discount=np.full(batch, 0.99, np.float32),
+        bootstrap_input=rng.standard_normal((batch, 8)).astype(np.float32),
+    )
+
+
+def cpu_ms_per_update(step, batches: list, count: int) -> float:
+    step(batches[0])  # warm the kernels
+    start = time.process_time()
+    for batch in batches[1:]:
+        step(batch)
+    return 1e3 * (time.process_time() - start) / (count * (len(batches) - 1))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ks", default="1,2,5,10,20")
+    parser.add_argument("--rounds", type=int, default=40)
+    parser.add_argument("--batch", type=int, default=128)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    config = DDPGConfig(preact_l2=1e-3)
+    rng = np.random.default_rng(0)
+    print(f"machine: {machine()}; torch {torch.__version__}, 1 thread")
+    single = DDPG(config, member_ctx(0))
+    for batch in (8, args.batch, 4 * args.batch):
+        data = [random_targets(rng, batch) for _ in range(args.rounds)]
+        ms = cpu_ms_per_update(single.update, data, 1)
+        print(f"single run, batch {batch:>4}: {ms:6.2f} CPU ms per update")
+    print("\nCPU ms per member-update:")
+    print(f"{'K':>3} {'K single runs':>15} {'population':>12} {'ratio':>6}")
+    for k in (int(v) for v in args.ks.split(",")):
+        data = [[random_targets(rng, args.batch) for _ in range(k)] for _ in range(args.rounds)]
+        singles = [DDPG(config, member_ctx(seed)) for seed in range(k)]
+        population = PopulationDDPG([DDPG(config, member_ctx(seed)) for seed in range(k)])
+
+        def each(row: list, singles: list = singles) -> None:
+            for algo, batch in zip(singles, row, strict=True):
+                algo.update(batch)
+
+        alone = cpu_ms_per_update(each, data, k)
+        together = cpu_ms_per_update(population.update, data, k)
+        print(f"{k:>3} {alone:>15.2f} {together:>12.2f} {alone / together:>5.2f}x")
+
+
+if __name__ == "__main__":
+    main()

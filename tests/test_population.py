@@ -1,0 +1,132 @@
+"""A population update: K DDPG members stacked give each member the update of its own single
+run (up to float reduction order), and a masked member does not move at all."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import context_for
+from etgl_cli.algorithms.ddpg import DDPG, DDPGConfig
+from etgl_cli.algorithms.population import PopulationDDPG
+from etgl_cli.protocols import Targets
+
+
+def member_ctx(seed: int):
+    box = {
+        "action_low": np.array([-1.0, -0.25], np.float32),
+        "action_high": np.array([1.0, 0.25], np.float32),
+    }
+    return context_for(seed, obs_dim=4, **box)
+
+
+def random_targets(rng: np.random.Generator, batch: int = 32, windows: int | None = None):
+    shape = (batch,) if windows is None else (batch, windows)
+    return Targets(
+        inputs=rng.standard_normal((batch, 6)).astype(np.float32),
+        actions=rng.uniform(-1, 1, (batch, 2)).astype(np.float32),
+        ret=rng.standard_normal(shape).astype(np.float32),
+        discount=rng.choice([0.0, 0.9], shape).astype(np.float32),
+        bootstrap_input=rng.standard_normal((*shape, 6)).astype(np.float32),
+    )
+
+
+def networks(algo: DDPG) -> list[torch.Tensor]:
+    return [
+        p.detach().clone()
+        for name in ("actor", "critic", "actor_target", "critic_target")
+        for p in getattr(algo, name).parameters()
+    ]
+
+
+@pytest.mark.parametrize(
+    ("config", "windows"),
+    [
+        ({}, None),
+        ({"preact_l2": 1e-3}, None),
+        ({"update_order": "actor-first"}, None),
+        ({}, 3),  # avg-n: K windows per transition, averaged
+    ],
+)
+def test_each_member_gets_its_single_runs_update(config, windows) -> None:
+    cfg = DDPGConfig(hidden=[32, 32], **config)
+    singles = [DDPG(cfg, member_ctx(seed)) for seed in range(3)]
+    members = [DDPG(cfg, member_ctx(seed)) for seed in range(3)]
+    population = PopulationDDPG(members)
+    rng = np.random.default_rng(0)
+    stats = []
+    for round_ in range(30):
+        # Member 1 is still warming up for the first 10 rounds: it gets no batch.
+        batches = [
+            None if (k == 1 and round_ < 10) else random_targets(rng, windows=windows)
+            for k in range(3)
+        ]
+        pairs = zip(singles, batches, strict=True)
+        expected = [s.update(b) if b is not None else None for s, b in pairs]
+        stats.append((expected, population.update(batches)))
+    population.write_back()
+    for single, member in zip(singles, members, strict=True):
+        assert member.updates == single.updates
+        for a, b in zip(networks(single), networks(member), strict=True):
+            np.testing.assert_allclose(b.numpy(), a.numpy(), rtol=0, atol=1e-6)
+    expected, got = stats[-1]
+    for e, g in zip(expected, got, strict=True):
+        np.testing.assert_allclose(float(g["critic_loss"]), float(e["critic_loss"]), rtol=1e-5)
+        np.testing.assert_allclose(float(g["actor_loss"]), float(e["actor_loss"]), rtol=1e-5)
+        np.testing.assert_allclose(g["td_error"].numpy(), e["td_error"].numpy(), atol=1e-5)
+    assert [m.updates for m in members] == [30, 20, 30]
+
+
+def test_a_masked_member_does_not_move() -> None:
+    cfg = DDPGConfig(hidden=[16])
+    members = [DDPG(cfg, member_ctx(seed)) for seed in range(2)]
+    before = networks(members[0])
+    population = PopulationDDPG(members)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        out = population.update([None, random_targets(rng)])
+        assert out[0] is None and out[1] is not None
+    population.write_back()
+    for a, b in zip(before, networks(members[0]), strict=True):
+        assert torch.equal(a, b)
+    assert population.actor_opt.steps.tolist() == [0.0, 5.0]
+    assert members[0].updates == 0 and members[1].updates == 5
+    # A member joining later starts its Adam at step 1 (bias correction as a fresh run's).
+    single = DDPG(cfg, member_ctx(0))
+    batch = random_targets(rng)
+    single.update(batch)
+    population.update([batch, None])
+    population.write_back()
+    for a, b in zip(networks(single), networks(members[0]), strict=True):
+        np.testing.assert_allclose(b.numpy(), a.numpy(), atol=1e-6)
+
+
+def test_members_must_share_one_config_and_the_batch_count_must_match() -> None:
+    a = DDPG(DDPGConfig(hidden=[16]), member_ctx(0))
+    b = DDPG(DDPGConfig(hidden=[16], tau=0.5), member_ctx(1))
+    with pytest.raises(ValueError, match="share one algorithm config"):
+        PopulationDDPG([a, b])
+    population = PopulationDDPG([a])
+    with pytest.raises(ValueError, match="2 target batches for 1 members"):
+        population.update([None, None])
+
+
+def test_a_population_continues_members_that_have_updated_alone() -> None:
+    # Built from members with Adam state (a resumed run): it takes their moments and steps.
+    cfg = DDPGConfig(hidden=[16, 16])
+    single, member = DDPG(cfg, member_ctx(3)), DDPG(cfg, member_ctx(3))
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        batch = random_targets(rng)
+        single.update(batch)
+        member.update(batch)
+    population = PopulationDDPG([member])
+    assert population.critic_opt.steps.tolist() == [5.0]
+    for _ in range(5):
+        batch = random_targets(rng)
+        single.update(batch)
+        population.update([batch])
+    population.write_back()
+    for a, b in zip(networks(single), networks(member), strict=True):
+        np.testing.assert_allclose(b.numpy(), a.numpy(), atol=1e-6)
