@@ -19,6 +19,7 @@ from etgl_cli.coverage import (
 )
 from etgl_cli.errors import UserError
 from etgl_cli.experiments import coverage as exp
+from etgl_cli.experiments.catalogue import installed
 from etgl_cli.protocols import CoverageSpec
 
 # A 4 x 3 grid of 0.5 cells over x in [0, 2], y in [0, 1.5]; cell (3, 0) is not free.
@@ -250,7 +251,7 @@ def test_bad_budgets_are_user_errors(text, why) -> None:
 
 
 def test_parse_explorers() -> None:
-    labels = [c.label for c in exp.parse_explorers(exp.DEFAULT_EXPLORERS)]
+    labels = [c.label for c in exp.parse_explorers(exp.default_explorers())]
     assert labels == ["et-greedy:env", "et-greedy:buffer", "ez-greedy"]
     for bad, why in (
         ("et-greedy:model", "Did you mean"),
@@ -269,7 +270,7 @@ def plan_of(**overrides) -> exp.CoveragePlan:
     values = {
         "env": "wallmaze",
         "budgets": [5, 20],
-        "explorers": exp.parse_explorers(exp.DEFAULT_EXPLORERS),
+        "explorers": exp.parse_explorers(exp.default_explorers()),
         "frames": 3000,
         "seeds": 1,
         "pure": True,
@@ -336,9 +337,12 @@ def test_set_may_not_change_what_the_command_sets(item, flag) -> None:
 
 
 def test_trial_ids_are_readable_and_filesystem_safe() -> None:
-    choice = exp.EXPLORERS["et-greedy:env"]
+    choice = installed().explorers["et-greedy:env"]
     assert exp.coverage_trial_id(choice, 5, 0) == "et-greedy-env_N05_s0"
-    assert exp.coverage_trial_id(exp.EXPLORERS["ez-greedy"], 50, 2, width=3) == "ez-greedy_N050_s2"
+    assert (
+        exp.coverage_trial_id(installed().explorers["ez-greedy"], 50, 2, width=3)
+        == "ez-greedy_N050_s2"
+    )
 
 
 # --------------------------------------------------------------------------- bootstrap
@@ -375,7 +379,7 @@ def test_bootstrap_is_deterministic_and_brackets_the_mean() -> None:
 def test_thesis_table_holds_every_cell_of_table_5_6() -> None:
     for env in ("wallmaze", "umaze", "pointpush"):
         for explorer in ("ez-greedy", "et-greedy:env", "et-greedy:buffer"):
-            column = exp.THESIS_TABLE_5_6[env][explorer]
+            column = installed().reference[env][explorer]
             assert sorted(column) == list(range(5, 55, 5))
     assert exp.thesis_value("wallmaze", "ez-greedy", 20) == 0.30
     assert exp.thesis_value("wallmaze", "et-greedy:env", 15) == 0.65
@@ -540,3 +544,34 @@ def test_a_huge_budget_plan_is_refused_at_once_with_its_size(text, budgets) -> N
     message = str(err.value)
     assert f"{budgets:,} budgets, {budgets * 9:,} trials" in message
     assert "CPU-hours" in message and len(message) < 400
+
+
+def test_a_plugins_catalogue_adds_explorers_and_reference_values(monkeypatch) -> None:
+    # Catalogues come from the etgl.coverage entry points; a user's own is merged with the
+    # built-in one: its explorer becomes a choice, its reference values show beside its env.
+    import importlib.metadata
+    from types import SimpleNamespace
+
+    from etgl_cli.experiments import catalogue
+
+    mine = catalogue.CoverageCatalogue(
+        explorers=[catalogue.ExplorerChoice("my-explorer", "etgl-model", "gaussian", "mine")],
+        reference={"two-rooms": {"my-explorer": {10: 0.5}}},
+        reference_source="my paper, Table 1",
+    )
+    real = importlib.metadata.entry_points(group="etgl.coverage")
+    fake = [*real, SimpleNamespace(name="zz-mine", load=lambda: mine)]
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group: fake)
+    catalogue.installed.cache_clear()
+    try:
+        found = catalogue.installed()
+        assert "my-explorer" in found.explorers and "et-greedy:env" in found.explorers
+        assert [c.label for c in exp.parse_explorers("my-explorer,ez-greedy")] == [
+            "my-explorer",
+            "ez-greedy",
+        ]
+        assert exp.thesis_value("two-rooms", "my-explorer", 10) == 0.5
+        assert found.sources["two-rooms"] == "my paper, Table 1"
+        assert exp.default_explorers() == "et-greedy:env,et-greedy:buffer,ez-greedy"
+    finally:
+        catalogue.installed.cache_clear()

@@ -6,15 +6,9 @@ finishes only what is missing. Coverage is read from each trial's final visit gr
 (``visits.npy``) with the run's threshold K (``etgl_cli.coverage``), and the coverage curve
 from the ``coverage`` column of its ``metrics.csv``.
 
-Explorers and what each trial trains (``EXPLORERS``):
-
-- ``et-greedy:env`` / ``et-greedy:buffer`` / ``et-greedy:realtime``: the preset ``etgl-model``
-  / ``etgl-buffer`` / ``etgl-realtime`` (epsilon_t-greedy with the perfect model, the
-  replay-buffer model B_M, real-time trees), N = the tree budget ``explorer.budget``;
-- ``ez-greedy``: the ETGL agent of ``etgl-model`` (GDRB, longest n-step returns, its updates)
-  with the explorer switched to epsilon_z-greedy and its per-env settings, N = the longest
-  option ``explorer.budget`` (uniform duration on 1..N, thesis 5.3). The agent around the
-  explorer is the same as et-greedy's, so a column differs from another only by its explorer.
+Explorers: the columns a plugin registers (``catalogue.py``: a preset, the explorer switched
+in over it, and reference values to print beside; the built-ins are in
+``etgl_plugins/studies/coverage.py`` with the thesis's Table 5.6).
 
 Protocols:
 
@@ -34,8 +28,8 @@ training numbers (its own env and stream).
 
 Statistic: per explorer and budget, the mean over seeds with a 95% percentile bootstrap
 confidence interval (``bootstrap_ci``: 10,000 resamples of the seeds, a seeded generator, so
-the same data always give the same interval). The thesis's value (Table 5.6) is shown beside
-each cell for Wall-maze, U-maze and Point-push.
+the same data always give the same interval). A catalogue's reference value (the thesis's
+Table 5.6 for the built-ins) is shown beside each cell of the envs it covers.
 """
 
 from __future__ import annotations
@@ -51,6 +45,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from etgl_cli.errors import UserError, did_you_mean
+from etgl_cli.experiments.catalogue import ExplorerChoice, installed
 from etgl_cli.experiments.options import (
     DryRunOpt,
     ExecutorOpt,
@@ -64,85 +59,14 @@ from etgl_cli.experiments.options import (
 if TYPE_CHECKING:
     from etgl_cli.config import RunConfig
 
-# --------------------------------------------------------------------------- thesis data
-
-THESIS_SOURCE = (
-    "Table 5.6 (thesis section 5.3): coverage after 1M training frames of the learning agent, "
-    "K of Table 5.5; seeds not stated"
-)
-THESIS_BUDGETS = (5, 10, 15, 20, 25, 30, 35, 40, 45, 50)
-
-
-def _column(*values: float) -> dict[int, float]:
-    return dict(zip(THESIS_BUDGETS, values, strict=True))
-
-
-# Table 5.6 of /work/shared/paper/etgl-thesis.txt ("Analysis of the impact of budget N on
-# environment coverage"), by environment, explorer (this command's names) and budget N.
-THESIS_TABLE_5_6: dict[str, dict[str, dict[int, float]]] = {
-    "wallmaze": {
-        "ez-greedy": _column(0.36, 0.38, 0.34, 0.30, 0.28, 0.27, 0.25, 0.24, 0.22, 0.22),
-        "et-greedy:env": _column(0.76, 0.97, 0.65, 0.83, 1, 1, 1, 1, 1, 1),
-        "et-greedy:buffer": _column(0.56, 0.74, 1, 1, 1, 1, 1, 1, 1, 1),
-    },
-    "umaze": {
-        "ez-greedy": _column(0.55, 0.91, 0.85, 0.84, 0.86, 0.83, 0.82, 0.82, 0.85, 0.79),
-        "et-greedy:env": _column(0.94, 0.91, 0.94, 0.94, 0.95, 0.97, 0.95, 0.97, 0.96, 0.97),
-        "et-greedy:buffer": _column(0.51, 0.65, 0.79, 0.83, 0.76, 0.85, 0.82, 0.70, 0.75, 0.69),
-    },
-    "pointpush": {
-        "ez-greedy": _column(0.36, 0.38, 0.39, 0.40, 0.40, 0.39, 0.40, 0.40, 0.41, 0.40),
-        "et-greedy:env": _column(0.40, 0.41, 0.42, 0.48, 0.47, 0.51, 0.53, 0.55, 0.64, 0.73),
-        "et-greedy:buffer": _column(0.35, 0.33, 0.34, 0.34, 0.35, 0.34, 0.37, 0.35, 0.36, 0.37),
-    },
-}
-
-
-def thesis_value(env: str, explorer: str, budget: int) -> float | None:
-    """Table 5.6's coverage for this cell, or None where the thesis has none."""
-    return THESIS_TABLE_5_6.get(env, {}).get(explorer, {}).get(budget)
-
-
 # --------------------------------------------------------------------------- explorers
 
 
-@dataclass(frozen=True)
-class ExplorerChoice:
-    """One column of Table 5.6: the preset a trial starts from and the explorer it runs."""
-
-    label: str
-    preset: str
-    explorer: str | None  # the explorer switched in over the preset's; None keeps the preset's
-    description: str
+def thesis_value(env: str, explorer: str, budget: int) -> float | None:
+    """The installed catalogues' reference coverage for this cell, or None where none has one."""
+    return installed().reference_value(env, explorer, budget)
 
 
-EXPLORERS: dict[str, ExplorerChoice] = {
-    choice.label: choice
-    for choice in (
-        ExplorerChoice(
-            "et-greedy:env", "etgl-model", None, "epsilon_t-greedy, perfect model (etgl-model)"
-        ),
-        ExplorerChoice(
-            "et-greedy:buffer",
-            "etgl-buffer",
-            None,
-            "epsilon_t-greedy, replay-buffer model B_M (etgl-buffer)",
-        ),
-        ExplorerChoice(
-            "et-greedy:realtime",
-            "etgl-realtime",
-            None,
-            "epsilon_t-greedy, real-time trees, reversible envs (etgl-realtime)",
-        ),
-        ExplorerChoice(
-            "ez-greedy",
-            "etgl-model",
-            "ez-greedy",
-            "epsilon_z-greedy, uniform duration 1..N (etgl-model's agent)",
-        ),
-    )
-}
-DEFAULT_EXPLORERS = "et-greedy:env,et-greedy:buffer,ez-greedy"
 DEFAULT_STEP = 5  # ``5..50`` steps by 5, as Table 5.6's rows
 # --pure: transitions each replay storage holds (no update reads them; one MuJoCo episode is
 # 500 steps, a batch 128).
@@ -229,23 +153,30 @@ def _check_size(raw: str, count: int, per_budget: int, frames: int | None, hint:
     )
 
 
+def default_explorers() -> str:
+    """The explorers run without ``--explorers``: what the installed catalogues name."""
+    catalogue = installed()
+    return ",".join(catalogue.defaults or list(catalogue.explorers))
+
+
 def parse_explorers(text: str) -> list[ExplorerChoice]:
     """``et-greedy:env,ez-greedy`` -> their ``ExplorerChoice``; unknown or repeated: UserError."""
-    known = ", ".join(EXPLORERS)
+    explorers = installed().explorers
+    known = ", ".join(explorers) or "none is installed"
     labels = [part.strip() for part in text.split(",")]
     if not any(labels):
         raise UserError(f"--explorers is empty; name one or more of: {known}.")
     chosen: list[ExplorerChoice] = []
     for label in labels:
-        if label not in EXPLORERS:
+        if label not in explorers:
             shown = f"'{label}'" if label else "an empty name"
             raise UserError(
                 f"--explorers '{text}': {shown} is not an explorer of etgl coverage."
-                f"{did_you_mean(label, EXPLORERS)} Known: {known} (comma-separated)."
+                f"{did_you_mean(label, explorers)} Known: {known} (comma-separated)."
             )
-        if EXPLORERS[label] in chosen:
+        if explorers[label] in chosen:
             raise UserError(f"--explorers '{text}' names '{label}' twice; name each once.")
-        chosen.append(EXPLORERS[label])
+        chosen.append(explorers[label])
     return chosen
 
 
@@ -600,8 +531,8 @@ class ReportContext:
             "statistic: mean over seeds, 95% percentile bootstrap CI "
             f"({BOOTSTRAP_RESAMPLES:,} resamples, seed {BOOTSTRAP_SEED})",
         ]
-        if p.env in THESIS_TABLE_5_6:
-            out.append(f"thesis values: {THESIS_SOURCE}")
+        if p.env in installed().reference:
+            out.append(f"reference values: {installed().sources[p.env]}")
         if self.wall_s is not None or self.trial_wall_s is not None:
             parts = []
             if self.trial_wall_s is not None:
@@ -650,7 +581,7 @@ def table_rows(
     plan: CoveragePlan, cells: dict[tuple[str, int], Cell], sep: str = " "
 ) -> tuple[list[str], list[list[str]]]:
     """Header and rows laid out as Table 5.6: budget rows, per explorer ours (and thesis)."""
-    with_thesis = plan.env in THESIS_TABLE_5_6
+    with_thesis = plan.env in installed().reference
     header = ["budget N"]
     statistic = "mean [95% CI]" if plan.seeds > 1 else "1 seed"
     for choice in plan.explorers:
@@ -922,10 +853,12 @@ BudgetOpt = Annotated[
     ),
 ]
 ExplorersOpt = Annotated[
-    str,
+    str | None,
     typer.Option(
         "--explorers",
-        help=f"Comma-separated explorers: {', '.join(EXPLORERS)}.",
+        help="Comma-separated explorers the installed plugins register (the built-ins: "
+        "epsilon_t-greedy with each tree model, epsilon_z-greedy); default: the ones they "
+        "name for Table 5.6; an unknown name lists them.",
     ),
 ]
 CovFramesOpt = Annotated[
@@ -957,7 +890,7 @@ CovOutOpt = Annotated[
 def coverage(
     env: EnvOpt = "wallmaze",
     budget: BudgetOpt = "5..50",
-    explorers: ExplorersOpt = DEFAULT_EXPLORERS,
+    explorers: ExplorersOpt = None,
     frames: CovFramesOpt = 1_000_000,
     seeds: SeedsOpt = 3,
     pure: PureOpt = False,
@@ -974,7 +907,7 @@ def coverage(
     from etgl_cli.experiments.options import sweep_options
 
     options = sweep_options(workers, executor, ray_address, no_live)
-    chosen = parse_explorers(explorers)
+    chosen = parse_explorers(explorers if explorers is not None else default_explorers())
     plan = CoveragePlan(
         env=env,
         budgets=parse_budgets(budget, len(chosen) * seeds, frames),
