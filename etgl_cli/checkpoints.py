@@ -76,8 +76,9 @@ class LoadedCheckpoint:
     passed_over: list[str]  # what was wrong with the newer ones, if any
 
 
-def load_checkpoint(run_dir: Path) -> LoadedCheckpoint:
-    """The newest checkpoint that verifies and loads; ``UserError`` if none does."""
+def load_checkpoint(run_dir: Path, purpose: str = "resume") -> LoadedCheckpoint:
+    """The newest checkpoint that verifies and loads; ``UserError`` if none does (its advice
+    for ``purpose``: ``resume`` a run, or ``evaluate`` its agent)."""
     ledger = _ledger(run_dir)
     problems: list[str] = []
     for name in (CHECKPOINT, PREVIOUS):
@@ -104,6 +105,12 @@ def load_checkpoint(run_dir: Path) -> LoadedCheckpoint:
             problems.append(f"{name} cannot be read ({type(err).__name__}: {str(err)[:120]})")
             continue
         return LoadedCheckpoint(state, name, problems)
+    if purpose == "evaluate":
+        raise UserError(
+            f"The run in '{run_dir}' has no checkpoint to evaluate: {'; '.join(problems)}, and "
+            f"no earlier checkpoint ({PREVIOUS}) verifies. A run writes one every "
+            "schedule.checkpoint_every frames and at its end; evaluate it after that."
+        )
     raise UserError(
         f"The run in '{run_dir}' cannot be resumed: {'; '.join(problems)}, and no earlier "
         f"checkpoint ({PREVIOUS}) verifies. Its CSV files are intact up to that checkpoint, "

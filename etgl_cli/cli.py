@@ -22,6 +22,7 @@ from etgl_cli.errors import UserError
 from etgl_cli.experiments.ablate import ablate as ablate_command
 from etgl_cli.experiments.compare import compare as compare_command
 from etgl_cli.experiments.coverage import coverage as coverage_command
+from etgl_cli.experiments.evaluate import evaluate_command
 from etgl_cli.experiments.plot import plot as plot_command
 from etgl_cli.experiments.report import report as report_command
 
@@ -133,57 +134,6 @@ EvalEveryOpt = Annotated[
 ]
 
 
-def build_config(
-    *,
-    env: str | None = None,
-    explore: str | None = None,
-    buffer: str | None = None,
-    returns: str | None = None,
-    algo: str | None = None,
-    preset: str | None = None,
-    frames: int | None = None,
-    seed: int | None = None,
-    eval_every: int | None = None,
-    checkpoint_every: int | None = None,
-    tensorboard: bool = False,
-    sets: list[str] | None = None,
-    config_file: Path | None = None,
-) -> Any:
-    """The run config from preset, file, ``--set`` and flags, in that order."""
-    from etgl_cli import config as cfg
-
-    file_data = cfg.load_config_file(config_file) if config_file else {}
-    set_data = cfg.parse_set(sets or [])
-    flags: dict[str, Any] = {}
-    for section, name in (
-        ("env", env),
-        ("explorer", explore),
-        ("buffer", buffer),
-        ("returns", returns),
-        ("algo", algo),
-    ):
-        if name is not None:
-            flags[section] = {"name": name}
-    if preset is not None:
-        flags["preset"] = preset
-    if seed is not None:
-        flags["seed"] = seed
-    if tensorboard:
-        flags["tensorboard"] = True
-    schedule = {
-        k: v
-        for k, v in (
-            ("frames", frames),
-            ("eval_every", eval_every),
-            ("checkpoint_every", checkpoint_every),
-        )
-        if v is not None
-    }
-    if schedule:
-        flags["schedule"] = schedule
-    return cfg.resolve(file_data=file_data, set_data=set_data, flag_data=flags)
-
-
 ResumeOpt = Annotated[
     Path | None,
     typer.Option(
@@ -225,6 +175,7 @@ def train(
     resume: ResumeOpt = None,
 ) -> None:
     """Train one agent and write its run folder (config, metrics, episodes, checkpoint)."""
+    from etgl_cli.config import build_config
     from etgl_cli.records import ProgressSink
     from etgl_cli.trial import TrialFailed, TrialInterrupted
 
@@ -423,6 +374,14 @@ for _name, _command, _examples in (
     ),
     ("report", report_command, ("etgl report runs/compare-umaze-1a2b3c4d --at 1M,3M,6M",)),
     ("plot", plot_command, ("etgl plot runs/compare-umaze-1a2b3c4d --stat iqm --format pdf",)),
+    (
+        "evaluate",
+        evaluate_command,
+        (
+            "etgl evaluate runs/umaze-etgl-model-s0-20261216-120000 --episodes 100",
+            "etgl evaluate runs/compare-umaze-1a2b3c4d --actor online --seed 1",
+        ),
+    ),
 ):
     app.command(_name, epilog=examples_epilog(*_examples))(reports_user_errors(_command))
 

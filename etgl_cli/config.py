@@ -731,6 +731,56 @@ def _inapplicable(section: str, key: str, other: str, allowed: list[Any], now: A
     )
 
 
+def build_config(
+    *,
+    env: str | None = None,
+    explore: str | None = None,
+    buffer: str | None = None,
+    returns: str | None = None,
+    algo: str | None = None,
+    preset: str | None = None,
+    frames: int | None = None,
+    seed: int | None = None,
+    eval_every: int | None = None,
+    checkpoint_every: int | None = None,
+    tensorboard: bool = False,
+    sets: list[str] | None = None,
+    config_file: Path | None = None,
+) -> RunConfig:
+    """The run config from ``etgl train``'s flags: preset, file, ``--set`` and the flags, in
+    that order (the flags win)."""
+    file_data = load_config_file(config_file) if config_file else {}
+    set_data = parse_set(sets or [])
+    flags: dict[str, Any] = {}
+    for section, name in (
+        ("env", env),
+        ("explorer", explore),
+        ("buffer", buffer),
+        ("returns", returns),
+        ("algo", algo),
+    ):
+        if name is not None:
+            flags[section] = {"name": name}
+    if preset is not None:
+        flags["preset"] = preset
+    if seed is not None:
+        flags["seed"] = seed
+    if tensorboard:
+        flags["tensorboard"] = True
+    schedule = {
+        k: v
+        for k, v in (
+            ("frames", frames),
+            ("eval_every", eval_every),
+            ("checkpoint_every", checkpoint_every),
+        )
+        if v is not None
+    }
+    if schedule:
+        flags["schedule"] = schedule
+    return resolve(file_data=file_data, set_data=set_data, flag_data=flags)
+
+
 def preset_value_sets(preset: Any) -> tuple[str, ...]:
     """A preset's value sets (``preset_values``), the first its default; () for none."""
     return tuple(getattr(preset, "value_sets", ()))

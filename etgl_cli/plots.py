@@ -21,6 +21,16 @@ TRAIN_WINDOWS = 40
 """Windows of frames over which the training-episode success share is averaged."""
 
 
+def agg_figure(width: float, height: float, dpi: int = 110) -> Any:
+    """A matplotlib figure on the Agg canvas (no display needed)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=dpi)
+    FigureCanvasAgg(fig)
+    return fig
+
+
 def _read_rows(path: Path) -> list[dict[str, str]]:
     with path.open(newline="") as handle:
         return list(csv.DictReader(handle))

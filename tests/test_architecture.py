@@ -22,7 +22,10 @@ def import_graph(root: Path = CORE) -> dict[str, set[str]]:
     for name, path in modules.items():
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                targets = [node.module, *(f"{node.module}.{a.name}" for a in node.names)]
+                # ``from pkg import sub`` imports the submodule ``sub``; ``from mod import name``
+                # the module itself.
+                subs = [f"{node.module}.{a.name}" for a in node.names]
+                targets = [t for t in subs if t in modules] or [node.module]
             elif isinstance(node, ast.Import):
                 targets = [a.name for a in node.names]
             else:

@@ -18,7 +18,8 @@ import pytest
 import tomllib
 from typer.testing import CliRunner
 
-from etgl_cli.cli import app, build_config
+from etgl_cli.cli import app
+from etgl_cli.config import build_config
 from etgl_cli.trial import run_trial
 
 ROOT = Path(__file__).resolve().parent.parent

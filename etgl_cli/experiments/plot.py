@@ -199,12 +199,9 @@ def _statistic_text(stat: str, reps: int, seed: int, backend: Backend) -> str:
 
 
 def _figure(width: float, height: float) -> Figure:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from etgl_cli.plots import agg_figure
 
-    fig = Figure(figsize=(width, height), dpi=110)
-    FigureCanvasAgg(fig)
-    return fig
+    return agg_figure(width, height)
 
 
 FOOT_LINE_IN = 0.1  # height of one 6 pt footnote line, inches

@@ -1,0 +1,237 @@
+"""``etgl evaluate DIR...``: the trained agent of a run, over many episodes.
+
+N episodes (default 100) of the deterministic policy restored from a run's checkpoint (the
+newest that verifies, never taking the writer's lock: a finished, interrupted or still-running
+run), on a fresh evaluation env seeded with ``--seed``. It prints and saves the success rate
+with its 95% Wilson interval, the mean return and length, one row per episode, and where the
+episodes ended over the maze layout (envs that draw one). A sweep folder evaluates each of its
+runs, one table for all. Outputs go to ``<run>/evaluations/<name>/`` (``--out``: elsewhere).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from etgl_cli.errors import UserError
+
+WILSON_Z = 1.959963984540054  # the 97.5% normal quantile: a 95% interval
+
+
+def wilson_interval(successes: int, n: int, z: float = WILSON_Z) -> tuple[float, float]:
+    """The Wilson score interval of a success rate (sound at 0 and n successes too)."""
+    if n <= 0:
+        raise ValueError("a success rate needs at least one episode")
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+@dataclass
+class Evaluation:
+    """One run's evaluation: its summary and one row per episode."""
+
+    run_dir: Path
+    checkpoint: str
+    checkpoint_frames: int
+    actor: str
+    seed: int
+    episodes: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def success_rate(self) -> float:
+        return sum(e["success"] for e in self.episodes) / len(self.episodes)
+
+    @property
+    def interval(self) -> tuple[float, float]:
+        return wilson_interval(sum(e["success"] for e in self.episodes), len(self.episodes))
+
+    def summary(self) -> dict[str, Any]:
+        n = len(self.episodes)
+        low, high = self.interval
+        return {
+            "run_dir": str(self.run_dir),
+            "checkpoint": self.checkpoint,
+            "checkpoint_frames": self.checkpoint_frames,
+            "actor": self.actor,
+            "seed": self.seed,
+            "episodes": n,
+            "success_rate": self.success_rate,
+            "success_low_95": low,
+            "success_high_95": high,
+            "mean_return": sum(e["return"] for e in self.episodes) / n,
+            "mean_length": sum(e["length"] for e in self.episodes) / n,
+        }
+
+
+def run_episodes(agent: Any, env: Any, episodes: int, seed: int) -> list[dict[str, Any]]:
+    """``episodes`` greedy episodes of ``agent`` on ``env`` (reset with ``seed`` first)."""
+    rows = []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed if i == 0 else None)
+        total, length = 0.0, 0
+        while True:
+            obs, reward, terminated, truncated, info = env.step(agent.act(obs))
+            total += float(reward)
+            length += 1
+            if terminated or truncated:
+                break
+        final = obs["achieved_goal"]
+        rows.append(
+            {
+                "episode": i + 1,
+                "success": int(bool(info.get("is_success", terminated))),
+                "return": total,
+                "length": length,
+                "final_x": float(final[0]),
+                "final_y": float(final[1]) if len(final) > 1 else "",
+            }
+        )
+    return rows
+
+
+def evaluate_run(run_dir: Path, episodes: int, seed: int, actor: str | None) -> Evaluation:
+    from etgl_cli.api import load
+
+    agent = load(run_dir, actor=actor)
+    env = agent.make_env()
+    try:
+        rows = run_episodes(agent, env, episodes, seed)
+    finally:
+        env.close()
+    return Evaluation(run_dir, agent.checkpoint, agent.checkpoint_frames, agent.actor, seed, rows)
+
+
+def write_evaluation(evaluation: Evaluation, folder: Path) -> list[Path]:
+    """summary.json, episodes.csv and (envs with a layout) ends.png into ``folder``."""
+    from etgl_cli.rundir import atomic_write
+
+    folder.mkdir(parents=True, exist_ok=True)
+    atomic_write(folder / "summary.json", json.dumps(evaluation.summary(), indent=2))
+    with open(folder / "episodes.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(evaluation.episodes[0]))
+        writer.writeheader()
+        writer.writerows(evaluation.episodes)
+    written = [folder / "summary.json", folder / "episodes.csv"]
+    figure = _ends_figure(evaluation)
+    if figure is not None:
+        figure.savefig(folder / "ends.png")
+        written.append(folder / "ends.png")
+    return written
+
+
+def _ends_figure(evaluation: Evaluation) -> Any:
+    from etgl_cli.build import make_env
+    from etgl_cli.plots import agg_figure
+    from etgl_cli.run_folder import load_run_config
+
+    env = make_env(load_run_config(evaluation.run_dir))
+    draw = getattr(env.unwrapped, "plot_layout", None)
+    if not callable(draw):
+        return None
+    fig = agg_figure(5.0, 5.0)
+    ax = fig.add_subplot(1, 1, 1)
+    draw(ax)
+    for success, colour, label in ((1, "tab:green", "reached the goal"), (0, "tab:red", "not")):
+        points = [
+            (e["final_x"], e["final_y"]) for e in evaluation.episodes if e["success"] == success
+        ]
+        if points:
+            xs, ys = zip(*points, strict=True)
+            ax.scatter(xs, ys, s=12, color=colour, alpha=0.6, label=f"{label} ({len(points)})")
+    low, high = evaluation.interval
+    ax.set_title(
+        f"where {len(evaluation.episodes)} evaluation episodes ended\nsuccess "
+        f"{evaluation.success_rate:.2f} [{low:.2f}, {high:.2f}] ({evaluation.actor} actor, "
+        f"checkpoint at {evaluation.checkpoint_frames:,} frames)",
+        fontsize=8,
+    )
+    ax.legend(fontsize=7, loc="best")
+    return fig
+
+
+def evaluation_name(evaluation: Evaluation) -> str:
+    n = len(evaluation.episodes)
+    return f"f{evaluation.checkpoint_frames}-{evaluation.actor}-n{n}-s{evaluation.seed}"
+
+
+# --------------------------------------------------------------------------- the command
+
+EvalDirsArg = Annotated[
+    list[Path],
+    typer.Argument(help="Run folders or sweep folders (every run of a sweep).", show_default=False),
+]
+
+
+def evaluate_command(
+    dirs: EvalDirsArg,
+    episodes: Annotated[
+        int, typer.Option("--episodes", min=1, help="Evaluation episodes per run.")
+    ] = 100,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the evaluation env.")] = 0,
+    actor: Annotated[
+        str | None,
+        typer.Option(
+            "--actor",
+            help="online or target (the Polyak-averaged actor); default: the one the run "
+            "evaluated with (schedule.eval_actor).",
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", help="Where to write (default: each run's evaluations/ folder)."),
+    ] = None,
+) -> None:
+    """Evaluate trained agents: success with a 95% interval, returns, where episodes end."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from etgl_cli.experiments.report import collect_runs
+
+    if actor is not None and actor not in ("online", "target"):
+        raise UserError(f"--actor '{actor}' is not an actor; use online or target.")
+    runs = collect_runs(dirs)
+    results = [evaluate_run(r.run_dir, episodes, seed, actor) for r in runs]
+    console = Console()
+    table = Table(title=f"etgl evaluate: {episodes} episodes per run, seed {seed}")
+    for column in ("run", "checkpoint", "actor", "success [95% CI]", "return", "length"):
+        table.add_column(column, justify="left" if column == "run" else "right")
+    written: list[Path] = []
+    for result in results:
+        s = result.summary()
+        table.add_row(
+            str(result.run_dir),
+            f"{result.checkpoint_frames:,} frames",
+            result.actor,
+            f"{s['success_rate']:.2f} [{s['success_low_95']:.2f}, {s['success_high_95']:.2f}]",
+            f"{s['mean_return']:.3f}",
+            f"{s['mean_length']:.1f}",
+        )
+        base = out if out is not None else result.run_dir / "evaluations"
+        if out is not None and len(results) > 1:
+            base = out / result.run_dir.name
+        written += write_evaluation(result, base / evaluation_name(result))
+    console.print(table)
+    if len(results) > 1 or out is not None:
+        target = out if out is not None else Path(dirs[0])
+        path = target / "evaluation.csv"
+        target.mkdir(parents=True, exist_ok=True)
+        with open(path, "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(results[0].summary()))
+            writer.writeheader()
+            writer.writerows(r.summary() for r in results)
+        written.append(path)
+    folders = sorted({str(p.parent) for p in written})
+    console.print(f"written: {', '.join(folders)}", highlight=False, markup=False, soft_wrap=True)
+
+
+def as_dict(evaluation: Evaluation) -> dict[str, Any]:
+    return {**asdict(evaluation), "run_dir": str(evaluation.run_dir)}

@@ -1,0 +1,130 @@
+"""etgl evaluate and the Python API: a run's trained agent, over many episodes, read-only."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import etgl_cli as etgl
+from etgl_cli.build import build_components
+from etgl_cli.checkpoints import load_checkpoint
+from etgl_cli.cli import app
+from etgl_cli.experiments.evaluate import wilson_interval
+from etgl_cli.rundir import RunLock
+from etgl_cli.trial import restore_checkpoint
+
+runner = CliRunner()
+TINY = [
+    "schedule.warmup=200",
+    "schedule.eval_every=300",
+    "schedule.eval_episodes=2",
+    "schedule.updates_per_episode=2",
+    "schedule.batch_size=16",
+    "buffer.capacity=2000",
+]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> Path:
+    run_dir = tmp_path_factory.mktemp("evaluate") / "run"
+    config = etgl.make_config(env="wallmaze", preset="ddpg", frames=600, seed=3, sets=TINY)
+    result = etgl.train(config, run_dir)
+    assert result.frames >= 600
+    return run_dir
+
+
+@pytest.mark.parametrize(
+    ("successes", "n", "low", "high"),
+    [
+        # By hand (z = 1.959964): p = 0.1, z^2 / n = 0.038415; centre (0.1 + 0.019207) /
+        # 1.038415 = 0.114797, half z sqrt(0.0009 + 0.0000960) / 1.038415 = 0.059568.
+        (10, 100, 0.055229, 0.174366),
+        (0, 20, 0.0, 0.161125),  # 3.8415 / 23.8415: the interval is not [0, 0] at 0 of 20
+        (20, 20, 0.838875, 1.0),
+    ],
+)
+def test_wilson_interval_by_hand(successes: int, n: int, low: float, high: float) -> None:
+    assert wilson_interval(successes, n) == pytest.approx((low, high), abs=2e-6)
+
+
+def _digests(run_dir: Path) -> dict[str, str]:
+    return {
+        p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in run_dir.iterdir()
+        if p.is_file() and p.name != ".lock"
+    }
+
+
+def test_evaluate_a_run_while_its_writer_holds_it(trained: Path, tmp_path: Path) -> None:
+    before = _digests(trained)
+    lock = RunLock(trained).acquire()  # a live writer: evaluate reads, never locks or writes
+    try:
+        result = runner.invoke(
+            app, ["evaluate", str(trained), "--episodes", "6", "--out", str(tmp_path / "ev")]
+        )
+    finally:
+        lock.release()
+    assert result.exit_code == 0, result.output
+    assert _digests(trained) == before
+    (folder,) = [p for p in (tmp_path / "ev").iterdir() if p.is_dir()]
+    assert folder.is_dir() and folder.name.endswith("-online-n6-s0")
+    summary = json.loads((folder / "summary.json").read_text())
+    with open(folder / "episodes.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert summary["episodes"] == len(rows) == 6
+    successes = sum(int(r["success"]) for r in rows)
+    assert summary["success_rate"] == successes / 6
+    assert (summary["success_low_95"], summary["success_high_95"]) == pytest.approx(
+        wilson_interval(successes, 6)
+    )
+    assert (
+        summary["checkpoint_frames"] == json.loads((trained / "summary.json").read_text())["frames"]
+    )
+    assert (folder / "ends.png").read_bytes()[:4] == b"\x89PNG"  # Wall-maze draws its layout
+    table = (tmp_path / "ev" / "evaluation.csv").read_text()
+    assert table.startswith("run_dir,checkpoint,checkpoint_frames,actor,seed,episodes")
+
+
+def test_the_python_api_acts_as_the_checkpoint_and_takes_batches(trained: Path) -> None:
+    agent = etgl.load(trained)
+    assert agent.actor == "online" and agent.config.seed == 3
+    comps = build_components(agent.config)
+    restore_checkpoint(comps, load_checkpoint(trained).state)
+    env = agent.make_env()
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_array_equal(agent.act(obs), comps.algo.policy()(obs))
+    batch = {key: np.stack([value, value * 0.5]) for key, value in obs.items()}
+    actions = agent.act(batch)
+    assert actions.shape == (2, 2)
+    np.testing.assert_array_equal(actions[0], agent.act(obs))
+    target = etgl.load(trained, actor="target")
+    np.testing.assert_array_equal(target.act(obs), comps.algo.target_policy()(obs))
+
+
+def test_bad_evaluate_input_exits_2_with_one_paragraph(trained: Path, tmp_path: Path) -> None:
+    bad_actor = runner.invoke(app, ["evaluate", str(trained), "--actor", "middle"])
+    assert bad_actor.exit_code == 2 and "not an actor" in bad_actor.output
+    empty = tmp_path / "empty-run"
+    empty.mkdir()
+    (empty / "config.toml").write_text((trained / "config.toml").read_text())
+    missing = runner.invoke(app, ["evaluate", str(empty)])
+    assert missing.exit_code == 2 and "no checkpoint to evaluate" in " ".join(
+        missing.output.split()
+    )
+    assert "Traceback" not in missing.output
+
+
+def test_the_python_api_example_in_the_docs_runs(tmp_path: Path) -> None:
+    text = (Path(__file__).resolve().parents[1] / "docs" / "python-api.md").read_text()
+    code = text.split("```python\n", 1)[1].split("```", 1)[0]
+    printed: list[str] = []
+    exec(code, {"RUN": tmp_path / "run", "print": printed.append})
+    assert printed[0].startswith("trained 6") and "final eval success" in printed[0]
+    assert printed[1].endswith("of 5 greedy episodes reached the goal")
+    assert (tmp_path / "run" / "summary.json").is_file()
