@@ -7,11 +7,11 @@ _numerics.apply_requested()  # first: the pins must precede numpy and torch (num
 __version__ = "0.1.0"
 
 
-def load(run_dir, actor=None):  # type: ignore[no-untyped-def]
+def load(run_dir, actor=None, checkpoint="last"):  # type: ignore[no-untyped-def]
     """The trained agent of a run folder (``etgl_cli.api.load``; imports torch when called)."""
     from etgl_cli.api import load as _load
 
-    return _load(run_dir, actor)
+    return _load(run_dir, actor, checkpoint)
 
 
 def make_config(**flags):  # type: ignore[no-untyped-def]

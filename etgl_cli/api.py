@@ -57,30 +57,54 @@ class Agent:
         return make_env(self.config)
 
 
-def load(run_dir: str | Path, actor: str | None = None) -> Agent:
-    """The agent of a run folder's newest checkpoint that verifies. ``actor``: ``online`` or
-    ``target``; default the one the run evaluated with (``schedule.eval_actor``)."""
+def load(run_dir: str | Path, actor: str | None = None, checkpoint: str = "last") -> Agent:
+    """The agent of a run folder: ``checkpoint="last"``, its newest checkpoint that verifies;
+    ``"best"``, the agent of its best evaluation so far (``best.pt``). ``actor``: ``online``
+    or ``target``; default the one the run evaluated with (``schedule.eval_actor``)."""
     from etgl_cli.build import build_components
-    from etgl_cli.checkpoints import load_checkpoint
     from etgl_cli.run_folder import load_run_config
-    from etgl_cli.trial import restore_checkpoint
 
     run_dir = Path(run_dir)
     config = load_run_config(run_dir)
     actor = actor or config.schedule.eval_actor
     if actor not in ("online", "target"):
         raise UserError(f"actor '{actor}' is not an actor; use online or target.")
-    loaded = load_checkpoint(run_dir, purpose="evaluate")
+    if checkpoint not in ("last", "best"):
+        raise UserError(f"checkpoint '{checkpoint}' is not one; use last or best.")
+    name, frames, algo_state = _agent_state(run_dir, checkpoint)
     comps = build_components(config)
-    restore_checkpoint(comps, loaded.state)
+    comps.algo.load_state_dict(algo_state)
     algo = comps.algo
     if actor == "target" and not hasattr(algo, "target_policy"):
         raise UserError(
             f"The run's algorithm ({config.algo['name']}) has no target actor; use the online one."
         )
     policy = algo.target_policy() if actor == "target" else algo.policy()
-    frames = int(loaded.state["loop"]["frames"])
-    return Agent(config, policy, actor, loaded.name, frames, run_dir)
+    return Agent(config, policy, actor, name, frames, run_dir)
+
+
+def _agent_state(run_dir: Path, checkpoint: str) -> tuple[str, int, dict[str, Any]]:
+    """(file, frames, the algorithm's state) of the checkpoint asked for."""
+    import torch
+
+    from etgl_cli.checkpoints import load_checkpoint
+    from etgl_cli.run_folder import BEST
+
+    if checkpoint == "last":
+        loaded = load_checkpoint(run_dir, purpose="evaluate")
+        return loaded.name, int(loaded.state["loop"]["frames"]), loaded.state["algo"]
+    path = run_dir / BEST
+    try:
+        state = torch.load(path, weights_only=False)
+        return BEST, int(state["frames"]), state["algo"]
+    except FileNotFoundError:
+        raise UserError(
+            f"'{run_dir}' has no {BEST} (a run keeps the agent of its best evaluation there "
+            "from its first evaluation on; runs made before etgl kept one have none): use "
+            "--checkpoint last."
+        ) from None
+    except Exception as err:  # a damaged file: torch raises many kinds
+        raise UserError(f"'{path}' cannot be read ({type(err).__name__}: {err}).") from None
 
 
 def make_config(**flags: Any) -> RunConfig:

@@ -41,6 +41,7 @@ from etgl_cli.rundir import (
     remove_stale_temporaries,
 )
 
+BEST = "best.pt"  # the agent of the best evaluation so far (``etgl evaluate --checkpoint best``)
 # What a resume may change in config.toml: --frames rewrites it (docs/concepts.md).
 CHANGEABLE_ON_RESUME = ("schedule.frames",)
 
@@ -292,6 +293,17 @@ class RunFolder:
         write_checkpoint(self.path, state)
         self.checkpoint_frames = frames
         self.status.update(frames=frames, checkpoint_frames=frames)
+
+    def save_best(self, state: dict[str, Any], frames: int, success: float) -> None:
+        """best.pt: the agent (networks and optimisers) of the best evaluation so far."""
+        import io
+
+        import torch
+
+        buffer = io.BytesIO()
+        torch.save(state, buffer)
+        atomic_write(self.path / BEST, buffer.getvalue())
+        self.status.update(best_frames=frames, best_success=success)
 
     def finish(self, summary: dict[str, Any], frames: int) -> None:
         atomic_write(self.path / "summary.json", json.dumps(summary, indent=2))

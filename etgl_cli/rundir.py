@@ -29,6 +29,7 @@ RUN_FILES = (
     "checkpoint.pt",
     "checkpoint.prev.pt",
     "checkpoints.json",
+    "best.pt",
     "summary.json",
     "run.json",
     "tensorboard",

@@ -115,6 +115,7 @@ class LoopState:
     wall_s: float = 0.0  # wall time of the sessions before this one
     coverage_threshold: float | None = None  # K, fixed at the start (envs with coverage)
     csv_rows: dict[str, int] = field(default_factory=dict)
+    best_success: float | None = None  # the best evaluation so far (best.pt holds its agent)
 
 
 def evaluate(
@@ -404,6 +405,13 @@ class Trial:
             row["coverage"] = self.visits.coverage(self.coverage_threshold)
         self.folder.evaluation(row)
         s.loss_sums, s.loss_count, s.last_eval_frames = {}, 0, s.frames
+        if s.best_success is None or success >= s.best_success:  # ties: the later agent
+            s.best_success = success
+            self.folder.save_best(
+                {"algo": comps.algo.state_dict(), "frames": s.frames, "success": success},
+                s.frames,
+                success,
+            )
 
     # ----------------------------------------------------------------- checkpoints
 

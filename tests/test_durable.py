@@ -259,8 +259,8 @@ def test_a_full_disk_mid_run_fails_cleanly_and_keeps_the_previous_checkpoint(tmp
     real_save = torch.save
 
     def save_until_full(obj, f, *args, **kwargs):
-        saves["n"] += 1
-        if saves["n"] == 2:
+        saves["n"] += isinstance(obj, dict) and "loop" in obj  # checkpoints (not best.pt)
+        if saves["n"] == 2 and "loop" in obj:
             f.write(b"partial")
             raise OSError(errno.ENOSPC, "No space left on device")
         return real_save(obj, f, *args, **kwargs)

@@ -128,3 +128,37 @@ def test_the_python_api_example_in_the_docs_runs(tmp_path: Path) -> None:
     assert printed[0].startswith("trained 6") and "final eval success" in printed[0]
     assert printed[1].endswith("of 5 greedy episodes reached the goal")
     assert (tmp_path / "run" / "summary.json").is_file()
+
+
+def test_a_run_keeps_its_best_agent_and_evaluate_reads_it(trained: Path, tmp_path: Path) -> None:
+    import torch
+
+    with open(trained / "metrics.csv", newline="") as handle:
+        evals = [(int(r["frames"]), float(r["eval_success"])) for r in csv.DictReader(handle)]
+    best = max(success for _, success in evals)
+    best_frames = max(frames for frames, success in evals if success == best)  # ties: the later
+    status = json.loads((trained / "run.json").read_text())
+    assert (status["best_frames"], status["best_success"]) == (best_frames, best)
+    saved = torch.load(trained / "best.pt", weights_only=False)
+    assert (saved["frames"], saved["success"]) == (best_frames, best)
+    agent = etgl.load(trained, checkpoint="best")
+    assert (agent.checkpoint, agent.checkpoint_frames) == ("best.pt", best_frames)
+    weights = saved["algo"]["actor"]["net.0.weight"].numpy()
+    np.testing.assert_array_equal(agent.policy.weights[0], weights.T)
+    result = runner.invoke(
+        app,
+        [
+            "evaluate",
+            str(trained),
+            "--checkpoint",
+            "best",
+            "--episodes",
+            "2",
+            "--out",
+            str(tmp_path),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / f"best-f{best_frames}-online-n2-s0" / "summary.json").is_file()
+    bad = runner.invoke(app, ["evaluate", str(trained), "--checkpoint", "first"])
+    assert bad.exit_code == 2 and "use last or best" in bad.output

@@ -98,10 +98,12 @@ def run_episodes(agent: Any, env: Any, episodes: int, seed: int) -> list[dict[st
     return rows
 
 
-def evaluate_run(run_dir: Path, episodes: int, seed: int, actor: str | None) -> Evaluation:
+def evaluate_run(
+    run_dir: Path, episodes: int, seed: int, actor: str | None, checkpoint: str = "last"
+) -> Evaluation:
     from etgl_cli.api import load
 
-    agent = load(run_dir, actor=actor)
+    agent = load(run_dir, actor=actor, checkpoint=checkpoint)
     env = agent.make_env()
     try:
         rows = run_episodes(agent, env, episodes, seed)
@@ -160,7 +162,8 @@ def _ends_figure(evaluation: Evaluation) -> Any:
 
 def evaluation_name(evaluation: Evaluation) -> str:
     n = len(evaluation.episodes)
-    return f"f{evaluation.checkpoint_frames}-{evaluation.actor}-n{n}-s{evaluation.seed}"
+    which = "best-" if evaluation.checkpoint == "best.pt" else ""
+    return f"{which}f{evaluation.checkpoint_frames}-{evaluation.actor}-n{n}-s{evaluation.seed}"
 
 
 # --------------------------------------------------------------------------- the command
@@ -185,6 +188,14 @@ def evaluate_command(
             "evaluated with (schedule.eval_actor).",
         ),
     ] = None,
+    checkpoint: Annotated[
+        str,
+        typer.Option(
+            "--checkpoint",
+            help="last (the newest checkpoint) or best (the agent of the best evaluation so "
+            "far, best.pt).",
+        ),
+    ] = "last",
     out: Annotated[
         Path | None,
         typer.Option("--out", help="Where to write (default: each run's evaluations/ folder)."),
@@ -198,8 +209,10 @@ def evaluate_command(
 
     if actor is not None and actor not in ("online", "target"):
         raise UserError(f"--actor '{actor}' is not an actor; use online or target.")
+    if checkpoint not in ("last", "best"):
+        raise UserError(f"--checkpoint '{checkpoint}' is not one; use last or best.")
     runs = collect_runs(dirs)
-    results = [evaluate_run(r.run_dir, episodes, seed, actor) for r in runs]
+    results = [evaluate_run(r.run_dir, episodes, seed, actor, checkpoint) for r in runs]
     console = Console()
     table = Table(title=f"etgl evaluate: {episodes} episodes per run, seed {seed}")
     for column in ("run", "checkpoint", "actor", "success [95% CI]", "return", "length"):
