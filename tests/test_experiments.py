@@ -501,6 +501,18 @@ def test_plot_env_steps_axis_counts_the_tree_steps(tmp_path: Path) -> None:
     assert (tmp_path / "success.png").read_bytes().startswith(b"\x89PNG")
     bad = invoke(["plot", str(root), "--x", "steps", "--out", str(tmp_path / "no")])
     assert bad.exit_code == 2 and "not an x-axis" in bad.output
+    # report: success@3k is 1.0 and 0.8 at 3k frames (IQM of two: 0.9), but at 3k env steps
+    # the first evaluations past it are run 0's at 3.5k (0.6) and run 1's at 7k (0.8): 0.7.
+    for axis, expected in (("frames", 0.9), ("env-steps", 0.7)):
+        folder = tmp_path / f"report-{axis}"
+        args = ["report", str(root), "--at", "3k", "--x", axis, "--backend", "numpy"]
+        result = invoke([*args, "--out", str(folder)])
+        assert result.exit_code == 0, result.output
+        (row,) = read_rows(folder / "report.csv")
+        assert float(row["success_at_3k_iqm"]) == pytest.approx(expected)
+    assert "first evaluation at or after c env steps" in " ".join(
+        (tmp_path / "report-env-steps" / "report.md").read_text().split()
+    )
 
 
 def test_plot_draws_every_figure_with_its_panels(hand_runs: Path) -> None:

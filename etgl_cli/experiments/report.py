@@ -115,10 +115,11 @@ class RunRecord:
     def coverages(self) -> list[float]:
         return [e.coverage for e in self.evals if e.coverage is not None]
 
-    def at(self, frames: int) -> Evaluation | None:
-        """The first evaluation at or after ``frames`` (with a success value)."""
+    def at(self, x: int, axis: str = "frames") -> Evaluation | None:
+        """The first evaluation at or after ``x`` on ``axis`` (frames, or env-steps: frames +
+        tree steps), with a success value."""
         for e in self.evals:
-            if e.frames >= frames and e.success is not None:
+            if e.at_axis(axis) >= x and e.success is not None:
                 return e
         return None
 
@@ -492,7 +493,7 @@ def metric_names(checkpoints: list[int]) -> list[str]:
 
 
 def _fill(
-    group: Group, checkpoints: list[int]
+    group: Group, checkpoints: list[int], axis: str = "frames"
 ) -> tuple[dict[str, list[tuple[int, float]]], dict[str, list[int]]]:
     """(run index, value) per statistic, and the frames of the checkpoint evaluations used;
     writes the group's notes about what is missing."""
@@ -508,11 +509,11 @@ def _fill(
                 values["final coverage"].append((i, coverages[-1]))
                 values["best coverage"].append((i, max(coverages)))
         for c in checkpoints:
-            found = run.at(c)
+            found = run.at(c, axis)
             if found is not None and found.success is not None:
                 name = f"success@{frames_text(c)}"
                 values[name].append((i, found.success))
-                at_frames.setdefault(name, []).append(found.frames)
+                at_frames.setdefault(name, []).append(found.at_axis(axis))
         group.notes += [f"seed {run.seed}: damaged: {problem}" for problem in run.problems]
         if run.missing_evaluations:
             group.notes.append(
@@ -537,12 +538,18 @@ def _fill(
         name = f"success@{frames_text(c)}"
         got = len(values[name])
         if got < len(group.runs):
-            group.notes.append(f"{name}: {got} of {len(group.runs)} runs reached {c:,} frames")
+            unit = "frames" if axis == "frames" else "env steps"
+            group.notes.append(f"{name}: {got} of {len(group.runs)} runs reached {c:,} {unit}")
     return values, at_frames
 
 
 def summarise_group(
-    group: Group, checkpoints: list[int], reps: int, seed: int, backend: Backend
+    group: Group,
+    checkpoints: list[int],
+    reps: int,
+    seed: int,
+    backend: Backend,
+    axis: str = "frames",
 ) -> None:
     """Fill ``group.cells``: per statistic, the IQM and CI (one bootstrap per set of runs
     that share the same statistics), mean and std."""
@@ -550,7 +557,7 @@ def summarise_group(
 
     from etgl_cli.experiments.stats import iqm_intervals, mean_std
 
-    values, at_frames = _fill(group, checkpoints)
+    values, at_frames = _fill(group, checkpoints, axis)
     by_runs: dict[tuple[int, ...], list[str]] = {}
     for name, pairs in values.items():
         if pairs:
@@ -611,6 +618,7 @@ class Report:
     backend: Backend
     run_commands: list[str]
     report_command: str
+    axis: str = "frames"  # where success@c is read: frames, or env-steps (+ tree steps)
 
     @property
     def has_coverage(self) -> bool:
@@ -653,8 +661,8 @@ class Report:
         )
         out.append(
             "final / best: last / highest evaluation of each finished run; success@c: the "
-            "first evaluation at or after c frames; P(X > Y): probability of improvement on "
-            "final success (ties count half)"
+            f"first evaluation at or after c {'frames' if self.axis == 'frames' else AXIS_TEXT}; "
+            "P(X > Y): probability of improvement on final success (ties count half)"
         )
         for command in self.run_commands:
             out.append(f"runs made by: {command}")
@@ -716,9 +724,11 @@ def build_report(
     reference: str | None = None,
     command_dirs: list[Path] | None = None,
     command_args: list[str] | None = None,
+    axis: str = "frames",
 ) -> Report:
     """The report of ``runs``: groups by (env, method, protocol), their statistics, and the
-    probabilities of improvement per (env, protocol)."""
+    probabilities of improvement per (env, protocol); ``success@c`` read at c ``axis``
+    (frames, or env-steps)."""
     from etgl_cli.experiments.stats import BOOTSTRAP_REPS, BOOTSTRAP_SEED, default_backend
 
     if not runs:
@@ -733,7 +743,7 @@ def build_report(
         groups.setdefault(key, Group(*key, runs=[])).runs.append(run)
     for group in groups.values():
         group.runs.sort(key=lambda r: r.seed)
-        summarise_group(group, checkpoints, reps, seed, backend)
+        summarise_group(group, checkpoints, reps, seed, backend, axis)
     by_section: dict[tuple[str, str], list[Group]] = {}
     for group in groups.values():
         by_section.setdefault((group.env, group.protocol), []).append(group)
@@ -753,7 +763,7 @@ def build_report(
         commands.append("etgl train (each run's config.toml says how)")
     dirs = command_dirs if command_dirs is not None else sorted({r.run_dir for r in runs})
     report_command = shlex.join(["etgl", "report", *map(str, dirs), *(command_args or [])])
-    return Report(sections, checkpoints, reps, seed, backend, commands, report_command)
+    return Report(sections, checkpoints, reps, seed, backend, commands, report_command, axis)
 
 
 # --------------------------------------------------------------------------- output
@@ -1013,6 +1023,15 @@ RepsOpt = Annotated[
     int | None,
     typer.Option("--reps", min=10, help="Bootstrap resamples per interval (default 2000)."),
 ]
+AXIS_TEXT = "env steps (frames + the tree steps real-time trees walk)"
+XOpt = Annotated[
+    str,
+    typer.Option(
+        "--x",
+        help="Where success@c is read: frames (the thesis's) or env-steps (frames + the extra "
+        "env steps real-time trees walk, so etgl-realtime compares fairly).",
+    ),
+]
 ReferenceOpt = Annotated[
     str | None,
     typer.Option(
@@ -1060,11 +1079,15 @@ def report(
     reps: RepsOpt = None,
     reference: ReferenceOpt = None,
     backend: BackendOpt = None,
+    x: XOpt = "frames",
 ) -> None:
     """Tables of runs: IQM and 95% CIs, success at checkpoints, probability of improvement."""
     from rich.console import Console
 
     console = Console()
+    axis = x.lower()
+    if axis not in ("frames", "env-steps"):
+        raise UserError(f"--x '{x}' is not an x-axis; use frames or env-steps.")
     checkpoints = parse_checkpoints(at) if at is not None else None
     chosen = parse_backend(backend)
     target = output_folder(dirs, out, "report")
@@ -1074,6 +1097,8 @@ def report(
     for flag, value in (("--at", at), ("--reps", reps), ("--reference", reference)):
         if value is not None:
             args += [flag, str(value)]
+    if axis != "frames":
+        args += ["--x", axis]
     if out is not None:
         args += ["--out", str(out)]
     result = build_report(
@@ -1084,6 +1109,7 @@ def report(
         reference=reference,
         command_dirs=dirs,
         command_args=args,
+        axis=axis,
     )
     written = result.write(target)
     print_report(console, result)
