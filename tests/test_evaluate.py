@@ -162,3 +162,21 @@ def test_a_run_keeps_its_best_agent_and_evaluate_reads_it(trained: Path, tmp_pat
     assert (tmp_path / f"best-f{best_frames}-online-n2-s0" / "summary.json").is_file()
     bad = runner.invoke(app, ["evaluate", str(trained), "--checkpoint", "first"])
     assert bad.exit_code == 2 and "use last or best" in bad.output
+
+
+def test_evaluate_draws_a_video_of_the_first_episodes(trained: Path, tmp_path: Path) -> None:
+    from PIL import Image
+
+    video = tmp_path / "agent.gif"
+    args = ["evaluate", str(trained), "--episodes", "2", "--out", str(tmp_path / "ev")]
+    result = runner.invoke(app, [*args, "--video", str(video), "--video-episodes", "2"])
+    assert result.exit_code == 0, result.output
+    with Image.open(video) as gif:
+        frames = gif.n_frames
+    # The same two episodes as the evaluation's (same seed): a frame per state, the last one
+    # again (GIF merges repeated frames, so at most that many).
+    with open(next((tmp_path / "ev").glob("*/episodes.csv")), newline="") as handle:
+        lengths = [int(r["length"]) for r in csv.DictReader(handle)]
+    assert 10 < frames <= sum(lengths) + 3
+    bad = runner.invoke(app, [*args, "--video", str(tmp_path / "agent.mp4")])
+    assert bad.exit_code == 2 and "ending in .gif" in bad.output
