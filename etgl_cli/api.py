@@ -36,6 +36,7 @@ class Agent:
     checkpoint: str  # the checkpoint file it came from
     checkpoint_frames: int
     run_dir: Path
+    actor_module: Any = None  # the torch actor the policy was copied from (``export``)
 
     def act(self, obs: dict[str, Any]) -> np.ndarray:
         """The greedy action for one observation dict, or [B, act] for a dict of batches."""
@@ -80,7 +81,8 @@ def load(run_dir: str | Path, actor: str | None = None, checkpoint: str = "last"
             f"The run's algorithm ({config.algo['name']}) has no target actor; use the online one."
         )
     policy = algo.target_policy() if actor == "target" else algo.policy()
-    return Agent(config, policy, actor, name, frames, run_dir)
+    module = algo.actor_target if actor == "target" else algo.actor
+    return Agent(config, policy, actor, name, frames, run_dir, module)
 
 
 def _agent_state(run_dir: Path, checkpoint: str) -> tuple[str, int, dict[str, Any]]:

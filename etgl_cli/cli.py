@@ -23,6 +23,7 @@ from etgl_cli.experiments.ablate import ablate as ablate_command
 from etgl_cli.experiments.compare import compare as compare_command
 from etgl_cli.experiments.coverage import coverage as coverage_command
 from etgl_cli.experiments.evaluate import evaluate_command
+from etgl_cli.experiments.export import export_command
 from etgl_cli.experiments.plot import plot as plot_command
 from etgl_cli.experiments.report import report as report_command
 
@@ -381,6 +382,11 @@ for _name, _command, _examples in (
             "etgl evaluate runs/umaze-etgl-model-s0-20261216-120000 --episodes 100",
             "etgl evaluate runs/compare-umaze-1a2b3c4d --actor online --seed 1",
         ),
+    ),
+    (
+        "export",
+        export_command,
+        ("etgl export runs/umaze-etgl-model-s0-20261216-120000 --checkpoint best",),
     ),
 ):
     app.command(_name, epilog=examples_epilog(*_examples))(reports_user_errors(_command))

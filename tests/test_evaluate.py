@@ -180,3 +180,33 @@ def test_evaluate_draws_a_video_of_the_first_episodes(trained: Path, tmp_path: P
     assert 10 < frames <= sum(lengths) + 3
     bad = runner.invoke(app, [*args, "--video", str(tmp_path / "agent.mp4")])
     assert bad.exit_code == 2 and "ending in .gif" in bad.output
+
+
+@pytest.mark.parametrize("preset", ["ddpg", "sac"])
+def test_the_exported_actor_acts_as_the_checkpoint(trained: Path, tmp_path: Path, preset) -> None:
+    import torch
+
+    run_dir = trained
+    if preset == "sac":
+        sets = [s for s in TINY if "updates_per_episode" not in s] + ["schedule.update_every=50"]
+        config = etgl.make_config(env="wallmaze", preset="sac", frames=600, seed=1, sets=sets)
+        run_dir = tmp_path / "sac"
+        etgl.train(config, run_dir)
+    path = tmp_path / "actor.pt2"
+    result = runner.invoke(app, ["export", str(run_dir), "--out", str(path)])
+    assert result.exit_code == 0, result.output
+    exported = torch.export.load(str(path)).module()
+    agent = etgl.load(run_dir)
+    env = agent.make_env()
+    rows = []
+    for seed in range(5):  # five different observations, as one batch
+        obs, _ = env.reset(seed=seed)
+        rows.append(obs)
+    batch = {key: np.stack([o[key] for o in rows]) for key in ("observation", "desired_goal")}
+    with torch.no_grad():
+        actions = exported(
+            torch.from_numpy(batch["observation"]), torch.from_numpy(batch["desired_goal"])
+        ).numpy()
+    np.testing.assert_allclose(actions, agent.act(batch), rtol=1e-5, atol=1e-6)
+    bad = runner.invoke(app, ["export", str(run_dir), "--format", "onnx"])
+    assert bad.exit_code == 2 and "not an export format" in bad.output

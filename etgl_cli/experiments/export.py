@@ -1,0 +1,86 @@
+"""``etgl export RUN``: a run's greedy actor alone, as a file any PyTorch program loads.
+
+The exported module maps (observation [B, o], desired goal [B, g]) to the greedy action
+[B, a], with the action box's scaling inside (DDPG and TD3: tanh(MLP) scaled; SAC: its mean
+action), for any batch size B. Format ``torch-export``: ``torch.export`` saved with
+``torch.export.save`` (load it with ``torch.export.load(path).module()``); TorchScript is
+deprecated in this torch, so it is not offered.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from etgl_cli.errors import UserError
+
+FORMATS = ("torch-export",)
+
+
+def greedy_module(agent: Any) -> Any:
+    """The agent's actor as ``(observation, desired_goal) -> action``."""
+    import torch
+    from torch import nn
+
+    actor = agent.actor_module
+
+    class GreedyActor(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.actor = actor
+
+        def forward(self, observation: torch.Tensor, desired_goal: torch.Tensor) -> torch.Tensor:
+            x = torch.cat([observation, desired_goal], dim=-1)
+            if hasattr(self.actor, "mean_action"):  # SAC: the mean of its Gaussian
+                return self.actor.mean_action(x)
+            return self.actor(x)
+
+    return GreedyActor().eval()
+
+
+def export_agent(agent: Any, path: Path) -> Path:
+    import torch
+
+    module = greedy_module(agent)
+    env = agent.make_env()
+    obs, _ = env.reset(seed=0)
+    env.close()
+    example = (
+        torch.as_tensor(obs["observation"], dtype=torch.float32).repeat(2, 1),
+        torch.as_tensor(obs["desired_goal"], dtype=torch.float32).repeat(2, 1),
+    )
+    batch = torch.export.Dim("batch")
+    with torch.no_grad():
+        program = torch.export.export(module, example, dynamic_shapes=({0: batch}, {0: batch}))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.export.save(program, str(path))
+    return path
+
+
+def export_command(
+    run: Annotated[Path, typer.Argument(help="A run folder.", show_default=False)],
+    out: Annotated[
+        Path | None, typer.Option("--out", help="The file (default RUN/actor.pt2).")
+    ] = None,
+    fmt: Annotated[str, typer.Option("--format", help="torch-export.")] = "torch-export",
+    checkpoint: Annotated[
+        str, typer.Option("--checkpoint", help="last or best (best.pt).")
+    ] = "last",
+    actor: Annotated[
+        str | None,
+        typer.Option("--actor", help="online or target; default: the run's eval_actor."),
+    ] = None,
+) -> None:
+    """Export a run's greedy actor (observation + goal -> action) for use outside etgl."""
+    from etgl_cli.api import load
+
+    if fmt.lower() not in FORMATS:
+        raise UserError(f"--format '{fmt}' is not an export format; use {', '.join(FORMATS)}.")
+    agent = load(run, actor=actor, checkpoint=checkpoint)
+    path = export_agent(agent, out if out is not None else run / "actor.pt2")
+    typer.echo(
+        f"{path}: the {agent.actor} actor of {agent.checkpoint} ({agent.checkpoint_frames:,} "
+        "frames); torch.export.load(path).module()(observation, desired_goal) -> action"
+    )
