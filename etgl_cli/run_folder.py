@@ -103,20 +103,6 @@ class RunFolderState:
     def checkpoint_frames(self) -> int:
         return int(self.status.get("checkpoint_frames") or 0)
 
-    @property
-    def state(self) -> str:
-        """What the folder is now: ``empty`` (no run), ``running`` (a live writer holds it),
-        ``finished``, or ``interrupted`` (a run that stopped, or died, before its end)."""
-        if not self.holds_run:
-            return "empty"
-        if self.holder is not None:
-            return "running"
-        if self.finished:
-            return "finished"
-        if self.recorded == "failed":
-            return "failed"
-        return "interrupted"
-
 
 def inspect_run(path: Path) -> RunFolderState:
     status = read_status(path)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -330,7 +330,3 @@ def evaluate_command(
             written.append(record_video(agent, target, video_episodes, seed))
     folders = sorted({str(p.parent) for p in written})
     console.print(f"written: {', '.join(folders)}", highlight=False, markup=False, soft_wrap=True)
-
-
-def as_dict(evaluation: Evaluation) -> dict[str, Any]:
-    return {**asdict(evaluation), "run_dir": str(evaluation.run_dir)}
