@@ -210,3 +210,23 @@ def test_the_exported_actor_acts_as_the_checkpoint(trained: Path, tmp_path: Path
     np.testing.assert_allclose(actions, agent.act(batch), rtol=1e-5, atol=1e-6)
     bad = runner.invoke(app, ["export", str(run_dir), "--format", "onnx"])
     assert bad.exit_code == 2 and "not an export format" in bad.output
+
+
+def test_a_folder_of_runs_is_evaluated_run_by_run_into_one_table(trained: Path, tmp_path):
+    root = tmp_path / "runs"
+    root.mkdir()
+    for seed in (0, 1):
+        etgl.train(
+            etgl.make_config(env="wallmaze", preset="ddpg", frames=600, seed=seed, sets=TINY),
+            root / f"s{seed}",
+        )
+    result = runner.invoke(app, ["evaluate", str(root), "--episodes", "3", "--seed", "5"])
+    assert result.exit_code == 0, result.output
+    with open(root / "evaluation.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [Path(r["run_dir"]).name for r in rows] == ["s0", "s1"]
+    assert all(r["episodes"] == "3" and r["seed"] == "5" for r in rows)
+    for seed in (0, 1):  # and each run keeps its own evaluation folder
+        (folder,) = (root / f"s{seed}" / "evaluations").iterdir()
+        summary = json.loads((folder / "summary.json").read_text())
+        assert summary["success_rate"] == float(rows[seed]["success_rate"])
