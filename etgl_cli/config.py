@@ -43,8 +43,6 @@ SECTIONS: dict[str, str] = {
     "relabel": "relabellers",
 }
 
-DEFAULT_PRESET = "etgl-model"
-DEFAULT_ENV = "wallmaze"
 MAX_BATCH_SIZE = 65_536
 MAX_LAYER_WIDTH = 4096
 MAX_HIDDEN_LAYERS = 8
@@ -178,7 +176,10 @@ class ScheduleConfig(ConfigModel):
 class RunConfig(ConfigModel):
     """Everything one trial needs; ``etgl train --print-config`` shows it as TOML."""
 
-    preset: str = Field(DEFAULT_PRESET, description="Preset the defaults came from.")
+    preset: str = Field(
+        default_factory=lambda: registry.default("preset"),
+        description="Preset the defaults came from.",
+    )
     preset_values: str | None = Field(
         None,
         description="Which of the preset's value sets filled what the config does not set; "
@@ -605,7 +606,8 @@ def _check_name(source: dict[str, Any], key: str, kind: str) -> None:
     if key == "env":
         example = '--env wallmaze, or name = "wallmaze" under [env] in a config file'
     else:
-        example = f'--preset {DEFAULT_PRESET}, or preset = "{DEFAULT_PRESET}" in a config file'
+        default = registry.default("preset")
+        example = f'--preset {default}, or preset = "{default}" in a config file'
     raise UserError(
         f"'{where}' = {_literal(value)} is not a name: give the name as a string, e.g. "
         f"{example} (one of: {', '.join(registry.names(kind))})."
@@ -645,8 +647,8 @@ def resolve(
     for source in (file_data, set_data, flag_data):
         _check_name(source, "preset", "presets")
         _check_name(source, "env", "envs")
-    preset_name = _pick("preset", file_data, set_data, flag_data) or DEFAULT_PRESET
-    env_name = _pick("env", file_data, set_data, flag_data) or DEFAULT_ENV
+    preset_name = _pick("preset", file_data, set_data, flag_data) or registry.default("preset")
+    env_name = _pick("env", file_data, set_data, flag_data) or registry.default("env")
     preset = registry.get("presets", preset_name).obj()
     value_set = _value_set(preset, preset_name, file_data, set_data, flag_data)
     base = preset.defaults(env_name, value_set) if value_set else preset.defaults(env_name)

@@ -26,7 +26,7 @@ from rich.table import Table
 from rich.text import Text
 
 from etgl_cli import registry
-from etgl_cli.config import DEFAULT_PRESET, SECTIONS, preset_value_sets
+from etgl_cli.config import SECTIONS, preset_value_sets
 from etgl_cli.errors import UserError, did_you_mean
 
 KIND_OF_SECTION: dict[str, str] = dict(SECTIONS)
@@ -428,7 +428,7 @@ def matches(name: str) -> list[registry.Entry]:
 
 def describe(target: str | None, preset: str | None, console: Console) -> None:
     """Print the overview, one kind, or one strategy (``UserError`` for an unknown name)."""
-    preset = preset or DEFAULT_PRESET
+    preset = preset or registry.default("preset")
     registry.get("presets", preset)  # an unknown preset is a UserError naming the choices
     if target is None:
         for kind in registry.KINDS:

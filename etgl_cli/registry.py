@@ -93,6 +93,23 @@ def get(kind: str, name: str) -> Entry:
     return Entry(kind, name, obj)
 
 
+@cache
+def default(what: str) -> str:
+    """A default a plugin declares under the ``etgl.defaults`` entry points (``preset``,
+    ``env``, ``compare_methods``): the core names no plugin itself."""
+    points = sorted(
+        (ep for ep in entry_points(group="etgl.defaults") if ep.name == what),
+        key=lambda ep: ep.value,
+    )
+    if not points:
+        raise UserError(
+            f"No installed plugin declares a default {what.replace('_', ' ')} (the "
+            "etgl.defaults entry points; is etgl installed with its built-in plugins?); give "
+            "it explicitly."
+        )
+    return str(points[0].load())
+
+
 def envs_offering(method: str) -> list[str]:
     """Registered environments whose class has ``method`` (e.g. ``coverage_spec``); plugins
     whose optional dependency is missing are skipped."""

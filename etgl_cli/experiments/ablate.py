@@ -78,7 +78,7 @@ StudyOpt = Annotated[
 
 
 def ablate(
-    env: EnvOpt = "wallmaze",
+    env: EnvOpt = None,
     study: StudyOpt = None,
     variants: VariantsOpt = None,
     seeds: ExpSeedsOpt = None,
@@ -93,6 +93,9 @@ def ablate(
     set_: SetOpt = None,
 ) -> None:
     """Ablations of ETGL-DDPG's components (thesis Figs 5.5-5.6) over a sweep of trials."""
+    from etgl_cli import registry
+
+    env = env or registry.default("env")
     from etgl_cli.experiments.options import sweep_options
 
     options = sweep_options(workers, executor, ray_address, no_live)

@@ -59,7 +59,6 @@ from etgl_cli.experiments.plan import (
 
 # Figs 5.2-5.3's methods: ETGL-DDPG (perfect model, replay-buffer model), DDPG, DDPG + HER,
 # DDPG + intrinsic motivation, DDPG + epsilon_z-greedy, SAC.
-DEFAULT_METHODS = "etgl-model,etgl-buffer,ddpg,ddpg-her,ddpg-count,ddpg-ez,sac"
 
 MethodsOpt = Annotated[
     str | None,
@@ -67,13 +66,14 @@ MethodsOpt = Annotated[
         "--methods",
         help="Comma-separated methods: presets (see `etgl strategies presets`), ablation "
         "variants (ddpg+gdrb, etgl-without-longest...) or --variants entries (default: "
-        f"{DEFAULT_METHODS}; with --variants, the file's methods).",
+        "the methods the installed plugins name, thesis Figs 5.2-5.3's for the built-ins; with "
+        "--variants, the file's methods).",
     ),
 ]
 
 
 def compare(
-    env: EnvOpt = "wallmaze",
+    env: EnvOpt = None,
     methods: MethodsOpt = None,
     variants: VariantsOpt = None,
     seeds: ExpSeedsOpt = None,
@@ -88,12 +88,15 @@ def compare(
     set_: SetOpt = None,
 ) -> None:
     """Methods side by side (thesis Figs 5.2-5.3): success and coverage curves, IQM table."""
+    from etgl_cli import registry
+
+    env = env or registry.default("env")
     from etgl_cli.experiments.options import sweep_options
 
     options = sweep_options(workers, executor, ray_address, no_live)
     file_methods = load_variants(variants, env) if variants is not None else {}
     if methods is None:  # a variants file is run for its own methods, not the thesis's
-        methods = ",".join(file_methods) if file_methods else DEFAULT_METHODS
+        methods = ",".join(file_methods) if file_methods else registry.default("compare_methods")
     chosen = parse_methods(methods, file_methods)
     seeds, frames = resolve_counts(quick, seeds, frames)
     args = ["--methods", ",".join(m.name for m in chosen)]

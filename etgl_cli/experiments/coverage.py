@@ -843,7 +843,11 @@ def heatmap_budget(plan: CoveragePlan, preset_budget: int | None) -> int:
 
 
 EnvOpt = Annotated[
-    str, typer.Option("--env", help="Environment with a coverage_spec (see `etgl envs`).")
+    str | None,
+    typer.Option(
+        "--env",
+        help="Environment with a coverage_spec (see `etgl envs`; default: the plugins' default).",
+    ),
 ]
 BudgetOpt = Annotated[
     str,
@@ -888,7 +892,7 @@ CovOutOpt = Annotated[
 
 
 def coverage(
-    env: EnvOpt = "wallmaze",
+    env: EnvOpt = None,
     budget: BudgetOpt = "5..50",
     explorers: ExplorersOpt = None,
     frames: CovFramesOpt = 1_000_000,
@@ -904,7 +908,10 @@ def coverage(
     dry_run: DryRunOpt = False,
 ) -> None:
     """Coverage per explorer and budget N (thesis Table 5.6, Fig 5.4) over a sweep of trials."""
+    from etgl_cli import registry
     from etgl_cli.experiments.options import sweep_options
+
+    env = env or registry.default("env")
 
     options = sweep_options(workers, executor, ray_address, no_live)
     chosen = parse_explorers(explorers if explorers is not None else default_explorers())

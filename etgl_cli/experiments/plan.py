@@ -37,7 +37,6 @@ if TYPE_CHECKING:
     from etgl_cli.experiments.sweep import SweepOptions, TrialSpec
 
 VARIANT_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+=-]*$")  # a folder name on every system
-DEFAULT_BASE = "etgl-model"  # the preset of a variants-file entry that names none
 PROBE_FRAMES = 3_000  # --dry-run: frames of the probe that measures a method's frames/s
 PROBE_WARMUP = 1_000  # ... updates from here on, so the probe's rate includes them
 
@@ -56,7 +55,9 @@ class Method:
 
     @property
     def base(self) -> str:
-        return str(self.data.get("preset", DEFAULT_BASE))
+        from etgl_cli import registry
+
+        return str(self.data.get("preset") or registry.default("preset"))
 
     def changes(self) -> str:
         """The method's own settings over its base, as ``dotted.key=value`` pairs."""
@@ -175,7 +176,7 @@ def load_variants(path: Path, env: str) -> dict[str, Method]:
                     f"{where}: '{key}' is set by the command itself ({METHOD_OWNED[key]}); "
                     "remove it from the variant."
                 )
-        settings.setdefault("preset", DEFAULT_BASE)
+        settings.setdefault("preset", registry.default("preset"))
         try:
             cfg.resolve(file_data=settings, flag_data={"env": {"name": env}})
         except UserError as err:
@@ -673,7 +674,12 @@ def resolve_counts(quick: bool, seeds: int | None, frames: int | None) -> tuple[
 
 # --------------------------------------------------------------------------- shared options
 
-EnvOpt = Annotated[str, typer.Option("--env", help="Environment (see `etgl envs`), or gym:ID.")]
+EnvOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--env", help="Environment (see `etgl envs`), or gym:ID (default: the plugins' default)."
+    ),
+]
 VariantsOpt = Annotated[
     Path | None,
     typer.Option(
