@@ -366,3 +366,19 @@ def test_print_config_with_her_on_a_gymnasium_env():
         "kwargs": {"continuing_task": False},
         "success_key": "is_success",
     }
+
+
+def test_making_the_env_leaves_nothing_in_the_temp_folder():
+    # Gymnasium-Robotics writes each maze's model XML beside a TemporaryDirectory and never
+    # deletes it; the adapter builds inside a folder of its own, removed once the model loads.
+    import tempfile
+    from pathlib import Path
+
+    system, setting = Path(tempfile.gettempdir()), tempfile.tempdir
+    before = set(system.glob("*maze*.xml"))
+    env = make()
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    env.close()
+    assert set(system.glob("*maze*.xml")) == before
+    assert tempfile.tempdir == setting  # the module's setting is back as it was

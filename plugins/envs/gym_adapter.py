@@ -47,7 +47,8 @@ from __future__ import annotations
 import contextlib
 import io
 import sys
-from collections.abc import Callable
+import tempfile
+from collections.abc import Callable, Iterator
 from typing import Any, ClassVar
 
 import gymnasium
@@ -337,7 +338,8 @@ def _make(env_id: str, config: GymGoalEnvConfig, render_mode: str | None) -> gym
     if config.max_episode_steps is not None:
         options["max_episode_steps"] = config.max_episode_steps
     try:
-        return gymnasium.make(env_id, **options)
+        with _private_tempdir():
+            return gymnasium.make(env_id, **options)
     except gymnasium.error.Error as err:
         raise UserError(
             f"gymnasium.make('{env_id}') failed: {err}. {robotics_note}".rstrip()
@@ -350,6 +352,19 @@ def _make(env_id: str, config: GymGoalEnvConfig, render_mode: str | None) -> gym
         ) from None
     except Exception as err:  # anything the env's own constructor raises
         raise UserError(build_failure(env_id, f"gymnasium.make('{env_id}')", err)) from None
+
+
+@contextlib.contextmanager
+def _private_tempdir() -> Iterator[None]:
+    """Build inside a temporary folder of our own: Gymnasium-Robotics' mazes write their model
+    XML next to a TemporaryDirectory (in the system temp folder) and never delete it, one file
+    per env made; the model is loaded in the constructor, so the folder can go after it."""
+    with tempfile.TemporaryDirectory(prefix="etgl-gym-") as own:
+        before, tempfile.tempdir = tempfile.tempdir, own
+        try:
+            yield
+        finally:
+            tempfile.tempdir = before
 
 
 def build_failure(env_id: str, stage: str, err: Exception) -> str:
