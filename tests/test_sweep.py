@@ -324,7 +324,8 @@ if __name__ == "__main__":
     plan = json.loads(Path(sys.argv[1]).read_text())
     trials = [TrialSpec(t["id"], RunConfig.model_validate(t["config"]), t["labels"])
               for t in plan]
-    options = SweepOptions(workers=int(sys.argv[3]), live=False)
+    executor = sys.argv[4] if len(sys.argv) > 4 else "local"
+    options = SweepOptions(workers=int(sys.argv[3]), live=False, executor=executor)
     console = Console()
     result = run_sweep("test", trials, Path(sys.argv[2]), options, console,
                        command=["etgl", "test"])
@@ -333,7 +334,12 @@ if __name__ == "__main__":
 
 
 def _start_driver(
-    tmp_path: Path, trials: list[TrialSpec], out: Path, workers: int
+    tmp_path: Path,
+    trials: list[TrialSpec],
+    out: Path,
+    workers: int,
+    executor: str = "local",
+    **popen: Any,
 ) -> subprocess.Popen[str]:
     specs = tmp_path / "trials.json"
     plan = [
@@ -343,10 +349,11 @@ def _start_driver(
     script = tmp_path / "driver.py"
     script.write_text(DRIVER)
     return subprocess.Popen(
-        [sys.executable, str(script), str(specs), str(out), str(workers)],
+        [sys.executable, str(script), str(specs), str(out), str(workers), executor],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
+        **popen,
     )
 
 
@@ -462,6 +469,39 @@ def test_the_ray_executor_runs_a_sweep_on_a_local_instance(
     assert not ray.is_initialized()  # the instance it started is shut down
     for spec in trials:
         assert numbers(out / "trials" / spec.id) == numbers(finished["out"] / "trials" / spec.id)
+
+
+def test_ctrl_c_ends_a_ray_sweep_within_seconds_with_ray_quiet_on_the_terminal(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "sweep"
+    trials = [tiny_trial(seed, "schedule.frames=400000") for seed in (0, 1)]
+    # Its own process group, which the test's SIGINT reaches whole, as a terminal's Ctrl-C
+    # reaches the sweep and the Ray processes it started. A home without ~/.ray: Ray's core
+    # then logs that it made an authentication token, straight to file descriptor 2.
+    home = {**os.environ, "HOME": str(tmp_path)}
+    driver = _start_driver(tmp_path, trials, out, 2, "ray", start_new_session=True, env=home)
+    try:
+        for spec in trials:
+            _wait_for_checkpoint(out / "trials" / spec.id, driver)
+        pressed = time.monotonic()
+        os.killpg(driver.pid, signal.SIGINT)
+        text, _ = driver.communicate(timeout=60)
+        took = time.monotonic() - pressed
+    finally:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+            driver.communicate()
+    assert driver.returncode == 130, text
+    assert took < 15, f"{took:.1f} s from Ctrl-C to exit"  # measured 3.0-3.7 s on 2 cores
+    for spec in trials:  # each checkpointed where it stopped
+        status = read_status(out / "trials" / spec.id) or {}
+        assert status["status"] == "interrupted" and status["signal"] == "SIGINT", status
+        assert status["checkpoint_frames"] == status["frames"] > 0
+    # Ray's own lines ("[2026-12-17 23:36:25,009 I 2879 2879] ...") stay in ray.log.
+    assert not [line for line in text.splitlines() if line.startswith("[20")], text
+    assert text.startswith("sweep test: 2 trials (2 to run) on a local Ray instance"), text
+    assert "authentication token" in (out / "ray.log").read_text()
 
 
 def test_a_ray_address_nobody_answers_is_refused_at_once_naming_it(tmp_path: Path) -> None:

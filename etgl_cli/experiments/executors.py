@@ -156,10 +156,13 @@ class TrialExecutor(Protocol):
         ...
 
 
-def make_executor(workers: int | None, executor: str, ray_address: str | None) -> TrialExecutor:
-    """``workers`` None: one per core (local) or the cluster's CPUs (Ray)."""
+def make_executor(
+    workers: int | None, executor: str, ray_address: str | None, log: Path | None = None
+) -> TrialExecutor:
+    """``workers`` None: one per core (local) or the cluster's CPUs (Ray). ``log``: where Ray's
+    own output goes (kept off the terminal), written once its folder exists."""
     if executor == "ray":
-        return RayExecutor(workers, ray_address)
+        return RayExecutor(workers, ray_address, log)
     count = workers or os.cpu_count() or 1
     return InProcessExecutor() if count == 1 else LocalPoolExecutor(count)
 
@@ -416,19 +419,49 @@ def check_reachable(address: str, timeout: float = RAY_CONNECT_TIMEOUT_S) -> Non
         ) from None
 
 
-class RayExecutor:
-    """One Ray task per trial (``num_cpus=1``); a local Ray instance unless ``address``."""
+@contextlib.contextmanager
+def native_output_into(sink: Any) -> Iterator[None]:
+    """File descriptors 1 and 2 into ``sink`` for the block: Ray's C++ core writes its log
+    lines there directly, past Python's ``sys.stdout``/``sys.stderr``."""
+    import sys
 
-    def __init__(self, workers: int | None, address: str | None) -> None:
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    saved = [os.dup(1), os.dup(2)]
+    try:
+        os.dup2(sink.fileno(), 1)
+        os.dup2(sink.fileno(), 2)
+        yield
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):
+                stream.flush()
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in saved:
+            os.close(fd)
+
+
+class RayExecutor:
+    """One Ray task per trial (``num_cpus=1``); a local Ray instance unless ``address``.
+    What Ray prints while it starts and stops goes to ``log`` (the sweep folder's ray.log)."""
+
+    def __init__(self, workers: int | None, address: str | None, log: Path | None = None) -> None:
+        import tempfile
+
         if address:
             check_reachable(address)  # ray.init waits minutes for an address nobody answers
         import ray
 
         self.ray = ray
         self.address = address
+        self.log = log
+        self.noise = tempfile.TemporaryFile()  # noqa: SIM115 (held until close)
         self.started_here = not ray.is_initialized()
         if self.started_here:
-            self._init(workers, address)
+            with native_output_into(self.noise):
+                self._init(workers, address)
         cpus = int(ray.cluster_resources().get("CPU", 1))
         self.limit = max(1, min(workers, cpus) if workers else cpus)
 
@@ -512,4 +545,11 @@ class RayExecutor:
 
     def close(self) -> None:
         if self.started_here and self.ray.is_initialized():
-            self.ray.shutdown()
+            with native_output_into(self.noise):
+                self.ray.shutdown()
+        self.noise.seek(0)
+        noise = self.noise.read()
+        self.noise.close()
+        if noise and self.log is not None and self.log.parent.is_dir():
+            with self.log.open("ab") as f:  # a rerun of the sweep appends its own
+                f.write(noise)

@@ -55,6 +55,7 @@ if TYPE_CHECKING:
     from etgl_cli.config import RunConfig
 
 PLAN_FILE = "sweep.json"
+RAY_LOG = "ray.log"  # what Ray itself prints, kept off the terminal
 PLAN_FORMAT = 1
 TRIALS_DIR = "trials"
 ERRORS_DIR = "errors"
@@ -439,7 +440,7 @@ def run_sweep(
     # Ray starts (or joins its cluster) before the plan is written: a wrong address writes
     # nothing. With nothing left to run, no executor starts at all.
     executor = (
-        make_executor(options.workers, options.executor, options.ray_address)
+        make_executor(options.workers, options.executor, options.ray_address, out / RAY_LOG)
         if todo
         else NothingToRun()
     )
