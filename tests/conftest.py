@@ -12,6 +12,12 @@ from etgl_cli.storage import Episode
 LEARNING_TEST = "test_learning.py::test_etgl_ddpg_learns_umaze_on_most_seeds"
 
 
+def pytest_collection_modifyitems(session, config, items):
+    """The learning test last: it waits for its probes, and every test before it runs beside
+    them (after it, a test would run with the probes' core idle)."""
+    items.sort(key=lambda item: item.nodeid.endswith(LEARNING_TEST))
+
+
 def pytest_collection_finish(session):
     """The learning test's probes take minutes: start them as soon as it is known to run
     (after -k and -m have deselected what they deselect)."""

@@ -430,6 +430,25 @@ def test_replayed_option_reproduces_the_trajectory_exactly(name):
         assert np.array_equal(env.get_state(), expected)
 
 
+@pytest.mark.parametrize("name", sorted(ENVS))
+def test_one_state_simulates_as_in_a_batch_out_of_box_actions_clipped(name):
+    """The tree search simulates one node at a time (its own fast path): the same numbers as
+    the batch form, actions outside the box clipped alike, NaN refused."""
+    env = ENVS[name]()
+    env.reset(seed=3)
+    rng = np.random.default_rng(8)
+    state = env.get_state()[None]
+    for _ in range(200):
+        action = rng.uniform(-2.0, 2.0, size=(1, 2)).astype(np.float32)
+        one, one_goal = env.simulate(state, action, rng)
+        two, two_goals = env.simulate(np.repeat(state, 2, 0), np.repeat(action, 2, 0), rng)
+        assert one.shape == state.shape and one_goal.shape == (1, 2)
+        assert np.array_equal(one[0], two[1]) and np.array_equal(one_goal[0], two_goals[1])
+        state = one
+    with pytest.raises(ValueError, match="NaN"):
+        env.simulate(state, np.array([[np.nan, 0.0]]), rng)
+
+
 @pytest.mark.parametrize(("blocks", "speed"), [("solid", 1.0), ("original", 0.1)])
 def test_replayed_pushes_are_exact(blocks, speed):
     """Options that push block 1 (kinematically, or through MuJoCo contacts) replay exactly."""

@@ -630,6 +630,15 @@ class PointMazeEnv(gymnasium.Env):
         Returns ``(next_states [N, S], achieved_goals [N, 2])``, float64. The dynamics have no
         noise, so ``rng`` is not drawn from.
         """
+        if (
+            type(states) is np.ndarray
+            and states.shape == (1, self.state_size)
+            and states.dtype == np.float64
+            and states.flags.c_contiguous
+            and type(actions) is np.ndarray
+            and actions.size == 2
+        ):
+            return self._simulate_one(states, actions)
         states = np.ascontiguousarray(states, dtype=np.float64).reshape(-1, self.state_size)
         acts = np.asarray(actions, dtype=np.float64).reshape(-1, 2)
         if acts.shape[0] != states.shape[0]:
@@ -648,6 +657,22 @@ class PointMazeEnv(gymnasium.Env):
             get_state(model, data, out[i], _INTEGRATION)
             goals[i] = qpos[:2]
         return out, goals
+
+    def _simulate_one(self, state: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``simulate`` of one state [1, S], as the tree search calls it once per node: the
+        same steps and numbers in plain floats (numpy's per-call overhead was a third of a
+        search's time)."""
+        a0, a1 = action.reshape(2).tolist()
+        if a0 != a0 or a1 != a1:
+            raise ValueError("actions contain NaN")
+        a0 = -MOVE_HIGH if a0 < -MOVE_HIGH else (MOVE_HIGH if a0 > MOVE_HIGH else a0)
+        a1 = -TURN_HIGH if a1 < -TURN_HIGH else (TURN_HIGH if a1 > TURN_HIGH else a1)
+        sim = self._scratch
+        mujoco.mj_setState(self.model, sim.data, state[0], _INTEGRATION)
+        self._advance(sim, a0, a1)
+        out = np.empty_like(state)
+        mujoco.mj_getState(self.model, sim.data, out[0], _INTEGRATION)
+        return out, sim.qpos[None, :2].copy()
 
     # ----------------------------------------------------------------- coverage & drawing
 
