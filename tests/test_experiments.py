@@ -6,6 +6,9 @@ from __future__ import annotations
 import csv
 import json
 import math
+import shutil
+import subprocess
+from html.parser import HTMLParser
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +21,7 @@ from etgl_cli.errors import UserError
 from etgl_cli.experiments import plan as cmp
 from etgl_cli.experiments import plot as plt_
 from etgl_cli.experiments import report as rep
+from etgl_cli.experiments import runs as runs_
 from etgl_cli.experiments import stats
 from etgl_cli.experiments.plan import registered_studies
 from etgl_cli.experiments.quick import scaled_decay
@@ -699,7 +703,7 @@ def test_help_of_the_experiment_commands_imports_nothing_heavy() -> None:
 
 
 def test_a_metrics_row_cut_by_a_kill_is_not_read_as_an_evaluation(tmp_path):
-    from etgl_cli.experiments.report import read_evaluations
+    from etgl_cli.experiments.runs import read_evaluations
 
     path = tmp_path / "metrics.csv"
     path.write_text("frames,eval_success,coverage\n1000,0.5,0.2\n2000,0.3")  # "0.35" cut short
@@ -739,19 +743,19 @@ def test_report_reads_a_running_run_whose_process_died_as_interrupted(tmp_path: 
 
 def test_a_run_is_labelled_against_the_value_set_it_is_closest_to() -> None:
     text = cfg.resolve(set_data={"preset_values": "thesis-text"}, flag_data={"env": "wallmaze"})
-    assert rep.run_method(text) == "etgl-model[preset_values=thesis-text]"
+    assert runs_.run_method(text) == "etgl-model[preset_values=thesis-text]"
     # A run made before value sets were recorded: the thesis text's values, no preset_values.
     old = text.model_dump(mode="json")
     old.pop("preset_values")
-    assert rep.run_method(cfg.RunConfig.model_validate(old)) == (
+    assert runs_.run_method(cfg.RunConfig.model_validate(old)) == (
         "etgl-model[preset_values=thesis-text]"
     )
     goal = cfg.resolve(
         set_data={"preset_values": "thesis-text", "explorer": {"stop": "goal"}},
         flag_data={"env": "wallmaze"},
     )
-    assert rep.run_method(goal) == "etgl-model[preset_values=thesis-text,explorer.stop=goal]"
-    assert rep.run_method(cfg.resolve(flag_data={"env": "wallmaze"})) == "etgl-model"
+    assert runs_.run_method(goal) == "etgl-model[preset_values=thesis-text,explorer.stop=goal]"
+    assert runs_.run_method(cfg.resolve(flag_data={"env": "wallmaze"})) == "etgl-model"
 
 
 @pytest.mark.parametrize(
@@ -789,3 +793,131 @@ def test_report_names_each_damaged_file_and_never_shows_a_cut_run_as_finished(
     assert "damaged" in notes and said in notes
     if status != "finished":
         assert "1 finished" not in notes
+
+
+# --------------------------------------------------------------------------- report --html
+
+
+class _Page(HTMLParser):
+    """What a report page holds: its tables (cell texts), images, links, scripts."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.tables: list[list[list[str]]] = []
+        self.images: list[str] = []
+        self.links: list[str] = []
+        self.external: list[str] = []
+        self.scripts = 0
+        self.pre: list[str] = []
+        self._cell: list[str] | None = None
+        self._in_pre = False
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        values = dict(attrs)
+        for key in ("src", "href"):
+            if (values.get(key) or "").startswith(("http:", "https:", "//")):
+                self.external.append(values[key] or "")
+        if tag == "table":
+            self.tables.append([])
+        elif tag == "tr":
+            self.tables[-1].append([])
+        elif tag in ("td", "th"):
+            self._cell = []
+        elif tag == "img":
+            self.images.append(values.get("src") or "")
+        elif tag == "a":
+            self.links.append(values.get("href") or "")
+        elif tag == "script":
+            self.scripts += 1
+        elif tag == "pre":
+            self._in_pre = True
+            self.pre.append("")
+
+    def handle_endtag(self, tag: str) -> None:
+        if tag in ("td", "th") and self._cell is not None:
+            self.tables[-1][-1].append("".join(self._cell))
+            self._cell = None
+        elif tag == "pre":
+            self._in_pre = False
+
+    def handle_data(self, data: str) -> None:
+        if self._cell is not None:
+            self._cell.append(data)
+        if self._in_pre:
+            self.pre[-1] += data
+
+
+def test_report_html_is_one_self_contained_page_of_the_tables_figures_and_runs(
+    hand_runs: Path,
+) -> None:
+    import base64
+
+    result = invoke(["report", str(hand_runs), "--at", "1k,3k", "--backend", "numpy", "--html"])
+    assert result.exit_code == 0, result.output
+    page = _Page()
+    page.feed((hand_runs / "report.html").read_text(encoding="utf-8"))
+    assert page.external == [] and page.scripts == 0  # readable offline, nothing fetched
+    summary, poi, runs = page.tables
+    assert summary[0][:3] == ["method", "runs", "frames"]
+    assert summary[0][3:] == [
+        "final success",
+        "best success",
+        "final coverage",
+        "best coverage",
+        "success@1k",
+        "success@3k",
+    ]
+    ddpg, etgl = summary[1], summary[2]  # the numbers of the hand-computed test above
+    assert ddpg[:3] == ["ddpg", "4/4", "3k"] and ddpg[3].startswith("0.45 [")
+    assert ddpg[4].startswith("0.50 [") and ddpg[5].startswith("0.25 [")
+    assert etgl[:3] == ["etgl-model", "2/3 (1 interrupted)", "3k-4k (mixed)"]
+    assert etgl[3].startswith("0.75 [") and etgl[7].startswith("0.60 [")
+    assert etgl[8].startswith("0.75 [") and etgl[8].endswith("(2/3)")  # 2 of 3 got to 3k
+    assert poi == [
+        ["P(row > column)", "ddpg", "etgl-model"],
+        ["ddpg", "-", "0.19"],
+        ["etgl-model", "0.81", "-"],
+    ]
+    # Every figure the report drew, embedded as a PNG, and saved beside the page too.
+    figures = sorted(p.name for p in hand_runs.glob("*.png"))
+    assert figures == ["coverage.png", "success.png", "terminal-wallmaze.png"]
+    assert len(page.images) == 3
+    for src in page.images:
+        head, data = src.split(",", 1)
+        assert head == "data:image/png;base64" and base64.b64decode(data)[:4] == b"\x89PNG"
+    # The runs: one row each, a link to its folder (relative, so the page can move with them)
+    # and its whole config.
+    assert runs[0][:6] == ["method", "seed", "status", "frames", "final", "best"]
+    statuses = {(row[0], row[1]): row[2] for row in runs[1:]}
+    assert statuses[("etgl-model", "2")] == "interrupted" and len(statuses) == 7
+    assert {(hand_runs / link).resolve() for link in page.links} == {
+        p.resolve() for p in hand_runs.iterdir() if p.is_dir()
+    }
+    assert len(page.pre) == 7 and all('[env]\nname = "wallmaze"' in text for text in page.pre)
+    assert "report.html" in result.output
+
+
+@pytest.mark.skipif(not shutil.which("chromium"), reason="no chromium (Debian package chromium)")
+def test_report_html_renders_in_headless_chromium(hand_runs: Path, tmp_path: Path) -> None:
+    from PIL import Image
+
+    assert invoke(["report", str(hand_runs), "--backend", "numpy", "--html"]).exit_code == 0
+    shot = tmp_path / "page.png"
+    subprocess.run(
+        [
+            "chromium",
+            "--headless=new",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--window-size=1280,2400",
+            f"--screenshot={shot}",
+            (hand_runs / "report.html").resolve().as_uri(),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
+    pixels = np.asarray(Image.open(shot).convert("L"))
+    assert pixels.shape == (2400, 1280)
+    # Tables and figures drawn: a good share of the page is not background.
+    assert (pixels < 200).mean() > 0.02

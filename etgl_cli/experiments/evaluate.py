@@ -275,7 +275,7 @@ def evaluate_command(
     from rich.console import Console
     from rich.table import Table
 
-    from etgl_cli.experiments.report import collect_runs
+    from etgl_cli.experiments.runs import collect_runs
 
     if actor is not None and actor not in ("online", "target"):
         raise UserError(f"--actor '{actor}' is not an actor; use online or target.")

@@ -35,7 +35,7 @@ from etgl_cli.errors import UserError
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from etgl_cli.experiments.report import RunRecord
+    from etgl_cli.experiments.runs import RunRecord
     from etgl_cli.experiments.stats import Backend
 
 FORMATS = ("png", "svg", "pdf")
@@ -534,7 +534,7 @@ def plot(
     """Figures of runs: success and coverage curves, where episodes ended (Figs 5.7-5.9)."""
     from rich.console import Console
 
-    from etgl_cli.experiments.report import (
+    from etgl_cli.experiments.runs import (
         collect_runs,
         output_folder,
         parse_backend,

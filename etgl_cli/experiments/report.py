@@ -30,15 +30,13 @@ count half): the whole matrix per environment, with CIs for the reference method
 default the first) against each other one.
 
 Outputs, in ``--out`` (default: the folder given, when one sweep folder or folder of runs is):
-``report.csv`` (a row per group), ``improvement.csv`` (a row per pair), ``report.md``.
+``report.csv`` (a row per group), ``improvement.csv`` (a row per pair), ``report.md``; with
+``--html`` also the figures and ``report.html``, one self-contained page (html_report.py).
 """
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import io
-import json
 import math
 import re
 import shlex
@@ -50,359 +48,20 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from etgl_cli.errors import UserError, did_you_mean
+from etgl_cli.experiments.runs import (
+    RunRecord,
+    collect_runs,
+    output_folder,
+    parse_backend,
+    warn_damaged,
+)
 
 if TYPE_CHECKING:
     from rich.console import Console
 
-    from etgl_cli.config import RunConfig
     from etgl_cli.experiments.stats import Backend, Interval
 
 REPORT_FILES = ("report.csv", "improvement.csv", "report.md")
-UNRECORDED = "unrecorded"
-LABEL_KEYS_NOT_METHOD = {"seed", "protocol", "study"}
-
-# --------------------------------------------------------------------------- reading runs
-
-
-@dataclass(frozen=True)
-class Evaluation:
-    frames: int
-    success: float | None
-    coverage: float | None
-    tree_steps: int = 0  # env steps real-time trees walked beyond the frames (not stored)
-
-    def at_axis(self, axis: str) -> int:
-        """Where the evaluation lies on an x-axis: ``frames`` (stored steps, the thesis's) or
-        ``env-steps`` (every step the env took: frames + tree steps)."""
-        return self.frames + self.tree_steps if axis == "env-steps" else self.frames
-
-
-@dataclass
-class RunRecord:
-    """One run as its folder says now."""
-
-    run_dir: Path
-    env: str
-    method: str
-    seed: int
-    protocol: str
-    status: str  # finished, interrupted, failed, running, pending
-    config: RunConfig
-    evals: list[Evaluation] = field(default_factory=list)
-    sweep: Path | None = None
-    command: str | None = None  # the sweep's command line, as recorded in sweep.json
-    problems: list[str] = field(default_factory=list)  # damaged files, each named
-
-    @property
-    def planned_frames(self) -> int:
-        return self.config.schedule.frames
-
-    @property
-    def eval_every(self) -> int:
-        return self.config.schedule.eval_every
-
-    @property
-    def frames_done(self) -> int:
-        return self.evals[-1].frames if self.evals else 0
-
-    @property
-    def finished(self) -> bool:
-        return self.status == "finished" and bool(self.evals)
-
-    def successes(self) -> list[float]:
-        return [e.success for e in self.evals if e.success is not None]
-
-    def coverages(self) -> list[float]:
-        return [e.coverage for e in self.evals if e.coverage is not None]
-
-    def at(self, x: int, axis: str = "frames") -> Evaluation | None:
-        """The first evaluation at or after ``x`` on ``axis`` (frames, or env-steps: frames +
-        tree steps), with a success value."""
-        for e in self.evals:
-            if e.at_axis(axis) >= x and e.success is not None:
-                return e
-        return None
-
-    @property
-    def missing_evaluations(self) -> int:
-        """Evaluations its frames call for (one per eval_every) that metrics.csv lacks."""
-        expected = self.frames_done // self.eval_every
-        return max(0, expected - len(self.successes()))
-
-
-def _number(text: Any) -> float | None:
-    try:
-        value = float(text)
-    except (TypeError, ValueError):
-        return None
-    return value if math.isfinite(value) else None
-
-
-def read_evaluations(metrics_csv: Path, problems: list[str] | None = None) -> list[Evaluation]:
-    """Every evaluation row of a ``metrics.csv``. A half-written last line (a kill mid-write)
-    and rows that are not evaluations are skipped, and said in ``problems`` when given."""
-    if not metrics_csv.is_file():
-        return []
-    out = []
-    try:
-        text = metrics_csv.read_text()
-    except (OSError, UnicodeDecodeError) as err:
-        if problems is not None:
-            problems.append(f"{metrics_csv} cannot be read ({err})")
-        return []
-    if text and not text.endswith("\n"):  # a row cut by a kill mid-write: not an evaluation
-        text = text[: text.rfind("\n") + 1]
-        if problems is not None:
-            problems.append(f"{metrics_csv}: its last line is cut short (skipped)")
-    junk = 0
-    with io.StringIO(text, newline="") as handle:
-        for row in csv.DictReader(handle):
-            frames = _number(row.get("frames"))
-            success = _number(row.get("eval_success"))
-            unreadable = success is None and (row.get("eval_success") or "").strip() != ""
-            if frames is None or frames != int(frames) or unreadable:
-                junk += 1
-                continue
-            tree_steps = _number(row.get("tree_steps")) or 0.0
-            out.append(
-                Evaluation(int(frames), success, _number(row.get("coverage")), int(tree_steps))
-            )
-    if junk and problems is not None:
-        problems.append(f"{metrics_csv}: {junk} row(s) are not evaluations (skipped)")
-    return out
-
-
-def _checked_status(folder: Path, status: str, evals: list[Evaluation], problems: list[str]) -> str:
-    """A finished run whose metrics.csv stops short of its summary is not shown as finished."""
-    if status != "finished":
-        return status
-    try:
-        total = int(json.loads((folder / "summary.json").read_text())["frames"])
-    except (OSError, ValueError, KeyError, TypeError):
-        problems.append(f"{folder / 'summary.json'} is missing or not etgl's summary")
-        return "interrupted"
-    if not evals or evals[-1].frames != total:
-        last = f"{evals[-1].frames:,} frames" if evals else "no evaluation"
-        problems.append(
-            f"{folder / 'metrics.csv'} ends at {last} but the run finished at {total:,} "
-            "frames: it was cut or changed, so the run is shown as interrupted"
-        )
-        return "interrupted"
-    return status
-
-
-# How long a run trains, how it is measured and how often it checkpoints: runs that differ
-# only in these are the same method (the report notes different lengths and eval grids).
-SCHEDULE_KEYS_NOT_METHOD = ("frames", "checkpoint_every", "eval_every", "eval_episodes")
-
-
-def _option_text(value: Any) -> str:
-    if isinstance(value, float):
-        return f"{value:g}"
-    if isinstance(value, list):
-        return "[" + ",".join(_option_text(v) for v in value) + "]"
-    return str(value)
-
-
-def _differences(config: RunConfig, base: RunConfig) -> list[str]:
-    """What ``config`` sets apart from ``base``: switched strategies, then options."""
-    from etgl_cli.describe import flatten
-
-    changed = []
-    for section in ("algo", "explorer", "buffer", "returns", "relabel"):
-        mine, theirs = getattr(config, section), getattr(base, section)
-        if mine.get("name") != theirs.get("name") or mine.get("model") != theirs.get("model"):
-            name = str(mine.get("name"))
-            if "model" in mine:
-                name += f":{mine['model']}"
-            changed.append(f"{section}={name}")
-            continue
-        ours, preset = flatten({section: mine}), flatten({section: theirs})
-        changed += [
-            f"{key}={_option_text(value)}"
-            for key, value in ours.items()
-            if key in preset and preset[key] != value
-        ]
-    ours = config.schedule.model_dump()
-    preset = base.schedule.model_dump()
-    changed += [
-        f"schedule.{key}={_option_text(value)}"
-        for key, value in ours.items()
-        if key not in SCHEDULE_KEYS_NOT_METHOD and preset.get(key) != value
-    ]
-    return changed
-
-
-def run_method(config: RunConfig) -> str:
-    """A lone run's method: its preset, with the strategies it switched from the preset's and
-    the options it set (``etgl-model[buffer.beta_retention=reservoir]``), so that runs set
-    apart by ``--set`` are never pooled under one label. It is read against the preset value
-    set (``preset_values``) it is closest to, so a run of the thesis text's values made before
-    value sets were recorded reads ``etgl-model[preset_values=thesis-text]`` too."""
-    from etgl_cli import config as cfg
-    from etgl_cli import registry
-
-    flags = {"env": config.env}
-    try:
-        default = cfg.resolve(file_data={"preset": config.preset}, flag_data=flags)
-        offered = registry.get("presets", config.preset).obj()
-    except UserError:
-        return config.preset
-    value_sets: tuple[str | None, ...] = cfg.preset_value_sets(offered) or (None,)
-    recorded = config.preset_values or value_sets[0]
-    candidates: list[tuple[int, int, list[str]]] = []
-    for rank, value_set in enumerate(value_sets):
-        base = default
-        if value_set is not None and value_set != default.preset_values:
-            base = cfg.resolve(
-                file_data={"preset": config.preset, "preset_values": value_set}, flag_data=flags
-            )
-        changed = _differences(config, base)
-        if value_set != default.preset_values:
-            changed.insert(0, f"preset_values={value_set}")
-        # Fewest differences wins; on a tie the recorded value set, then the preset's order.
-        candidates.append((len(changed), 0 if value_set == recorded else 1 + rank, changed))
-    changed = min(candidates, key=lambda c: (c[0], c[1]))[2]
-    return f"{config.preset}[{','.join(changed)}]" if changed else config.preset
-
-
-def _sweep_method(labels: dict[str, Any], ident: str) -> str:
-    """A trial's ``method`` label; else its other labels (``et-greedy:env budget=5``)."""
-    if "method" in labels:
-        return str(labels["method"])
-    parts = [(k, v) for k, v in labels.items() if k not in LABEL_KEYS_NOT_METHOD]
-    if not parts:
-        return ident
-    return " ".join([str(parts[0][1]), *(f"{k}={v}" for k, v in parts[1:])])
-
-
-def _read_sweep(folder: Path) -> list[RunRecord]:
-    from etgl_cli.experiments.sweep import load_sweep
-    from etgl_cli.trial import load_run_config
-
-    plan, outcomes = load_sweep(folder)
-    command = shlex.join(plan.command) if plan.command else None
-    records = []
-    for spec, outcome in zip(plan.trials, outcomes, strict=True):
-        labels = spec.labels or {}
-        config = spec.config
-        if (Path(outcome.run_dir) / "config.toml").is_file():
-            # The trial's own config: an extended run (--resume --frames) says its new length.
-            with contextlib.suppress(UserError):
-                config = load_run_config(Path(outcome.run_dir))
-        problems: list[str] = []
-        evals = read_evaluations(Path(outcome.run_dir) / "metrics.csv", problems)
-        status = _checked_status(Path(outcome.run_dir), outcome.status, evals, problems)
-        records.append(
-            RunRecord(
-                run_dir=Path(outcome.run_dir),
-                env=str(config.env["name"]),
-                method=_sweep_method(labels, spec.id),
-                seed=int(labels.get("seed", config.seed)),
-                protocol=str(labels.get("protocol", UNRECORDED)),
-                status=status,
-                config=config,
-                evals=evals,
-                sweep=folder,
-                command=command,
-                problems=problems,
-            )
-        )
-    return records
-
-
-def _read_run(folder: Path) -> RunRecord:
-    from etgl_cli.run_folder import inspect_run, load_run_config
-
-    config = load_run_config(folder)
-    problems: list[str] = []
-    found = inspect_run(folder)
-    recorded = found.recorded
-    if recorded is None and (folder / "run.json").exists():
-        problems.append(f"{folder / 'run.json'} is not readable JSON; status unknown")
-    status = recorded or "pending"
-    if status == "finished" and not (folder / "summary.json").is_file():
-        status = "interrupted"
-    # "running" with nobody holding the folder's lock: its process died (a kill, a reboot)
-    # without writing its end, as a sweep reads its trials.
-    if status == "running" and found.holder is None:
-        status = "interrupted"
-    evals = read_evaluations(folder / "metrics.csv", problems)
-    if recorded is None and problems and evals:  # it ran, whatever its status file says
-        status = "interrupted"
-    return RunRecord(
-        run_dir=folder,
-        env=str(config.env["name"]),
-        method=run_method(config),
-        seed=config.seed,
-        protocol=UNRECORDED,
-        status=_checked_status(folder, status, evals, problems),
-        config=config,
-        evals=evals,
-        problems=problems,
-    )
-
-
-def _kind(folder: Path) -> str | None:
-    from etgl_cli.experiments.sweep import PLAN_FILE
-    from etgl_cli.rundir import holds_run
-
-    if (folder / PLAN_FILE).is_file():
-        return "sweep"
-    if holds_run(folder):
-        return "run"
-    return None
-
-
-def _children(folder: Path) -> list[tuple[Path, str]]:
-    found = []
-    for child in sorted(p for p in folder.iterdir() if p.is_dir()):
-        kind = _kind(child)
-        if kind is not None:
-            found.append((child, kind))
-    return found
-
-
-def check_inputs(dirs: list[Path]) -> list[tuple[Path, str]]:
-    """Each input as (folder, "sweep" | "run"); a missing folder or one holding no runs is a
-    ``UserError``."""
-    if not dirs:
-        raise UserError("Give one or more run or sweep folders (e.g. runs/compare-umaze-1a2b3c4d).")
-    found: list[tuple[Path, str]] = []
-    for folder in dirs:
-        if not folder.exists():
-            raise UserError(f"'{folder}' does not exist; give a run folder or a sweep folder.")
-        if not folder.is_dir():
-            raise UserError(f"'{folder}' is a file; give a run folder or a sweep folder.")
-        kind = _kind(folder)
-        if kind is not None:
-            found.append((folder, kind))
-            continue
-        inside = _children(folder)
-        if not inside:
-            raise UserError(
-                f"'{folder}' holds no etgl runs: no sweep.json, no run files (config.toml, "
-                "metrics.csv...) and no run or sweep folder inside it. Give the folder a run or "
-                "a sweep was written to."
-            )
-        found += inside
-    return found
-
-
-def collect_runs(dirs: list[Path]) -> list[RunRecord]:
-    """Every run under ``dirs`` (each read once, even if given twice)."""
-    records: list[RunRecord] = []
-    seen: set[Path] = set()
-    for folder, kind in check_inputs(dirs):
-        batch = _read_sweep(folder) if kind == "sweep" else [_read_run(folder)]
-        for record in batch:
-            key = record.run_dir.resolve()
-            if key not in seen:
-                seen.add(key)
-                records.append(record)
-    return records
-
-
 # --------------------------------------------------------------------------- frames text
 
 _FRAMES = re.compile(r"^([0-9]+(?:\.[0-9]+)?)([kKmM]?)$")
@@ -984,20 +643,6 @@ def print_report(console: Console, report: Report) -> None:
 # --------------------------------------------------------------------------- the command
 
 
-def output_folder(dirs: list[Path], out: Path | None, command: str) -> Path:
-    """``--out``, or the one folder given when it is a sweep folder or a folder of runs."""
-    if out is not None:
-        if out.exists() and not out.is_dir():
-            raise UserError(f"--out '{out}' is a file; give a folder (it is created).")
-        return out
-    if len(dirs) == 1 and _kind(dirs[0]) != "run":
-        return dirs[0]
-    raise UserError(
-        f"etgl {command} writes its files into the folder given when that is one sweep folder "
-        "(or a folder of runs); for run folders or several folders, say where with --out DIR."
-    )
-
-
 DirsArg = Annotated[
     list[Path],
     typer.Argument(
@@ -1050,26 +695,61 @@ BackendOpt = Annotated[
 ]
 
 
-def warn_damaged(runs: list[RunRecord]) -> None:
-    """Each damaged file on stderr, by name (the report's notes say it too)."""
-    from rich.console import Console
+HtmlOpt = Annotated[
+    bool,
+    typer.Option(
+        "--html",
+        help="Also write report.html: one self-contained page (tables, every figure, the runs' "
+        "configs and the commands) to read offline or send to someone without etgl.",
+    ),
+]
 
-    err = Console(stderr=True)
-    for run in runs:
-        for problem in run.problems:
-            err.print(f"warning: {problem}", highlight=False, markup=False, soft_wrap=True)
+
+def args_after(flag: str, args: list[str]) -> list[str]:
+    """``[flag, value]`` as given in ``args``, or nothing."""
+    return args[args.index(flag) : args.index(flag) + 2] if flag in args else []
 
 
-def parse_backend(text: str | None) -> Backend | None:
-    from etgl_cli.experiments.stats import _rliable
+def _write_page(
+    runs: list[RunRecord],
+    result: Report,
+    target: Path,
+    dirs: list[Path],
+    args: list[str],
+    backend: Backend | None,
+    axis: str,
+) -> list[Path]:
+    """The figures (saved beside the page too) and report.html embedding them."""
+    from etgl_cli.experiments.html_report import HTML_FILE, PageSection, write_html
+    from etgl_cli.experiments.plot import write_figures
 
-    if text is None:
-        return None
-    if text not in ("rliable", "numpy"):
-        raise UserError(f"--backend '{text}' is not a statistics backend; use rliable or numpy.")
-    if text == "rliable" and _rliable()[0] is None:
-        raise UserError(f"--backend rliable: {_rliable()[2]}; or use --backend numpy.")
-    return text  # type: ignore[return-value]
+    # The figures' footnotes say how to redraw them: with etgl plot, so its flags only.
+    plot_args = [*(["--x", axis] if axis != "frames" else []), *args_after("--out", args)]
+    figures = write_figures(
+        runs, target, backend=backend, command_dirs=dirs, command_args=plot_args, axis=axis
+    )
+    sections = []
+    for section in result.sections:
+        header, rows = table_rows(result, section)
+        page = PageSection(result.title(section), header, rows, section.reference)
+        if section.improvements:
+            page.improvement_header, page.improvement_rows = _poi_matrix(section)
+            page.improvement_lines = [
+                f"P({i.x} > {i.y}) = {i.interval.point:.2f} [{i.interval.low:.2f}, "
+                f"{i.interval.high:.2f}] ({i.runs_x} vs {i.runs_y} runs)"
+                for i in section.improvements
+                if i.has_ci
+            ]
+        page.notes = [f"{g.method}: {note}" for g in section.groups for note in g.notes]
+        sections.append(page)
+    envs = ", ".join(dict.fromkeys(s.env for s in result.sections)) or "no runs"
+    shown = [r for s in result.sections for g in s.groups for r in g.runs]
+    problems = [p for r in runs for p in r.problems]
+    page_path = target / HTML_FILE
+    write_html(
+        page_path, f"etgl report: {envs}", sections, shown, figures, result.lines(), problems
+    )
+    return [*figures, page_path]
 
 
 def report(
@@ -1080,6 +760,7 @@ def report(
     reference: ReferenceOpt = None,
     backend: BackendOpt = None,
     x: XOpt = "frames",
+    html: HtmlOpt = False,
 ) -> None:
     """Tables of runs: IQM and 95% CIs, success at checkpoints, probability of improvement."""
     from rich.console import Console
@@ -1101,6 +782,8 @@ def report(
         args += ["--x", axis]
     if out is not None:
         args += ["--out", str(out)]
+    if html:
+        args.append("--html")
     result = build_report(
         runs,
         checkpoints=checkpoints,
@@ -1112,6 +795,8 @@ def report(
         axis=axis,
     )
     written = result.write(target)
+    if html:
+        written += _write_page(runs, result, target, dirs, args, chosen, axis)
     print_report(console, result)
     console.print(
         f"{', '.join(p.name for p in written)} written to {target}", highlight=False, markup=False
