@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import itertools
 import json
 from pathlib import Path
 
@@ -15,6 +16,7 @@ import etgl_cli as etgl
 from etgl_cli.build import build_components
 from etgl_cli.checkpoints import load_checkpoint
 from etgl_cli.cli import app
+from etgl_cli.experiments import video
 from etgl_cli.experiments.evaluate import wilson_interval
 from etgl_cli.rundir import RunLock
 from etgl_cli.trial import restore_checkpoint
@@ -178,8 +180,55 @@ def test_evaluate_draws_a_video_of_the_first_episodes(trained: Path, tmp_path: P
     with open(next((tmp_path / "ev").glob("*/episodes.csv")), newline="") as handle:
         lengths = [int(r["length"]) for r in csv.DictReader(handle)]
     assert 10 < frames <= sum(lengths) + 3
-    bad = runner.invoke(app, [*args, "--video", str(tmp_path / "agent.mp4")])
-    assert bad.exit_code == 2 and "ending in .gif" in bad.output
+    bad = runner.invoke(app, [*args, "--video", str(tmp_path / "agent.avi")])
+    assert bad.exit_code == 2 and ".gif and .mp4 videos" in bad.output
+    # Wall-maze has no renderer of its own: the env view is refused, naming the one it has.
+    env_view = runner.invoke(app, [*args, "--video", str(video), "--video-view", "env"])
+    assert env_view.exit_code == 2 and "--video-view layout draws its layout" in env_view.output
+
+
+@pytest.fixture(scope="module")
+def trained_umaze(tmp_path_factory) -> Path:
+    """A MuJoCo env's run, its episodes cut to 30 steps so a video of one is quick."""
+    run_dir = tmp_path_factory.mktemp("evaluate-umaze") / "run"
+    sets = [*TINY, "env.max_steps=30", "schedule.eval_every=600"]
+    config = etgl.make_config(env="umaze", preset="ddpg", frames=600, seed=0, sets=sets)
+    etgl.train(config, run_dir)
+    return run_dir
+
+
+@pytest.mark.skipif(video.gl_backend() is None, reason="no offscreen GL (libegl1 or libosmesa6)")
+def test_a_mujoco_env_is_rendered_by_mujoco_into_an_mp4(trained_umaze: Path, tmp_path: Path):
+    import imageio.v2 as imageio
+
+    path = tmp_path / "agent.mp4"
+    args = ["evaluate", str(trained_umaze), "--episodes", "1", "--out", str(tmp_path / "ev")]
+    result = runner.invoke(app, [*args, "--video", str(path)])  # auto: MuJoCo's renderer
+    assert result.exit_code == 0, result.output
+    frames = [frame for frame in imageio.get_reader(path)]  # not list(): its len() is inf
+    assert len(frames) == 31  # the reset and each of the 30 steps
+    assert frames[0].shape == (480, 480, 3)
+    steps = itertools.pairwise(frames)
+    moved = [np.abs(b.astype(int) - a.astype(int)).mean() for a, b in steps]
+    assert max(moved) > 0.05  # the robot moves across the frames
+    # The same episode drawn over the layout (matplotlib) is another video, not this one.
+    drawn = tmp_path / "drawn.mp4"
+    result = runner.invoke(app, [*args, "--video", str(drawn), "--video-view", "layout"])
+    assert result.exit_code == 0, result.output
+    assert imageio.get_reader(drawn).get_meta_data()["size"] != (480, 480)
+
+
+def test_no_offscreen_gl_is_one_paragraph_naming_what_to_install(
+    trained_umaze: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(video, "gl_backend", lambda: None)
+    args = ["evaluate", str(trained_umaze), "--episodes", "1", "--out", str(tmp_path / "ev")]
+    result = runner.invoke(app, [*args, "--video", str(tmp_path / "a.gif"), "--video-view", "env"])
+    assert result.exit_code == 2
+    text = " ".join(result.output.split())
+    for words in ("cannot render offscreen", "libegl1", "libosmesa6", "--video-view layout"):
+        assert words in text, words
+    assert not (tmp_path / "a.gif").exists()
 
 
 @pytest.mark.parametrize("preset", ["ddpg", "sac"])

@@ -20,6 +20,7 @@ from typing import Annotated, Any
 import typer
 
 from etgl_cli.errors import UserError
+from etgl_cli.experiments.video import VIEWS, check_video_path, record_video
 
 WILSON_Z = 1.959963984540054  # the 97.5% normal quantile: a 95% interval
 
@@ -160,65 +161,6 @@ def _ends_figure(evaluation: Evaluation) -> Any:
     return fig
 
 
-VIDEO_FORMATS = (".gif",)
-MAX_VIDEO_FRAMES = 240  # frames drawn per video (long episodes are subsampled evenly)
-
-
-def record_video(agent: Any, path: Path, episodes: int, seed: int) -> Path:
-    """A GIF of the agent's first ``episodes`` greedy episodes from ``seed``: the env's layout
-    (``plot_layout``), the goal, the path so far and where the agent is, one frame per step
-    (subsampled to at most ``MAX_VIDEO_FRAMES``)."""
-    import numpy as np
-    from PIL import Image
-
-    from etgl_cli.plots import agg_figure
-
-    if path.suffix.lower() not in VIDEO_FORMATS:
-        raise UserError(
-            f"--video '{path}': etgl writes {', '.join(VIDEO_FORMATS)} videos (Pillow, which "
-            "matplotlib brings); give a file name ending in .gif."
-        )
-    env = agent.make_env()
-    draw = getattr(env.unwrapped, "plot_layout", None)
-    if not callable(draw):
-        raise UserError(
-            f"The env '{agent.config.env['name']}' draws no layout (it has no plot_layout), so "
-            "etgl cannot draw its episodes; videos are for the envs that do (the built-in mazes)."
-        )
-    tracks: list[tuple[int, list[Any], Any, bool]] = []
-    for i in range(episodes):
-        obs, _ = env.reset(seed=seed if i == 0 else None)
-        positions = [np.asarray(obs["achieved_goal"], dtype=float)[:2]]
-        while True:
-            obs, _, terminated, truncated, info = env.step(agent.act(obs))
-            positions.append(np.asarray(obs["achieved_goal"], dtype=float)[:2])
-            if terminated or truncated:
-                break
-        success = bool(info.get("is_success", terminated))
-        tracks.append((i + 1, positions, np.asarray(obs["desired_goal"])[:2], success))
-    env.close()
-    steps = [(k, t) for k, (_, positions, _, _) in enumerate(tracks) for t in range(len(positions))]
-    stride = max(1, math.ceil(len(steps) / MAX_VIDEO_FRAMES))
-    frames = []
-    fig = agg_figure(4.0, 4.3, dpi=72)
-    for k, t in [*steps[::stride], steps[-1]]:
-        number, positions, goal, success = tracks[k]
-        fig.clear()
-        ax = fig.add_axes((0.02, 0.02, 0.96, 0.88))
-        draw(ax)
-        path_so_far = np.array(positions[: t + 1])
-        ax.plot(path_so_far[:, 0], path_so_far[:, 1], "-", color="tab:blue", linewidth=1.2)
-        ax.plot(*positions[t], "o", color="tab:blue", markersize=6)
-        ax.plot(*goal, "*", color="tab:orange", markersize=12)
-        ending = ("reached the goal" if success else "did not") if t == len(positions) - 1 else ""
-        fig.suptitle(f"episode {number}, step {t} {ending}".strip(), fontsize=9)
-        fig.canvas.draw()
-        frames.append(Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    frames[0].save(path, save_all=True, append_images=frames[1:], duration=60, loop=0)
-    return path
-
-
 def evaluation_name(evaluation: Evaluation) -> str:
     n = len(evaluation.episodes)
     which = "best-" if evaluation.checkpoint == "best.pt" else ""
@@ -263,13 +205,21 @@ def evaluate_command(
         Path | None,
         typer.Option(
             "--video",
-            help="Also draw the first episodes of each run into this GIF (one run: the file; "
-            "several: one file per run beside it).",
+            help="Also record the first episodes of each run into this .mp4 or .gif (one run: "
+            "the file; several: one file per run beside it).",
         ),
     ] = None,
     video_episodes: Annotated[
         int, typer.Option("--video-episodes", min=1, help="Episodes in the video.")
     ] = 1,
+    video_view: Annotated[
+        str,
+        typer.Option(
+            "--video-view",
+            help="env: the env's own renderer (MuJoCo's, offscreen through EGL or OSMesa); "
+            "layout: drawn over its layout with matplotlib (no GL); auto: env where it can.",
+        ),
+    ] = "auto",
 ) -> None:
     """Evaluate trained agents: success with a 95% interval, returns, where episodes end."""
     from rich.console import Console
@@ -281,11 +231,10 @@ def evaluate_command(
         raise UserError(f"--actor '{actor}' is not an actor; use online or target.")
     if checkpoint not in ("last", "best"):
         raise UserError(f"--checkpoint '{checkpoint}' is not one; use last or best.")
-    if video is not None and video.suffix.lower() not in VIDEO_FORMATS:
-        raise UserError(
-            f"--video '{video}': etgl writes {', '.join(VIDEO_FORMATS)} videos; give a file name "
-            "ending in .gif."
-        )
+    if video is not None:
+        check_video_path(video)
+        if video_view not in VIEWS:
+            raise UserError(f"--video-view '{video_view}' is not a view; use env, layout or auto.")
     runs = collect_runs(dirs)
     results = [evaluate_run(r.run_dir, episodes, seed, actor, checkpoint) for r in runs]
     console = Console()
@@ -327,6 +276,7 @@ def evaluate_command(
                 else video.with_name(f"{video.stem}-{result.run_dir.name}{video.suffix}")
             )
             agent = load(result.run_dir, actor=actor, checkpoint=checkpoint)
-            written.append(record_video(agent, target, video_episodes, seed))
+            source = (result.run_dir, checkpoint, actor)
+            written.append(record_video(agent, target, video_episodes, seed, video_view, source))
     folders = sorted({str(p.parent) for p in written})
     console.print(f"written: {', '.join(folders)}", highlight=False, markup=False, soft_wrap=True)

@@ -58,8 +58,9 @@ Deviations from mujoco-maze v0.2.0:
 - Blocks: see ``pointpush.py`` (solid blocks by default, the original passable ones on
   request).
 
-Rendering. MuJoCo's renderer needs an OpenGL context, which headless machines lack, so
-``render_mode="rgb_array"`` draws the top-down layout (``plot_layout``) with matplotlib.
+Rendering. MuJoCo's renderer needs an OpenGL context, which headless machines may lack, so
+``render_mode="rgb_array"`` draws the top-down layout (``plot_layout``) with matplotlib;
+``render_rgb`` renders through MuJoCo where an offscreen backend (EGL, OSMesa) is set.
 """
 
 from __future__ import annotations
@@ -553,6 +554,39 @@ class PointMazeEnv(gymnasium.Env):
         if self.render_mode != "rgb_array":
             return None
         return render_layout(self.plot_layout)
+
+    def render_rgb(self, width: int = 480, height: int = 480) -> np.ndarray:
+        """The current state through MuJoCo's own renderer, from above the maze ([H, W, 3]
+        uint8). Needs an offscreen OpenGL backend chosen before MuJoCo is imported
+        (``MUJOCO_GL=egl`` or ``osmesa``): ``etgl evaluate --video`` renders in a process of its
+        own that sets it."""
+        renderer = getattr(self, "_renderer", None)
+        if renderer is None or (renderer.width, renderer.height) != (width, height):
+            renderer = self._renderer = mujoco.Renderer(self.model, height, width)
+            x_min, x_max, y_min, y_max = self.layout.free_bounds
+            camera = self._camera = mujoco.MjvCamera()
+            camera.lookat[:] = [(x_min + x_max) / 2, (y_min + y_max) / 2, 0.0]
+            fovy = math.radians(float(self.model.vis.global_.fovy))
+            extent = max(x_max - x_min, y_max - y_min) + 2 * SCALE  # the outer walls too
+            camera.distance = 0.5 * extent / math.tan(fovy / 2)
+            camera.elevation, camera.azimuth = -90.0, 90.0
+        renderer.update_scene(self._sim.data, camera=self._camera)
+        scene = renderer.scene
+        for geom in scene.geoms[: scene.ngeom]:  # see-through walls: seen in perspective, a
+            if geom.type == mujoco.mjtGeom.mjGEOM_BOX:  # wall's side hides a robot beside it
+                geom.rgba[3] = 0.55
+        if scene.ngeom < scene.maxgeom:  # the goal: MuJoCo's scene has no body for it
+            gx, gy = self._goal_xy32
+            mujoco.mjv_initGeom(
+                scene.geoms[scene.ngeom],
+                int(mujoco.mjtGeom.mjGEOM_SPHERE),
+                np.array([max(self._threshold, 0.3), 0.0, 0.0]),
+                np.array([gx, gy, 0.5]),
+                np.eye(3).ravel(),
+                np.array([1.0, 0.5, 0.0, 0.9], np.float32),
+            )
+            scene.ngeom += 1
+        return renderer.render()
 
     # ----------------------------------------------------------------- goals
 
