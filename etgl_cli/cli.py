@@ -130,6 +130,15 @@ QuietOpt = Annotated[
 TensorBoardOpt = Annotated[
     bool, typer.Option("--tensorboard", help="Also write TensorBoard event files.")
 ]
+TrackOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--track",
+        help="Also stream the run to trackers, comma-separated: wandb (offline unless "
+        "WANDB_MODE or an API key), mlflow (a file store in the run folder unless "
+        "MLFLOW_TRACKING_URI), tensorboard. The run folder stays the record.",
+    ),
+]
 EvalEveryOpt = Annotated[
     int | None, typer.Option("--eval-every", help="Evaluate every this many frames.")
 ]
@@ -171,6 +180,7 @@ def train(
     print_config: PrintOpt = False,
     quiet: QuietOpt = False,
     tensorboard: TensorBoardOpt = False,
+    track: TrackOpt = None,
     eval_every: EvalEveryOpt = None,
     checkpoint_every: CheckpointOpt = None,
     resume: ResumeOpt = None,
@@ -195,6 +205,7 @@ def train(
             ("--eval-every", eval_every),
             ("--checkpoint-every", checkpoint_every),
             ("--tensorboard", tensorboard),
+            ("--track", track),
             ("--print-config", print_config),
         )
         trial = _resume_trial(resume, frames, quiet, ProgressSink)
@@ -213,6 +224,7 @@ def train(
             tensorboard=tensorboard,
             sets=set_,
             config_file=config,
+            track=track,
         )
         if print_config:
             typer.echo(run_config.to_toml(), nl=False)

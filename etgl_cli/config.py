@@ -207,6 +207,12 @@ class RunConfig(ConfigModel):
     torch_threads: int = Field(1, ge=1, description="Torch threads per process.")
     numerics: NumericsName = Field("native", description=NUMERICS_TEXT)
     tensorboard: bool = Field(False, description="Also write TensorBoard event files.")
+    track: list[Literal["wandb", "mlflow"]] = Field(
+        default_factory=list,
+        description="Experiment trackers that also get the run's config and curves: wandb "
+        "(offline unless WANDB_MODE or an API key says otherwise), mlflow (a file store in the "
+        "run folder unless MLFLOW_TRACKING_URI names a server).",
+    )
 
     @model_validator(mode="after")
     def _validate_sections(self) -> RunConfig:
@@ -733,6 +739,19 @@ def _inapplicable(section: str, key: str, other: str, allowed: list[Any], now: A
     )
 
 
+def parse_track(text: str) -> list[str]:
+    """``--track wandb,mlflow,tensorboard`` -> the names, each known, none twice."""
+    known = ("tensorboard", "wandb", "mlflow")
+    names = [part.strip().lower() for part in text.split(",") if part.strip()]
+    for name in names:
+        if name not in known:
+            raise UserError(
+                f"--track '{text}': '{name}' is not a tracker; use any of {', '.join(known)}, "
+                "comma-separated (e.g. --track wandb,mlflow)."
+            )
+    return list(dict.fromkeys(names))
+
+
 def build_config(
     *,
     env: str | None = None,
@@ -748,6 +767,7 @@ def build_config(
     tensorboard: bool = False,
     sets: list[str] | None = None,
     config_file: Path | None = None,
+    track: str | None = None,
 ) -> RunConfig:
     """The run config from ``etgl train``'s flags: preset, file, ``--set`` and the flags, in
     that order (the flags win)."""
@@ -769,6 +789,10 @@ def build_config(
         flags["seed"] = seed
     if tensorboard:
         flags["tensorboard"] = True
+    if track is not None:
+        names = parse_track(track)
+        flags["tensorboard"] = flags.get("tensorboard", False) or "tensorboard" in names
+        flags["track"] = [n for n in names if n != "tensorboard"]
     schedule = {
         k: v
         for k, v in (

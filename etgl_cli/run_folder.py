@@ -248,13 +248,20 @@ class RunFolder:
         resume_rows: dict[str, int] | None,
         extra: Sequence[Sink],
         tensorboard: bool,
+        track: Sequence[str] = (),
+        config: dict[str, Any] | None = None,
     ) -> None:
         """episodes.csv and metrics.csv (cut back to ``resume_rows`` on a resume), then the
-        caller's sinks, then TensorBoard's if asked for."""
+        caller's sinks, then TensorBoard's and the trackers' (given ``config``) if asked for.
+        They close in that order, so the trackers read the CSVs whole."""
         self.csv = CsvSink(self.path, episode_columns, metric_columns, resume_rows=resume_rows)
         self.sinks = [self.csv, *extra]
         if tensorboard:
             self.sinks.append(TensorBoardSink(self.path, self.checkpoint_frames))
+        if track:
+            from etgl_cli.tracking import tracker_sinks
+
+            self.sinks += tracker_sinks(list(track), self.path, config or {})
 
     def episode(self, row: dict[str, Any]) -> None:
         for sink in self.sinks:

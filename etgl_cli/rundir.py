@@ -33,6 +33,9 @@ RUN_FILES = (
     "summary.json",
     "run.json",
     "tensorboard",
+    "tracking.json",
+    "wandb",
+    "mlruns",
     "visits.npy",
 )
 LOCK_FILE = ".lock"

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterator, Sequence
+from contextlib import suppress
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from etgl_cli import numerics
+from etgl_cli import numerics, tracking
 from etgl_cli.build import Components, build_components
 from etgl_cli.config import RunConfig
 from etgl_cli.coverage import VisitGrid, effective_threshold
@@ -171,6 +172,8 @@ class Trial:
             resume_rows,
             sinks,
             tensorboard=config.tensorboard,
+            track=config.track,
+            config=config.model_dump(mode="json"),
         )
         self.builder = EpisodeBuilder(ctx.obs_dim, ctx.goal_dim, ctx.act_dim, ctx.horizon)
         self.env_seed = component_seed(config.seed, "env")
@@ -211,6 +214,7 @@ class Trial:
         comps = build_components(config)
         if config.tensorboard:
             TensorBoardSink.check_available()
+        tracking.check_available(config.track)
         folder = RunFolder.create(config, run_dir, unique=unique, lock=lock)
         state = LoopState(
             next_eval=config.schedule.eval_every,
@@ -219,6 +223,11 @@ class Trial:
         try:
             return cls(config, comps, state, folder, sinks, resume_rows=None)
         except BaseException:
+            # Nothing ran: leave no half-made run behind (a tracker that failed to start, say).
+            with suppress(OSError):
+                for sink in folder.sinks:
+                    sink.close()
+                clear_run_files(folder.path)
             folder.release()
             raise
 
@@ -229,6 +238,7 @@ class Trial:
         """Continue the run in ``run_dir`` from its last checkpoint (``frames``: a new total)."""
         config = load_run_config(run_dir)
         numerics.require(config.numerics)
+        tracking.check_available(config.track)
         folder, config, saved = RunFolder.reopen(run_dir, config, frames)
         try:
             state = LoopState(**saved["loop"])
