@@ -53,16 +53,11 @@ def _save_id(run_dir: Path, tracker: str, run_id: str) -> None:
     atomic_write(run_dir / TRACKING_FILE, json.dumps(ids, indent=2) + "\n")
 
 
-def flat_params(data: dict[str, Any], prefix: str = "") -> dict[str, str]:
+def flat_params(data: dict[str, Any]) -> dict[str, str]:
     """``{"algo": {"hidden": [128]}}`` -> ``{"algo.hidden": "[128]"}`` (trackers' params)."""
-    out: dict[str, str] = {}
-    for key, value in data.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            out.update(flat_params(value, f"{name}."))
-        else:
-            out[name] = json.dumps(value) if not isinstance(value, str) else value
-    return out
+    from etgl_cli.describe import flatten
+
+    return {k: v if isinstance(v, str) else json.dumps(v) for k, v in flatten(data).items()}
 
 
 def _numbers(row: dict[str, Any], prefix: str) -> dict[str, float]:
