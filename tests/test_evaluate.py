@@ -231,8 +231,11 @@ def test_no_offscreen_gl_is_one_paragraph_naming_what_to_install(
     assert not (tmp_path / "a.gif").exists()
 
 
+@pytest.mark.parametrize("fmt", ["torch-export", "onnx"])
 @pytest.mark.parametrize("preset", ["ddpg", "sac"])
-def test_the_exported_actor_acts_as_the_checkpoint(trained: Path, tmp_path: Path, preset) -> None:
+def test_the_exported_actor_acts_as_the_checkpoint(
+    trained: Path, tmp_path: Path, preset: str, fmt: str
+) -> None:
     import torch
 
     run_dir = trained
@@ -241,10 +244,9 @@ def test_the_exported_actor_acts_as_the_checkpoint(trained: Path, tmp_path: Path
         config = etgl.make_config(env="wallmaze", preset="sac", frames=600, seed=1, sets=sets)
         run_dir = tmp_path / "sac"
         etgl.train(config, run_dir)
-    path = tmp_path / "actor.pt2"
-    result = runner.invoke(app, ["export", str(run_dir), "--out", str(path)])
+    path = tmp_path / ("actor.onnx" if fmt == "onnx" else "actor.pt2")
+    result = runner.invoke(app, ["export", str(run_dir), "--out", str(path), "--format", fmt])
     assert result.exit_code == 0, result.output
-    exported = torch.export.load(str(path)).module()
     agent = etgl.load(run_dir)
     env = agent.make_env()
     rows = []
@@ -252,12 +254,19 @@ def test_the_exported_actor_acts_as_the_checkpoint(trained: Path, tmp_path: Path
         obs, _ = env.reset(seed=seed)
         rows.append(obs)
     batch = {key: np.stack([o[key] for o in rows]) for key in ("observation", "desired_goal")}
-    with torch.no_grad():
-        actions = exported(
-            torch.from_numpy(batch["observation"]), torch.from_numpy(batch["desired_goal"])
-        ).numpy()
+    if fmt == "onnx":  # run by onnxruntime, without torch
+        import onnxruntime
+
+        session = onnxruntime.InferenceSession(str(path))
+        (actions,) = session.run(None, batch)
+    else:
+        exported = torch.export.load(str(path)).module()
+        with torch.no_grad():
+            actions = exported(
+                torch.from_numpy(batch["observation"]), torch.from_numpy(batch["desired_goal"])
+            ).numpy()
     np.testing.assert_allclose(actions, agent.act(batch), rtol=1e-5, atol=1e-6)
-    bad = runner.invoke(app, ["export", str(run_dir), "--format", "onnx"])
+    bad = runner.invoke(app, ["export", str(run_dir), "--format", "torchscript"])
     assert bad.exit_code == 2 and "not an export format" in bad.output
 
 

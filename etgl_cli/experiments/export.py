@@ -2,9 +2,11 @@
 
 The exported module maps (observation [B, o], desired goal [B, g]) to the greedy action
 [B, a], with the action box's scaling inside (DDPG and TD3: tanh(MLP) scaled; SAC: its mean
-action), for any batch size B. Format ``torch-export``: ``torch.export`` saved with
-``torch.export.save`` (load it with ``torch.export.load(path).module()``); TorchScript is
-deprecated in this torch, so it is not offered.
+action), for any batch size B. Formats: ``torch-export`` (``torch.export`` saved with
+``torch.export.save``; load it with ``torch.export.load(path).module()``) and ``onnx`` (the
+same program through torch's ONNX exporter, inputs ``observation`` and ``desired_goal``,
+output ``action``; run it with onnxruntime, no torch needed). TorchScript is deprecated in
+this torch, so it is not offered.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import typer
 
 from etgl_cli.errors import UserError
 
-FORMATS = ("torch-export",)
+FORMATS = {"torch-export": ".pt2", "onnx": ".onnx"}  # format: default suffix
 
 
 def greedy_module(agent: Any) -> Any:
@@ -40,7 +42,19 @@ def greedy_module(agent: Any) -> Any:
     return GreedyActor().eval()
 
 
-def export_agent(agent: Any, path: Path) -> Path:
+def _check_onnx() -> None:
+    try:
+        import onnx  # noqa: F401
+        import onnxscript  # noqa: F401
+    except ImportError:
+        raise UserError(
+            "--format onnx needs the onnx and onnxscript packages (torch's ONNX exporter), "
+            "which are not installed: pip install -e '.[export]' (onnx, onnxscript and "
+            "onnxruntime to run the file), or use --format torch-export."
+        ) from None
+
+
+def export_agent(agent: Any, path: Path, fmt: str = "torch-export") -> Path:
     import torch
 
     module = greedy_module(agent)
@@ -52,9 +66,32 @@ def export_agent(agent: Any, path: Path) -> Path:
         torch.as_tensor(obs["desired_goal"], dtype=torch.float32).repeat(2, 1),
     )
     batch = torch.export.Dim("batch")
-    with torch.no_grad():
-        program = torch.export.export(module, example, dynamic_shapes=({0: batch}, {0: batch}))
+    shapes = ({0: batch}, {0: batch})
     path.parent.mkdir(parents=True, exist_ok=True)
+    if fmt == "onnx":
+        import contextlib
+        import io
+        import warnings
+
+        with (
+            torch.no_grad(),
+            contextlib.redirect_stdout(io.StringIO()),  # the exporter's progress lines
+            warnings.catch_warnings(),
+        ):
+            warnings.simplefilter("ignore", UserWarning)  # its notes on the batch axis name
+            warnings.simplefilter("ignore", FutureWarning)  # torch internals it calls
+            onnx = torch.onnx.export(
+                module,
+                example,
+                dynamo=True,
+                dynamic_shapes=shapes,
+                input_names=["observation", "desired_goal"],
+                output_names=["action"],
+            )
+        onnx.save(str(path))
+        return path
+    with torch.no_grad():
+        program = torch.export.export(module, example, dynamic_shapes=shapes)
     torch.export.save(program, str(path))
     return path
 
@@ -62,9 +99,12 @@ def export_agent(agent: Any, path: Path) -> Path:
 def export_command(
     run: Annotated[Path, typer.Argument(help="A run folder.", show_default=False)],
     out: Annotated[
-        Path | None, typer.Option("--out", help="The file (default RUN/actor.pt2).")
+        Path | None,
+        typer.Option("--out", help="The file (default RUN/actor.pt2, or RUN/actor.onnx)."),
     ] = None,
-    fmt: Annotated[str, typer.Option("--format", help="torch-export.")] = "torch-export",
+    fmt: Annotated[
+        str, typer.Option("--format", help="torch-export or onnx (onnxruntime runs it).")
+    ] = "torch-export",
     checkpoint: Annotated[
         str, typer.Option("--checkpoint", help="last or best (best.pt).")
     ] = "last",
@@ -76,11 +116,19 @@ def export_command(
     """Export a run's greedy actor (observation + goal -> action) for use outside etgl."""
     from etgl_cli.api import load
 
-    if fmt.lower() not in FORMATS:
-        raise UserError(f"--format '{fmt}' is not an export format; use {', '.join(FORMATS)}.")
+    fmt = fmt.lower()
+    if fmt not in FORMATS:
+        raise UserError(f"--format '{fmt}' is not an export format; use {' or '.join(FORMATS)}.")
+    if fmt == "onnx":
+        _check_onnx()
     agent = load(run, actor=actor, checkpoint=checkpoint)
-    path = export_agent(agent, out if out is not None else run / "actor.pt2")
+    path = export_agent(agent, out if out is not None else run / f"actor{FORMATS[fmt]}", fmt)
+    how = (
+        "onnxruntime.InferenceSession(path).run(None, {'observation': ..., 'desired_goal': ...})"
+        if fmt == "onnx"
+        else "torch.export.load(path).module()(observation, desired_goal)"
+    )
     typer.echo(
         f"{path}: the {agent.actor} actor of {agent.checkpoint} ({agent.checkpoint_frames:,} "
-        "frames); torch.export.load(path).module()(observation, desired_goal) -> action"
+        f"frames); {how} -> action"
     )
