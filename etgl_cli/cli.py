@@ -142,6 +142,15 @@ TrackOpt = Annotated[
 EvalEveryOpt = Annotated[
     int | None, typer.Option("--eval-every", help="Evaluate every this many frames.")
 ]
+VideoEveryOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--video-every",
+        min=1,
+        help="Record one greedy episode into RUN/videos/ at the first evaluation after every "
+        'this many frames (schedule.video_every; --set schedule.video_format="mp4" for MP4).',
+    ),
+]
 
 
 ResumeOpt = Annotated[
@@ -182,6 +191,7 @@ def train(
     tensorboard: TensorBoardOpt = False,
     track: TrackOpt = None,
     eval_every: EvalEveryOpt = None,
+    video_every: VideoEveryOpt = None,
     checkpoint_every: CheckpointOpt = None,
     resume: ResumeOpt = None,
 ) -> None:
@@ -206,10 +216,16 @@ def train(
             ("--checkpoint-every", checkpoint_every),
             ("--tensorboard", tensorboard),
             ("--track", track),
+            ("--video-every", video_every),
             ("--print-config", print_config),
         )
         trial = _resume_trial(resume, frames, quiet, ProgressSink)
     else:
+        if video_every is not None:  # before MuJoCo is imported: it picks its GL then
+            from etgl_cli.video import prepare_gl
+
+            prepare_gl()
+            set_ = [*(set_ or []), f"schedule.video_every={video_every}"]
         run_config = build_config(
             env=env,
             explore=explore,

@@ -171,6 +171,15 @@ class ScheduleConfig(ConfigModel):
         "Polyak-averaged copy (DDPG, TD3), which does not follow the online actor's swings "
         "from one update phase to the next. Training acts with the online actor either way.",
     )
+    video_every: int | None = Field(
+        None,
+        ge=1,
+        description="Record one greedy episode into videos/ at the first evaluation at or "
+        "after every this many frames (off when unset); on a fresh env, so no number changes.",
+    )
+    video_format: Literal["gif", "mp4"] = Field(
+        "gif", description="Format of those videos (mp4 needs the 'video' extra)."
+    )
 
 
 class RunConfig(ConfigModel):

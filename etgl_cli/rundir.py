@@ -36,8 +36,10 @@ RUN_FILES = (
     "tracking.json",
     "wandb",
     "mlruns",
+    "videos",
     "visits.npy",
 )
+VIDEOS = "videos"  # schedule.video_every's recordings
 LOCK_FILE = ".lock"
 STATUSES = ("running", "interrupted", "failed", "finished")
 

@@ -46,7 +46,7 @@ from etgl_cli.run_folder import (
     load_run_config,
     with_frames,
 )
-from etgl_cli.rundir import RunLock, check_new_run_dir, read_status
+from etgl_cli.rundir import VIDEOS, RunLock, check_new_run_dir, read_status
 from etgl_cli.seeding import component_seed
 from etgl_cli.storage import EpisodeBuilder
 
@@ -139,6 +139,24 @@ def evaluate(
     return successes / episodes, total_return / episodes
 
 
+def check_video_settings(config: RunConfig, comps: Components) -> None:
+    """``schedule.video_every`` refused where no video can be made, before a frame runs."""
+    from etgl_cli.video import in_process_view, mp4_writer_missing
+
+    if in_process_view(comps.eval_env) is None:
+        raise UserError(
+            f"schedule.video_every: the env '{comps.ctx.env_name}' neither draws a layout nor "
+            "renders itself in this process (MuJoCo envs do where MUJOCO_GL=egl or osmesa is "
+            "set before etgl starts, as `etgl train --video-every` does), so no video can be "
+            "recorded; leave schedule.video_every unset."
+        )
+    if config.schedule.video_format == "mp4" and mp4_writer_missing():
+        raise UserError(
+            'schedule.video_format = "mp4" needs imageio and imageio-ffmpeg: pip install '
+            "-e '.[video]', or use \"gif\"."
+        )
+
+
 class Trial:
     """One agent trained from ``config`` into its run folder: the thesis's loop. Build it with
     ``start`` or ``from_checkpoint``, then ``run()``; the folder (``RunFolder``) owns the lock,
@@ -178,6 +196,9 @@ class Trial:
         self.builder = EpisodeBuilder(ctx.obs_dim, ctx.goal_dim, ctx.act_dim, ctx.horizon)
         self.env_seed = component_seed(config.seed, "env")
         self.eval_seed = component_seed(config.seed, "eval_env")
+        self._video_env: Any = None
+        if config.schedule.video_every:
+            check_video_settings(config, comps)
 
     @property
     def run_dir(self) -> Path:
@@ -414,6 +435,9 @@ class Trial:
         if self.visits is not None:
             row["coverage"] = self.visits.coverage(self.coverage_threshold)
         self.folder.evaluation(row)
+        every = schedule.video_every
+        if every and s.frames // every > max(s.last_eval_frames, 0) // every:
+            self.record_video()
         s.loss_sums, s.loss_count, s.last_eval_frames = {}, 0, s.frames
         if s.best_success is None or success >= s.best_success:  # ties: the later agent
             s.best_success = success
@@ -422,6 +446,21 @@ class Trial:
                 s.frames,
                 success,
             )
+
+    def record_video(self) -> None:
+        """One greedy episode into videos/f<frames>.<format>: on an env of its own, seeded
+        on its own stream, so no other stream (and no number of the run) moves."""
+        from etgl_cli.build import make_env
+        from etgl_cli.video import record_episode
+
+        config, algo = self.config, self.comps.algo
+        if self._video_env is None:
+            self._video_env = make_env(config)
+        target = config.schedule.eval_actor == "target"
+        policy = algo.target_policy() if target else algo.policy()
+        name = f"f{self.state.frames}.{config.schedule.video_format}"
+        seed = component_seed(config.seed, "video_env")
+        record_episode(self._video_env, policy, seed, self.run_dir / VIDEOS / name)
 
     # ----------------------------------------------------------------- checkpoints
 

@@ -13,10 +13,10 @@ import pytest
 from typer.testing import CliRunner
 
 import etgl_cli as etgl
+from etgl_cli import video
 from etgl_cli.build import build_components
 from etgl_cli.checkpoints import load_checkpoint
 from etgl_cli.cli import app
-from etgl_cli.experiments import video
 from etgl_cli.experiments.evaluate import wilson_interval
 from etgl_cli.rundir import RunLock
 from etgl_cli.trial import restore_checkpoint
@@ -288,3 +288,31 @@ def test_a_folder_of_runs_is_evaluated_run_by_run_into_one_table(trained: Path, 
         (folder,) = (root / f"s{seed}" / "evaluations").iterdir()
         summary = json.loads((folder / "summary.json").read_text())
         assert summary["success_rate"] == float(rows[seed]["success_rate"])
+
+
+def test_video_every_records_greedy_episodes_and_changes_no_number(tmp_path: Path) -> None:
+    from PIL import Image
+
+    sets = [*TINY, "schedule.eval_every=300"]
+    plain = etgl.make_config(env="wallmaze", preset="ddpg", frames=1200, seed=3, sets=sets)
+    etgl.train(plain, tmp_path / "plain")
+    args = ["train", "--env", "wallmaze", "--preset", "ddpg", "--frames", "1200", "--seed", "3"]
+    args += [arg for s in sets for arg in ("--set", s)]
+    result = runner.invoke(
+        app, [*args, "--video-every", "600", "--quiet", "--out", str(tmp_path / "v")]
+    )
+    assert result.exit_code == 0, result.output
+    # At the first evaluation at or after 600 and 1,200 frames (episodes of 100 frames end
+    # on multiples of 100 here), one episode each, drawn over the layout (Wall-maze's view).
+    assert sorted(p.name for p in (tmp_path / "v" / "videos").iterdir()) == [
+        "f1200.gif",
+        "f600.gif",
+    ]
+    with Image.open(tmp_path / "v" / "videos" / "f600.gif") as gif:
+        assert gif.n_frames > 10
+    for name in ("episodes.csv", "metrics.csv"):
+        with open(tmp_path / "plain" / name) as a, open(tmp_path / "v" / name) as b:
+            drop = ("fps", "wall_s")
+            rows_a = [{k: v for k, v in r.items() if k not in drop} for r in csv.DictReader(a)]
+            rows_b = [{k: v for k, v in r.items() if k not in drop} for r in csv.DictReader(b)]
+        assert rows_a == rows_b, name

@@ -20,7 +20,7 @@ from typing import Annotated, Any
 import typer
 
 from etgl_cli.errors import UserError
-from etgl_cli.experiments.video import VIEWS, check_video_path, record_video
+from etgl_cli.video import VIEWS, check_video_path, record_video
 
 WILSON_Z = 1.959963984540054  # the 97.5% normal quantile: a 95% interval
 

@@ -37,16 +37,21 @@ def check_video_path(path: Path) -> None:
             f"--video '{path}': etgl writes {' and '.join(VIDEO_FORMATS)} videos; give a file "
             "name ending in one of them."
         )
-    if suffix == ".mp4":
-        try:
-            import imageio.v2  # noqa: F401
-            import imageio_ffmpeg  # noqa: F401
-        except ImportError:
-            raise UserError(
-                f"--video '{path}': MP4 needs imageio and imageio-ffmpeg, which are not "
-                "installed: pip install -e '.[video]' (or pip install imageio imageio-ffmpeg), "
-                "or write a .gif."
-            ) from None
+    if suffix == ".mp4" and mp4_writer_missing():
+        raise UserError(
+            f"--video '{path}': MP4 needs imageio and imageio-ffmpeg, which are not "
+            "installed: pip install -e '.[video]' (or pip install imageio imageio-ffmpeg), "
+            "or write a .gif."
+        )
+
+
+def mp4_writer_missing() -> bool:
+    try:
+        import imageio.v2  # noqa: F401
+        import imageio_ffmpeg  # noqa: F401
+    except ImportError:
+        return True
+    return False
 
 
 def gl_backend() -> str | None:
@@ -67,6 +72,41 @@ def no_gl_error(detail: str) -> UserError:
         "or libosmesa6 (OSMesa, software), and set MUJOCO_GL=egl or osmesa if etgl does not "
         "find it; or draw the video over the env's layout with --video-view layout (no GL)."
     )
+
+
+def prepare_gl() -> str | None:
+    """Choose ``MUJOCO_GL`` for this process before MuJoCo is imported (``etgl train
+    --video-every``), so the MuJoCo envs render their videos themselves."""
+    if "MUJOCO_GL" not in os.environ and "mujoco" not in sys.modules:
+        backend = gl_backend()
+        if backend is not None:
+            os.environ["MUJOCO_GL"] = backend
+    return os.environ.get("MUJOCO_GL")
+
+
+def in_process_view(env: Any) -> str | None:
+    """The view a training process can record: the env's own renderer where MuJoCo was
+    imported with an offscreen backend, else its layout, else None."""
+    base = env.unwrapped
+    if callable(getattr(base, "render_rgb", None)) and os.environ.get("MUJOCO_GL"):
+        return "env"
+    return "layout" if callable(getattr(base, "plot_layout", None)) else None
+
+
+def record_episode(env: Any, policy: Callable[[Any], Any], seed: int, path: Path) -> Path:
+    """One greedy episode of ``policy`` from ``seed`` into ``path`` (a training run's videos)."""
+
+    class Acting:
+        act = staticmethod(policy)
+
+    view = in_process_view(env)
+    if view == "env":
+        render = env.unwrapped.render_rgb
+        tracks = greedy_episodes(Acting(), env, 1, seed, lambda e: render(480, 480))
+        frames = tracks[0]["frames"]
+        return write_video(path, [frames[i] for i in subsample(len(frames))])
+    tracks = greedy_episodes(Acting(), env, 1, seed)
+    return write_video(path, layout_frames(env, tracks))
 
 
 # --------------------------------------------------------------------------- episodes
@@ -97,7 +137,7 @@ def greedy_episodes(
     return out
 
 
-def _subsample(count: int) -> list[int]:
+def subsample(count: int) -> list[int]:
     """At most ``MAX_VIDEO_FRAMES`` indices out of ``count``, evenly, the last one kept."""
     stride = max(1, math.ceil(count / MAX_VIDEO_FRAMES))
     picked = list(range(0, count, stride))
@@ -114,7 +154,7 @@ def layout_frames(env: Any, tracks: list[dict[str, Any]]) -> list[Any]:
     steps = [(k, t) for k, track in enumerate(tracks) for t in range(len(track["positions"]))]
     fig = agg_figure(4.0, 4.3, dpi=72)
     frames = []
-    for i in _subsample(len(steps)):
+    for i in subsample(len(steps)):
         k, t = steps[i]
         positions, goal = tracks[k]["positions"], tracks[k]["goal"]
         fig.clear()
@@ -209,7 +249,7 @@ def _render_in_child(path: Path, episodes: int, seed: int, source: Any) -> Path:
     if backend in ("egl", "osmesa"):
         env.setdefault("PYOPENGL_PLATFORM", backend)
     done = subprocess.run(
-        [sys.executable, "-m", "etgl_cli.experiments.video", json.dumps(job)],
+        [sys.executable, "-m", "etgl_cli.experiments.render_video", json.dumps(job)],
         env=env,
         capture_output=True,
         text=True,
@@ -221,27 +261,3 @@ def _render_in_child(path: Path, episodes: int, seed: int, source: Any) -> Path:
         last = said.splitlines()[-1] if said else f"exit {done.returncode}"
         raise UserError(f"Rendering the video failed: {last}")
     return path
-
-
-def _child(job: dict[str, Any]) -> int:
-    """In the rendering process (``MUJOCO_GL`` set before MuJoCo was imported)."""
-    from etgl_cli.api import load
-
-    agent = load(job["run"], actor=job["actor"], checkpoint=job["checkpoint"])
-    env = agent.make_env()
-    render = env.unwrapped.render_rgb
-    try:
-        env.reset(seed=job["seed"])
-        render(480, 480)
-    except Exception as err:  # GL missing or broken: say so in words the parent knows
-        print(f"{NO_GL}: {type(err).__name__}: {str(err).strip().splitlines()[0]}")
-        return 3
-    tracks = greedy_episodes(agent, env, job["episodes"], job["seed"], lambda e: render(480, 480))
-    frames = [f for track in tracks for f in track["frames"]]
-    write_video(Path(job["path"]), [frames[i] for i in _subsample(len(frames))])
-    env.close()
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(_child(json.loads(sys.argv[1])))
