@@ -51,11 +51,12 @@ class Agent:
             ]
         )
 
-    def make_env(self) -> Any:
-        """A fresh instance of the env the agent was trained on (with the run's env options)."""
+    def make_env(self, render_mode: str | None = None) -> Any:
+        """A fresh instance of the env the agent was trained on (with the run's env options;
+        ``render_mode="rgb_array"`` for frames)."""
         from etgl_cli.build import make_env
 
-        return make_env(self.config)
+        return make_env(self.config, render_mode)
 
 
 def load(run_dir: str | Path, actor: str | None = None, checkpoint: str = "last") -> Agent:

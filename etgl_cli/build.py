@@ -58,15 +58,17 @@ class BuildContext:
         return entry.obj(entry.config_model.model_validate(data), self)
 
 
-def make_env(config: RunConfig) -> gymnasium.Env:
-    """A fresh environment instance from the config (training and evaluation each get one)."""
+def make_env(config: RunConfig, render_mode: str | None = None) -> gymnasium.Env:
+    """A fresh environment instance from the config (training and evaluation each get one;
+    ``render_mode`` for videos)."""
     data = dict(config.env)
     name = data.pop("name")
     entry = registry.get("envs", name)
     options = entry.config_model.model_validate(data)
+    extra = {} if render_mode is None else {"render_mode": render_mode}
     if name.startswith(registry.GYM_PREFIX):
-        return entry.obj(options, env_id=name[len(registry.GYM_PREFIX) :])
-    return entry.obj(options)
+        return entry.obj(options, env_id=name[len(registry.GYM_PREFIX) :], **extra)
+    return entry.obj(options, **extra)
 
 
 def env_horizon(env: gymnasium.Env) -> int:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import sys
+from pathlib import Path
 
 import gymnasium
 import numpy as np
@@ -382,3 +383,24 @@ def test_making_the_env_leaves_nothing_in_the_temp_folder():
     env.close()
     assert set(system.glob("*maze*.xml")) == before
     assert tempfile.tempdir == setting  # the module's setting is back as it was
+
+
+def test_a_gym_env_is_recorded_through_its_own_rgb_array_render(tmp_path: Path) -> None:
+    import imageio.v2 as imageio
+
+    import etgl_cli as etgl
+    from etgl_cli import video
+    from etgl_cli.cli import app
+
+    if video.gl_backend() is None:
+        pytest.skip("no offscreen GL (libegl1 or libosmesa6) for Gymnasium-Robotics' renderer")
+    sets = ["env.kwargs.max_episode_steps=20", "schedule.warmup=40", "schedule.eval_every=60"]
+    sets += ["schedule.eval_episodes=1", "schedule.updates_per_episode=1"]
+    config = etgl.make_config(env=f"gym:{ENV_ID}", preset="ddpg", frames=60, sets=sets)
+    etgl.train(config, tmp_path / "run")
+    path = tmp_path / "agent.mp4"
+    args = ["evaluate", str(tmp_path / "run"), "--episodes", "1", "--video", str(path)]
+    result = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "ev")])
+    assert result.exit_code == 0, result.output
+    frames = [frame for frame in imageio.get_reader(path)]  # not list(): its len() is inf
+    assert len(frames) == 21 and frames[0].shape == (480, 480, 3)  # the reset and 20 steps

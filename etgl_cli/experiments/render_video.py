@@ -16,7 +16,7 @@ def render(job: dict[str, Any]) -> int:
     """In the rendering process (``MUJOCO_GL`` set before MuJoCo was imported)."""
 
     agent = load(job["run"], actor=job["actor"], checkpoint=job["checkpoint"])
-    env = agent.make_env()
+    env = agent.make_env(render_mode="rgb_array")
     render = env.unwrapped.render_rgb
     try:
         env.reset(seed=job["seed"])

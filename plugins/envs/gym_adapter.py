@@ -253,6 +253,15 @@ class GymGoalEnv(gymnasium.Env):
     def render(self) -> Any:
         return self._env.render()
 
+    def render_rgb(self, width: int = 480, height: int = 480) -> Any:
+        """The env's own ``rgb_array`` frame (its size is the env's; made with
+        ``render_mode="rgb_array"``, as ``etgl evaluate --video`` makes it)."""
+        if self.render_mode != "rgb_array":
+            raise RuntimeError(
+                f"{self.env_id} was made with render_mode={self.render_mode!r}, not 'rgb_array'"
+            )
+        return self._env.render()
+
     def close(self) -> None:
         self._env.close()
 
