@@ -193,7 +193,7 @@ def test_ddpg_update_uses_preact_l2(ctx):
         before = algo.actor.with_preactivation(torch.ones(1, 4))[1].abs().sum()
         algo.update(targets)
         after = algo.actor.with_preactivation(torch.ones(1, 4))[1].abs().sum()
-        actors.append(float(after - before))
+        actors.append(float((after - before).detach()))
     # a large penalty shrinks |z|; without it the step follows the critic alone
     assert actors[1] < 0 and actors[1] < actors[0]
 
