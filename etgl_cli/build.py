@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium
@@ -11,7 +12,7 @@ import numpy as np
 from etgl_cli import registry
 from etgl_cli.config import SECTIONS, RunConfig
 from etgl_cli.errors import UserError
-from etgl_cli.protocols import env_capabilities
+from etgl_cli.protocols import RewardBonus, env_capabilities
 from etgl_cli.returns import GoalFunctions
 from etgl_cli.seeding import component_rng, component_seed
 
@@ -41,7 +42,9 @@ class BuildContext:
     coverage: Any = None
     algorithm: Any = None  # built first; RS-DRB reads how much the policy still changes
     batch_size: int = 1  # schedule.batch_size: every buffer storage must hold a batch
-    extras: dict[str, Any] = field(default_factory=dict)
+    # An explorer that shapes rewards (protocols.RewardBonus: a count-based bonus): the return
+    # estimators add it inside their windows. Set when the explorer is built.
+    reward_bonus: Callable[[np.ndarray], np.ndarray] | None = None
 
     def rng(self, name: str) -> np.random.Generator:
         """The generator of the component ``name`` (stable across ablations)."""
@@ -152,8 +155,8 @@ def build_components(config: RunConfig) -> Components:
         built[section] = entry.obj(entry.config_model.model_validate(data), ctx)
         if section == "algo":
             ctx.algorithm = built[section]
-        if section == "explorer" and hasattr(built[section], "reward_bonus"):
-            ctx.extras["reward_bonus"] = built[section].reward_bonus  # count-based shaping
+        if section == "explorer" and isinstance(built[section], RewardBonus):
+            ctx.reward_bonus = built[section].reward_bonus
     if config.schedule.eval_actor == "target" and not hasattr(built["algo"], "target_policy"):
         raise UserError(
             f"schedule.eval_actor = 'target' needs an algorithm with a target actor (ddpg, "

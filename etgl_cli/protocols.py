@@ -238,6 +238,7 @@ class GoalRelabeller(Stateful, Protocol):
     def relabel(self, sample: Sample) -> Sample: ...
 
 
+@runtime_checkable
 class RewardBonus(Protocol):
     """An explorer that also shapes rewards at update time (count-based bonus, Eq. 3.2)."""
 

@@ -73,7 +73,7 @@ def context_for(seed: int = 0, **overrides):
         "rng": lambda name: component_rng(seed, name),
         "seed_for": lambda name: component_seed(seed, name),
         "goal_fns": None,
-        "extras": {},
+        "reward_bonus": None,
         "total_frames": 1000,
         "capabilities": frozenset(),
     }

@@ -74,7 +74,7 @@ def make_ctx(seed: int = 0, horizon: int = 10, algorithm=None):
         rng=lambda name: component_rng(seed, name),
         seed_for=lambda name: component_seed(seed, name),
         goal_fns=None,
-        extras={},
+        reward_bonus=None,
         total_frames=1000,
         capabilities=frozenset(),
         algorithm=algorithm if algorithm is not None else FakeAlgorithm(),

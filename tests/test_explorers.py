@@ -748,7 +748,7 @@ def test_count_bonus_is_wired_into_the_return_estimators():
 
     config = resolve(set_data={"explorer": {"name": "count-bonus"}}, flag_data={"preset": "ddpg"})
     comps = build_components(config)
-    assert comps.ctx.extras["reward_bonus"] == comps.explorer.reward_bonus
+    assert comps.ctx.reward_bonus == comps.explorer.reward_bonus
     assert comps.returns.bonus == comps.explorer.reward_bonus
 
 

@@ -42,7 +42,7 @@ def goal_ctx(ctx):
     """The conftest ctx with Wall-maze's goal functions."""
     c = copy.copy(ctx)
     c.goal_fns = GOAL_FNS
-    c.extras = {}
+    c.reward_bonus = None
     return c
 
 

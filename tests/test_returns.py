@@ -192,8 +192,8 @@ def test_avg_n_windows_by_hand(ctx, episode, ret, discount, boot):
 
 
 def test_reward_bonus_is_added_inside_the_window_only(ctx):
-    bonus = {"reward_bonus": lambda next_achieved: np.full(next_achieved.shape[:-1], 0.5)}
-    ctx = SimpleNamespace(**{**vars(ctx), "extras": bonus})
+    bonus = lambda next_achieved: np.full(next_achieved.shape[:-1], 0.5)  # noqa: E731
+    ctx = SimpleNamespace(**{**vars(ctx), "reward_bonus": bonus})
     storage, (ep,) = _storage(make_episode([-1, -1, 10], success=True))
     t = _estimator("n-step", 2, ctx).targets(_sample(storage, _episode_slots(storage, ep)))
     # -0.5 + 0.9 * -0.5 = -0.95; -0.5 + 0.9 * 10.5 = 8.95; 10.5 (the window ends at the goal).

@@ -107,7 +107,7 @@ def stored_targets(kind: str) -> Targets:
         ]
     )
     sample = Sample(storage, slots, storage.desired[slots], np.zeros(len(slots), bool))
-    ctx = SimpleNamespace(gamma=GAMMA, goal_fns=None, extras={})
+    ctx = SimpleNamespace(gamma=GAMMA, goal_fns=None, reward_bonus=None)
     if kind == "one-step":
         return OneStepReturns(OneStepConfig(), ctx).targets(sample)
     return LongestNStepReturns(LongestConfig(), ctx).targets(sample)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import contextlib
 import copy
 from collections.abc import Iterable, Iterator
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 import torch
@@ -26,6 +26,9 @@ from torch import nn
 from torch.nn import functional as F
 
 from etgl_cli.protocols import Obs
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 ModuleT = TypeVar("ModuleT", bound=nn.Module)
 
@@ -169,7 +172,7 @@ class TwinCritic(nn.Module):
 
 
 @contextlib.contextmanager
-def seeded_init(ctx: Any) -> Iterator[None]:
+def seeded_init(ctx: BuildContext) -> Iterator[None]:
     """Build networks from the run's ``algo.init`` seed without touching torch's global RNG."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(ctx.seed_for("algo.init"))
@@ -184,7 +187,7 @@ def target_copy(module: ModuleT) -> ModuleT:
     return target
 
 
-def update_generator(ctx: Any) -> torch.Generator:
+def update_generator(ctx: BuildContext) -> torch.Generator:
     """The algorithm's own torch stream for update noise, seeded from the run seed."""
     generator = torch.Generator()
     generator.manual_seed(ctx.seed_for("algo"))

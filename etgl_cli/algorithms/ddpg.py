@@ -19,7 +19,7 @@ and these update pieces live in ``common.py``, shared with TD3 and SAC.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import torch
@@ -45,6 +45,9 @@ from etgl_cli.algorithms.common import (
 from etgl_cli.config import LAYER_SIZES_TEXT, ConfigModel, LayerSizes
 from etgl_cli.protocols import Targets
 
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
+
 # What a checkpoint holds besides the update counter: networks, targets, optimisers.
 MODULES = ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt")
 
@@ -68,7 +71,7 @@ class DDPG:
 
     Config = DDPGConfig
 
-    def __init__(self, config: DDPGConfig, ctx: Any) -> None:
+    def __init__(self, config: DDPGConfig, ctx: BuildContext) -> None:
         self.config = config
         self.gamma = ctx.gamma
         in_dim = ctx.obs_dim + ctx.goal_dim

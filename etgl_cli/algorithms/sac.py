@@ -62,7 +62,7 @@ environment step; here the schedule decides (Table 5.1: every 12 frames).
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -95,6 +95,9 @@ from etgl_cli.config import LAYER_SIZES_TEXT, ConfigModel, LayerSizes
 from etgl_cli.protocols import Obs, Targets
 from etgl_cli.seeding import generator_state as np_generator_state
 from etgl_cli.seeding import set_generator_state as set_np_generator_state
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 MODULES = ("actor", "critic", "critic_target", "actor_average", "critic_opt", "actor_opt")
 LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
@@ -216,7 +219,7 @@ class SAC:
 
     Config = SACConfig
 
-    def __init__(self, config: SACConfig, ctx: Any) -> None:
+    def __init__(self, config: SACConfig, ctx: BuildContext) -> None:
         self.config = config
         in_dim = ctx.obs_dim + ctx.goal_dim
         act_dim = ctx.act_dim

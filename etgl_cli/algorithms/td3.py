@@ -37,7 +37,7 @@ step; here the schedule decides (``schedule.updates_per_episode`` by default).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -65,6 +65,9 @@ from etgl_cli.algorithms.common import (
 )
 from etgl_cli.config import LAYER_SIZES_TEXT, ConfigModel, LayerSizes
 from etgl_cli.protocols import Targets
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 MODULES = ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt")
 
@@ -97,7 +100,7 @@ class TD3:
 
     Config = TD3Config
 
-    def __init__(self, config: TD3Config, ctx: Any) -> None:
+    def __init__(self, config: TD3Config, ctx: BuildContext) -> None:
         self.config = config
         in_dim = ctx.obs_dim + ctx.goal_dim
         act_dim = ctx.act_dim

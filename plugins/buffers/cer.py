@@ -17,7 +17,7 @@ keeps the size the algorithm was configured with.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pydantic import Field
 
@@ -26,6 +26,9 @@ from etgl_cli.protocols import Sample
 from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode
 from etgl_plugins.buffers.episodes import evict_oldest_until_fits, storage_for, uniform_sample
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 
 class CERConfig(ConfigModel):
@@ -37,7 +40,7 @@ class CERBuffer:
 
     Config = CERConfig
 
-    def __init__(self, config: CERConfig, ctx: Any) -> None:
+    def __init__(self, config: CERConfig, ctx: BuildContext) -> None:
         self.storage = storage_for(ctx, config.capacity)
         self.rng = ctx.rng("buffer")
         self.newest = -1  # slot of the newest transition

@@ -3,7 +3,7 @@ episodes, and uniform sampling (FIFO, reservoir, GDRB, RS-DRB, CER and PER build
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -11,8 +11,11 @@ from etgl_cli.errors import UserError
 from etgl_cli.protocols import Sample
 from etgl_cli.storage import EpisodeStorage
 
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
-def storage_for(ctx: Any, capacity: int) -> EpisodeStorage:
+
+def storage_for(ctx: BuildContext, capacity: int) -> EpisodeStorage:
     """An episode storage shaped for the run's env; it must hold one episode and one batch.
 
     The storage also checks that it would fit in memory once full (``EpisodeStorage``).

@@ -7,7 +7,7 @@ counted in transitions. Sampling is uniform over stored transitions and never ch
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pydantic import Field
 
@@ -16,6 +16,9 @@ from etgl_cli.protocols import Sample
 from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode
 from etgl_plugins.buffers.episodes import evict_oldest_until_fits, storage_for, uniform_sample
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 
 class FIFOConfig(ConfigModel):
@@ -27,7 +30,7 @@ class FIFOBuffer:
 
     Config = FIFOConfig
 
-    def __init__(self, config: FIFOConfig, ctx: Any) -> None:
+    def __init__(self, config: FIFOConfig, ctx: BuildContext) -> None:
         self.storage = storage_for(ctx, config.capacity)
         self.rng = ctx.rng("buffer")
 

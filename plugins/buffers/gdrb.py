@@ -38,7 +38,7 @@ probability (``reservoir.py``), and random eviction draws whole episodes, unifor
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import Field
 
@@ -48,6 +48,9 @@ from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode
 from etgl_plugins.buffers.episodes import evict_oldest_until_fits, split_sample, storage_for
 from etgl_plugins.buffers.retention import RetentionName, make_retention
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 # The defaults are the presets' (their "fidelity" value set, the authors' later code); the
 # thesis text's Table 5.2 reading is beta_capacity 5e5 with a reservoir (``preset_values =
@@ -97,7 +100,7 @@ class GDRBuffer:
 
     Config = GDRBConfig
 
-    def __init__(self, config: GDRBConfig, ctx: Any) -> None:
+    def __init__(self, config: GDRBConfig, ctx: BuildContext) -> None:
         self.config = config
         self.beta = storage_for(ctx, config.beta_capacity)
         self.e = storage_for(ctx, config.e_capacity)

@@ -26,7 +26,7 @@ slot was evicted since sampling (the loop never evicts in between); with K windo
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import Field
@@ -37,6 +37,9 @@ from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode
 from etgl_plugins.buffers.episodes import storage_for
 from etgl_plugins.buffers.sum_tree import SumTree
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 
 class PERConfig(ConfigModel):
@@ -60,7 +63,7 @@ class PERBuffer:
 
     Config = PERConfig
 
-    def __init__(self, config: PERConfig, ctx: Any) -> None:
+    def __init__(self, config: PERConfig, ctx: BuildContext) -> None:
         self.config = config
         self.storage = storage_for(ctx, config.capacity)
         self.tree = SumTree(len(self.storage.reward))

@@ -44,7 +44,7 @@ transition-level reservoir keeps exactly ``capacity`` transitions.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import Field
@@ -54,6 +54,9 @@ from etgl_cli.protocols import Sample
 from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode, EpisodeStorage
 from etgl_plugins.buffers.episodes import storage_for, uniform_sample
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 
 class ReservoirConfig(ConfigModel):
@@ -108,7 +111,7 @@ class ReservoirBuffer:
 
     Config = ReservoirConfig
 
-    def __init__(self, config: ReservoirConfig, ctx: Any) -> None:
+    def __init__(self, config: ReservoirConfig, ctx: BuildContext) -> None:
         self.storage = storage_for(ctx, config.capacity)
         self.rng = ctx.rng("buffer")
         self.retention = ReservoirRetention(self.storage, self.rng)

@@ -45,7 +45,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -58,6 +58,9 @@ from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode
 from etgl_plugins.buffers.episodes import evict_oldest_until_fits, split_sample, storage_for
 from etgl_plugins.buffers.reservoir import ReservoirRetention
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 _EPISODE_BITS = ("truncated", "success", "exploratory", "cut")
 _STEP_FIELDS = tuple(f.name for f in dataclasses.fields(Episode) if f.name not in _EPISODE_BITS)
@@ -118,7 +121,7 @@ class RSDRBuffer:
 
     Config = RSDRBConfig
 
-    def __init__(self, config: RSDRBConfig, ctx: Any) -> None:
+    def __init__(self, config: RSDRBConfig, ctx: BuildContext) -> None:
         algorithm = getattr(ctx, "algorithm", None)
         if not callable(getattr(algorithm, "policy_change", None)):
             raise UserError(

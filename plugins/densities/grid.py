@@ -22,13 +22,16 @@ Nothing happens at episode start, termination or truncation: counts span the who
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import Field
 
 from etgl_cli.config import ConfigModel
 from etgl_cli.errors import UserError
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 GROW_MARGIN = 4
 """Extra cells on each side when the table grows."""
@@ -56,7 +59,7 @@ class GridDensity:
 
     Config = GridConfig
 
-    def __init__(self, config: GridConfig, ctx: Any) -> None:
+    def __init__(self, config: GridConfig, ctx: BuildContext) -> None:
         self.cell = float(config.cell)
         self.max_cells = int(config.max_cells)
         self.dim = int(ctx.goal_dim)

@@ -19,13 +19,16 @@ Nothing happens at episode start, termination or truncation: counts span the who
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import Field
 
 from etgl_cli.config import ConfigModel
 from etgl_cli.errors import UserError
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 
 class SimHashConfig(ConfigModel):
@@ -42,7 +45,7 @@ class SimHashDensity:
 
     Config = SimHashConfig
 
-    def __init__(self, config: SimHashConfig, ctx: Any) -> None:
+    def __init__(self, config: SimHashConfig, ctx: BuildContext) -> None:
         self.dim = int(ctx.goal_dim)
         self.bits = int(config.bits)
         if config.center is not None:

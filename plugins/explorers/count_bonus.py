@@ -26,7 +26,7 @@ termination or truncation apart from the Gaussian explorer's behaviour (none).
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
 from pydantic import Field, field_validator
@@ -35,6 +35,9 @@ from etgl_cli.protocols import Transition
 from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_plugins.densities import DEFAULT_DENSITY, validate_density_spec
 from etgl_plugins.explorers.gaussian import GaussianConfig, GaussianNoise
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 
 class CountBonusConfig(GaussianConfig):
@@ -64,7 +67,7 @@ class CountBonus(GaussianNoise):
 
     Config = CountBonusConfig
 
-    def __init__(self, config: CountBonusConfig, ctx: Any) -> None:
+    def __init__(self, config: CountBonusConfig, ctx: BuildContext) -> None:
         super().__init__(config, ctx)
         self.beta = float(config.beta)
         self.increment = float(config.increment)

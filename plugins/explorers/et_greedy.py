@@ -77,7 +77,7 @@ env (the loop stores any terminal step, traversal steps included).
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from pydantic import Field, field_validator
@@ -100,6 +100,9 @@ from etgl_plugins.explorers.tree_search import (
     search_buffer,
     search_model,
 )
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 SEARCH_STATS = {reason: "search_" + reason.replace("-", "_") for reason in SEARCH_ENDS}
 """Stats key of each way a search ends (``search_goal``, ..., ``search_least_phi``)."""
@@ -184,7 +187,7 @@ class EpsilonTGreedy(OptionExplorer):
 
     Config = ETGreedyConfig
 
-    def __init__(self, config: ETGreedyConfig, ctx: Any) -> None:
+    def __init__(self, config: ETGreedyConfig, ctx: BuildContext) -> None:
         super().__init__(config, ctx)
         self.mode = config.model
         self.budget = int(config.budget)

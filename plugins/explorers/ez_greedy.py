@@ -28,13 +28,16 @@ it shares with epsilon_t-greedy.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from pydantic import Field
 
 from etgl_cli.protocols import Obs
 from etgl_plugins.explorers.options import OptionExplorer, ScheduleFields
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 MAX_OPTION_LENGTH = 100_000
 """Longest epsilon_z-greedy option: far beyond any horizon (100 to 500 steps here)."""
@@ -59,7 +62,7 @@ class EpsilonZGreedy(OptionExplorer):
 
     Config = EZGreedyConfig
 
-    def __init__(self, config: EZGreedyConfig, ctx: Any) -> None:
+    def __init__(self, config: EZGreedyConfig, ctx: BuildContext) -> None:
         super().__init__(config, ctx)
         self.budget = int(config.budget)
         self.distribution = config.distribution

@@ -18,7 +18,7 @@ termination or truncation.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import Field, field_validator
@@ -26,6 +26,9 @@ from pydantic import Field, field_validator
 from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import ActionChoice, Obs, Policy, Transition
 from etgl_cli.seeding import generator_state, set_generator_state
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 
 class GaussianConfig(ConfigModel):
@@ -55,7 +58,7 @@ class GaussianNoise:
 
     Config = GaussianConfig
 
-    def __init__(self, config: GaussianConfig, ctx: Any) -> None:
+    def __init__(self, config: GaussianConfig, ctx: BuildContext) -> None:
         sigma = np.asarray(config.sigma, dtype=np.float32)
         if sigma.ndim == 1 and sigma.shape[0] != ctx.act_dim:
             from etgl_cli.errors import UserError

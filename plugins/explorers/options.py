@@ -4,7 +4,7 @@ explorer that, with probability epsilon, runs an option (an action sequence, ope
 from __future__ import annotations
 
 from collections import deque
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import Field
@@ -12,6 +12,9 @@ from pydantic import Field
 from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import ActionChoice, Obs, Policy, Transition
 from etgl_cli.seeding import generator_state, set_generator_state
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 
 class ScheduleFields(ConfigModel):
@@ -30,7 +33,7 @@ class OptionExplorer:
     Subclasses implement ``make_option(obs) -> float32 [L, act_dim]`` (L >= 1).
     """
 
-    def __init__(self, config: ScheduleFields, ctx: Any) -> None:
+    def __init__(self, config: ScheduleFields, ctx: BuildContext) -> None:
         self.epsilon = float(config.epsilon)
         self.decay = float(config.decay)
         self.floor = float(config.floor)

@@ -32,7 +32,7 @@ probability ``1 - 1/(1 + k)``. The buffer and the input sample are never changed
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import Field
 
@@ -40,6 +40,9 @@ from etgl_cli.config import ConfigModel
 from etgl_cli.errors import UserError
 from etgl_cli.protocols import Sample
 from etgl_cli.seeding import generator_state, set_generator_state
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 
 class HERConfig(ConfigModel):
@@ -62,7 +65,7 @@ class HERRelabeller:
     Config = HERConfig
     requires = ("goals",)
 
-    def __init__(self, config: HERConfig, ctx: Any) -> None:
+    def __init__(self, config: HERConfig, ctx: BuildContext) -> None:
         if ctx.goal_fns is None:
             raise UserError(
                 "The goal relabeller 'her' needs the environment's goal functions "

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 
 class NoRelabelConfig(ConfigModel):
@@ -17,7 +20,7 @@ class NoRelabel:
 
     Config = NoRelabelConfig
 
-    def __init__(self, config: NoRelabelConfig, ctx: Any) -> None:
+    def __init__(self, config: NoRelabelConfig, ctx: BuildContext) -> None:
         pass
 
     def relabel(self, sample: Sample) -> Sample:

@@ -23,7 +23,7 @@ they handle episode ends. With n = 1 this is ``one-step``.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydantic import Field
@@ -31,6 +31,9 @@ from pydantic import Field
 from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample, Targets
 from etgl_cli.returns import to_targets, window_returns
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 
 class AverageNStepConfig(ConfigModel):
@@ -49,11 +52,11 @@ class AverageNStepReturns:
 
     Config = AverageNStepConfig
 
-    def __init__(self, config: AverageNStepConfig, ctx: Any) -> None:
+    def __init__(self, config: AverageNStepConfig, ctx: BuildContext) -> None:
         self.n = int(config.n)
         self.gamma = ctx.gamma
         self.goal_fns = ctx.goal_fns
-        self.bonus = ctx.extras.get("reward_bonus")
+        self.bonus = ctx.reward_bonus
 
     def targets(self, sample: Sample) -> Targets:
         batch = len(sample.slots)

@@ -27,11 +27,14 @@ r_T and bootstraps from next_obs at T with gamma^(T-t+1): the same target, one i
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample, Targets
 from etgl_cli.returns import to_targets, window_returns
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 
 class LongestConfig(ConfigModel):
@@ -43,10 +46,10 @@ class LongestNStepReturns:
 
     Config = LongestConfig
 
-    def __init__(self, config: LongestConfig, ctx: Any) -> None:
+    def __init__(self, config: LongestConfig, ctx: BuildContext) -> None:
         self.gamma = ctx.gamma
         self.goal_fns = ctx.goal_fns
-        self.bonus = ctx.extras.get("reward_bonus")
+        self.bonus = ctx.reward_bonus
 
     def targets(self, sample: Sample) -> Targets:
         lengths = sample.storage.remaining(sample.slots)  # T - t + 1

@@ -21,7 +21,7 @@ returns are computed at sampling time for the (possibly relabelled) goal. With n
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydantic import Field
@@ -29,6 +29,9 @@ from pydantic import Field
 from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample, Targets
 from etgl_cli.returns import to_targets, window_returns
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 
 class NStepConfig(ConfigModel):
@@ -40,11 +43,11 @@ class NStepReturns:
 
     Config = NStepConfig
 
-    def __init__(self, config: NStepConfig, ctx: Any) -> None:
+    def __init__(self, config: NStepConfig, ctx: BuildContext) -> None:
         self.n = int(config.n)
         self.gamma = ctx.gamma
         self.goal_fns = ctx.goal_fns
-        self.bonus = ctx.extras.get("reward_bonus")
+        self.bonus = ctx.reward_bonus
 
     def targets(self, sample: Sample) -> Targets:
         lengths = np.full(len(sample.slots), self.n, np.int64)

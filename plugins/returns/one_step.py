@@ -6,13 +6,16 @@ cut by the time limit bootstraps from its next state like any other step.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample, Targets
 from etgl_cli.returns import to_targets, window_returns
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 
 class OneStepConfig(ConfigModel):
@@ -24,10 +27,10 @@ class OneStepReturns:
 
     Config = OneStepConfig
 
-    def __init__(self, config: OneStepConfig, ctx: Any) -> None:
+    def __init__(self, config: OneStepConfig, ctx: BuildContext) -> None:
         self.gamma = ctx.gamma
         self.goal_fns = ctx.goal_fns
-        self.bonus = ctx.extras.get("reward_bonus")
+        self.bonus = ctx.reward_bonus
 
     def targets(self, sample: Sample) -> Targets:
         lengths = np.ones(len(sample.slots), np.int64)

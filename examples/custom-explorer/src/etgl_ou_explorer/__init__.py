@@ -24,7 +24,7 @@ through the ``etgl.explorers`` entry point in ``pyproject.toml``.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import Field
@@ -33,6 +33,9 @@ from etgl_cli.config import ConfigModel
 from etgl_cli.errors import UserError
 from etgl_cli.protocols import ActionChoice, Obs, Policy, Transition
 from etgl_cli.seeding import generator_state, set_generator_state
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 __all__ = ["OUConfig", "OUNoise"]
 
@@ -54,7 +57,7 @@ class OUNoise:
 
     Config = OUConfig
 
-    def __init__(self, config: OUConfig, ctx: Any) -> None:
+    def __init__(self, config: OUConfig, ctx: BuildContext) -> None:
         sigma = np.asarray(config.sigma, dtype=np.float64)
         if sigma.ndim == 1 and sigma.shape[0] != ctx.act_dim:
             raise UserError(
