@@ -18,6 +18,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from etgl_cli import registry
 from etgl_cli.errors import UserError
 from etgl_cli.experiments.ablate import ablate as ablate_command
 from etgl_cli.experiments.compare import compare as compare_command
@@ -39,9 +40,13 @@ console = Console()
 err_console = Console(stderr=True)
 
 
-def examples_epilog(*commands: str) -> str:
-    """The end of a command's ``--help``: real command lines to copy (tests run them)."""
-    return "[bold]Examples[/]\n\n" + "\n\n".join(f"  {command}" for command in commands)
+def examples_epilog(command: str) -> str | None:
+    """The end of ``etgl COMMAND --help``: command lines to copy, as the installed plugins
+    declare them (they name their own envs and strategies; tests run them)."""
+    lines = registry.examples(command)
+    if not lines:
+        return None
+    return "[bold]Examples[/]\n\n" + "\n\n".join(f"  {line}" for line in lines)
 
 
 def _print_version(value: bool) -> None:
@@ -57,12 +62,7 @@ def _print_version(value: bool) -> None:
         raise typer.Exit()
 
 
-@app.callback(
-    epilog=examples_epilog(
-        "etgl train --config examples/configs/quickstart-umaze.toml",
-        "etgl strategies et-greedy",
-    )
-)
+@app.callback(epilog=examples_epilog(""))
 def _root(
     version: Annotated[
         bool,
@@ -108,7 +108,11 @@ AlgoOpt = Annotated[
 ]
 ReturnsOpt = Annotated[str | None, typer.Option("--returns", help="Return estimator.")]
 PresetOpt = Annotated[
-    str | None, typer.Option("--preset", help="Preset of defaults (default: etgl-model).")
+    str | None,
+    typer.Option(
+        "--preset",
+        help="Preset of defaults (see `etgl strategies presets`; default: the plugins' default).",
+    ),
 ]
 FramesOpt = Annotated[int | None, typer.Option("--frames", help="Training frames.")]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Run seed.")]
@@ -167,12 +171,7 @@ CheckpointOpt = Annotated[
 ]
 
 
-@app.command(
-    epilog=examples_epilog(
-        "etgl train --config examples/configs/quickstart-umaze.toml",
-        "etgl train --env wallmaze --explore ez-greedy --frames 1000000 --seed 1",
-    )
-)
+@app.command(epilog=examples_epilog("train"))
 @reports_user_errors
 def train(
     env: EnvOpt = None,
@@ -379,45 +378,17 @@ def _resume_trial(run_dir: Path, frames: int | None, quiet: bool, progress: Any)
 # Experiments: each command lives in etgl_cli/experiments/ (heavy imports inside it).
 app.command(
     "coverage",
-    epilog=examples_epilog(
-        "etgl coverage --env wallmaze --budget 5..50 --pure --seeds 3",
-        "etgl coverage --env umaze --budget 20,40 --frames 1000000 --workers 2",
-    ),
+    epilog=examples_epilog("coverage"),
 )(reports_user_errors(coverage_command))
-for _name, _command, _examples in (
-    (
-        "ablate",
-        ablate_command,
-        (
-            "etgl ablate --env umaze --quick --dry-run",
-            "etgl ablate --env wallmaze --study returns --seeds 10 --workers 8",
-        ),
-    ),
-    (
-        "compare",
-        compare_command,
-        (
-            "etgl compare --env wallmaze-s2 --quick --methods etgl-model,etgl-buffer,ddpg",
-            "etgl compare --env umaze --executor ray --ray-address auto",
-        ),
-    ),
-    ("report", report_command, ("etgl report runs/compare-umaze-1a2b3c4d --at 1M,3M,6M",)),
-    ("plot", plot_command, ("etgl plot runs/compare-umaze-1a2b3c4d --stat iqm --format pdf",)),
-    (
-        "evaluate",
-        evaluate_command,
-        (
-            "etgl evaluate runs/umaze-etgl-model-s0-20261216-120000 --episodes 100",
-            "etgl evaluate runs/compare-umaze-1a2b3c4d --actor online --seed 1",
-        ),
-    ),
-    (
-        "export",
-        export_command,
-        ("etgl export runs/umaze-etgl-model-s0-20261216-120000 --checkpoint best",),
-    ),
+for _name, _command in (
+    ("ablate", ablate_command),
+    ("compare", compare_command),
+    ("report", report_command),
+    ("plot", plot_command),
+    ("evaluate", evaluate_command),
+    ("export", export_command),
 ):
-    app.command(_name, epilog=examples_epilog(*_examples))(reports_user_errors(_command))
+    app.command(_name, epilog=examples_epilog(_name))(reports_user_errors(_command))
 
 
 StrategyArg = Annotated[
@@ -430,16 +401,13 @@ StrategyArg = Annotated[
 ]
 StrategyPresetOpt = Annotated[
     str | None,
-    typer.Option("--preset", help="Whose per-environment values to show (default: etgl-model)."),
+    typer.Option(
+        "--preset", help="Whose per-environment values to show (default: the plugins' default)."
+    ),
 ]
 
 
-@app.command(
-    epilog=examples_epilog(
-        "etgl strategies explorers",
-        "etgl strategies et-greedy --preset etgl-buffer",
-    )
-)
+@app.command(epilog=examples_epilog("strategies"))
 @reports_user_errors
 def strategies(target: StrategyArg = None, preset: StrategyPresetOpt = None) -> None:
     """List strategies, or show one kind or one strategy in full (options, per-env values).
@@ -455,7 +423,7 @@ def strategies(target: StrategyArg = None, preset: StrategyPresetOpt = None) -> 
 envs_app = typer.Typer(
     help="Environments: list them, or show one.",
     invoke_without_command=True,
-    epilog=examples_epilog("etgl envs", "etgl envs show umaze --png umaze.png"),
+    epilog=examples_epilog("envs"),
 )
 app.add_typer(envs_app, name="envs")
 
@@ -501,9 +469,7 @@ PngOpt = Annotated[
 ]
 
 
-@envs_app.command(
-    "show", epilog=examples_epilog("etgl envs show wallmaze-s2 --png wallmaze-s2.png")
-)
+@envs_app.command("show", epilog=examples_epilog("envs show"))
 @reports_user_errors
 def envs_show(
     name: Annotated[str, typer.Argument(help="Environment name (see `etgl envs`), or gym:ID.")],

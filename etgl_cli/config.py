@@ -619,7 +619,8 @@ def _check_name(source: dict[str, Any], key: str, kind: str) -> None:
     if value is None or (isinstance(value, str) and value.strip()):
         return
     if key == "env":
-        example = '--env wallmaze, or name = "wallmaze" under [env] in a config file'
+        env = registry.default("env")
+        example = f'--env {env}, or name = "{env}" under [env] in a config file'
     else:
         default = registry.default("preset")
         example = f'--preset {default}, or preset = "{default}" in a config file'

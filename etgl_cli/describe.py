@@ -437,9 +437,11 @@ def describe(target: str | None, preset: str | None, console: Console) -> None:
             table = overview_table(kind)
             if table is not None:
                 console.print(table)
+        names = registry.names("explorers")
+        one = f" (e.g. {names[0]})" if names else ""
         console.print(
             "One kind in full: etgl strategies KIND (e.g. explorers); one strategy: "
-            "etgl strategies NAME (e.g. et-greedy). Environments: etgl envs.",
+            f"etgl strategies NAME{one}. Environments: etgl envs.",
             highlight=False,
         )
         return

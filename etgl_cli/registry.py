@@ -110,6 +110,21 @@ def default(what: str) -> str:
     return str(points[0].load())
 
 
+def examples(command: str) -> list[str]:
+    """Command lines for ``etgl COMMAND --help`` that plugins declare (the ``examples`` entry
+    of ``etgl.defaults``: a dict of command -> lines; "" is the root), every plugin's."""
+    found: list[str] = []
+    points = sorted(entry_points(group="etgl.defaults"), key=lambda ep: ep.value)
+    for point in (ep for ep in points if ep.name == "examples"):
+        try:
+            table = point.load()
+        except Exception:  # a broken plugin costs its examples, never the CLI
+            continue
+        if isinstance(table, dict):
+            found += [str(line) for line in table.get(command, ())]
+    return found
+
+
 def envs_offering(method: str) -> list[str]:
     """Registered environments whose class has ``method`` (e.g. ``coverage_spec``); plugins
     whose optional dependency is missing are skipped."""
