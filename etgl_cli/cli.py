@@ -195,29 +195,13 @@ def train(
     resume: ResumeOpt = None,
 ) -> None:
     """Train one agent and write its run folder (config, metrics, episodes, checkpoint)."""
+    given = dict(locals())
     from etgl_cli.config import build_config
     from etgl_cli.records import ProgressSink
-    from etgl_cli.trial import TrialFailed, TrialInterrupted
 
-    if resume is not None:
-        _refuse_beside_resume(
-            ("--env", env),
-            ("--explore", explore),
-            ("--buffer", buffer),
-            ("--returns", returns),
-            ("--algo", algo),
-            ("--preset", preset),
-            ("--seed", seed),
-            ("--out", out),
-            ("--set", set_),
-            ("--config", config),
-            ("--eval-every", eval_every),
-            ("--checkpoint-every", checkpoint_every),
-            ("--tensorboard", tensorboard),
-            ("--track", track),
-            ("--video-every", video_every),
-            ("--print-config", print_config),
-        )
+    if resume is not None:  # all but --frames and --quiet belong to the run being resumed
+        kept = ("resume", "frames", "quiet")
+        _refuse_beside_resume(*((FLAG_NAMES[k], v) for k, v in given.items() if k not in kept))
         trial = _resume_trial(resume, frames, quiet, ProgressSink)
     else:
         if video_every is not None:  # before MuJoCo is imported: it picks its GL then
@@ -226,27 +210,46 @@ def train(
             prepare_gl()
             set_ = [*(set_ or []), f"schedule.video_every={video_every}"]
         run_config = build_config(
-            env=env,
-            explore=explore,
-            buffer=buffer,
-            returns=returns,
-            algo=algo,
-            preset=preset,
-            frames=frames,
-            seed=seed,
-            eval_every=eval_every,
-            checkpoint_every=checkpoint_every,
-            tensorboard=tensorboard,
-            sets=set_,
-            config_file=config,
-            track=track,
+            **{k: given[k] for k in BUILD_FLAGS}, sets=set_, config_file=config, track=track
         )
         if print_config:
             typer.echo(run_config.to_toml(), nl=False)
             return
         trial = _start_trial(run_config, out, quiet, ProgressSink)
-    if trial is None:
-        return
+    if trial is not None:
+        _run_and_report(trial, quiet)
+
+
+# train's parameters as their flags (for --resume's refusals) and those build_config takes.
+FLAG_NAMES = {
+    "set_": "--set",
+    "print_config": "--print-config",
+    "video_every": "--video-every",
+    "eval_every": "--eval-every",
+    "checkpoint_every": "--checkpoint-every",
+}
+FLAG_NAMES.update(
+    {k: f"--{k}" for k in ("env", "explore", "buffer", "returns", "algo", "preset", "seed")}
+)
+FLAG_NAMES.update({k: f"--{k}" for k in ("out", "config", "tensorboard", "track")})
+BUILD_FLAGS = (
+    "env",
+    "explore",
+    "buffer",
+    "returns",
+    "algo",
+    "preset",
+    "frames",
+    "seed",
+    "eval_every",
+    "checkpoint_every",
+    "tensorboard",
+)
+
+
+def _run_and_report(trial: Any, quiet: bool) -> None:
+    from etgl_cli.trial import TrialFailed, TrialInterrupted
+
     try:
         result = trial.run()
     except TrialInterrupted as stop:

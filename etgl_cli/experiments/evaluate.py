@@ -175,73 +175,66 @@ EvalDirsArg = Annotated[
 ]
 
 
-def evaluate_command(
-    dirs: EvalDirsArg,
-    episodes: Annotated[
-        int, typer.Option("--episodes", min=1, help="Evaluation episodes per run.")
-    ] = 100,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the evaluation env.")] = 0,
-    actor: Annotated[
-        str | None,
-        typer.Option(
-            "--actor",
-            help="online or target (the Polyak-averaged actor); default: the one the run "
-            "evaluated with (schedule.eval_actor).",
-        ),
-    ] = None,
-    checkpoint: Annotated[
-        str,
-        typer.Option(
-            "--checkpoint",
-            help="last (the newest checkpoint) or best (the agent of the best evaluation so "
-            "far, best.pt).",
-        ),
-    ] = "last",
-    out: Annotated[
-        Path | None,
-        typer.Option("--out", help="Where to write (default: each run's evaluations/ folder)."),
-    ] = None,
-    video: Annotated[
-        Path | None,
-        typer.Option(
-            "--video",
-            help="Also record the first episodes of each run into this .mp4 or .gif (one run: "
-            "the file; several: one file per run beside it).",
-        ),
-    ] = None,
-    video_episodes: Annotated[
-        int, typer.Option("--video-episodes", min=1, help="Episodes in the video.")
-    ] = 1,
-    video_view: Annotated[
-        str,
-        typer.Option(
-            "--video-view",
-            help="env: the env's own renderer (MuJoCo's, offscreen through EGL or OSMesa); "
-            "layout: drawn over its layout with matplotlib (no GL); auto: env where it can.",
-        ),
-    ] = "auto",
-) -> None:
-    """Evaluate trained agents: success with a 95% interval, returns, where episodes end."""
-    from rich.console import Console
-    from rich.table import Table
+EpisodesOpt = Annotated[int, typer.Option("--episodes", min=1, help="Evaluation episodes per run.")]
+SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the evaluation env.")]
+ActorOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--actor",
+        help="online or target (the Polyak-averaged actor); default: the one the run "
+        "evaluated with (schedule.eval_actor).",
+    ),
+]
+CheckpointOpt = Annotated[
+    str,
+    typer.Option(
+        "--checkpoint",
+        help="last (the newest checkpoint) or best (the agent of the best evaluation so far, "
+        "best.pt).",
+    ),
+]
+EvalOutOpt = Annotated[
+    Path | None,
+    typer.Option("--out", help="Where to write (default: each run's evaluations/ folder)."),
+]
+VideoOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--video",
+        help="Also record the first episodes of each run into this .mp4 or .gif (one run: the "
+        "file; several: one file per run beside it).",
+    ),
+]
+VideoEpisodesOpt = Annotated[
+    int, typer.Option("--video-episodes", min=1, help="Episodes in the video.")
+]
+VideoViewOpt = Annotated[
+    str,
+    typer.Option(
+        "--video-view",
+        help="env: the env's own renderer (MuJoCo's, offscreen through EGL or OSMesa); "
+        "layout: drawn over its layout with matplotlib (no GL); auto: env where it can.",
+    ),
+]
 
-    from etgl_cli.experiments.runs import collect_runs
 
+def _check_options(actor: str | None, checkpoint: str, video: Path | None, view: str) -> None:
     if actor is not None and actor not in ("online", "target"):
         raise UserError(f"--actor '{actor}' is not an actor; use online or target.")
     if checkpoint not in ("last", "best"):
         raise UserError(f"--checkpoint '{checkpoint}' is not one; use last or best.")
     if video is not None:
         check_video_path(video)
-        if video_view not in VIEWS:
-            raise UserError(f"--video-view '{video_view}' is not a view; use env, layout or auto.")
-    runs = collect_runs(dirs)
-    results = [evaluate_run(r.run_dir, episodes, seed, actor, checkpoint) for r in runs]
-    console = Console()
+        if view not in VIEWS:
+            raise UserError(f"--video-view '{view}' is not a view; use env, layout or auto.")
+
+
+def _table(results: list[Evaluation], episodes: int, seed: int) -> Any:
+    from rich.table import Table
+
     table = Table(title=f"etgl evaluate: {episodes} episodes per run, seed {seed}")
     for column in ("run", "checkpoint", "actor", "success [95% CI]", "return", "length"):
         table.add_column(column, justify="left" if column == "run" else "right")
-    written: list[Path] = []
     for result in results:
         s = result.summary()
         table.add_row(
@@ -252,13 +245,19 @@ def evaluate_command(
             f"{s['mean_return']:.3f}",
             f"{s['mean_length']:.1f}",
         )
+    return table
+
+
+def _write_all(results: list[Evaluation], out: Path | None, first_dir: Path) -> list[Path]:
+    """Each run's evaluation folder, and for several runs (or --out) one evaluation.csv."""
+    written: list[Path] = []
+    for result in results:
         base = out if out is not None else result.run_dir / "evaluations"
         if out is not None and len(results) > 1:
             base = out / result.run_dir.name
         written += write_evaluation(result, base / evaluation_name(result))
-    console.print(table)
     if len(results) > 1 or out is not None:
-        target = out if out is not None else Path(dirs[0])
+        target = out if out is not None else first_dir
         path = target / "evaluation.csv"
         target.mkdir(parents=True, exist_ok=True)
         with open(path, "w", newline="") as handle:
@@ -266,17 +265,39 @@ def evaluate_command(
             writer.writeheader()
             writer.writerows(r.summary() for r in results)
         written.append(path)
-    if video is not None:
-        from etgl_cli.api import load
+    return written
 
-        for result in results:
-            target = (
-                video
-                if len(results) == 1
-                else video.with_name(f"{video.stem}-{result.run_dir.name}{video.suffix}")
-            )
-            agent = load(result.run_dir, actor=actor, checkpoint=checkpoint)
-            source = (result.run_dir, checkpoint, actor)
-            written.append(record_video(agent, target, video_episodes, seed, video_view, source))
+
+def evaluate_command(
+    dirs: EvalDirsArg,
+    episodes: EpisodesOpt = 100,
+    seed: SeedOpt = 0,
+    actor: ActorOpt = None,
+    checkpoint: CheckpointOpt = "last",
+    out: EvalOutOpt = None,
+    video: VideoOpt = None,
+    video_episodes: VideoEpisodesOpt = 1,
+    video_view: VideoViewOpt = "auto",
+) -> None:
+    """Evaluate trained agents: success with a 95% interval, returns, where episodes end."""
+    from rich.console import Console
+
+    from etgl_cli.api import load
+    from etgl_cli.experiments.runs import collect_runs
+
+    _check_options(actor, checkpoint, video, video_view)
+    runs = collect_runs(dirs)
+    results = [evaluate_run(r.run_dir, episodes, seed, actor, checkpoint) for r in runs]
+    console = Console()
+    written = _write_all(results, out, Path(dirs[0]))
+    console.print(_table(results, episodes, seed))
+    for result in results if video is not None else []:
+        assert video is not None
+        several = len(results) > 1
+        target = video.with_name(f"{video.stem}-{result.run_dir.name}{video.suffix}")
+        agent = load(result.run_dir, actor=actor, checkpoint=checkpoint)
+        source = (result.run_dir, checkpoint, actor)
+        path = target if several else video
+        written.append(record_video(agent, path, video_episodes, seed, video_view, source))
     folders = sorted({str(p.parent) for p in written})
     console.print(f"written: {', '.join(folders)}", highlight=False, markup=False, soft_wrap=True)
