@@ -1,7 +1,8 @@
 """The learning test's false-failure rate, measured over seeds and numeric settings.
 
 The test (tests/test_learning.py) trains the main job to 300k frames on a few seeds and applies
-per-seed checks and a majority rule. Its per-seed outcomes are read here from
+per-seed checks, some on every seed, the greedy policy's on at least one (its RULES). Its
+per-seed outcomes are read here from
 - the main job's own run folders (``--runs``: e.g. the folder of benchmarks/seeds_table.py,
   every seed x numeric setting): the checks read from the CSV files (best evaluation by 300k
   frames, exploration successes, D_e's episodes) are exactly the test's, since the test runs
@@ -29,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from learning_probe import SEEDS, STOP_AT, csv_checks, probe, probe_config
 from seeds_table import SETTINGS, parse_seeds
-from test_learning import per_seed_checks
+from test_learning import RULES, per_seed_checks
 
 from etgl_cli.config import load_config_file
 from etgl_cli.numerics import machine
@@ -148,13 +149,16 @@ def main() -> None:
         rates[name] = (sum(measured), len(measured))
         print(f"{name}: {sum(measured)} of {len(measured)}")
     p_pass_all = 1.0
-    for name in names:  # every check must pass on every seed of the test
+    for name in names:  # as the test applies them: on every seed, or on at least one
         ok, n = rates[name]
         low = wilson_low(ok, n)
-        p_pass_all *= low ** len(SEEDS)
+        every = RULES[name] == "every"
+        passes = low ** len(SEEDS) if every else 1 - (1 - low) ** len(SEEDS)
+        p_pass_all *= passes
+        which = "one of" if every else "all"
         print(
             f"{name}: {ok} of {n}; per-seed rate at its 95% Wilson lower bound {low:.3f}: "
-            f"P(it fails on one of {len(SEEDS)} seeds) <= {1 - low ** len(SEEDS):.4f}"
+            f"P(it fails on {which} {len(SEEDS)} seeds) <= {1 - passes:.4f}"
         )
     print(
         f"the test fails with learning intact with probability <= {1 - p_pass_all:.4f} "

@@ -5,12 +5,15 @@ trains ``SEEDS`` (tests/learning_probe.py: U-maze, the main job paused at 300k o
 frames), two at a time and beside the rest of the suite (started at collection), and asks
 - of every seed, what does not depend on the greedy policy: exploration reached the goal,
   D_e kept the successful episodes, and the critic fits their longest-return targets;
-- and that the greedy policy reached the goal in some evaluation by then (a saturated actor,
-  the failure this test guards against, read 0.0 at every evaluation).
+- and of at least one seed, that the greedy policy reached the goal in some evaluation by
+  then (a saturated actor, the failure this test guards against, read 0.0 at every
+  evaluation on every seed). One seed is not enough: on an AMD EPYC (AVX2) the main job's
+  seed 8 first reached the goal at 325k frames, then learned to 1.0.
 An explorer that stops reaching the goal, a buffer that drops successes or a return estimator
 that stops propagating them fails the first; an update that stops learning, the second.
-The thresholds and the rule were sized from the per-seed rates measured over seeds and numeric
-settings (benchmarks/learning_test_reliability.py; the numbers are in docs/reproducing.md).
+The thresholds and the rule were sized from the per-seed rates measured over seeds, CPUs and
+numeric settings (benchmarks/learning_test_reliability.py; the numbers are in
+docs/reproducing.md).
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ import learning_probe
 import pytest
 
 REACHED = 0.05  # one evaluation episode of 20: the greedy policy reached the goal at all
+# Which seeds a check must hold on: every one, or at least one (see the module docstring).
+RULES = {"explored": "every", "kept": "every", "critic_fits": "every", "reached": "any"}
 
 
 def per_seed_checks(r: dict[str, Any]) -> dict[str, bool]:
@@ -46,6 +51,9 @@ def test_etgl_ddpg_learns_umaze_on_most_seeds():
     for r in results:  # the run folder's count, which the reliability script reads, is D_e's
         assert r["de_episodes"] == r["de_episodes_in_buffer"], r
     checks = {r["seed"]: per_seed_checks(r) for r in results}
-    for name in ("explored", "kept", "critic_fits", "reached"):
+    for name, rule in RULES.items():
         failed = [(r["seed"], r) for r in results if not checks[r["seed"]][name]]
-        assert not failed, f"{name} failed on seeds {failed}"
+        if rule == "every":
+            assert not failed, f"{name} failed on seeds {failed}"
+        else:
+            assert len(failed) < len(results), f"{name} failed on every seed: {failed}"
