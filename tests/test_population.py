@@ -3,6 +3,8 @@ run (up to float reduction order), and a masked member does not move at all."""
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -130,3 +132,40 @@ def test_a_population_continues_members_that_have_updated_alone() -> None:
     population.write_back()
     for a, b in zip(networks(single), networks(member), strict=True):
         np.testing.assert_allclose(b.numpy(), a.numpy(), atol=1e-6)
+
+
+def test_written_back_members_carry_their_adam_state_into_checkpoints_and_go_on_alone() -> None:
+    # The other direction: a population's members, written back, are their single runs
+    # whole (moments and step counts too), so a member's checkpoint resumes as a single run.
+    cfg = DDPGConfig(hidden=[16, 16])
+    singles = [DDPG(cfg, member_ctx(seed)) for seed in (4, 5)]
+    members = [DDPG(cfg, member_ctx(seed)) for seed in (4, 5)]
+    population = PopulationDDPG(members)
+    rng = np.random.default_rng(7)
+    for round_ in range(8):
+        batches = [random_targets(rng), None if round_ < 3 else random_targets(rng)]
+        for single, batch in zip(singles, batches, strict=True):
+            if batch is not None:
+                single.update(batch)
+        population.update(batches)
+    population.write_back()
+    for single, member in zip(singles, members, strict=True):
+        for name in ("actor_opt", "critic_opt"):
+            ours, theirs = getattr(member, name), getattr(single, name)
+            for p_ours, p_theirs in zip(
+                ours.param_groups[0]["params"], theirs.param_groups[0]["params"], strict=True
+            ):
+                a, b = ours.state[p_ours], theirs.state[p_theirs]
+                assert float(a["step"]) == float(b["step"])  # 8 and 5 updates
+                for key in ("exp_avg", "exp_avg_sq"):
+                    assert a[key].shape == b[key].shape
+                    np.testing.assert_allclose(a[key].numpy(), b[key].numpy(), atol=1e-6)
+        # Through a checkpoint's state dict, then five updates alone: the single run's.
+        restored = DDPG(cfg, member_ctx(0))
+        restored.load_state_dict(copy.deepcopy(member.state_dict()))  # as torch.save/load
+        for _ in range(5):
+            batch = random_targets(rng)
+            single.update(batch)
+            restored.update(batch)
+        for a, b in zip(networks(single), networks(restored), strict=True):
+            np.testing.assert_allclose(b.numpy(), a.numpy(), atol=2e-6)

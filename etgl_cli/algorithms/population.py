@@ -99,6 +99,34 @@ class MaskedAdam:
                 self.steps[k] = float(state["step"])
 
     @torch.no_grad()
+    def write_back(
+        self,
+        nets: Sequence[nn.Sequential],
+        optimizers: Sequence[torch.optim.Optimizer],
+    ) -> None:
+        """Each member's moments and step count into its own ``torch.optim.Adam`` (the
+        inverse of ``__init__``), so its checkpoint, or a single run's next update, continues
+        exactly where the population left it. A member that never updated keeps no state."""
+        layers = len(self.params) // 2
+        for k, (net, opt) in enumerate(zip(nets, optimizers, strict=True)):
+            if self.steps[k] == 0:
+                continue
+            linears = net._etgl_linears  # type: ignore[attr-defined]
+            for i in range(2 * layers):
+                layer = linears[i % layers]
+                member = layer.weight if i < layers else layer.bias
+                as_member = (lambda t: t.T) if i < layers else (lambda t: t[0])
+                opt.state[member] = {
+                    "step": torch.tensor(float(self.steps[k])),
+                    "exp_avg": as_member(self.exp_avg[i][k]).clone(
+                        memory_format=torch.contiguous_format
+                    ),
+                    "exp_avg_sq": as_member(self.exp_avg_sq[i][k]).clone(
+                        memory_format=torch.contiguous_format
+                    ),
+                }
+
+    @torch.no_grad()
     def step(self, grads: Sequence[torch.Tensor], mask: torch.Tensor) -> None:
         beta1, beta2 = ADAM_BETAS
         self.steps += mask.double()
@@ -216,7 +244,8 @@ class PopulationDDPG:
                 t.lerp_(o.detach(), weight)
 
     def write_back(self) -> None:
-        """The stacked networks into the members (their optimisers' moments are not copied)."""
+        """The stacked networks and the Adam states into the members: each member is then the
+        single run it stands for (to act, to checkpoint, or to go on updating alone)."""
         for stacked, name in (
             (self.actor, "actor"),
             (self.critic, "critic"),
@@ -224,6 +253,9 @@ class PopulationDDPG:
             (self.critic_target, "critic_target"),
         ):
             stacked.write_back([getattr(m, name).net for m in self.members])
+        for adam, name in ((self.actor_opt, "actor"), (self.critic_opt, "critic")):
+            nets = [getattr(m, name).net for m in self.members]
+            adam.write_back(nets, [getattr(m, f"{name}_opt") for m in self.members])
         for member in self.members:
             member.sync_inference()
 
