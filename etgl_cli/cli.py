@@ -134,6 +134,14 @@ QuietOpt = Annotated[
 TensorBoardOpt = Annotated[
     bool, typer.Option("--tensorboard", help="Also write TensorBoard event files.")
 ]
+SeedsOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--seeds",
+        help="Train a population: these seeds of one config in one process (0..9 or 0,3,5), "
+        "their DDPG updates stacked; a run folder per seed (with --out DIR: DIR/s<seed>).",
+    ),
+]
 TrackOpt = Annotated[
     str | None,
     typer.Option(
@@ -193,6 +201,7 @@ def train(
     video_every: VideoEveryOpt = None,
     checkpoint_every: CheckpointOpt = None,
     resume: ResumeOpt = None,
+    seeds: SeedsOpt = None,
 ) -> None:
     """Train one agent and write its run folder (config, metrics, episodes, checkpoint)."""
     given = dict(locals())
@@ -215,6 +224,9 @@ def train(
         if print_config:
             typer.echo(run_config.to_toml(), nl=False)
             return
+        if seeds is not None:
+            _train_population(run_config, seeds, given, quiet)
+            return
         trial = _start_trial(run_config, out, quiet, ProgressSink)
     if trial is not None:
         _run_and_report(trial, quiet)
@@ -222,6 +234,7 @@ def train(
 
 # train's parameters as their flags (for --resume's refusals) and those build_config takes.
 FLAG_NAMES = {
+    "seeds": "--seeds",
     "set_": "--set",
     "print_config": "--print-config",
     "video_every": "--video-every",
@@ -245,6 +258,60 @@ BUILD_FLAGS = (
     "checkpoint_every",
     "tensorboard",
 )
+
+
+def _train_population(run_config: Any, text: str, given: dict[str, Any], quiet: bool) -> None:
+    """``--seeds``: the members' run folders, one population run, a table of the members."""
+    from etgl_cli.population import Population, parse_seeds
+    from etgl_cli.trial import TrialInterrupted, default_run_dir
+
+    if given["seed"] is not None:
+        raise UserError(f"--seeds {text} and --seed {given['seed']}: give one of them.")
+    seeds = parse_seeds(text)
+    out = given["out"]
+    dirs = [
+        Path(out) / f"s{seed}"
+        if out
+        else default_run_dir(run_config.model_copy(update={"seed": seed}))
+        for seed in seeds
+    ]
+    population = Population.start(run_config, seeds, dirs, unique=out is None)
+    if not quiet:
+        console.print(
+            f"[bold]etgl train[/] a population of {len(seeds)} seeds ({text}) of "
+            f"env={run_config.env['name']} preset={run_config.preset} "
+            f"frames={run_config.schedule.frames:,} -> "
+            f"{', '.join(str(t.run_dir) for t in population.trials)}",
+            highlight=False,
+        )
+    try:
+        results = population.run()
+    except TrialInterrupted as stop:
+        err_console.print(str(stop), markup=False, highlight=False, soft_wrap=True)
+        raise typer.Exit(stop.exit_code) from None
+    from etgl_cli.plots import plot_success_curve
+
+    table = Table(title=f"etgl train: a population of {len(seeds)} seeds")
+    for column in ("seed", "final eval success", "best", "frames", "run folder"):
+        table.add_column(column, justify="left" if column == "run folder" else "right")
+    for trial in population.trials:
+        result = next((r for r in results if r.run_dir == trial.run_dir), None)
+        plot_success_curve(trial.run_dir)
+        if result is None:
+            table.add_row(str(trial.config.seed), "failed", "-", "-", str(trial.run_dir))
+            continue
+        table.add_row(
+            str(trial.config.seed),
+            f"{result.final_success:.3f}",
+            f"{result.best_success:.3f}",
+            f"{result.frames:,}",
+            str(trial.run_dir),
+        )
+    console.print(table)
+    for run_dir, error in population.failed.items():
+        err_console.print(f"error: {run_dir}: {error}", markup=False, highlight=False)
+    if population.failed:
+        raise typer.Exit(1)
 
 
 def _run_and_report(trial: Any, quiet: bool) -> None:

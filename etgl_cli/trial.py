@@ -294,29 +294,41 @@ class Trial:
             while s.frames < end:
                 length = self.run_episode()  # Algorithm 2
                 self.update_phase(length)  # Algorithm 3
-                if s.frames >= s.next_eval:  # one evaluation per boundary, however long
-                    self.record_eval()  # the episode was against eval_every
-                    while s.next_eval <= s.frames:
-                        s.next_eval += schedule.eval_every
-                if folder.stop_signal is not None:  # SIGINT/SIGTERM: checkpoint, then stop
-                    self.checkpoint()
-                    raise folder.interrupted(s.frames, checkpointed=True)
-                if s.frames >= s.next_checkpoint:
-                    while s.next_checkpoint <= s.frames:  # saved: the next one to take
-                        s.next_checkpoint += schedule.checkpoint_every
-                    self.checkpoint()
-            if s.frames < schedule.frames:  # paused at stop_at: no extra evaluation, so
-                if not s.evals:  # (unless none was due yet: a result needs one)
-                    self.record_eval()
-                self.checkpoint()  # the continuation equals the whole run
-                folder.pause(s.frames)
-                return self.result()
-            if s.last_eval_frames != s.frames:
-                self.record_eval()
+                self.after_episode()
+            return self.end_run()
+
+    def after_episode(self) -> None:
+        """At an episode boundary: the evaluation and the checkpoint that are due; a signal
+        checkpoints and stops."""
+        s, schedule, folder = self.state, self.config.schedule, self.folder
+        if s.frames >= s.next_eval:  # one evaluation per boundary, however long
+            self.record_eval()  # the episode was against eval_every
+            while s.next_eval <= s.frames:
+                s.next_eval += schedule.eval_every
+        if folder.stop_signal is not None:  # SIGINT/SIGTERM: checkpoint, then stop
             self.checkpoint()
-            result = self.result()
-            folder.finish(result.as_dict(), s.frames)
-            return result
+            raise folder.interrupted(s.frames, checkpointed=True)
+        if s.frames >= s.next_checkpoint:
+            while s.next_checkpoint <= s.frames:  # saved: the next one to take
+                s.next_checkpoint += schedule.checkpoint_every
+            self.checkpoint()
+
+    def end_run(self) -> TrialResult:
+        """After the last episode: finished (a final evaluation and checkpoint), or paused
+        short of ``schedule.frames`` (``stop_at``)."""
+        s, schedule, folder = self.state, self.config.schedule, self.folder
+        if s.frames < schedule.frames:  # paused at stop_at: no extra evaluation, so
+            if not s.evals:  # (unless none was due yet: a result needs one)
+                self.record_eval()
+            self.checkpoint()  # the continuation equals the whole run
+            folder.pause(s.frames)
+            return self.result()
+        if s.last_eval_frames != s.frames:
+            self.record_eval()
+        self.checkpoint()
+        result = self.result()
+        folder.finish(result.as_dict(), s.frames)
+        return result
 
     def run_episode(self) -> int:
         """Algorithm 2: act until success or the time limit; store the episode. Returns its
@@ -377,6 +389,19 @@ class Trial:
     def update_phase(self, episode_length: int) -> None:
         """Algorithm 3: C updates after an episode of ``episode_length`` stored frames, once
         warm-up is over."""
+        comps = self.comps
+        samples = self.due_batches(episode_length)
+        if not samples:
+            return
+        for sample in samples:
+            sample = comps.relabel.relabel(sample)
+            stats = comps.algo.update(comps.returns.targets(sample))
+            self.updated(sample, stats)
+        comps.algo.sync_inference()
+        self._check_losses()
+
+    def due_batches(self, episode_length: int) -> list[Any]:
+        """The mini-batches this update phase takes (none during warm-up)."""
         comps, s, schedule = self.comps, self.state, self.config.schedule
         buffer = comps.buffer
         count = 0
@@ -392,19 +417,19 @@ class Trial:
             else:
                 count = schedule.updates_per_episode
         if not count:
-            return
+            return []
         progress = min(s.frames / schedule.frames, 1.0)
-        for sample in buffer.sample_batches(count, schedule.batch_size, progress):
-            sample = comps.relabel.relabel(sample)
-            stats = comps.algo.update(comps.returns.targets(sample))
-            buffer.feedback(sample, stats.get("td_error"))
-            for key in ("critic_loss", "actor_loss"):
-                if key in stats:
-                    s.loss_sums[key] = s.loss_sums.get(key, 0.0) + stats[key]
-            s.loss_count += 1
-            s.updates += 1
-        comps.algo.sync_inference()
-        self._check_losses()
+        return list(buffer.sample_batches(count, schedule.batch_size, progress))
+
+    def updated(self, sample: Any, stats: dict[str, Any]) -> None:
+        """After one update on ``sample``: the buffer's feedback and the loss bookkeeping."""
+        s = self.state
+        self.comps.buffer.feedback(sample, stats.get("td_error"))
+        for key in ("critic_loss", "actor_loss"):
+            if key in stats:
+                s.loss_sums[key] = s.loss_sums.get(key, 0.0) + stats[key]
+        s.loss_count += 1
+        s.updates += 1
 
     def record_eval(self) -> None:
         comps, s, schedule = self.comps, self.state, self.config.schedule

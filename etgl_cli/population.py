@@ -1,0 +1,168 @@
+"""A population: K seeds of one config trained in one process (``etgl train --seeds 0..9``).
+
+Each member is a ``Trial`` of its own (its env, explorer, buffer, random streams and run
+folder, the files of a single run), and runs its episodes as the single run of its seed
+does. Only the update phase is shared: after every member's episode, the members' DDPG
+updates run as one stacked update (``algorithms/population.py``), round by round, each member
+with its own batches, targets and Adam state; a member with fewer updates due is masked. Then
+the networks and Adam states are written back, so every member acts, evaluates and
+checkpoints as its single run, and a member's folder resumes alone with ``--resume``.
+
+A signal checkpoints every member and stops them all; a member whose losses go non-finite
+stops alone (``failed``, its last checkpoint kept), the others go on.
+"""
+
+from __future__ import annotations
+
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Any
+
+from etgl_cli.algorithms.ddpg import DDPG
+from etgl_cli.algorithms.population import PopulationDDPG
+from etgl_cli.config import RunConfig
+from etgl_cli.errors import UserError
+from etgl_cli.run_folder import NonFiniteError, RunFolder, TrialFailed, TrialInterrupted
+from etgl_cli.trial import Trial, TrialResult
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``0..9`` (inclusive) or ``0,3,5`` -> the seeds."""
+    try:
+        if ".." in text:
+            low, high = (int(part) for part in text.split("..", 1))
+            seeds = list(range(low, high + 1))
+        else:
+            seeds = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        seeds = []
+    if not seeds or min(seeds) < 0:
+        raise UserError(
+            f"--seeds '{text}' is not a list of seeds; write a range such as 0..9 (both ends "
+            "included) or a list such as 0,3,5 (seeds are whole numbers >= 0)."
+        )
+    return seeds
+
+
+def member_config(config: RunConfig, seed: int) -> RunConfig:
+    return RunConfig.model_validate({**config.model_dump(mode="json"), "seed": seed})
+
+
+def check_population(config: RunConfig, seeds: list[int]) -> None:
+    if len(set(seeds)) != len(seeds):
+        raise UserError(f"--seeds {seeds}: a seed is given twice; give each seed once.")
+    if config.algo["name"] != "ddpg":
+        raise UserError(
+            f"--seeds trains a population by stacking DDPG updates; the algorithm here is "
+            f"'{config.algo['name']}'. Use --seed for one run at a time, or a DDPG preset."
+        )
+
+
+class Population:
+    """K trials of one config (seeds differ) with their DDPG updates stacked."""
+
+    def __init__(self, trials: list[Trial]) -> None:
+        algos = [t.comps.algo for t in trials]
+        if not all(type(a) is DDPG for a in algos):
+            raise UserError("A population stacks DDPG updates; every member must be DDPG.")
+        self.trials = trials
+        self.stacked = PopulationDDPG(algos)
+        self.failed: dict[Path, str] = {}
+
+    @classmethod
+    def start(
+        cls,
+        config: RunConfig,
+        seeds: list[int],
+        run_dirs: list[Path],
+        sinks: list[list[Any]] | None = None,
+        *,
+        unique: bool = False,
+    ) -> Population:
+        """The members' trials (``run_dirs``: one each; ``unique``: a taken name gets a
+        suffix), every check made before the first folder is written."""
+        check_population(config, seeds)
+        for run_dir in run_dirs if not unique else []:
+            RunFolder.check_new(run_dir)
+        trials: list[Trial] = []
+        try:
+            for k, (seed, run_dir) in enumerate(zip(seeds, run_dirs, strict=True)):
+                extra = sinks[k] if sinks else []
+                trials.append(
+                    Trial.start(member_config(config, seed), run_dir, extra, unique=unique)
+                )
+            return cls(trials)
+        except BaseException:
+            for trial in trials:
+                trial.lock.release()
+            raise
+
+    def run(self) -> list[TrialResult]:
+        """Every member to its ``schedule.frames``; the finished members' results (a failed
+        member's error is in ``failed``). A signal raises the first member's
+        ``TrialInterrupted`` after every running member checkpointed."""
+        import time
+
+        for trial in self.trials:
+            trial._session_start, trial._wall_before = time.perf_counter(), trial.state.wall_s
+        results: list[TrialResult] = []
+        with ExitStack() as sessions:
+            for trial in self.trials:
+                sessions.enter_context(trial.folder.writing(lambda t=trial: t.state.frames))
+            active = [t for t in self.trials if t.state.frames < t.config.schedule.frames]
+            while active:
+                lengths = {id(t): t.run_episode() for t in active}  # Algorithm 2, each
+                active = self._update_phase(active, lengths)  # Algorithm 3, stacked
+                self._stop_all_if_signalled(active)
+                for trial in list(active):
+                    trial.after_episode()
+                    if trial.state.frames >= trial.config.schedule.frames:
+                        results.append(trial.end_run())
+                        active.remove(trial)
+        return results
+
+    def _update_phase(self, active: list[Trial], lengths: dict[int, int]) -> list[Trial]:
+        """Each member's due mini-batches, one stacked update per round; members whose
+        losses went non-finite leave (failed), the rest are returned."""
+        due = {id(t): t.due_batches(lengths[id(t)]) for t in active}
+        rounds = max((len(b) for b in due.values()), default=0)
+        if not rounds:
+            return active
+        for r in range(rounds):
+            samples: list[Any] = [None] * len(self.trials)
+            targets: list[Any] = [None] * len(self.trials)
+            for k, trial in enumerate(self.trials):
+                batches = due.get(id(trial), [])
+                if r < len(batches):
+                    samples[k] = trial.comps.relabel.relabel(batches[r])
+                    targets[k] = trial.comps.returns.targets(samples[k])
+            for k, stats in enumerate(self.stacked.update(targets)):
+                if stats is not None:
+                    self.trials[k].updated(samples[k], stats)
+        self.stacked.write_back()
+        going = []
+        for trial in active:
+            try:
+                if due[id(trial)]:
+                    trial._check_losses()
+                going.append(trial)
+            except NonFiniteError as err:  # this member alone stops, as its single run would
+                trial.folder.status.try_update("failed", error=str(err))
+                self.failed[trial.run_dir] = str(err)
+        return going
+
+    def _stop_all_if_signalled(self, active: list[Trial]) -> None:
+        """A signal reaches one member's handler (the innermost): every member stops."""
+        signals = [t.folder.stop_signal for t in self.trials if t.folder.stop_signal is not None]
+        if not signals:
+            return
+        stops = []
+        for trial in active:
+            trial.folder.stop_signal = signals[0]
+            trial.checkpoint()
+            stops.append(trial.folder.interrupted(trial.state.frames, checkpointed=True))
+        if stops:
+            raise stops[0]
+
+
+__all__ = ["Population", "TrialFailed", "TrialInterrupted", "check_population", "parse_seeds"]

@@ -1,0 +1,139 @@
+"""etgl train --seeds: K seeds of one config in one process, each member the single run of its
+seed up to float reduction order, each with a run folder of its own that resumes alone."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from etgl_cli.cli import app
+from etgl_cli.config import parse_set, resolve
+from etgl_cli.errors import UserError
+from etgl_cli.population import Population, parse_seeds
+from etgl_cli.run_folder import NonFiniteError
+from etgl_cli.rundir import read_status
+
+runner = CliRunner()
+SETS = [
+    "schedule.warmup=500",
+    "schedule.eval_every=1000",
+    "schedule.eval_episodes=2",
+    "schedule.checkpoint_every=1000",
+    "algo.hidden=[32, 32]",
+]
+ARGS = ["--env", "wallmaze", "--preset", "ddpg", "--frames", "3000", "--quiet"]
+ARGS += [arg for s in SETS for arg in ("--set", s)]
+
+
+def rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_each_member_is_the_single_run_of_its_seed_up_to_float_order(tmp_path: Path) -> None:
+    pop = runner.invoke(app, ["train", *ARGS, "--seeds", "0..2", "--out", str(tmp_path / "pop")])
+    assert pop.exit_code == 0, pop.output
+    single = runner.invoke(app, ["train", *ARGS, "--seed", "1", "--out", str(tmp_path / "one")])
+    assert single.exit_code == 0, single.output
+    for seed in (0, 1, 2):  # a run folder each, as a single run leaves it
+        member = tmp_path / "pop" / f"s{seed}"
+        assert (read_status(member) or {})["status"] == "finished"
+        assert (member / "summary.json").is_file() and (member / "checkpoint.pt").is_file()
+    ours, theirs = (
+        rows(tmp_path / "pop" / "s1" / "episodes.csv"),
+        rows(tmp_path / "one" / "episodes.csv"),
+    )
+    assert len(ours) == len(theirs) == 30
+    for a, b in zip(ours[:5], theirs[:5], strict=True):  # warm-up: no update yet, bit for bit
+        assert a == b
+    for a, b in zip(ours[5:12], theirs[5:12], strict=True):  # then float order only
+        assert a["frames"] == b["frames"] and a["success"] == b["success"]
+        assert float(a["final_x"]) == pytest.approx(float(b["final_x"]), abs=1e-3)
+        assert float(a["final_y"]) == pytest.approx(float(b["final_y"]), abs=1e-3)
+    first_ours = rows(tmp_path / "pop" / "s1" / "metrics.csv")[0]
+    first_theirs = rows(tmp_path / "one" / "metrics.csv")[0]
+    assert first_ours["updates"] == first_theirs["updates"] == "120"
+    loss_ours, loss_theirs = float(first_ours["critic_loss"]), float(first_theirs["critic_loss"])
+    assert loss_ours == pytest.approx(loss_theirs, rel=1e-4)
+    # A member's folder is a single run's: it resumes alone, Adam state and all.
+    more = runner.invoke(
+        app, ["train", "--resume", str(tmp_path / "pop" / "s2"), "--frames", "3500", "--quiet"]
+    )
+    assert more.exit_code == 0, more.output
+    assert int(rows(tmp_path / "pop" / "s2" / "metrics.csv")[-1]["frames"]) >= 3500
+
+
+def test_a_member_whose_losses_go_non_finite_stops_alone(tmp_path: Path, monkeypatch) -> None:
+    config = resolve(
+        set_data=parse_set([*SETS, "schedule.frames=2000"]), flag_data={"preset": "ddpg"}
+    )
+    dirs = [tmp_path / f"s{seed}" for seed in (0, 1, 2)]
+    population = Population.start(config, [0, 1, 2], dirs)
+    broken = population.trials[1]
+
+    def nan(self=broken):
+        raise NonFiniteError("The critic_loss became non-finite (NaN or inf) in a test.")
+
+    monkeypatch.setattr(broken, "_check_losses", nan)
+    results = population.run()
+    assert [r.run_dir for r in results] == [dirs[0], dirs[2]]  # the others went on
+    assert (read_status(dirs[1]) or {})["status"] == "failed"
+    assert list(population.failed) == [dirs[1]]
+    for run_dir in (dirs[0], dirs[2]):
+        assert (read_status(run_dir) or {})["status"] == "finished"
+
+
+def test_bad_populations_are_refused_with_one_paragraph(tmp_path: Path) -> None:
+    for args, words in (
+        (["--seeds", "0..2", "--seed", "1"], "give one of them"),
+        (["--seeds", "two"], "is not a list of seeds"),
+        (["--seeds", "0,0"], "a seed is given twice"),
+        (["--seeds", "0..1", "--algo", "sac"], "stacking DDPG updates"),
+    ):
+        result = runner.invoke(app, ["train", *ARGS, *args, "--out", str(tmp_path / "p")])
+        assert result.exit_code == 2, (args, result.output)
+        assert words in " ".join(result.output.split()), (args, result.output)
+        assert not (tmp_path / "p").exists()
+    assert parse_seeds("0..3") == [0, 1, 2, 3] and parse_seeds("0,3,5") == [0, 3, 5]
+    with pytest.raises(UserError):
+        parse_seeds("-1..2")
+
+
+def test_ctrl_c_checkpoints_every_member_and_each_resumes(tmp_path: Path) -> None:
+    import os
+    import signal
+    import threading
+    import time
+
+    from etgl_cli.trial import TrialInterrupted
+
+    sets = [*SETS, "schedule.frames=200000", "schedule.checkpoint_every=600"]
+    config = resolve(set_data=parse_set(sets), flag_data={"preset": "ddpg"})
+    dirs = [tmp_path / f"s{seed}" for seed in (0, 1)]
+    population = Population.start(config, [0, 1], dirs)
+
+    def press_ctrl_c_after_a_checkpoint() -> None:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            if all((read_status(d) or {}).get("checkpoint_frames") for d in dirs):
+                break
+            time.sleep(0.01)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    presser = threading.Thread(target=press_ctrl_c_after_a_checkpoint)
+    presser.start()
+    with pytest.raises(TrialInterrupted) as stop:
+        population.run()
+    presser.join()
+    assert stop.value.exit_code == 130
+    for run_dir in dirs:  # every member stopped where it was, with a checkpoint there
+        status = read_status(run_dir) or {}
+        assert status["status"] == "interrupted" and status["signal"] == "SIGINT", status
+        assert status["checkpoint_frames"] == status["frames"] > 0
+        last = rows(run_dir / "episodes.csv")[-1]
+        assert int(last["frames"]) == status["frames"]
+    more = runner.invoke(app, ["train", "--resume", str(dirs[0]), "--frames", "3000", "--quiet"])
+    assert more.exit_code == 0, more.output
