@@ -65,8 +65,12 @@ def gl_backend() -> str | None:
     return None
 
 
+class NoOffscreenGL(UserError):
+    """MuJoCo (or a gym env's renderer) cannot render offscreen on this machine."""
+
+
 def no_gl_error(detail: str) -> UserError:
-    return UserError(
+    return NoOffscreenGL(
         f"MuJoCo cannot render offscreen on this machine ({detail}). Install an OpenGL "
         "backend: Debian's libegl1 (EGL; with Mesa's libegl-mesa0 it renders without a GPU) "
         "or libosmesa6 (OSMesa, software), and set MUJOCO_GL=egl or osmesa if etgl does not "
@@ -210,7 +214,8 @@ def record_video(
     renders = callable(getattr(env.unwrapped, "render_rgb", None))
     draws = callable(getattr(env.unwrapped, "plot_layout", None))
     name = agent.config.env["name"]
-    if view == "auto":
+    auto = view == "auto"
+    if auto:
         view = "env" if renders and gl_backend() else "layout" if draws else "env"
     if view == "env" and not renders:
         env.close()
@@ -222,12 +227,20 @@ def record_video(
             f"The env '{name}' draws no layout (it has no plot_layout); "
             + ("use --video-view env." if renders else "videos are for envs that draw.")
         )
-    if view == "layout":
-        tracks = greedy_episodes(agent, env, episodes, seed)
-        env.close()
-        return write_video(path, layout_frames(env, tracks))
+    if view == "env":
+        try:
+            env.close()
+            return _render_in_child(path, episodes, seed, source)
+        except NoOffscreenGL as err:
+            if not (auto and draws):
+                raise
+            import sys
+
+            print(f"note: {err} Drawing its layout instead.", file=sys.stderr)
+            env = agent.make_env()
+    tracks = greedy_episodes(agent, env, episodes, seed)
     env.close()
-    return _render_in_child(path, episodes, seed, source)
+    return write_video(path, layout_frames(env, tracks))
 
 
 def _render_in_child(path: Path, episodes: int, seed: int, source: Any) -> Path:

@@ -34,6 +34,39 @@ def pytest_sessionfinish(session, exitstatus):
         sys.modules["learning_probe"].stop_background()
 
 
+_OFFSCREEN: list[str | None] = []
+
+RENDER_PROBE = """
+import mujoco
+model = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=".1"/></worldbody></mujoco>')
+mujoco.Renderer(model, 8, 8).render()
+"""
+
+
+def offscreen_gl_missing() -> str | None:
+    """Why MuJoCo cannot render offscreen on this machine (None: it can), found by rendering
+    one frame in a process of its own with the backend ``etgl evaluate --video`` would pick:
+    a GL library can be present and still not render (no driver)."""
+    if not _OFFSCREEN:
+        import os
+        import subprocess
+        import sys
+
+        from etgl_cli.video import gl_backend
+
+        backend = gl_backend()
+        if backend is None:
+            _OFFSCREEN.append("no EGL or OSMesa library (Debian: libegl1 + libegl-mesa0)")
+        else:
+            env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+            done = subprocess.run(
+                [sys.executable, "-c", RENDER_PROBE], env=env, capture_output=True, text=True
+            )
+            last = (done.stderr.strip().splitlines() or [""])[-1]
+            _OFFSCREEN.append(None if done.returncode == 0 else f"MUJOCO_GL={backend}: {last}")
+    return _OFFSCREEN[0]
+
+
 def make_episode(rewards, obs_start=0.0, success=False, goal=(9.0, 9.0), truncated=None):
     """A tiny episode with observation = step index (+ obs_start), as in SB3's n-step test."""
     rewards = np.asarray(rewards, np.float32)

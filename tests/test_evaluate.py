@@ -13,6 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 import etgl_cli as etgl
+from conftest import offscreen_gl_missing
 from etgl_cli import video
 from etgl_cli.build import build_components
 from etgl_cli.checkpoints import load_checkpoint
@@ -197,8 +198,9 @@ def trained_umaze(tmp_path_factory) -> Path:
     return run_dir
 
 
-@pytest.mark.skipif(video.gl_backend() is None, reason="no offscreen GL (libegl1 or libosmesa6)")
 def test_a_mujoco_env_is_rendered_by_mujoco_into_an_mp4(trained_umaze: Path, tmp_path: Path):
+    if why := offscreen_gl_missing():
+        pytest.skip(f"MuJoCo cannot render offscreen here: {why}")
     import imageio.v2 as imageio
 
     path = tmp_path / "agent.mp4"
@@ -316,3 +318,25 @@ def test_video_every_records_greedy_episodes_and_changes_no_number(tmp_path: Pat
             rows_a = [{k: v for k, v in r.items() if k not in drop} for r in csv.DictReader(a)]
             rows_b = [{k: v for k, v in r.items() if k not in drop} for r in csv.DictReader(b)]
         assert rows_a == rows_b, name
+
+
+def test_auto_view_draws_the_layout_where_mujoco_cannot_render(
+    trained_umaze: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from PIL import Image
+
+    def cannot(*args, **kwargs):
+        raise video.no_gl_error("MUJOCO_GL=egl: no EGL display")
+
+    monkeypatch.setattr(video, "gl_backend", lambda: "egl")  # a library found, yet no driver
+    monkeypatch.setattr(video, "_render_in_child", cannot)
+    args = ["evaluate", str(trained_umaze), "--episodes", "1", "--out", str(tmp_path / "ev")]
+    result = runner.invoke(app, [*args, "--video", str(tmp_path / "a.gif")])
+    assert result.exit_code == 0, result.output
+    assert "Drawing its layout instead" in " ".join(result.output.split())
+    with Image.open(tmp_path / "a.gif") as gif:
+        assert gif.n_frames > 5 and gif.size != (480, 480)  # matplotlib's, not MuJoCo's
+    explicit = runner.invoke(
+        app, [*args, "--video", str(tmp_path / "b.gif"), "--video-view", "env"]
+    )
+    assert explicit.exit_code == 2 and "cannot render offscreen" in explicit.output

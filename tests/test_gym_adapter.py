@@ -389,11 +389,11 @@ def test_a_gym_env_is_recorded_through_its_own_rgb_array_render(tmp_path: Path) 
     import imageio.v2 as imageio
 
     import etgl_cli as etgl
-    from etgl_cli import video
+    from conftest import offscreen_gl_missing
     from etgl_cli.cli import app
 
-    if video.gl_backend() is None:
-        pytest.skip("no offscreen GL (libegl1 or libosmesa6) for Gymnasium-Robotics' renderer")
+    if why := offscreen_gl_missing():
+        pytest.skip(f"Gymnasium-Robotics' MuJoCo renderer cannot render offscreen here: {why}")
     sets = ["env.kwargs.max_episode_steps=20", "schedule.warmup=40", "schedule.eval_every=60"]
     sets += ["schedule.eval_episodes=1", "schedule.updates_per_episode=1"]
     config = etgl.make_config(env=f"gym:{ENV_ID}", preset="ddpg", frames=60, sets=sets)
