@@ -1,62 +1,8 @@
 """Goal-conditioned SAC (Haarnoja et al. 2018, "Soft Actor-Critic Algorithms and Applications"),
 with automatic entropy temperature; the thesis's SAC baseline (Fig. 5.2, Table 5.1).
 
-Actor: a Gaussian on u with mean m(s, g) and log-std l(s, g) (one MLP with 2|A| outputs,
-l clamped to [log_std_min, log_std_max]), squashed and scaled to the action box::
-
-    u = m + exp(l) * xi,  xi ~ N(0, I)           a = tanh(u) * h + o   (h, o: half-width, centre)
-    log pi(a|s) = sum_d [ log N(xi_d) - l_d - log(1 - tanh(u_d)^2) - log h_d ]
-
-(the squashing correction is computed as 2 (log 2 - u - softplus(-2u)), which stays finite
-where tanh(u) rounds to +-1; the -log h term makes it the density of a in the box's units).
-One update on a mini-batch of target specs (R, bootstrap input s_k with its goal, bootstrap
-discount from ``etgl_cli.returns``), alpha = exp(log_alpha) as it stands before the update::
-
-    a' ~ pi(.|s_k, g)                                              drawn at the bootstrap state
-    y     = R + discount * (min(Q'_1, Q'_2)(s_k, g, a') - alpha log pi(a'|s_k, g))  (mean over K)
-    L_Q   = sum_i mean_j w_j (y_j - Q_i(s_j, g_j, a_j))^2
-    a~    ~ pi(.|s_j, g_j)  (reparameterised)
-    L_pi  = mean_j [ alpha log pi(a~|s_j) - min(Q_1, Q_2)(s_j, g_j, a~) ]
-    L_alpha = -mean_j log_alpha * (log pi(a~|s_j) + H_target)   H_target = -|A| + sum_i log h_i
-    theta' <- tau * theta + (1 - tau) * theta'                     both critic targets
-
-``discount`` already holds gamma^k, or 0 where the window reached the goal, so a window that
-ends in success carries no entropy term (nor any bootstrap) and one-step, n-step, longest and
-avg-n windows need no special case. The actor and temperature losses share one backward
-pass and one fused Adam step (two parameter groups; the gradients do not mix, since the
-actor loss sees alpha detached and the temperature loss sees log pi detached).
-
-Acting. ``policy()`` is a numpy copy of the actor (refreshed after each update phase) whose
-call gives the deterministic action tanh(m) * h + o, the mean action; evaluation uses it.
-``behaviour_policy()`` is what the trial hands the explorer in training: its call draws a ~
-pi(.|s, g) from the algorithm's own numpy stream (SAC's stochastic acting), and its ``greedy``
-attribute is ``policy()``, the mean action, for the explorers that take the greedy action
-(epsilon_t-greedy and epsilon_z-greedy between their options, a noise-free Gaussian step:
-``getattr(policy, "greedy", policy)(obs)``). Explorers that perturb the policy's action
-(``gaussian``, ``count-bonus``) perturb the sample: a = clip(sample + N(0, sigma^2), box).
-Table 5.1's per-environment action noise (N(0, 0.2) Wall-maze, N(0, (0.3, 0.05)) MuJoCo) is
-therefore added to a sampled action, as Stable-Baselines3 adds ``action_noise`` to SAC's sample
-(there in units of the [-1, 1] box, here in the env's action units, as for DDPG); with
-``explorer.sigma = 0`` SAC acts with its own stochastic policy alone.
-
-Episode start, termination and truncation are the return estimator's business (the
-discount); the algorithm keeps no per-episode state.
-
-Random streams: update draws (xi at the bootstrap states first, then at the sampled states)
-come from a ``torch.Generator`` seeded with ``ctx.seed_for("algo")``, acting draws from
-``ctx.rng("algo.act")``; ``state_dict`` saves both with the networks, the critic targets, the
-optimisers, log_alpha and the update counter, so a resumed run continues bit-identically.
-
-Reported statistics: ``critic_loss`` (summed over the twins), ``actor_loss``, ``alpha_loss``,
-``alpha``, ``entropy`` (-mean log pi of the sampled actions), ``td_error`` of Q_1 (PER).
-``policy_change`` (RS-DRB) compares the mean action with that of a Polyak average of the
-actor (same tau), SAC's stand-in for DDPG's target actor; the average plays no part in
-learning.
-
-Deviations: the n-step target adds the entropy term only at the bootstrap state, not at the
-intermediate states of the window (their actions came from the explorer, not from pi); the
-critic loss has no factor 1/2 (Adam is invariant to it). Haarnoja et al. update once per
-environment step; here the schedule decides (Table 5.1: every 12 frames).
+The decisions behind it, with what was measured for them: docs/design-notes.md
+("SAC").
 """
 
 from __future__ import annotations

@@ -1,66 +1,11 @@
 """The point robot of mujoco-maze v0.2.0 in a maze of 4 x 4 wall blocks: shared machinery.
 
 ``UMaze`` (``umaze.py``) and ``PointPush`` (``pointpush.py``) are this class with a layout, a
-goal and, for Point-push, two movable blocks. Everything below is built from the facts in the
+goal and, for Point-push, two movable blocks. It is built from the facts in the
 project's ``spec/environments.md`` (sections 2 to 5); no maze package is used.
 
-Model. The MJCF is generated here (``build_mjcf``) and loaded with
-``mujoco.MjModel.from_xml_string``: timestep 0.02, RK4, one physics step per action. The robot
-is a sphere of radius 0.5 at height 0.5 with a colliding heading marker (a box of half-size
-0.5 x 0.1 x 0.1, 0.6 ahead of the centre), on three joints: slide x, slide y and a hinge about
-z. Geom defaults: density 100, friction (1, 0.5, 0.5), condim 3, conaffinity 0 (so the robot
-touches the walls and the floor, which have conaffinity 1, and nothing else touches it). A floor
-plane of half-size 40 touches the sphere. Wall cells are boxes of half-size (2, 2, 1) at z = 1
-(maze scale 4, height 0.5 as in mujoco-maze). Two motors only define the action ranges (their
-controls stay 0). With movable blocks the default contact ``solimp`` is ".995 .995 .01".
-
-The kinematic step (``_advance``, the only step function: ``step`` and ``simulate`` both run
-it). The action is clipped to the box [-1, 1] x [-0.25, 0.25] first. Then:
-
-1. heading += a[1], wrapped once into [-pi, pi];
-2. (x, y) += a[0] * (cos heading, sin heading)  -- a teleport, not a force;
-3. every joint velocity is clipped to [-10, 10], the state written, and one ``mj_step`` run;
-4. manual wall collision of the move from the old position (before 1) to the new one (after 3),
-   see below; the resulting position is written to the slide joints.
-
-Nothing else is read or written, so the next state is a function of the MuJoCo integration
-state (``mjSTATE_INTEGRATION``: qpos, qvel, the solver's warm start, time, ...) and the action
-alone: ``simulate`` on a saved state reproduces ``step`` bitwise. The heading in qpos is
-wrapped before ``mj_step``, which then adds omega * dt, so an observed heading can lie slightly
-outside [-pi, pi] (as in mujoco-maze).
-
-Collision (mujoco-maze's ``CollisionDetector``, robot radius 0.4). Every face of a wall cell
-that borders a free cell (the start, goal, empty and movable-block cells are free) carries a
-segment offset 0.4 from the face, spanning the whole side of the expanded square, i.e. of
-length 4 + 2 * 0.4 = 4.8. If the move old -> new crosses a segment (touching counts), P is the
-crossing nearest old and the robot goes to P + 0.8 * (reflect(new) - P), ``reflect`` mirroring
-across the segment's line (restitution 0.8); if the straight path old -> that point crosses any
-segment, the robot stays at old. Collinear segments are merged (the same crossings) and the
-lines sorted, so a move tests only the few lines between its end points (plain float math).
-
-Deviations from mujoco-maze v0.2.0:
-
-- Leaks closed. The faces next to a movable block's starting cell get segments too (the
-  original had none there, so once a block moved the robot could walk into the walls; one run
-  reached x = -213). Every move is tested, also those shorter than 1e-8 (the original skipped
-  them). The segments' ends are extended by ``SEGMENT_EPS`` = 1e-9 so that rounding cannot slip
-  a move through the point where two segments meet; the side tests of the axis-aligned lines
-  are exact. A property test holds that the robot never enters a wall cell (not even within
-  0.4 of one) and never leaves the free region.
-- Actions are clipped to the action box (the original does not clip).
-- A move running exactly along a segment's line does not cross it (the original divided by
-  zero there).
-- The original's ``set_state`` ran ``mj_forward`` before ``mj_step`` and after a collision;
-  neither changes the integration state, so they are left out (the positions and velocities
-  are the same). Its observed block positions came from ``xipos`` computed before the step's
-  integration (stale by one step unless a collision had run ``mj_forward``); here they are read
-  from qpos, so they are current.
-- Blocks: see ``pointpush.py`` (solid blocks by default, the original passable ones on
-  request).
-
-Rendering. MuJoCo's renderer needs an OpenGL context, which headless machines may lack, so
-``render_mode="rgb_array"`` draws the top-down layout (``plot_layout``) with matplotlib;
-``render_rgb`` renders through MuJoCo where an offscreen backend (EGL, OSMesa) is set.
+The decisions behind it, with what was measured for them: docs/design-notes.md
+("The point robot").
 """
 
 from __future__ import annotations

@@ -1,78 +1,8 @@
 """epsilon_t-greedy (thesis 4.1-4.2, Algorithms 1-2): epsilon-greedy whose exploratory move is
 an option found by a density tree search.
 
-At every decision, with probability epsilon the explorer grows a tree of budget N from the
-current state and returns the option (action sequence) from the root to the first child with
-phi = 0, else to the node of least phi (a random non-root node if that is the root); the option
-runs open-loop. Otherwise it takes the greedy actor action mu(s, g), no noise. The tree search
-is Algorithm 1, in ``tree_search``:
-
-    for n < N:  s_x ~ U(nodes), a ~ U(A), child = T(s_x, a);  stop if phi(child) = 0;
-                track argmin phi;   option = actions(root -> stop node or argmin)
-
-The stopping rule is an option (``stop``): ``"unvisited"`` is the thesis text above (the
-default); ``"goal"`` is the authors' released code, which never stops at phi = 0 (its visit
-grid starts at 0.01) and always grows N nodes, but stops at the first new node that reaches
-the desired goal (the env's own ``compute_terminated``, from the build context's goal
-functions) and returns the path to it; ``"both"`` stops at whichever comes first. It applies to
-every model (env, buffer, realtime), as does ``least``: which node of least phi a full tree
-returns, the first (thesis, strict ``<``) or the last with ties to the root allowed (the
-authors' ``<=``). How each search ended is counted over the whole training
-in ``stats()`` (``search_goal``, ``search_unvisited``, ``search_least_phi``, ``search_random``,
-``search_frontier``: columns of metrics.csv and episodes.csv; kept in ``state_dict``, so a
-resumed run goes on counting). With ``model = "realtime"`` a tree is counted when its end is
-decided, so a tree cut short by the episode's end (a walk truncated by the time limit, or one
-that reached the goal on a traversal step) is counted by no reason: ``options`` minus the sum
-of the counts.
-
-epsilon starts at ``epsilon`` (1) and after every decision becomes max(epsilon * decay, floor)
-(floor 0.01, authors' code): a greedy step is one decision and a whole option (or real-time
-tree) is one decision too, however many steps it takes, as in the authors' code (one decay
-per ``get_action`` call, which returns one greedy action or a whole option; thesis
-Algorithm 2 draws only when no option is running). Decay 0.9999988 (Wall-maze, U-maze),
-0.9999992 (Point-push), N = 20 / 40 / 40 (Table 5.2).
-
-phi is the ``density`` (a grid of 0.5 cells over the achieved goal by default) counted over
-the whole training: every real, stored step of the agent adds one visit at its next achieved
-goal; tree simulation, B_M look-ups and real-time traversal steps never count.
-
-Model sources (``model``, Table 4.1):
-
-- ``env``: the perfect model. Root = ``ctx.model.get_state()``; children from
-  ``ctx.model.simulate``, which never touches the running episode (one call per node, or one
-  per tree level with ``batch = "levels"``; see ``tree_search`` for why nodes is the
-  default). Needs the env capability "model".
-- ``buffer``: B_M (Eq. 4.1, ``buffer_model``), grouped with radius ``delta`` (0.1 Wall-maze,
-  0.2 MuJoCo) on ``group_on`` (the achieved goal by default, as the authors' code; see
-  ``buffer_model`` for why), built from the transitions this explorer observes.
-- ``realtime``: trees grown in the real env (Assumption 1: the env capability "reversible",
-  an env with ``action_towards(state, target_state)``, ``etgl_cli.protocols.Reversible``).
-  Tree nodes hold the env's states as ``get_state`` returns them (the observation where the
-  env has no ``get_state``): the explorer reads the real state after every step; it never
-  sets it. Traversal steps
-  come with ``stored=False`` (not stored, not frames: the loop counts them as tree steps); the
-  random expansion steps ARE stored (exploratory): they are new real transitions, not the
-  redundant re-walks the thesis avoids storing, and they are how phi learns the visits the
-  tree makes (phi of a child is read before its own visit counts); the final walk to s_min is
-  the option and is stored too. Walks go waypoint by waypoint along the tree (up to the
-  common ancestor, then down) with ``action_towards``, closed-loop from the observed state: a
-  waypoint is reached within ``reach_tolerance`` and given up after ``max_walk_steps``
-  actions, the walk going on from where the agent actually is. The episode's time limit
-  counts traversal steps as well (the env counts its own steps), so a long walk can truncate
-  an episode; that is accepted. On Wall-maze (N = 20) a tree costs ~2 traversal steps per
-  frame, so an episode holds ~33 frames instead of 100.
-
-Episode start: any unfinished option or real-time tree is dropped (so are their remaining
-actions); termination and truncation end the episode and with it the option. Option actions
-come marked ``exploratory=True``; greedy actions do not.
-
-Deviations: the authors' code takes the actor's action during warm-up (the schedule runs from
-the first frame here) and, with B_M, steps the true simulator for the frontier's random action
-to place the last node (here the option just ends with that action; B_M never peeks at the
-simulator). The early stop at phi = 0 follows the thesis by default (``stop = "goal"`` is the
-authors' released code, above). With real-time trees and the goal stop, a child at the goal
-ends the tree on its expansion step, which is stored and terminates the episode in the real
-env (the loop stores any terminal step, traversal steps included).
+The decisions behind it, with what was measured for them: docs/design-notes.md
+("epsilon_t-greedy").
 """
 
 from __future__ import annotations

@@ -1,69 +1,7 @@
 """Tree growth of epsilon_t-greedy (thesis Algorithm 1 and section 4.2), on three model sources.
 
-Algorithm 1 with budget N, from the root s (the current state)::
-
-    nodes = [root]; s_min = root
-    for n in 0 .. N-1:
-        s_x ~ Uniform(nodes);  a ~ Uniform(action box);  child = T(s_x, a)   # or B_M
-        nodes.append(child)
-        if phi(child) == 0: return actions(root -> child)       # first unvisited child
-        if phi(child) < phi(s_min): s_min = child               # strict: first one wins
-    if s_min is root: s_min = a uniformly random non-root node  (authors' code)
-    return actions(root -> s_min)
-
-Which least-phi node (``least``). ``"first"`` is the listing above: the first node of least phi,
-if it is strictly below the root's. ``"last"`` is the authors' code at the commit behind the
-stored Wall-maze runs (``if visits[child] <= visits[s_min]: s_min = child``, from the root): the
-last node of least phi, if it is at most the root's, so a child in a cell tied with the root's
-is returned rather than a random node, and later (deeper) nodes win ties.
-
-Stopping rules (``stop``, the explorer's option). ``"unvisited"`` is the listing above (the
-thesis text). ``"goal"`` is the authors' released code (``our_method/agent.py`` ``RRT``): no
-stop at phi = 0 (their visit grid starts every cell at 0.01, so phi is never 0), but a stop at
-the first new node that reaches the desired goal, ``reaches_goal(child)`` (the env's own
-``compute_terminated`` against the episode's desired goal), returning the path to it; N nodes
-otherwise, then s_min as above. ``"both"`` stops at whichever comes first in iteration order
-(a node that is both unvisited and at the goal counts as "goal"). Without the unvisited stop,
-raw counts choose exactly as counts + 0.01 would: argmin and the strict comparison with the
-root are unchanged by adding a constant, so an unvisited child is simply the least-phi one
-(a test checks it). The root is never tested against the goal (an episode at the goal has
-ended). The goal test runs once per search on the nodes computed (one vectorised call, ~5 us
-on Wall-maze, where a per-node call would add ~40% to a tree); the first goal node in
-iteration order is the one returned, so the result is the one a per-node stop gives (a model
-with its own noise draws it in a different order, as with ``batch="levels"`` below).
-
-``search_model`` runs it on a perfect model (``ModelAccess.simulate``). The parent of node
-n + 1 is uniform over nodes 0..n and the actions are iid, so both are drawn up front
-(``draw_plan``); then the model is stepped either one node at a time (``batch="nodes"``, the
-default) or level by level (``batch="levels"``: one ``simulate`` call for all the nodes of a
-depth, since a node's parent is always an earlier node). Levels are speculative: nodes after
-the first unvisited (or goal) child may be simulated for nothing, but only the nodes before it
-decide the result, which is exactly Algorithm 1's (the search stops simulating nodes whose
-index is past the first stop found so far; a test checks both modes against a plain loop).
-The model's own noise (Wall-maze's push-back) draws from the explorer's stream in a different
-order in the two modes, so they agree in law, not draw for draw.
-
-Why one node per call by default: measured on Wall-maze (N = 20), ``simulate`` costs ~7 us for
-one row (a plain-float path) but ~40-70 us for 2-20 rows (its numpy path, whatever the size),
-and a tree has ~5-8 levels: per tree ~260 us one node at a time against ~850 us by levels, and
-the node path stops exactly at the first unvisited child. On the MuJoCo envs ``simulate`` loops
-over rows (~27 us a row + ~10 us a call), so levels would save at most a third there. The
-node path keeps its bookkeeping in plain lists (~1 us a node besides the model step).
-
-``search_buffer`` runs it on B_M (``buffer_model.BufferModel``): a child is the s'' of a
-uniformly drawn transition of the node's group; a node with no group is a frontier and the
-option ends there with one uniformly random action (authors' code), unless an earlier node
-already reached the goal.
-
-``RealtimeTree`` grows it in the real environment through the loop (Assumption 1, 4.2): a
-state machine that yields one action at a time. To expand s_x the agent walks from its node
-s_c up to their common ancestor and down to s_x (waypoints reached with the env's
-``action_towards``, closed-loop), then takes one random action; the state it lands in is the
-child. With the goal stop, a child at the goal ends the tree: the agent stands there, and the
-real env has terminated the episode on that (stored) expansion step.
-
-How each search ended is its ``reason``: "goal", "unvisited", "least-phi", "random" or (B_M)
-"frontier"; the explorer counts them (``search_*`` in its stats).
+The decisions behind it, with what was measured for them: docs/design-notes.md
+("The tree search").
 """
 
 from __future__ import annotations
