@@ -108,6 +108,36 @@ def build_components(config: RunConfig) -> Components:
     """Every component of a trial, each with its own random stream; capability checks first."""
     env = make_env(config)
     eval_env = make_env(config)
+    ctx = _build_context(config, env)
+    built: dict[str, Any] = {}
+    for section in ("algo", "explorer", "buffer", "returns", "relabel"):
+        data = dict(getattr(config, section))
+        entry = registry.get(SECTIONS[section], data.pop("name"))
+        registry.check_capabilities(entry, ctx.env_name, ctx.capabilities)
+        built[section] = entry.obj(entry.config_model.model_validate(data), ctx)
+        if section == "algo":
+            ctx.algorithm = built[section]
+        if section == "explorer" and isinstance(built[section], RewardBonus):
+            ctx.reward_bonus = built[section].reward_bonus
+    if config.schedule.eval_actor == "target" and not hasattr(built["algo"], "target_policy"):
+        raise UserError(
+            "schedule.eval_actor = 'target' needs an algorithm with a target actor "
+            f"(target_policy); {config.algo['name']} has none. Use schedule.eval_actor = 'online'."
+        )
+    return Components(
+        env,
+        eval_env,
+        ctx,
+        built["algo"],
+        built["explorer"],
+        built["buffer"],
+        built["returns"],
+        built["relabel"],
+    )
+
+
+def _build_context(config: RunConfig, env: gymnasium.Env) -> BuildContext:
+    """What every strategy is built from: the env's spaces, capabilities and model handles."""
     base = env.unwrapped
     space = env.observation_space
     if not isinstance(space, gymnasium.spaces.Dict) or not {
@@ -129,7 +159,7 @@ def build_components(config: RunConfig) -> Components:
     goal_fns = None
     if "goals" in caps:
         goal_fns = GoalFunctions(base.compute_reward, base.compute_terminated)
-    ctx = BuildContext(
+    return BuildContext(
         env_name=config.env["name"],
         seed=config.seed,
         gamma=config.gamma,
@@ -146,29 +176,4 @@ def build_components(config: RunConfig) -> Components:
         model=base if "model" in caps else None,
         reversible=base if "reversible" in caps else None,
         coverage=base.coverage_spec() if "coverage" in caps else None,
-    )
-    built: dict[str, Any] = {}
-    for section in ("algo", "explorer", "buffer", "returns", "relabel"):
-        data = dict(getattr(config, section))
-        entry = registry.get(SECTIONS[section], data.pop("name"))
-        registry.check_capabilities(entry, ctx.env_name, caps)
-        built[section] = entry.obj(entry.config_model.model_validate(data), ctx)
-        if section == "algo":
-            ctx.algorithm = built[section]
-        if section == "explorer" and isinstance(built[section], RewardBonus):
-            ctx.reward_bonus = built[section].reward_bonus
-    if config.schedule.eval_actor == "target" and not hasattr(built["algo"], "target_policy"):
-        raise UserError(
-            f"schedule.eval_actor = 'target' needs an algorithm with a target actor (ddpg, "
-            f"td3); {config.algo['name']} has none. Use schedule.eval_actor = 'online'."
-        )
-    return Components(
-        env,
-        eval_env,
-        ctx,
-        built["algo"],
-        built["explorer"],
-        built["buffer"],
-        built["returns"],
-        built["relabel"],
     )

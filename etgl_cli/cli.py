@@ -263,7 +263,7 @@ BUILD_FLAGS = (
 def _train_population(run_config: Any, text: str, given: dict[str, Any], quiet: bool) -> None:
     """``--seeds``: the members' run folders, one population run, a table of the members."""
     from etgl_cli.population import Population, parse_seeds
-    from etgl_cli.trial import TrialInterrupted, default_run_dir
+    from etgl_cli.trial import TrialFailed, TrialInterrupted, default_run_dir
 
     if given["seed"] is not None:
         raise UserError(f"--seeds {text} and --seed {given['seed']}: give one of them.")
@@ -289,6 +289,9 @@ def _train_population(run_config: Any, text: str, given: dict[str, Any], quiet: 
     except TrialInterrupted as stop:
         err_console.print(str(stop), markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(stop.exit_code) from None
+    except TrialFailed as failure:  # a fault outside any one member's step
+        err_console.print(f"error: {failure}", markup=False, highlight=False, soft_wrap=True)
+        raise typer.Exit(1) from None
     from etgl_cli.plots import plot_success_curve
 
     table = Table(title=f"etgl train: a population of {len(seeds)} seeds")

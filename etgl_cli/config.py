@@ -191,11 +191,9 @@ class RunConfig(ConfigModel):
     )
     preset_values: str | None = Field(
         None,
-        description="Which of the preset's value sets filled what the config does not set; "
-        "the built-in presets have 'fidelity' (the default, measured to reproduce Fig 5.2a "
-        "over seeds: GDRB's D_beta a FIFO of 1e6, which keeps recent data as the authors' "
-        "code does, and for ETGL the authors' 2e4 warm-up) and 'thesis-text' (Tables 5.1-5.3 "
-        "as printed: a reservoir D_beta of 5e5, 1e6 on Point-push, and a 2e5 warm-up).",
+        description="Which of the preset's value sets filled what the config does not set "
+        "(default: the preset's first); each preset lists its own and the rows they change "
+        "(`etgl strategies presets`).",
     )
     seed: int = Field(0, ge=0, description="Run seed; every component's stream derives from it.")
     gamma: float = Field(0.99, gt=0.0, le=1.0, description="Discount factor.")
@@ -397,6 +395,36 @@ def _is_number(text: str) -> bool:
     return True
 
 
+def _unknown_key_text(
+    key: str,
+    path: tuple[Any, ...],
+    prefix: str,
+    model: type[BaseModel],
+    strategy: tuple[str, str] | None,
+) -> str:
+    """An unknown key: the keys its table knows, or the strategies of that kind that take it."""
+    field = str(path[-1])
+    owner, where = _owner(model, path[:-1]), ".".join(str(p) for p in (prefix, *path[:-1]) if p)
+    known = sorted(owner.model_fields)
+    others = _strategies_with(strategy, field) if len(path) == 1 else []
+    if strategy and others:
+        flag = _SECTION_FLAGS.get(prefix, f"--set {prefix}.name=")
+        flag += "" if flag.endswith("=") else " "
+        return (
+            f"'{key}' is an option of {', '.join(others)}, not {strategy[1]} (to use "
+            f"it: {flag}{others[0]}). "
+            + (
+                f"Known keys of {where} ({strategy[1]}): {', '.join(known)}"
+                if known
+                else f"{where} ({strategy[1]}) takes no options"
+            )
+        )
+    return (
+        f"unknown key '{key}'.{did_you_mean(field, known)} "
+        f"Known keys of {where or 'the run config'}: {', '.join(known)}"
+    )
+
+
 def _explain(
     err: ValidationError,
     prefix: str,
@@ -419,30 +447,7 @@ def _explain(
         first = problems[0]
         value = first.get("input")
         if first["type"] == "extra_forbidden":
-            field = str(path[-1])
-            owner, where = (
-                _owner(model, path[:-1]),
-                ".".join(str(p) for p in (prefix, *path[:-1]) if p),
-            )
-            known = sorted(owner.model_fields)
-            others = _strategies_with(strategy, field) if len(path) == 1 else []
-            if strategy and others:
-                flag = _SECTION_FLAGS.get(prefix, f"--set {prefix}.name=")
-                flag += "" if flag.endswith("=") else " "
-                parts.append(
-                    f"'{key}' is an option of {', '.join(others)}, not {strategy[1]} (to use "
-                    f"it: {flag}{others[0]}). "
-                    + (
-                        f"Known keys of {where} ({strategy[1]}): {', '.join(known)}"
-                        if known
-                        else f"{where} ({strategy[1]}) takes no options"
-                    )
-                )
-                continue
-            parts.append(
-                f"unknown key '{key}'.{did_you_mean(field, known)} "
-                f"Known keys of {where or 'the run config'}: {', '.join(known)}"
-            )
+            parts.append(_unknown_key_text(key, path, prefix, model, strategy))
         elif first["type"] == "missing":
             parts.append(f"'{key}' is required")
         elif any(p["type"] == "finite_number" for p in problems):
@@ -630,18 +635,9 @@ def _check_name(source: dict[str, Any], key: str, kind: str) -> None:
     )
 
 
-def resolve(
-    *,
-    file_data: dict[str, Any] | None = None,
-    set_data: dict[str, Any] | None = None,
-    flag_data: dict[str, Any] | None = None,
-) -> RunConfig:
-    """Build the run config from its sources (preset -> file -> --set -> flags)."""
-    file_data = file_data or {}
-    set_data = set_data or {}
-    flag_data = flag_data or {}
-    unknown = set(file_data) | set(set_data) | set(flag_data)
-    unknown -= set(RunConfig.model_fields)
+def _refuse_unknown_top_level(keys: set[str]) -> None:
+    """A top-level key that is no setting, with a hint where it is a dotted key of YAML/JSON."""
+    unknown = keys - set(RunConfig.model_fields)
     if unknown:
         key = sorted(unknown)[0]
         section, dot, rest = key.partition(".")
@@ -655,6 +651,19 @@ def resolve(
             f"Unknown setting '{key}'.{did_you_mean(key, RunConfig.model_fields)} "
             f"Top-level settings: {', '.join(RunConfig.model_fields)}."
         )
+
+
+def resolve(
+    *,
+    file_data: dict[str, Any] | None = None,
+    set_data: dict[str, Any] | None = None,
+    flag_data: dict[str, Any] | None = None,
+) -> RunConfig:
+    """Build the run config from its sources (preset -> file -> --set -> flags)."""
+    file_data = file_data or {}
+    set_data = set_data or {}
+    flag_data = flag_data or {}
+    _refuse_unknown_top_level(set(file_data) | set(set_data) | set(flag_data))
     # ``env = "umaze"`` (or ``--set explorer=gaussian``) names a section's strategy.
     file_data, set_data, flag_data = (
         {k: {"name": v} if k in SECTIONS and isinstance(v, str) else v for k, v in src.items()}

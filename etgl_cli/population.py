@@ -14,6 +14,7 @@ stops alone (``failed``, its last checkpoint kept), the others go on.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
@@ -92,9 +93,9 @@ class Population:
                     Trial.start(member_config(config, seed), run_dir, extra, unique=unique)
                 )
             return cls(trials)
-        except BaseException:
+        except BaseException:  # member k failed to start: members 0..k-1 leave nothing behind
             for trial in trials:
-                trial.lock.release()
+                trial.folder.discard()
             raise
 
     def run(self) -> list[TrialResult]:
@@ -111,15 +112,26 @@ class Population:
                 sessions.enter_context(trial.folder.writing(lambda t=trial: t.state.frames))
             active = [t for t in self.trials if t.state.frames < t.config.schedule.frames]
             while active:
-                lengths = {id(t): t.run_episode() for t in active}  # Algorithm 2, each
+                lengths = self._each(active, Trial.run_episode)  # Algorithm 2, each
                 active = self._update_phase(active, lengths)  # Algorithm 3, stacked
                 self._stop_all_if_signalled(active)
-                for trial in list(active):
-                    trial.after_episode()
-                    if trial.state.frames >= trial.config.schedule.frames:
-                        results.append(trial.end_run())
-                        active.remove(trial)
+                self._each(active, Trial.after_episode)
+                done = [t for t in active if t.state.frames >= t.config.schedule.frames]
+                results += self._each(done, Trial.end_run).values()
+                active = [t for t in active if t.state.frames < t.config.schedule.frames]
         return results
+
+    def _each(self, members: list[Trial], step: Callable[[Trial], Any]) -> dict[int, Any]:
+        """``step(member)`` for every member, by ``id``. A member whose run folder cannot be
+        written stops alone (``failed``, as its single run would) and leaves ``members``."""
+        done = {}
+        for trial in list(members):
+            try:
+                done[id(trial)] = step(trial)
+            except OSError as err:
+                self.failed[trial.run_dir] = trial.folder.write_failed(err)
+                members.remove(trial)
+        return done
 
     def _update_phase(self, active: list[Trial], lengths: dict[int, int]) -> list[Trial]:
         """Each member's due mini-batches, one stacked update per round; members whose
@@ -159,7 +171,8 @@ class Population:
         stops = []
         for trial in active:
             trial.folder.stop_signal = signals[0]
-            trial.checkpoint()
+        self._each(active, Trial.checkpoint)
+        for trial in active:
             stops.append(trial.folder.interrupted(trial.state.frames, checkpointed=True))
         if stops:
             raise stops[0]

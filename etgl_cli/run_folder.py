@@ -239,6 +239,14 @@ class RunFolder:
         """Give the folder up without running (a trial built but never run)."""
         self.lock.release()
 
+    def discard(self) -> None:
+        """Nothing ran: leave no half-made run behind (its files gone, the folder given up)."""
+        with suppress(OSError):
+            for sink in self.sinks:
+                sink.close()
+            clear_run_files(self.path)
+        self.release()
+
     # ----------------------------------------------------------------- what the trial writes
 
     def open_sinks(
@@ -332,12 +340,7 @@ class RunFolder:
             self.status.try_update("failed", error=str(err))
             raise TrialFailed(str(err)) from None
         except OSError as err:
-            message = (
-                f"Writing to the run folder '{self.path}' failed: {err.strerror or err} "
-                f"({getattr(err, 'filename', None) or 'a run file'}). {self.kept()}"
-            )
-            self.status.try_update("failed", error=message)
-            raise TrialFailed(message) from None
+            raise TrialFailed(self.write_failed(err)) from None
         except BaseException as err:
             self.status.try_update("failed", error=f"{type(err).__name__}: {err}")
             raise
@@ -346,6 +349,15 @@ class RunFolder:
                 with suppress(OSError):
                     sink.close()
             self.lock.release()
+
+    def write_failed(self, err: OSError) -> str:
+        """A write into the folder failed: ``failed`` in run.json, and the one message."""
+        message = (
+            f"Writing to the run folder '{self.path}' failed: {err.strerror or err} "
+            f"({getattr(err, 'filename', None) or 'a run file'}). {self.kept()}"
+        )
+        self.status.try_update("failed", error=message)
+        return message
 
     def interrupted(self, frames: int, checkpointed: bool) -> TrialInterrupted:
         """Mark the run interrupted; the exception the trial raises for it."""

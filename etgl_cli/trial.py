@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterator, Sequence
-from contextlib import suppress
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -243,13 +242,8 @@ class Trial:
         )
         try:
             return cls(config, comps, state, folder, sinks, resume_rows=None)
-        except BaseException:
-            # Nothing ran: leave no half-made run behind (a tracker that failed to start, say).
-            with suppress(OSError):
-                for sink in folder.sinks:
-                    sink.close()
-                clear_run_files(folder.path)
-            folder.release()
+        except BaseException:  # a tracker that failed to start, say
+            folder.discard()
             raise
 
     @classmethod

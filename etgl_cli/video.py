@@ -119,8 +119,9 @@ def record_episode(env: Any, policy: Callable[[Any], Any], seed: int, path: Path
 def greedy_episodes(
     agent: Any, env: Any, episodes: int, seed: int, frame: Callable[[Any], Any] | None = None
 ) -> list[dict[str, Any]]:
-    """``episodes`` greedy episodes from ``seed``: each one's positions, goal and success, and
-    with ``frame`` the frame ``frame(env)`` gives after the reset and after every step."""
+    """``episodes`` greedy episodes from ``seed`` (the env reset with it first, then unseeded):
+    each one's positions, goal, final achieved goal, return, length and success, and with
+    ``frame`` the frame ``frame(env)`` gives after the reset and after every step."""
     import numpy as np
 
     out = []
@@ -128,16 +129,26 @@ def greedy_episodes(
         obs, _ = env.reset(seed=seed if i == 0 else None)
         positions = [np.asarray(obs["achieved_goal"], dtype=float)[:2]]
         frames = [frame(env)] if frame else []
+        total = 0.0
         while True:
-            obs, _, terminated, truncated, info = env.step(agent.act(obs))
+            obs, reward, terminated, truncated, info = env.step(agent.act(obs))
+            total += float(reward)
             positions.append(np.asarray(obs["achieved_goal"], dtype=float)[:2])
             if frame:
                 frames.append(frame(env))
             if terminated or truncated:
                 break
-        success = bool(info.get("is_success", terminated))
-        goal = np.asarray(obs["desired_goal"], dtype=float)[:2]
-        out.append({"positions": positions, "goal": goal, "success": success, "frames": frames})
+        out.append(
+            {
+                "positions": positions,
+                "goal": np.asarray(obs["desired_goal"], dtype=float)[:2],
+                "final": np.asarray(obs["achieved_goal"], dtype=float),
+                "return": total,
+                "length": len(positions) - 1,
+                "success": bool(info.get("is_success", terminated)),
+                "frames": frames,
+            }
+        )
     return out
 
 

@@ -92,3 +92,40 @@ def test_the_core_never_imports_the_built_in_plugins() -> None:
                 names = [a.name for a in node.names]
             offenders += [f"{path.name}: {n}" for n in names if n.split(".")[0] == "etgl_plugins"]
     assert offenders == []
+
+
+MAX_FUNCTION_LINES = 60
+# Figure layout: one axis setting after another, which reads best in one place.
+PLOTTING_LAYOUT = {
+    "etgl_cli/experiments/plot.py": {"terminal_figure", "curves_figure"},
+    "etgl_cli/experiments/coverage.py": {"plot_visits"},
+}
+
+
+def long_functions(roots: list[Path], limit: int = MAX_FUNCTION_LINES) -> list[str]:
+    """``path:line name (N lines)`` of every function longer than ``limit`` lines, docstring
+    and decorators' arguments included, plotting layout excepted."""
+    found = []
+    for root in roots:
+        for path in sorted(root.rglob("*.py")):
+            relative = path.relative_to(root.parent).as_posix()
+            for node in ast.walk(ast.parse(path.read_text())):
+                if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    continue
+                lines = (node.end_lineno or node.lineno) - node.lineno + 1
+                if lines > limit and node.name not in PLOTTING_LAYOUT.get(relative, ()):
+                    found.append(f"{relative}:{node.lineno} {node.name} ({lines} lines)")
+    return found
+
+
+def test_the_length_check_finds_a_long_function(tmp_path: Path) -> None:
+    (tmp_path / "pkg").mkdir()
+    body = "\n".join(f"    x{i} = {i}" for i in range(61))
+    (tmp_path / "pkg" / "m.py").write_text(f"def short():\n    pass\n\n\ndef long():\n{body}\n")
+    assert long_functions([tmp_path / "pkg"], 60) == ["pkg/m.py:5 long (62 lines)"]
+    assert long_functions([tmp_path / "pkg"], 62) == []
+
+
+def test_no_function_is_longer_than_sixty_lines_outside_plotting_layout() -> None:
+    top = CORE.parent
+    assert long_functions([CORE, top / "plugins", top / "examples"]) == []

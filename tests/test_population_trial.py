@@ -137,3 +137,59 @@ def test_ctrl_c_checkpoints_every_member_and_each_resumes(tmp_path: Path) -> Non
         assert int(last["frames"]) == status["frames"]
     more = runner.invoke(app, ["train", "--resume", str(dirs[0]), "--frames", "3000", "--quiet"])
     assert more.exit_code == 0, more.output
+
+
+def test_a_member_whose_folder_cannot_be_written_stops_alone_and_the_cli_exits_1(
+    tmp_path: Path, monkeypatch
+) -> None:
+    import errno
+
+    import etgl_cli.run_folder as run_folder
+
+    real_write = run_folder.write_checkpoint
+    broken = tmp_path / "pop" / "s1"
+
+    def full_for_s1(run_dir, state):
+        if Path(run_dir) == broken:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_write(run_dir, state)
+
+    monkeypatch.setattr(run_folder, "write_checkpoint", full_for_s1)
+    result = runner.invoke(app, ["train", *ARGS, "--seeds", "0..2", "--out", str(tmp_path / "pop")])
+    assert result.exit_code == 1, result.output
+    text = " ".join(result.output.split())
+    assert "No space left on device" in text and "Traceback" not in result.output
+    status = read_status(broken) or {}
+    assert status["status"] == "failed" and str(broken) in status["error"]
+    for seed in (0, 2):  # the others finished, their own folders named nowhere in an error
+        member = tmp_path / "pop" / f"s{seed}"
+        assert (read_status(member) or {})["status"] == "finished"
+        assert (member / "summary.json").is_file()
+
+
+def test_a_member_that_fails_to_start_leaves_no_half_made_folder(
+    tmp_path: Path, monkeypatch
+) -> None:
+    import etgl_cli.trial as trial_module
+
+    real_build = trial_module.build_components
+    calls = {"n": 0}
+
+    def second_fails(config):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise RuntimeError("a build that fails on the second member")
+        return real_build(config)
+
+    monkeypatch.setattr(trial_module, "build_components", second_fails)
+    config = resolve(set_data=parse_set(SETS), flag_data={"preset": "ddpg"})
+    dirs = [tmp_path / f"s{seed}" for seed in (0, 1, 2)]
+    with pytest.raises(RuntimeError, match="second member"):
+        Population.start(config, [0, 1, 2], dirs)
+    left = [p.name for p in tmp_path.rglob("*") if p.is_file()]
+    assert set(left) <= {".lock"}, left  # no config.toml, run.json: no half-made run
+    monkeypatch.setattr(trial_module, "build_components", real_build)
+    again = Population.start(config, [0, 1, 2], dirs)  # the folders are free again
+    assert [t.run_dir for t in again.trials] == dirs
+    for trial in again.trials:
+        trial.folder.discard()

@@ -65,7 +65,7 @@ MethodsOpt = Annotated[
     typer.Option(
         "--methods",
         help="Comma-separated methods: presets (see `etgl strategies presets`), ablation "
-        "variants (ddpg+gdrb, etgl-without-longest...) or --variants entries (default: "
+        "variants (see `etgl ablate --dry-run`) or --variants entries (default: "
         "the methods the installed plugins name, thesis Figs 5.2-5.3's for the built-ins; with "
         "--variants, the file's methods).",
     ),

@@ -20,7 +20,7 @@ from typing import Annotated, Any
 import typer
 
 from etgl_cli.errors import UserError
-from etgl_cli.video import VIEWS, check_video_path, record_video
+from etgl_cli.video import VIEWS, check_video_path, greedy_episodes, record_video
 
 WILSON_Z = 1.959963984540054  # the 97.5% normal quantile: a 95% interval
 
@@ -74,29 +74,19 @@ class Evaluation:
 
 
 def run_episodes(agent: Any, env: Any, episodes: int, seed: int) -> list[dict[str, Any]]:
-    """``episodes`` greedy episodes of ``agent`` on ``env`` (reset with ``seed`` first)."""
-    rows = []
-    for i in range(episodes):
-        obs, _ = env.reset(seed=seed if i == 0 else None)
-        total, length = 0.0, 0
-        while True:
-            obs, reward, terminated, truncated, info = env.step(agent.act(obs))
-            total += float(reward)
-            length += 1
-            if terminated or truncated:
-                break
-        final = obs["achieved_goal"]
-        rows.append(
-            {
-                "episode": i + 1,
-                "success": int(bool(info.get("is_success", terminated))),
-                "return": total,
-                "length": length,
-                "final_x": float(final[0]),
-                "final_y": float(final[1]) if len(final) > 1 else "",
-            }
-        )
-    return rows
+    """``episodes`` greedy episodes of ``agent`` on ``env`` (reset with ``seed`` first), a row
+    each for episodes.csv."""
+    return [
+        {
+            "episode": i + 1,
+            "success": int(track["success"]),
+            "return": track["return"],
+            "length": track["length"],
+            "final_x": float(track["final"][0]),
+            "final_y": float(track["final"][1]) if len(track["final"]) > 1 else "",
+        }
+        for i, track in enumerate(greedy_episodes(agent, env, episodes, seed))
+    ]
 
 
 def evaluate_run(

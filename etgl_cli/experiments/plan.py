@@ -124,13 +124,13 @@ def load_variants(path: Path, env: str) -> dict[str, Method]:
     """
     from etgl_cli import config as cfg
     from etgl_cli import registry
-    from etgl_cli.experiments.sweep import trial_id
 
     data = cfg.load_config_file(path, "Variants file")
     if not data:
         raise UserError(
             f"--variants {path} holds no variants; write one table per method, e.g. "
-            '[my-variant] with preset = "etgl-model" and explorer.budget = 40.'
+            f'[my-variant] with preset = "{registry.default("preset")}" and a '
+            "section.key = value line per setting it changes."
         )
     presets = set(registry.names("presets"))
     builtin = set(study_variants())
@@ -142,24 +142,7 @@ def load_variants(path: Path, env: str) -> dict[str, Method]:
                 f"{where}: a variant is a table of settings (e.g. [{name}] then "
                 f"explorer.budget = 40), not {cfg._literal(body)}."
             )
-        ident = trial_id(name)
-        if not ident or len(ident) > MAX_NAME:
-            raise UserError(
-                f"{where}: the name cannot name the trials' folders; give it a letter or digit "
-                f"and at most {MAX_NAME} characters (e.g. etgl-n40)."
-            )
-        if not VARIANT_NAME.match(name):
-            raise UserError(
-                f"{where}: its trials' folders would be named '{ident}_s0' and so on, not "
-                f"after '{name}'; name variants with letters, digits and . _ + = - only, "
-                f"starting with a letter or digit (e.g. '{ident}')."
-            )
-        same_folder = next((other for other in methods if other.lower() == name.lower()), None)
-        if same_folder is not None:
-            raise UserError(
-                f"{where}: '{name}' and '{same_folder}' differ only in case, so their folders "
-                "would be one on a case-insensitive filesystem (macOS, Windows); rename one."
-            )
+        _check_variant_name(name, methods, where)
         if name in presets or name in builtin:
             what = "a preset" if name in presets else "a built-in variant of etgl ablate"
             raise UserError(
@@ -183,6 +166,31 @@ def load_variants(path: Path, env: str) -> dict[str, Method]:
             raise UserError(f"{where}: {err}") from None
         methods[name] = Method(name, settings, description, f"variants {path}")
     return methods
+
+
+def _check_variant_name(name: str, earlier: dict[str, Method], where: str) -> None:
+    """A variant's name names its trials' folders: a letter or digit first, folder-safe
+    characters only, and unlike any earlier variant's but in case."""
+    from etgl_cli.experiments.sweep import trial_id
+
+    ident = trial_id(name)
+    if not ident or len(ident) > MAX_NAME:
+        raise UserError(
+            f"{where}: the name cannot name the trials' folders; give it a letter or digit "
+            f"and at most {MAX_NAME} characters (e.g. etgl-n40)."
+        )
+    if not VARIANT_NAME.match(name):
+        raise UserError(
+            f"{where}: its trials' folders would be named '{ident}_s0' and so on, not "
+            f"after '{name}'; name variants with letters, digits and . _ + = - only, "
+            f"starting with a letter or digit (e.g. '{ident}')."
+        )
+    same_folder = next((other for other in earlier if other.lower() == name.lower()), None)
+    if same_folder is not None:
+        raise UserError(
+            f"{where}: '{name}' and '{same_folder}' differ only in case, so their folders "
+            "would be one on a case-insensitive filesystem (macOS, Windows); rename one."
+        )
 
 
 def known_methods(variants: dict[str, Method]) -> dict[str, Method]:
@@ -685,7 +693,7 @@ VariantsOpt = Annotated[
     typer.Option(
         "--variants",
         help="A TOML (or YAML) file of your own methods: one table per name, its keys config "
-        'settings over a preset (preset = "etgl-model", explorer.budget = 40).',
+        'settings over a preset (preset = "NAME", then section.key = value lines).',
     ),
 ]
 ExpSeedsOpt = Annotated[

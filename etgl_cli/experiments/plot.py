@@ -516,6 +516,19 @@ AxisOpt = Annotated[
 ]
 
 
+def _checked_options(stat: str, fmt: str, x: str) -> tuple[str, str]:
+    """``--stat``, ``--format`` and ``--x`` checked; the format and axis in lower case."""
+    if stat not in STATS:
+        raise UserError(f"--stat '{stat}' is not a statistic; use mean (the thesis's) or iqm.")
+    fmt = fmt.lower()  # PNG, Png: the same format
+    if fmt not in FORMATS:
+        raise UserError(f"--format '{fmt}' is not a figure format; use png, svg or pdf.")
+    axis = x.lower()
+    if axis not in AXES:
+        raise UserError(f"--x '{x}' is not an x-axis; use frames or env-steps.")
+    return fmt, axis
+
+
 def plot(
     dirs: PlotDirsArg,
     stat: StatOpt = "mean",
@@ -541,27 +554,17 @@ def plot(
         warn_damaged,
     )
 
-    if stat not in STATS:
-        raise UserError(f"--stat '{stat}' is not a statistic; use mean (the thesis's) or iqm.")
-    fmt = fmt.lower()  # PNG, Png: the same format
-    if fmt not in FORMATS:
-        raise UserError(f"--format '{fmt}' is not a figure format; use png, svg or pdf.")
-    axis = x.lower()
-    if axis not in AXES:
-        raise UserError(f"--x '{x}' is not an x-axis; use frames or env-steps.")
+    fmt, axis = _checked_options(stat, fmt, x)
     chosen = parse_backend(backend)
     target = output_folder(dirs, out, "plot")
     runs = collect_runs(dirs)
     warn_damaged(runs)
-    args: list[str] = []
-    if stat != "mean":
-        args += ["--stat", stat]
-    if fmt != "png":
-        args += ["--format", fmt]
-    if axis != "frames":
-        args += ["--x", axis]
-    if out is not None:
-        args += ["--out", str(out)]
+    args = [
+        *(["--stat", stat] if stat != "mean" else []),
+        *(["--format", fmt] if fmt != "png" else []),
+        *(["--x", axis] if axis != "frames" else []),
+        *(["--out", str(out)] if out is not None else []),
+    ]
     written = write_figures(
         runs,
         target,

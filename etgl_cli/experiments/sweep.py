@@ -191,7 +191,7 @@ def _check_trials(trials: list[TrialSpec]) -> None:
             raise UserError(
                 f"Trial id '{spec.id}' cannot name a folder on every system: use up to 128 "
                 "letters, digits and . _ + = - (starting with a letter or digit), e.g. "
-                "et-greedy-env_N20_s0."
+                "method-a_N20_s0."
             )
         if spec.id in seen:
             raise UserError(
@@ -421,8 +421,6 @@ def run_sweep(
     never stops the others; the caller prints ``print_failures`` and exits with
     ``result.exit_code`` (``report_outcome`` does both).
     """
-    from etgl_cli.rundir import RunLock, atomic_write
-
     command = list(sys.argv if command is None else command)
     _check_trials(trials)
     for spec in trials:  # before the forkserver starts: its trials inherit this environment
@@ -446,21 +444,7 @@ def run_sweep(
     )
     start = time.perf_counter()
     try:
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            raise UserError(f"Cannot create the sweep folder '{out}': {err.strerror}.") from None
-        lock = RunLock(out, "sweep folder").acquire()
-        try:
-            # Again under the lock: another sweep may have written its plan since the check.
-            if _check_out(out, kind, trials) != existing:
-                raise UserError(
-                    f"Another etgl sweep wrote a plan into '{out}' while this one started; "
-                    "rerun the command to check the plan against it."
-                )
-            if not existing:
-                document = _plan_document(kind, trials, command)
-                atomic_write(out / PLAN_FILE, json.dumps(document, indent=2) + "\n")
+        with _sweep_folder(out, kind, trials, existing, command):
             result = SweepResult(kind, out, [], command)
             progress.announce(len(todo), executor.describe())
             with progress.showing():
@@ -469,10 +453,35 @@ def run_sweep(
             result.wall_s = time.perf_counter() - start
             progress.farewell(result)
             return result
-        finally:
-            lock.release()
     finally:
         executor.close()
+
+
+@contextlib.contextmanager
+def _sweep_folder(
+    out: Path, kind: str, trials: list[TrialSpec], existing: bool, command: list[str]
+) -> Iterator[None]:
+    """The sweep folder, made, locked and holding the plan, for as long as the sweep runs."""
+    from etgl_cli.rundir import RunLock, atomic_write
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UserError(f"Cannot create the sweep folder '{out}': {err.strerror}.") from None
+    lock = RunLock(out, "sweep folder").acquire()
+    try:
+        # Again under the lock: another sweep may have written its plan since the check.
+        if _check_out(out, kind, trials) != existing:
+            raise UserError(
+                f"Another etgl sweep wrote a plan into '{out}' while this one started; "
+                "rerun the command to check the plan against it."
+            )
+        if not existing:
+            document = _plan_document(kind, trials, command)
+            atomic_write(out / PLAN_FILE, json.dumps(document, indent=2) + "\n")
+        yield
+    finally:
+        lock.release()
 
 
 # --------------------------------------------------------------------------- progress

@@ -99,6 +99,31 @@ class GymGoalEnvConfig(ConfigModel):
         return {k: v for k, v in handler(self).items() if v is not None}
 
 
+def _goal_spaces(env: gymnasium.Env, name: str) -> spaces.Dict:
+    """The env's goal-dict observation space, refused with a clear error where it is not one
+    or its actions are not continuous."""
+    space = env.observation_space
+    if not isinstance(space, spaces.Dict):
+        raise UserError(
+            f"Environment '{name}' has a {type(space).__name__} observation space; etgl "
+            f"needs goal-conditioned dict observations with the keys {', '.join(GOAL_KEYS)}. "
+            "Pick a goal env (e.g. gym:PointMaze_UMaze-v3, or see `etgl envs`)."
+        )
+    missing = [key for key in GOAL_KEYS if key not in space.spaces]
+    if missing:
+        raise UserError(
+            f"Environment '{name}' has dict observations without {', '.join(missing)} "
+            f"(it has: {', '.join(space.spaces) or 'none'}); etgl needs "
+            f"{', '.join(GOAL_KEYS)}. Pick a goal env (e.g. gym:PointMaze_UMaze-v3)."
+        )
+    if not isinstance(env.action_space, spaces.Box):
+        raise UserError(
+            f"Environment '{name}' has a {type(env.action_space).__name__} action space; "
+            "DDPG needs a continuous Box. Pick an env with continuous actions."
+        )
+    return space
+
+
 class GymGoalEnv(gymnasium.Env):
     """Any installed Gymnasium env with goal-conditioned dict observations (gym:ID).
 
@@ -140,25 +165,7 @@ class GymGoalEnv(gymnasium.Env):
 
     def _adapt(self, config: GymGoalEnvConfig) -> None:
         env, name = self._env, f"gym:{self.env_id}"
-        space = env.observation_space
-        if not isinstance(space, spaces.Dict):
-            raise UserError(
-                f"Environment '{name}' has a {type(space).__name__} observation space; etgl "
-                f"needs goal-conditioned dict observations with the keys {', '.join(GOAL_KEYS)}. "
-                "Pick a goal env (e.g. gym:PointMaze_UMaze-v3, or see `etgl envs`)."
-            )
-        missing = [key for key in GOAL_KEYS if key not in space.spaces]
-        if missing:
-            raise UserError(
-                f"Environment '{name}' has dict observations without {', '.join(missing)} "
-                f"(it has: {', '.join(space.spaces) or 'none'}); etgl needs "
-                f"{', '.join(GOAL_KEYS)}. Pick a goal env (e.g. gym:PointMaze_UMaze-v3)."
-            )
-        if not isinstance(env.action_space, spaces.Box):
-            raise UserError(
-                f"Environment '{name}' has a {type(env.action_space).__name__} action space; "
-                "DDPG needs a continuous Box. Pick an env with continuous actions."
-            )
+        space = _goal_spaces(env, name)
         limit = config.max_episode_steps
         if limit is None:
             try:  # the TimeLimit of gymnasium.make, or the env's own max_steps

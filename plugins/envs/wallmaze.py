@@ -291,6 +291,19 @@ def move_points(
     return np.minimum(np.maximum(pos, cell + _LO), cell + _HI), contacts
 
 
+def _walls_hit(
+    table: list[bool], ix: int, iy: int, stx: int, sty: int, cx: bool, cy: bool, y_first: bool
+) -> tuple[bool, bool]:
+    """Whether a move from cell (ix, iy) that crosses its x side (``cx``) and/or y side
+    (``cy``), the y side first where ``y_first``, is stopped by a wall on the x and the y side."""
+    index = _SIDES * ((ix + 1) * _PAD + iy + 1)
+    if y_first:
+        wy0 = table[index + 4 + sty]
+        return cx and not wy0 and table[index + _SIDES * sty + 1 + stx], cy and wy0
+    wx0 = table[index + 1 + stx]
+    return cx and wx0, cy and not wx0 and table[index + _SIDES * _PAD * stx + 4 + sty]
+
+
 def move_point(
     x: float,
     y: float,
@@ -322,17 +335,7 @@ def move_point(
         y_first = ry < rx
         stx = int(sx)
         sty = int(sy)
-        index = _SIDES * ((ix + 1) * _PAD + iy + 1)
-        wx0 = table[index + 1 + stx]
-        wy0 = table[index + 4 + sty]
-        wx1 = table[index + _SIDES * sty + 1 + stx]
-        wy1 = table[index + _SIDES * _PAD * stx + 4 + sty]
-        if y_first:
-            hit_x = cx and not wy0 and wx1
-            hit_y = cy and wy0
-        else:
-            hit_x = cx and wx0
-            hit_y = cy and not wx0 and wy1
+        hit_x, hit_y = _walls_hit(table, ix, iy, stx, sty, cx, cy, y_first)
         if cx and not (hit_x or (hit_y and y_first)):
             ix += stx
         if cy and not (hit_y or (hit_x and not y_first)):

@@ -127,16 +127,7 @@ class EpsilonTGreedy(OptionExplorer):
         self.stop = config.stop
         self.least = config.least
         self.stop_unvisited = config.stop in ("unvisited", "both")
-        self.goal_fns: GoalFunctions | None = None
-        if config.stop in ("goal", "both"):
-            self.goal_fns = getattr(ctx, "goal_fns", None)
-            if self.goal_fns is None:
-                raise UserError(
-                    f"explorer et-greedy with stop={config.stop!r} stops a search at a node "
-                    f"that reaches the desired goal, judged by the environment's "
-                    f"compute_terminated, which '{env_name}' does not offer. Use "
-                    "--set explorer.stop=unvisited (thesis Algorithm 1) instead."
-                )
+        self.goal_fns = _goal_functions(config, ctx, env_name)
         self.searches = dict.fromkeys(SEARCH_ENDS, 0)
         self.model = None
         self.env = None
@@ -149,23 +140,7 @@ class EpsilonTGreedy(OptionExplorer):
                 )
             self.model = ctx.model
         elif self.mode == "realtime":
-            # the env itself: ``ctx.reversible`` where the core gives it, else its model
-            env = getattr(ctx, "reversible", None) or ctx.model
-            if "reversible" not in caps or (env is not None and not isinstance(env, Reversible)):
-                raise UserError(
-                    f"explorer et-greedy with model=realtime needs a reversible environment "
-                    f"(Assumption 1) with action_towards(state, target_state) to walk back "
-                    f"along the tree, and '{env_name}' is not one. Use --set explorer.model=env "
-                    "(if it has model access) or --set explorer.model=buffer instead."
-                )
-            if env is None:
-                raise UserError(
-                    f"explorer et-greedy with model=realtime needs to call the environment's "
-                    f"action_towards, but '{env_name}' offers no model access and the build "
-                    "context hands explorers no other handle on it. Use "
-                    "--set explorer.model=buffer instead."
-                )
-            self.env = env
+            self.env = env = _reversible_env(ctx, caps, env_name)
             self._get_state = getattr(env, "get_state", None)
             self.reach_tolerance = float(config.reach_tolerance)
             self.max_walk_steps = int(config.max_walk_steps)
@@ -369,3 +344,41 @@ class EpsilonTGreedy(OptionExplorer):
             reaches_goal=reaches_goal,
             least=self.least,
         )
+
+
+def _goal_functions(
+    config: ETGreedyConfig, ctx: BuildContext, env_name: str
+) -> GoalFunctions | None:
+    """The env's goal test where the search stops at the goal (None where it does not)."""
+    if config.stop not in ("goal", "both"):
+        return None
+    goal_fns = getattr(ctx, "goal_fns", None)
+    if goal_fns is None:
+        raise UserError(
+            f"explorer et-greedy with stop={config.stop!r} stops a search at a node "
+            f"that reaches the desired goal, judged by the environment's "
+            f"compute_terminated, which '{env_name}' does not offer. Use "
+            "--set explorer.stop=unvisited (thesis Algorithm 1) instead."
+        )
+    return goal_fns
+
+
+def _reversible_env(ctx: BuildContext, caps: frozenset[str], env_name: str) -> Reversible:
+    """The env a real-time tree walks: ``ctx.reversible`` where the core gives it, else its
+    model."""
+    env = getattr(ctx, "reversible", None) or ctx.model
+    if "reversible" not in caps or (env is not None and not isinstance(env, Reversible)):
+        raise UserError(
+            f"explorer et-greedy with model=realtime needs a reversible environment "
+            f"(Assumption 1) with action_towards(state, target_state) to walk back "
+            f"along the tree, and '{env_name}' is not one. Use --set explorer.model=env "
+            "(if it has model access) or --set explorer.model=buffer instead."
+        )
+    if env is None:
+        raise UserError(
+            f"explorer et-greedy with model=realtime needs to call the environment's "
+            f"action_towards, but '{env_name}' offers no model access and the build "
+            "context hands explorers no other handle on it. Use "
+            "--set explorer.model=buffer instead."
+        )
+    return env

@@ -164,22 +164,42 @@ def search_model(
     ``stop_unvisited`` stops at the first child with phi = 0; ``reaches_goal`` (None: no goal
     stop) stops at the first child at the goal; ``least`` picks the least-phi node.
     """
+    rules: dict[str, Any] = {
+        "stop_unvisited": stop_unvisited,
+        "reaches_goal": reaches_goal,
+        "least": least,
+    }
     if batch == "nodes":
         one = phi_one if phi_one is not None else (lambda goal: float(phi(goal)[0]))
-        return _search_nodes(
-            model,
-            root_state,
-            root_goal,
-            one,
-            parents,
-            actions,
-            rng,
-            stop_unvisited=stop_unvisited,
-            reaches_goal=reaches_goal,
-            least=least,
-        )
-    budget = parents.shape[0]
-    n_nodes = budget + 1
+        return _search_nodes(model, root_state, root_goal, one, parents, actions, rng, **rules)
+    return _search_levels(model, root_state, root_goal, phi, parents, actions, rng, **rules)
+
+
+def _levels(tree_parents: np.ndarray) -> list[np.ndarray]:
+    """The non-root nodes of a tree level by level (depth 1 first), by index within a level."""
+    depth = np.zeros(tree_parents.shape[0], dtype=np.int64)
+    for node in range(1, tree_parents.shape[0]):
+        depth[node] = depth[tree_parents[node]] + 1
+    order = np.argsort(depth[1:], kind="stable") + 1  # by depth, then index
+    bounds = np.searchsorted(depth[order], np.arange(1, int(depth.max()) + 2))
+    return [order[bounds[level] : bounds[level + 1]] for level in range(bounds.shape[0] - 1)]
+
+
+def _search_levels(
+    model: Any,
+    root_state: np.ndarray,
+    root_goal: np.ndarray,
+    phi: Phi,
+    parents: np.ndarray,
+    actions: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    stop_unvisited: bool,
+    reaches_goal: GoalTest | None,
+    least: LeastRule,
+) -> TreeResult:
+    """Algorithm 1 one batched ``simulate`` call per tree level."""
+    n_nodes = parents.shape[0] + 1
     tree_parents = np.concatenate([[-1], parents]).astype(np.int64)
     root_state = np.asarray(root_state, dtype=np.float64)
     root_goal = np.asarray(root_goal, dtype=np.float64)
@@ -190,14 +210,8 @@ def search_model(
     values[0] = float(phi(root_goal[None])[0])
     stop = n_nodes  # index of the first unvisited child found so far
     goal = n_nodes  # index of the first child at the goal found so far
-    depth = np.zeros(n_nodes, dtype=np.int64)
-    for node in range(1, n_nodes):
-        depth[node] = depth[tree_parents[node]] + 1
-    order = np.argsort(depth[1:], kind="stable") + 1  # by depth, then index
-    bounds = np.searchsorted(depth[order], np.arange(1, int(depth.max()) + 2))
-    for level in range(bounds.shape[0] - 1):
-        idx = order[bounds[level] : bounds[level + 1]]
-        idx = idx[idx < min(stop, goal)]
+    for level in _levels(tree_parents):
+        idx = level[level < min(stop, goal)]
         if not idx.shape[0]:
             break  # deeper nodes before the stop would need a parent on this level
         nxt, level_goals = model.simulate(states[tree_parents[idx]], actions[idx - 1], rng)
@@ -263,6 +277,20 @@ def _search_nodes(
     at_goal = 0
     if reaches_goal is not None:
         at_goal = first_goal(reaches_goal, np.concatenate(goal_rows[1:]))
+    option, target, reason = _nodes_option(parent_of, actions, rng, at_goal, stop, best)
+    return TreeResult(option, target, reason, [-1, *parent_of], goal_rows, values, rows)
+
+
+def _nodes_option(
+    parent_of: list[int],
+    actions: np.ndarray,
+    rng: np.random.Generator,
+    at_goal: int,
+    stop: int,
+    best: int,
+) -> tuple[np.ndarray, int, str]:
+    """The option of a node-by-node search: the path to the first node at the goal, else to the
+    first unvisited one, else to the least-phi one (a random one when that is the root)."""
     if at_goal:  # before (or at) any unvisited stop: only computed children are tested
         target, reason = at_goal, "goal"
     elif stop:
@@ -276,8 +304,7 @@ def _search_nodes(
     while node > 0:
         path.append(node - 1)
         node = parent_of[node - 1]
-    option = actions[path[::-1]]
-    return TreeResult(option, target, reason, [-1, *parent_of], goal_rows, values, rows)
+    return actions[path[::-1]], target, reason
 
 
 def search_buffer(
@@ -295,13 +322,9 @@ def search_buffer(
     reaches_goal: GoalTest | None = None,
     least: LeastRule = "first",
 ) -> TreeResult:
-    """Algorithm 1 on B_M (``next_state_from_buffer``), one node at a time.
-
-    ``phi_one(goal [1, g]) -> float`` is an optional scalar form of ``phi``;
-    ``stop_unvisited``, ``reaches_goal`` and ``least`` as in ``search_model``. The goal test
-    runs once, when the search ends (budget, unvisited child or frontier), on the children
-    computed.
-    """
+    """Algorithm 1 on B_M (``next_state_from_buffer``), one node at a time; arguments as in
+    ``search_model``. The goal test runs once, when the search ends (budget, unvisited child
+    or frontier), on the children computed."""
     one = phi_one if phi_one is not None else (lambda goal: float(phi(goal)[0]))
     n_nodes = budget + 1
     keys = np.empty((n_nodes, np.asarray(root_key).shape[0]), dtype=np.float64)
@@ -331,11 +354,7 @@ def search_buffer(
         if group < 0:  # a frontier: the option ends at s_x with one random action
             if first_goal(reaches_goal, goals[1 : n + 1]):  # an earlier child is at the goal
                 return result(n, n + 1)
-            step = (low + (np.asarray(high, np.float64) - low) * rng.random(low.shape[0])).astype(
-                np.float32
-            )
-            nodes = np.asarray(path_to(parents, x), dtype=np.int64)
-            option = np.concatenate([edge_actions[nodes - 1], step[None]])
+            option = _frontier_option(parents, edge_actions, x, low, high, rng)
             return TreeResult(
                 option, -1, "frontier", parents[: n + 1], goals[: n + 1], values[: n + 1]
             )
@@ -347,6 +366,22 @@ def search_buffer(
         if stop_unvisited and values[child] == 0.0:
             return result(child, child)
     return result(budget, n_nodes)
+
+
+def _frontier_option(
+    parents: np.ndarray,
+    edge_actions: np.ndarray,
+    node: int,
+    low: np.ndarray,
+    high: np.ndarray,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """The path to a frontier node, then one uniformly random action from it."""
+    step = (low + (np.asarray(high, np.float64) - low) * rng.random(low.shape[0])).astype(
+        np.float32
+    )
+    nodes = np.asarray(path_to(parents, node), dtype=np.int64)
+    return np.concatenate([edge_actions[nodes - 1], step[None]])
 
 
 class RealtimeTree:
