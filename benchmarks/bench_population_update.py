@@ -1,9 +1,11 @@
-"""The population update against single runs: K DDPG members updated as one (stacked networks,
-``PopulationDDPG``) against K single ``DDPG.update`` calls, side by side in one process on one
-torch thread. Prints CPU milliseconds per member-update and the ratio for each K, plus a single
-run's time at small and large batches (what is per-call overhead and what is arithmetic).
+"""The population update against single runs: K DDPG (or TD3) members updated as one (stacked
+networks, ``PopulationDDPG``/``PopulationTD3``) against K single ``update`` calls, side by side
+in one process on one torch thread. Prints CPU milliseconds per member-update and the ratio
+for each K, plus a single run's time at small and large batches (what is per-call overhead and
+what is arithmetic).
 
     python benchmarks/bench_population_update.py --ks 1,2,5,10,20 --rounds 40
+    python benchmarks/bench_population_update.py --algo td3 --ks 1,5,10
 
 The networks are the presets' (3 x 128 ReLU layers, batch 128, preact_l2 = 1e-3, the main
 job's); only the update is timed (acting, envs and the explorer are not batched yet).
@@ -19,7 +21,8 @@ import numpy as np
 import torch
 
 from etgl_cli.algorithms.ddpg import DDPG, DDPGConfig
-from etgl_cli.algorithms.population import PopulationDDPG
+from etgl_cli.algorithms.population import stacked_population
+from etgl_cli.algorithms.td3 import TD3, TD3Config
 from etgl_cli.numerics import machine
 from etgl_cli.protocols import Targets
 from etgl_cli.seeding import component_rng, component_seed
@@ -62,12 +65,13 @@ def main() -> None:
     parser.add_argument("--ks", default="1,2,5,10,20")
     parser.add_argument("--rounds", type=int, default=40)
     parser.add_argument("--batch", type=int, default=128)
+    parser.add_argument("--algo", choices=("ddpg", "td3"), default="ddpg")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    config = DDPGConfig(preact_l2=1e-3)
+    algo, config = (DDPG, DDPGConfig(preact_l2=1e-3)) if args.algo == "ddpg" else (TD3, TD3Config())
     rng = np.random.default_rng(0)
-    print(f"machine: {machine()}; torch {torch.__version__}, 1 thread")
-    single = DDPG(config, member_ctx(0))
+    print(f"machine: {machine()}; torch {torch.__version__}, 1 thread; {args.algo}")
+    single = algo(config, member_ctx(0))
     for batch in (8, args.batch, 4 * args.batch):
         data = [random_targets(rng, batch) for _ in range(args.rounds)]
         ms = cpu_ms_per_update(single.update, data, 1)
@@ -76,8 +80,8 @@ def main() -> None:
     print(f"{'K':>3} {'K single runs':>15} {'population':>12} {'ratio':>6}")
     for k in (int(v) for v in args.ks.split(",")):
         data = [[random_targets(rng, args.batch) for _ in range(k)] for _ in range(args.rounds)]
-        singles = [DDPG(config, member_ctx(seed)) for seed in range(k)]
-        population = PopulationDDPG([DDPG(config, member_ctx(seed)) for seed in range(k)])
+        singles = [algo(config, member_ctx(seed)) for seed in range(k)]
+        population = stacked_population([algo(config, member_ctx(seed)) for seed in range(k)])
 
         def each(row: list, singles: list = singles) -> None:
             for algo, batch in zip(singles, row, strict=True):

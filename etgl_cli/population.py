@@ -2,8 +2,8 @@
 
 Each member is a ``Trial`` of its own (its env, explorer, buffer, random streams and run
 folder, the files of a single run), and runs its episodes as the single run of its seed
-does. Only the update phase is shared: after every member's episode, the members' DDPG
-updates run as one stacked update (``algorithms/population.py``), round by round, each member
+does. Only the update phase is shared: after every member's episode, the members' DDPG or
+TD3 updates run as one stacked update (``algorithms/population.py``), round by round, each member
 with its own batches, targets and Adam state; a member with fewer updates due is masked. Then
 the networks and Adam states are written back, so every member acts, evaluates and
 checkpoints as its single run, and a member's folder resumes alone with ``--resume``.
@@ -19,9 +19,9 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
-from etgl_cli.algorithms.ddpg import DDPG
-from etgl_cli.algorithms.population import PopulationDDPG
-from etgl_cli.config import RunConfig
+from etgl_cli import registry
+from etgl_cli.algorithms.population import STACKED, stacked_population
+from etgl_cli.config import SECTIONS, RunConfig
 from etgl_cli.errors import UserError
 from etgl_cli.run_folder import NonFiniteError, RunFolder, TrialFailed, TrialInterrupted
 from etgl_cli.trial import Trial, TrialResult
@@ -52,10 +52,13 @@ def member_config(config: RunConfig, seed: int) -> RunConfig:
 def check_population(config: RunConfig, seeds: list[int]) -> None:
     if len(set(seeds)) != len(seeds):
         raise UserError(f"--seeds {seeds}: a seed is given twice; give each seed once.")
-    if config.algo["name"] != "ddpg":
+    algo = registry.get(SECTIONS["algo"], config.algo["name"]).obj
+    if algo not in STACKED:
+        stacked = ", ".join(sorted(k.__name__ for k in STACKED))
         raise UserError(
-            f"--seeds trains a population by stacking DDPG updates; the algorithm here is "
-            f"'{config.algo['name']}'. Use --seed for one run at a time, or a DDPG preset."
+            f"--seeds trains a population by stacking its members' updates, which exists for "
+            f"{stacked}; the algorithm here is '{config.algo['name']}'. Use --seed for one run "
+            "at a time."
         )
 
 
@@ -63,11 +66,8 @@ class Population:
     """K trials of one config (seeds differ) with their DDPG updates stacked."""
 
     def __init__(self, trials: list[Trial]) -> None:
-        algos = [t.comps.algo for t in trials]
-        if not all(type(a) is DDPG for a in algos):
-            raise UserError("A population stacks DDPG updates; every member must be DDPG.")
         self.trials = trials
-        self.stacked = PopulationDDPG(algos)
+        self.stacked = stacked_population([t.comps.algo for t in trials])
         self.failed: dict[Path, str] = {}
 
     @classmethod

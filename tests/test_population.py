@@ -1,5 +1,5 @@
-"""A population update: K DDPG members stacked give each member the update of its own single
-run (up to float reduction order), and a masked member does not move at all."""
+"""A population update: K DDPG (or TD3) members stacked give each member the update of its own
+single run (up to float reduction order), and a masked member does not move at all."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ import torch
 
 from conftest import context_for
 from etgl_cli.algorithms.ddpg import DDPG, DDPGConfig
-from etgl_cli.algorithms.population import PopulationDDPG
+from etgl_cli.algorithms.population import PopulationDDPG, PopulationTD3, stacked_population
+from etgl_cli.algorithms.td3 import TD3, TD3Config
 from etgl_cli.protocols import Targets
 
 
@@ -34,7 +35,7 @@ def random_targets(rng: np.random.Generator, batch: int = 32, windows: int | Non
     )
 
 
-def networks(algo: DDPG) -> list[torch.Tensor]:
+def networks(algo: DDPG | TD3) -> list[torch.Tensor]:
     return [
         p.detach().clone()
         for name in ("actor", "critic", "actor_target", "critic_target")
@@ -169,3 +170,71 @@ def test_written_back_members_carry_their_adam_state_into_checkpoints_and_go_on_
             restored.update(batch)
         for a, b in zip(networks(single), networks(restored), strict=True):
             np.testing.assert_allclose(b.numpy(), a.numpy(), atol=2e-6)
+
+
+@pytest.mark.parametrize(
+    ("config", "windows"),
+    [({}, None), ({"preact_l2": 1e-3, "policy_delay": 3}, None), ({}, 3)],
+)
+def test_each_td3_member_gets_its_single_runs_update(config, windows) -> None:
+    # Twin critics, each member's own smoothing noise, and each member's own delayed actor
+    # step: member 1 starts 5 rounds late, so its actor steps fall on other rounds.
+    cfg = TD3Config(hidden=[32, 32], **config)
+    singles = [TD3(cfg, member_ctx(seed)) for seed in range(3)]
+    members = [TD3(cfg, member_ctx(seed)) for seed in range(3)]
+    population = stacked_population(members)
+    assert isinstance(population, PopulationTD3)
+    rng = np.random.default_rng(0)
+    for round_ in range(25):
+        batches = [
+            None if (k == 1 and round_ < 5) else random_targets(rng, windows=windows)
+            for k in range(3)
+        ]
+        pairs = zip(singles, batches, strict=True)
+        expected = [s.update(b) if b is not None else None for s, b in pairs]
+        got = population.update(batches)
+        for e, g in zip(expected, got, strict=True):
+            assert (e is None) == (g is None)
+            if e is not None:
+                assert float(g["critic_loss"]) == pytest.approx(float(e["critic_loss"]), rel=1e-5)
+                assert float(g["actor_loss"]) == pytest.approx(float(e["actor_loss"]), rel=1e-4)
+    population.write_back()
+    for single, member in zip(singles, members, strict=True):
+        assert member.updates == single.updates
+        for a, b in zip(networks(single), networks(member), strict=True):
+            np.testing.assert_allclose(b.numpy(), a.numpy(), rtol=0, atol=1e-6)
+        # the smoothing-noise stream advanced exactly as the single run's
+        assert torch.equal(member.generator.get_state(), single.generator.get_state())
+    assert [m.updates for m in members] == [25, 20, 25]
+
+
+def test_a_masked_td3_member_does_not_move_and_resumes_as_its_single_run() -> None:
+    cfg = TD3Config(hidden=[16])
+    members = [TD3(cfg, member_ctx(seed)) for seed in range(2)]
+    single = TD3(cfg, member_ctx(1))
+    before = networks(members[0])
+    population = stacked_population(members)
+    rng = np.random.default_rng(1)
+    for _ in range(4):
+        batch = random_targets(rng)
+        single.update(batch)
+        assert population.update([None, batch])[0] is None
+    population.write_back()
+    for a, b in zip(before, networks(members[0]), strict=True):
+        assert torch.equal(a, b)
+    # Written back, member 1 is its single run whole: Adam state, update count, stream.
+    batch = random_targets(rng)
+    single.update(batch)
+    members[1].update(batch)
+    for a, b in zip(networks(single), networks(members[1]), strict=True):
+        np.testing.assert_allclose(b.numpy(), a.numpy(), rtol=0, atol=1e-6)
+
+
+def test_there_is_no_stacked_update_for_a_mixed_or_unknown_population() -> None:
+    with pytest.raises(ValueError, match="no stacked update"):
+        stacked_population(
+            [
+                DDPG(DDPGConfig(hidden=[16]), member_ctx(0)),
+                TD3(TD3Config(hidden=[16]), member_ctx(1)),
+            ]
+        )

@@ -91,7 +91,7 @@ def test_bad_populations_are_refused_with_one_paragraph(tmp_path: Path) -> None:
         (["--seeds", "0..2", "--seed", "1"], "give one of them"),
         (["--seeds", "two"], "is not a list of seeds"),
         (["--seeds", "0,0"], "a seed is given twice"),
-        (["--seeds", "0..1", "--algo", "sac"], "stacking DDPG updates"),
+        (["--seeds", "0..1", "--algo", "sac"], "stacking its members' updates"),
     ):
         result = runner.invoke(app, ["train", *ARGS, *args, "--out", str(tmp_path / "p")])
         assert result.exit_code == 2, (args, result.output)
@@ -193,3 +193,23 @@ def test_a_member_that_fails_to_start_leaves_no_half_made_folder(
     assert [t.run_dir for t in again.trials] == dirs
     for trial in again.trials:
         trial.folder.discard()
+
+
+def test_a_td3_population_member_is_the_single_run_of_its_seed(tmp_path: Path) -> None:
+    args = [*ARGS, "--algo", "td3"]
+    pop = runner.invoke(app, ["train", *args, "--seeds", "0,1", "--out", str(tmp_path / "pop")])
+    assert pop.exit_code == 0, pop.output
+    single = runner.invoke(app, ["train", *args, "--seed", "1", "--out", str(tmp_path / "one")])
+    assert single.exit_code == 0, single.output
+    ours = rows(tmp_path / "pop" / "s1" / "episodes.csv")
+    theirs = rows(tmp_path / "one" / "episodes.csv")
+    assert len(ours) == len(theirs) == 30
+    assert ours[:5] == theirs[:5]  # warm-up: bit for bit
+    for a, b in zip(ours[5:12], theirs[5:12], strict=True):  # then float order only
+        assert a["frames"] == b["frames"] and a["success"] == b["success"]
+        assert float(a["final_x"]) == pytest.approx(float(b["final_x"]), abs=1e-3)
+    first_ours = rows(tmp_path / "pop" / "s1" / "metrics.csv")[0]
+    first_theirs = rows(tmp_path / "one" / "metrics.csv")[0]
+    assert first_ours["updates"] == first_theirs["updates"] == "120"
+    for loss in ("critic_loss", "actor_loss"):
+        assert float(first_ours[loss]) == pytest.approx(float(first_theirs[loss]), rel=1e-4)

@@ -10,44 +10,76 @@ parameters, moments, step count and target networks do not move. The update is t
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import torch
 from torch import nn
 
+from etgl_cli.algorithms.common import TwinCritic
 from etgl_cli.algorithms.ddpg import DDPG
+from etgl_cli.algorithms.td3 import TD3
 from etgl_cli.protocols import Targets
 
 ADAM_BETAS = (0.9, 0.999)  # torch.optim.Adam's defaults, which DDPG uses
 ADAM_EPS = 1e-8
 
 
+# How a member's parameter maps into its rows of a stacked one: (the member's parameter, its
+# value as those rows, and the inverse). A Linear's weight [out, in] is one [in, out] row; a
+# twin critic's [2, in, out] weight is two rows as it is.
+ParamView = tuple[nn.Parameter, Callable[[torch.Tensor], torch.Tensor], Callable[..., torch.Tensor]]
+
+
+def _linear_views(net: nn.Sequential) -> list[ParamView]:
+    """Weights first, then biases, as ``StackedNet.params()``."""
+    linears = net._etgl_linears  # type: ignore[attr-defined]
+    weights = [(m.weight, lambda t: t.T[None], lambda t: t[0].T) for m in linears]
+    biases = [(m.bias, lambda t: t[None, None], lambda t: t[0, 0]) for m in linears]
+    return [*weights, *biases]
+
+
+def _twin_views(critic: TwinCritic) -> list[ParamView]:
+    same = (lambda t: t, lambda t: t)
+    return [(w, *same) for w in critic.weights] + [(b, *same) for b in critic.biases]
+
+
 @dataclass
 class StackedNet:
-    """The Linear/ReLU stack of K networks of one shape: layer l is a [K, in, out] weight and a
-    [K, 1, out] bias."""
+    """The Linear/ReLU stacks of K members of one shape, ``rows`` networks per member (a twin
+    critic has two): layer l is a [K * rows, in, out] weight and a [K * rows, 1, out] bias,
+    member k's networks in rows k * rows ... (k + 1) * rows - 1."""
 
     weights: list[torch.Tensor]
     biases: list[torch.Tensor]
+    views: list[list[ParamView]]  # per member
+    rows: int = 1
 
     @classmethod
     def of(cls, nets: Sequence[nn.Sequential], trainable: bool) -> StackedNet:
-        layers = [net._etgl_linears for net in nets]  # type: ignore[attr-defined]
-        weights, biases = [], []
-        for per_member in zip(*layers, strict=True):
-            weight = torch.stack([m.weight.detach().T for m in per_member]).contiguous()
-            bias = torch.stack([m.bias.detach()[None] for m in per_member]).contiguous()
-            weights.append(weight.requires_grad_(trainable))
-            biases.append(bias.requires_grad_(trainable))
-        return cls(weights, biases)
+        return cls._stacked([_linear_views(n) for n in nets], trainable, rows=1)
+
+    @classmethod
+    def of_twins(cls, critics: Sequence[TwinCritic], trainable: bool) -> StackedNet:
+        return cls._stacked([_twin_views(c) for c in critics], trainable, rows=2)
+
+    @classmethod
+    def _stacked(cls, views: list[list[ParamView]], trainable: bool, rows: int) -> StackedNet:
+        stacked = [
+            torch.cat([to_rows(param.detach()) for param, to_rows, _ in per_param]).contiguous()
+            for per_param in zip(*views, strict=True)
+        ]
+        for t in stacked:
+            t.requires_grad_(trainable)
+        layers = len(stacked) // 2
+        return cls(stacked[:layers], stacked[layers:], views, rows)
 
     def params(self) -> list[torch.Tensor]:
         return [*self.weights, *self.biases]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """[K, B, in] -> [K, B, out]."""
+        """[K * rows, B, in] -> [K * rows, B, out]."""
         last = len(self.weights) - 1
         for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
             x = torch.baddbmm(bias, x, weight)
@@ -55,17 +87,15 @@ class StackedNet:
                 x = torch.relu(x)
         return x
 
+    def member_rows(self, k: int) -> slice:
+        return slice(k * self.rows, (k + 1) * self.rows)
+
     @torch.no_grad()
-    def write_back(self, nets: Sequence[nn.Sequential]) -> None:
-        for k, net in enumerate(nets):
-            for layer, weight, bias in zip(
-                net._etgl_linears,  # type: ignore[attr-defined]
-                self.weights,
-                self.biases,
-                strict=True,
-            ):
-                layer.weight.copy_(weight[k].T)
-                layer.bias.copy_(bias[k, 0])
+    def write_back(self) -> None:
+        """Each member's rows back into its own parameters."""
+        for k, per_param in enumerate(self.views):
+            for stacked, (param, _, from_rows) in zip(self.params(), per_param, strict=True):
+                param.copy_(from_rows(stacked[self.member_rows(k)]))
 
 
 class MaskedAdam:
@@ -73,55 +103,39 @@ class MaskedAdam:
     parameters move only where ``mask[k]`` (``torch.optim.Adam``'s update, member by member).
     It starts from the members' own Adam states (zeros for a member that never updated)."""
 
-    def __init__(
-        self,
-        stacked: StackedNet,
-        nets: Sequence[nn.Sequential],
-        optimizers: Sequence[torch.optim.Optimizer],
-    ) -> None:
+    def __init__(self, stacked: StackedNet, optimizers: Sequence[torch.optim.Optimizer]) -> None:
+        self.stacked = stacked
         self.params = stacked.params()
         self.lr = float(optimizers[0].param_groups[0]["lr"])
-        self.steps = torch.zeros(len(nets), dtype=torch.float64)
+        self.steps = torch.zeros(len(optimizers), dtype=torch.float64)
         self.exp_avg = [torch.zeros_like(p, requires_grad=False) for p in self.params]
         self.exp_avg_sq = [torch.zeros_like(p, requires_grad=False) for p in self.params]
-        layers = len(stacked.weights)
-        for k, (net, opt) in enumerate(zip(nets, optimizers, strict=True)):
-            linears = net._etgl_linears  # type: ignore[attr-defined]
-            for i in range(2 * layers):  # weights first, then biases, as ``params()``
-                layer = linears[i % layers]
-                member = layer.weight if i < layers else layer.bias
-                state = opt.state.get(member, {})
+        for k, (per_param, opt) in enumerate(zip(stacked.views, optimizers, strict=True)):
+            rows = stacked.member_rows(k)
+            for i, (param, to_rows, _) in enumerate(per_param):
+                state = opt.state.get(param, {})
                 if not state:
                     continue
-                as_stacked = (lambda t: t.T) if i < layers else (lambda t: t[None])
-                self.exp_avg[i][k] = as_stacked(state["exp_avg"])
-                self.exp_avg_sq[i][k] = as_stacked(state["exp_avg_sq"])
+                self.exp_avg[i][rows] = to_rows(state["exp_avg"])
+                self.exp_avg_sq[i][rows] = to_rows(state["exp_avg_sq"])
                 self.steps[k] = float(state["step"])
 
     @torch.no_grad()
-    def write_back(
-        self,
-        nets: Sequence[nn.Sequential],
-        optimizers: Sequence[torch.optim.Optimizer],
-    ) -> None:
+    def write_back(self, optimizers: Sequence[torch.optim.Optimizer]) -> None:
         """Each member's moments and step count into its own ``torch.optim.Adam`` (the
         inverse of ``__init__``), so its checkpoint, or a single run's next update, continues
         exactly where the population left it. A member that never updated keeps no state."""
-        layers = len(self.params) // 2
-        for k, (net, opt) in enumerate(zip(nets, optimizers, strict=True)):
+        for k, (per_param, opt) in enumerate(zip(self.stacked.views, optimizers, strict=True)):
             if self.steps[k] == 0:
                 continue
-            linears = net._etgl_linears  # type: ignore[attr-defined]
-            for i in range(2 * layers):
-                layer = linears[i % layers]
-                member = layer.weight if i < layers else layer.bias
-                as_member = (lambda t: t.T) if i < layers else (lambda t: t[0])
-                opt.state[member] = {
+            rows = self.stacked.member_rows(k)
+            for i, (param, _, from_rows) in enumerate(per_param):
+                opt.state[param] = {
                     "step": torch.tensor(float(self.steps[k])),
-                    "exp_avg": as_member(self.exp_avg[i][k]).clone(
+                    "exp_avg": from_rows(self.exp_avg[i][rows]).clone(
                         memory_format=torch.contiguous_format
                     ),
-                    "exp_avg_sq": as_member(self.exp_avg_sq[i][k]).clone(
+                    "exp_avg_sq": from_rows(self.exp_avg_sq[i][rows]).clone(
                         memory_format=torch.contiguous_format
                     ),
                 }
@@ -130,10 +144,12 @@ class MaskedAdam:
     def step(self, grads: Sequence[torch.Tensor], mask: torch.Tensor) -> None:
         beta1, beta2 = ADAM_BETAS
         self.steps += mask.double()
-        steps = self.steps.clamp(min=1.0)
-        correction1 = 1 - beta1**steps  # [K], in float64 as torch computes it
+        rows = self.stacked.rows
+        steps = self.steps.clamp(min=1.0).repeat_interleave(rows)
+        correction1 = 1 - beta1**steps  # [K * rows], in float64 as torch computes it
         correction2_sqrt = (1 - beta2**steps).sqrt()
         every = bool(mask.all())  # the usual case: no member is masked, no torch.where
+        row_mask = mask.repeat_interleave(rows)
         for p, g, m, v in zip(self.params, grads, self.exp_avg, self.exp_avg_sq, strict=True):
             shape = (-1,) + (1,) * (p.dim() - 1)
             step_size = (self.lr / correction1).float().view(shape)
@@ -143,51 +159,94 @@ class MaskedAdam:
                 denom = (v.sqrt() / correction2_sqrt.float().view(shape)).add_(ADAM_EPS)
                 p.sub_(step_size * m / denom)
                 continue
-            on = mask.view(shape)
+            on = row_mask.view(shape)
             m.copy_(torch.where(on, m.lerp(g, 1 - beta1), m))
             v.copy_(torch.where(on, v * beta2 + (1 - beta2) * g * g, v))
             denom = v.sqrt() / correction2_sqrt.float().view(shape) + ADAM_EPS
             p.sub_(torch.where(on, step_size * m / denom, torch.zeros_like(p)))
 
 
-class PopulationDDPG:
-    """K ``DDPG`` members of one config, updated together; ``write_back()`` puts the stacked
-    networks back into the members (for acting, checkpoints, or a single run's update)."""
+@torch.no_grad()
+def soft_update_masked(
+    pairs: Sequence[tuple[StackedNet, StackedNet]], tau: float, mask: torch.Tensor
+) -> None:
+    """theta' <- tau * theta + (1 - tau) * theta' for the members in ``mask`` only."""
+    for target, online in pairs:
+        row_mask = mask.repeat_interleave(target.rows)
+        for t, o in zip(target.params(), online.params(), strict=True):
+            weight = torch.where(row_mask, tau, 0.0).to(t.dtype).view((-1,) + (1,) * (t.dim() - 1))
+            t.lerp_(o.detach(), weight)
 
-    def __init__(self, members: Sequence[DDPG]) -> None:
+
+class _StackedActorCritic:
+    """What a stacked DDPG and TD3 share: K members of one config, a deterministic actor and
+    a critic (``twin``: two per member), their targets and Adam states."""
+
+    def __init__(self, members: Sequence[Any], twin: bool) -> None:
         configs = {m.config.model_dump_json() for m in members}
         if len(configs) != 1:
             raise ValueError("a population's members share one algorithm config")
         self.members = list(members)
         self.config = members[0].config
         self.actor = StackedNet.of([m.actor.net for m in members], trainable=True)
-        self.critic = StackedNet.of([m.critic.net for m in members], trainable=True)
         self.actor_target = StackedNet.of([m.actor_target.net for m in members], trainable=False)
-        self.critic_target = StackedNet.of([m.critic_target.net for m in members], False)
+        for name, trainable in (("critic", True), ("critic_target", False)):
+            critics = [getattr(m, name) for m in members]
+            stacked = (
+                StackedNet.of_twins(critics, trainable)
+                if twin
+                else StackedNet.of([c.net for c in critics], trainable)
+            )
+            setattr(self, name, stacked)
         self.scale = torch.stack([m.actor.scale for m in members])[:, None, :]
         self.offset = torch.stack([m.actor.offset for m in members])[:, None, :]
-        self.actor_opt = MaskedAdam(
-            self.actor, [m.actor.net for m in members], [m.actor_opt for m in members]
-        )
-        self.critic_opt = MaskedAdam(
-            self.critic, [m.critic.net for m in members], [m.critic_opt for m in members]
-        )
+        self.actor_opt = MaskedAdam(self.actor, [m.actor_opt for m in members])
+        self.critic_opt = MaskedAdam(self.critic, [m.critic_opt for m in members])
 
     def _act(self, net: StackedNet, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         z = net.forward(x)
         return torch.tanh(z) * self.scale + self.offset, z
+
+    def _begin(self, targets: Sequence[Targets | None]) -> tuple[torch.Tensor, dict] | None:
+        """The members' mask and stacked batch; None when no member updates."""
+        if len(targets) != len(self.members):
+            raise ValueError(f"{len(targets)} target batches for {len(self.members)} members")
+        mask = torch.tensor([t is not None for t in targets])
+        if not bool(mask.any()):
+            return None
+        return mask, _stack(targets)
+
+    def _soft_update(self, mask: torch.Tensor) -> None:
+        pairs = ((self.actor_target, self.actor), (self.critic_target, self.critic))
+        soft_update_masked(pairs, self.config.tau, mask)
+
+    def write_back(self) -> None:
+        """The stacked networks and the Adam states into the members: each member is then the
+        single run it stands for (to act, to checkpoint, or to go on updating alone)."""
+        for net in ("actor", "critic", "actor_target", "critic_target"):
+            getattr(self, net).write_back()
+        self.actor_opt.write_back([m.actor_opt for m in self.members])
+        self.critic_opt.write_back([m.critic_opt for m in self.members])
+        for member in self.members:
+            member.sync_inference()
+
+
+class PopulationDDPG(_StackedActorCritic):
+    """K ``DDPG`` members of one config, updated together; ``write_back()`` puts the stacked
+    networks back into the members (for acting, checkpoints, or a single run's update)."""
+
+    def __init__(self, members: Sequence[DDPG]) -> None:
+        super().__init__(members, twin=False)
 
     def _q(self, net: StackedNet, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         return net.forward(torch.cat([x, a], dim=-1)).squeeze(-1)
 
     def update(self, targets: Sequence[Targets | None]) -> list[dict[str, Any] | None]:
         """One update of every member with targets (None: the member does not update)."""
-        if len(targets) != len(self.members):
-            raise ValueError(f"{len(targets)} target batches for {len(self.members)} members")
-        mask = torch.tensor([t is not None for t in targets])
-        if not bool(mask.any()):
+        begun = self._begin(targets)
+        if begun is None:
             return [None] * len(targets)
-        batch = _stack([t for t in targets])
+        mask, batch = begun
         actor_first = self.config.update_order == "actor-first"
         if actor_first:
             actor_loss = self._actor_step(batch["inputs"], mask)
@@ -232,33 +291,6 @@ class PopulationDDPG:
         self.actor_opt.step(grads, mask)
         return loss
 
-    @torch.no_grad()
-    def _soft_update(self, mask: torch.Tensor) -> None:
-        tau = self.config.tau
-        for target, online in (
-            (self.actor_target, self.actor),
-            (self.critic_target, self.critic),
-        ):
-            for t, o in zip(target.params(), online.params(), strict=True):
-                weight = torch.where(mask, tau, 0.0).to(t.dtype).view((-1,) + (1,) * (t.dim() - 1))
-                t.lerp_(o.detach(), weight)
-
-    def write_back(self) -> None:
-        """The stacked networks and the Adam states into the members: each member is then the
-        single run it stands for (to act, to checkpoint, or to go on updating alone)."""
-        for stacked, name in (
-            (self.actor, "actor"),
-            (self.critic, "critic"),
-            (self.actor_target, "actor_target"),
-            (self.critic_target, "critic_target"),
-        ):
-            stacked.write_back([getattr(m, name).net for m in self.members])
-        for adam, name in ((self.actor_opt, "actor"), (self.critic_opt, "critic")):
-            nets = [getattr(m, name).net for m in self.members]
-            adam.write_back(nets, [getattr(m, f"{name}_opt") for m in self.members])
-        for member in self.members:
-            member.sync_inference()
-
 
 def _stack(targets: Sequence[Targets | None]) -> dict[str, torch.Tensor]:
     """The members' target batches as [K, ...] tensors (a masked member's rows are zeros)."""
@@ -274,3 +306,110 @@ def _stack(targets: Sequence[Targets | None]) -> dict[str, torch.Tensor]:
         ]
         out[name] = torch.stack(rows).to(torch.float32)
     return out
+
+
+class PopulationTD3(_StackedActorCritic):
+    """K ``TD3`` members of one config, updated together: twin critics stacked two rows per
+    member, each member's smoothing noise from its own generator, and each member's delayed
+    actor step (and target update) when its own update count reaches it."""
+
+    def __init__(self, members: Sequence[TD3]) -> None:
+        super().__init__(members, twin=True)
+        self.low, self.high = members[0].low, members[0].high
+
+    def _twin_q(self, net: StackedNet, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        """[K, B, .] inputs -> [K, 2, B]: each member's Q_1 and Q_2."""
+        xa = torch.cat([x, a], dim=-1).repeat_interleave(2, dim=0)
+        return net.forward(xa).squeeze(-1).view(x.shape[0], 2, x.shape[1])
+
+    def _noise(self, targets: Sequence[Targets | None], shape: tuple[int, ...]) -> torch.Tensor:
+        """Each updating member's smoothing noise from its own stream (as its single run)."""
+        return torch.stack(
+            [
+                m.smoothing_noise(shape) if t is not None else torch.zeros(shape)
+                for m, t in zip(self.members, targets, strict=True)
+            ]
+        )
+
+    def update(self, targets: Sequence[Targets | None]) -> list[dict[str, Any] | None]:
+        """One update of every member with targets (None: the member does not update)."""
+        begun = self._begin(targets)
+        if begun is None:
+            return [None] * len(targets)
+        mask, batch = begun
+        x, actions = batch["inputs"], batch["actions"]
+        with torch.no_grad():
+            boot = batch["bootstrap_input"]
+            flat = boot.reshape(boot.shape[0], -1, boot.shape[-1])
+            action, _ = self._act(self.actor_target, flat)
+            action = action + self._noise(targets, tuple(action.shape[1:]))
+            action = torch.maximum(torch.minimum(action, self.high), self.low)
+            q_next = self._twin_q(self.critic_target, flat, action).amin(dim=1)
+            y = batch["ret"] + batch["discount"] * q_next.reshape(batch["ret"].shape)
+            if y.dim() == 3:  # K windows per transition (avg-n): their mean
+                y = y.mean(dim=2)
+        q = self._twin_q(self.critic, x, actions)
+        td = y - q[:, 0]
+        weights = batch.get("weights")
+        w = torch.ones_like(td) if weights is None else weights
+        critic_loss = (w * td.square()).mean(dim=1) + (w * (y - q[:, 1]).square()).mean(dim=1)
+        grads = torch.autograd.grad(critic_loss.sum(), self.critic.params())
+        self.critic_opt.step(grads, mask)
+        delay = self.config.policy_delay
+        for k in torch.nonzero(mask).flatten().tolist():
+            self.members[k].updates += 1
+        actor_mask = mask & torch.tensor([m.updates % delay == 0 for m in self.members])
+        self._actor_step(x, actor_mask)
+        self._report_unstepped(x, mask)
+        out: list[dict[str, Any] | None] = []
+        for k, t in enumerate(targets):
+            out.append(
+                None
+                if t is None
+                else {
+                    "critic_loss": critic_loss[k].detach(),
+                    "actor_loss": self.members[k]._actor_loss,
+                    "td_error": td[k].detach(),
+                }
+            )
+        return out
+
+    def _actor_step(self, x: torch.Tensor, mask: torch.Tensor) -> None:
+        """The delayed actor step and target update of the members in ``mask``."""
+        if not bool(mask.any()):
+            return
+        action, z = self._act(self.actor, x)
+        loss = -self._twin_q(self.critic, x, action)[:, 0].mean(dim=1)
+        if self.config.preact_l2:
+            loss = loss + self.config.preact_l2 * z.square().mean(dim=(1, 2))
+        grads = torch.autograd.grad(loss.sum(), self.actor.params())
+        self.actor_opt.step(grads, mask)
+        self._soft_update(mask)
+        for k in torch.nonzero(mask).flatten().tolist():
+            self.members[k]._actor_loss = loss[k].detach()
+
+    @torch.no_grad()
+    def _report_unstepped(self, x: torch.Tensor, mask: torch.Tensor) -> None:
+        """Before a member's first actor step: its actor objective as it stands (as TD3)."""
+        waiting = [
+            k for k in torch.nonzero(mask).flatten().tolist() if self.members[k]._actor_loss is None
+        ]
+        if not waiting:
+            return
+        action, _ = self._act(self.actor, x)
+        objective = -self._twin_q(self.critic, x, action)[:, 0].mean(dim=1)
+        for k in waiting:
+            self.members[k]._actor_loss = objective[k]
+
+
+# The algorithms whose update has a stacked form, and that form.
+STACKED: dict[type, type] = {DDPG: PopulationDDPG, TD3: PopulationTD3}
+
+
+def stacked_population(algos: Sequence[Any]) -> PopulationDDPG | PopulationTD3:
+    """The stacked update of K members of one algorithm."""
+    kinds = {type(a) for a in algos}
+    if len(kinds) != 1 or next(iter(kinds)) not in STACKED:
+        names = ", ".join(sorted(k.__name__ for k in kinds))
+        raise ValueError(f"no stacked update for {names}")
+    return STACKED[next(iter(kinds))](algos)
