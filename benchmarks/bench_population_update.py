@@ -1,11 +1,11 @@
-"""The population update against single runs: K DDPG (or TD3) members updated as one (stacked
-networks, ``PopulationDDPG``/``PopulationTD3``) against K single ``update`` calls, side by side
+"""The population update against single runs: K DDPG, TD3 or SAC members updated as one
+(stacked networks, ``stacked_population``) against K single ``update`` calls, side by side
 in one process on one torch thread. Prints CPU milliseconds per member-update and the ratio
 for each K, plus a single run's time at small and large batches (what is per-call overhead and
 what is arithmetic).
 
     python benchmarks/bench_population_update.py --ks 1,2,5,10,20 --rounds 40
-    python benchmarks/bench_population_update.py --algo td3 --ks 1,5,10
+    python benchmarks/bench_population_update.py --algo td3 --ks 1,5,10   # or --algo sac
 
 The networks are the presets' (3 x 128 ReLU layers, batch 128, preact_l2 = 1e-3, the main
 job's); only the update is timed (acting, envs and the explorer are not batched yet).
@@ -22,10 +22,17 @@ import torch
 
 from etgl_cli.algorithms.ddpg import DDPG, DDPGConfig
 from etgl_cli.algorithms.population import stacked_population
+from etgl_cli.algorithms.sac import SAC, SACConfig
 from etgl_cli.algorithms.td3 import TD3, TD3Config
 from etgl_cli.numerics import machine
 from etgl_cli.protocols import Targets
 from etgl_cli.seeding import component_rng, component_seed
+
+ALGOS = {
+    "ddpg": (DDPG, DDPGConfig(preact_l2=1e-3)),
+    "td3": (TD3, TD3Config()),
+    "sac": (SAC, SACConfig()),
+}
 
 
 def member_ctx(seed: int) -> SimpleNamespace:
@@ -65,10 +72,10 @@ def main() -> None:
     parser.add_argument("--ks", default="1,2,5,10,20")
     parser.add_argument("--rounds", type=int, default=40)
     parser.add_argument("--batch", type=int, default=128)
-    parser.add_argument("--algo", choices=("ddpg", "td3"), default="ddpg")
+    parser.add_argument("--algo", choices=tuple(ALGOS), default="ddpg")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    algo, config = (DDPG, DDPGConfig(preact_l2=1e-3)) if args.algo == "ddpg" else (TD3, TD3Config())
+    algo, config = ALGOS[args.algo]
     rng = np.random.default_rng(0)
     print(f"machine: {machine()}; torch {torch.__version__}, 1 thread; {args.algo}")
     single = algo(config, member_ctx(0))

@@ -2,8 +2,8 @@
 
 Each member is a ``Trial`` of its own (its env, explorer, buffer, random streams and run
 folder, the files of a single run), and runs its episodes as the single run of its seed
-does. Only the update phase is shared: after every member's episode, the members' DDPG or
-TD3 updates run as one stacked update (``algorithms/population.py``), round by round, each member
+does. Only the update phase is shared: after every member's episode, the members' DDPG,
+TD3 or SAC updates run as one stacked update (``algorithms/population.py``), round by round, each member
 with its own batches, targets and Adam state; a member with fewer updates due is masked. Then
 the networks and Adam states are written back, so every member acts, evaluates and
 checkpoints as its single run, and a member's folder resumes alone with ``--resume``.

@@ -1,4 +1,4 @@
-"""A population update: K DDPG (or TD3) members stacked give each member the update of its own
+"""A population update: K DDPG, TD3 or SAC members stacked give each member the update of its own
 single run (up to float reduction order), and a masked member does not move at all."""
 
 from __future__ import annotations
@@ -11,7 +11,13 @@ import torch
 
 from conftest import context_for
 from etgl_cli.algorithms.ddpg import DDPG, DDPGConfig
-from etgl_cli.algorithms.population import PopulationDDPG, PopulationTD3, stacked_population
+from etgl_cli.algorithms.population import (
+    PopulationDDPG,
+    PopulationSAC,
+    PopulationTD3,
+    stacked_population,
+)
+from etgl_cli.algorithms.sac import SAC, SACConfig
 from etgl_cli.algorithms.td3 import TD3, TD3Config
 from etgl_cli.protocols import Targets
 
@@ -238,3 +244,50 @@ def test_there_is_no_stacked_update_for_a_mixed_or_unknown_population() -> None:
                 TD3(TD3Config(hidden=[16]), member_ctx(1)),
             ]
         )
+
+
+def sac_state(algo: SAC) -> list[torch.Tensor]:
+    nets = ("actor", "critic", "critic_target", "actor_average")
+    return [p.detach().clone() for n in nets for p in getattr(algo, n).parameters()] + [
+        algo.log_alpha.detach().clone()
+    ]
+
+
+@pytest.mark.parametrize(
+    ("config", "windows"), [({}, None), ({"autotune": False, "init_alpha": 0.2}, None), ({}, 3)]
+)
+def test_each_sac_member_gets_its_single_runs_update(config, windows) -> None:
+    # Twin critics, each member's own reparameterisation noise and its own temperature.
+    cfg = SACConfig(hidden=[32, 32], **config)
+    singles = [SAC(cfg, member_ctx(seed)) for seed in range(3)]
+    members = [SAC(cfg, member_ctx(seed)) for seed in range(3)]
+    population = stacked_population(members)
+    assert isinstance(population, PopulationSAC)
+    rng = np.random.default_rng(0)
+    for round_ in range(20):
+        batches = [
+            None if (k == 2 and round_ < 6) else random_targets(rng, windows=windows)
+            for k in range(3)
+        ]
+        pairs = zip(singles, batches, strict=True)
+        expected = [s.update(b) if b is not None else None for s, b in pairs]
+        for e, g in zip(expected, population.update(batches), strict=True):
+            assert (e is None) == (g is None)
+            for key in ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy") * (
+                e is not None
+            ):
+                assert float(g[key]) == pytest.approx(float(e[key]), rel=1e-4, abs=1e-6), key
+    population.write_back()
+    for single, member in zip(singles, members, strict=True):
+        assert member.updates == single.updates
+        for a, b in zip(sac_state(single), sac_state(member), strict=True):
+            np.testing.assert_allclose(b.numpy(), a.numpy(), rtol=0, atol=1e-6)
+        assert torch.equal(member.generator.get_state(), single.generator.get_state())
+    if cfg.autotune:  # the temperatures moved, each its own way
+        assert len({float(m.log_alpha.detach()) for m in members}) == 3
+    # Written back, a member goes on as its single run (Adam states of log_alpha too).
+    batch = random_targets(rng, windows=windows)
+    singles[0].update(batch)
+    members[0].update(batch)
+    for a, b in zip(sac_state(singles[0]), sac_state(members[0]), strict=True):
+        np.testing.assert_allclose(b.numpy(), a.numpy(), rtol=0, atol=1e-6)

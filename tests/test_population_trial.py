@@ -86,18 +86,29 @@ def test_a_member_whose_losses_go_non_finite_stops_alone(tmp_path: Path, monkeyp
         assert (read_status(run_dir) or {})["status"] == "finished"
 
 
-def test_bad_populations_are_refused_with_one_paragraph(tmp_path: Path) -> None:
+def test_bad_populations_are_refused_with_one_paragraph(tmp_path: Path, monkeypatch) -> None:
     for args, words in (
         (["--seeds", "0..2", "--seed", "1"], "give one of them"),
         (["--seeds", "two"], "is not a list of seeds"),
         (["--seeds", "0,0"], "a seed is given twice"),
-        (["--seeds", "0..1", "--algo", "sac"], "stacking its members' updates"),
     ):
         result = runner.invoke(app, ["train", *ARGS, *args, "--out", str(tmp_path / "p")])
         assert result.exit_code == 2, (args, result.output)
         assert words in " ".join(result.output.split()), (args, result.output)
         assert not (tmp_path / "p").exists()
     assert parse_seeds("0..3") == [0, 1, 2, 3] and parse_seeds("0,3,5") == [0, 3, 5]
+    # An algorithm (a plugin's, say) without a stacked update is refused before anything.
+    from etgl_cli import population, registry
+
+    class OwnAlgorithm:
+        pass
+
+    config = resolve(set_data=parse_set(SETS), flag_data={"preset": "ddpg"})
+    monkeypatch.setattr(
+        registry, "get", lambda kind, name: registry.Entry(kind, name, OwnAlgorithm)
+    )
+    with pytest.raises(UserError, match="exists for DDPG, SAC, TD3"):
+        population.check_population(config, [0, 1])
     with pytest.raises(UserError):
         parse_seeds("-1..2")
 
@@ -195,8 +206,11 @@ def test_a_member_that_fails_to_start_leaves_no_half_made_folder(
         trial.folder.discard()
 
 
-def test_a_td3_population_member_is_the_single_run_of_its_seed(tmp_path: Path) -> None:
-    args = [*ARGS, "--algo", "td3"]
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_a_td3_or_sac_population_member_is_the_single_run_of_its_seed(
+    tmp_path: Path, algo: str
+) -> None:
+    args = [*ARGS, "--algo", algo]
     pop = runner.invoke(app, ["train", *args, "--seeds", "0,1", "--out", str(tmp_path / "pop")])
     assert pop.exit_code == 0, pop.output
     single = runner.invoke(app, ["train", *args, "--seed", "1", "--out", str(tmp_path / "one")])

@@ -15,10 +15,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from etgl_cli.algorithms.common import TwinCritic
 from etgl_cli.algorithms.ddpg import DDPG
+from etgl_cli.algorithms.sac import LOG_2, LOG_SQRT_2PI, SAC
 from etgl_cli.algorithms.td3 import TD3
 from etgl_cli.protocols import Targets
 
@@ -103,10 +105,15 @@ class MaskedAdam:
     parameters move only where ``mask[k]`` (``torch.optim.Adam``'s update, member by member).
     It starts from the members' own Adam states (zeros for a member that never updated)."""
 
-    def __init__(self, stacked: StackedNet, optimizers: Sequence[torch.optim.Optimizer]) -> None:
+    def __init__(
+        self,
+        stacked: StackedNet,
+        optimizers: Sequence[torch.optim.Optimizer],
+        lr: float | None = None,
+    ) -> None:
         self.stacked = stacked
         self.params = stacked.params()
-        self.lr = float(optimizers[0].param_groups[0]["lr"])
+        self.lr = float(optimizers[0].param_groups[0]["lr"] if lr is None else lr)
         self.steps = torch.zeros(len(optimizers), dtype=torch.float64)
         self.exp_avg = [torch.zeros_like(p, requires_grad=False) for p in self.params]
         self.exp_avg_sq = [torch.zeros_like(p, requires_grad=False) for p in self.params]
@@ -182,14 +189,18 @@ class _StackedActorCritic:
     """What a stacked DDPG and TD3 share: K members of one config, a deterministic actor and
     a critic (``twin``: two per member), their targets and Adam states."""
 
-    def __init__(self, members: Sequence[Any], twin: bool) -> None:
+    def __init__(
+        self, members: Sequence[Any], twin: bool, target_actor: str = "actor_target"
+    ) -> None:
         configs = {m.config.model_dump_json() for m in members}
         if len(configs) != 1:
             raise ValueError("a population's members share one algorithm config")
         self.members = list(members)
         self.config = members[0].config
         self.actor = StackedNet.of([m.actor.net for m in members], trainable=True)
-        self.actor_target = StackedNet.of([m.actor_target.net for m in members], trainable=False)
+        # the Polyak average of the actor (SAC's only serves policy_change)
+        targets = [getattr(m, target_actor).net for m in members]
+        self.actor_target = StackedNet.of(targets, trainable=False)
         for name, trainable in (("critic", True), ("critic_target", False)):
             critics = [getattr(m, name) for m in members]
             stacked = (
@@ -206,6 +217,11 @@ class _StackedActorCritic:
     def _act(self, net: StackedNet, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         z = net.forward(x)
         return torch.tanh(z) * self.scale + self.offset, z
+
+    def _twin_q(self, net: StackedNet, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        """[K, B, .] inputs -> [K, 2, B]: each member's Q_1 and Q_2."""
+        xa = torch.cat([x, a], dim=-1).repeat_interleave(2, dim=0)
+        return net.forward(xa).squeeze(-1).view(x.shape[0], 2, x.shape[1])
 
     def _begin(self, targets: Sequence[Targets | None]) -> tuple[torch.Tensor, dict] | None:
         """The members' mask and stacked batch; None when no member updates."""
@@ -317,11 +333,6 @@ class PopulationTD3(_StackedActorCritic):
         super().__init__(members, twin=True)
         self.low, self.high = members[0].low, members[0].high
 
-    def _twin_q(self, net: StackedNet, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        """[K, B, .] inputs -> [K, 2, B]: each member's Q_1 and Q_2."""
-        xa = torch.cat([x, a], dim=-1).repeat_interleave(2, dim=0)
-        return net.forward(xa).squeeze(-1).view(x.shape[0], 2, x.shape[1])
-
     def _noise(self, targets: Sequence[Targets | None], shape: tuple[int, ...]) -> torch.Tensor:
         """Each updating member's smoothing noise from its own stream (as its single run)."""
         return torch.stack(
@@ -402,11 +413,111 @@ class PopulationTD3(_StackedActorCritic):
             self.members[k]._actor_loss = objective[k]
 
 
+class PopulationSAC(_StackedActorCritic):
+    """K ``SAC`` members of one config, updated together: twin critics as TD3's, each
+    member's reparameterisation noise from its own generator, each member's temperature
+    log_alpha one entry of a [K] tensor with its own Adam moments."""
+
+    def __init__(self, members: Sequence[SAC]) -> None:
+        super().__init__(members, twin=True, target_actor="actor_average")
+        self.act_dim = members[0].actor.act_dim
+        self.log_std_range = (self.config.log_std_min, self.config.log_std_max)
+        self.log_scale_sum = members[0].actor.log_scale_sum
+        self.target_entropy = members[0].target_entropy
+        views = [[(m.log_alpha, lambda t: t[None], lambda t: t[0])] for m in members]
+        alpha = torch.cat([m.log_alpha.detach()[None] for m in members])
+        self.log_alpha = StackedNet([alpha.requires_grad_(self.config.autotune)], [], views)
+        self.alpha_opt = (
+            MaskedAdam(self.log_alpha, [m.actor_opt for m in members], lr=self.config.alpha_lr)
+            if self.config.autotune
+            else None
+        )
+
+    def _sample(self, x: torch.Tensor, xi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``GaussianActor.sample`` for every member: [K, B, .] -> actions, log pi [K, B]."""
+        mean, log_std = self.actor.forward(x).split(self.act_dim, dim=-1)
+        log_std = log_std.clamp(*self.log_std_range)
+        u = mean + log_std.exp() * xi
+        log_prob = (-0.5 * xi.square() - log_std - LOG_SQRT_2PI).sum(-1)
+        log_prob = log_prob - (2.0 * (LOG_2 - u - F.softplus(-2.0 * u))).sum(-1)
+        return torch.tanh(u) * self.scale + self.offset, log_prob - self.log_scale_sum
+
+    def _xi(self, targets: Sequence[Targets | None], rows: int) -> torch.Tensor:
+        """Each updating member's standard normals from its own stream (as its single run)."""
+        return torch.stack(
+            [
+                m._xi(rows) if t is not None else torch.zeros(rows, self.act_dim)
+                for m, t in zip(self.members, targets, strict=True)
+            ]
+        )
+
+    def update(self, targets: Sequence[Targets | None]) -> list[dict[str, Any] | None]:
+        """One update of every member with targets (None: the member does not update)."""
+        begun = self._begin(targets)
+        if begun is None:
+            return [None] * len(targets)
+        mask, batch = begun
+        x, actions = batch["inputs"], batch["actions"]
+        log_alpha = self.log_alpha.weights[0]
+        alpha = log_alpha.detach().exp()[:, None]
+        with torch.no_grad():
+            boot = batch["bootstrap_input"]
+            flat = boot.reshape(boot.shape[0], -1, boot.shape[-1])
+            action, log_prob = self._sample(flat, self._xi(targets, flat.shape[1]))
+            soft = self._twin_q(self.critic_target, flat, action).amin(dim=1) - alpha * log_prob
+            y = batch["ret"] + batch["discount"] * soft.reshape(batch["ret"].shape)
+            if y.dim() == 3:  # K windows per transition (avg-n): their mean
+                y = y.mean(dim=2)
+        q = self._twin_q(self.critic, x, actions)
+        td = y - q[:, 0]
+        weights = batch.get("weights")
+        w = torch.ones_like(td) if weights is None else weights
+        critic_loss = (w * td.square()).mean(dim=1) + (w * (y - q[:, 1]).square()).mean(dim=1)
+        grads = torch.autograd.grad(critic_loss.sum(), self.critic.params())
+        self.critic_opt.step(grads, mask)
+
+        action, log_prob = self._sample(x, self._xi(targets, x.shape[1]))
+        actor_loss = (alpha * log_prob - self._twin_q(self.critic, x, action).amin(dim=1)).mean(1)
+        alpha_loss = -(log_alpha[:, None] * (log_prob.detach() + self.target_entropy)).mean(1)
+        if self.alpha_opt is not None:
+            *actor_grads, alpha_grad = torch.autograd.grad(
+                (actor_loss + alpha_loss).sum(), [*self.actor.params(), log_alpha]
+            )
+            self.alpha_opt.step([alpha_grad], mask)
+        else:
+            actor_grads = list(torch.autograd.grad(actor_loss.sum(), self.actor.params()))
+        self.actor_opt.step(actor_grads, mask)
+        self._soft_update(mask)
+        out: list[dict[str, Any] | None] = []
+        for k, t in enumerate(targets):
+            if t is None:
+                out.append(None)
+                continue
+            self.members[k].updates += 1
+            out.append(
+                {
+                    "critic_loss": critic_loss[k].detach(),
+                    "actor_loss": actor_loss[k].detach(),
+                    "alpha_loss": alpha_loss[k].detach(),
+                    "alpha": alpha[k, 0],
+                    "entropy": -log_prob[k].detach().mean(),
+                    "td_error": td[k].detach(),
+                }
+            )
+        return out
+
+    def write_back(self) -> None:
+        super().write_back()
+        self.log_alpha.write_back()
+        if self.alpha_opt is not None:
+            self.alpha_opt.write_back([m.actor_opt for m in self.members])
+
+
 # The algorithms whose update has a stacked form, and that form.
-STACKED: dict[type, type] = {DDPG: PopulationDDPG, TD3: PopulationTD3}
+STACKED: dict[type, type] = {DDPG: PopulationDDPG, TD3: PopulationTD3, SAC: PopulationSAC}
 
 
-def stacked_population(algos: Sequence[Any]) -> PopulationDDPG | PopulationTD3:
+def stacked_population(algos: Sequence[Any]) -> _StackedActorCritic:
     """The stacked update of K members of one algorithm."""
     kinds = {type(a) for a in algos}
     if len(kinds) != 1 or next(iter(kinds)) not in STACKED:
