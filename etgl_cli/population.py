@@ -1,15 +1,15 @@
 """A population: K seeds of one config trained in one process (``etgl train --seeds 0..9``).
 
 Each member is a ``Trial`` of its own (its env, explorer, buffer, random streams and run
-folder, the files of a single run), and runs its episodes as the single run of its seed
-does. Only the update phase is shared: after every member's episode, the members' DDPG,
-TD3 or SAC updates run as one stacked update (``algorithms/population.py``), round by round, each member
+folder, the files of a single run), and runs its episodes as the single run of its seed does.
+Only the update phase is shared: after every member's episode, the members' DDPG, TD3 or SAC
+updates run as one stacked update (``algorithms/population.py``), round by round, each member
 with its own batches, targets and Adam state; a member with fewer updates due is masked. Then
-the networks and Adam states are written back, so every member acts, evaluates and
-checkpoints as its single run, and a member's folder resumes alone with ``--resume``.
+the networks and Adam states are written back, so every member acts, evaluates and checkpoints
+as its single run, and a member's folder resumes alone with ``--resume``.
 
-A signal checkpoints every member and stops them all; a member whose losses go non-finite
-stops alone (``failed``, its last checkpoint kept), the others go on.
+A signal checkpoints every member and stops them all; a member whose losses go non-finite stops
+alone (``failed``, its last checkpoint kept), the others go on.
 """
 
 from __future__ import annotations
@@ -52,13 +52,17 @@ def member_config(config: RunConfig, seed: int) -> RunConfig:
 def check_population(config: RunConfig, seeds: list[int]) -> None:
     if len(set(seeds)) != len(seeds):
         raise UserError(f"--seeds {seeds}: a seed is given twice; give each seed once.")
+    check_stackable(config, "--seeds trains a population", "Use --seed for one run at a time.")
+
+
+def check_stackable(config: RunConfig, what: str, instead: str) -> None:
+    """A population needs an algorithm with a stacked update; else one paragraph."""
     algo = registry.get(SECTIONS["algo"], config.algo["name"]).obj
     if algo not in STACKED:
         stacked = ", ".join(sorted(k.__name__ for k in STACKED))
         raise UserError(
-            f"--seeds trains a population by stacking its members' updates, which exists for "
-            f"{stacked}; the algorithm here is '{config.algo['name']}'. Use --seed for one run "
-            "at a time."
+            f"{what} by stacking its members' updates, which exists for {stacked}; the "
+            f"algorithm here is '{config.algo['name']}'. {instead}"
         )
 
 
@@ -69,6 +73,7 @@ class Population:
         self.trials = trials
         self.stacked = stacked_population([t.comps.algo for t in trials])
         self.failed: dict[Path, str] = {}
+        self.results: list[TrialResult] = []  # the finished members' so far
 
     @classmethod
     def start(
@@ -104,9 +109,12 @@ class Population:
         ``TrialInterrupted`` after every running member checkpointed."""
         import time
 
+        names = [t.run_dir.name for t in self.trials]
         for trial in self.trials:
             trial._session_start, trial._wall_before = time.perf_counter(), trial.state.wall_s
-        results: list[TrialResult] = []
+            # run.json says whose updates this session stacked with (a single run's drops it)
+            trial.folder.status.update(population=names)
+        results = self.results
         with ExitStack() as sessions:
             for trial in self.trials:
                 sessions.enter_context(trial.folder.writing(lambda t=trial: t.state.frames))
@@ -117,7 +125,7 @@ class Population:
                 self._stop_all_if_signalled(active)
                 self._each(active, Trial.after_episode)
                 done = [t for t in active if t.state.frames >= t.config.schedule.frames]
-                results += self._each(done, Trial.end_run).values()
+                results.extend(self._each(done, Trial.end_run).values())
                 active = [t for t in active if t.state.frames < t.config.schedule.frames]
         return results
 
@@ -178,4 +186,46 @@ class Population:
             raise stops[0]
 
 
-__all__ = ["Population", "TrialFailed", "TrialInterrupted", "check_population", "parse_seeds"]
+def run_or_resume_population(
+    members: list[tuple[RunConfig, Path]],
+) -> tuple[dict[Path, Any], TrialInterrupted | None]:
+    """Each member's folder as ``run_or_resume`` has it, the unfinished members trained as one
+    population. Returns member folder -> its ``TrialResult`` or the error (a string) it failed
+    with, for every member that ended, and the signal's ``TrialInterrupted`` if one stopped the
+    population (every running member checkpointed; those are missing from the outcomes)."""
+    from etgl_cli.trial import open_trial
+
+    outcomes: dict[Path, Any] = {}
+    trials: list[Trial] = []
+    try:
+        for config, run_dir in members:
+            opened = open_trial(config, run_dir)
+            if isinstance(opened, Trial):
+                trials.append(opened)
+            else:
+                outcomes[run_dir] = opened
+    except BaseException:
+        for trial in trials:
+            trial.folder.release()
+        raise
+    if not trials:
+        return outcomes, None
+    population = Population(trials)
+    stopped = None
+    try:
+        population.run()
+    except TrialInterrupted as stop:
+        stopped = stop
+    outcomes.update({r.run_dir: r for r in population.results})
+    outcomes.update(population.failed)
+    return outcomes, stopped
+
+
+__all__ = [
+    "Population",
+    "TrialFailed",
+    "TrialInterrupted",
+    "check_population",
+    "parse_seeds",
+    "run_or_resume_population",
+]

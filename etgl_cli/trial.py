@@ -284,6 +284,7 @@ class Trial:
         s, schedule, folder = self.state, self.config.schedule, self.folder
         end = schedule.frames if stop_at is None else min(stop_at, schedule.frames)
         self._session_start, self._wall_before = time.perf_counter(), s.wall_s
+        folder.status.data.pop("population", None)  # this session trains alone
         with folder.writing(lambda: s.frames):
             while s.frames < end:
                 length = self.run_episode()  # Algorithm 2
@@ -619,11 +620,23 @@ def run_or_resume(
     equal the folder's, so a sweep never mixes two plans in one folder. ``frames`` above a
     finished run's total extends it.
     """
+    opened = open_trial(config, run_dir, sinks, frames)
+    return opened if isinstance(opened, TrialResult) else opened.run()
+
+
+def open_trial(
+    config: RunConfig | None,
+    run_dir: Path,
+    sinks: Sequence[Sink] = (),
+    frames: int | None = None,
+) -> Trial | TrialResult:
+    """``run_or_resume``'s trial before it runs: new, restarted in place or from its checkpoint,
+    or the finished run's result."""
     folder = inspect_run(run_dir)
     if not folder.holds_run:
         if config is None:
             raise UserError(f"'{run_dir}' holds no etgl run to resume.")
-        return run_trial(config, run_dir, sinks)
+        return Trial.start(config, run_dir, sinks)
     saved = load_run_config(run_dir)
     if config is not None and comparable(config) != comparable(saved):
         raise UserError(
@@ -638,8 +651,8 @@ def run_or_resume(
     if folder.summary is not None and (frames is None or frames <= folder.summary["frames"]):
         return TrialResult.from_dict(folder.summary)
     if not folder.has_checkpoint:
-        return restart_trial(config or saved, run_dir, sinks, frames=frames).run()
-    return Trial.from_checkpoint(run_dir, sinks, frames=frames).run()
+        return restart_trial(config or saved, run_dir, sinks, frames=frames)
+    return Trial.from_checkpoint(run_dir, sinks, frames=frames)
 
 
 def restart_trial(

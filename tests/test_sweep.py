@@ -325,7 +325,9 @@ if __name__ == "__main__":
     trials = [TrialSpec(t["id"], RunConfig.model_validate(t["config"]), t["labels"])
               for t in plan]
     executor = sys.argv[4] if len(sys.argv) > 4 else "local"
-    options = SweepOptions(workers=int(sys.argv[3]), live=False, executor=executor)
+    population = int(sys.argv[5]) if len(sys.argv) > 5 else 1
+    options = SweepOptions(workers=int(sys.argv[3]), live=False, executor=executor,
+                           population=population)
     console = Console()
     result = run_sweep("test", trials, Path(sys.argv[2]), options, console,
                        command=["etgl", "test"])
@@ -339,6 +341,7 @@ def _start_driver(
     out: Path,
     workers: int,
     executor: str = "local",
+    population: int = 1,
     **popen: Any,
 ) -> subprocess.Popen[str]:
     specs = tmp_path / "trials.json"
@@ -349,7 +352,15 @@ def _start_driver(
     script = tmp_path / "driver.py"
     script.write_text(DRIVER)
     return subprocess.Popen(
-        [sys.executable, str(script), str(specs), str(out), str(workers), executor],
+        [
+            sys.executable,
+            str(script),
+            str(specs),
+            str(out),
+            str(workers),
+            executor,
+            str(population),
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -527,3 +538,102 @@ def test_a_sweep_folder_in_use_is_called_a_sweep_folder(tmp_path: Path) -> None:
             run_sweep("test", [tiny_trial(0)], out, SweepOptions(workers=1), quiet())
     finally:
         held.release()
+
+
+# --------------------------------------------------------------------------- populations
+
+
+def same_up_to_float_order(ours: Path, theirs: Path) -> None:
+    """One trial run in a population and alone: the same episodes through warm-up (bit for
+    bit) and the same update counts, the losses equal but for float reduction order."""
+    a, b = numbers(ours), numbers(theirs)
+    assert len(a["episodes"]) == len(b["episodes"])
+    assert a["episodes"][:2] == b["episodes"][:2]  # 200 warm-up frames: no update yet
+    for x, y in zip(a["metrics"], b["metrics"], strict=True):
+        assert (x["frames"], x["updates"]) == (y["frames"], y["updates"])
+        assert float(x["critic_loss"]) == pytest.approx(float(y["critic_loss"]), rel=1e-3)
+
+
+@pytest.mark.parametrize(("workers", "population"), [(1, 3), (2, 2)])
+def test_a_population_sweep_trains_each_trial_as_its_single_run(
+    tmp_path: Path, finished: dict[str, Any], workers: int, population: int
+) -> None:
+    out = tmp_path / "sweep"
+    trials = finished["trials"]
+    options = SweepOptions(workers=workers, population=population)
+    result = run_sweep("test", trials, out, options, quiet(), command=["etgl", "test"])
+    assert [o.status for o in result.outcomes] == ["finished"] * 3
+    stacked = [(read_status(out / "trials" / t.id) or {}).get("population") for t in trials]
+    if population == 3:
+        assert stacked == [["ddpg_s0", "ddpg_s1", "ddpg_s2"]] * 3
+    else:  # 2 workers: s0 and s1 as one population, s2 alone
+        assert stacked == [["ddpg_s0", "ddpg_s1"], ["ddpg_s0", "ddpg_s1"], None]
+    for spec in trials:
+        same_up_to_float_order(out / "trials" / spec.id, finished["out"] / "trials" / spec.id)
+    # The plan is that of a sweep of single trials: any executor, any --population resumes it.
+    assert json.loads((out / "sweep.json").read_text())["trials"] == finished["plan"]["trials"]
+    again = run_sweep("test", trials, out, SweepOptions(workers=1), quiet())
+    assert all(o.reused for o in again.outcomes)
+
+
+def test_a_killed_population_sweep_rerun_resumes_its_members(
+    tmp_path: Path, finished: dict[str, Any]
+) -> None:
+    out = tmp_path / "sweep"
+    trials = [tiny_trial(seed, "schedule.frames=6000") for seed in range(2)]
+    driver = _start_driver(tmp_path, trials, out, workers=1, population=2)
+    _wait_for_checkpoint(out / "trials" / "ddpg_s1", driver)
+    driver.kill()  # SIGKILL: both members stop wherever they are
+    driver.wait()
+    result = run_sweep("test", trials, out, SweepOptions(workers=1, population=2), quiet())
+    assert [o.status for o in result.outcomes] == ["finished", "finished"]
+    statuses = [read_status(out / "trials" / t.id) or {} for t in trials]
+    assert [s.get("resumed", 0) for s in statuses] == [1, 1]  # from their checkpoints,
+    assert [s.get("population") for s in statuses] == [["ddpg_s0", "ddpg_s1"]] * 2  # as one
+    straight = tmp_path / "straight"
+    run_sweep("test", trials, straight, SweepOptions(workers=1), quiet())
+    for spec in trials:
+        same_up_to_float_order(out / "trials" / spec.id, straight / "trials" / spec.id)
+
+
+def test_a_population_the_algorithm_cannot_stack_is_refused_before_anything(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from etgl_cli import registry
+
+    class OwnAlgorithm:
+        pass
+
+    trials = [tiny_trial(seed) for seed in range(2)]
+    out = tmp_path / "sweep"
+    with pytest.raises(UserError, match="--population 0: give 1"):
+        run_sweep("test", trials, out, SweepOptions(workers=1, population=0), quiet())
+    real_get = registry.get
+    monkeypatch.setattr(
+        registry,
+        "get",
+        lambda kind, name: (
+            registry.Entry(kind, name, OwnAlgorithm)
+            if kind == "algorithms"
+            else real_get(kind, name)
+        ),
+    )
+    with pytest.raises(UserError, match="Trial ddpg_s0 cannot; use --population 1"):
+        run_sweep("test", trials, out, SweepOptions(workers=1, population=2), quiet())
+    assert not out.exists()
+
+
+def test_the_ray_executor_runs_a_population_as_one_task(
+    tmp_path: Path, finished: dict[str, Any]
+) -> None:
+    out = tmp_path / "sweep"
+    trials = finished["trials"][:2]
+    options = SweepOptions(workers=2, executor="ray", population=2)
+    result = run_sweep("test", trials, out, options, quiet())
+    assert [o.status for o in result.outcomes] == ["finished", "finished"]
+    assert (read_status(out / "trials" / trials[1].id) or {})["population"] == [
+        "ddpg_s0",
+        "ddpg_s1",
+    ]
+    for spec in trials:
+        same_up_to_float_order(out / "trials" / spec.id, finished["out"] / "trials" / spec.id)

@@ -19,6 +19,7 @@ from etgl_cli.experiments.options import (
     DryRunOpt,
     ExecutorOpt,
     NoLiveOpt,
+    PopulationOpt,
     RayAddressOpt,
     SetOpt,
     WorkersOpt,
@@ -89,6 +90,7 @@ def ablate(
     executor: ExecutorOpt = None,
     ray_address: RayAddressOpt = None,
     no_live: NoLiveOpt = False,
+    population: PopulationOpt = 1,
     out: ExpOutOpt = None,
     set_: SetOpt = None,
 ) -> None:
@@ -98,7 +100,7 @@ def ablate(
     env = env or registry.default("env")
     from etgl_cli.experiments.options import sweep_options
 
-    options = sweep_options(workers, executor, ray_address, no_live)
+    options = sweep_options(workers, executor, ray_address, no_live, population)
     chosen = parse_study(study) if study is not None else None
     if chosen is None and variants is None:
         chosen = default_study()

@@ -39,6 +39,7 @@ from etgl_cli.experiments.options import (
     DryRunOpt,
     ExecutorOpt,
     NoLiveOpt,
+    PopulationOpt,
     RayAddressOpt,
     SetOpt,
     WorkersOpt,
@@ -84,6 +85,7 @@ def compare(
     executor: ExecutorOpt = None,
     ray_address: RayAddressOpt = None,
     no_live: NoLiveOpt = False,
+    population: PopulationOpt = 1,
     out: ExpOutOpt = None,
     set_: SetOpt = None,
 ) -> None:
@@ -93,7 +95,7 @@ def compare(
     env = env or registry.default("env")
     from etgl_cli.experiments.options import sweep_options
 
-    options = sweep_options(workers, executor, ray_address, no_live)
+    options = sweep_options(workers, executor, ray_address, no_live, population)
     file_methods = load_variants(variants, env) if variants is not None else {}
     if methods is None:  # a variants file is run for its own methods, not the thesis's
         methods = ",".join(file_methods) if file_methods else registry.default("compare_methods")

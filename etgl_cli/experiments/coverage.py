@@ -50,6 +50,7 @@ from etgl_cli.experiments.options import (
     DryRunOpt,
     ExecutorOpt,
     NoLiveOpt,
+    PopulationOpt,
     RayAddressOpt,
     SeedsOpt,
     SetOpt,
@@ -903,6 +904,7 @@ def coverage(
     executor: ExecutorOpt = None,
     ray_address: RayAddressOpt = None,
     no_live: NoLiveOpt = False,
+    population: PopulationOpt = 1,
     out: CovOutOpt = None,
     set_: SetOpt = None,
     dry_run: DryRunOpt = False,
@@ -913,7 +915,7 @@ def coverage(
 
     env = env or registry.default("env")
 
-    options = sweep_options(workers, executor, ray_address, no_live)
+    options = sweep_options(workers, executor, ray_address, no_live, population)
     chosen = parse_explorers(explorers if explorers is not None else default_explorers())
     plan = CoveragePlan(
         env=env,

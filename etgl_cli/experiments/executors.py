@@ -1,4 +1,5 @@
-"""Executors of a sweep: where its trials run, one trial per task (``sweep.py`` plans them).
+"""Executors of a sweep: where its trials run, one trial (or one population of trials,
+``--population K``) per task (``sweep.py`` plans them).
 
 - ``InProcessExecutor`` (``workers=1``): one after another in this process's main thread, so
   each trial's own SIGINT/SIGTERM handlers work.
@@ -20,8 +21,9 @@ starts. Local trial processes run in their own sessions, so a terminal's Ctrl-C 
 the sweep, and each one stops by itself (SIGTERM, so it checkpoints) when the sweep process
 dies, however it dies.
 
-Every executor calls ``run_trial_job``, which goes through the trial's ``run_or_resume``:
-plain data in and out, so nothing unpicklable crosses a process or a node.
+Every executor calls ``run_unit``: ``run_trial_job`` (the trial's ``run_or_resume``) or, for a
+population, ``run_population_job``; plain data in and out, so nothing unpicklable crosses a
+process or a node.
 """
 
 from __future__ import annotations
@@ -63,6 +65,28 @@ class Job:
     config: dict[str, Any]  # RunConfig.model_dump(mode="json")
     run_dir: str  # absolute: a Ray worker (or another node) need not share this cwd
 
+    @property
+    def trials(self) -> list[Job]:
+        return [self]
+
+
+@dataclass
+class PopulationJob:
+    """Trials of one config but the seed, run as one population in one process (one task)."""
+
+    members: list[Job]
+
+    @property
+    def id(self) -> str:
+        return self.members[0].id
+
+    @property
+    def trials(self) -> list[Job]:
+        return self.members
+
+
+Unit = Job | PopulationJob
+
 
 class Reporter(Protocol):
     """What an executor tells the sweep (``sweep._Progress``)."""
@@ -75,6 +99,44 @@ class Reporter(Protocol):
 
 
 # --------------------------------------------------------------------------- one trial
+
+
+def run_unit(unit: Unit) -> dict[str, dict[str, Any]]:
+    """``run_trial_job`` of a trial, or of every member of a population: trial id -> outcome."""
+    if isinstance(unit, Job):
+        return {unit.id: run_trial_job(unit.config, unit.run_dir)}
+    return run_population_job(unit.members)
+
+
+def run_population_job(members: list[Job]) -> dict[str, dict[str, Any]]:
+    """The members as one population; each member's outcome as ``run_trial_job`` gives it (a
+    signal: the members still running are ``interrupted``, each checkpointed)."""
+    from etgl_cli import trial
+    from etgl_cli.config import RunConfig
+    from etgl_cli.population import run_or_resume_population
+
+    try:
+        pairs = [(RunConfig.model_validate(j.config), Path(j.run_dir)) for j in members]
+        outcomes, stopped = run_or_resume_population(pairs)
+    except KeyboardInterrupt:
+        return {j.id: _stopped_early(j.run_dir) for j in members}
+    except (UserError, trial.TrialFailed) as err:
+        return {j.id: {"status": "failed", "error": str(err)} for j in members}
+    except Exception as err:
+        lines = traceback.format_exception(type(err), err, err.__traceback__)
+        error = f"{type(err).__name__}: {err}\n\n{''.join(lines)}"
+        return {j.id: {"status": "failed", "error": error} for j in members}
+    done: dict[str, dict[str, Any]] = {}
+    for job in members:
+        outcome = outcomes.get(Path(job.run_dir))
+        if isinstance(outcome, trial.TrialResult):
+            done[job.id] = {"status": "finished", "summary": outcome.as_dict()}
+        elif isinstance(outcome, str):
+            done[job.id] = {"status": "failed", "error": outcome}
+        else:
+            error = f"interrupted with its population: {stopped}" if stopped else "interrupted"
+            done[job.id] = {"status": "interrupted", "error": error}
+    return done
 
 
 def run_trial_job(config: dict[str, Any], run_dir: str) -> dict[str, Any]:
@@ -110,9 +172,7 @@ def _stopped_early(run_dir: str) -> dict[str, Any]:
     return {"status": "interrupted" if started else "pending", "error": "interrupted"}
 
 
-def _trial_process_main(
-    config: dict[str, Any], run_dir: str, result: Connection, sweep_alive: Connection
-) -> None:
+def _trial_process_main(unit: Unit, result: Connection, sweep_alive: Connection) -> None:
     """Body of a local trial process (forked from the forkserver)."""
     # Its own session: a terminal's Ctrl-C (or hang-up) reaches only the sweep, which forwards
     # one SIGINT per trial; and with the kernel's autogroup scheduling (on by default) each
@@ -126,9 +186,9 @@ def _trial_process_main(
 
     torch.set_num_threads(1)  # the trial sets config.torch_threads again
     threading.Thread(target=_stop_when_sweep_dies, args=(sweep_alive,), daemon=True).start()
-    outcome = run_trial_job(config, run_dir)
+    outcomes = run_unit(unit)
     with contextlib.suppress(OSError):
-        result.send(outcome)
+        result.send(outcomes)
 
 
 def _stop_when_sweep_dies(sweep_alive: Connection) -> None:
@@ -147,8 +207,9 @@ class TrialExecutor(Protocol):
         """Where the trials run, for the sweep's first line."""
         ...
 
-    def run(self, jobs: list[Job], progress: Reporter) -> bool:
-        """Run ``jobs``, reporting to ``progress``; True when stopped by a signal."""
+    def run(self, jobs: list[Unit], progress: Reporter) -> bool:
+        """Run ``jobs`` (trials or populations), reporting each trial to ``progress``; True
+        when stopped by a signal."""
         ...
 
     def close(self) -> None:
@@ -171,7 +232,7 @@ class NothingToRun:
     def describe(self) -> str:
         return "no executor (nothing to run)"
 
-    def run(self, jobs: list[Job], progress: Reporter) -> bool:
+    def run(self, jobs: list[Unit], progress: Reporter) -> bool:
         return False
 
     def close(self) -> None:
@@ -185,17 +246,19 @@ class InProcessExecutor:
     def describe(self) -> str:
         return "this process (1 worker)"
 
-    def run(self, jobs: list[Job], progress: Reporter) -> bool:
+    def run(self, jobs: list[Unit], progress: Reporter) -> bool:
         with _signal_handlers(_raise_keyboard_interrupt, (signal.SIGTERM,)):
-            for job in jobs:
+            for unit in jobs:
                 try:
-                    progress.started(job.id)
-                    outcome = run_trial_job(job.config, job.run_dir)
+                    for job in unit.trials:
+                        progress.started(job.id)
+                    outcomes = run_unit(unit)
                 except KeyboardInterrupt:
-                    outcome = _stopped_early(job.run_dir)
-                progress.finished(job.id, outcome)
-                if outcome["status"] in ("interrupted", "pending"):  # stopped by a signal
-                    return True
+                    outcomes = {j.id: _stopped_early(j.run_dir) for j in unit.trials}
+                for job in unit.trials:
+                    progress.finished(job.id, outcomes[job.id])
+                if any(o["status"] in ("interrupted", "pending") for o in outcomes.values()):
+                    return True  # stopped by a signal
         return False
 
     def close(self) -> None:
@@ -246,10 +309,10 @@ class _StopRequests:
 
 @dataclass
 class _TrialProcess:
-    job: Job
+    job: Unit
     process: Any
     result: Connection
-    outcome: dict[str, Any] | None = None
+    outcome: dict[str, dict[str, Any]] | None = None  # trial id -> outcome
     signals_sent: int = 0
 
 
@@ -266,7 +329,7 @@ class LocalPoolExecutor:
     def describe(self) -> str:
         return f"{self.workers} local worker processes"
 
-    def run(self, jobs: list[Job], progress: Reporter) -> bool:
+    def run(self, jobs: list[Unit], progress: Reporter) -> bool:
         ctx = process_context()
         alive_read, alive_write = ctx.Pipe(duplex=False)
         queue = list(jobs)
@@ -276,7 +339,8 @@ class LocalPoolExecutor:
                 while (queue and not stops.count) or running:
                     while queue and not stops.count and len(running) < self.workers:
                         job = queue.pop(0)
-                        progress.started(job.id)
+                        for member in job.trials:
+                            progress.started(member.id)
                         running[job.id] = start_trial_process(ctx, job, alive_read)
                     self._forward()  # a trial started as a signal arrived gets it too
                     handles = [t.result for t in running.values()]
@@ -285,7 +349,8 @@ class LocalPoolExecutor:
                     for ident, trial in list(running.items()):
                         if self._collect(trial):
                             del running[ident]
-                            progress.finished(ident, trial.outcome or {})
+                            for member in trial.job.trials:
+                                progress.finished(member.id, (trial.outcome or {})[member.id])
                     if stops.first_news() and running:
                         progress.console.print(
                             f"stopping: {len(running)} running trial(s) checkpoint at their "
@@ -320,11 +385,12 @@ class LocalPoolExecutor:
                 if code is not None and code < 0
                 else f"exit code {code}"
             )
-            trial.outcome = {
+            died = {
                 "status": "failed",
                 "error": f"The trial's process died ({how}) before it reported a result; rerun "
                 "the sweep to resume the trial from its last checkpoint.",
             }
+            trial.outcome = {member.id: died for member in trial.job.trials}
         trial.result.close()
         return True
 
@@ -349,13 +415,13 @@ class LocalPoolExecutor:
             self._forwarding = False
 
 
-def start_trial_process(ctx: Any, job: Job, sweep_alive: Connection) -> _TrialProcess:
-    """One trial in a new process from ``ctx``; ``sweep_alive``: the read end of a pipe only
-    the sweep writes to (its end closing means the sweep is gone)."""
+def start_trial_process(ctx: Any, job: Unit, sweep_alive: Connection) -> _TrialProcess:
+    """One trial (or population) in a new process from ``ctx``; ``sweep_alive``: the read end
+    of a pipe only the sweep writes to (its end closing means the sweep is gone)."""
     reader, writer = ctx.Pipe(duplex=False)
     process = ctx.Process(
         target=_trial_process_main,
-        args=(job.config, job.run_dir, writer, sweep_alive),
+        args=(job, writer, sweep_alive),
         name=f"etgl-trial-{job.id}",
         daemon=False,
     )
@@ -494,23 +560,26 @@ class RayExecutor:
         where = f"the Ray cluster at {self.address}" if self.address else "a local Ray instance"
         return f"{where} ({self.limit} at once)"
 
-    def run(self, jobs: list[Job], progress: Reporter) -> bool:
+    def run(self, jobs: list[Unit], progress: Reporter) -> bool:
         ray = self.ray
-        remote = ray.remote(num_cpus=1, max_retries=0)(run_trial_job)
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_unit)
         queue = list(jobs)
-        refs: dict[Any, Job] = {}
+        refs: dict[Any, Unit] = {}
         stops = _StopRequests()
         cancelled = 0
         with _signal_handlers(stops, (signal.SIGINT, signal.SIGTERM)):
             while (queue and not stops.count) or refs:
                 while queue and not stops.count and len(refs) < self.limit:
                     job = queue.pop(0)
-                    refs[remote.remote(job.config, job.run_dir)] = job
-                    progress.started(job.id)
+                    refs[remote.remote(job)] = job
+                    for member in job.trials:
+                        progress.started(member.id)
                 ready, _ = ray.wait(list(refs), num_returns=1, timeout=POLL_S)
                 for ref in ready:
                     job = refs.pop(ref)
-                    progress.finished(job.id, self._result(ref, Path(job.run_dir)))
+                    outcomes = self._result(ref, job)
+                    for member in job.trials:
+                        progress.finished(member.id, outcomes[member.id])
                 if stops.count > cancelled:
                     # Ray raises KeyboardInterrupt in the task through its SIGINT handler, so
                     # a running trial checkpoints; a second signal forces the workers out.
@@ -525,7 +594,7 @@ class RayExecutor:
                     )
         return stops.count > 0
 
-    def _result(self, ref: Any, run_dir: Path) -> dict[str, Any]:
+    def _result(self, ref: Any, unit: Unit) -> dict[str, dict[str, Any]]:
         from ray.exceptions import RayError, TaskCancelledError
 
         try:
@@ -533,15 +602,21 @@ class RayExecutor:
         except TaskCancelledError:
             from etgl_cli.rundir import read_status
 
-            started = read_status(run_dir) is not None
-            return {"status": "interrupted" if started else "pending", "error": "cancelled"}
+            return {
+                job.id: {
+                    "status": "interrupted" if read_status(Path(job.run_dir)) else "pending",
+                    "error": "cancelled",
+                }
+                for job in unit.trials
+            }
         except RayError as err:
             first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            return {
+            failed = {
                 "status": "failed",
                 "error": f"The Ray task running the trial failed ({type(err).__name__}: "
                 f"{first}); rerun the sweep to resume the trial from its last checkpoint.",
             }
+            return {job.id: failed for job in unit.trials}
 
     def close(self) -> None:
         if self.started_here and self.ray.is_initialized():

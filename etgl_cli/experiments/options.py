@@ -87,11 +87,23 @@ NoLiveOpt = Annotated[
 ]
 
 
+PopulationOpt = Annotated[
+    int,
+    typer.Option(
+        "--population",
+        min=1,
+        help="Train each method's seeds this many to a process as one population (K seeds, "
+        "one stacked update: etgl train --seeds); 1, the default, runs a process per trial.",
+    ),
+]
+
+
 def sweep_options(
     workers: int | None = None,
     executor: ExecutorChoice | str | None = None,
     ray_address: str | None = None,
     no_live: bool = False,
+    population: int = 1,
 ) -> SweepOptions:
     """The flags as ``SweepOptions``: ``--ray-address`` alone implies ``--executor ray``."""
     name = executor.value if isinstance(executor, ExecutorChoice) else executor
@@ -102,6 +114,7 @@ def sweep_options(
         executor=name,  # type: ignore[arg-type]  # run_sweep refuses anything else
         ray_address=ray_address,
         live=not no_live,
+        population=population,
     )
 
 

@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from etgl_cli import numerics
 from etgl_cli.errors import UserError
-from etgl_cli.experiments.executors import Job, NothingToRun, make_executor
+from etgl_cli.experiments.executors import Job, NothingToRun, PopulationJob, Unit, make_executor
 
 if TYPE_CHECKING:
     from rich.console import Console, RenderableType
@@ -84,6 +84,7 @@ class SweepOptions:
     executor: Executor = "local"
     ray_address: str | None = None  # join this Ray cluster instead of starting a local one
     live: bool = True  # the live view (on a terminal); False: one line per finished trial
+    population: int = 1  # a method's seeds packed this many to a process (one stacked update)
 
 
 @dataclass
@@ -206,6 +207,11 @@ def _check_options(options: SweepOptions) -> None:
         raise UserError(f"--executor '{options.executor}' is not an executor; use local or ray.")
     if options.workers is not None and options.workers < 1:
         raise UserError(f"--workers {options.workers}: give 1 or more (1 runs in-process).")
+    if options.population < 1:
+        raise UserError(
+            f"--population {options.population}: give 1 (a process per trial) or more (that "
+            "many seeds of a method trained as one population)."
+        )
     if options.ray_address and options.executor != "ray":
         raise UserError(
             f"--ray-address {options.ray_address} joins a Ray cluster, but the executor is "
@@ -426,6 +432,7 @@ def run_sweep(
     for spec in trials:  # before the forkserver starts: its trials inherit this environment
         numerics.require(spec.config.numerics)
     _check_options(options)
+    _check_populations(trials, options.population)
     existing = _check_out(out, kind, trials)
     if existing:
         _check_not_running(out, trials)
@@ -448,7 +455,9 @@ def run_sweep(
             result = SweepResult(kind, out, [], command)
             progress.announce(len(todo), executor.describe())
             with progress.showing():
-                result.interrupted = executor.run(todo, progress)
+                result.interrupted = executor.run(
+                    pack_populations(todo, options.population), progress
+                )
             result.outcomes = [progress.outcomes[spec.id] for spec in trials]
             result.wall_s = time.perf_counter() - start
             progress.farewell(result)
@@ -482,6 +491,36 @@ def _sweep_folder(
         yield
     finally:
         lock.release()
+
+
+def _check_populations(trials: list[TrialSpec], size: int) -> None:
+    if size == 1:
+        return
+    from etgl_cli.population import check_stackable
+
+    for spec in trials:
+        check_stackable(
+            spec.config,
+            f"--population {size} trains each method's seeds as a population",
+            f"Trial {spec.id} cannot; use --population 1.",
+        )
+
+
+def pack_populations(jobs: list[Job], size: int) -> list[Unit]:
+    """The jobs whose configs differ only in the seed, packed into populations of up to
+    ``size`` members in plan order (a lone one stays a single trial)."""
+    if size == 1:
+        return list(jobs)
+    groups: dict[str, list[Job]] = {}
+    for job in jobs:
+        key = json.dumps({k: v for k, v in job.config.items() if k != "seed"}, sort_keys=True)
+        groups.setdefault(key, []).append(job)
+    units: list[Unit] = []
+    for members in groups.values():
+        for start in range(0, len(members), size):
+            chunk = members[start : start + size]
+            units.append(chunk[0] if len(chunk) == 1 else PopulationJob(chunk))
+    return units
 
 
 # --------------------------------------------------------------------------- progress
