@@ -8,6 +8,7 @@ strategies) are imported inside the commands, so ``etgl --help`` stays fast.
 from __future__ import annotations
 
 import functools
+import json
 import os
 import sys
 from collections.abc import Callable
@@ -211,6 +212,10 @@ def train(
     if resume is not None:  # all but --frames and --quiet belong to the run being resumed
         kept = ("resume", "frames", "quiet")
         _refuse_beside_resume(*((FLAG_NAMES[k], v) for k, v in given.items() if k not in kept))
+        members = _population_members(resume)
+        if members:
+            _resume_population(resume, members, frames)
+            return
         trial = _resume_trial(resume, frames, quiet, ProgressSink)
     else:
         if video_every is not None:  # before MuJoCo is imported: it picks its GL then
@@ -285,36 +290,119 @@ def _train_population(run_config: Any, text: str, given: dict[str, Any], quiet: 
             highlight=False,
         )
     try:
-        results = population.run()
+        population.run()
     except TrialInterrupted as stop:
-        err_console.print(str(stop), markup=False, highlight=False, soft_wrap=True)
-        raise typer.Exit(stop.exit_code) from None
+        _say_population_interrupted(stop, out)
     except TrialFailed as failure:  # a fault outside any one member's step
         err_console.print(f"error: {failure}", markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(1) from None
-    from etgl_cli.plots import plot_success_curve
+    outcomes: dict[Path, Any] = {r.run_dir: r for r in population.results}
+    outcomes.update(population.failed)
+    _report_population([t.run_dir for t in population.trials], outcomes, out)
 
-    table = Table(title=f"etgl train: a population of {len(seeds)} seeds")
-    for column in ("seed", "final eval success", "best", "frames", "run folder"):
-        table.add_column(column, justify="left" if column == "run folder" else "right")
-    for trial in population.trials:
-        result = next((r for r in results if r.run_dir == trial.run_dir), None)
-        plot_success_curve(trial.run_dir)
-        if result is None:
-            table.add_row(str(trial.config.seed), "failed", "-", "-", str(trial.run_dir))
-            continue
-        table.add_row(
-            str(trial.config.seed),
-            f"{result.final_success:.3f}",
-            f"{result.best_success:.3f}",
-            f"{result.frames:,}",
-            str(trial.run_dir),
+
+def _say_population_interrupted(stop: Exception, out: Path | None) -> None:
+    if out is None:  # the members' folders are apart: each resumes alone
+        message = f"{stop} (every member checkpointed; each resumes alone the same way)"
+    else:
+        what = str(stop).split(";")[0]
+        message = f"{what}; resume the population with: etgl train --resume {out}"
+    err_console.print(message, markup=False, highlight=False, soft_wrap=True)
+    raise typer.Exit(getattr(stop, "exit_code", 130)) from None
+
+
+def _population_members(folder: Path) -> list[Path]:
+    """The member folders of a population folder (``--seeds ... --out DIR``): DIR holds no run
+    itself, its ``s<seed>`` folders do. Empty for anything else."""
+    from etgl_cli.run_folder import inspect_run
+
+    if not folder.is_dir() or inspect_run(folder).holds_run:
+        return []
+    return sorted(
+        (d for d in folder.iterdir() if d.is_dir() and inspect_run(d).holds_run),
+        key=lambda d: (len(d.name), d.name),
+    )
+
+
+def _resume_population(folder: Path, members: list[Path], frames: int | None) -> None:
+    """``--resume DIR`` of a population folder: its unfinished members as one population."""
+    from etgl_cli.population import run_or_resume_population
+    from etgl_cli.run_folder import comparable
+    from etgl_cli.trial import TrialFailed, load_run_config
+
+    configs = [load_run_config(d) for d in members]
+    shapes = {json.dumps({**comparable(c), "seed": None}, sort_keys=True) for c in configs}
+    if len(shapes) != 1:
+        raise UserError(
+            f"--resume '{folder}': its run folders ({', '.join(d.name for d in members)}) hold "
+            "runs of different configs, not one population; resume each with --resume FOLDER."
         )
+    console.print(
+        f"[bold]etgl train --resume[/] {folder}: a population of {len(members)} members "
+        f"({', '.join(d.name for d in members)})",
+        highlight=False,
+    )
+    try:
+        pairs = list(zip(configs, members, strict=True))
+        outcomes, stopped = run_or_resume_population(pairs, frames)
+    except TrialFailed as failure:
+        err_console.print(f"error: {failure}", markup=False, highlight=False, soft_wrap=True)
+        raise typer.Exit(1) from None
+    if stopped is not None:
+        _say_population_interrupted(stopped, folder)
+    _report_population(members, outcomes, folder)
+
+
+def _report_population(
+    run_dirs: list[Path], outcomes: dict[Path, Any], folder: Path | None
+) -> None:
+    """The members' table (a failed member: its error below it), also ``folder``/population.csv
+    where the members share a folder, and their curves; exit 1 if one failed."""
+    import csv
+    import io
+
+    from etgl_cli.plots import plot_success_curve
+    from etgl_cli.rundir import atomic_write
+
+    columns = ("seed", "final eval success", "best", "frames", "run folder")
+    table = Table(title=f"etgl train: a population of {len(run_dirs)} seeds")
+    for column in columns:
+        table.add_column(column, justify="left" if column == "run folder" else "right")
+    failed = {d: e for d, e in outcomes.items() if isinstance(e, str)}
+    rows = []
+    for run_dir in run_dirs:
+        result = outcomes.get(run_dir)
+        plot_success_curve(run_dir)
+        seed = str(load_seed(run_dir))
+        if result is None or isinstance(result, str):
+            rows.append((seed, "failed", "-", "-", str(run_dir)))
+            continue
+        rows.append(
+            (
+                seed,
+                f"{result.final_success:.3f}",
+                f"{result.best_success:.3f}",
+                str(result.frames),
+                str(run_dir),
+            )
+        )
+    for row in rows:
+        table.add_row(*row[:3], f"{int(row[3]):,}" if row[3] != "-" else "-", row[4])
     console.print(table)
-    for run_dir, error in population.failed.items():
+    if folder is not None:
+        text = io.StringIO()
+        csv.writer(text).writerows([columns, *rows])
+        atomic_write(Path(folder) / "population.csv", text.getvalue())
+    for run_dir, error in failed.items():
         err_console.print(f"error: {run_dir}: {error}", markup=False, highlight=False)
-    if population.failed:
+    if failed:
         raise typer.Exit(1)
+
+
+def load_seed(run_dir: Path) -> int:
+    from etgl_cli.trial import load_run_config
+
+    return load_run_config(run_dir).seed
 
 
 def _run_and_report(trial: Any, quiet: bool) -> None:

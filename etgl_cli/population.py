@@ -187,19 +187,20 @@ class Population:
 
 
 def run_or_resume_population(
-    members: list[tuple[RunConfig, Path]],
+    members: list[tuple[RunConfig, Path]], frames: int | None = None
 ) -> tuple[dict[Path, Any], TrialInterrupted | None]:
     """Each member's folder as ``run_or_resume`` has it, the unfinished members trained as one
-    population. Returns member folder -> its ``TrialResult`` or the error (a string) it failed
-    with, for every member that ended, and the signal's ``TrialInterrupted`` if one stopped the
-    population (every running member checkpointed; those are missing from the outcomes)."""
+    population (``frames``: a new, larger total). Returns member folder -> its ``TrialResult``
+    or the error (a string) it failed with, for every member that ended, and the signal's
+    ``TrialInterrupted`` if one stopped the population (every running member checkpointed;
+    those are missing from the outcomes)."""
     from etgl_cli.trial import open_trial
 
     outcomes: dict[Path, Any] = {}
     trials: list[Trial] = []
     try:
         for config, run_dir in members:
-            opened = open_trial(config, run_dir)
+            opened = open_trial(config, run_dir, frames=frames)
             if isinstance(opened, Trial):
                 trials.append(opened)
             else:

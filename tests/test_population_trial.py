@@ -123,7 +123,7 @@ def test_ctrl_c_checkpoints_every_member_and_each_resumes(tmp_path: Path) -> Non
 
     sets = [*SETS, "schedule.frames=200000", "schedule.checkpoint_every=600"]
     config = resolve(set_data=parse_set(sets), flag_data={"preset": "ddpg"})
-    dirs = [tmp_path / f"s{seed}" for seed in (0, 1)]
+    dirs = [tmp_path / "pop" / f"s{seed}" for seed in (0, 1)]
     population = Population.start(config, [0, 1], dirs)
 
     def press_ctrl_c_after_a_checkpoint() -> None:
@@ -146,8 +146,32 @@ def test_ctrl_c_checkpoints_every_member_and_each_resumes(tmp_path: Path) -> Non
         assert status["checkpoint_frames"] == status["frames"] > 0
         last = rows(run_dir / "episodes.csv")[-1]
         assert int(last["frames"]) == status["frames"]
-    more = runner.invoke(app, ["train", "--resume", str(dirs[0]), "--frames", "3000", "--quiet"])
+    # The population folder resumes as one population; a member's folder resumes alone.
+    both = runner.invoke(app, ["train", "--resume", str(tmp_path / "pop"), "--frames", "3000"])
+    assert both.exit_code == 0, both.output
+    assert "a population of 2 seeds" in both.output
+    table = rows(tmp_path / "pop" / "population.csv")  # the printed table, saved
+    assert [(r["seed"], int(r["frames"]) >= 3000) for r in table] == [("0", True), ("1", True)]
+    for run_dir in dirs:
+        status = read_status(run_dir) or {}
+        assert status["status"] == "finished" and status["frames"] >= 3000
+        assert status["resumed"] == 1 and status["population"] == ["s0", "s1"]
+    more = runner.invoke(app, ["train", "--resume", str(dirs[0]), "--frames", "3500", "--quiet"])
     assert more.exit_code == 0, more.output
+    assert "population" not in (read_status(dirs[0]) or {})
+
+
+def test_a_folder_of_runs_of_different_configs_is_not_resumed_as_a_population(
+    tmp_path: Path,
+) -> None:
+    from etgl_cli.trial import Trial
+
+    for name, extra in (("s0", "algo.tau=0.01"), ("s1", "algo.tau=0.5")):
+        config = resolve(set_data=parse_set([*SETS, extra]), flag_data={"preset": "ddpg"})
+        Trial.start(config, tmp_path / "runs" / name).folder.release()
+    result = runner.invoke(app, ["train", "--resume", str(tmp_path / "runs")])
+    assert result.exit_code == 2, result.output
+    assert "hold runs of different configs" in " ".join(result.output.split())
 
 
 def test_a_member_whose_folder_cannot_be_written_stops_alone_and_the_cli_exits_1(
