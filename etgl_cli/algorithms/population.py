@@ -1,11 +1,11 @@
-"""K DDPG members updated as one: their networks stacked along a leading member axis, so one
-batched forward and backward (``torch.baddbmm`` per layer) serves K updates (the first step of
-populations, issue 17).
+"""K DDPG, TD3 or SAC members updated as one: their networks stacked along a leading member
+axis, so one batched forward and backward (``torch.baddbmm`` per layer) serves K updates.
 
-Each member keeps its own data path: its batch, its targets, its Adam moments and step count.
-A member that does not update this round (still in warm-up, or stopped) is masked: its
-parameters, moments, step count and target networks do not move. The update is the one of
-``ddpg.DDPG.update``, member by member, up to the order of float reductions.
+Each member keeps its own data path: its batch, its targets, its Adam moments and step count,
+and its own random stream for TD3's smoothing and SAC's reparameterisation noise. A member that
+does not update this round (still in warm-up, or stopped) is masked: its parameters, moments,
+step count and target networks do not move. The update is the one of its algorithm's
+``update``, member by member, up to the order of float reductions.
 """
 
 from __future__ import annotations
