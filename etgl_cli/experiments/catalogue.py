@@ -29,6 +29,7 @@ class CoverageCatalogue:
     defaults: list[str] = field(default_factory=list)
     reference: dict[str, dict[str, dict[int, float]]] = field(default_factory=dict)
     reference_source: str = ""
+    reference_label: str = "reference"  # the reference values' column header in the table
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,7 @@ class Catalogue:
     defaults: list[str]
     reference: dict[str, dict[str, dict[int, float]]]
     sources: dict[str, str]  # env -> where its reference values come from
+    labels: dict[str, str]  # env -> the reference values' column header
 
     def reference_value(self, env: str, label: str, budget: int) -> float | None:
         return self.reference.get(env, {}).get(label, {}).get(budget)
@@ -52,6 +54,7 @@ def installed() -> Catalogue:
     defaults: list[str] = []
     reference: dict[str, dict[str, dict[int, float]]] = {}
     sources: dict[str, str] = {}
+    labels: dict[str, str] = {}
     for point in sorted(entry_points(group="etgl.coverage"), key=lambda ep: ep.name):
         try:
             found = point.load()
@@ -65,4 +68,5 @@ def installed() -> Catalogue:
         for env, columns in found.reference.items():
             if env not in reference:
                 reference[env], sources[env] = columns, found.reference_source
-    return Catalogue(explorers, defaults, reference, sources)
+                labels[env] = found.reference_label
+    return Catalogue(explorers, defaults, reference, sources, labels)

@@ -588,7 +588,7 @@ def table_rows(
     for choice in plan.explorers:
         header.append(f"{choice.label}{sep}{statistic}")
         if with_thesis:
-            header.append("thesis")
+            header.append(installed().labels[plan.env])
     rows = []
     for budget in plan.budgets:
         row = [str(budget)]
@@ -646,7 +646,7 @@ def print_table(console: Any, ctx: ReportContext, cells: dict[tuple[str, int], C
         caption_justify="left",
     )
     for i, name in enumerate(header):
-        style = "dim" if name == "thesis" else None
+        style = "dim" if name == installed().labels.get(ctx.plan.env) else None
         table.add_column(name, justify="right", style=style, no_wrap=i == 0)
     for row in rows:
         table.add_row(*row)

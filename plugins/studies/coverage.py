@@ -67,6 +67,7 @@ THESIS_COVERAGE = CoverageCatalogue(
     ],
     defaults=["et-greedy:env", "et-greedy:buffer", "ez-greedy"],
     reference=THESIS_TABLE_5_6,
+    reference_label="thesis",
     reference_source=(
         "Table 5.6 (thesis section 5.3): coverage after 1M training frames of the learning "
         "agent, K of Table 5.5; seeds not stated"
