@@ -656,6 +656,15 @@ def test_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
     assert "3 methods x 4 seeds = 12 trials" in text
     assert "a 400-frame run" in text and "total: 12 trials" in text
     assert not out.exists()
+    # Populations: 3 processes of 4 seeds on 2 workers take two rounds of 4 trials' time.
+    packed = invoke([*args, "--dry-run", "--out", str(out), "--workers", "2", "--population", "4"])
+    assert packed.exit_code == 0, packed.output
+    assert "each method's seeds 4 to a process" in " ".join(packed.output.split())
+    assert not out.exists()
+    estimate = cmp.CostEstimate([cmp.MethodCost("m", 12, 1000, 100.0, "probe")], 2, 4)
+    assert estimate.cpu_s == 120.0 and estimate.wall_s == 60.0  # max(120 / 2, 4 x 10 s)
+    estimate = cmp.CostEstimate([cmp.MethodCost("m", 12, 1000, 100.0, "probe")], 2, 12)
+    assert estimate.wall_s == 120.0  # one population of 12 on one worker: all of it
 
 
 def test_a_variants_file_without_methods_runs_the_files_methods(tmp_path: Path) -> None:

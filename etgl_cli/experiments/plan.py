@@ -477,6 +477,7 @@ class MethodCost:
 class CostEstimate:
     methods: list[MethodCost]
     workers: int
+    population: int = 1  # --population: a method's trials this many to a process
 
     @property
     def cpu_s(self) -> float:
@@ -488,9 +489,15 @@ class CostEstimate:
 
     @property
     def wall_s(self) -> float:
-        # Whole trials run one per worker: never faster than the longest single trial.
-        longest = max((m.frames / m.fps for m in self.methods if m.trials_left), default=0.0)
-        return max(self.cpu_s / max(1, min(self.workers, self.trials_left)), longest)
+        # Whole processes (a trial, or a population of up to K) run one per worker: never
+        # faster than the longest one. A population's own CPU gain is not counted.
+        k = self.population
+        units = sum(-(-m.trials_left // k) for m in self.methods)
+        longest = max(
+            (min(k, m.trials_left) * m.frames / m.fps for m in self.methods if m.trials_left),
+            default=0.0,
+        )
+        return max(self.cpu_s / max(1, min(self.workers, units)), longest)
 
 
 def probe_fps(config: RunConfig) -> float:
@@ -558,7 +565,7 @@ def estimate_cost(
         else:
             fps, source = 0.0, "-"
         costs.append(MethodCost(method.name, left, plan.frames, fps, source))
-    return CostEstimate(costs, planned_workers(options))
+    return CostEstimate(costs, planned_workers(options), options.population)
 
 
 def planned_workers(options: SweepOptions) -> int:
@@ -600,6 +607,11 @@ def print_cost(console: Console, estimate: CostEstimate, options: SweepOptions) 
         if options.executor == "local"
         else "Ray (wall time: CPU time / the cluster's free CPUs)"
     )
+    if estimate.population > 1:
+        where += (
+            f", each method's seeds {estimate.population} to a process (--population; its "
+            "stacked updates' CPU saving, 1.0-1.6x measured, not counted)"
+        )
     sources = {m.source.split()[-1] for m in estimate.methods}
     how = []
     if "trials" in sources:
