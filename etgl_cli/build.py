@@ -69,8 +69,9 @@ def make_env(config: RunConfig, render_mode: str | None = None) -> gymnasium.Env
     entry = registry.get("envs", name)
     options = entry.config_model.model_validate(data)
     extra = {} if render_mode is None else {"render_mode": render_mode}
-    if name.startswith(registry.GYM_PREFIX):
-        return entry.obj(options, env_id=name[len(registry.GYM_PREFIX) :], **extra)
+    member = registry.env_family(name)
+    if member is not None:
+        return entry.obj(options, env_id=member[1], **extra)
     return entry.obj(options, **extra)
 
 

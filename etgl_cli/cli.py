@@ -97,7 +97,8 @@ def reports_user_errors(func: F) -> F:
 
 # Shared flags of every run command.
 EnvOpt = Annotated[
-    str | None, typer.Option("--env", help="Environment name (see `etgl envs`), or gym:ID.")
+    str | None,
+    typer.Option("--env", help="Environment name, or FAMILY:ID of a family (see `etgl envs`)."),
 ]
 ExploreOpt = Annotated[
     str | None, typer.Option("--explore", help="Explorer (see `etgl strategies`).")
@@ -604,10 +605,10 @@ def envs(ctx: typer.Context) -> None:
     for column in ("obs", "goal", "action", "horizon", "capabilities", "source"):
         table.add_column(column)
     for name in registry.names("envs"):
-        if name == registry.GYM_PREFIX.rstrip(":"):
-            table.add_row("gym:ID", "-", "-", "-", "-", "-", "any installed Gymnasium goal env")
-            continue
         entry = registry.get("envs", name)
+        if registry.is_family(entry.obj):
+            table.add_row(f"{name}:ID", "-", "-", "-", "-", "-", entry.obj.family)
+            continue
         env = entry.obj(entry.config_model())
         space = env.observation_space
         table.add_row(
@@ -633,7 +634,9 @@ PngOpt = Annotated[
 @envs_app.command("show", epilog=examples_epilog("envs show"))
 @reports_user_errors
 def envs_show(
-    name: Annotated[str, typer.Argument(help="Environment name (see `etgl envs`), or gym:ID.")],
+    name: Annotated[
+        str, typer.Argument(help="Environment name, or FAMILY:ID of a family (see `etgl envs`).")
+    ],
     png: PngOpt = None,
 ) -> None:
     """Show one environment's facts; with --png, draw its layout to a PNG file."""
@@ -648,8 +651,9 @@ def envs_show(
                 f"Environment '{name}' has no layout drawing (plot_layout), so --png cannot "
                 f"draw it; drop --png to see its facts. Environments with one: {drawable}."
             )
-    if name.startswith(registry.GYM_PREFIX):
-        env = entry.obj(entry.config_model(), env_id=name[len(registry.GYM_PREFIX) :])
+    member = registry.env_family(name)
+    if member is not None:
+        env = entry.obj(entry.config_model(), env_id=member[1])
     else:
         env = entry.obj(entry.config_model())
     try:

@@ -177,8 +177,10 @@ def config_model(entry: registry.Entry) -> type[BaseModel] | None:
 
 
 def env_names() -> list[str]:
-    """Registered environment names a preset gives values for (``gym`` is a family, not one)."""
-    return [n for n in registry.names("envs") if n != registry.GYM_PREFIX.rstrip(":")]
+    """Registered environment names a preset gives values for (a family is not one env)."""
+    return [
+        n for n in registry.names("envs") if not registry.is_family(registry.get("envs", n).obj)
+    ]
 
 
 def group_by_value(values: dict[str, Any]) -> list[tuple[list[str], str]]:
@@ -419,9 +421,7 @@ def matches(name: str) -> list[registry.Entry]:
     """Every registered strategy called ``name``, over all kinds (envs included)."""
     found = []
     for kind in registry.KINDS:
-        if name in registry.names(kind) or (
-            kind == "envs" and name.startswith(registry.GYM_PREFIX)
-        ):
+        if name in registry.names(kind) or (kind == "envs" and registry.env_family(name)):
             found.append(registry.get(kind, name))
     return found
 

@@ -29,7 +29,7 @@ KINDS: dict[str, str] = {
     "presets": "preset",
 }
 
-GYM_PREFIX = "gym:"
+FAMILY_SEP = ":"  # FAMILY:ID names one env of a family (an env class with a ``family`` text)
 
 
 @dataclass(frozen=True)
@@ -65,17 +65,41 @@ def names(kind: str) -> list[str]:
     return sorted(_entry_points(kind))
 
 
+def env_family(name: str) -> tuple[str, str] | None:
+    """``(family, id)`` for an env name of the form FAMILY:ID, else None."""
+    family, sep, ident = name.partition(FAMILY_SEP)
+    return (family, ident) if sep else None
+
+
+def is_family(obj: Any) -> bool:
+    """An env class that stands for many envs, each named FAMILY:ID (``gym:ID``)."""
+    return isinstance(getattr(obj, "family", None), str)
+
+
+def _family_member(name: str) -> Entry:
+    family, ident = env_family(name) or ("", "")
+    families = [n for n in names("envs") if is_family(get("envs", n).obj)]
+    known = ", ".join(f"{f}:ID" for f in families) or "none"
+    if family not in _entry_points("envs"):
+        raise UserError(
+            f"Environment '{name}' names an env of the family '{family}', which no installed "
+            f"plugin registers; families: {known}."
+        )
+    if not is_family(get("envs", family).obj):
+        raise UserError(
+            f"Environment '{name}': '{family}' is one environment, not a family of them "
+            f"(FAMILY:ID); use --env {family}, or one of the families: {known}."
+        )
+    if not ident:
+        raise UserError(f"Environment '{name}' names no env of its family; write {family}:ID.")
+    return Entry("envs", name, get("envs", family).obj)
+
+
 @cache
 def get(kind: str, name: str) -> Entry:
     """Load the entry ``name`` of ``kind`` or raise a ``UserError`` listing the choices."""
-    if kind == "envs" and name.startswith(GYM_PREFIX):
-        gym_entry = _entry_points("envs").get(GYM_PREFIX.rstrip(":"))
-        if gym_entry is None:
-            raise UserError(
-                f"Environment '{name}' asks for an installed Gymnasium env, but no 'gym' "
-                "environment adapter is registered."
-            )
-        return Entry(kind, name, gym_entry.load())
+    if kind == "envs" and FAMILY_SEP in name:
+        return _family_member(name)
     available = _entry_points(kind)
     if name not in available:
         choices = ", ".join(names(kind)) or "(none registered)"

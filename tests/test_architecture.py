@@ -129,3 +129,23 @@ def test_the_length_check_finds_a_long_function(tmp_path: Path) -> None:
 def test_no_function_is_longer_than_sixty_lines_outside_plotting_layout() -> None:
     top = CORE.parent
     assert long_functions([CORE, top / "plugins", top / "examples"]) == []
+
+
+def test_env_families_are_declared_by_their_plugins_and_routed_by_name() -> None:
+    import pytest
+
+    from etgl_cli import registry
+    from etgl_cli.errors import UserError
+
+    assert registry.env_family("gym:FetchPush-v4") == ("gym", "FetchPush-v4")
+    assert registry.env_family("wallmaze") is None
+    assert registry.is_family(registry.get("envs", "gym").obj)  # the adapter declares it
+    assert not registry.is_family(registry.get("envs", "wallmaze").obj)
+    assert registry.get("envs", "gym:Any-v0").obj is registry.get("envs", "gym").obj
+    for name, words in (
+        ("nope:X-v0", "which no installed plugin registers; families: gym:ID"),
+        ("wallmaze:X", "'wallmaze' is one environment, not a family"),
+        ("gym:", "names no env of its family; write gym:ID"),
+    ):
+        with pytest.raises(UserError, match=words):
+            registry.get("envs", name)

@@ -697,7 +697,9 @@ def resolve_counts(quick: bool, seeds: int | None, frames: int | None) -> tuple[
 EnvOpt = Annotated[
     str | None,
     typer.Option(
-        "--env", help="Environment (see `etgl envs`), or gym:ID (default: the plugins' default)."
+        "--env",
+        help="Environment, or FAMILY:ID of a family (see `etgl envs`; default: the plugins' "
+        "default).",
     ),
 ]
 VariantsOpt = Annotated[

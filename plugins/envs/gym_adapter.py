@@ -134,6 +134,8 @@ class GymGoalEnv(gymnasium.Env):
     Config: ClassVar[type[GymGoalEnvConfig]] = GymGoalEnvConfig
     source: ClassVar[str] = "gymnasium.make(ID); etgl adapter"
     reversible: ClassVar[bool] = False
+    # An env family: ``gym:ID`` names one of its envs (the registry routes it here).
+    family: ClassVar[str] = "any installed Gymnasium goal env"
 
     def __init__(
         self,
