@@ -397,15 +397,14 @@ def build_trials(plan: ExperimentPlan) -> list[TrialSpec]:
 
 
 def strategies_text(config: RunConfig) -> str:
-    """``et-greedy:env / gdrb / longest / C=10`` (explorer, buffer, returns, updates)."""
+    """``ddpg / et-greedy:env / gdrb / longest / C=10`` (algorithm, explorer, buffer, returns,
+    updates)."""
     explorer = config.explorer["name"]
     if "model" in config.explorer:
         explorer += f":{config.explorer['model']}"
-    parts = [explorer, config.buffer["name"], config.returns["name"]]
+    parts = [config.algo["name"], explorer, config.buffer["name"], config.returns["name"]]
     if config.relabel.get("name", "none") != "none":
         parts.append(f"+{config.relabel['name']}")
-    if config.algo["name"] != "ddpg":
-        parts.insert(0, config.algo["name"])
     schedule = config.schedule
     updates = (
         f"1/{schedule.update_every} frames"
@@ -447,7 +446,12 @@ def print_plan(console: Console, plan: ExperimentPlan, trials: list[TrialSpec], 
     if plan.quick:
         title += " (quick protocol)"
     table = Table(title=title, caption="\n".join(plan_lines(plan, trials)), caption_justify="left")
-    for column in ("method", "base", "settings over the base", "explorer / buffer / returns / C"):
+    for column in (
+        "method",
+        "base",
+        "settings over the base",
+        "algorithm / explorer / buffer / returns / C",
+    ):
         table.add_column(column, overflow="fold")
     configs = {t.labels["method"]: t.config for t in trials if t.labels["seed"] == 0}
     for method in plan.methods:
