@@ -16,6 +16,8 @@ EXAMPLES = {
     "train": [
         "etgl train --config examples/configs/quickstart-umaze.toml",
         "etgl train --env wallmaze --explore ez-greedy --frames 1000000 --seed 1",
+        "etgl train --config examples/configs/quickstart-umaze.toml --seeds 0..9 --out runs/pop",
+        "etgl train --resume runs/pop",
     ],
     "coverage": [
         "etgl coverage --env wallmaze --budget 5..50 --pure --seeds 3",
@@ -28,6 +30,7 @@ EXAMPLES = {
     "compare": [
         "etgl compare --env wallmaze-s2 --quick --methods etgl-model,etgl-buffer,ddpg",
         "etgl compare --env umaze --executor ray --ray-address auto",
+        "etgl compare --env wallmaze --methods ddpg,td3 --seeds 10 --population 5",
     ],
     "report": ["etgl report runs/compare-umaze-1a2b3c4d --at 1M,3M,6M --html"],
     "plot": ["etgl plot runs/compare-umaze-1a2b3c4d --stat iqm --format pdf"],
