@@ -17,7 +17,6 @@ EXAMPLES = {
         "etgl train --config examples/configs/quickstart-umaze.toml",
         "etgl train --env wallmaze --explore ez-greedy --frames 1000000 --seed 1",
         "etgl train --config examples/configs/quickstart-umaze.toml --seeds 0..9 --out runs/pop",
-        "etgl train --resume runs/pop",
     ],
     "coverage": [
         "etgl coverage --env wallmaze --budget 5..50 --pure --seeds 3",
