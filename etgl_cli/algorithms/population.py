@@ -223,6 +223,35 @@ class _StackedActorCritic:
         xa = torch.cat([x, a], dim=-1).repeat_interleave(2, dim=0)
         return net.forward(xa).squeeze(-1).view(x.shape[0], 2, x.shape[1])
 
+    def _draws(
+        self,
+        targets: Sequence[Targets | None],
+        draw: Callable[[Any], torch.Tensor],
+        shape: tuple[int, ...],
+    ) -> torch.Tensor:
+        """``draw(member)`` for each updating member (its own stream moves only then), zeros
+        for the others, stacked."""
+        return torch.stack(
+            [
+                draw(m) if t is not None else torch.zeros(shape)
+                for m, t in zip(self.members, targets, strict=True)
+            ]
+        )
+
+    def _twin_critic_step(
+        self, batch: dict[str, torch.Tensor], y: torch.Tensor, mask: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Both critics of every member towards ``y`` [K, B]: each member's summed loss [K] and
+        its Q_1 TD errors [K, B]."""
+        q = self._twin_q(self.critic, batch["inputs"], batch["actions"])
+        td = y - q[:, 0]
+        weights = batch.get("weights")
+        w = torch.ones_like(td) if weights is None else weights
+        critic_loss = (w * td.square()).mean(dim=1) + (w * (y - q[:, 1]).square()).mean(dim=1)
+        grads = torch.autograd.grad(critic_loss.sum(), self.critic.params())
+        self.critic_opt.step(grads, mask)
+        return critic_loss, td
+
     def _begin(self, targets: Sequence[Targets | None]) -> tuple[torch.Tensor, dict] | None:
         """The members' mask and stacked batch; None when no member updates."""
         if len(targets) != len(self.members):
@@ -335,12 +364,7 @@ class PopulationTD3(_StackedActorCritic):
 
     def _noise(self, targets: Sequence[Targets | None], shape: tuple[int, ...]) -> torch.Tensor:
         """Each updating member's smoothing noise from its own stream (as its single run)."""
-        return torch.stack(
-            [
-                m.smoothing_noise(shape) if t is not None else torch.zeros(shape)
-                for m, t in zip(self.members, targets, strict=True)
-            ]
-        )
+        return self._draws(targets, lambda m: m.smoothing_noise(shape), shape)
 
     def update(self, targets: Sequence[Targets | None]) -> list[dict[str, Any] | None]:
         """One update of every member with targets (None: the member does not update)."""
@@ -348,7 +372,7 @@ class PopulationTD3(_StackedActorCritic):
         if begun is None:
             return [None] * len(targets)
         mask, batch = begun
-        x, actions = batch["inputs"], batch["actions"]
+        x = batch["inputs"]
         with torch.no_grad():
             boot = batch["bootstrap_input"]
             flat = boot.reshape(boot.shape[0], -1, boot.shape[-1])
@@ -359,13 +383,7 @@ class PopulationTD3(_StackedActorCritic):
             y = batch["ret"] + batch["discount"] * q_next.reshape(batch["ret"].shape)
             if y.dim() == 3:  # K windows per transition (avg-n): their mean
                 y = y.mean(dim=2)
-        q = self._twin_q(self.critic, x, actions)
-        td = y - q[:, 0]
-        weights = batch.get("weights")
-        w = torch.ones_like(td) if weights is None else weights
-        critic_loss = (w * td.square()).mean(dim=1) + (w * (y - q[:, 1]).square()).mean(dim=1)
-        grads = torch.autograd.grad(critic_loss.sum(), self.critic.params())
-        self.critic_opt.step(grads, mask)
+        critic_loss, td = self._twin_critic_step(batch, y, mask)
         delay = self.config.policy_delay
         for k in torch.nonzero(mask).flatten().tolist():
             self.members[k].updates += 1
@@ -444,12 +462,7 @@ class PopulationSAC(_StackedActorCritic):
 
     def _xi(self, targets: Sequence[Targets | None], rows: int) -> torch.Tensor:
         """Each updating member's standard normals from its own stream (as its single run)."""
-        return torch.stack(
-            [
-                m._xi(rows) if t is not None else torch.zeros(rows, self.act_dim)
-                for m, t in zip(self.members, targets, strict=True)
-            ]
-        )
+        return self._draws(targets, lambda m: m._xi(rows), (rows, self.act_dim))
 
     def update(self, targets: Sequence[Targets | None]) -> list[dict[str, Any] | None]:
         """One update of every member with targets (None: the member does not update)."""
@@ -457,7 +470,7 @@ class PopulationSAC(_StackedActorCritic):
         if begun is None:
             return [None] * len(targets)
         mask, batch = begun
-        x, actions = batch["inputs"], batch["actions"]
+        x = batch["inputs"]
         log_alpha = self.log_alpha.weights[0]
         alpha = log_alpha.detach().exp()[:, None]
         with torch.no_grad():
@@ -468,13 +481,7 @@ class PopulationSAC(_StackedActorCritic):
             y = batch["ret"] + batch["discount"] * soft.reshape(batch["ret"].shape)
             if y.dim() == 3:  # K windows per transition (avg-n): their mean
                 y = y.mean(dim=2)
-        q = self._twin_q(self.critic, x, actions)
-        td = y - q[:, 0]
-        weights = batch.get("weights")
-        w = torch.ones_like(td) if weights is None else weights
-        critic_loss = (w * td.square()).mean(dim=1) + (w * (y - q[:, 1]).square()).mean(dim=1)
-        grads = torch.autograd.grad(critic_loss.sum(), self.critic.params())
-        self.critic_opt.step(grads, mask)
+        critic_loss, td = self._twin_critic_step(batch, y, mask)
 
         action, log_prob = self._sample(x, self._xi(targets, x.shape[1]))
         actor_loss = (alpha * log_prob - self._twin_q(self.critic, x, action).amin(dim=1)).mean(1)
