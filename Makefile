@@ -8,7 +8,7 @@ TORCH_PIN ?= torch==2.13.0
 # differs from the thesis's protocol); the run folder, with success_curve.png, lands in runs/.
 TRAIN_ARGS ?= --config examples/configs/quickstart-umaze.toml
 
-.PHONY: setup train test lint format bench clean lock
+.PHONY: setup setup-metaworld train test test-metaworld lint format bench clean lock lock-metaworld
 
 setup: $(VENV)/.installed
 
@@ -30,11 +30,37 @@ lock:
 	    | grep -v -i '^torch=='; } > requirements.lock.new
 	mv requirements.lock.new requirements.lock
 
+# Meta-World (and Fetch) need MuJoCo 3.3.0, which metaworld pins: their own venv, beside .venv.
+MW_VENV ?= .venv-metaworld
+MW_PY := $(MW_VENV)/bin/python
+setup-metaworld: $(MW_VENV)/.installed
+
+$(MW_VENV)/.installed: pyproject.toml requirements-metaworld.lock
+	test -x $(MW_PY) || python3 -m venv $(MW_VENV)
+	$(MW_PY) -m pip install --quiet $(TORCH_PIN)
+	$(MW_PY) -m pip install --quiet -c requirements-metaworld.lock -e '.[metaworld]' pytest
+	touch $@
+
+# requirements-metaworld.lock: requirements.lock with its MuJoCo swapped for the one metaworld pins.
+lock-metaworld:
+	rm -rf $(LOCK_VENV) && python3 -m venv $(LOCK_VENV)
+	$(LOCK_VENV)/bin/python -m pip install --quiet $(TORCH_PIN)
+	grep -v -i -E '^(mujoco[a-z-]*|websockets)==' requirements.lock > $(LOCK_VENV)/base.lock
+	$(LOCK_VENV)/bin/python -m pip install --quiet -c $(LOCK_VENV)/base.lock -e '.[metaworld]' pytest
+	{ sed -n '/^#/p' requirements-metaworld.lock; $(LOCK_VENV)/bin/python -m pip freeze \
+	    --exclude-editable | grep -v -i '^torch=='; } > requirements-metaworld.lock.new
+	mv requirements-metaworld.lock.new requirements-metaworld.lock
+
 train: setup
 	$(VENV)/bin/etgl train $(TRAIN_ARGS)
 
-test: setup
+# The whole suite, then the Meta-World and Fetch tests in their own venv (they must run there).
+test: setup setup-metaworld
 	$(VENV)/bin/pytest -q
+	ETGL_REQUIRE_METAWORLD=1 $(MW_VENV)/bin/pytest -q -p no:cacheprovider tests/test_metaworld.py
+
+test-metaworld: setup-metaworld
+	ETGL_REQUIRE_METAWORLD=1 $(MW_VENV)/bin/pytest -q -p no:cacheprovider tests/test_metaworld.py
 
 lint: setup
 	$(VENV)/bin/ruff check .
@@ -46,4 +72,4 @@ bench: setup
 	$(PY) benchmarks/bench_ddpg_vs_sb3.py
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache .ruff_cache
+	rm -rf $(VENV) $(MW_VENV) runs .pytest_cache .ruff_cache

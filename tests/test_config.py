@@ -220,3 +220,32 @@ def test_a_setting_that_applies_is_taken_and_the_presets_own_values_pass(tmp_pat
         path = tmp_path / f"{preset}.toml"
         path.write_text(cfg.dump_for_file(saved))
         assert cfg.resolve(file_data=cfg.load_config_file(path)) == saved
+
+
+def test_meta_world_presets_take_the_authors_settings():
+    """AlphaExploration's our_method (ETGL-DDPG) and PG-baselines (SB3 DDPG/TD3/SAC) values."""
+    etgl = cfg.resolve(
+        flag_data={"preset": "etgl-model", "env": {"name": "metaworld:button-press-v3"}}
+    )
+    assert etgl.env["max_episode_steps"] == 100
+    s = etgl.schedule
+    assert (s.frames, s.warmup, s.batch_size, s.updates_per_episode) == (2_000_000, 500, 512, 250)
+    assert (s.eval_every, s.eval_episodes) == (10_000, 10)
+    assert (etgl.algo["actor_lr"], etgl.algo["critic_lr"], etgl.algo["tau"]) == (4e-4, 1e-3, 0.01)
+    explorer = etgl.explorer
+    assert (explorer["budget"], explorer["decay"], explorer["floor"]) == (60, 0.999998, 0.01)
+    assert explorer["density"]["cell"] == 0.02
+    assert explorer["density"]["origin"] == [-0.5, 0.0, -0.5]
+    assert etgl.buffer["beta_capacity"] == 1_000_000
+    for preset in ("ddpg", "td3", "sac"):
+        base = cfg.resolve(flag_data={"preset": preset, "env": {"name": "metaworld:soccer-v3"}})
+        assert base.env["max_episode_steps"] == 500  # Meta-World's own
+        assert (base.schedule.update_every, base.schedule.warmup) == (2, 100)
+        assert (base.algo["actor_lr"], base.algo["critic_lr"], base.algo["tau"]) == (
+            3e-4,
+            3e-4,
+            0.005,
+        )
+        assert base.explorer == {**base.explorer, "name": "gaussian", "sigma": 0.15}
+    umaze = cfg.resolve(flag_data={"preset": "etgl-model", "env": {"name": "umaze"}})
+    assert umaze.schedule.batch_size == 128 and umaze.explorer["budget"] == 40  # untouched

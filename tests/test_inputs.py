@@ -289,6 +289,14 @@ def test_any_failure_while_building_a_gym_env_is_a_user_error(
         assert needle in text
 
 
+def test_a_meta_world_task_without_metaworld_names_its_own_environment(tmp_path, monkeypatch):
+    """metaworld pins MuJoCo 3.3.0, so it is not in .venv: the error says where it is."""
+    monkeypatch.setitem(sys.modules, "metaworld", None)  # not importable, as in .venv
+    text = refused(tmp_path, monkeypatch, *FAST, "--env", "metaworld:button-press-v3")
+    assert "Meta-World is not installed here" in text
+    assert "make setup-metaworld" in text
+
+
 # --------------------------------------------------------------------------- printing
 
 

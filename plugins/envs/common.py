@@ -39,3 +39,11 @@ def render_layout(draw: Callable[[Any], None]) -> np.ndarray:
     draw(fig.add_axes((0.02, 0.02, 0.96, 0.96)))
     canvas.draw()
     return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+
+def wrapped_rgb_frame(name: str, render_mode: str | None, inner: Any) -> Any:
+    """The wrapped env's own ``rgb_array`` frame (the wrapper was made with ``render_mode =
+    "rgb_array"``, as ``etgl evaluate --video`` makes it; the size is the inner env's)."""
+    if render_mode != "rgb_array":
+        raise RuntimeError(f"{name} was made with render_mode={render_mode!r}, not 'rgb_array'")
+    return inner.render()

@@ -59,7 +59,7 @@ from pydantic import Field, model_serializer
 from etgl_cli.build import env_horizon
 from etgl_cli.config import ConfigModel
 from etgl_cli.errors import UserError, did_you_mean
-from etgl_plugins.envs.common import env_config
+from etgl_plugins.envs.common import env_config, wrapped_rgb_frame
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
 ROBOTICS_HINT = (
@@ -209,10 +209,13 @@ class GymGoalEnv(gymnasium.Env):
 
         self.model_access_note = "no MuJoCo model/data found on the env"
         found = _find_mujoco(base)
+        robot = _find_robot(base)
         if found is not None:
             self.model_access_note = _Model.establish(self, found, obs, config.goal_from_qpos)
-            if isinstance(getattr(self, "_model", None), _Model):
-                self.__class__ = GymGoalEnvWithModel  # the model-access methods exist only here
+        elif robot is not None:
+            self.model_access_note = _RobotModel.establish(self, robot)
+        if isinstance(getattr(self, "_model", None), (_Model, _RobotModel)):
+            self.__class__ = GymGoalEnvWithModel  # the model-access methods exist only here
 
     # ----------------------------------------------------------------- gymnasium API
 
@@ -242,6 +245,8 @@ class GymGoalEnv(gymnasium.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         obs, info = self._env.reset(seed=seed, options=options)
+        if isinstance(getattr(self, "_model", None), _RobotModel):
+            self._model.after_reset()
         self._needs_reset = False
         return obs, self._with_success(info)
 
@@ -265,11 +270,7 @@ class GymGoalEnv(gymnasium.Env):
     def render_rgb(self, width: int = 480, height: int = 480) -> Any:
         """The env's own ``rgb_array`` frame (its size is the env's; made with
         ``render_mode="rgb_array"``, as ``etgl evaluate --video`` makes it)."""
-        if self.render_mode != "rgb_array":
-            raise RuntimeError(
-                f"{self.env_id} was made with render_mode={self.render_mode!r}, not 'rgb_array'"
-            )
-        return self._env.render()
+        return wrapped_rgb_frame(self.env_id, self.render_mode, self._env)
 
     def close(self) -> None:
         self._env.close()
@@ -300,18 +301,18 @@ class GymGoalEnvWithModel(GymGoalEnv):
     exactly; see the module docstring.
     """
 
-    _model: _Model
+    _model: _Model | _RobotModel
 
     def get_state(self) -> np.ndarray:
-        """The running episode's ``mjSTATE_INTEGRATION`` state (float64 copy)."""
+        """The running episode's state: MuJoCo's ``mjSTATE_INTEGRATION`` (float64 copy); for
+        a Gymnasium-Robotics robot env also the state before its step's last substep."""
         if self._needs_reset:
             raise gymnasium.error.ResetNeeded("Call reset() before get_state().")
         return self._model.get(self._model.data)
 
     def set_state(self, state: np.ndarray) -> None:
         """Restore a state from ``get_state``/``simulate`` (mj_setState + mj_forward)."""
-        self._model.set(self._model.data, state)
-        self._model.mujoco.mj_forward(self._model.model, self._model.data)
+        self._model.restore(state)
         self._needs_reset = False
 
     def simulate(
@@ -467,8 +468,14 @@ def _maze_v4_terminated(base: Any) -> GoalFn:
     return compute_terminated
 
 
+def _robot_env_terminated(base: Any) -> GoalFn:
+    """Gymnasium-Robotics ``BaseRobotEnv.compute_terminated`` (Fetch, hands): never, per row."""
+    return _never
+
+
 KNOWN_VECTORISED: dict[str, Callable[[Any], GoalFn]] = {
     "gymnasium_robotics.envs.maze.maze_v4:MazeEnv.compute_terminated": _maze_v4_terminated,
+    "gymnasium_robotics.envs.robot_env:BaseRobotEnv.compute_terminated": _robot_env_terminated,
 }
 """Broadcasting rewrites of known row-only goal functions (used only if the probe agrees)."""
 
@@ -666,6 +673,10 @@ class _Model:
             state = real
         return ""
 
+    def restore(self, state: Any) -> None:
+        self.set(self.data, state)
+        self.mujoco.mj_forward(self.model, self.data)
+
     def get(self, data: Any) -> np.ndarray:
         state = np.empty(self.size, dtype=np.float64)
         self.mujoco.mj_getState(self.model, data, state, self.kind)
@@ -707,3 +718,153 @@ def _goal_matches(achieved: Any, qpos: Any, idx: list[int]) -> bool:
     achieved = np.asarray(achieved).reshape(-1)
     values = np.asarray(qpos)[idx].astype(achieved.dtype)
     return achieved.shape == values.shape and bool(np.array_equal(achieved, values))
+
+
+# --------------------------------------------------------------------------- robot envs
+
+
+def _find_robot(base: Any) -> Any | None:
+    """Gymnasium-Robotics' ``MujocoRobotEnv`` (Fetch, the Shadow hand) whose physics step is the
+    stock ``n_substeps`` mj_steps, else None."""
+    try:
+        from gymnasium_robotics.envs.robot_env import MujocoRobotEnv
+    except ImportError:
+        return None
+    if isinstance(base, MujocoRobotEnv) and type(base)._mujoco_step is MujocoRobotEnv._mujoco_step:
+        return base
+    return None
+
+
+class _RobotModel:
+    """The perfect model of a Gymnasium-Robotics robot env: its own step code on scratch data.
+
+    Such a step (``_set_action``, ``n_substeps`` mj_steps, ``_step_callback``, ``_get_obs``)
+    reads positions MuJoCo computed before the last substep (``mj_step`` integrates after its
+    forward pass, and nothing recomputes them), so a row is ``[1 after a step, 0 after a reset |
+    state before the last substep | state after the step]`` and the data is rebuilt from it by
+    replaying that substep and the callback. The env's own ``_mujoco_step`` is replaced, on the
+    instance, by the same mj_steps that also record the state before the last one.
+    """
+
+    def __init__(self, robot: Any, act: Any) -> None:
+        import mujoco
+
+        self.mujoco = mujoco
+        self.robot = robot
+        self.model = robot.model
+        self.data = robot.data
+        self.scratch = mujoco.MjData(self.model)
+        self.substeps = int(robot.n_substeps)
+        self.kind = mujoco.mjtState.mjSTATE_INTEGRATION
+        self.size = int(mujoco.mj_stateSize(self.model, self.kind))
+        self.low = np.asarray(act.low, dtype=np.float64)
+        self.high = np.asarray(act.high, dtype=np.float64)
+        self.before_last = np.zeros(self.size)
+        self.stepped = False
+        robot._mujoco_step = self._recording_step
+
+    @staticmethod
+    def establish(env: GymGoalEnv, robot: Any) -> str:
+        model = _RobotModel(robot, env.action_space)
+        problem = model.replay_check(env._env, np.random.default_rng(0))
+        if problem:
+            del robot._mujoco_step  # back to the class's own
+            return f"none: {problem}"
+        env._model = model
+        return (
+            f"MuJoCo mjSTATE_INTEGRATION before the last substep and after the step "
+            f"({1 + 2 * model.size} numbers), {model.substeps} substeps, the env's own step code"
+        )
+
+    def _recording_step(self, action: Any) -> None:
+        mj, data = self.mujoco, self.robot.data
+        if self.substeps > 1:
+            mj.mj_step(self.model, data, nstep=self.substeps - 1)
+        mj.mj_getState(self.model, data, self.before_last, self.kind)
+        mj.mj_step(self.model, data, nstep=1)
+        self.stepped = True
+
+    def after_reset(self) -> None:
+        self.stepped = False
+
+    def replay_check(self, env: gymnasium.Env, rng: np.random.Generator) -> str:
+        env.reset()
+        self.after_reset()
+        state = self.get(self.data)
+        for step in range(PROBE_STEPS):
+            action = rng.uniform(self.low, self.high).astype(env.action_space.dtype)
+            nxt, goal = self.simulate(state[None], action[None])
+            obs, _, terminated, truncated, _ = env.step(action)
+            real = self.get(self.data)
+            if not np.array_equal(nxt[0], real):
+                return f"simulate() differs from the env's step at probe step {step + 1}"
+            if not np.array_equal(goal[0], np.asarray(obs["achieved_goal"], dtype=np.float64)):
+                return f"the achieved goal of simulate() differs at probe step {step + 1}"
+            if terminated or truncated:
+                break
+            state = real
+        return ""
+
+    def get(self, data: Any) -> np.ndarray:
+        row = np.zeros(1 + 2 * self.size, dtype=np.float64)
+        if self.stepped:
+            row[0] = 1.0
+            row[1 : 1 + self.size] = self.before_last
+        self.mujoco.mj_getState(self.model, data, row[1 + self.size :], self.kind)
+        return row
+
+    def _rebuild(self, data: Any, row: np.ndarray) -> None:
+        """``data`` as the env's step (or reset) left it; ``self.robot.data`` must be ``data``."""
+        mj, size = self.mujoco, self.size
+        if row[0] == 1.0:
+            mj.mj_setState(self.model, data, row[1 : 1 + size], self.kind)
+            mj.mj_step(self.model, data, nstep=1)
+            self.robot._step_callback()
+        else:  # after a reset, whose mj_forward made every position current
+            mj.mj_setState(self.model, data, row[1 + size :], self.kind)
+            mj.mj_forward(self.model, data)
+            mj.mj_setState(self.model, data, row[1 + size :], self.kind)  # (the warm start)
+
+    def restore(self, state: Any) -> None:
+        row = self._checked(state)[0]
+        self._rebuild(self.data, row)
+        self.stepped = row[0] == 1.0
+        self.before_last[:] = row[1 : 1 + self.size]
+
+    def _checked(self, states: Any) -> np.ndarray:
+        rows = np.ascontiguousarray(states, dtype=np.float64)
+        width = 1 + 2 * self.size
+        if rows.shape[-1] != width:
+            raise ValueError(f"a state has {width} numbers, got {rows.shape[-1]}")
+        if not np.all(np.isfinite(rows)):
+            raise ValueError("state has non-finite entries")
+        return rows.reshape(-1, width)
+
+    def simulate(self, states: Any, actions: Any) -> tuple[np.ndarray, np.ndarray]:
+        mj, robot, scratch, size = self.mujoco, self.robot, self.scratch, self.size
+        rows = self._checked(states)
+        acts = np.asarray(actions, dtype=np.float64).reshape(-1, self.low.shape[0])
+        if acts.shape[0] != rows.shape[0]:
+            raise ValueError(f"{rows.shape[0]} states but {acts.shape[0]} actions")
+        if np.isnan(acts).any():
+            raise ValueError("actions contain NaN")
+        acts = np.clip(acts, self.low, self.high)
+        out = np.empty_like(rows)
+        goals = []
+        real = robot.data
+        robot.data = scratch  # the env's own step code, run on the scratch data
+        try:
+            for i in range(rows.shape[0]):
+                self._rebuild(scratch, rows[i])
+                robot._set_action(acts[i].astype(robot.action_space.dtype))
+                if self.substeps > 1:
+                    mj.mj_step(self.model, scratch, nstep=self.substeps - 1)
+                mj.mj_getState(self.model, scratch, out[i, 1 : 1 + size], self.kind)
+                mj.mj_step(self.model, scratch, nstep=1)
+                robot._step_callback()
+                out[i, 0] = 1.0
+                mj.mj_getState(self.model, scratch, out[i, 1 + size :], self.kind)
+                goals.append(np.asarray(robot._get_obs()["achieved_goal"], dtype=np.float64))
+        finally:
+            robot.data = real
+        return out, np.array(goals).reshape(rows.shape[0], -1)

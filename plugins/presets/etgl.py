@@ -30,3 +30,9 @@ class ETGLRealtimePreset(ETGLPreset):
     """ETGL-DDPG with real-time trees grown in the real env (reversible envs only)."""
 
     explorer_options: ClassVar[dict[str, Any]] = {"model": "realtime"}
+
+
+class ETGLModelHERPreset(ETGLModelPreset):
+    """ETGL-DDPG with the perfect model and HER relabelling (Fetch, where HER is the reference)."""
+
+    relabel = "her"

@@ -20,27 +20,37 @@ WALLMAZE_FAMILY = ("wallmaze", "wallmaze-s1", "wallmaze-s2")
 
 
 def family(env: str) -> str:
-    """``wallmaze`` for Wall-maze and its variants, ``pointpush``, ``umaze``; else ``mujoco``."""
+    """``wallmaze`` for Wall-maze and its variants, ``pointpush``, ``umaze``, ``metaworld``
+    for Meta-World's tasks (metaworld:TASK); else ``mujoco``."""
     if env in WALLMAZE_FAMILY:
         return "wallmaze"
+    if env.startswith("metaworld:"):
+        return "metaworld"
     return env if env in ("umaze", "pointpush") else "mujoco"
 
 
-def _by_env(wallmaze: Any, umaze: Any, pointpush: Any, other: Any = None) -> dict[str, Any]:
+def _by_env(
+    wallmaze: Any, umaze: Any, pointpush: Any, other: Any = None, metaworld: Any = None
+) -> dict[str, Any]:
+    mujoco = pointpush if other is None else other
     return {
         "wallmaze": wallmaze,
         "umaze": umaze,
         "pointpush": pointpush,
-        "mujoco": pointpush if other is None else other,
+        "mujoco": mujoco,
+        "metaworld": mujoco if metaworld is None else metaworld,
     }
 
 
 # Table 5.2 (ETGL-DDPG) and the authors' code (delta, epsilon floor).
-ETGL_UPDATES = _by_env(10, 10, 20)
-ETGL_DECAY = _by_env(0.9999988, 0.9999988, 0.9999992)
-ETGL_BUDGET = _by_env(20, 40, 40)
+# Meta-World: the authors' code (AlphaExploration, our_method/main.py num_updates = 250 per
+# episode; agent.py epsilon_decay = 0.999998, RRT_budget = 60).
+ETGL_UPDATES = _by_env(10, 10, 20, metaworld=250)
+ETGL_DECAY = _by_env(0.9999988, 0.9999988, 0.9999992, metaworld=0.999998)
+ETGL_BUDGET = _by_env(20, 40, 40, metaworld=60)
 BM_DELTA = _by_env(0.1, 0.2, 0.2)
 GDRB_BETA_CAPACITY = _by_env(500_000, 500_000, 1_000_000)
+METAWORLD_BETA_CAPACITY = 1_000_000  # agent.py replay_buffer_size (its D_e: short_memory 5e4)
 ETGL_WARMUP = 200_000
 
 # Where the thesis text and the authors' code disagree, the config's ``preset_values`` picks
@@ -51,7 +61,9 @@ ETGL_WARMUP = 200_000
 VALUE_SETS: dict[str, dict[str, Any]] = {
     "fidelity": {
         "gdrb": {
-            "beta_capacity": _by_env(*[DEFAULT_BETA_CAPACITY] * 3),
+            "beta_capacity": _by_env(
+                *[DEFAULT_BETA_CAPACITY] * 3, metaworld=METAWORLD_BETA_CAPACITY
+            ),
             "beta_retention": DEFAULT_BETA_RETENTION,
         },
         "etgl_warmup": 20_000,
@@ -65,7 +77,8 @@ VALUE_SET_NAMES = tuple(VALUE_SETS)
 DEFAULT_VALUE_SET = "fidelity"
 GDRB_E_CAPACITY = 50_000
 # Table 5.3 (DDPG variants) and 5.1.
-ACTION_NOISE = _by_env(0.2, [0.3, 0.05], [0.3, 0.05])
+# Meta-World: PG-baselines/main.py's NormalActionNoise, sigma 0.15 on every action.
+ACTION_NOISE = _by_env(0.2, [0.3, 0.05], [0.3, 0.05], metaworld=0.15)
 HER_K = _by_env(5, 4, 4)
 COUNT_BETA = _by_env(25.0, 5.0, 5.0)
 COUNT_INCREMENT = _by_env(0.001, 0.01, 0.1)
@@ -105,6 +118,24 @@ SCHEDULE = {
     "eval_every": 100_000,
     "eval_episodes": 10,
 }
+# The authors' Meta-World settings, from their final commit: our_method/main.py (max_frames,
+# batch_size, checkpoints_interval, evaluation_attempts, warm_up, max_steps), agent.py (the
+# learning rates and tau) for ETGL-DDPG; PG-baselines/main.py (Stable-Baselines3: batch_size,
+# learning_rate for actor and critic, train_freq = 2 steps, SB3's learning_starts 100 and
+# tau 0.005; episodes of Meta-World's own 500 steps) for DDPG, TD3 and SAC. Their density
+# counts the hand's position, MetaGraph.Model((-0.5, 0.5), (0, 1), (-0.5, 0.5), 0.02); etgl's
+# counts the achieved goal, on the same grid.
+METAWORLD_SCHEDULE = {"frames": 2_000_000, "batch_size": 512, "eval_every": 10_000}
+METAWORLD_ETGL = {
+    "env": {"max_episode_steps": 100},
+    "schedule": {"warmup": 500},
+    "algo": {"actor_lr": 4e-4, "critic_lr": 1e-3, "tau": 0.01},
+}
+METAWORLD_BASELINE = {
+    "schedule": {"warmup": 100, "update_every": 2},
+    "algo": {"actor_lr": 3e-4, "critic_lr": 3e-4, "alpha_lr": 3e-4, "tau": 0.005},
+}
+METAWORLD_DENSITY = {"name": "grid", "cell": 0.02, "origin": [-0.5, 0.0, -0.5]}
 
 
 def strategy_values(
@@ -114,7 +145,7 @@ def strategy_values(
     ``value_set`` picks between the values the text and the authors' code disagree on."""
     f = family(env)
     gdrb = VALUE_SETS[value_set]["gdrb"]
-    density = {"name": "grid", "cell": 0.5}
+    density = METAWORLD_DENSITY if f == "metaworld" else {"name": "grid", "cell": 0.5}
     return {
         "algo": {
             name: {k: v for k, v in algo.items() if k != "name"} for name, algo in ALGOS.items()
@@ -200,9 +231,21 @@ class TablePreset:
         if self.etgl:
             config["schedule"]["warmup"] = VALUE_SETS[value_set]["etgl_warmup"]
         config["schedule"].update(self.schedule_options)
+        if family(env) == "metaworld":
+            _metaworld_settings(config, METAWORLD_ETGL if self.etgl else METAWORLD_BASELINE)
         return config
 
     def strategy_defaults(
         self, env: str, section: str, name: str, value_set: str = DEFAULT_VALUE_SET
     ) -> dict[str, Any]:
         return strategy_defaults(env, section, name, value_set)
+
+
+def _metaworld_settings(config: dict[str, Any], settings: dict[str, dict[str, Any]]) -> None:
+    """The authors' Meta-World values on a composed preset (only keys its sections have: an
+    algorithm without a temperature takes no ``alpha_lr``)."""
+    config["schedule"].update(METAWORLD_SCHEDULE)
+    config.setdefault("env", {}).update(settings.get("env", {}))
+    config["schedule"].update(settings["schedule"])
+    algo = config["algo"]
+    algo.update({k: v for k, v in settings["algo"].items() if k in algo})

@@ -1,0 +1,433 @@
+"""Meta-World v3 tasks as goal-conditioned etgl environments: ``--env metaworld:TASK``.
+
+``MetaWorldTask`` makes ``metaworld.ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE[TASK + "-goal-observable"]``
+and turns its flat 39-number observation into a goal dict: ``observation`` is the first 36
+numbers (hand, gripper, objects, and the previous frame of those), ``desired_goal`` the task's
+target (the last 3), ``achieved_goal`` the point the task's success is judged on (the first
+object, or the hand for the reach tasks). Which point, which axes and which threshold each task
+uses is its ``SuccessRule`` (``metaworld_rules.py``, read from each task's ``evaluate_state``);
+``compute_reward`` and ``compute_terminated`` apply it to relabelled goals, broadcast over
+leading dimensions. The env's own transitions report the task's own ``success`` flag, and the
+rule is checked against the task's ``evaluate_state`` when the env is made.
+
+Tasks: ``goals = "fixed"`` keeps one placement of objects and target, the one Meta-World's
+constructor draws from ``task_seed`` (the authors' code: one placement per run, from the run's
+seed), shared by the training and the evaluation env; ``"per-episode"`` draws a new one at
+every reset from the env's seeded generator.
+
+Model access: ``simulate`` runs the task's own ``set_xyz_action`` and ``do_simulation`` on a
+scratch ``MjData`` (the env's ``data`` is swapped for the call), so it is the task's step
+without its reward. States are ``[mjSTATE_INTEGRATION | previous frame (18) | steps taken |
+placement]`` so a checkpoint restores a running episode exactly. Construction replays random
+actions in the real env and in ``simulate`` and offers model access only where they agree.
+
+Meta-World 3.1.1 pins ``mujoco==3.3.0``: it installs into its own environment
+(``make setup-metaworld``; docs/environments.md).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Any, ClassVar, Literal
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from pydantic import Field
+
+from etgl_cli.config import ConfigModel
+from etgl_cli.errors import UserError, did_you_mean
+from etgl_plugins.envs.common import env_config, wrapped_rgb_frame
+from etgl_plugins.envs.metaworld_rules import SUCCESS_RULES, UNSUPPORTED, SuccessRule
+
+OBS_DIM = 36
+"""Hand (3), gripper (1), objects (14), and the same 18 numbers of the previous frame."""
+FRAME = 18
+"""Numbers of one frame (``_get_curr_obs_combined_no_goal``)."""
+TASK_LIMIT = 500
+"""Meta-World's ``max_path_length``: its ``step`` refuses to go past it."""
+PROBE_STEPS = 8
+INSTALL_HINT = (
+    "Meta-World pins mujoco 3.3.0, so it lives in its own environment: make setup-metaworld "
+    "(then run .venv-metaworld/bin/etgl); docs/environments.md says more."
+)
+
+
+class MetaWorldConfig(ConfigModel):
+    """Settings of a Meta-World task (the task comes from the name: ``metaworld:TASK``)."""
+
+    max_episode_steps: int = Field(
+        TASK_LIMIT,
+        ge=1,
+        le=TASK_LIMIT,
+        description="Time limit (Meta-World's own is 500 steps; the authors' code used 100).",
+    )
+    goals: Literal["fixed", "per-episode"] = Field(
+        "fixed",
+        description="fixed: one placement of objects and target for the whole run, drawn from "
+        "task_seed (as the authors' code and Meta-World's benchmarks do); per-episode: a new "
+        "placement at every reset.",
+    )
+    task_seed: int = Field(
+        0, ge=0, description="Meta-World's seed for the fixed placement (its constructor's)."
+    )
+    success_reward: float = Field(
+        10.0, description="Reward of a step that succeeds (the authors' FetchWrapper: 10)."
+    )
+    step_reward: float = Field(
+        -0.001, description="Reward of every other step (the authors' FetchWrapper: -0.001)."
+    )
+
+
+def task_names() -> list[str]:
+    """The installed Meta-World's v3 tasks (``button-press-v3``, ...), sorted."""
+    catalogue = _catalogue()
+    return sorted(key.removesuffix("-goal-observable") for key in catalogue)
+
+
+def _catalogue() -> dict[str, Any]:
+    try:
+        import metaworld
+    except ImportError:
+        raise UserError(f"Meta-World is not installed here. {INSTALL_HINT}") from None
+    return dict(metaworld.ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE)
+
+
+class MetaWorldTask(gymnasium.Env):
+    """A Meta-World v3 task as a goal-conditioned env (metaworld:TASK); see the module doc.
+
+    ``MetaWorldTask(config, env_id="button-press-v3")``. Instances whose ``simulate`` was
+    shown to replay the task exactly are ``MetaWorldTaskWithModel``.
+    """
+
+    Config: ClassVar[type[MetaWorldConfig]] = MetaWorldConfig
+    source: ClassVar[str] = "metaworld.ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE; etgl goal adapter"
+    reversible: ClassVar[bool] = False
+    family: ClassVar[str] = (
+        "Meta-World v3 manipulation tasks, metaworld:TASK (their own venv: make setup-metaworld)"
+    )
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 80}
+
+    def __init__(
+        self,
+        config: MetaWorldConfig | dict[str, Any] | None = None,
+        env_id: str = "",
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        config = env_config(self.Config, config, overrides)
+        self.config = config
+        self.env_id = env_id
+        self.render_mode = render_mode
+        self.rule = _rule(env_id)
+        self._env = _make(env_id, config, render_mode)
+        self.max_episode_steps = int(config.max_episode_steps)
+        self.goal_dim = 3
+        self.source = (
+            f"Meta-World {env_id} ({type(self._env).__mro__[1].__name__}); etgl goal adapter, "
+            f"success {self.rule.text} ({self.rule.source})"
+        )
+        self._elapsed = 0
+        self._needs_reset = True
+        inf = np.full(OBS_DIM, np.inf)
+        goal_space = self._env.goal_space
+        self.observation_space = spaces.Dict(
+            {
+                "observation": spaces.Box(-inf, inf, dtype=np.float64),
+                "achieved_goal": spaces.Box(-np.inf, np.inf, (3,), dtype=np.float64),
+                "desired_goal": spaces.Box(
+                    np.asarray(goal_space.low, np.float64),
+                    np.asarray(goal_space.high, np.float64),
+                    dtype=np.float64,
+                ),
+            }
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, (4,), dtype=np.float32)
+        try:
+            self._check_rule()
+            self.model_access_note = _MetaWorldModel.establish(self)
+        except BaseException:
+            self._env.close()
+            raise
+        if isinstance(getattr(self, "_model", None), _MetaWorldModel):
+            self.__class__ = MetaWorldTaskWithModel
+
+    # ----------------------------------------------------------------- gymnasium API
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The task's generator (per-episode placements draw from it; checkpoints save it)."""
+        return self._env.np_random
+
+    @np_random.setter
+    def np_random(self, value: np.random.Generator) -> None:
+        self._env.np_random = value
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        if seed is not None:
+            self._env.seed(int(seed))  # Meta-World's own seeding; its reset ignores seed=
+        flat, _ = self._env.reset()
+        self._elapsed = 0
+        self._needs_reset = False
+        return self._goal_obs(flat), {"is_success": False}
+
+    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        if self._needs_reset:
+            raise gymnasium.error.ResetNeeded("Call reset() before step().")
+        action = np.clip(np.asarray(action, dtype=np.float64).reshape(4), -1.0, 1.0)
+        flat, _, _, inner_truncated, info = self._env.step(action)
+        self._elapsed += 1
+        success = bool(info["success"])
+        truncated = not success and (inner_truncated or self._elapsed >= self.max_episode_steps)
+        reward = self.config.success_reward if success else self.config.step_reward
+        info = dict(info)
+        info["is_success"] = success
+        return self._goal_obs(flat), float(reward), success, truncated, info
+
+    def _goal_obs(self, flat: np.ndarray) -> dict[str, np.ndarray]:
+        flat = np.asarray(flat, dtype=np.float64)
+        return {
+            "observation": flat[:OBS_DIM].copy(),
+            "achieved_goal": self._achieved(flat),
+            "desired_goal": flat[OBS_DIM:].copy(),
+        }
+
+    def _achieved(self, flat: np.ndarray) -> np.ndarray:
+        tcp = self._env.tcp_center if self.rule.point == "tcp" else None
+        return self.rule.achieved(flat, tcp)
+
+    def render(self) -> Any:
+        return self._env.render()
+
+    def render_rgb(self, width: int = 480, height: int = 480) -> Any:
+        """Meta-World's own ``rgb_array`` frame (made with ``render_mode="rgb_array"``)."""
+        return wrapped_rgb_frame(self.env_id, self.render_mode, self._env)
+
+    def close(self) -> None:
+        self._env.close()
+
+    # ----------------------------------------------------------------- goals
+
+    def compute_terminated(self, achieved_goal: Any, desired_goal: Any, info: Any) -> np.ndarray:
+        """The task's success rule on (achieved, desired) pairs, broadcast (bool)."""
+        return self.rule.success(achieved_goal, desired_goal)
+
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> np.ndarray:
+        """``success_reward`` where the rule holds, else ``step_reward`` (float64)."""
+        success = self.compute_terminated(achieved_goal, desired_goal, info)
+        return np.where(success, self.config.success_reward, self.config.step_reward)
+
+    def compute_truncated(self, achieved_goal: Any, desired_goal: Any, info: Any) -> np.ndarray:
+        shape = np.broadcast_shapes(np.shape(achieved_goal), np.shape(desired_goal))[:-1]
+        return np.zeros(shape, dtype=bool)
+
+    def _check_rule(self) -> None:
+        """The rule must give the task's own verdict: its ``evaluate_state`` on observations
+        whose achieved point sits at distances around the threshold from the target."""
+        if not self.rule.reads_obs:  # its evaluate_state reads the point from MuJoCo's data
+            return
+        inner = self._env
+        flat, _ = inner.reset()
+        target = flat[OBS_DIM:].copy()
+        for achieved in self.rule.probe_points(target):
+            obs = self.rule.with_achieved(flat, achieved)
+            _, info = inner.evaluate_state(obs, np.zeros(4, dtype=np.float32))
+            expected = bool(info["success"])
+            if bool(self.rule.success(achieved, target)) != expected:
+                raise UserError(
+                    f"Meta-World task '{self.env_id}': its success rule ({self.rule.text}) "
+                    f"disagrees with the task's own evaluate_state at achieved point "
+                    f"{np.round(achieved, 4).tolist()}, target {np.round(target, 4).tolist()}. "
+                    "The installed Meta-World may judge success differently from 3.1.1; use "
+                    "the version the lock names (make setup-metaworld)."
+                )
+
+
+class MetaWorldTaskWithModel(MetaWorldTask):
+    """A Meta-World task whose ``simulate`` replays its step exactly (a perfect model)."""
+
+    _model: _MetaWorldModel
+
+    def get_state(self) -> np.ndarray:
+        """``[MuJoCo integration state | previous frame | steps | placement]`` (float64)."""
+        if self._needs_reset:
+            raise gymnasium.error.ResetNeeded("Call reset() before get_state().")
+        return self._model.get()
+
+    def set_state(self, state: np.ndarray) -> None:
+        """Restore a state from ``get_state`` (a checkpoint's running episode)."""
+        self._model.set(state)
+        self._elapsed = int(state[self._model.size + FRAME])
+        self._needs_reset = False
+
+    def simulate(
+        self, states: np.ndarray, actions: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Step states [N, S] by actions [N, 4]; returns (next states, achieved goals [N, 3]).
+        MuJoCo is deterministic, so ``rng`` is not drawn from."""
+        return self._model.simulate(states, actions)
+
+
+# --------------------------------------------------------------------------- making the env
+
+
+def _rule(env_id: str) -> SuccessRule:
+    if not env_id:
+        raise UserError(
+            "A Meta-World env needs its task: name it metaworld:TASK (e.g. "
+            "metaworld:button-press-v3)."
+        )
+    rule = SUCCESS_RULES.get(env_id)
+    if env_id in UNSUPPORTED:
+        raise UserError(
+            f"Meta-World's {env_id} is not offered as a goal env: its {UNSUPPORTED[env_id]}, "
+            "so relabelled goals could not be judged. Pick a task whose success is a distance "
+            f"to its target: {', '.join(sorted(SUCCESS_RULES))}."
+        )
+    if rule is None:
+        raise UserError(
+            f"Meta-World has no v3 task '{env_id}' that etgl knows the success rule of."
+            f"{did_you_mean(env_id, SUCCESS_RULES)} Tasks: {', '.join(sorted(SUCCESS_RULES))}."
+        )
+    return rule
+
+
+def _make(env_id: str, config: MetaWorldConfig, render_mode: str | None) -> Any:
+    catalogue = _catalogue()
+    key = f"{env_id}-goal-observable"
+    if key not in catalogue:
+        raise UserError(
+            f"The installed Meta-World has no task '{env_id}' ({key}); etgl's rules are for "
+            f"Meta-World 3.1.1. {INSTALL_HINT}"
+        )
+    with _global_numpy_stream_kept():
+        env = catalogue[key](seed=config.task_seed, render_mode=render_mode)
+    if config.goals == "per-episode":  # draw each reset's placement from the seeded generator
+        env._freeze_rand_vec = False
+        env.seeded_rand_vec = True
+    return env
+
+
+@contextlib.contextmanager
+def _global_numpy_stream_kept() -> Any:
+    """Meta-World's constructor seeds numpy's global generator to draw the placement and puts
+    it back; this keeps that promise even if the constructor fails half way."""
+    saved = np.random.get_state()
+    try:
+        yield
+    finally:
+        np.random.set_state(saved)
+
+
+# --------------------------------------------------------------------------- model access
+
+
+class _MetaWorldModel:
+    """The task's step on a scratch MjData, with the task's Python-side state in the row."""
+
+    def __init__(self, task: MetaWorldTask) -> None:
+        import mujoco
+
+        self.mujoco = mujoco
+        self.task = task
+        self.env = task._env
+        self.model = self.env.model
+        self.scratch = mujoco.MjData(self.model)
+        self.kind = mujoco.mjtState.mjSTATE_INTEGRATION
+        self.size = int(mujoco.mj_stateSize(self.model, self.kind))
+        self.placement = int(np.asarray(self.env._last_rand_vec).size)
+        self.width = self.size + FRAME + 1 + self.placement
+        space = self.env.sawyer_observation_space
+        self.low = np.asarray(space.low[:FRAME], dtype=np.float64)
+        self.high = np.asarray(space.high[:FRAME], dtype=np.float64)
+
+    @staticmethod
+    def establish(task: MetaWorldTask) -> str:
+        model = _MetaWorldModel(task)
+        problem = model.replay_check(np.random.default_rng(0))
+        if problem:
+            return f"none: {problem}"
+        task._model = model
+        return (
+            f"MuJoCo mjSTATE_INTEGRATION ({model.size} numbers) + previous frame, steps and "
+            f"placement ({FRAME + 1 + model.placement}), frame_skip {model.env.frame_skip}"
+        )
+
+    def replay_check(self, rng: np.random.Generator) -> str:
+        env = self.env
+        env.reset()
+        state = self.get()
+        for step in range(PROBE_STEPS):
+            action = rng.uniform(-1.0, 1.0, 4)
+            nxt, goal = self.simulate(state[None], action[None])
+            flat, *_ = env.step(action)
+            real = self.get()
+            if not np.array_equal(nxt[0], real):
+                return f"simulate() differs from the task's step at probe step {step + 1}"
+            if not np.array_equal(goal[0], self.task._achieved(flat)):
+                return f"the achieved goal of simulate() differs at probe step {step + 1}"
+            state = real
+        return ""
+
+    def get(self, data: Any = None) -> np.ndarray:
+        env = self.env
+        out = np.empty(self.width, dtype=np.float64)
+        self.mujoco.mj_getState(
+            self.model, env.data if data is None else data, out[: self.size], self.kind
+        )
+        out[self.size : self.size + FRAME] = env._prev_obs
+        out[self.size + FRAME] = env.curr_path_length
+        out[self.size + FRAME + 1 :] = env._last_rand_vec
+        return out
+
+    def set(self, state: Any) -> None:
+        env, mj = self.env, self.mujoco
+        state = np.ascontiguousarray(state, dtype=np.float64).reshape(-1)
+        if state.shape[0] != self.width:
+            raise ValueError(f"a state has {self.width} numbers, got {state.shape[0]}")
+        placement = state[self.size + FRAME + 1 :]
+        if not np.array_equal(placement, env._last_rand_vec):
+            frozen = env._freeze_rand_vec  # rebuild that placement without drawing a new one
+            env._last_rand_vec = placement.copy()
+            env._freeze_rand_vec = True
+            try:
+                env.reset_model()
+            finally:
+                env._freeze_rand_vec = frozen
+        mj.mj_setState(self.model, env.data, state[: self.size], self.kind)
+        mj.mj_forward(self.model, env.data)  # positions for the observation; it also moves
+        mj.mj_setState(self.model, env.data, state[: self.size], self.kind)  # the warm start
+        env._prev_obs = state[self.size : self.size + FRAME].copy()
+        env.curr_path_length = int(state[self.size + FRAME])
+
+    def simulate(self, states: Any, actions: Any) -> tuple[np.ndarray, np.ndarray]:
+        mj, env, scratch = self.mujoco, self.env, self.scratch
+        states = np.ascontiguousarray(states, dtype=np.float64).reshape(-1, self.width)
+        acts = np.asarray(actions, dtype=np.float64).reshape(-1, 4)
+        if acts.shape[0] != states.shape[0]:
+            raise ValueError(f"{states.shape[0]} states but {acts.shape[0]} actions")
+        if np.isnan(acts).any():
+            raise ValueError("actions contain NaN")
+        acts = np.clip(acts, -1.0, 1.0)
+        out = states.copy()
+        goals = np.empty((states.shape[0], 3), dtype=np.float64)
+        rule, size = self.task.rule, self.size
+        real = env.data
+        env.data = scratch  # the task's own step code, run on the scratch data
+        try:
+            for i in range(states.shape[0]):
+                mj.mj_setState(self.model, scratch, states[i, :size], self.kind)
+                env.set_xyz_action(acts[i, :3])
+                env.do_simulation([acts[i, 3], -acts[i, 3]], n_frames=env.frame_skip)
+                mj.mj_forward(self.model, scratch)
+                frame = env._get_curr_obs_combined_no_goal()
+                mj.mj_getState(self.model, scratch, out[i, :size], self.kind)
+                out[i, size : size + FRAME] = frame
+                out[i, size + FRAME] += 1.0
+                tcp = env.tcp_center if rule.point == "tcp" else None
+                goals[i] = rule.achieved(np.clip(frame, self.low, self.high), tcp)
+        finally:
+            env.data = real
+        return out, goals

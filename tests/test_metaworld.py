@@ -1,0 +1,304 @@
+"""Meta-World tasks (``--env metaworld:TASK``) and Fetch (``gym:FetchPush-v4``).
+
+Both need MuJoCo 3.3.0 (metaworld pins it), so they run in ``.venv-metaworld``: ``make test``
+runs this file there with ``ETGL_REQUIRE_METAWORLD=1``, under which a missing package fails
+instead of skipping. In ``.venv`` (MuJoCo 4.1) the file skips.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import os
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from etgl_cli.cli import app
+from etgl_cli.errors import UserError
+from etgl_cli.protocols import GoalEnv, ModelAccess, env_capabilities
+
+if importlib.util.find_spec("metaworld") is None:
+    if os.environ.get("ETGL_REQUIRE_METAWORLD") == "1":
+        raise RuntimeError("ETGL_REQUIRE_METAWORLD=1 but metaworld is not installed here")
+    pytest.skip("metaworld is not installed (make setup-metaworld)", allow_module_level=True)
+
+import metaworld
+
+from etgl_plugins.envs.metaworld_rules import SUCCESS_RULES, UNSUPPORTED
+from etgl_plugins.envs.metaworld_tasks import MetaWorldTask
+
+AUTHORS_TASKS = ("button-press-v3", "soccer-v3", "window-open-v3")
+runner = CliRunner()
+
+
+def make(task: str = "button-press-v3", **overrides) -> MetaWorldTask:
+    return MetaWorldTask(env_id=task, **overrides)
+
+
+def inner_task(task: str, seed: int = 0):
+    return metaworld.ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE[f"{task}-goal-observable"](seed=seed)
+
+
+# --------------------------------------------------------------------------- the catalogue
+
+
+def test_every_v3_task_has_a_rule_or_a_stated_reason():
+    tasks = {
+        k.removesuffix("-goal-observable") for k in metaworld.ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE
+    }
+    assert len(tasks) == 50
+    assert set(SUCCESS_RULES) | set(UNSUPPORTED) == tasks
+    assert not set(SUCCESS_RULES) & set(UNSUPPORTED)
+    assert set(AUTHORS_TASKS) <= set(SUCCESS_RULES)
+
+
+@pytest.mark.filterwarnings("ignore:Constant.*may be too high")
+@pytest.mark.parametrize("task", sorted(SUCCESS_RULES))
+def test_each_rule_gives_the_task_s_own_success_flag_along_its_scripted_policy(task):
+    """The rule on (achieved, target) of each step equals the ``success`` the task reports,
+    along Meta-World's scripted policy for the task (which succeeds) with noise on its
+    actions, and the episode ends at the first success."""
+    from metaworld.policies import ENV_POLICY_MAP
+
+    env = make(task)
+    policy = ENV_POLICY_MAP[task]()
+    rng = np.random.default_rng(1)
+    obs, _ = env.reset(seed=0)
+    agree = steps = 0
+    for _ in range(env.max_episode_steps):
+        flat = np.concatenate([obs["observation"], obs["desired_goal"]])
+        action = np.clip(policy.get_action(flat) + rng.normal(0.0, 0.1, 4), -1, 1)
+        obs, _, terminated, truncated, info = env.step(action)
+        rule = bool(env.compute_terminated(obs["achieved_goal"], obs["desired_goal"], None))
+        agree += rule == bool(info["success"])
+        steps += 1
+        if terminated or truncated:
+            break
+    env.close()
+    assert agree == steps, f"{task}: the rule agreed on {agree} of {steps} steps"
+    assert terminated and info["is_success"], f"{task}: the scripted policy never succeeded"
+
+
+@pytest.mark.parametrize("task", sorted(UNSUPPORTED)[:1])
+def test_a_task_without_a_distance_rule_is_refused_with_its_reason(task):
+    with pytest.raises(UserError, match=task) as info:
+        make(task)
+    assert UNSUPPORTED[task][:30] in str(info.value)
+
+
+def test_unknown_tasks_get_a_near_match():
+    with pytest.raises(UserError, match="Did you mean 'button-press-v3'"):
+        make("button-pres-v3")
+    with pytest.raises(UserError, match="metaworld:TASK"):
+        make("")
+
+
+# --------------------------------------------------------------------------- the goal env
+
+
+def test_goal_dict_observations_and_the_authors_rewards():
+    env = make(max_episode_steps=100)
+    assert isinstance(env, GoalEnv) and isinstance(env, ModelAccess)
+    assert env_capabilities(env) >= {"goals", "model"}
+    obs, info = env.reset(seed=0)
+    assert info == {"is_success": False}
+    assert obs["observation"].shape == (36,) and obs["desired_goal"].shape == (3,)
+    inner = env._env
+    np.testing.assert_array_equal(obs["desired_goal"], inner._target_pos)
+    np.testing.assert_array_equal(obs["achieved_goal"], inner._get_pos_objects()[:3])
+    # reset: the previous frame is the current one
+    np.testing.assert_array_equal(obs["observation"][:18], obs["observation"][18:36])
+    steps = 0
+    while True:
+        obs, reward, terminated, truncated, info = env.step(np.zeros(4))
+        steps += 1
+        assert reward == (10.0 if info["is_success"] else -0.001)
+        if terminated or truncated:
+            break
+    assert truncated and steps == 100  # standing still never presses the button
+    with pytest.raises(Exception, match="reset"):
+        make().step(np.zeros(4))  # before any reset
+
+
+def test_compute_reward_broadcasts_the_button_press_rule_by_hand():
+    """button-press-v3: success when |button y - target y| <= 0.02 (x and z do not count)."""
+    env = make()
+    rule = env.rule
+    assert (rule.point, rule.axes, rule.threshold) == ("object", (1,), 0.02)
+    target = np.array([0.0, 0.78, 0.115])
+    achieved = np.array(
+        [
+            [[0.0, 0.78, 0.115], [0.3, 0.799, -0.2]],  # at the target; 0.019 off in y
+            [[0.0, 0.801, 0.115], [0.0, 0.70, 0.115]],  # 0.021 off; 0.08 off
+        ]
+    )
+    np.testing.assert_array_equal(
+        env.compute_terminated(achieved, target, None), [[True, True], [False, False]]
+    )
+    np.testing.assert_allclose(
+        env.compute_reward(achieved, target, None), [[10.0, 10.0], [-0.001, -0.001]]
+    )
+    assert env.compute_reward(achieved, target, None).shape == (2, 2)
+
+
+def test_fixed_placements_are_shared_by_training_and_evaluation_envs():
+    a, b = make(), make()
+    goals_a = [a.reset(seed=s)[0]["desired_goal"] for s in (0, 1, 2)]
+    goals_b = [b.reset(seed=7)[0]["desired_goal"]]
+    for goal in goals_a[1:] + goals_b:
+        np.testing.assert_array_equal(goal, goals_a[0])
+    other = make(task_seed=5).reset(seed=0)[0]["desired_goal"]
+    assert not np.array_equal(other, goals_a[0])
+
+
+def test_per_episode_placements_follow_the_reset_seed():
+    a, b = make(goals="per-episode"), make(goals="per-episode")
+    first_a = [a.reset(seed=3)[0]["desired_goal"]] + [a.reset()[0]["desired_goal"] for _ in "ab"]
+    first_b = [b.reset(seed=3)[0]["desired_goal"]] + [b.reset()[0]["desired_goal"] for _ in "ab"]
+    np.testing.assert_array_equal(np.array(first_a), np.array(first_b))
+    assert len({tuple(g) for g in first_a}) == 3
+
+
+# --------------------------------------------------------------------------- the model
+
+
+@pytest.mark.parametrize("task", AUTHORS_TASKS)
+def test_simulate_replays_the_task_s_own_steps_exactly(task):
+    env = make(task)
+    env.reset(seed=2)
+    rng = np.random.default_rng(4)
+    state = env.get_state()
+    for _ in range(40):
+        action = rng.uniform(-1, 1, 4)
+        nxt, goal = env.simulate(state[None], action[None], rng)
+        obs, *_ = env.step(action)
+        state = env.get_state()
+        np.testing.assert_array_equal(nxt[0], state)
+        np.testing.assert_array_equal(goal[0], obs["achieved_goal"])
+    # a batch of rows is the rows one by one, and the running episode is untouched
+    states = np.stack([state, state])
+    actions = rng.uniform(-1, 1, (2, 4))
+    batch, _ = env.simulate(states, actions, rng)
+    for i in range(2):
+        np.testing.assert_array_equal(
+            batch[i], env.simulate(state[None], actions[i : i + 1], rng)[0][0]
+        )
+    np.testing.assert_array_equal(env.get_state(), state)
+
+
+def test_a_checkpointed_state_resumes_a_running_episode_exactly_in_a_fresh_env():
+    env = make(goals="per-episode")
+    env.reset(seed=1)
+    rng = np.random.default_rng(0)
+    for _ in range(15):
+        env.step(rng.uniform(-1, 1, 4))
+    saved = env.get_state()
+    actions = rng.uniform(-1, 1, (30, 4))
+    expected = [env.step(a) for a in actions]
+    fresh = make(goals="per-episode")
+    fresh.reset(seed=9)  # another placement: set_state must rebuild the saved one
+    fresh.set_state(saved)
+    for a, (obs, reward, terminated, truncated, _) in zip(actions, expected, strict=True):
+        got = fresh.step(a)
+        for key in obs:
+            np.testing.assert_array_equal(got[0][key], obs[key])
+        assert got[1:4] == (reward, terminated, truncated)
+
+
+# --------------------------------------------------------------------------- the CLI
+
+
+def train_briefly(out, env: str, preset: str, frames: int, warmup: int, *extra: str) -> list:
+    """``etgl train`` for a few hundred frames; the rows of its metrics.csv."""
+    result = runner.invoke(
+        app,
+        [
+            "train",
+            *("--env", env, "--preset", preset, "--frames", str(frames)),
+            *("--set", f"schedule.warmup={warmup}", "--eval-every", str(frames)),
+            *("--set", "schedule.eval_episodes=1", "--set", "schedule.updates_per_episode=2"),
+            *extra,
+            *("--quiet", "--out", str(out)),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    with (out / "metrics.csv").open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_train_etgl_on_a_meta_world_task_writes_metrics(tmp_path):
+    rows = train_briefly(
+        tmp_path / "run", "metaworld:button-press-v3", "etgl-model", 600, 200,
+        "--set", "env.max_episode_steps=100",
+    )  # fmt: skip
+    assert rows and int(rows[-1]["frames"]) >= 600 and int(rows[-1]["updates"]) > 0
+
+
+# --------------------------------------------------------------------------- Fetch
+
+
+FETCH = ("FetchPush-v4", "FetchPickAndPlace-v4", "FetchSlide-v4")
+
+
+def make_fetch(env_id: str = "FetchPush-v4"):
+    from etgl_plugins.envs.gym_adapter import GymGoalEnv
+
+    return GymGoalEnv(env_id=env_id)
+
+
+@pytest.mark.parametrize("env_id", FETCH)
+def test_fetch_gets_an_exact_model_from_its_own_step_code(env_id):
+    env = make_fetch(env_id)
+    assert isinstance(env, ModelAccess), env.model_access_note
+    assert env.vectorised == {"compute_reward": "direct", "compute_terminated": "rewrite"}
+    env.reset(seed=3)
+    rng = np.random.default_rng(5)
+    state = env.get_state()
+    for _ in range(30):
+        action = rng.uniform(-1, 1, 4).astype(np.float32)
+        nxt, goal = env.simulate(state[None], action[None], rng)
+        obs, *_ = env.step(action)
+        state = env.get_state()
+        np.testing.assert_array_equal(nxt[0], state)
+        np.testing.assert_array_equal(goal[0], obs["achieved_goal"])
+
+
+def test_fetch_rows_need_the_state_before_the_last_substep():
+    """Rebuilding a stepped row from its final state alone (as after a reset) gives another
+    next step: the step reads positions from before its last substep."""
+    env = make_fetch("FetchPickAndPlace-v4")
+    env.reset(seed=0)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+    row = env.get_state()
+    assert row[0] == 1.0
+    action = rng.uniform(-1, 1, (1, 4))
+    exact, _ = env.simulate(row[None], action, rng)
+    as_reset = row.copy()
+    as_reset[0] = 0.0
+    other, _ = env.simulate(as_reset[None], action, rng)
+    assert not np.array_equal(exact, other)
+
+
+def test_a_fetch_episode_resumes_exactly_in_a_fresh_env():
+    env = make_fetch()
+    env.reset(seed=2)
+    rng = np.random.default_rng(0)
+    for _ in range(7):
+        env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+    saved = env.get_state()
+    actions = rng.uniform(-1, 1, (10, 4)).astype(np.float32)
+    expected = [env.step(a)[0]["achieved_goal"] for a in actions]
+    fresh = make_fetch()
+    fresh.reset(seed=2)  # the same goal (set_state restores the physics only)
+    fresh.set_state(saved)
+    for a, goal in zip(actions, expected, strict=True):
+        np.testing.assert_array_equal(fresh.step(a)[0]["achieved_goal"], goal)
+
+
+def test_train_etgl_with_her_on_fetch_push_writes_metrics(tmp_path):
+    rows = train_briefly(tmp_path / "fetch", "gym:FetchPush-v4", "etgl-model-her", 300, 100)
+    assert rows and int(rows[-1]["frames"]) >= 300 and int(rows[-1]["updates"]) > 0
