@@ -63,7 +63,8 @@ def run_one(run_dir: Path, seed: int, setting: str, args: argparse.Namespace) ->
         process = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
         _, _, usage = os.wait4(process.pid, 0)  # the run's own CPU time, whatever the load
     cpu = run_dir.parent / f"{run_dir.name}.cpu_s"
-    cpu.write_text(f"{usage.ru_utime + usage.ru_stime:.1f}\n")
+    before = float(cpu.read_text()) if cpu.exists() and "--resume" in cmd else 0.0
+    cpu.write_text(f"{before + usage.ru_utime + usage.ru_stime:.1f}\n")  # over its sessions
 
 
 def final_with_target_actor(run_dir: Path, episodes: int) -> float:

@@ -247,5 +247,13 @@ def test_meta_world_presets_take_the_authors_settings():
             0.005,
         )
         assert base.explorer == {**base.explorer, "name": "gaussian", "sigma": 0.15}
+    switched = cfg.resolve(
+        flag_data={
+            "preset": "sac",
+            "algo": {"name": "ddpg"},
+            "env": {"name": "metaworld:soccer-v3"},
+        }
+    )  # --algo keeps the preset's Meta-World values
+    assert (switched.algo["actor_lr"], switched.algo["tau"]) == (3e-4, 0.005)
     umaze = cfg.resolve(flag_data={"preset": "etgl-model", "env": {"name": "umaze"}})
     assert umaze.schedule.batch_size == 128 and umaze.explorer["budget"] == 40  # untouched

@@ -11,6 +11,7 @@ import csv
 import importlib.util
 import os
 
+import gymnasium
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -118,8 +119,14 @@ def test_goal_dict_observations_and_the_authors_rewards():
         if terminated or truncated:
             break
     assert truncated and steps == 100  # standing still never presses the button
-    with pytest.raises(Exception, match="reset"):
+    with pytest.raises(gymnasium.error.ResetNeeded):
+        env.step(np.zeros(4))  # after the end (Meta-World's own step would move the arm first)
+    with pytest.raises(gymnasium.error.ResetNeeded):
         make().step(np.zeros(4))  # before any reset
+    assert (
+        env.get_state().shape
+        == env.simulate(env.get_state()[None], np.zeros((1, 4)), None)[0][0].shape
+    )
 
 
 def test_compute_reward_broadcasts_the_button_press_rule_by_hand():
@@ -188,8 +195,11 @@ def test_simulate_replays_the_task_s_own_steps_exactly(task):
     np.testing.assert_array_equal(env.get_state(), state)
 
 
-def test_a_checkpointed_state_resumes_a_running_episode_exactly_in_a_fresh_env():
-    env = make(goals="per-episode")
+@pytest.mark.parametrize("task", ["button-press-v3", "push-v3"])
+def test_a_checkpointed_state_resumes_a_running_episode_exactly_in_a_fresh_env(task):
+    """push-v3's reset reads the object's height into the target: rebuilding another
+    placement takes Meta-World's whole reset, not reset_model alone."""
+    env = make(task, goals="per-episode")
     env.reset(seed=1)
     rng = np.random.default_rng(0)
     for _ in range(15):
@@ -197,7 +207,7 @@ def test_a_checkpointed_state_resumes_a_running_episode_exactly_in_a_fresh_env()
     saved = env.get_state()
     actions = rng.uniform(-1, 1, (30, 4))
     expected = [env.step(a) for a in actions]
-    fresh = make(goals="per-episode")
+    fresh = make(task, goals="per-episode")
     fresh.reset(seed=9)  # another placement: set_state must rebuild the saved one
     fresh.set_state(saved)
     for a, (obs, reward, terminated, truncated, _) in zip(actions, expected, strict=True):
@@ -263,6 +273,19 @@ def test_fetch_gets_an_exact_model_from_its_own_step_code(env_id):
         state = env.get_state()
         np.testing.assert_array_equal(nxt[0], state)
         np.testing.assert_array_equal(goal[0], obs["achieved_goal"])
+
+
+def test_fetch_steps_and_simulate_take_float64_actions_alike():
+    """A robot env's step keeps the action's dtype; the adapter hands it the box's float32,
+    as simulate does, so a float64 action gives the same next state on both paths."""
+    env = make_fetch()
+    env.reset(seed=1)
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        action = rng.uniform(-1, 1, 4)  # float64
+        nxt, _ = env.simulate(env.get_state()[None], action[None], rng)
+        env.step(action)
+        np.testing.assert_array_equal(nxt[0], env.get_state())
 
 
 def test_fetch_rows_need_the_state_before_the_last_substep():

@@ -253,6 +253,8 @@ class GymGoalEnv(gymnasium.Env):
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         if self._needs_reset:
             raise gymnasium.error.ResetNeeded("Call reset() before step().")
+        # in the action box's dtype, as simulate() steps them (a robot env's step keeps it)
+        action = np.asarray(action, dtype=self.action_space.dtype)
         obs, reward, terminated, truncated, info = self._env.step(action)
         return obs, float(reward), bool(terminated), bool(truncated), self._with_success(info)
 

@@ -129,6 +129,7 @@ class MetaWorldTask(gymnasium.Env):
         )
         self._elapsed = 0
         self._needs_reset = True
+        self._started = False  # get_state works from the first reset on, episode ended or not
         inf = np.full(OBS_DIM, np.inf)
         goal_space = self._env.goal_space
         self.observation_space = spaces.Dict(
@@ -171,6 +172,7 @@ class MetaWorldTask(gymnasium.Env):
         flat, _ = self._env.reset()
         self._elapsed = 0
         self._needs_reset = False
+        self._started = True
         return self._goal_obs(flat), {"is_success": False}
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
@@ -181,6 +183,7 @@ class MetaWorldTask(gymnasium.Env):
         self._elapsed += 1
         success = bool(info["success"])
         truncated = not success and (inner_truncated or self._elapsed >= self.max_episode_steps)
+        self._needs_reset = success or truncated  # (Meta-World's step raises past 500 steps)
         reward = self.config.success_reward if success else self.config.step_reward
         info = dict(info)
         info["is_success"] = success
@@ -252,7 +255,7 @@ class MetaWorldTaskWithModel(MetaWorldTask):
 
     def get_state(self) -> np.ndarray:
         """``[MuJoCo integration state | previous frame | steps | placement]`` (float64)."""
-        if self._needs_reset:
+        if not self._started:
             raise gymnasium.error.ResetNeeded("Call reset() before get_state().")
         return self._model.get()
 
@@ -261,6 +264,7 @@ class MetaWorldTaskWithModel(MetaWorldTask):
         self._model.set(state)
         self._elapsed = int(state[self._model.size + FRAME])
         self._needs_reset = False
+        self._started = True
 
     def simulate(
         self, states: np.ndarray, actions: np.ndarray, rng: np.random.Generator
@@ -276,8 +280,8 @@ class MetaWorldTaskWithModel(MetaWorldTask):
 def _rule(env_id: str) -> SuccessRule:
     if not env_id:
         raise UserError(
-            "A Meta-World env needs its task: name it metaworld:TASK (e.g. "
-            "metaworld:button-press-v3)."
+            "A Meta-World env needs its task: name it metaworld:TASK, TASK one of "
+            f"{', '.join(sorted(SUCCESS_RULES))}."
         )
     rule = SUCCESS_RULES.get(env_id)
     if env_id in UNSUPPORTED:
@@ -393,7 +397,7 @@ class _MetaWorldModel:
             env._last_rand_vec = placement.copy()
             env._freeze_rand_vec = True
             try:
-                env.reset_model()
+                env.reset()  # its reset_model twice around mj_resetData, as a real reset
             finally:
                 env._freeze_rand_vec = frozen
         mj.mj_setState(self.model, env.data, state[: self.size], self.kind)

@@ -48,7 +48,8 @@ def _by_env(
 ETGL_UPDATES = _by_env(10, 10, 20, metaworld=250)
 ETGL_DECAY = _by_env(0.9999988, 0.9999988, 0.9999992, metaworld=0.999998)
 ETGL_BUDGET = _by_env(20, 40, 40, metaworld=60)
-BM_DELTA = _by_env(0.1, 0.2, 0.2)
+# Meta-World: etgl's choice, the density's cell (the authors' code has no buffer model there).
+BM_DELTA = _by_env(0.1, 0.2, 0.2, metaworld=0.02)
 GDRB_BETA_CAPACITY = _by_env(500_000, 500_000, 1_000_000)
 METAWORLD_BETA_CAPACITY = 1_000_000  # agent.py replay_buffer_size (its D_e: short_memory 5e4)
 ETGL_WARMUP = 200_000
@@ -232,20 +233,29 @@ class TablePreset:
             config["schedule"]["warmup"] = VALUE_SETS[value_set]["etgl_warmup"]
         config["schedule"].update(self.schedule_options)
         if family(env) == "metaworld":
-            _metaworld_settings(config, METAWORLD_ETGL if self.etgl else METAWORLD_BASELINE)
+            config["algo"] = {
+                "name": self.algo,
+                **self.strategy_defaults(env, "algo", self.algo, value_set),
+            }
+            _metaworld_settings(config, self._metaworld())
         return config
 
     def strategy_defaults(
         self, env: str, section: str, name: str, value_set: str = DEFAULT_VALUE_SET
     ) -> dict[str, Any]:
-        return strategy_defaults(env, section, name, value_set)
+        values = strategy_defaults(env, section, name, value_set)
+        if section == "algo" and family(env) == "metaworld":  # (also after --algo NAME)
+            algo = self._metaworld()["algo"]
+            values.update({k: v for k, v in algo.items() if k in values})
+        return values
+
+    def _metaworld(self) -> dict[str, dict[str, Any]]:
+        return METAWORLD_ETGL if self.etgl else METAWORLD_BASELINE
 
 
 def _metaworld_settings(config: dict[str, Any], settings: dict[str, dict[str, Any]]) -> None:
-    """The authors' Meta-World values on a composed preset (only keys its sections have: an
-    algorithm without a temperature takes no ``alpha_lr``)."""
+    """The authors' Meta-World schedule and episode length on a composed preset (its
+    algorithm's values come through ``strategy_defaults``, so ``--algo`` keeps them)."""
     config["schedule"].update(METAWORLD_SCHEDULE)
     config.setdefault("env", {}).update(settings.get("env", {}))
     config["schedule"].update(settings["schedule"])
-    algo = config["algo"]
-    algo.update({k: v for k, v in settings["algo"].items() if k in algo})
