@@ -64,6 +64,7 @@ def test_each_rule_gives_the_task_s_own_success_flag_along_its_scripted_policy(t
     from metaworld.policies import ENV_POLICY_MAP
 
     env = make(task)
+    assert isinstance(env, ModelAccess), env.model_access_note  # simulate replays it exactly
     policy = ENV_POLICY_MAP[task]()
     rng = np.random.default_rng(1)
     obs, _ = env.reset(seed=0)
