@@ -951,3 +951,30 @@ def test_bad_explorer_settings_exit_2():
     ):
         result = runner.invoke(app, ["train", *args, "--print-config"])
         assert result.exit_code == 2 and needle in result.output, result.output
+
+
+class PointedMaze(WallMaze):
+    """Wall-maze whose model declares another point for phi: the state moved by (100, 100)."""
+
+    density_point_dim = 2
+
+    def density_points(self, states):
+        return np.asarray(states, dtype=np.float64).reshape(-1, 2)[:, :2] + 100.0
+
+
+def test_density_on_model_counts_the_point_the_model_declares():
+    """phi reads the model's point (Meta-World: the hand), the goal test the achieved goal."""
+    env = PointedMaze()
+    config = ETGreedyConfig(model="env", density_on="model", density=grid_density(), budget=8)
+    explorer = EpsilonTGreedy(config, make_ctx(env))
+    steps = list(loop(explorer, env, 30))
+    density = explorer.density
+    for _, _, next_obs in steps:
+        point = np.asarray(next_obs["achieved_goal"]) + 100.0
+        assert density.value(point[None])[0] >= 1  # counted at the declared point
+        assert density.value(np.asarray(next_obs["achieved_goal"])[None])[0] == 0
+    search = explorer.last_search
+    assert search is not None and search.goals.shape[1] == 4  # [achieved goal | point]
+    np.testing.assert_allclose(search.goals[:, 2:], search.goals[:, :2] + 100.0)
+    with pytest.raises(UserError, match="density_on=achieved_goal"):
+        EpsilonTGreedy(config, make_ctx(WallMaze()))

@@ -218,6 +218,26 @@ def test_a_checkpointed_state_resumes_a_running_episode_exactly_in_a_fresh_env(t
         assert got[1:4] == (reward, terminated, truncated)
 
 
+def test_the_density_point_is_the_hand_as_the_authors_code_counts_it():
+    """The ETGL presets count the hand for phi (explorer.density_on = model): the object an
+    achieved goal follows stays put until touched, so its counts would see no novelty."""
+    from etgl_cli import config as cfg
+
+    config = cfg.resolve(
+        flag_data={"preset": "etgl-model", "env": {"name": "metaworld:button-press-v3"}}
+    )
+    assert config.explorer["density_on"] == "model"
+    env = make()
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_array_equal(env.density_points(env.get_state())[0], obs["observation"][:3])
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        action = rng.uniform(-1, 1, 4)
+        nxt, _ = env.simulate(env.get_state()[None], action[None], rng)
+        obs, *_ = env.step(action)
+        np.testing.assert_array_equal(env.density_points(nxt)[0], obs["observation"][:3])
+
+
 # --------------------------------------------------------------------------- the CLI
 
 

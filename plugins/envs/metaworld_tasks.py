@@ -273,6 +273,14 @@ class MetaWorldTaskWithModel(MetaWorldTask):
         MuJoCo is deterministic, so ``rng`` is not drawn from."""
         return self._model.simulate(states, actions)
 
+    density_point_dim: ClassVar[int] = 3
+
+    def density_points(self, states: np.ndarray) -> np.ndarray:
+        """The hand's position in each state [N, S] -> [N, 3]: what the authors' code counts
+        for epsilon_t-greedy's density on Meta-World (``--set explorer.density_on=model``)."""
+        rows = np.asarray(states, dtype=np.float64).reshape(-1, self._model.width)
+        return rows[:, self._model.size : self._model.size + 3].copy()
+
 
 # --------------------------------------------------------------------------- making the env
 

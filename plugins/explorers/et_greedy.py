@@ -7,6 +7,7 @@ The decisions behind it, with what was measured for them: docs/design-notes.md
 
 from __future__ import annotations
 
+import dataclasses
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -64,6 +65,13 @@ class ETGreedyConfig(ScheduleFields):
     density: dict[str, Any] = Field(
         default_factory=lambda: dict(DEFAULT_DENSITY),
         description="phi: a density estimator {name, ...options} over achieved goals.",
+    )
+    density_on: Literal["achieved_goal", "model"] = Field(
+        "achieved_goal",
+        description="What phi counts: the achieved goal, or the point the env's model "
+        "declares for a state (density_points; Meta-World: the hand, as the authors' code "
+        "counts it, where the achieved goal is an object that stays put until touched).",
+        json_schema_extra=applies_when(model=("env",)),
     )
     delta: float = Field(
         0.1,
@@ -139,6 +147,9 @@ class EpsilonTGreedy(OptionExplorer):
                     "--set explorer.model=buffer (the replay-buffer model B_M) instead."
                 )
             self.model = ctx.model
+            if config.density_on == "model":
+                self.model = _PointedModel.of(ctx.model, ctx.goal_dim, env_name)
+                ctx = dataclasses.replace(ctx, goal_dim=self.model.point_dim, coverage=None)
         elif self.mode == "realtime":
             self.env = env = _reversible_env(ctx, caps, env_name)
             self._get_state = getattr(env, "get_state", None)
@@ -165,12 +176,18 @@ class EpsilonTGreedy(OptionExplorer):
     # ----------------------------------------------------------------- searches
 
     def phi(self, goals: np.ndarray) -> np.ndarray:
+        if isinstance(self.model, _PointedModel):  # search rows: [achieved goal | point]
+            return self.density.value(np.asarray(goals)[..., self.model.goal_dim :])
         return self.density.value(goals)
 
     def _phi_one(self) -> Any:
         """The density's scalar lookup for one search (no visit is counted during a search)."""
         lookup = getattr(self.density, "scalar_lookup", None)
-        return lookup() if lookup is not None else getattr(self.density, "value_one", None)
+        one = lookup() if lookup is not None else getattr(self.density, "value_one", None)
+        if one is None or not isinstance(self.model, _PointedModel):
+            return one
+        g = self.model.goal_dim
+        return lambda row: one(row[:, g:])  # a node's [1, g + d] row
 
     def reaches_goal(self, desired_goal: np.ndarray) -> GoalTest | None:
         """The goal test of one search (None without the goal stop): achieved goals [K, g]
@@ -184,9 +201,10 @@ class EpsilonTGreedy(OptionExplorer):
         desired = np.empty((self.budget + 1, goal.shape[0]))
         desired[:] = goal
         compute_terminated = fns.compute_terminated
+        g = goal.shape[0]
 
         def test(goals: np.ndarray) -> np.ndarray:
-            achieved = np.asarray(goals, dtype=np.float64)
+            achieved = np.asarray(goals, dtype=np.float64)[:, :g]  # (rows may carry points)
             done = compute_terminated(achieved, desired[: achieved.shape[0]], None)
             return np.asarray(done, dtype=bool).reshape(achieved.shape[0])
 
@@ -196,10 +214,14 @@ class EpsilonTGreedy(OptionExplorer):
         reaches_goal = self.reaches_goal(obs["desired_goal"])
         if self.mode == "env":
             parents, actions = draw_plan(self.rng, self.budget, self.low, self.high)
+            state = self.model.get_state()
+            root = obs["achieved_goal"]
+            if isinstance(self.model, _PointedModel):
+                root = np.concatenate([root, self.model.points(state[None])[0]])
             result = search_model(
                 self.model,
-                self.model.get_state(),
-                obs["achieved_goal"],
+                state,
+                root,
                 self.phi,
                 parents,
                 actions,
@@ -286,6 +308,8 @@ class EpsilonTGreedy(OptionExplorer):
                 self.searches[reason] += 1
         if not stored:
             return
+        if isinstance(self.model, _PointedModel):  # the env is at the next state now
+            next_goal = self.model.points(self.model.get_state()[None])
         self.density.increment(next_goal)
         if self.bm is not None:
             self.bm.add(
@@ -382,3 +406,36 @@ def _reversible_env(ctx: BuildContext, caps: frozenset[str], env_name: str) -> R
             "--set explorer.model=buffer instead."
         )
     return env
+
+
+class _PointedModel:
+    """The env's model with each node's density point after its achieved goal (``density_on
+    = "model"``): the search's phi reads the point, its goal test the goal."""
+
+    def __init__(self, model: Any, goal_dim: int, point_dim: int) -> None:
+        self.model = model
+        self.goal_dim = goal_dim
+        self.point_dim = point_dim
+        self.points = model.density_points
+
+    @staticmethod
+    def of(model: Any, goal_dim: int, env_name: str) -> _PointedModel:
+        if not callable(getattr(model, "density_points", None)):
+            raise UserError(
+                f"explorer et-greedy with density_on=model needs the environment's model to "
+                f"declare the point phi counts (density_points(states)), which '{env_name}' "
+                "does not. Use --set explorer.density_on=achieved_goal."
+            )
+        return _PointedModel(model, goal_dim, int(model.density_point_dim))
+
+    def get_state(self) -> np.ndarray:
+        return self.model.get_state()
+
+    def set_state(self, state: np.ndarray) -> None:
+        self.model.set_state(state)
+
+    def simulate(
+        self, states: np.ndarray, actions: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
+        nxt, goals = self.model.simulate(states, actions, rng)
+        return nxt, np.concatenate([goals, self.points(nxt)], axis=1)

@@ -124,8 +124,8 @@ SCHEDULE = {
 # learning rates and tau) for ETGL-DDPG; PG-baselines/main.py (Stable-Baselines3: batch_size,
 # learning_rate for actor and critic, train_freq = 2 steps, SB3's learning_starts 100 and
 # tau 0.005; episodes of Meta-World's own 500 steps) for DDPG, TD3 and SAC. Their density
-# counts the hand's position, MetaGraph.Model((-0.5, 0.5), (0, 1), (-0.5, 0.5), 0.02); etgl's
-# counts the achieved goal, on the same grid.
+# counts the hand's position, MetaGraph.Model((-0.5, 0.5), (0, 1), (-0.5, 0.5), 0.02): so does
+# etgl's with the perfect model (explorer.density_on = "model"), on the same grid.
 METAWORLD_SCHEDULE = {"frames": 2_000_000, "batch_size": 512, "eval_every": 10_000}
 METAWORLD_ETGL = {
     "env": {"max_episode_steps": 100},
@@ -233,6 +233,8 @@ class TablePreset:
             config["schedule"]["warmup"] = VALUE_SETS[value_set]["etgl_warmup"]
         config["schedule"].update(self.schedule_options)
         if family(env) == "metaworld":
+            if config["explorer"].get("model") == "env":  # phi counts the hand (authors' code)
+                config["explorer"]["density_on"] = "model"
             config["algo"] = {
                 "name": self.algo,
                 **self.strategy_defaults(env, "algo", self.algo, value_set),
