@@ -47,3 +47,13 @@ def wrapped_rgb_frame(name: str, render_mode: str | None, inner: Any) -> Any:
     if render_mode != "rgb_array":
         raise RuntimeError(f"{name} was made with render_mode={render_mode!r}, not 'rgb_array'")
     return inner.render()
+
+
+def checked_actions(actions: Any, rows: int, width: int, low: Any, high: Any) -> np.ndarray:
+    """A model's actions for ``rows`` states: [rows, width] float64, no NaN, in the box."""
+    acts = np.asarray(actions, dtype=np.float64).reshape(-1, width)
+    if acts.shape[0] != rows:
+        raise ValueError(f"{rows} states but {acts.shape[0]} actions")
+    if np.isnan(acts).any():
+        raise ValueError("actions contain NaN")
+    return np.clip(acts, low, high)

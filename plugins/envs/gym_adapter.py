@@ -59,7 +59,7 @@ from pydantic import Field, model_serializer
 from etgl_cli.build import env_horizon
 from etgl_cli.config import ConfigModel
 from etgl_cli.errors import UserError, did_you_mean
-from etgl_plugins.envs.common import env_config, wrapped_rgb_frame
+from etgl_plugins.envs.common import checked_actions, env_config, wrapped_rgb_frame
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
 ROBOTICS_HINT = (
@@ -695,12 +695,7 @@ class _Model:
     def simulate(self, states: Any, actions: Any) -> tuple[np.ndarray, np.ndarray]:
         mj, model, data = self.mujoco, self.model, self.scratch
         states = np.ascontiguousarray(states, dtype=np.float64).reshape(-1, self.size)
-        acts = np.asarray(actions, dtype=np.float64).reshape(-1, self.low.shape[0])
-        if acts.shape[0] != states.shape[0]:
-            raise ValueError(f"{states.shape[0]} states but {acts.shape[0]} actions")
-        if np.isnan(acts).any():
-            raise ValueError("actions contain NaN")
-        acts = np.clip(acts, self.low, self.high)
+        acts = checked_actions(actions, states.shape[0], self.low.shape[0], self.low, self.high)
         out = np.empty_like(states)
         goals = np.empty((states.shape[0], self.goal_idx.shape[0]), dtype=np.float64)
         for i in range(states.shape[0]):
@@ -845,12 +840,7 @@ class _RobotModel:
     def simulate(self, states: Any, actions: Any) -> tuple[np.ndarray, np.ndarray]:
         mj, robot, scratch, size = self.mujoco, self.robot, self.scratch, self.size
         rows = self._checked(states)
-        acts = np.asarray(actions, dtype=np.float64).reshape(-1, self.low.shape[0])
-        if acts.shape[0] != rows.shape[0]:
-            raise ValueError(f"{rows.shape[0]} states but {acts.shape[0]} actions")
-        if np.isnan(acts).any():
-            raise ValueError("actions contain NaN")
-        acts = np.clip(acts, self.low, self.high)
+        acts = checked_actions(actions, rows.shape[0], self.low.shape[0], self.low, self.high)
         out = np.empty_like(rows)
         goals = []
         real = robot.data

@@ -37,7 +37,7 @@ from pydantic import Field
 
 from etgl_cli.config import ConfigModel
 from etgl_cli.errors import UserError, did_you_mean
-from etgl_plugins.envs.common import env_config, wrapped_rgb_frame
+from etgl_plugins.envs.common import checked_actions, env_config, wrapped_rgb_frame
 from etgl_plugins.envs.metaworld_rules import SUCCESS_RULES, UNSUPPORTED, SuccessRule
 
 OBS_DIM = 36
@@ -417,12 +417,7 @@ class _MetaWorldModel:
     def simulate(self, states: Any, actions: Any) -> tuple[np.ndarray, np.ndarray]:
         mj, env, scratch = self.mujoco, self.env, self.scratch
         states = np.ascontiguousarray(states, dtype=np.float64).reshape(-1, self.width)
-        acts = np.asarray(actions, dtype=np.float64).reshape(-1, 4)
-        if acts.shape[0] != states.shape[0]:
-            raise ValueError(f"{states.shape[0]} states but {acts.shape[0]} actions")
-        if np.isnan(acts).any():
-            raise ValueError("actions contain NaN")
-        acts = np.clip(acts, -1.0, 1.0)
+        acts = checked_actions(actions, states.shape[0], 4, -1.0, 1.0)
         out = states.copy()
         goals = np.empty((states.shape[0], 3), dtype=np.float64)
         rule, size = self.task.rule, self.size
