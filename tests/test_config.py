@@ -227,13 +227,18 @@ def test_meta_world_presets_take_the_authors_settings():
     etgl = cfg.resolve(
         flag_data={"preset": "etgl-model", "env": {"name": "metaworld:button-press-v3"}}
     )
-    assert etgl.env["max_episode_steps"] == 100
+    # main.py's max_steps = 100 reaches only their Wall-maze: a Meta-World episode is 500 steps
+    assert etgl.env["max_episode_steps"] == 500
     s = etgl.schedule
     assert (s.frames, s.warmup, s.batch_size, s.updates_per_episode) == (2_000_000, 500, 512, 250)
+    assert s.warmup_acting == "actor"  # a0596f9's get_action: no tree during warm-up
+    assert etgl.algo["update_order"] == "actor-first"  # agent.py's update
+    assert etgl.buffer["e_share"] == "authors"  # a0596f9: int(progress * num_updates) from D_e
     assert (s.eval_every, s.eval_episodes) == (10_000, 10)
     assert (etgl.algo["actor_lr"], etgl.algo["critic_lr"], etgl.algo["tau"]) == (4e-4, 1e-3, 0.01)
     explorer = etgl.explorer
     assert (explorer["budget"], explorer["decay"], explorer["floor"]) == (60, 0.999998, 0.01)
+    assert (explorer["stop"], explorer["least"]) == ("goal", "last")  # agent.py's RRT
     assert explorer["density"]["cell"] == 0.02
     assert explorer["density"]["origin"] == [-0.5, 0.0, -0.5]
     assert etgl.buffer["beta_capacity"] == 1_000_000
@@ -255,5 +260,24 @@ def test_meta_world_presets_take_the_authors_settings():
         }
     )  # --algo keeps the preset's Meta-World values
     assert (switched.algo["actor_lr"], switched.algo["tau"]) == (3e-4, 0.005)
+    fifo = cfg.resolve(
+        flag_data={
+            "preset": "etgl-buffer",
+            "algo": {"name": "td3"},
+            "buffer": {"name": "fifo"},
+            "env": {"name": "metaworld:soccer-v3"},
+        }
+    )  # the Meta-World values a switched strategy has a field for, and no others
+    assert (fifo.algo["actor_lr"], fifo.algo["critic_lr"]) == (4e-4, 1e-3)
+    assert "update_order" not in fifo.algo and "e_share" not in fifo.buffer
+    assert fifo.explorer["model"] == "buffer" and fifo.explorer["stop"] == "goal"
+    noisy = cfg.resolve(
+        flag_data={
+            "preset": "etgl-model",
+            "explorer": {"name": "gaussian"},
+            "env": {"name": "metaworld:soccer-v3"},
+        }
+    )
+    assert "stop" not in noisy.explorer
     umaze = cfg.resolve(flag_data={"preset": "etgl-model", "env": {"name": "umaze"}})
     assert umaze.schedule.batch_size == 128 and umaze.explorer["budget"] == 40  # untouched

@@ -14,6 +14,7 @@ from __future__ import annotations
 import copy
 from typing import Any, ClassVar
 
+from etgl_cli import registry
 from etgl_plugins.buffers.gdrb import DEFAULT_BETA_CAPACITY, DEFAULT_BETA_RETENTION
 
 WALLMAZE_FAMILY = ("wallmaze", "wallmaze-s1", "wallmaze-s2")
@@ -119,23 +120,35 @@ SCHEDULE = {
     "eval_every": 100_000,
     "eval_episodes": 10,
 }
-# The authors' Meta-World settings, from their final commit: our_method/main.py (max_frames,
-# batch_size, checkpoints_interval, evaluation_attempts, warm_up, max_steps), agent.py (the
-# learning rates and tau) for ETGL-DDPG; PG-baselines/main.py (Stable-Baselines3: batch_size,
-# learning_rate for actor and critic, train_freq = 2 steps, SB3's learning_starts 100 and
-# tau 0.005; episodes of Meta-World's own 500 steps) for DDPG, TD3 and SAC. Their density
-# counts the hand's position, MetaGraph.Model((-0.5, 0.5), (0, 1), (-0.5, 0.5), 0.02): so does
-# etgl's with the perfect model (explorer.density_on = "model"), on the same grid.
+# The authors' Meta-World settings: our_method/main.py (max_frames, batch_size,
+# checkpoints_interval, evaluation_attempts, warm_up, num_updates) and agent.py (learning
+# rates, tau, the actor's step before the critic's) of their final commit; from a0596f9
+# ("results for our method ... are done"), the state of the main method before the final
+# commit's ablations commented it out: D_e's share int(progress * 250) of the updates and
+# epsilon_t-greedy's warm-up, where the actor acts without noise. main.py's max_steps = 100
+# reaches only their Wall-maze (Env(n=max_steps)); a Meta-World episode runs to its own 500
+# steps (or success), so the 250 updates come to 0.5 per frame, as the baselines' train_freq
+# of 2 steps. PG-baselines/main.py (Stable-Baselines3: batch_size, learning_rate for actor
+# and critic, train_freq = 2 steps, SB3's learning_starts 100 and tau 0.005; episodes of
+# Meta-World's own 500 steps) for DDPG, TD3 and SAC. Their density counts the hand's
+# position, MetaGraph.Model((-0.5, 0.5), (0, 1), (-0.5, 0.5), 0.02): so does etgl's with the
+# perfect model (explorer.density_on = "model"), on the same grid.
 METAWORLD_SCHEDULE = {"frames": 2_000_000, "batch_size": 512, "eval_every": 10_000}
 METAWORLD_ETGL = {
-    "env": {"max_episode_steps": 100},
-    "schedule": {"warmup": 500},
-    "algo": {"actor_lr": 4e-4, "critic_lr": 1e-3, "tau": 0.01},
+    "schedule": {"warmup": 500, "warmup_acting": "actor"},
+    "algo": {"actor_lr": 4e-4, "critic_lr": 1e-3, "tau": 0.01, "update_order": "actor-first"},
+    "buffer": {"e_share": "authors"},
+    # agent.py's RRT on Meta-World: no stop at an unvisited node (only where the model reaches
+    # success), the target the last node of least density by a <= test from the root
+    "explorer": {"stop": "goal", "least": "last"},
 }
 METAWORLD_BASELINE = {
     "schedule": {"warmup": 100, "update_every": 2},
     "algo": {"actor_lr": 3e-4, "critic_lr": 3e-4, "alpha_lr": 3e-4, "tau": 0.005},
 }
+# The sections (and their registry kinds) whose Meta-World values follow a strategy switched
+# by a flag (--algo, --explore, --buffer): a value applies where the strategy has that field.
+STRATEGY_OVERRIDES = {"algo": "algorithms", "explorer": "explorers", "buffer": "buffers"}
 METAWORLD_DENSITY = {"name": "grid", "cell": 0.02, "origin": [-0.5, 0.0, -0.5]}
 
 
@@ -235,10 +248,8 @@ class TablePreset:
         if family(env) == "metaworld":
             if config["explorer"].get("model") == "env":  # phi counts the hand (authors' code)
                 config["explorer"]["density_on"] = "model"
-            config["algo"] = {
-                "name": self.algo,
-                **self.strategy_defaults(env, "algo", self.algo, value_set),
-            }
+            for section in STRATEGY_OVERRIDES:
+                config[section].update(self._metaworld_values(section, config[section]["name"]))
             _metaworld_settings(config, self._metaworld())
         return config
 
@@ -246,18 +257,22 @@ class TablePreset:
         self, env: str, section: str, name: str, value_set: str = DEFAULT_VALUE_SET
     ) -> dict[str, Any]:
         values = strategy_defaults(env, section, name, value_set)
-        if section == "algo" and family(env) == "metaworld":  # (also after --algo NAME)
-            algo = self._metaworld()["algo"]
-            values.update({k: v for k, v in algo.items() if k in values})
+        if section in STRATEGY_OVERRIDES and family(env) == "metaworld":  # (after --algo too)
+            values.update(self._metaworld_values(section, name))
         return values
 
     def _metaworld(self) -> dict[str, dict[str, Any]]:
         return METAWORLD_ETGL if self.etgl else METAWORLD_BASELINE
 
+    def _metaworld_values(self, section: str, name: str) -> dict[str, Any]:
+        """The preset's Meta-World values of ``section`` that strategy ``name`` has fields for."""
+        fields = registry.get(STRATEGY_OVERRIDES[section], name).config_model.model_fields
+        return {k: v for k, v in self._metaworld().get(section, {}).items() if k in fields}
+
 
 def _metaworld_settings(config: dict[str, Any], settings: dict[str, dict[str, Any]]) -> None:
-    """The authors' Meta-World schedule and episode length on a composed preset (its
-    algorithm's values come through ``strategy_defaults``, so ``--algo`` keeps them)."""
+    """The authors' Meta-World schedule (and episode length) on a composed preset (its
+    algorithm's and buffer's values come through ``strategy_defaults``, so flags keep them)."""
     config["schedule"].update(METAWORLD_SCHEDULE)
     config.setdefault("env", {}).update(settings.get("env", {}))
     config["schedule"].update(settings["schedule"])
