@@ -27,7 +27,12 @@ from etgl_plugins.explorers.count_bonus import CountBonus, CountBonusConfig
 from etgl_plugins.explorers.et_greedy import EpsilonTGreedy, ETGreedyConfig
 from etgl_plugins.explorers.ez_greedy import EpsilonZGreedy, EZGreedyConfig
 from etgl_plugins.explorers.gaussian import GaussianConfig, GaussianNoise
-from etgl_plugins.explorers.tree_search import draw_plan, search_buffer, search_model
+from etgl_plugins.explorers.tree_search import (
+    draw_plan,
+    plan_draws,
+    search_buffer,
+    search_model,
+)
 
 # --------------------------------------------------------------------------- fixtures
 
@@ -978,3 +983,87 @@ def test_density_on_model_counts_the_point_the_model_declares():
     np.testing.assert_allclose(search.goals[:, 2:], search.goals[:, :2] + 100.0)
     with pytest.raises(UserError, match="density_on=achieved_goal"):
         EpsilonTGreedy(config, make_ctx(WallMaze()))
+
+
+class LineModel:
+    """A 1-D model by hand: a state x moves to x + a; its achieved goal is x."""
+
+    def simulate(self, states, actions, rng):
+        nxt = np.asarray(states, dtype=np.float64) + np.asarray(actions, dtype=np.float64)
+        return nxt, nxt.copy()
+
+
+def test_a_tree_drops_children_its_box_refuses_and_draws_parents_over_the_kept_nodes():
+    """The authors' RRT skips a node out of its box (the iteration spent) and picks each
+    parent uniformly among the nodes kept: floor(u * kept). Worked by hand below."""
+    draws = np.array([0.0, 0.9, 0.6, 0.99])
+    actions = np.array([[1.0], [-5.0], [2.0], [0.5]], dtype=np.float32)
+    phi = {0.0: 5.0, 1.0: 3.0, 3.0: 1.0}
+
+    def search(admit):
+        return search_model(
+            LineModel(), np.zeros(1), np.zeros(1), lambda g: np.zeros(len(g)), draws, actions,
+            np.random.default_rng(0), batch="nodes", phi_one=lambda g: phi.get(float(g[0, 0]), 9.0),
+            stop_unvisited=False, admit=admit,
+        )  # fmt: skip
+
+    # x = 0 -> (u 0.0: parent 0) 1 kept -> (u 0.9: parent floor(1.8) = 1) -4 dropped ->
+    # (u 0.6: parent floor(1.2) = 1) 3 kept -> (u 0.99: parent floor(2.97) = 2) 3.5 dropped
+    result = search(lambda g: -2.0 <= float(g[0, 0]) <= 3.0)
+    assert result.parents.tolist() == [-1, 0, 1]
+    assert result.goals[:, 0].tolist() == [0.0, 1.0, 3.0]
+    assert (result.reason, result.target) == ("least-phi", 2)
+    assert result.actions[:, 0].tolist() == [1.0, 2.0]  # iterations 0 and 2
+    none = search(lambda g: False)  # nothing kept: the plan's first (uniform) action
+    assert (none.reason, none.target, none.actions.tolist()) == ("random", -1, [[1.0]])
+
+
+def test_a_box_that_keeps_every_node_grows_the_unboxed_tree():
+    env = WallMaze()
+    obs, _ = env.reset(seed=3)
+    root_state, root_goal = env.get_state(), obs["achieved_goal"]
+    low, high = env.action_space.low, env.action_space.high
+
+    def phi_one(goal):
+        return float(np.floor(goal[0]).sum() % 3)
+
+    for seed in range(5):
+        parents, actions = draw_plan(np.random.default_rng(seed), 25, low, high)
+        draws, same_actions = plan_draws(np.random.default_rng(seed), 25, low, high)
+        plain = search_model(
+            env, root_state, root_goal, None, parents, actions, np.random.default_rng(0),
+            batch="nodes", phi_one=phi_one,
+        )  # fmt: skip
+        boxed = search_model(
+            env, root_state, root_goal, None, draws, same_actions, np.random.default_rng(0),
+            batch="nodes", phi_one=phi_one, admit=lambda goal: True,
+        )  # fmt: skip
+        kept = boxed.parents.shape[0]  # (a node search lists its whole plan's parents)
+        assert boxed.parents.tolist() == plain.parents[:kept].tolist()
+        np.testing.assert_array_equal(boxed.goals, plain.goals[:kept])
+        assert (boxed.reason, boxed.target) == (plain.reason, plain.target)
+        np.testing.assert_array_equal(boxed.actions, plain.actions)
+
+
+class BoxedMaze(PointedMaze):
+    """PointedMaze whose model also declares a box for the points (x + 100 at most 101)."""
+
+    density_point_box = ((-1000.0, -1000.0), (101.0, 1000.0))
+
+
+def test_the_explorer_keeps_its_tree_in_the_box_the_model_declares():
+    env = BoxedMaze()
+    config = ETGreedyConfig(model="env", density_on="model", density=grid_density(), budget=30)
+    explorer = EpsilonTGreedy(config, make_ctx(env))
+    searches = 0
+    for _ in loop(explorer, env, 60):
+        search = explorer.last_search
+        if search is not None and search.goals.shape[0] > 1:
+            searches += 1
+            assert (search.goals[1:, 2] <= 101.0).all()  # children: points in the box
+    assert searches
+    config = ETGreedyConfig(
+        model="env", density_on="model", density=grid_density(), budget=30, node_box="none"
+    )
+    explorer = EpsilonTGreedy(config, make_ctx(env))
+    assert explorer.admit is None

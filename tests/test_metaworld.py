@@ -238,6 +238,32 @@ def test_the_density_point_is_the_hand_as_the_authors_code_counts_it():
         np.testing.assert_array_equal(env.density_points(nxt)[0], obs["observation"][:3])
 
 
+def test_the_etgl_tree_keeps_the_hand_in_the_authors_box_on_their_three_tasks():
+    """agent.py's obs_clipping: a node whose hand leaves obs_range is not added."""
+    from etgl_cli import config as cfg
+    from etgl_cli.build import build_components
+    from etgl_plugins.envs.metaworld_tasks import HAND_BOXES
+
+    flags = {"preset": "etgl-model", "env": {"name": "metaworld:window-open-v3"}}
+    parts = build_components(cfg.resolve(flag_data=flags))
+    explorer, env = parts.explorer, parts.env
+    assert explorer.admit is not None
+    low, high = (np.asarray(b) for b in HAND_BOXES["window-open-v3"])
+    obs, _ = env.reset(seed=0)
+    explorer.begin_episode(obs)
+    kept = dropped = 0
+    while obs["observation"][0] > low[0]:  # the hand to the box's x = -0.1 side, and trees
+        explorer.make_option(obs)  # from each state on the way
+        hands = explorer.last_search.goals[1:, 3:]
+        assert ((hands >= low) & (hands <= high)).all()
+        kept += hands.shape[0]
+        dropped += explorer.budget - hands.shape[0]  # (it stops at the goal only)
+        obs, *_ = env.step(np.array([-1.0, 0.0, 0.0, 0.0]))
+    assert kept and dropped
+    plain = cfg.resolve(flag_data={**flags, "env": {"name": "metaworld:button-press-v3"}})
+    assert build_components(plain).explorer.admit is None  # no box for other tasks
+
+
 # --------------------------------------------------------------------------- the CLI
 
 

@@ -47,6 +47,13 @@ FRAME = 18
 TASK_LIMIT = 500
 """Meta-World's ``max_path_length``: its ``step`` refuses to go past it."""
 PROBE_STEPS = 8
+HAND_BOXES: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
+    "button-press-topdown-v3": ((-0.4, 0.2, -0.2), (0.4, 1.0, 0.5)),
+    "soccer-v3": ((-0.3, 0.3, 0.0), (0.3, 1.0, 0.5)),
+    "window-open-v3": ((-0.1, 0.3, -0.1), (0.5, 1.0, 0.5)),
+}
+"""The authors' ``obs_range`` (``our_method/agent.py``, for the v2 tasks): the box of the hand
+(low, high) in which their tree keeps its nodes (``explorer.node_box``)."""
 INSTALL_HINT = (
     "Meta-World pins mujoco 3.3.0, so it lives in its own environment: make setup-metaworld "
     "(then run .venv-metaworld/bin/etgl); docs/environments.md says more."
@@ -274,6 +281,11 @@ class MetaWorldTaskWithModel(MetaWorldTask):
         return self._model.simulate(states, actions)
 
     density_point_dim: ClassVar[int] = 3
+
+    @property
+    def density_point_box(self) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+        """The hand's box for epsilon_t-greedy's nodes (the authors' three tasks), or None."""
+        return HAND_BOXES.get(self.env_id)
 
     def density_points(self, states: np.ndarray) -> np.ndarray:
         """The hand's position in each state [N, S] -> [N, 3]: what the authors' code counts

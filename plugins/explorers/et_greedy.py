@@ -8,6 +8,7 @@ The decisions behind it, with what was measured for them: docs/design-notes.md
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -28,6 +29,7 @@ from etgl_plugins.explorers.tree_search import (
     StopRule,
     TreeResult,
     draw_plan,
+    plan_draws,
     search_buffer,
     search_model,
 )
@@ -72,6 +74,14 @@ class ETGreedyConfig(ScheduleFields):
         "declares for a state (density_points; Meta-World: the hand, as the authors' code "
         "counts it, where the achieved goal is an object that stays put until touched).",
         json_schema_extra=applies_when(model=("env",)),
+    )
+    node_box: Literal["model", "none"] = Field(
+        "model",
+        description="model: a tree drops a node whose density point leaves the box the env's "
+        "model declares (density_point_box; the authors' obs_clipping of the hand on "
+        "button-press-topdown, soccer and window-open), node by node; none: every node stays. "
+        "Nothing to drop where the model declares no box.",
+        json_schema_extra=applies_when(model=("env",), density_on=("model",)),
     )
     delta: float = Field(
         0.1,
@@ -139,6 +149,7 @@ class EpsilonTGreedy(OptionExplorer):
         self.searches = dict.fromkeys(SEARCH_ENDS, 0)
         self.model = None
         self.env = None
+        self.admit: Callable[[np.ndarray], bool] | None = None
         if self.mode == "env":
             if "model" not in caps or ctx.model is None:
                 raise UserError(
@@ -150,6 +161,8 @@ class EpsilonTGreedy(OptionExplorer):
             if config.density_on == "model":
                 self.model = _PointedModel.of(ctx.model, ctx.goal_dim, env_name)
                 ctx = dataclasses.replace(ctx, goal_dim=self.model.point_dim, coverage=None)
+                if config.node_box == "model":
+                    self.admit = self.model.admit
         elif self.mode == "realtime":
             self.env = env = _reversible_env(ctx, caps, env_name)
             self._get_state = getattr(env, "get_state", None)
@@ -213,7 +226,8 @@ class EpsilonTGreedy(OptionExplorer):
     def make_option(self, obs: Obs) -> np.ndarray:
         reaches_goal = self.reaches_goal(obs["desired_goal"])
         if self.mode == "env":
-            parents, actions = draw_plan(self.rng, self.budget, self.low, self.high)
+            draw = draw_plan if self.admit is None else plan_draws  # (the same draws)
+            parents, actions = draw(self.rng, self.budget, self.low, self.high)
             state = self.model.get_state()
             root = obs["achieved_goal"]
             if isinstance(self.model, _PointedModel):
@@ -231,6 +245,7 @@ class EpsilonTGreedy(OptionExplorer):
                 stop_unvisited=self.stop_unvisited,
                 reaches_goal=reaches_goal,
                 least=self.least,
+                admit=self.admit,
             )
         else:
             assert self.bm is not None
@@ -417,6 +432,8 @@ class _PointedModel:
         self.goal_dim = goal_dim
         self.point_dim = point_dim
         self.points = model.density_points
+        box = getattr(model, "density_point_box", None)
+        self.admit = None if box is None else _box_test(goal_dim, *box)
 
     @staticmethod
     def of(model: Any, goal_dim: int, env_name: str) -> _PointedModel:
@@ -439,3 +456,15 @@ class _PointedModel:
     ) -> tuple[np.ndarray, np.ndarray]:
         nxt, goals = self.model.simulate(states, actions, rng)
         return nxt, np.concatenate([goals, self.points(nxt)], axis=1)
+
+
+def _box_test(goal_dim: int, low: Any, high: Any) -> Callable[[np.ndarray], bool]:
+    """A node row [1, g + d] -> whether its point lies in [low, high] (bounds included)."""
+    lo = [float(v) for v in low]
+    hi = [float(v) for v in high]
+
+    def inside(row: np.ndarray) -> bool:
+        point = row[0, goal_dim:].tolist()
+        return all(a <= v <= b for a, v, b in zip(lo, point, hi, strict=True))
+
+    return inside

@@ -34,9 +34,10 @@ class TreeResult:
     """The option a search returns and the tree it grew (for tests and diagnostics).
 
     ``actions`` float32 [L, act_dim] (root -> target); ``target`` the node the option leads
-    to (-1: past a frontier node); ``reason`` "goal" | "unvisited" | "least-phi" | "random" |
-    "frontier" (``SEARCH_ENDS``); ``parents`` int64 [nodes] (parents[0] = -1); ``goals``
-    [nodes, g] and ``phi`` [nodes] of the computed nodes (NaN phi where a node was never computed);
+    to (-1: past a frontier node, or none kept); ``reason`` "goal" | "unvisited" |
+    "least-phi" | "random" | "frontier" (``SEARCH_ENDS``); ``parents`` int64 [nodes]
+    (parents[0] = -1); ``goals`` [nodes, g] and ``phi`` [nodes] of the computed nodes (NaN
+    phi where a node was never computed);
     ``states`` [nodes, S] (perfect model only). The tree arrays are built on first access:
     the explorer only needs ``actions``.
     """
@@ -88,11 +89,19 @@ def draw_plan(
     """Parents (node n+1's parent uniform on 0..n) and iid uniform actions, float32 [N, A]."""
     # floor(u * (n + 1)) for u ~ U[0, 1): uniform on 0..n (rng.integers with an array of
     # bounds is ~10x slower)
+    parent_draws, actions = plan_draws(rng, budget, low, high)
+    return (parent_draws * np.arange(1, budget + 1)).astype(np.int64), actions
+
+
+def plan_draws(
+    rng: np.random.Generator, budget: int, low: np.ndarray, high: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``draw_plan``'s draws before they become parents: u ~ U[0, 1) per iteration (its parent
+    is floor(u * nodes so far), uniform over the tree grown until then) and the actions."""
     draws = rng.random(budget * (1 + low.shape[0]))
-    parents = (draws[:budget] * np.arange(1, budget + 1)).astype(np.int64)
     span = np.asarray(high, np.float64) - low
     actions = (low + span * draws[budget:].reshape(budget, -1)).astype(np.float32)
-    return parents, actions
+    return draws[:budget], actions
 
 
 def least_node(phi: np.ndarray, least: LeastRule = "first") -> int:
@@ -157,18 +166,26 @@ def search_model(
     stop_unvisited: bool = True,
     reaches_goal: GoalTest | None = None,
     least: LeastRule = "first",
+    admit: Callable[[np.ndarray], bool] | None = None,
 ) -> TreeResult:
     """Algorithm 1 on a perfect model, with the plan from ``draw_plan`` (see module doc).
 
     ``phi_one(goal [1, g]) -> float`` is an optional scalar form of ``phi`` for ``nodes``.
     ``stop_unvisited`` stops at the first child with phi = 0; ``reaches_goal`` (None: no goal
-    stop) stops at the first child at the goal; ``least`` picks the least-phi node.
+    stop) stops at the first child at the goal; ``least`` picks the least-phi node. With
+    ``admit(goal [1, g]) -> bool`` a child it refuses is not added (its iteration is spent),
+    node by node; ``parents`` are then ``plan_draws``' uniforms, not node indices.
     """
     rules: dict[str, Any] = {
         "stop_unvisited": stop_unvisited,
         "reaches_goal": reaches_goal,
         "least": least,
     }
+    if admit is not None:
+        one = phi_one if phi_one is not None else (lambda goal: float(phi(goal)[0]))
+        return _search_admitted(
+            model, root_state, root_goal, one, parents, actions, rng, admit, **rules
+        )
     if batch == "nodes":
         one = phi_one if phi_one is not None else (lambda goal: float(phi(goal)[0]))
         return _search_nodes(model, root_state, root_goal, one, parents, actions, rng, **rules)
@@ -278,6 +295,61 @@ def _search_nodes(
     if reaches_goal is not None:
         at_goal = first_goal(reaches_goal, np.concatenate(goal_rows[1:]))
     option, target, reason = _nodes_option(parent_of, actions, rng, at_goal, stop, best)
+    return TreeResult(option, target, reason, [-1, *parent_of], goal_rows, values, rows)
+
+
+def _search_admitted(
+    model: Any,
+    root_state: np.ndarray,
+    root_goal: np.ndarray,
+    phi_one: Callable[[np.ndarray], float],
+    parent_draws: np.ndarray,
+    actions: np.ndarray,
+    rng: np.random.Generator,
+    admit: Callable[[np.ndarray], bool],
+    *,
+    stop_unvisited: bool = True,
+    reaches_goal: GoalTest | None = None,
+    least: LeastRule = "first",
+) -> TreeResult:
+    """``_search_nodes`` where a child ``admit`` refuses is dropped, as the authors' RRT drops
+    a node out of its observation box: the iteration is spent, and each iteration's parent is
+    uniform over the nodes kept so far (floor(u * kept)). With every child admitted it grows
+    ``_search_nodes``' tree. If none is kept, the option is the plan's first action (uniform,
+    as theirs)."""
+    rows = [np.asarray(root_state, dtype=np.float64)[None]]
+    goal_rows = [np.asarray(root_goal, dtype=np.float64)[None]]
+    values = [phi_one(goal_rows[0])]
+    best, best_value = 0, values[0]
+    action_rows = actions.astype(np.float64)[:, None, :]
+    parent_of: list[int] = []
+    kept: list[int] = []  # the plan's action of each kept node
+    stop = 0
+    last = least == "last"
+    for i, u in enumerate(parent_draws.tolist()):
+        parent = int(u * len(rows))
+        nxt, goal = model.simulate(rows[parent], action_rows[i], rng)
+        if not admit(goal):
+            continue
+        rows.append(nxt)
+        goal_rows.append(goal)
+        parent_of.append(parent)
+        kept.append(i)
+        node = len(rows) - 1
+        value = phi_one(goal)
+        values.append(value)
+        if value == 0.0 and stop_unvisited:
+            stop = node
+            break
+        if value < best_value or (last and value == best_value):
+            best, best_value = node, value
+    if not kept:  # the authors' code: one uniform random action (the plan's first is one)
+        return TreeResult(actions[:1], -1, "random", [-1], goal_rows, values, rows)
+    at_goal = 0
+    if reaches_goal is not None:
+        at_goal = first_goal(reaches_goal, np.concatenate(goal_rows[1:]))
+    node_actions = actions[np.asarray(kept, dtype=np.int64)]
+    option, target, reason = _nodes_option(parent_of, node_actions, rng, at_goal, stop, best)
     return TreeResult(option, target, reason, [-1, *parent_of], goal_rows, values, rows)
 
 
