@@ -68,6 +68,9 @@ def test_ddpg_preset_defaults_for_wallmaze_and_mujoco_noise():
     assert wall.schedule.updates_per_episode == 20 and wall.schedule.warmup == 200_000
     umaze = cfg.resolve(flag_data={**DDPG, "env": {"name": "umaze"}})
     assert umaze.explorer == {"name": "gaussian", "sigma": [0.3, 0.05], "noise_probability": 1.0}
+    # the point robot's (move, turn) pair fits no other action: elsewhere one sigma for all
+    fetch = cfg.resolve(flag_data={"preset": "ddpg-her", "env": {"name": "gym:FetchPush-v4"}})
+    assert fetch.explorer["sigma"] == 0.2
 
 
 def test_presets_carry_per_environment_values_into_switched_strategies():

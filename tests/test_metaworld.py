@@ -369,6 +369,9 @@ def test_a_fetch_episode_resumes_exactly_in_a_fresh_env():
         np.testing.assert_array_equal(fresh.step(a)[0]["achieved_goal"], goal)
 
 
-def test_train_etgl_with_her_on_fetch_push_writes_metrics(tmp_path):
-    rows = train_briefly(tmp_path / "fetch", "gym:FetchPush-v4", "etgl-model-her", 300, 100)
+@pytest.mark.parametrize("preset", ["etgl-model-her", "ddpg-her"])
+def test_train_with_her_on_fetch_push_writes_metrics(tmp_path, preset):
+    """Both HER presets train out of the box on Fetch's 4-D actions (ddpg-her's noise is
+    one sigma for every dimension there, not the point robot's pair)."""
+    rows = train_briefly(tmp_path / "fetch", "gym:FetchPush-v4", preset, 300, 100)
     assert rows and int(rows[-1]["frames"]) >= 300 and int(rows[-1]["updates"]) > 0

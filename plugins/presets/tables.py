@@ -79,8 +79,10 @@ VALUE_SET_NAMES = tuple(VALUE_SETS)
 DEFAULT_VALUE_SET = "fidelity"
 GDRB_E_CAPACITY = 50_000
 # Table 5.3 (DDPG variants) and 5.1.
-# Meta-World: PG-baselines/main.py's NormalActionNoise, sigma 0.15 on every action.
-ACTION_NOISE = _by_env(0.2, [0.3, 0.05], [0.3, 0.05], metaworld=0.15)
+# Meta-World: PG-baselines/main.py's NormalActionNoise, sigma 0.15 on every action. Other
+# envs (gym:, Fetch, a plugin's): one sigma for every action dimension, since the point
+# robot's (move, turn) pair fits no other action; 0.2, OpenAI baselines' HER noise_eps on Fetch.
+ACTION_NOISE = _by_env(0.2, [0.3, 0.05], [0.3, 0.05], other=0.2, metaworld=0.15)
 HER_K = _by_env(5, 4, 4)
 COUNT_BETA = _by_env(25.0, 5.0, 5.0)
 COUNT_INCREMENT = _by_env(0.001, 0.01, 0.1)
