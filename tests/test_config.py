@@ -282,5 +282,17 @@ def test_meta_world_presets_take_the_authors_settings():
         }
     )
     assert "stop" not in noisy.explorer
+    tree = cfg.resolve(
+        flag_data={
+            "preset": "ddpg",
+            "explorer": {"name": "et-greedy"},
+            "env": {"name": "metaworld:soccer-v3"},
+        }
+    )  # a baseline with the explorer switched in grows the same tree
+    assert (tree.explorer["stop"], tree.explorer["least"], tree.explorer["budget"]) == (
+        "goal",
+        "last",
+        60,
+    )
     umaze = cfg.resolve(flag_data={"preset": "etgl-model", "env": {"name": "umaze"}})
     assert umaze.schedule.batch_size == 128 and umaze.explorer["budget"] == 40  # untouched

@@ -136,15 +136,18 @@ SCHEDULE = {
 # position, MetaGraph.Model((-0.5, 0.5), (0, 1), (-0.5, 0.5), 0.02): so does etgl's with the
 # perfect model (explorer.density_on = "model"), on the same grid.
 METAWORLD_SCHEDULE = {"frames": 2_000_000, "batch_size": 512, "eval_every": 10_000}
+# agent.py's RRT on Meta-World: no stop at an unvisited node (only where the model reaches
+# success), the target the last node of least density by a <= test from the root; every
+# preset's epsilon_t-greedy takes it (a baseline with the explorer switched in, too).
+METAWORLD_TREE = {"stop": "goal", "least": "last"}
 METAWORLD_ETGL = {
     "schedule": {"warmup": 500, "warmup_acting": "actor"},
     "algo": {"actor_lr": 4e-4, "critic_lr": 1e-3, "tau": 0.01, "update_order": "actor-first"},
     "buffer": {"e_share": "authors"},
-    # agent.py's RRT on Meta-World: no stop at an unvisited node (only where the model reaches
-    # success), the target the last node of least density by a <= test from the root
-    "explorer": {"stop": "goal", "least": "last"},
+    "explorer": METAWORLD_TREE,
 }
 METAWORLD_BASELINE = {
+    "explorer": METAWORLD_TREE,
     "schedule": {"warmup": 100, "update_every": 2},
     "algo": {"actor_lr": 3e-4, "critic_lr": 3e-4, "alpha_lr": 3e-4, "tau": 0.005},
 }
