@@ -171,6 +171,15 @@ class Explorer(Stateful, Protocol):
         ...
 
 
+@runtime_checkable
+class CountsOtherSteps(Protocol):
+    """An explorer told of the steps taken without asking it: the actor's during warm-up
+    (``schedule.warmup_acting = "actor"``) and the evaluation episodes' (the authors' epsilon
+    decays on those as well)."""
+
+    def other_steps(self, steps: int) -> None: ...
+
+
 # --------------------------------------------------------------------------- replay
 
 

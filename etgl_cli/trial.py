@@ -31,7 +31,7 @@ from etgl_cli.build import Components, build_components
 from etgl_cli.config import RunConfig
 from etgl_cli.coverage import VisitGrid, effective_threshold
 from etgl_cli.errors import UserError
-from etgl_cli.protocols import Transition
+from etgl_cli.protocols import CountsOtherSteps, Transition
 from etgl_cli.records import EPISODE_COLUMNS, METRIC_COLUMNS, Sink, TensorBoardSink
 from etgl_cli.run_folder import (
     NonFiniteError,
@@ -120,22 +120,23 @@ class LoopState:
 
 def evaluate(
     comps: Components, episodes: int, seed: int | None, actor: str = "online"
-) -> tuple[float, float]:
-    """Success rate and mean return of the deterministic policy on the evaluation env
+) -> tuple[float, float, int]:
+    """Success rate, mean return and steps of the deterministic policy on the evaluation env
     (``actor``: the online actor, or the target one: ``schedule.eval_actor``)."""
     env = comps.eval_env
     policy = comps.algo.target_policy() if actor == "target" else comps.algo.policy()
-    successes = 0
+    successes = steps = 0
     total_return = 0.0
     for i in range(episodes):
         obs, _ = env.reset(seed=seed if i == 0 else None)
         while True:
             obs, reward, terminated, truncated, info = env.step(policy(obs))
             total_return += float(reward)
+            steps += 1
             if terminated or truncated:
                 successes += bool(info.get("is_success", terminated))
                 break
-    return successes / episodes, total_return / episodes
+    return successes / episodes, total_return / episodes, steps
 
 
 def check_video_settings(config: RunConfig, comps: Components) -> None:
@@ -337,9 +338,11 @@ class Trial:
         policy = algo.policy()
         behaviour = getattr(algo, "behaviour_policy", algo.policy)()
         episode_return = 0.0
+        actor_steps = 0  # warm-up steps the explorer was not asked for
         while True:
             if s.frames < schedule.warmup and schedule.warmup_acting == "actor":
                 action, stored, exploratory = policy(obs), True, False
+                actor_steps += 1
             else:
                 choice = explorer.act(obs, behaviour)
                 action, stored, exploratory = choice.action, choice.stored, choice.exploratory
@@ -359,6 +362,8 @@ class Trial:
             if terminated or truncated:
                 break
             obs = next_obs
+        if actor_steps and isinstance(explorer, CountsOtherSteps):
+            explorer.other_steps(actor_steps)
         success = bool(info.get("is_success", terminated))
         s.episodes += 1
         length = builder.length
@@ -428,12 +433,14 @@ class Trial:
 
     def record_eval(self) -> None:
         comps, s, schedule = self.comps, self.state, self.config.schedule
-        success, mean_return = evaluate(
+        success, mean_return, steps = evaluate(
             comps,
             schedule.eval_episodes,
             self.eval_seed if not s.evals else None,
             schedule.eval_actor,
         )
+        if isinstance(comps.explorer, CountsOtherSteps):
+            comps.explorer.other_steps(steps)
         s.evals.append((success, mean_return))
         wall = self.wall_s()
         losses = (

@@ -242,6 +242,7 @@ def test_meta_world_presets_take_the_authors_settings():
     explorer = etgl.explorer
     assert (explorer["budget"], explorer["decay"], explorer["floor"]) == (60, 0.999998, 0.01)
     assert (explorer["stop"], explorer["least"]) == ("goal", "last")  # agent.py's RRT
+    assert explorer["decay_on"] == "every-step"  # its get_action, on every call
     assert explorer["density"]["cell"] == 0.02
     assert explorer["density"]["origin"] == [-0.5, 0.0, -0.5]
     assert etgl.buffer["beta_capacity"] == 1_000_000

@@ -126,3 +126,49 @@ def test_eval_actor_target_is_refused_where_there_is_no_target_actor(tmp_path):
     with pytest.raises(UserError, match="needs an algorithm with a target actor"):
         Trial.start(config, tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+def test_decay_on_every_step_also_decays_epsilon_on_actor_warm_up_and_evaluation_steps(
+    tmp_path, monkeypatch
+):
+    """The authors' get_action decays epsilon on every call: warm-up and evaluation steps too."""
+    import etgl_cli.trial as trial_module
+    from etgl_plugins.explorers.options import OptionExplorer
+
+    told: list[int] = []
+    evaluated: list[int] = []
+    real_other_steps, real_evaluate = OptionExplorer.other_steps, trial_module.evaluate
+
+    def other_steps(self, steps):
+        told.append(steps)
+        real_other_steps(self, steps)
+
+    def evaluate(*args, **kwargs):
+        result = real_evaluate(*args, **kwargs)
+        evaluated.append(result[2])
+        return result
+
+    monkeypatch.setattr(OptionExplorer, "other_steps", other_steps)
+    monkeypatch.setattr(trial_module, "evaluate", evaluate)
+    settings = [
+        "schedule.frames=400",
+        "schedule.warmup=150",
+        "schedule.warmup_acting=actor",
+        "schedule.eval_every=200",
+        "explorer.decay=0.99",
+    ]
+    for decay_on in ("every-step", "decisions"):
+        told.clear()
+        evaluated.clear()
+        trial = Trial.start(
+            _config(*settings, f"explorer.decay_on={decay_on}"), tmp_path / decay_on
+        )
+        trial.run()
+        explorer = trial.comps.explorer
+        # 150 warm-up steps by the actor (the first episode's 100, then 50), then each evaluation
+        assert told[:2] == [100, 50] and told[2:] == evaluated and len(evaluated) == 2
+        steps = explorer.decisions + (sum(told) if decay_on == "every-step" else 0)
+        expected = 1.0
+        for _ in range(steps):
+            expected = max(expected * 0.99, 0.01)
+        assert explorer.epsilon == expected

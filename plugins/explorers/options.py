@@ -4,7 +4,7 @@ explorer that, with probability epsilon, runs an option (an action sequence, ope
 from __future__ import annotations
 
 from collections import deque
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from pydantic import Field
@@ -25,6 +25,12 @@ class ScheduleFields(ConfigModel):
         0.9999988, gt=0.0, le=1.0, description="epsilon *= decay after every decision."
     )
     floor: float = Field(0.01, ge=0.0, le=1.0, description="epsilon never decays below this.")
+    decay_on: Literal["decisions", "every-step"] = Field(
+        "decisions",
+        description="decisions: epsilon decays after each of the explorer's decisions in "
+        "training (the thesis); every-step: also after each warm-up step the actor takes "
+        "and each evaluation step, as the authors' get_action decays on every call.",
+    )
 
 
 class OptionExplorer:
@@ -37,6 +43,7 @@ class OptionExplorer:
         self.epsilon = float(config.epsilon)
         self.decay = float(config.decay)
         self.floor = float(config.floor)
+        self.decays_elsewhere = config.decay_on == "every-step"
         self.low = np.asarray(ctx.action_low, dtype=np.float32)
         self.high = np.asarray(ctx.action_high, dtype=np.float32)
         self.act_dim = int(ctx.act_dim)
@@ -56,6 +63,16 @@ class OptionExplorer:
         if explore:
             self.options += 1
         return explore
+
+    def other_steps(self, steps: int) -> None:
+        """Steps taken without a decision here (warm-up by the actor, evaluation): epsilon
+        decays once for each with ``decay_on = "every-step"``."""
+        if not self.decays_elsewhere:
+            return
+        epsilon, decay, floor = self.epsilon, self.decay, self.floor
+        for _ in range(steps):  # one by one, as decide(): the same floats
+            epsilon = max(epsilon * decay, floor)
+        self.epsilon = epsilon
 
     def random_action(self) -> np.ndarray:
         """Uniform in the action box (low + span * U[0, 1); ~5x faster than rng.uniform)."""

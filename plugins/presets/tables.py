@@ -137,9 +137,10 @@ SCHEDULE = {
 # perfect model (explorer.density_on = "model"), on the same grid.
 METAWORLD_SCHEDULE = {"frames": 2_000_000, "batch_size": 512, "eval_every": 10_000}
 # agent.py's RRT on Meta-World: no stop at an unvisited node (only where the model reaches
-# success), the target the last node of least density by a <= test from the root; every
-# preset's epsilon_t-greedy takes it (a baseline with the explorer switched in, too).
-METAWORLD_TREE = {"stop": "goal", "least": "last"}
+# success), the target the last node of least density by a <= test from the root; its
+# get_action decays epsilon on every call (warm-up and evaluation steps too). Every preset's
+# epsilon_t-greedy takes them (a baseline with the explorer switched in, too).
+METAWORLD_TREE = {"stop": "goal", "least": "last", "decay_on": "every-step"}
 METAWORLD_ETGL = {
     "schedule": {"warmup": 500, "warmup_acting": "actor"},
     "algo": {"actor_lr": 4e-4, "critic_lr": 1e-3, "tau": 0.01, "update_order": "actor-first"},
