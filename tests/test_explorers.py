@@ -1067,3 +1067,8 @@ def test_the_explorer_keeps_its_tree_in_the_box_the_model_declares():
     )
     explorer = EpsilonTGreedy(config, make_ctx(env))
     assert explorer.admit is None
+    levels = ETGreedyConfig(
+        model="env", density_on="model", density=grid_density(), budget=30, batch="levels"
+    )
+    with pytest.raises(UserError, match="node by node"):
+        EpsilonTGreedy(levels, make_ctx(env))

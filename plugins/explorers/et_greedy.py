@@ -163,6 +163,13 @@ class EpsilonTGreedy(OptionExplorer):
                 ctx = dataclasses.replace(ctx, goal_dim=self.model.point_dim, coverage=None)
                 if config.node_box == "model":
                     self.admit = self.model.admit
+                if self.admit is not None and config.batch == "levels":
+                    raise UserError(
+                        f"explorer et-greedy on '{env_name}' drops tree nodes outside the box "
+                        "its model declares, which grows a tree node by node, not level by "
+                        "level. Use --set explorer.batch=nodes, or --set explorer.node_box=none "
+                        "to keep every node."
+                    )
         elif self.mode == "realtime":
             self.env = env = _reversible_env(ctx, caps, env_name)
             self._get_state = getattr(env, "get_state", None)
