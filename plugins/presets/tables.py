@@ -140,15 +140,15 @@ METAWORLD_SCHEDULE = {"frames": 2_000_000, "batch_size": 512, "eval_every": 10_0
 # success), the target the last node of least density by a <= test from the root; its
 # get_action decays epsilon on every call (warm-up and evaluation steps too). Every preset's
 # epsilon_t-greedy takes them (a baseline with the explorer switched in, too).
-METAWORLD_TREE = {"stop": "goal", "least": "last", "decay_on": "every-step"}
+METAWORLD_EXPLORER = {"stop": "goal", "least": "last", "decay_on": "every-step"}
 METAWORLD_ETGL = {
     "schedule": {"warmup": 500, "warmup_acting": "actor"},
     "algo": {"actor_lr": 4e-4, "critic_lr": 1e-3, "tau": 0.01, "update_order": "actor-first"},
     "buffer": {"e_share": "authors"},
-    "explorer": METAWORLD_TREE,
+    "explorer": METAWORLD_EXPLORER,
 }
 METAWORLD_BASELINE = {
-    "explorer": METAWORLD_TREE,
+    "explorer": METAWORLD_EXPLORER,
     "schedule": {"warmup": 100, "update_every": 2},
     "algo": {"actor_lr": 3e-4, "critic_lr": 3e-4, "alpha_lr": 3e-4, "tau": 0.005},
 }
@@ -277,8 +277,7 @@ class TablePreset:
 
 
 def _metaworld_settings(config: dict[str, Any], settings: dict[str, dict[str, Any]]) -> None:
-    """The authors' Meta-World schedule (and episode length) on a composed preset (its
-    algorithm's and buffer's values come through ``strategy_defaults``, so flags keep them)."""
+    """The authors' Meta-World schedule on a composed preset (its strategies' values come
+    through ``strategy_defaults``, so flags that switch a strategy keep them)."""
     config["schedule"].update(METAWORLD_SCHEDULE)
-    config.setdefault("env", {}).update(settings.get("env", {}))
     config["schedule"].update(settings["schedule"])
