@@ -369,6 +369,41 @@ def test_a_fetch_episode_resumes_exactly_in_a_fresh_env():
         np.testing.assert_array_equal(fresh.step(a)[0]["achieved_goal"], goal)
 
 
+@pytest.mark.parametrize("env_id", ["FetchPush-v4", "FetchReach-v4", "FetchSlide-v4"])
+def test_fetch_declares_its_gripper_as_the_density_point(env_id):
+    """epsilon_t-greedy counts Fetch's gripper (its observation's grip_pos) on a 0.02 m grid:
+    a tree moves the gripper while the object a Push's achieved goal follows stays put, and
+    the point robot's 0.5 cell would hold the whole workspace."""
+    from etgl_cli import config as cfg
+
+    config = cfg.resolve(flag_data={"preset": "etgl-model-her", "env": {"name": f"gym:{env_id}"}})
+    assert config.explorer["density_on"] == "model"
+    assert config.explorer["density"]["cell"] == 0.02
+    env = make_fetch(env_id)
+    assert env.density_point_dim == 3
+    obs, _ = env.reset(seed=4)
+    point = env.density_points(env.get_state()[None])[0]
+    np.testing.assert_array_equal(point, obs["observation"][:3])
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        action = rng.uniform(-1, 1, 4).astype(np.float32)
+        nxt, _ = env.simulate(env.get_state()[None], action[None], rng)
+        obs, *_ = env.step(action)
+        np.testing.assert_array_equal(env.density_points(nxt)[0], obs["observation"][:3])
+
+
+def test_pick_and_place_counts_the_gripper_where_it_is_after_the_step():
+    """PickAndPlace's observation reads the gripper from before the step's last substep; the
+    density point is where it is after the step, about a millimetre on."""
+    env = make_fetch("FetchPickAndPlace-v4")
+    env.reset(seed=0)
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        obs, *_ = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+        point = env.density_points(env.get_state()[None])[0]
+        assert 0 < np.abs(point - obs["observation"][:3]).max() < 5e-3
+
+
 @pytest.mark.parametrize("preset", ["etgl-model-her", "ddpg-her"])
 def test_train_with_her_on_fetch_push_writes_metrics(tmp_path, preset):
     """Both HER presets train out of the box on Fetch's 4-D actions (ddpg-her's noise is

@@ -214,7 +214,10 @@ class GymGoalEnv(gymnasium.Env):
             self.model_access_note = _Model.establish(self, found, obs, config.goal_from_qpos)
         elif robot is not None:
             self.model_access_note = _RobotModel.establish(self, robot)
-        if isinstance(getattr(self, "_model", None), (_Model, _RobotModel)):
+        model = getattr(self, "_model", None)
+        if isinstance(model, _RobotModel) and model.hand_site is not None:
+            self.__class__ = GymRobotEnvWithHand  # a gripper site: its position can be phi's
+        elif isinstance(model, (_Model, _RobotModel)):
             self.__class__ = GymGoalEnvWithModel  # the model-access methods exist only here
 
     # ----------------------------------------------------------------- gymnasium API
@@ -326,6 +329,21 @@ class GymGoalEnvWithModel(GymGoalEnv):
         deterministic, so ``rng`` is not drawn from.
         """
         return self._model.simulate(states, actions)
+
+
+class GymRobotEnvWithHand(GymGoalEnvWithModel):
+    """A Gymnasium-Robotics robot env with a gripper site (Fetch's ``robot0:grip``): its model
+    also declares the gripper's position as a density point, so epsilon_t-greedy can count the
+    hand (``explorer.density_on = "model"``), as the authors' code does on Meta-World."""
+
+    _model: _RobotModel
+    density_point_dim: ClassVar[int] = 3
+    density_point_box: ClassVar[None] = None
+
+    def density_points(self, states: np.ndarray) -> np.ndarray:
+        """The gripper's position in each state row [N, S] -> [N, 3]: the one the observation
+        shows (``observation[:3]`` on Fetch)."""
+        return self._model.hand_positions(states)
 
 
 # --------------------------------------------------------------------------- making the env
@@ -720,6 +738,9 @@ def _goal_matches(achieved: Any, qpos: Any, idx: list[int]) -> bool:
 # --------------------------------------------------------------------------- robot envs
 
 
+HAND_SITE = "robot0:grip"  # Fetch's gripper site (gymnasium_robotics fetch_env.py's grip_pos)
+
+
 def _find_robot(base: Any) -> Any | None:
     """Gymnasium-Robotics' ``MujocoRobotEnv`` (Fetch, the Shadow hand) whose physics step is the
     stock ``n_substeps`` mj_steps, else None."""
@@ -758,6 +779,9 @@ class _RobotModel:
         self.high = np.asarray(act.high, dtype=np.float64)
         self.before_last = np.zeros(self.size)
         self.stepped = False
+        site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, HAND_SITE)
+        self.hand_site = None if site < 0 else int(site)
+        self.kinematics = mujoco.MjData(self.model)  # hand_positions' own scratch
         robot._mujoco_step = self._recording_step
 
     @staticmethod
@@ -821,6 +845,22 @@ class _RobotModel:
             mj.mj_setState(self.model, data, row[1 + size :], self.kind)
             mj.mj_forward(self.model, data)
             mj.mj_setState(self.model, data, row[1 + size :], self.kind)  # (the warm start)
+
+    def hand_positions(self, states: Any) -> np.ndarray:
+        """The hand site's position in each row [N, 3], by forward kinematics of the state
+        after the step. Fetch's observed ``grip_pos`` is this where the gripper is blocked
+        (Reach, Push, Slide: their step callback recomputes positions); PickAndPlace's
+        observation reads positions from before the last substep (about 1 mm off)."""
+        if self.hand_site is None:
+            raise ValueError(f"this robot has no {HAND_SITE!r} site")
+        mj, size, data = self.mujoco, self.size, self.kinematics
+        rows = self._checked(states)
+        out = np.empty((rows.shape[0], 3))
+        for i, row in enumerate(rows):
+            mj.mj_setState(self.model, data, row[1 + size :], self.kind)
+            mj.mj_kinematics(self.model, data)
+            out[i] = data.site_xpos[self.hand_site]
+        return out
 
     def restore(self, state: Any) -> None:
         row = self._checked(state)[0]

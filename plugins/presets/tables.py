@@ -22,11 +22,14 @@ WALLMAZE_FAMILY = ("wallmaze", "wallmaze-s1", "wallmaze-s2")
 
 def family(env: str) -> str:
     """``wallmaze`` for Wall-maze and its variants, ``pointpush``, ``umaze``, ``metaworld``
-    for Meta-World's tasks (metaworld:TASK); else ``mujoco``."""
+    for Meta-World's tasks (metaworld:TASK), ``fetch`` for Gymnasium-Robotics' Fetch tasks
+    (gym:Fetch...); else ``mujoco``."""
     if env in WALLMAZE_FAMILY:
         return "wallmaze"
     if env.startswith("metaworld:"):
         return "metaworld"
+    if env.startswith("gym:Fetch"):
+        return "fetch"
     return env if env in ("umaze", "pointpush") else "mujoco"
 
 
@@ -40,6 +43,7 @@ def _by_env(
         "pointpush": pointpush,
         "mujoco": mujoco,
         "metaworld": mujoco if metaworld is None else metaworld,
+        "fetch": mujoco,
     }
 
 
@@ -49,8 +53,9 @@ def _by_env(
 ETGL_UPDATES = _by_env(10, 10, 20, metaworld=250)
 ETGL_DECAY = _by_env(0.9999988, 0.9999988, 0.9999992, metaworld=0.999998)
 ETGL_BUDGET = _by_env(20, 40, 40, metaworld=60)
-# Meta-World: etgl's choice, the density's cell (the authors' code has no buffer model there).
-BM_DELTA = _by_env(0.1, 0.2, 0.2, metaworld=0.02)
+# Meta-World and Fetch: etgl's choice, the density's cell (the authors' code has no buffer
+# model there).
+BM_DELTA = {**_by_env(0.1, 0.2, 0.2, metaworld=0.02), "fetch": 0.02}
 GDRB_BETA_CAPACITY = _by_env(500_000, 500_000, 1_000_000)
 METAWORLD_BETA_CAPACITY = 1_000_000  # agent.py replay_buffer_size (its D_e: short_memory 5e4)
 ETGL_WARMUP = 200_000
@@ -156,6 +161,14 @@ METAWORLD_BASELINE = {
 # by a flag (--algo, --explore, --buffer): a value applies where the strategy has that field.
 STRATEGY_OVERRIDES = {"algo": "algorithms", "explorer": "explorers", "buffer": "buffers"}
 METAWORLD_DENSITY = {"name": "grid", "cell": 0.02, "origin": [-0.5, 0.0, -0.5]}
+# Fetch (not in the thesis or the authors' code): the authors' manipulator grid, 0.02 m cells,
+# counting the gripper where the perfect model declares it (as their Meta-World counts the
+# hand), since a Fetch object stays put while a tree moves the gripper alone; the point
+# robot's 0.5 cell would hold Fetch's whole workspace (the buffer model's delta is 0.02 too).
+FETCH_DENSITY = {"name": "grid", "cell": 0.02}
+# The families whose perfect model counts a declared point (a hand) for phi, not the goal.
+HAND_DENSITY_FAMILIES = ("metaworld", "fetch")
+DENSITIES = {"metaworld": METAWORLD_DENSITY, "fetch": FETCH_DENSITY}
 
 
 def strategy_values(
@@ -165,7 +178,7 @@ def strategy_values(
     ``value_set`` picks between the values the text and the authors' code disagree on."""
     f = family(env)
     gdrb = VALUE_SETS[value_set]["gdrb"]
-    density = METAWORLD_DENSITY if f == "metaworld" else {"name": "grid", "cell": 0.5}
+    density = DENSITIES.get(f, {"name": "grid", "cell": 0.5})
     return {
         "algo": {
             name: {k: v for k, v in algo.items() if k != "name"} for name, algo in ALGOS.items()
@@ -251,9 +264,9 @@ class TablePreset:
         if self.etgl:
             config["schedule"]["warmup"] = VALUE_SETS[value_set]["etgl_warmup"]
         config["schedule"].update(self.schedule_options)
+        if family(env) in HAND_DENSITY_FAMILIES and config["explorer"].get("model") == "env":
+            config["explorer"]["density_on"] = "model"  # phi counts the hand (authors' code)
         if family(env) == "metaworld":
-            if config["explorer"].get("model") == "env":  # phi counts the hand (authors' code)
-                config["explorer"]["density_on"] = "model"
             for section in STRATEGY_OVERRIDES:
                 config[section].update(self._metaworld_values(section, config[section]["name"]))
             _metaworld_settings(config, self._metaworld())
