@@ -6,6 +6,10 @@ what is arithmetic).
 
     python benchmarks/bench_population_update.py --ks 1,2,5,10,20 --rounds 40
     python benchmarks/bench_population_update.py --algo td3 --ks 1,5,10   # or --algo sac
+    python benchmarks/bench_population_update.py --ks 10,20 --allocator glibc   # run beside held
+
+``--allocator glibc`` leaves glibc's default thresholds (``keep_freed_memory`` not applied), to
+measure what holding freed memory gains; run it alternately with the default, ``held``.
 
 The networks are the presets' (3 x 128 ReLU layers, batch 128, preact_l2 = 1e-3, the main
 job's); only the update is timed (acting, envs and the explorer are not batched yet).
@@ -20,6 +24,7 @@ from types import SimpleNamespace
 import numpy as np
 import torch
 
+from etgl_cli.algorithms import population as population_module
 from etgl_cli.algorithms.ddpg import DDPG, DDPGConfig
 from etgl_cli.algorithms.population import stacked_population
 from etgl_cli.algorithms.sac import SAC, SACConfig
@@ -73,11 +78,17 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=40)
     parser.add_argument("--batch", type=int, default=128)
     parser.add_argument("--algo", choices=tuple(ALGOS), default="ddpg")
+    parser.add_argument("--allocator", choices=("held", "glibc"), default="held")
     args = parser.parse_args()
+    if args.allocator == "glibc":  # before any population exists, so nothing was set yet
+        population_module.keep_freed_memory = lambda: False
     torch.set_num_threads(1)
     algo, config = ALGOS[args.algo]
     rng = np.random.default_rng(0)
-    print(f"machine: {machine()}; torch {torch.__version__}, 1 thread; {args.algo}")
+    print(
+        f"machine: {machine()}; torch {torch.__version__}, 1 thread; {args.algo}; "
+        f"allocator: {args.allocator}"
+    )
     single = algo(config, member_ctx(0))
     for batch in (8, args.batch, 4 * args.batch):
         data = [random_targets(rng, batch) for _ in range(args.rounds)]

@@ -10,6 +10,8 @@ step count and target networks do not move. The update is the one of its algorit
 
 from __future__ import annotations
 
+import ctypes
+import platform
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -26,6 +28,23 @@ from etgl_cli.protocols import Targets
 
 ADAM_BETAS = (0.9, 0.999)  # torch.optim.Adam's defaults, which DDPG uses
 ADAM_EPS = 1e-8
+# glibc's mallopt parameters, and what a stacked update sets them to (keep_freed_memory)
+M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD = -1, -2, -3
+HELD_MEMORY = {M_MMAP_THRESHOLD: 32 << 20, M_TRIM_THRESHOLD: 256 << 20, M_TOP_PAD: 64 << 20}
+
+
+def keep_freed_memory() -> bool:
+    """Have glibc keep freed blocks for reuse instead of returning them to the system.
+
+    A stacked update's temporaries are K x 128 x 128 floats (640 KiB at K = 10), above glibc's
+    mmap and trim thresholds, so each came back as fresh pages that fault on first touch:
+    at K = 10 that cost 12-26% of the update (``benchmarks/bench_population_update.py
+    --allocator glibc`` beside the default). Process-wide, numbers unchanged; a no-op (False)
+    off glibc."""
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return False
+    libc = ctypes.CDLL(None)
+    return all(libc.mallopt(param, value) == 1 for param, value in HELD_MEMORY.items())
 
 
 # How a member's parameter maps into its rows of a stacked one: (the member's parameter, its
@@ -117,6 +136,10 @@ class MaskedAdam:
         self.steps = torch.zeros(len(optimizers), dtype=torch.float64)
         self.exp_avg = [torch.zeros_like(p, requires_grad=False) for p in self.params]
         self.exp_avg_sq = [torch.zeros_like(p, requires_grad=False) for p in self.params]
+        # the step's two temporaries per parameter, kept: K x 128 x 128 floats fresh from the
+        # allocator on every step cost more than the arithmetic (page faults)
+        self._denom = [torch.empty_like(p, requires_grad=False) for p in self.params]
+        self._delta = [torch.empty_like(p, requires_grad=False) for p in self.params]
         for k, (per_param, opt) in enumerate(zip(stacked.views, optimizers, strict=True)):
             rows = stacked.member_rows(k)
             for i, (param, to_rows, _) in enumerate(per_param):
@@ -157,14 +180,18 @@ class MaskedAdam:
         correction2_sqrt = (1 - beta2**steps).sqrt()
         every = bool(mask.all())  # the usual case: no member is masked, no torch.where
         row_mask = mask.repeat_interleave(rows)
-        for p, g, m, v in zip(self.params, grads, self.exp_avg, self.exp_avg_sq, strict=True):
+        buffers = zip(self._denom, self._delta, strict=True)
+        moments = zip(self.params, grads, self.exp_avg, self.exp_avg_sq, buffers, strict=True)
+        for p, g, m, v, (denom, delta) in moments:
             shape = (-1,) + (1,) * (p.dim() - 1)
             step_size = (self.lr / correction1).float().view(shape)
-            if every:
+            if every:  # (the same operations, in the same order, as below; in place)
                 m.lerp_(g, 1 - beta1)
                 v.mul_(beta2).addcmul_(g, g, value=1 - beta2)
-                denom = (v.sqrt() / correction2_sqrt.float().view(shape)).add_(ADAM_EPS)
-                p.sub_(step_size * m / denom)
+                torch.sqrt(v, out=denom)
+                denom.div_(correction2_sqrt.float().view(shape)).add_(ADAM_EPS)
+                torch.mul(m, step_size, out=delta)
+                p.sub_(delta.div_(denom))
                 continue
             on = row_mask.view(shape)
             m.copy_(torch.where(on, m.lerp(g, 1 - beta1), m))
@@ -195,6 +222,7 @@ class _StackedActorCritic:
         configs = {m.config.model_dump_json() for m in members}
         if len(configs) != 1:
             raise ValueError("a population's members share one algorithm config")
+        keep_freed_memory()
         self.members = list(members)
         self.config = members[0].config
         self.actor = StackedNet.of([m.actor.net for m in members], trainable=True)
