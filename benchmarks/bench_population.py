@@ -3,6 +3,7 @@ of the same seeds, side by side in one process on one torch thread.
 
     python benchmarks/bench_population.py --k 10 --frames 30000 --warmup 5000
     python benchmarks/bench_population.py --k 4 --frames 10000 --warmup 2000 --configs wallmaze:ddpg
+    python benchmarks/bench_population.py --k 10 --configs wallmaze:ddpg --device cuda
 
 Each case trains the same seeds twice: one after another as single runs, then as one
 population; the ratio is population frames per CPU-second over the single runs'.
@@ -39,11 +40,12 @@ def singles(config, seeds: list[int], root: Path) -> tuple[int, float]:
     return frames, time.process_time() - start
 
 
-def population(config, seeds: list[int], root: Path) -> tuple[int, float]:
-    start = time.process_time()
+def population(config, seeds: list[int], root: Path, device: str) -> tuple[int, float, float]:
+    start, wall = time.process_time(), time.perf_counter()
     dirs = [root / f"pop-s{seed}" for seed in seeds]
-    results = Population.start(config, seeds, dirs).run()
-    return sum(r.frames for r in results), time.process_time() - start
+    results = Population.start(config, seeds, dirs, device=device).run()
+    frames = sum(r.frames for r in results)
+    return frames, time.process_time() - start, time.perf_counter() - wall
 
 
 def main() -> None:
@@ -52,20 +54,30 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=30_000)
     parser.add_argument("--warmup", type=int, default=5_000)
     parser.add_argument("--configs", default=",".join(CONFIGS), help="env:preset, ...")
+    parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     args = parser.parse_args()
     torch.set_num_threads(1)
     seeds = list(range(args.k))
-    print(f"K = {args.k}, {args.frames:,} frames each ({args.warmup:,} warm-up), one thread")
-    print("| env:preset | single runs (frames/CPU-s) | population (frames/CPU-s) | ratio |")
-    print("| --- | ---: | ---: | ---: |")
+    print(
+        f"K = {args.k}, {args.frames:,} frames each ({args.warmup:,} warm-up), one thread; "
+        f"the population's update on {args.device}"
+    )
+    print(
+        "| env:preset | single runs (frames/CPU-s) | population (frames/CPU-s) | ratio "
+        "| population (frames/wall-s) |"
+    )
+    print("| --- | ---: | ---: | ---: | ---: |")
     for case in args.configs.split(","):
         env, preset = case.split(":")
         config = config_for(env, preset, args.frames, args.warmup)
         with tempfile.TemporaryDirectory() as folder:
             f_single, cpu_single = singles(config, seeds, Path(folder))
-            f_pop, cpu_pop = population(config, seeds, Path(folder))
+            f_pop, cpu_pop, wall_pop = population(config, seeds, Path(folder), args.device)
         rate_single, rate_pop = f_single / cpu_single, f_pop / cpu_pop
-        print(f"| {case} | {rate_single:,.0f} | {rate_pop:,.0f} | {rate_pop / rate_single:.2f}x |")
+        print(
+            f"| {case} | {rate_single:,.0f} | {rate_pop:,.0f} | {rate_pop / rate_single:.2f}x "
+            f"| {f_pop / wall_pop:,.0f} |"
+        )
 
 
 if __name__ == "__main__":

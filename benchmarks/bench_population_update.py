@@ -8,6 +8,11 @@ what is arithmetic).
     python benchmarks/bench_population_update.py --algo td3 --ks 1,5,10   # or --algo sac
     python benchmarks/bench_population_update.py --ks 10,20 --allocator glibc   # run beside held
 
+``--device cuda`` puts the population's stacked update on the GPU (the single runs stay on the
+CPU) and times both in wall milliseconds, the GPU synchronised before each clock read:
+
+    python benchmarks/bench_population_update.py --ks 1,10,64 --device cuda
+
 ``--allocator glibc`` leaves glibc's default thresholds (``keep_freed_memory`` not applied), to
 measure what holding freed memory gains; run it alternately with the default, ``held``.
 
@@ -64,12 +69,17 @@ def random_targets(rng: np.random.Generator, batch: int) -> Targets:
     )
 
 
-def cpu_ms_per_update(step, batches: list, count: int) -> float:
+def cpu_ms_per_update(step, batches: list, count: int, clock=time.process_time) -> float:
     step(batches[0])  # warm the kernels
-    start = time.process_time()
+    start = clock()
     for batch in batches[1:]:
         step(batch)
-    return 1e3 * (time.process_time() - start) / (count * (len(batches) - 1))
+    return 1e3 * (clock() - start) / (count * (len(batches) - 1))
+
+
+def synchronised_wall_clock() -> float:
+    torch.cuda.synchronize()
+    return time.perf_counter()
 
 
 def main() -> None:
@@ -79,7 +89,13 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=128)
     parser.add_argument("--algo", choices=tuple(ALGOS), default="ddpg")
     parser.add_argument("--allocator", choices=("held", "glibc"), default="held")
+    parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     args = parser.parse_args()
+    if args.device == "cuda" and not torch.cuda.is_available():
+        raise SystemExit("--device cuda: torch sees no CUDA GPU here")
+    # on the GPU, wall time (the CPU waits while it works); on the CPU, CPU time
+    clock = synchronised_wall_clock if args.device == "cuda" else time.process_time
+    unit = "wall ms" if args.device == "cuda" else "CPU ms"
     if args.allocator == "glibc":  # before any population exists, so nothing was set yet
         population_module.keep_freed_memory = lambda: False
     torch.set_num_threads(1)
@@ -87,26 +103,28 @@ def main() -> None:
     rng = np.random.default_rng(0)
     print(
         f"machine: {machine()}; torch {torch.__version__}, 1 thread; {args.algo}; "
-        f"allocator: {args.allocator}"
+        f"allocator: {args.allocator}; population on {args.device}"
+        + (f" ({torch.cuda.get_device_name()})" if args.device == "cuda" else "")
     )
     single = algo(config, member_ctx(0))
     for batch in (8, args.batch, 4 * args.batch):
         data = [random_targets(rng, batch) for _ in range(args.rounds)]
-        ms = cpu_ms_per_update(single.update, data, 1)
-        print(f"single run, batch {batch:>4}: {ms:6.2f} CPU ms per update")
-    print("\nCPU ms per member-update:")
+        ms = cpu_ms_per_update(single.update, data, 1, clock)
+        print(f"single run, batch {batch:>4}: {ms:6.2f} {unit} per update")
+    print(f"\n{unit} per member-update:")
     print(f"{'K':>3} {'K single runs':>15} {'population':>12} {'ratio':>6}")
     for k in (int(v) for v in args.ks.split(",")):
         data = [[random_targets(rng, args.batch) for _ in range(k)] for _ in range(args.rounds)]
         singles = [algo(config, member_ctx(seed)) for seed in range(k)]
-        population = stacked_population([algo(config, member_ctx(seed)) for seed in range(k)])
+        members = [algo(config, member_ctx(seed)) for seed in range(k)]
+        population = stacked_population(members, args.device)
 
         def each(row: list, singles: list = singles) -> None:
             for algo, batch in zip(singles, row, strict=True):
                 algo.update(batch)
 
-        alone = cpu_ms_per_update(each, data, k)
-        together = cpu_ms_per_update(population.update, data, k)
+        alone = cpu_ms_per_update(each, data, k, clock)
+        together = cpu_ms_per_update(population.update, data, k, clock)
         print(f"{k:>3} {alone:>15.2f} {together:>12.2f} {alone / together:>5.2f}x")
 
 

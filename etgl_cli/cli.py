@@ -144,6 +144,15 @@ SeedsOpt = Annotated[
         "their DDPG updates stacked; a run folder per seed (with --out DIR: DIR/s<seed>).",
     ),
 ]
+DeviceOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--device",
+        help="Where a population's stacked update runs (with --seeds, or --resume of a "
+        "population folder): cpu (the default) or cuda (the GPU; acting, envs and explorers "
+        "stay on the CPU).",
+    ),
+]
 TrackOpt = Annotated[
     str | None,
     typer.Option(
@@ -204,6 +213,7 @@ def train(
     checkpoint_every: CheckpointOpt = None,
     resume: ResumeOpt = None,
     seeds: SeedsOpt = None,
+    device: DeviceOpt = None,
 ) -> None:
     """Train one agent and write its run folder (config, metrics, episodes, checkpoint)."""
     given = dict(locals())
@@ -211,12 +221,13 @@ def train(
     from etgl_cli.records import ProgressSink
 
     if resume is not None:  # all but --frames and --quiet belong to the run being resumed
-        kept = ("resume", "frames", "quiet")
+        kept = ("resume", "frames", "quiet", "device")
         _refuse_beside_resume(*((FLAG_NAMES[k], v) for k, v in given.items() if k not in kept))
         members = _population_members(resume)
         if members:
-            _resume_population(resume, members, frames)
+            _resume_population(resume, members, frames, device or "cpu")
             return
+        _refuse_single_device(device)
         trial = _resume_trial(resume, frames, quiet, ProgressSink)
     else:
         if video_every is not None:  # before MuJoCo is imported: it picks its GL then
@@ -233,6 +244,7 @@ def train(
         if seeds is not None:
             _train_population(run_config, seeds, given, quiet)
             return
+        _refuse_single_device(device)
         trial = _start_trial(run_config, out, quiet, ProgressSink)
     if trial is not None:
         _run_and_report(trial, quiet)
@@ -241,6 +253,7 @@ def train(
 # train's parameters as their flags (for --resume's refusals) and those build_config takes.
 FLAG_NAMES = {
     "seeds": "--seeds",
+    "device": "--device",
     "set_": "--set",
     "print_config": "--print-config",
     "video_every": "--video-every",
@@ -281,7 +294,8 @@ def _train_population(run_config: Any, text: str, given: dict[str, Any], quiet: 
         else default_run_dir(run_config.model_copy(update={"seed": seed}))
         for seed in seeds
     ]
-    population = Population.start(run_config, seeds, dirs, unique=out is None)
+    device = given["device"] or "cpu"
+    population = Population.start(run_config, seeds, dirs, unique=out is None, device=device)
     if not quiet:
         console.print(
             f"[bold]etgl train[/] a population of {len(seeds)} seeds ({text}) of "
@@ -325,7 +339,9 @@ def _population_members(folder: Path) -> list[Path]:
     )
 
 
-def _resume_population(folder: Path, members: list[Path], frames: int | None) -> None:
+def _resume_population(
+    folder: Path, members: list[Path], frames: int | None, device: str = "cpu"
+) -> None:
     """``--resume DIR`` of a population folder: its unfinished members as one population."""
     from etgl_cli.population import run_or_resume_population
     from etgl_cli.run_folder import comparable
@@ -345,7 +361,7 @@ def _resume_population(folder: Path, members: list[Path], frames: int | None) ->
     )
     try:
         pairs = list(zip(configs, members, strict=True))
-        outcomes, stopped = run_or_resume_population(pairs, frames)
+        outcomes, stopped = run_or_resume_population(pairs, frames, device)
     except TrialFailed as failure:
         err_console.print(f"error: {failure}", markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(1) from None
@@ -418,6 +434,15 @@ def _run_and_report(trial: Any, quiet: bool) -> None:
         err_console.print(f"error: {failure}", markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(1) from None
     _print_summary(result, trial.run_dir, quiet)
+
+
+def _refuse_single_device(device: str | None) -> None:
+    if device is not None:
+        raise UserError(
+            f"--device {device} places a population's stacked update (--seeds); a single "
+            "run's update stays on the CPU, where one small network's update is fastest. "
+            "Give --seeds, or leave --device out."
+        )
 
 
 def _refuse_beside_resume(*flags: tuple[str, Any]) -> None:

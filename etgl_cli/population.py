@@ -19,6 +19,8 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from etgl_cli import registry
 from etgl_cli.algorithms.population import STACKED, stacked_population
 from etgl_cli.config import SECTIONS, RunConfig
@@ -55,6 +57,26 @@ def check_population(config: RunConfig, seeds: list[int]) -> None:
     check_stackable(config, "--seeds trains a population", "Use --seed for one run at a time.")
 
 
+DEVICES = ("cpu", "cuda")
+
+
+def check_device(device: str) -> None:
+    """Where a population's stacked update can run here; else one paragraph."""
+    if device not in DEVICES:
+        raise UserError(f"--device {device!r}: give one of {', '.join(DEVICES)}.")
+    if device == "cuda" and not torch.cuda.is_available():
+        build = (
+            "a CPU-only build"
+            if torch.version.cuda is None
+            else f"built for CUDA {torch.version.cuda}"
+        )
+        raise UserError(
+            f"--device cuda: torch {torch.__version__} ({build}) sees no CUDA GPU on this "
+            "machine. Run on a machine with an NVIDIA GPU and a CUDA build of torch, or leave "
+            "--device out (the update then runs on the CPU)."
+        )
+
+
 def check_stackable(config: RunConfig, what: str, instead: str) -> None:
     """A population needs an algorithm with a stacked update; else one paragraph."""
     algo = registry.get(SECTIONS["algo"], config.algo["name"]).obj
@@ -69,9 +91,10 @@ def check_stackable(config: RunConfig, what: str, instead: str) -> None:
 class Population:
     """K trials of one config (seeds differ) with their DDPG updates stacked."""
 
-    def __init__(self, trials: list[Trial]) -> None:
+    def __init__(self, trials: list[Trial], device: str = "cpu") -> None:
         self.trials = trials
-        self.stacked = stacked_population([t.comps.algo for t in trials])
+        self.stacked = stacked_population([t.comps.algo for t in trials], device)
+        self.on_cpu = self.stacked.device.type == "cpu"
         self.failed: dict[Path, str] = {}
         self.results: list[TrialResult] = []  # the finished members' so far
 
@@ -84,10 +107,13 @@ class Population:
         sinks: list[list[Any]] | None = None,
         *,
         unique: bool = False,
+        device: str = "cpu",
     ) -> Population:
         """The members' trials (``run_dirs``: one each; ``unique``: a taken name gets a
-        suffix), every check made before the first folder is written."""
+        suffix), every check made before the first folder is written; ``device``: where the
+        stacked update runs (acting, envs and explorers stay on the CPU)."""
         check_population(config, seeds)
+        check_device(device)
         for run_dir in run_dirs if not unique else []:
             RunFolder.check_new(run_dir)
         trials: list[Trial] = []
@@ -97,7 +123,7 @@ class Population:
                 trials.append(
                     Trial.start(member_config(config, seed), run_dir, extra, unique=unique)
                 )
-            return cls(trials)
+            return cls(trials, device)
         except BaseException:  # member k failed to start: members 0..k-1 leave nothing behind
             for trial in trials:
                 trial.folder.discard()
@@ -158,7 +184,7 @@ class Population:
                     targets[k] = trial.comps.returns.targets(samples[k])
             for k, stats in enumerate(self.stacked.update(targets)):
                 if stats is not None:
-                    self.trials[k].updated(samples[k], stats)
+                    self.trials[k].updated(samples[k], stats if self.on_cpu else _on_cpu(stats))
         self.stacked.write_back()
         going = []
         for trial in active:
@@ -186,8 +212,14 @@ class Population:
             raise stops[0]
 
 
+def _on_cpu(stats: dict[str, Any]) -> dict[str, Any]:
+    """A member's update statistics from the GPU: the buffer's feedback and the loss sums
+    are numpy and floats on the CPU."""
+    return {k: v.cpu() if isinstance(v, torch.Tensor) else v for k, v in stats.items()}
+
+
 def run_or_resume_population(
-    members: list[tuple[RunConfig, Path]], frames: int | None = None
+    members: list[tuple[RunConfig, Path]], frames: int | None = None, device: str = "cpu"
 ) -> tuple[dict[Path, Any], TrialInterrupted | None]:
     """Each member's folder as ``run_or_resume`` has it, the unfinished members trained as one
     population (``frames``: a new, larger total). Returns member folder -> its ``TrialResult``
@@ -196,6 +228,7 @@ def run_or_resume_population(
     those are missing from the outcomes)."""
     from etgl_cli.trial import open_trial
 
+    check_device(device)
     outcomes: dict[Path, Any] = {}
     trials: list[Trial] = []
     try:
@@ -211,7 +244,7 @@ def run_or_resume_population(
         raise
     if not trials:
         return outcomes, None
-    population = Population(trials)
+    population = Population(trials, device)
     stopped = None
     try:
         population.run()

@@ -306,3 +306,28 @@ def test_a_population_has_glibc_hold_freed_memory_for_its_temporaries():
     whose fresh pages cost a stacked update at K = 10 12-26% of its time."""
     assert keep_freed_memory() is True
     assert HELD_MEMORY[M_MMAP_THRESHOLD] <= 32 << 20
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
+def test_the_stacked_update_keeps_every_tensor_on_its_device(algo):
+    """--device cuda moves the stacked networks, Adam and batches to the GPU. On the meta
+    device (shapes, no data) any tensor left on the CPU raises, so this checks the placement
+    without a GPU: members with Adam states already, a masked member, TD3's and SAC's draws."""
+    kinds = {
+        "ddpg": (DDPG, DDPGConfig(hidden=[16, 16])),
+        "td3": (TD3, TD3Config(hidden=[16, 16])),
+        "sac": (SAC, SACConfig(hidden=[16, 16])),
+    }
+    kind, config = kinds[algo]
+    members = [kind(config, member_ctx(seed)) for seed in range(3)]
+    for member in members:  # Adam states to carry over
+        member.update(random_targets(np.random.default_rng(0), 16))
+    population = stacked_population(members, device="meta")
+    rng = np.random.default_rng(1)
+    for masked in (None, 0):
+        targets = [random_targets(rng, 16) for _ in range(3)]
+        if masked is not None:
+            targets[masked] = None
+        out = population.update(targets)
+        assert out[1] is not None and out[1]["td_error"].device.type == "meta"
+    assert all(p.device.type == "meta" for p in population.actor.params())

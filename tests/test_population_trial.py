@@ -7,6 +7,7 @@ import csv
 from pathlib import Path
 
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from etgl_cli.cli import app
@@ -91,6 +92,13 @@ def test_bad_populations_are_refused_with_one_paragraph(tmp_path: Path, monkeypa
         (["--seeds", "0..2", "--seed", "1"], "give one of them"),
         (["--seeds", "two"], "is not a list of seeds"),
         (["--seeds", "0,0"], "a seed is given twice"),
+        (["--device", "cuda"], "a single run's update stays on the CPU"),
+        (["--seeds", "0,1", "--device", "tpu"], "give one of cpu, cuda"),
+        *(
+            [(["--seeds", "0,1", "--device", "cuda"], "sees no CUDA GPU on this machine")]
+            if not torch.cuda.is_available()
+            else []
+        ),
     ):
         result = runner.invoke(app, ["train", *ARGS, *args, "--out", str(tmp_path / "p")])
         assert result.exit_code == 2, (args, result.output)

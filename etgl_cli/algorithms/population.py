@@ -47,6 +47,8 @@ def keep_freed_memory() -> bool:
     return all(libc.mallopt(param, value) == 1 for param, value in HELD_MEMORY.items())
 
 
+Device = str | torch.device  # where a population's stacked update runs ("cpu", "cuda")
+
 # How a member's parameter maps into its rows of a stacked one: (the member's parameter, its
 # value as those rows, and the inverse). A Linear's weight [out, in] is one [in, out] row; a
 # twin critic's [2, in, out] weight is two rows as it is.
@@ -78,17 +80,21 @@ class StackedNet:
     rows: int = 1
 
     @classmethod
-    def of(cls, nets: Sequence[nn.Sequential], trainable: bool) -> StackedNet:
-        return cls._stacked([_linear_views(n) for n in nets], trainable, rows=1)
+    def of(cls, nets: Sequence[nn.Sequential], trainable: bool, device: Device) -> StackedNet:
+        return cls._stacked([_linear_views(n) for n in nets], trainable, 1, device)
 
     @classmethod
-    def of_twins(cls, critics: Sequence[TwinCritic], trainable: bool) -> StackedNet:
-        return cls._stacked([_twin_views(c) for c in critics], trainable, rows=2)
+    def of_twins(cls, critics: Sequence[TwinCritic], trainable: bool, device: Device) -> StackedNet:
+        return cls._stacked([_twin_views(c) for c in critics], trainable, 2, device)
 
     @classmethod
-    def _stacked(cls, views: list[list[ParamView]], trainable: bool, rows: int) -> StackedNet:
+    def _stacked(
+        cls, views: list[list[ParamView]], trainable: bool, rows: int, device: Device
+    ) -> StackedNet:
         stacked = [
-            torch.cat([to_rows(param.detach()) for param, to_rows, _ in per_param]).contiguous()
+            torch.cat([to_rows(param.detach()) for param, to_rows, _ in per_param])
+            .to(device)
+            .contiguous()
             for per_param in zip(*views, strict=True)
         ]
         for t in stacked:
@@ -162,12 +168,12 @@ class MaskedAdam:
             for i, (param, _, from_rows) in enumerate(per_param):
                 opt.state[param] = {
                     "step": torch.tensor(float(self.steps[k])),
-                    "exp_avg": from_rows(self.exp_avg[i][rows]).clone(
-                        memory_format=torch.contiguous_format
-                    ),
-                    "exp_avg_sq": from_rows(self.exp_avg_sq[i][rows]).clone(
-                        memory_format=torch.contiguous_format
-                    ),
+                    "exp_avg": from_rows(self.exp_avg[i][rows])
+                    .to(param.device)
+                    .clone(memory_format=torch.contiguous_format),
+                    "exp_avg_sq": from_rows(self.exp_avg_sq[i][rows])
+                    .to(param.device)
+                    .clone(memory_format=torch.contiguous_format),
                 }
 
     @torch.no_grad()
@@ -179,24 +185,27 @@ class MaskedAdam:
         correction1 = 1 - beta1**steps  # [K * rows], in float64 as torch computes it
         correction2_sqrt = (1 - beta2**steps).sqrt()
         every = bool(mask.all())  # the usual case: no member is masked, no torch.where
-        row_mask = mask.repeat_interleave(rows)
+        device = self.params[0].device  # the counts stay on the CPU; the factors go there
+        step_sizes = (self.lr / correction1).float().to(device)
+        correction2_sqrt = correction2_sqrt.float().to(device)
+        row_mask = mask.repeat_interleave(rows).to(device)
         buffers = zip(self._denom, self._delta, strict=True)
         moments = zip(self.params, grads, self.exp_avg, self.exp_avg_sq, buffers, strict=True)
         for p, g, m, v, (denom, delta) in moments:
             shape = (-1,) + (1,) * (p.dim() - 1)
-            step_size = (self.lr / correction1).float().view(shape)
+            step_size = step_sizes.view(shape)
             if every:  # (the same operations, in the same order, as below; in place)
                 m.lerp_(g, 1 - beta1)
                 v.mul_(beta2).addcmul_(g, g, value=1 - beta2)
                 torch.sqrt(v, out=denom)
-                denom.div_(correction2_sqrt.float().view(shape)).add_(ADAM_EPS)
+                denom.div_(correction2_sqrt.view(shape)).add_(ADAM_EPS)
                 torch.mul(m, step_size, out=delta)
                 p.sub_(delta.div_(denom))
                 continue
             on = row_mask.view(shape)
             m.copy_(torch.where(on, m.lerp(g, 1 - beta1), m))
             v.copy_(torch.where(on, v * beta2 + (1 - beta2) * g * g, v))
-            denom = v.sqrt() / correction2_sqrt.float().view(shape) + ADAM_EPS
+            denom = v.sqrt() / correction2_sqrt.view(shape) + ADAM_EPS
             p.sub_(torch.where(on, step_size * m / denom, torch.zeros_like(p)))
 
 
@@ -208,7 +217,8 @@ def soft_update_masked(
     for target, online in pairs:
         row_mask = mask.repeat_interleave(target.rows)
         for t, o in zip(target.params(), online.params(), strict=True):
-            weight = torch.where(row_mask, tau, 0.0).to(t.dtype).view((-1,) + (1,) * (t.dim() - 1))
+            weight = torch.where(row_mask, tau, 0.0).to(t.device, t.dtype)
+            weight = weight.view((-1,) + (1,) * (t.dim() - 1))
             t.lerp_(o.detach(), weight)
 
 
@@ -217,28 +227,33 @@ class _StackedActorCritic:
     a critic (``twin``: two per member), their targets and Adam states."""
 
     def __init__(
-        self, members: Sequence[Any], twin: bool, target_actor: str = "actor_target"
+        self,
+        members: Sequence[Any],
+        twin: bool,
+        target_actor: str = "actor_target",
+        device: Device = "cpu",
     ) -> None:
         configs = {m.config.model_dump_json() for m in members}
         if len(configs) != 1:
             raise ValueError("a population's members share one algorithm config")
         keep_freed_memory()
+        self.device = device = torch.device(device)
         self.members = list(members)
         self.config = members[0].config
-        self.actor = StackedNet.of([m.actor.net for m in members], trainable=True)
+        self.actor = StackedNet.of([m.actor.net for m in members], True, device)
         # the Polyak average of the actor (SAC's only serves policy_change)
         targets = [getattr(m, target_actor).net for m in members]
-        self.actor_target = StackedNet.of(targets, trainable=False)
+        self.actor_target = StackedNet.of(targets, False, device)
         for name, trainable in (("critic", True), ("critic_target", False)):
             critics = [getattr(m, name) for m in members]
             stacked = (
-                StackedNet.of_twins(critics, trainable)
+                StackedNet.of_twins(critics, trainable, device)
                 if twin
-                else StackedNet.of([c.net for c in critics], trainable)
+                else StackedNet.of([c.net for c in critics], trainable, device)
             )
             setattr(self, name, stacked)
-        self.scale = torch.stack([m.actor.scale for m in members])[:, None, :]
-        self.offset = torch.stack([m.actor.offset for m in members])[:, None, :]
+        self.scale = torch.stack([m.actor.scale for m in members])[:, None, :].to(device)
+        self.offset = torch.stack([m.actor.offset for m in members])[:, None, :].to(device)
         self.actor_opt = MaskedAdam(self.actor, [m.actor_opt for m in members])
         self.critic_opt = MaskedAdam(self.critic, [m.critic_opt for m in members])
 
@@ -264,7 +279,7 @@ class _StackedActorCritic:
                 draw(m) if t is not None else torch.zeros(shape)
                 for m, t in zip(self.members, targets, strict=True)
             ]
-        )
+        ).to(self.device)
 
     def _twin_critic_step(
         self, batch: dict[str, torch.Tensor], y: torch.Tensor, mask: torch.Tensor
@@ -284,10 +299,10 @@ class _StackedActorCritic:
         """The members' mask and stacked batch; None when no member updates."""
         if len(targets) != len(self.members):
             raise ValueError(f"{len(targets)} target batches for {len(self.members)} members")
-        mask = torch.tensor([t is not None for t in targets])
+        mask = torch.tensor([t is not None for t in targets])  # (on the CPU: it steers Python)
         if not bool(mask.any()):
             return None
-        return mask, _stack(targets)
+        return mask, _stack(targets, self.device)
 
     def _soft_update(self, mask: torch.Tensor) -> None:
         pairs = ((self.actor_target, self.actor), (self.critic_target, self.critic))
@@ -308,8 +323,8 @@ class PopulationDDPG(_StackedActorCritic):
     """K ``DDPG`` members of one config, updated together; ``write_back()`` puts the stacked
     networks back into the members (for acting, checkpoints, or a single run's update)."""
 
-    def __init__(self, members: Sequence[DDPG]) -> None:
-        super().__init__(members, twin=False)
+    def __init__(self, members: Sequence[DDPG], device: Device = "cpu") -> None:
+        super().__init__(members, twin=False, device=device)
 
     def _q(self, net: StackedNet, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         return net.forward(torch.cat([x, a], dim=-1)).squeeze(-1)
@@ -365,7 +380,7 @@ class PopulationDDPG(_StackedActorCritic):
         return loss
 
 
-def _stack(targets: Sequence[Targets | None]) -> dict[str, torch.Tensor]:
+def _stack(targets: Sequence[Targets | None], device: torch.device) -> dict[str, torch.Tensor]:
     """The members' target batches as [K, ...] tensors (a masked member's rows are zeros)."""
     template = next(t for t in targets if t is not None)
     out: dict[str, torch.Tensor] = {}
@@ -377,7 +392,7 @@ def _stack(targets: Sequence[Targets | None]) -> dict[str, torch.Tensor]:
             torch.from_numpy(getattr(t, name)) if t is not None else torch.zeros(first.shape)
             for t in targets
         ]
-        out[name] = torch.stack(rows).to(torch.float32)
+        out[name] = torch.stack(rows).to(device, torch.float32)
     return out
 
 
@@ -386,9 +401,9 @@ class PopulationTD3(_StackedActorCritic):
     member, each member's smoothing noise from its own generator, and each member's delayed
     actor step (and target update) when its own update count reaches it."""
 
-    def __init__(self, members: Sequence[TD3]) -> None:
-        super().__init__(members, twin=True)
-        self.low, self.high = members[0].low, members[0].high
+    def __init__(self, members: Sequence[TD3], device: Device = "cpu") -> None:
+        super().__init__(members, twin=True, device=device)
+        self.low, self.high = members[0].low.to(self.device), members[0].high.to(self.device)
 
     def _noise(self, targets: Sequence[Targets | None], shape: tuple[int, ...]) -> torch.Tensor:
         """Each updating member's smoothing noise from its own stream (as its single run)."""
@@ -464,14 +479,14 @@ class PopulationSAC(_StackedActorCritic):
     member's reparameterisation noise from its own generator, each member's temperature
     log_alpha one entry of a [K] tensor with its own Adam moments."""
 
-    def __init__(self, members: Sequence[SAC]) -> None:
-        super().__init__(members, twin=True, target_actor="actor_average")
+    def __init__(self, members: Sequence[SAC], device: Device = "cpu") -> None:
+        super().__init__(members, twin=True, target_actor="actor_average", device=device)
         self.act_dim = members[0].actor.act_dim
         self.log_std_range = (self.config.log_std_min, self.config.log_std_max)
         self.log_scale_sum = members[0].actor.log_scale_sum
         self.target_entropy = members[0].target_entropy
         views = [[(m.log_alpha, lambda t: t[None], lambda t: t[0])] for m in members]
-        alpha = torch.cat([m.log_alpha.detach()[None] for m in members])
+        alpha = torch.cat([m.log_alpha.detach()[None] for m in members]).to(self.device)
         self.log_alpha = StackedNet([alpha.requires_grad_(self.config.autotune)], [], views)
         self.alpha_opt = (
             MaskedAdam(self.log_alpha, [m.actor_opt for m in members], lr=self.config.alpha_lr)
@@ -552,10 +567,11 @@ class PopulationSAC(_StackedActorCritic):
 STACKED: dict[type, type] = {DDPG: PopulationDDPG, TD3: PopulationTD3, SAC: PopulationSAC}
 
 
-def stacked_population(algos: Sequence[Any]) -> _StackedActorCritic:
-    """The stacked update of K members of one algorithm."""
+def stacked_population(algos: Sequence[Any], device: Device = "cpu") -> _StackedActorCritic:
+    """The stacked update of K members of one algorithm, on ``device`` (the members' own
+    networks stay on the CPU; ``write_back`` copies the stacked ones into them)."""
     kinds = {type(a) for a in algos}
     if len(kinds) != 1 or next(iter(kinds)) not in STACKED:
         names = ", ".join(sorted(k.__name__ for k in kinds))
         raise ValueError(f"no stacked update for {names}")
-    return STACKED[next(iter(kinds))](algos)
+    return STACKED[next(iter(kinds))](algos, device)
