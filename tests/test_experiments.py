@@ -930,3 +930,45 @@ def test_report_html_renders_in_headless_chromium(hand_runs: Path, tmp_path: Pat
     assert pixels.shape == (2400, 1280)
     # Tables and figures drawn: a good share of the page is not background.
     assert (pixels < 200).mean() > 0.02
+
+
+def test_a_sweeps_device_is_refused_where_it_cannot_apply(tmp_path: Path, monkeypatch) -> None:
+    """--device places each population's stacked update: refused beside --population 1, with
+    Ray, for an unknown name, and (here, without a GPU) for cuda; a dry run too, nothing
+    written. Where it applies, each population job carries it to its members' update."""
+    from etgl_cli.experiments.executors import Job, PopulationJob
+    from etgl_cli.experiments.sweep import pack_populations
+
+    out = tmp_path / "sweep"
+    base = ["compare", "--env", "wallmaze", "--methods", "ddpg", "--seeds", "2"]
+    base += ["--frames", "1000", "--workers", "1", "--no-live", "--out", str(out)]
+    cases = [
+        (["--device", "cuda"], "--population 1 trains each trial alone"),
+        (["--device", "cuda", "--population", "2", "--executor", "ray"], "not offered yet"),
+        (["--device", "gpu", "--population", "2"], "give one of cpu, cuda"),
+    ]
+    monkeypatch.setattr("torch.cuda.is_available", lambda: False)
+    cases.append((["--device", "cuda", "--population", "2", "--dry-run"], "sees no CUDA GPU"))
+    for extra, words in cases:
+        result = invoke([*base, *extra])
+        assert result.exit_code == 2, (extra, result.output)
+        assert words in one_paragraph(result.output.split("error: ")[-1]), (extra, result.output)
+        assert not out.exists()
+    from etgl_cli.experiments.executors import run_unit
+
+    config = cfg.resolve(flag_data={"preset": "ddpg", "env": {"name": "wallmaze"}})
+    jobs = [
+        Job(f"t{seed}", {**config.model_dump(mode="json"), "seed": seed}, str(tmp_path / f"{seed}"))
+        for seed in (0, 1)
+    ]
+    (unit,) = pack_populations(jobs, 2, "cuda")
+    assert isinstance(unit, PopulationJob) and unit.device == "cuda"
+    seen: dict[str, str] = {}
+
+    def population_run(pairs, frames=None, device="cpu"):
+        seen["device"] = device
+        return {}, None
+
+    monkeypatch.setattr("etgl_cli.population.run_or_resume_population", population_run)
+    run_unit(unit)
+    assert seen == {"device": "cuda"}

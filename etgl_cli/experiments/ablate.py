@@ -16,6 +16,7 @@ import typer
 
 from etgl_cli.errors import UserError, did_you_mean
 from etgl_cli.experiments.options import (
+    DeviceOpt,
     DryRunOpt,
     ExecutorOpt,
     NoLiveOpt,
@@ -91,6 +92,7 @@ def ablate(
     ray_address: RayAddressOpt = None,
     no_live: NoLiveOpt = False,
     population: PopulationOpt = 1,
+    device: DeviceOpt = "cpu",
     out: ExpOutOpt = None,
     set_: SetOpt = None,
 ) -> None:
@@ -100,7 +102,7 @@ def ablate(
     env = env or registry.default("env")
     from etgl_cli.experiments.options import sweep_options
 
-    options = sweep_options(workers, executor, ray_address, no_live, population)
+    options = sweep_options(workers, executor, ray_address, no_live, population, device)
     chosen = parse_study(study) if study is not None else None
     if chosen is None and variants is None:
         chosen = default_study()

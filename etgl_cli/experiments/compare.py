@@ -36,6 +36,7 @@ from typing import Annotated
 import typer
 
 from etgl_cli.experiments.options import (
+    DeviceOpt,
     DryRunOpt,
     ExecutorOpt,
     NoLiveOpt,
@@ -86,6 +87,7 @@ def compare(
     ray_address: RayAddressOpt = None,
     no_live: NoLiveOpt = False,
     population: PopulationOpt = 1,
+    device: DeviceOpt = "cpu",
     out: ExpOutOpt = None,
     set_: SetOpt = None,
 ) -> None:
@@ -95,7 +97,7 @@ def compare(
     env = env or registry.default("env")
     from etgl_cli.experiments.options import sweep_options
 
-    options = sweep_options(workers, executor, ray_address, no_live, population)
+    options = sweep_options(workers, executor, ray_address, no_live, population, device)
     file_methods = load_variants(variants, env) if variants is not None else {}
     if methods is None:  # a variants file is run for its own methods, not the thesis's
         methods = ",".join(file_methods) if file_methods else registry.default("compare_methods")

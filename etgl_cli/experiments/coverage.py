@@ -47,6 +47,7 @@ import typer
 from etgl_cli.errors import UserError, did_you_mean
 from etgl_cli.experiments.catalogue import ExplorerChoice, installed
 from etgl_cli.experiments.options import (
+    DeviceOpt,
     DryRunOpt,
     ExecutorOpt,
     NoLiveOpt,
@@ -905,6 +906,7 @@ def coverage(
     ray_address: RayAddressOpt = None,
     no_live: NoLiveOpt = False,
     population: PopulationOpt = 1,
+    device: DeviceOpt = "cpu",
     out: CovOutOpt = None,
     set_: SetOpt = None,
     dry_run: DryRunOpt = False,
@@ -915,7 +917,7 @@ def coverage(
 
     env = env or registry.default("env")
 
-    options = sweep_options(workers, executor, ray_address, no_live, population)
+    options = sweep_options(workers, executor, ray_address, no_live, population, device)
     chosen = parse_explorers(explorers if explorers is not None else default_explorers())
     plan = CoveragePlan(
         env=env,

@@ -75,6 +75,7 @@ class PopulationJob:
     """Trials of one config but the seed, run as one population in one process (one task)."""
 
     members: list[Job]
+    device: str = "cpu"  # where its stacked update runs
 
     @property
     def id(self) -> str:
@@ -105,10 +106,10 @@ def run_unit(unit: Unit) -> dict[str, dict[str, Any]]:
     """``run_trial_job`` of a trial, or of every member of a population: trial id -> outcome."""
     if isinstance(unit, Job):
         return {unit.id: run_trial_job(unit.config, unit.run_dir)}
-    return run_population_job(unit.members)
+    return run_population_job(unit.members, unit.device)
 
 
-def run_population_job(members: list[Job]) -> dict[str, dict[str, Any]]:
+def run_population_job(members: list[Job], device: str = "cpu") -> dict[str, dict[str, Any]]:
     """The members as one population; each member's outcome as ``run_trial_job`` gives it (a
     signal: the members still running are ``interrupted``, each checkpointed)."""
     from etgl_cli import trial
@@ -117,7 +118,7 @@ def run_population_job(members: list[Job]) -> dict[str, dict[str, Any]]:
 
     try:
         pairs = [(RunConfig.model_validate(j.config), Path(j.run_dir)) for j in members]
-        outcomes, stopped = run_or_resume_population(pairs)
+        outcomes, stopped = run_or_resume_population(pairs, device=device)
     except KeyboardInterrupt:
         return {j.id: _stopped_early(j.run_dir) for j in members}
     except (UserError, trial.TrialFailed) as err:

@@ -29,7 +29,7 @@ from typing import Annotated
 
 import typer
 
-from etgl_cli.experiments.sweep import SweepOptions
+from etgl_cli.experiments.sweep import SweepOptions, check_device_option
 
 
 class ExecutorChoice(str, Enum):
@@ -98,24 +98,39 @@ PopulationOpt = Annotated[
 ]
 
 
+DeviceOpt = Annotated[
+    str,
+    typer.Option(
+        "--device",
+        help="Where each population's stacked update runs (with --population K > 1, local "
+        "executor): cpu, the default, or cuda (the GPU; acting and envs stay on the CPU).",
+    ),
+]
+
+
 def sweep_options(
     workers: int | None = None,
     executor: ExecutorChoice | str | None = None,
     ray_address: str | None = None,
     no_live: bool = False,
     population: int = 1,
+    device: str = "cpu",
 ) -> SweepOptions:
     """The flags as ``SweepOptions``: ``--ray-address`` alone implies ``--executor ray``."""
     name = executor.value if isinstance(executor, ExecutorChoice) else executor
     if name is None:
         name = "ray" if ray_address else "local"
-    return SweepOptions(
+    options = SweepOptions(
         workers=workers,
         executor=name,  # type: ignore[arg-type]  # run_sweep refuses anything else
         ray_address=ray_address,
         live=not no_live,
         population=population,
+        device=device,
     )
+    if device != "cpu":  # (a dry run's plan too)
+        check_device_option(options)
+    return options
 
 
 DryRunOpt = Annotated[

@@ -85,6 +85,7 @@ class SweepOptions:
     ray_address: str | None = None  # join this Ray cluster instead of starting a local one
     live: bool = True  # the live view (on a terminal); False: one line per finished trial
     population: int = 1  # a method's seeds packed this many to a process (one stacked update)
+    device: str = "cpu"  # where a population's stacked update runs
 
 
 @dataclass
@@ -202,6 +203,25 @@ def _check_trials(trials: list[TrialSpec]) -> None:
         seen.add(spec.id)
 
 
+def check_device_option(options: SweepOptions) -> None:
+    """``--device`` beside the other sweep flags; one paragraph where it cannot apply."""
+    from etgl_cli.population import check_device
+
+    if options.population == 1:
+        raise UserError(
+            f"--device {options.device} places a population's stacked update, and "
+            "--population 1 trains each trial alone, whose update stays on the CPU. Add "
+            "--population K (K > 1), or leave --device out."
+        )
+    if options.executor == "ray":
+        raise UserError(
+            f"--device {options.device} with --executor ray is not offered yet: Ray would "
+            "have to place each population on a node with a GPU. Use the local executor on "
+            "a GPU machine, or leave --device out."
+        )
+    check_device(options.device)
+
+
 def _check_options(options: SweepOptions) -> None:
     if options.executor not in ("local", "ray"):
         raise UserError(f"--executor '{options.executor}' is not an executor; use local or ray.")
@@ -212,6 +232,8 @@ def _check_options(options: SweepOptions) -> None:
             f"--population {options.population}: give 1 (a process per trial) or more (that "
             "many seeds of a method trained as one population)."
         )
+    if options.device != "cpu":
+        check_device_option(options)
     if options.ray_address and options.executor != "ray":
         raise UserError(
             f"--ray-address {options.ray_address} joins a Ray cluster, but the executor is "
@@ -456,7 +478,7 @@ def run_sweep(
             progress.announce(len(todo), executor.describe())
             with progress.showing():
                 result.interrupted = executor.run(
-                    pack_populations(todo, options.population), progress
+                    pack_populations(todo, options.population, options.device), progress
                 )
             result.outcomes = [progress.outcomes[spec.id] for spec in trials]
             result.wall_s = time.perf_counter() - start
@@ -506,9 +528,10 @@ def _check_populations(trials: list[TrialSpec], size: int) -> None:
         )
 
 
-def pack_populations(jobs: list[Job], size: int) -> list[Unit]:
+def pack_populations(jobs: list[Job], size: int, device: str = "cpu") -> list[Unit]:
     """The jobs whose configs differ only in the seed, packed into populations of up to
-    ``size`` members in plan order (a lone one stays a single trial)."""
+    ``size`` members in plan order (a lone one stays a single trial); ``device``: where each
+    population's stacked update runs."""
     if size == 1:
         return list(jobs)
     groups: dict[str, list[Job]] = {}
@@ -519,7 +542,7 @@ def pack_populations(jobs: list[Job], size: int) -> list[Unit]:
     for members in groups.values():
         for start in range(0, len(members), size):
             chunk = members[start : start + size]
-            units.append(chunk[0] if len(chunk) == 1 else PopulationJob(chunk))
+            units.append(chunk[0] if len(chunk) == 1 else PopulationJob(chunk, device))
     return units
 
 
