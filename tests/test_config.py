@@ -225,6 +225,31 @@ def test_a_setting_that_applies_is_taken_and_the_presets_own_values_pass(tmp_pat
         assert cfg.resolve(file_data=cfg.load_config_file(path)) == saved
 
 
+@pytest.mark.parametrize(
+    ("env", "preset"),
+    [("metaworld:window-open-v3", "ddpg"), ("gym:FetchPush-v4", "ddpg-her")],
+)
+def test_epsilon_t_greedy_switched_in_counts_the_hand_as_the_etgl_presets_do(env, preset):
+    """An ablation's "DDPG + epsilon_t-greedy" on Meta-World or Fetch counts what etgl-model
+    counts there (the hand the model declares), not the object the achieved goal follows."""
+    switched = cfg.resolve(
+        flag_data={"preset": preset, "env": {"name": env}, "explorer": {"name": "et-greedy"}}
+    )
+    etgl = cfg.resolve(
+        flag_data={
+            "preset": "etgl-model" if preset == "ddpg" else "etgl-model-her",
+            "env": {"name": env},
+        }
+    )
+    for config in (switched, etgl):
+        assert (config.explorer["model"], config.explorer["density_on"]) == ("env", "model")
+        assert config.explorer["density"]["cell"] == 0.02
+    umaze = cfg.resolve(
+        flag_data={"preset": "ddpg", "env": {"name": "umaze"}, "explorer": {"name": "et-greedy"}}
+    )
+    assert umaze.explorer["density_on"] == "achieved_goal"
+
+
 def test_meta_world_presets_take_the_authors_settings():
     """AlphaExploration's our_method (ETGL-DDPG) and PG-baselines (SB3 DDPG/TD3/SAC) values."""
     etgl = cfg.resolve(

@@ -191,6 +191,9 @@ def strategy_values(
                 "floor": 0.01,
                 "delta": BM_DELTA[f],
                 "density": density,
+                # phi counts the hand (authors' code) where the perfect model declares it: in
+                # every preset, and wherever a flag switches epsilon_t-greedy in (ablations)
+                **({"density_on": "model"} if f in HAND_DENSITY_FAMILIES else {}),
             },
             "ez-greedy": {"budget": EZ_BUDGET[f], "decay": ETGL_DECAY[f], "floor": 0.01},
             "count-bonus": {
@@ -264,8 +267,6 @@ class TablePreset:
         if self.etgl:
             config["schedule"]["warmup"] = VALUE_SETS[value_set]["etgl_warmup"]
         config["schedule"].update(self.schedule_options)
-        if family(env) in HAND_DENSITY_FAMILIES and config["explorer"].get("model") == "env":
-            config["explorer"]["density_on"] = "model"  # phi counts the hand (authors' code)
         if family(env) == "metaworld":
             for section in STRATEGY_OVERRIDES:
                 config[section].update(self._metaworld_values(section, config[section]["name"]))
