@@ -404,6 +404,32 @@ def test_pick_and_place_counts_the_gripper_where_it_is_after_the_step():
         assert 0 < np.abs(point - obs["observation"][:3]).max() < 5e-3
 
 
+def test_a_fetch_episode_ends_at_success_where_the_presets_ask_it():
+    """Fetch never terminates; the thesis's loop ends an episode at success, and the longest
+    n-step returns stop there. The Fetch presets set env.end_at_success; compute_terminated is
+    then Fetch's own success test, broadcast over rows."""
+    from etgl_cli import config as cfg
+    from etgl_plugins.envs.gym_adapter import GymGoalEnv
+
+    for preset in ("etgl-model-her", "ddpg-her"):
+        config = cfg.resolve(flag_data={"preset": preset, "env": {"name": "gym:FetchReach-v4"}})
+        assert config.env["end_at_success"] is True
+    env = GymGoalEnv({"end_at_success": True}, env_id="FetchReach-v4")
+    obs, _ = env.reset(seed=0)
+    desired = obs["desired_goal"]
+    rows = np.stack([obs["achieved_goal"], desired, desired + 0.2])
+    np.testing.assert_array_equal(env.compute_terminated(rows, desired, {}), [False, True, False])
+    steps, terminated, truncated = 0, False, False
+    while not (terminated or truncated):  # drive the gripper to the goal
+        move = np.clip(10 * (obs["desired_goal"] - obs["achieved_goal"]), -1, 1)
+        obs, reward, terminated, truncated, info = env.step(np.append(move, 0.0))
+        steps += 1
+    assert terminated and info["is_success"] and reward == 0.0 and steps < 10
+    assert env.compute_terminated(obs["achieved_goal"], obs["desired_goal"], {})
+    plain = make_fetch("FetchReach-v4")  # the Gymnasium env as it is: never terminates
+    assert not plain.compute_terminated(desired, desired, {})
+
+
 @pytest.mark.parametrize("preset", ["etgl-model-her", "ddpg-her"])
 def test_train_with_her_on_fetch_push_writes_metrics(tmp_path, preset):
     """Both HER presets train out of the box on Fetch's 4-D actions (ddpg-her's noise is

@@ -86,6 +86,13 @@ class GymGoalEnvConfig(ConfigModel):
         "is_success",
         description="info key that marks success (falls back to 'success' when absent).",
     )
+    end_at_success: bool = Field(
+        False,
+        description="End an episode at its first success, as the thesis's loop does (Algorithm "
+        "2) and etgl's own envs: step() terminates when success is set, and compute_terminated "
+        "is the env's own success test on goals (_is_success, which Gymnasium-Robotics' robot "
+        "envs such as Fetch have; they never terminate otherwise). The Fetch presets set it.",
+    )
     goal_from_qpos: list[int] | None = Field(
         None,
         description="qpos indices of the achieved goal for model access; default: "
@@ -202,6 +209,9 @@ class GymGoalEnv(gymnasium.Env):
             if callable(terminated)
             else _never
         )
+        self._end_at_success = config.end_at_success
+        if config.end_at_success:
+            self._terminated_fn = _success_terminated(base, name)
         probe_goal = np.asarray(obs["desired_goal"], dtype=np.float64).reshape(-1)
         self._reward_fn.probe(probe_goal, name, "compute_reward")
         if isinstance(self._terminated_fn, _Vectorised):
@@ -259,7 +269,10 @@ class GymGoalEnv(gymnasium.Env):
         # in the action box's dtype, as simulate() steps them (a robot env's step keeps it)
         action = np.asarray(action, dtype=self.action_space.dtype)
         obs, reward, terminated, truncated, info = self._env.step(action)
-        return obs, float(reward), bool(terminated), bool(truncated), self._with_success(info)
+        info = self._with_success(info)
+        if self._end_at_success and info.get("is_success"):
+            terminated = True
+        return obs, float(reward), bool(terminated), bool(truncated), info
 
     def _with_success(self, info: dict[str, Any]) -> dict[str, Any]:
         info = dict(info)
@@ -486,6 +499,23 @@ def _maze_v4_terminated(base: Any) -> GoalFn:
         return np.linalg.norm(diff, axis=-1) <= 0.45
 
     return compute_terminated
+
+
+def _success_terminated(base: Any, name: str) -> _Vectorised:
+    """compute_terminated as the env's own success test (``end_at_success``)."""
+    success = getattr(base, "_is_success", None)
+    if not callable(success):
+        raise UserError(
+            f"env.end_at_success ends an episode where '{name}' ({type(base).__name__}) "
+            "judges success on goals, with its _is_success(achieved_goal, desired_goal), which "
+            "it does not have. Leave end_at_success at false for this env."
+        )
+
+    def terminated(achieved_goal: Any, desired_goal: Any, info: Any) -> np.ndarray:
+        achieved, desired = np.broadcast_arrays(np.asarray(achieved_goal), np.asarray(desired_goal))
+        return np.asarray(success(achieved, desired)).astype(bool)
+
+    return _Vectorised(terminated, np.bool_)
 
 
 def _robot_env_terminated(base: Any) -> GoalFn:

@@ -267,6 +267,8 @@ class TablePreset:
         if self.etgl:
             config["schedule"]["warmup"] = VALUE_SETS[value_set]["etgl_warmup"]
         config["schedule"].update(self.schedule_options)
+        if family(env) == "fetch":  # the thesis's loop ends an episode at success
+            config["env"] = {"end_at_success": True}
         if family(env) == "metaworld":
             for section in STRATEGY_OVERRIDES:
                 config[section].update(self._metaworld_values(section, config[section]["name"]))
