@@ -366,6 +366,7 @@ def test_print_config_with_her_on_a_gymnasium_env():
         "name": f"gym:{ENV_ID}",
         "kwargs": {"continuing_task": False},
         "success_key": "is_success",
+        "end_at_success": False,  # the env's own episodes (only the Fetch presets set it)
     }
 
 
