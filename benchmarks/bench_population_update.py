@@ -111,6 +111,12 @@ def main() -> None:
         data = [random_targets(rng, batch) for _ in range(args.rounds)]
         ms = cpu_ms_per_update(single.update, data, 1, clock)
         print(f"single run, batch {batch:>4}: {ms:6.2f} {unit} per update")
+    if args.device == "cpu":  # the arithmetic floor: a 128-wide layer's matmul, alone and K-batched
+        a, w = torch.randn(10, args.batch, 128), torch.randn(10, 128, 128)
+        alone = cpu_ms_per_update(lambda _: torch.mm(a[0], w[0]), [None] * 201, 1, clock)
+        batched = cpu_ms_per_update(lambda _: torch.bmm(a, w), [None] * 201, 1, clock)
+        size = f"{args.batch} x 128 x 128"
+        print(f"one {size} matmul: {1e3 * alone:.0f} us; ten batched: {1e3 * batched:.0f} us")
     print(f"\n{unit} per member-update:")
     print(f"{'K':>3} {'K single runs':>15} {'population':>12} {'ratio':>6}")
     for k in (int(v) for v in args.ks.split(",")):
