@@ -11,6 +11,9 @@ what etgl asks of an environment (spec/environments.md section 5):
 - ``step``/``reset`` pass through; ``info["is_success"]`` is copied from ``success_key``
   (falling back to ``"success"``, which Gymnasium-Robotics' mazes use), so the loop counts
   successes of continuing tasks, which never terminate.
+- ``end_at_success`` (the Fetch presets set it): an episode ends at its first success, as the
+  thesis's loop and etgl's own envs end it; ``compute_terminated`` is then the env's own
+  ``_is_success``. Gymnasium-Robotics' robot envs never terminate otherwise.
 - ``compute_reward``/``compute_terminated`` broadcast over leading dimensions. The inner env's
   functions are called directly when they do; Gymnasium-Robotics' maze ``compute_terminated``
   (``bool(norm(a - d) <= 0.45)``) does not, so once, at construction, both are probed on
@@ -354,8 +357,8 @@ class GymRobotEnvWithHand(GymGoalEnvWithModel):
     density_point_box: ClassVar[None] = None
 
     def density_points(self, states: np.ndarray) -> np.ndarray:
-        """The gripper's position in each state row [N, S] -> [N, 3]: the one the observation
-        shows (``observation[:3]`` on Fetch)."""
+        """The gripper's position in each state row [N, S] -> [N, 3] (Fetch's observed
+        ``grip_pos``, ``observation[:3]``, but on PickAndPlace: see ``hand_positions``)."""
         return self._model.hand_positions(states)
 
 
