@@ -220,7 +220,7 @@ def train(
     from etgl_cli.config import build_config
     from etgl_cli.records import ProgressSink
 
-    if resume is not None:  # all but --frames and --quiet belong to the run being resumed
+    if resume is not None:  # all but --frames, --quiet (and a population's --device) are the run's
         kept = ("resume", "frames", "quiet", "device")
         _refuse_beside_resume(*((FLAG_NAMES[k], v) for k, v in given.items() if k not in kept))
         members = _population_members(resume)
