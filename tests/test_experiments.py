@@ -963,6 +963,9 @@ def test_a_sweeps_device_is_refused_where_it_cannot_apply(tmp_path: Path, monkey
     ]
     (unit,) = pack_populations(jobs, 2, "cuda")
     assert isinstance(unit, PopulationJob) and unit.device == "cuda"
+    lone = pack_populations(jobs[:1], 2, "cuda")  # its update on the GPU too, not the CPU
+    assert [type(u) for u in lone] == [PopulationJob] and lone[0].device == "cuda"
+    assert pack_populations(jobs[:1], 2) == jobs[:1]  # on the CPU: a single trial, as before
     seen: dict[str, str] = {}
 
     def population_run(pairs, frames=None, device="cpu"):

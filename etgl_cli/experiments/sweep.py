@@ -530,8 +530,8 @@ def _check_populations(trials: list[TrialSpec], size: int) -> None:
 
 def pack_populations(jobs: list[Job], size: int, device: str = "cpu") -> list[Unit]:
     """The jobs whose configs differ only in the seed, packed into populations of up to
-    ``size`` members in plan order (a lone one stays a single trial); ``device``: where each
-    population's stacked update runs."""
+    ``size`` members in plan order (a lone one stays a single trial, but with a ``device``
+    other than the CPU: a population of one, so its update runs there too)."""
     if size == 1:
         return list(jobs)
     groups: dict[str, list[Job]] = {}
@@ -542,7 +542,8 @@ def pack_populations(jobs: list[Job], size: int, device: str = "cpu") -> list[Un
     for members in groups.values():
         for start in range(0, len(members), size):
             chunk = members[start : start + size]
-            units.append(chunk[0] if len(chunk) == 1 else PopulationJob(chunk, device))
+            alone = len(chunk) == 1 and device == "cpu"
+            units.append(chunk[0] if alone else PopulationJob(chunk, device))
     return units
 
 
