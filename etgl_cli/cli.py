@@ -742,22 +742,31 @@ def _env_facts(name: str, entry: Any, env: Any) -> Table:
         rows.append(("model access", str(note)))
     rows.append(("config (defaults)", _config_text(entry)))
     if isinstance(base, HasCoverage):
-        spec = base.coverage_spec()
-        nx, ny = spec.free.shape
-        x0, x1, y0, y1 = spec.bounds
-        rows.append(
-            (
-                "coverage grid",
-                f"{nx} x {ny} cells of {spec.cell:g} over x [{x0:g}, {x1:g}], "
-                f"y [{y0:g}, {y1:g}]; {int(spec.free.sum())} of {spec.free.size} free",
-            )
-        )
+        rows.append(("coverage grid", _coverage_grid_text(base.coverage_spec())))
     table = Table(title=f"environment {name}", show_header=False, show_lines=True)
     table.add_column("fact", style="bold", no_wrap=True)
     table.add_column("value")
     for key, value in rows:
         table.add_row(key, value)
     return table
+
+
+def _coverage_grid_text(spec: Any) -> str:
+    """A coverage spec in a line: its cells, box, what places a step, and how many are free."""
+    sizes = " x ".join(str(n) for n in spec.free.shape)
+    ranges = ", ".join(
+        f"{axis} [{low:g}, {high:g}]"
+        for axis, low, high in zip("xyz", spec.bounds[0::2], spec.bounds[1::2], strict=False)
+    )
+    where = (
+        f"the observation's first {spec.dims} numbers"
+        if spec.point == "observation"
+        else "the achieved goal"
+    )
+    return (
+        f"{sizes} cells of {spec.cell:g} over {ranges}, a step counted at {where}; "
+        f"{int(spec.free.sum())} of {spec.free.size} free"
+    )
 
 
 def _config_text(entry: Any) -> str:
@@ -786,8 +795,8 @@ def _draw_layout(name: str, env: Any, png: Path) -> None:
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     base.plot_layout(ax)
-    if isinstance(base, HasCoverage):
-        spec = base.coverage_spec()
+    spec = base.coverage_spec() if isinstance(base, HasCoverage) else None
+    if spec is not None and spec.dims == 2:  # a 3-D grid has no flat tint to draw
         x0, _, y0, _ = spec.bounds
         cells = [
             Rectangle((x0 + i * spec.cell, y0 + j * spec.cell), spec.cell, spec.cell)

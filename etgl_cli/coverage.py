@@ -1,7 +1,8 @@
 """Environment coverage (thesis 5.3, Table 5.5; spec environments.md section 6).
 
-Every trial on an env with a ``coverage_spec`` keeps a visit-count grid of ``cell`` x ``cell``
-squares (0.5 x 0.5 for the built-ins) over the spec's bounds, counting real stored steps only
+Every trial on an env with a ``coverage_spec`` keeps a visit-count grid of ``cell``-sided
+squares (0.5 x 0.5 for the mazes) or cubes (a 3-D grid, where a manipulator's hand is counted)
+over the spec's bounds, counting real stored steps only
 (tree steps on a model and unstored traversal steps are never visits). Coverage is
 
     coverage = |{c free : visits(c) >= K}| / |{c free}|
@@ -14,11 +15,12 @@ run so a coverage curve never drops), and every table made that way says so.
 
 Cell indexing follows ``CoverageSpec.free``: the cell ``(i, j)`` has lower-left corner
 ``(x_min + i * cell, y_min + j * cell)`` and holds the points with
-``x_min + i * cell <= x < x_min + (i + 1) * cell`` (likewise y): a point on a border between
-two cells belongs to the upper/right one. The box is closed: a point on its right or top edge
-(``x == x_max``) belongs to the last cell. A point outside the box (or not finite) is not a
-visit of any cell; it is counted in ``VisitGrid.outside`` so it never goes unnoticed. Visits
-to cells that are not free count in ``counts`` but never in coverage.
+``x_min + i * cell <= x < x_min + (i + 1) * cell`` (likewise y, and z on a 3-D grid): a
+point on a border between two cells belongs to the upper/right one. The box is closed: a
+point on its right or top edge (``x == x_max``) belongs to the last cell. A point outside the
+box (or not finite) is not a visit of any cell; it is counted in ``VisitGrid.outside`` so it
+never goes unnoticed. Visits to cells that are not free count in ``counts`` but never in
+coverage.
 """
 
 from __future__ import annotations
@@ -90,54 +92,64 @@ def coverage_of(counts: np.ndarray, free: np.ndarray, threshold: float) -> float
     return int(np.count_nonzero((counts >= threshold) & free)) / reachable
 
 
+def points_of(spec: CoverageSpec, episode: Any) -> np.ndarray:
+    """The points a stored episode visits on ``spec``'s grid: its next achieved goals, or its
+    next observations where the spec counts the ``observation`` (a hand's position)."""
+    return episode.next_obs if spec.point == "observation" else episode.next_achieved
+
+
 class VisitGrid:
     """Visit counts of one run over a ``CoverageSpec``'s cells (indexing as the module says).
 
-    The loop calls ``add(achieved_goal)`` once per stored step (or ``add_batch`` once per
-    stored episode); the counts live in a flat Python list because one ``list[k] += 1`` costs
-    a fifth of a numpy item update, and ``add`` runs every frame.
+    The loop calls ``add_batch`` once per stored episode with the points ``points_of`` picks
+    (``add`` counts one point); the counts live in a flat Python list because one
+    ``list[k] += 1`` costs a fifth of a numpy item update.
     """
 
     def __init__(self, spec: CoverageSpec) -> None:
         self.spec = spec
-        self.shape: tuple[int, int] = (int(spec.free.shape[0]), int(spec.free.shape[1]))
-        x_min, x_max, y_min, y_max = (float(v) for v in spec.bounds)
-        self._x_min, self._x_max, self._y_min, self._y_max = x_min, x_max, y_min, y_max
+        self.shape: tuple[int, ...] = tuple(int(n) for n in spec.free.shape)
+        self._dims = spec.dims
+        self._low = [float(v) for v in spec.bounds[0::2]]
+        self._high = [float(v) for v in spec.bounds[1::2]]
         self._cell = float(spec.cell)
-        self._last_i, self._last_j = self.shape[0] - 1, self.shape[1] - 1
-        self._ny = self.shape[1]
-        self._flat: list[int] = [0] * (self.shape[0] * self.shape[1])
+        self._last = [n - 1 for n in self.shape]
+        # row-major strides of the flat list: cell (i, j, k) is at i * s0 + j * s1 + k
+        self._strides = [int(np.prod(self.shape[axis + 1 :])) for axis in range(self._dims)]
+        self._flat: list[int] = [0] * int(np.prod(self.shape))
         self.outside = 0
 
-    def add(self, xy: Any) -> None:
-        """Count one stored step at position ``xy`` (its first two numbers: x, y)."""
-        if isinstance(xy, np.ndarray):
-            x, y = xy.tolist()[:2]
+    def add(self, point: Any) -> None:
+        """Count one stored step at ``point`` (its first ``spec.dims`` numbers)."""
+        if isinstance(point, np.ndarray):
+            coords = point.reshape(-1).tolist()[: self._dims]
         else:
-            x, y = float(xy[0]), float(xy[1])
-        if not (self._x_min <= x <= self._x_max and self._y_min <= y <= self._y_max):
-            self.outside += 1  # also NaN: every comparison with it is False
-            return
-        i = int((x - self._x_min) / self._cell)
-        j = int((y - self._y_min) / self._cell)
-        if i > self._last_i:  # x == x_max: the closed box's last cell
-            i = self._last_i
-        if j > self._last_j:
-            j = self._last_j
-        self._flat[i * self._ny + j] += 1
+            coords = [float(point[axis]) for axis in range(self._dims)]
+        flat = 0
+        for axis, value in enumerate(coords):
+            low = self._low[axis]
+            if not (low <= value <= self._high[axis]):
+                self.outside += 1  # also NaN: every comparison with it is False
+                return
+            index = int((value - low) / self._cell)
+            if index > self._last[axis]:  # value == max: the closed box's last cell
+                index = self._last[axis]
+            flat += index * self._strides[axis]
+        self._flat[flat] += 1
 
     def add_batch(self, points: np.ndarray) -> None:
-        """Count many stored steps at once (``points``: [n, >= 2]); equals n calls of ``add``."""
+        """Count many stored steps at once (``points``: [n, >= dims]); equals n calls of
+        ``add``."""
         pts = np.asarray(points, dtype=np.float64)
-        pts = pts.reshape(-1, pts.shape[-1])[:, :2]
-        x, y = pts[:, 0], pts[:, 1]
-        inside = (x >= self._x_min) & (x <= self._x_max) & (y >= self._y_min) & (y <= self._y_max)
+        pts = pts.reshape(-1, pts.shape[-1])[:, : self._dims]
+        low, high = np.asarray(self._low), np.asarray(self._high)
+        inside = np.all((pts >= low) & (pts <= high), axis=1)
         self.outside += int(len(pts) - np.count_nonzero(inside))
         if not inside.any():
             return
-        i = np.minimum(((x[inside] - self._x_min) / self._cell).astype(np.int64), self._last_i)
-        j = np.minimum(((y[inside] - self._y_min) / self._cell).astype(np.int64), self._last_j)
-        added = np.bincount(i * self._ny + j, minlength=len(self._flat))
+        index = ((pts[inside] - low) / self._cell).astype(np.int64)
+        index = np.minimum(index, np.asarray(self._last))
+        added = np.bincount(index @ np.asarray(self._strides), minlength=len(self._flat))
         flat = self._flat
         for k in np.flatnonzero(added).tolist():
             flat[k] += int(added[k])

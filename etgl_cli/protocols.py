@@ -29,7 +29,7 @@ generator states), so a checkpoint is the union of them.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, NamedTuple, Protocol, runtime_checkable
+from typing import Any, Literal, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -123,15 +123,35 @@ class Reversible(Protocol):
 
 @dataclass(frozen=True)
 class CoverageSpec:
-    """Reachability data for coverage: a grid of ``cell`` x ``cell`` squares over ``bounds``.
+    """Reachability data for coverage: a grid of ``cell``-sided squares (or cubes) over ``bounds``.
 
-    ``free[i, j]`` says whether the cell with lower-left corner
-    ``(bounds[0] + i * cell, bounds[2] + j * cell)`` is reachable.
+    ``bounds`` holds a (min, max) pair per axis, 2 or 3 axes: ``(x_min, x_max, y_min, y_max)``
+    or with ``z_min, z_max``. ``free[i, j(, k)]`` says whether the cell with lower corner
+    ``(bounds[0] + i * cell, bounds[2] + j * cell(, bounds[4] + k * cell))`` is reachable.
+    ``point`` names the vector whose first numbers place a stored step: its ``achieved_goal``
+    (the mazes) or its ``observation`` (a manipulator's hand, where the goal is an object's).
     """
 
-    bounds: tuple[float, float, float, float]  # x_min, x_max, y_min, y_max
+    bounds: tuple[float, ...]
     cell: float
     free: np.ndarray
+    point: Literal["achieved_goal", "observation"] = "achieved_goal"
+
+    def __post_init__(self) -> None:
+        if len(self.bounds) not in (4, 6):
+            raise ValueError(f"coverage bounds are 2 or 3 (min, max) pairs, got {self.bounds}")
+        if np.ndim(self.free) != self.dims:
+            raise ValueError(
+                f"a coverage grid over {self.dims} axes needs a {self.dims}-D free array, "
+                f"got shape {np.shape(self.free)}"
+            )
+        if self.point not in ("achieved_goal", "observation"):
+            raise ValueError(f"coverage point must be achieved_goal or observation: {self.point}")
+
+    @property
+    def dims(self) -> int:
+        """The grid's axes: 2 (x, y) or 3 (x, y, z)."""
+        return len(self.bounds) // 2
 
 
 @runtime_checkable

@@ -29,7 +29,7 @@ import torch
 from etgl_cli import numerics, tracking
 from etgl_cli.build import Components, build_components
 from etgl_cli.config import RunConfig
-from etgl_cli.coverage import VisitGrid, effective_threshold
+from etgl_cli.coverage import VisitGrid, effective_threshold, points_of
 from etgl_cli.errors import UserError
 from etgl_cli.protocols import CountsOtherSteps, Transition
 from etgl_cli.records import EPISODE_COLUMNS, METRIC_COLUMNS, Sink, TensorBoardSink
@@ -370,7 +370,7 @@ class Trial:
         if length:
             episode = builder.finish(truncated=not terminated, success=success)
             if self.visits is not None:
-                self.visits.add_batch(episode.next_achieved)
+                self.visits.add_batch(points_of(self.visits.spec, episode))
             comps.buffer.add_episode(episode)
         final = next_obs["achieved_goal"]
         row = {

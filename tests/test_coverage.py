@@ -109,6 +109,86 @@ def test_add_batch_counts_as_many_adds() -> None:
     assert batched.counts.dtype == np.float64
 
 
+# A 3-D grid of 0.25 cubes over x [0, 1], y [0, 0.5], z [-0.5, 0]: 4 x 2 x 2 cells, counting
+# the observation's first three numbers (a hand's position).
+SPEC_3D = CoverageSpec(
+    bounds=(0.0, 1.0, 0.0, 0.5, -0.5, 0.0),
+    cell=0.25,
+    free=np.ones((4, 2, 2), dtype=bool),
+    point="observation",
+)
+
+
+@pytest.mark.parametrize(
+    ("point", "cell"),
+    [
+        ((0.0, 0.0, -0.5), (0, 0, 0)),  # the box's lowest corner
+        ((0.3, 0.1, -0.3), (1, 0, 0)),
+        ((0.5, 0.25, -0.25), (2, 1, 1)),  # on three borders: the upper cell of each
+        ((1.0, 0.5, 0.0), (3, 1, 1)),  # the box's highest corner: the last cells
+        ((0.99, 0.01, -0.26, 7.0), (3, 0, 0)),  # numbers past the third are not read
+    ],
+)
+def test_a_3d_grid_indexes_cubes_by_their_lowest_corner(point, cell) -> None:
+    grid = VisitGrid(SPEC_3D)
+    grid.add(np.asarray(point))
+    expected = np.zeros((4, 2, 2))
+    expected[cell] = 1
+    np.testing.assert_array_equal(grid.counts, expected)
+    assert grid.outside == 0
+
+
+def test_a_3d_grid_counts_batches_as_single_points_and_keeps_its_state() -> None:
+    rng = np.random.default_rng(4)
+    points = rng.uniform(-0.6, 1.1, size=(400, 5))  # many outside on some axis
+    points[:3] = [[0.5, 0.25, -0.25, 0, 0], [1.0, 0.5, 0.0, 0, 0], [0.2, np.nan, -0.1, 0, 0]]
+    one_by_one = VisitGrid(SPEC_3D)
+    for p in points:
+        one_by_one.add(p)
+    batched = VisitGrid(SPEC_3D)
+    batched.add_batch(points[:150])
+    batched.add_batch(points[150:])
+    np.testing.assert_array_equal(batched.counts, one_by_one.counts)
+    assert batched.outside == one_by_one.outside > 0
+    assert batched.total + batched.outside == 400
+    inside = np.all((points[:, :3] >= [0, 0, -0.5]) & (points[:, :3] <= [1, 0.5, 0]), axis=1)
+    assert batched.total == int(inside.sum())
+    restored = VisitGrid(SPEC_3D)
+    restored.load_state_dict(batched.state_dict())
+    np.testing.assert_array_equal(restored.counts, batched.counts)
+    # 3 of the 16 cubes reach 5 visits: coverage 3/16 at K = 5, by hand
+    five = VisitGrid(SPEC_3D)
+    for cell in ((0, 0, 0), (3, 1, 1), (2, 0, 1)):
+        for _ in range(5):
+            five.add(np.array([0.1 + 0.25 * cell[0], 0.1 + 0.25 * cell[1], -0.4 + 0.25 * cell[2]]))
+    five.add(np.array([0.6, 0.3, -0.1]))
+    assert five.coverage(5) == 3 / 16
+
+
+def test_a_spec_counting_the_observation_is_fed_the_observations() -> None:
+    from types import SimpleNamespace
+
+    from etgl_cli.coverage import points_of
+
+    episode = SimpleNamespace(next_obs=np.ones((3, 6)), next_achieved=np.zeros((3, 2)))
+    assert points_of(SPEC_3D, episode) is episode.next_obs
+    assert points_of(SPEC, episode) is episode.next_achieved
+
+
+@pytest.mark.parametrize(
+    ("bounds", "free", "point", "message"),
+    [
+        ((0, 1, 0, 1, 0), np.ones((2, 2), bool), "achieved_goal", "2 or 3"),
+        ((0, 1, 0, 1, 0, 1), np.ones((2, 2), bool), "achieved_goal", "3-D free array"),
+        ((0, 1, 0, 1), np.ones((2, 2, 2), bool), "achieved_goal", "2-D free array"),
+        ((0, 1, 0, 1), np.ones((2, 2), bool), "hand", "achieved_goal or observation"),
+    ],
+)
+def test_a_malformed_coverage_spec_is_refused(bounds, free, point, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        CoverageSpec(bounds=bounds, cell=0.5, free=free, point=point)
+
+
 # --------------------------------------------------------------------------- coverage value
 
 

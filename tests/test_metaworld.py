@@ -264,6 +264,35 @@ def test_the_etgl_tree_keeps_the_hand_in_the_authors_box_on_their_three_tasks():
     assert build_components(plain).explorer.admit is None  # no box for other tasks
 
 
+def test_coverage_counts_the_hand_on_the_authors_3d_grid():
+    """MetaGraph.Model((-0.5, 0.5), (0, 1), (-0.5, 0.5), 0.02); free are the cubes meeting the
+    hand's box, x [-0.5, 0.5], y [0.4, 1], z [0.05, 0.5]: 50 x 30 x 23 of them (z from the
+    cube [0.04, 0.06))."""
+    from etgl_cli.coverage import VisitGrid
+
+    env = make("window-open-v3")
+    spec = env.coverage_spec()
+    assert spec.bounds == (-0.5, 0.5, 0.0, 1.0, -0.5, 0.5) and spec.cell == 0.02
+    assert spec.point == "observation" and spec.free.shape == (50, 50, 50)
+    assert int(spec.free.sum()) == 50 * 30 * 23
+    assert spec.free[:, 20:, 27:].all() and not spec.free[:, :20].any()
+    assert not spec.free[:, :, :27].any()
+    grid = VisitGrid(spec)
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    hands = []
+    for _ in range(20):
+        obs, *_ = env.step(rng.uniform(-1, 1, 4))
+        grid.add(obs["observation"])
+        hands.append(obs["observation"][:3])
+    expected = np.zeros((50, 50, 50))
+    for hand in hands:  # by hand: floor((p - low) / 0.02) on each axis
+        i, j, k = (int((v - low) / 0.02) for v, low in zip(hand, (-0.5, 0.0, -0.5), strict=True))
+        expected[i, j, k] += 1
+    np.testing.assert_array_equal(grid.counts, expected)
+
+
+# --------------------------------------------------------------------------- the CLI
 # --------------------------------------------------------------------------- the CLI
 
 
@@ -291,6 +320,11 @@ def test_train_etgl_on_a_meta_world_task_writes_metrics(tmp_path):
         "--set", "env.max_episode_steps=100",
     )  # fmt: skip
     assert rows and int(rows[-1]["frames"]) >= 600 and int(rows[-1]["updates"]) > 0
+    # coverage of the hand: every stored frame is a visit inside the authors' grid
+    visits = np.load(tmp_path / "run" / "visits.npy")
+    assert visits.shape == (50, 50, 50) and visits.sum() == int(rows[-1]["frames"])
+    free = make().coverage_spec().free
+    assert float(rows[-1]["coverage"]) == int(((visits >= 1) & free).sum()) / int(free.sum())
 
 
 # --------------------------------------------------------------------------- Fetch

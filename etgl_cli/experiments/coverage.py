@@ -338,7 +338,7 @@ def check_env(config: RunConfig) -> tuple[Any, Any]:
         env.close()
         name = config.env["name"]
         raise UserError(
-            f"Environment '{name}' has no coverage_spec (the reachable 0.5 x 0.5 cells "
+            f"Environment '{name}' has no coverage_spec (the grid of reachable cells "
             "coverage is measured on), so etgl coverage cannot measure it. Environments with "
             f"one: {', '.join(registry.envs_offering('coverage_spec')) or 'none'}."
         )
@@ -528,8 +528,8 @@ class ReportContext:
         out = [
             f"protocol: {protocol}",
             f"frames: {p.frames:,} per trial; seeds: {p.seeds} (0..{p.seeds - 1})",
-            f"threshold: {self.threshold_text}; cells: {self.spec.cell:g} x {self.spec.cell:g}, "
-            f"{reachable} reachable",
+            f"threshold: {self.threshold_text}; cells: "
+            f"{' x '.join([f'{self.spec.cell:g}'] * self.spec.dims)}, {reachable} reachable",
             "statistic: mean over seeds, 95% percentile bootstrap CI "
             f"({BOOTSTRAP_RESAMPLES:,} resamples, seed {BOOTSTRAP_SEED})",
         ]
@@ -775,12 +775,15 @@ def plot_visits(
     """A visit heat-map over the maze layout per explorer at one budget (mean over seeds).
 
     Colour: log10(1 + mean visits per cell); a dot marks a cell whose mean count reaches K.
+    A 3-D grid is seen from above: each (x, y) column sums its cells' visits, and its dot
+    marks a column with a cell at K.
     """
     import numpy as np
     from matplotlib.colors import Normalize
 
     spec = ctx.spec
-    x0, x1, y0, y1 = spec.bounds
+    x0, x1, y0, y1 = spec.bounds[:4]
+    free = spec.free if spec.dims == 2 else spec.free.any(axis=2)
     explorers = ctx.plan.explorers
     fig = _figure(4.0 * len(explorers) + 0.8, 5.6)
     axes = fig.subplots(1, len(explorers), squeeze=False, gridspec_kw={"bottom": 0.3, "top": 0.88})[
@@ -791,13 +794,17 @@ def plot_visits(
         mine = [r.visits for r in results if r.explorer == choice.label and r.budget == budget]
         if mine:
             grids[choice.label] = np.mean(mine, axis=0)
+    reached = {label: (grid >= ctx.threshold) & spec.free for label, grid in grids.items()}
+    if spec.dims == 3:
+        reached = {label: cells.any(axis=2) for label, cells in reached.items()}
+        grids = {label: grid.sum(axis=2) for label, grid in grids.items()}
     top = max((float(np.log10(1 + g.max())) for g in grids.values()), default=1.0) or 1.0
     norm = Normalize(0.0, top)
     image = None
     for ax, choice in zip(axes, explorers, strict=True):
         grid = grids.get(choice.label)
         if grid is not None:
-            shown = np.ma.masked_where(~spec.free.T, np.log10(1 + grid.T))
+            shown = np.ma.masked_where(~free.T, np.log10(1 + grid.T))
             image = ax.imshow(
                 shown,
                 origin="lower",
@@ -807,7 +814,7 @@ def plot_visits(
                 interpolation="nearest",
                 zorder=0,
             )
-            ii, jj = np.nonzero((grid >= ctx.threshold) & spec.free)
+            ii, jj = np.nonzero(reached[choice.label])
             ax.plot(
                 x0 + (ii + 0.5) * spec.cell,
                 y0 + (jj + 0.5) * spec.cell,
@@ -828,7 +835,8 @@ def plot_visits(
         ax.set_title(f"{choice.label}, N = {budget}\n{cov} ({seeds} {noun})", fontsize=8)
     if image is not None:
         bar = fig.colorbar(image, ax=list(axes), shrink=0.8, pad=0.02)
-        bar.set_label("log10(1 + mean visits per cell); dots: >= K", fontsize=7)
+        unit = "cell" if spec.dims == 2 else "(x, y) column"
+        bar.set_label(f"log10(1 + mean visits per {unit}); dots: >= K", fontsize=7)
     fig.suptitle(f"{ctx.plan.env}: where the visits pile up", fontsize=9)
     _footnote(fig, ctx)
     fig.savefig(path, format="png")

@@ -404,7 +404,7 @@ def terminal_figure(
                     gid="final-positions",
                 )
             if spec is not None:
-                x0, x1, y0, y1 = spec.bounds
+                x0, x1, y0, y1 = spec.bounds[:4]  # a 3-D grid: seen from above
                 ax.set_xlim(x0 - 0.1, x1 + 0.1)
                 ax.set_ylim(y0 - 0.1, y1 + 0.1)
             ax.set_aspect("equal")

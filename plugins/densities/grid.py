@@ -75,11 +75,15 @@ class GridDensity:
         self.table = np.zeros((0,) * self.dim, dtype=np.float64)
         self._lo_list = self.lo.tolist()
         coverage = getattr(ctx, "coverage", None)
-        if coverage is not None and self.dim == 2:
-            x0, x1, y0, y1 = coverage.bounds
+        if (  # a grid over the goal space: the table must hold it
+            coverage is not None
+            and coverage.point == "achieved_goal"
+            and coverage.dims == self.dim == 2
+        ):
+            bounds = np.asarray(coverage.bounds, dtype=np.float64)
             # Floats, not cell indices: a tiny cell would overflow int64 here.
-            low = np.floor((np.array([x0, y0]) - self.origin) / self.cell)
-            high = np.floor((np.array([x1, y1]) - self.origin) / self.cell)
+            low = np.floor((bounds[0::2] - self.origin) / self.cell)
+            high = np.floor((bounds[1::2] - self.origin) / self.cell)
             self._check_size(low - GROW_MARGIN, high + GROW_MARGIN, low, high)
 
     # ----------------------------------------------------------------- lookups

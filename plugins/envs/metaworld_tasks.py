@@ -37,6 +37,7 @@ from pydantic import Field
 
 from etgl_cli.config import ConfigModel
 from etgl_cli.errors import UserError, did_you_mean
+from etgl_cli.protocols import CoverageSpec
 from etgl_plugins.envs.common import checked_actions, env_config, wrapped_rgb_frame
 from etgl_plugins.envs.metaworld_rules import SUCCESS_RULES, UNSUPPORTED, SuccessRule
 
@@ -54,6 +55,10 @@ HAND_BOXES: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
 }
 """The authors' ``obs_range`` (``our_method/agent.py``, for the v2 tasks): the box of the hand
 (low, high) in which their tree keeps its nodes (``explorer.node_box``)."""
+COVERAGE_GRID = ((-0.5, 0.5), (0.0, 1.0), (-0.5, 0.5))
+COVERAGE_CELL = 0.02
+"""The authors' density grid, ``MetaGraph.Model((-0.5, 0.5), (0, 1), (-0.5, 0.5), 0.02)``
+(``our_method/main.py``): coverage counts the hand on it."""
 INSTALL_HINT = (
     "Meta-World pins mujoco 3.3.0, so it lives in its own environment: make setup-metaworld "
     "(then run .venv-metaworld/bin/etgl); docs/environments.md says more."
@@ -207,6 +212,33 @@ class MetaWorldTask(gymnasium.Env):
     def _achieved(self, flat: np.ndarray) -> np.ndarray:
         tcp = self._env.tcp_center if self.rule.point == "tcp" else None
         return self.rule.achieved(flat, tcp)
+
+    # Coverage of the hand on the authors' density grid (general/MetaGraph.py); they measure
+    # no coverage on Meta-World, so K is etgl's: a 0.02 m cube counts once the hand was in it.
+    coverage_threshold: ClassVar[int] = 1
+    coverage_threshold_source: ClassVar[str] = (
+        "etgl: a cell counts once visited (the authors measure no Meta-World coverage)"
+    )
+
+    def coverage_spec(self) -> CoverageSpec:
+        """The hand (the observation's first 3 numbers) on the authors' grid of 0.02 m cubes
+        over x [-0.5, 0.5], y [0, 1], z [-0.5, 0.5]; free are the cubes that meet the box the
+        task clips the hand's target to (its ``mocap_low``..``mocap_high``)."""
+        (x0, x1), (y0, y1), (z0, z1) = COVERAGE_GRID
+        low = np.array([x0, y0, z0])
+        counts = np.rint((np.array([x1, y1, z1]) - low) / COVERAGE_CELL).astype(int)
+        edges = [low[axis] + COVERAGE_CELL * np.arange(counts[axis] + 1) for axis in range(3)]
+        box_low = np.asarray(self._env.mocap_low, dtype=np.float64)
+        box_high = np.asarray(self._env.mocap_high, dtype=np.float64)
+        eps = 1e-9  # a cube that only touches the box's face does not meet it
+        meets = [
+            (edge[1:] > box_low[axis] + eps) & (edge[:-1] < box_high[axis] - eps)
+            for axis, edge in enumerate(edges)
+        ]
+        free = meets[0][:, None, None] & meets[1][None, :, None] & meets[2][None, None, :]
+        return CoverageSpec(
+            bounds=(x0, x1, y0, y1, z0, z1), cell=COVERAGE_CELL, free=free, point="observation"
+        )
 
     def render(self) -> Any:
         return self._env.render()
