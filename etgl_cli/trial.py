@@ -125,6 +125,8 @@ def evaluate(
     (``actor``: the online actor, or the target one: ``schedule.eval_actor``)."""
     env = comps.eval_env
     policy = comps.algo.target_policy() if actor == "target" else comps.algo.policy()
+    # An env whose episodes may run past success can declare that its evaluation ends there.
+    ends_at_success = bool(getattr(env.unwrapped, "evaluation_ends_at_success", False))
     successes = steps = 0
     total_return = 0.0
     for i in range(episodes):
@@ -133,7 +135,7 @@ def evaluate(
             obs, reward, terminated, truncated, info = env.step(policy(obs))
             total_return += float(reward)
             steps += 1
-            if terminated or truncated:
+            if terminated or truncated or (ends_at_success and info.get("is_success")):
                 successes += bool(info.get("is_success", terminated))
                 break
     return successes / episodes, total_return / episodes, steps

@@ -125,6 +125,7 @@ def greedy_episodes(
     import numpy as np
 
     out = []
+    ends_at_success = bool(getattr(env.unwrapped, "evaluation_ends_at_success", False))
     for i in range(episodes):
         obs, _ = env.reset(seed=seed if i == 0 else None)
         positions = [np.asarray(obs["achieved_goal"], dtype=float)[:2]]
@@ -136,8 +137,8 @@ def greedy_episodes(
             positions.append(np.asarray(obs["achieved_goal"], dtype=float)[:2])
             if frame:
                 frames.append(frame(env))
-            if terminated or truncated:
-                break
+            if terminated or truncated or (ends_at_success and info.get("is_success")):
+                break  # (as the trial's evaluation)
         out.append(
             {
                 "positions": positions,

@@ -83,6 +83,59 @@ def test_each_rule_gives_the_task_s_own_success_flag_along_its_scripted_policy(t
     assert terminated and info["is_success"], f"{task}: the scripted policy never succeeded"
 
 
+@pytest.mark.filterwarnings("ignore:Constant.*may be too high")
+def test_episodes_can_run_past_success_as_the_authors_baselines_did():
+    """end_at_success = false: Meta-World's own episode (never terminated, truncated at 500),
+    10 for every step at success; the goal test of relabelled goals then never ends one
+    either, and the evaluation still ends at the first success (their callback)."""
+    from types import SimpleNamespace
+
+    from metaworld.policies import ENV_POLICY_MAP
+
+    from etgl_cli.trial import evaluate
+
+    env = make("window-open-v3", end_at_success=False)
+    policy = ENV_POLICY_MAP["window-open-v3"]()
+    obs, _ = env.reset(seed=0)
+    rewards, successes, first = [], [], None
+    for step in range(1, env.max_episode_steps + 1):
+        obs, reward, terminated, truncated, info = env.step(
+            policy.get_action(np.concatenate([obs["observation"], obs["desired_goal"]]))
+        )
+        rewards.append(reward)
+        successes.append(info["is_success"])
+        if info["is_success"] and first is None:
+            first = step
+            assert env.compute_reward(obs["achieved_goal"], obs["desired_goal"], None) == 10.0
+            assert not env.compute_terminated(obs["achieved_goal"], obs["desired_goal"], None)
+        assert not terminated
+        if truncated:
+            break
+    assert first is not None and first < 500, "the scripted policy never opened the window"
+    assert step == 500 and truncated  # ran on past its first success to the time limit
+    assert rewards == [10.0 if s else -0.001 for s in successes]
+    assert sum(successes) > 1
+
+    def scripted(o):
+        return policy.get_action(np.concatenate([o["observation"], o["desired_goal"]]))
+
+    comps = SimpleNamespace(eval_env=env, algo=SimpleNamespace(policy=lambda: scripted))
+    success, _, steps = evaluate(comps, 2, seed=0)
+    assert success == 1.0 and steps == 2 * first  # each evaluation ended at its first success
+    with pytest.raises(UserError, match="end_at_success"):  # a tree stop that could not fire
+        from etgl_cli import config as cfg
+        from etgl_cli.build import build_components
+
+        build_components(
+            cfg.resolve(
+                flag_data={
+                    "preset": "etgl-model",
+                    "env": {"name": "metaworld:window-open-v3", "end_at_success": False},
+                }
+            )
+        )
+
+
 @pytest.mark.parametrize("task", sorted(UNSUPPORTED)[:1])
 def test_a_task_without_a_distance_rule_is_refused_with_its_reason(task):
     with pytest.raises(UserError, match=task) as info:

@@ -89,6 +89,14 @@ class MetaWorldConfig(ConfigModel):
     step_reward: float = Field(
         -0.001, description="Reward of every other step (the authors' FetchWrapper: -0.001)."
     )
+    end_at_success: bool = Field(
+        True,
+        description="An episode ends at its first success (the thesis's loop, the authors' "
+        "ETGL code). false: it runs on to the time limit, success_reward on every step at "
+        "success, as the authors' Stable-Baselines3 baselines ran (their RewardWrapper keeps "
+        "Meta-World's terminated, always False); evaluation episodes still end at the first "
+        "success (their evaluation callback).",
+    )
 
 
 def task_names() -> list[str]:
@@ -194,12 +202,13 @@ class MetaWorldTask(gymnasium.Env):
         flat, _, _, inner_truncated, info = self._env.step(action)
         self._elapsed += 1
         success = bool(info["success"])
-        truncated = not success and (inner_truncated or self._elapsed >= self.max_episode_steps)
-        self._needs_reset = success or truncated  # (Meta-World's step raises past 500 steps)
+        ends = success and self.config.end_at_success
+        truncated = not ends and (inner_truncated or self._elapsed >= self.max_episode_steps)
+        self._needs_reset = ends or truncated  # (Meta-World's step raises past 500 steps)
         reward = self.config.success_reward if success else self.config.step_reward
         info = dict(info)
         info["is_success"] = success
-        return self._goal_obs(flat), float(reward), success, truncated, info
+        return self._goal_obs(flat), float(reward), ends, truncated, info
 
     def _goal_obs(self, flat: np.ndarray) -> dict[str, np.ndarray]:
         flat = np.asarray(flat, dtype=np.float64)
@@ -253,13 +262,24 @@ class MetaWorldTask(gymnasium.Env):
     # ----------------------------------------------------------------- goals
 
     def compute_terminated(self, achieved_goal: Any, desired_goal: Any, info: Any) -> np.ndarray:
-        """The task's success rule on (achieved, desired) pairs, broadcast (bool)."""
-        return self.rule.success(achieved_goal, desired_goal)
+        """The task's success rule on (achieved, desired) pairs, broadcast (bool); all False
+        where episodes run past success (``end_at_success = false``)."""
+        success = np.asarray(self.rule.success(achieved_goal, desired_goal), dtype=bool)
+        return success if self.config.end_at_success else np.zeros_like(success)
 
     def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> np.ndarray:
         """``success_reward`` where the rule holds, else ``step_reward`` (float64)."""
-        success = self.compute_terminated(achieved_goal, desired_goal, info)
+        success = self.rule.success(achieved_goal, desired_goal)
         return np.where(success, self.config.success_reward, self.config.step_reward)
+
+    @property
+    def episodes_end_at_success(self) -> bool:
+        """Whether a success ends the episode (``end_at_success``); a tree's goal stop needs it."""
+        return bool(self.config.end_at_success)
+
+    # The authors' evaluation stops an episode at its first success, as Meta-World's success
+    # rate reads success at any step: so does etgl's evaluation, also past end_at_success.
+    evaluation_ends_at_success: ClassVar[bool] = True
 
     def compute_truncated(self, achieved_goal: Any, desired_goal: Any, info: Any) -> np.ndarray:
         shape = np.broadcast_shapes(np.shape(achieved_goal), np.shape(desired_goal))[:-1]

@@ -406,6 +406,14 @@ def _goal_functions(
             f"compute_terminated, which '{env_name}' does not offer. Use "
             "--set explorer.stop=unvisited (thesis Algorithm 1) instead."
         )
+    env = getattr(ctx, "model", None) or getattr(ctx, "reversible", None)
+    if getattr(env, "episodes_end_at_success", True) is False:
+        raise UserError(
+            f"explorer et-greedy with stop={config.stop!r} stops a search at a node that "
+            f"reaches the desired goal, where an episode ends, but '{env_name}' is set to run "
+            "past success (env.end_at_success = false), so no node would ever stop it. Use "
+            "--set env.end_at_success=true, or --set explorer.stop=unvisited."
+        )
     return goal_fns
 
 
