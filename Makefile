@@ -3,7 +3,7 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 TORCH_PIN ?= torch==2.13.0
-# The main job: ETGL-DDPG (perfect model) learns U-maze in 12-24 minutes of one core (by CPU)
+# The main job: ETGL-DDPG (perfect model) learns U-maze in 5-24 minutes of one core (by CPU, load)
 # (README: k of 10 seeds, on which CPU; examples/configs/quickstart-umaze.toml says how it
 # differs from the thesis's protocol); the run folder, with success_curve.png, lands in runs/.
 TRAIN_ARGS ?= --config examples/configs/quickstart-umaze.toml
