@@ -31,7 +31,7 @@ from etgl_cli.build import Components, build_components
 from etgl_cli.config import RunConfig
 from etgl_cli.coverage import VisitGrid, effective_threshold, points_of
 from etgl_cli.errors import UserError
-from etgl_cli.protocols import CountsOtherSteps, Transition
+from etgl_cli.protocols import CountsOtherSteps, Transition, evaluation_end
 from etgl_cli.records import EPISODE_COLUMNS, METRIC_COLUMNS, Sink, TensorBoardSink
 from etgl_cli.run_folder import (
     NonFiniteError,
@@ -125,8 +125,7 @@ def evaluate(
     (``actor``: the online actor, or the target one: ``schedule.eval_actor``)."""
     env = comps.eval_env
     policy = comps.algo.target_policy() if actor == "target" else comps.algo.policy()
-    # An env whose episodes may run past success can declare that its evaluation ends there.
-    ends_at_success = bool(getattr(env.unwrapped, "evaluation_ends_at_success", False))
+    over = evaluation_end(env)
     successes = steps = 0
     total_return = 0.0
     for i in range(episodes):
@@ -135,7 +134,7 @@ def evaluate(
             obs, reward, terminated, truncated, info = env.step(policy(obs))
             total_return += float(reward)
             steps += 1
-            if terminated or truncated or (ends_at_success and info.get("is_success")):
+            if over(terminated, truncated, info):
                 successes += bool(info.get("is_success", terminated))
                 break
     return successes / episodes, total_return / episodes, steps

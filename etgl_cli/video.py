@@ -124,8 +124,10 @@ def greedy_episodes(
     ``frame`` the frame ``frame(env)`` gives after the reset and after every step."""
     import numpy as np
 
+    from etgl_cli.protocols import evaluation_end
+
     out = []
-    ends_at_success = bool(getattr(env.unwrapped, "evaluation_ends_at_success", False))
+    over = evaluation_end(env)
     for i in range(episodes):
         obs, _ = env.reset(seed=seed if i == 0 else None)
         positions = [np.asarray(obs["achieved_goal"], dtype=float)[:2]]
@@ -137,8 +139,8 @@ def greedy_episodes(
             positions.append(np.asarray(obs["achieved_goal"], dtype=float)[:2])
             if frame:
                 frames.append(frame(env))
-            if terminated or truncated or (ends_at_success and info.get("is_success")):
-                break  # (as the trial's evaluation)
+            if over(terminated, truncated, info):  # as the trial's evaluation
+                break
         out.append(
             {
                 "positions": positions,
