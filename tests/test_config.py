@@ -250,6 +250,23 @@ def test_epsilon_t_greedy_switched_in_counts_the_hand_as_the_etgl_presets_do(env
     assert umaze.explorer["density_on"] == "achieved_goal"
 
 
+@pytest.mark.parametrize(
+    ("env", "preset", "group_on"),
+    [
+        ("metaworld:button-press-topdown-v3", "etgl-buffer", "point"),
+        ("gym:FetchPush-v4", "etgl-model-her", "point"),
+        ("umaze", "etgl-buffer", "achieved_goal"),
+    ],
+)
+def test_the_buffer_model_groups_on_the_hand_where_phi_counts_it(env, preset, group_on):
+    """B_M on Meta-World and Fetch groups on (and phi counts) the hand, as the perfect model
+    counts it there; elsewhere on the achieved goal, the agent's position (authors' code)."""
+    config = cfg.resolve(
+        flag_data={"preset": preset, "env": {"name": env}, "explorer": {"model": "buffer"}}
+    )
+    assert config.explorer["group_on"] == group_on
+
+
 def test_meta_world_presets_take_the_authors_settings():
     """AlphaExploration's our_method (ETGL-DDPG) and PG-baselines (SB3 DDPG/TD3/SAC) values."""
     etgl = cfg.resolve(

@@ -566,6 +566,38 @@ def test_buffer_search_children_come_from_the_nodes_group():
     assert res.reason == "frontier" and res.actions.shape == (1, 2)
 
 
+def test_buffer_search_can_count_the_key_where_the_goal_stays_put():
+    """B_M grouped on a hand (key) while the achieved goal, an object, stays at (9, 9): phi
+    read on the goal sees every node alike, phi read on the key sees the hand move."""
+    bm = BufferModel(2, 2, 2, delta=0.1, max_group_size=8, max_groups=100, key_is_goal=False)
+    rng = np.random.default_rng(0)
+    act = np.array([0.5, 0.0], "f")
+    still = np.array([9.0, 9.0], "f")
+    bm.add(np.array([0.0, 0.0]), act, np.array([0.5, 0.0], "f"), still, rng)
+    counts = {(0, 0): 3, (1, 0): 1, (18, 18): 5}  # cells of side 0.5
+
+    def phi(points):
+        return np.array(
+            [counts.get(tuple(np.floor(p / 0.5).astype(int)), 0) for p in points], float
+        )
+
+    low, high = np.full(2, -1, "f"), np.full(2, 1, "f")
+    root_key, root_goal = np.array([0.02, 0.01]), np.array([9.0, 9.0])
+    on_keys = search_buffer(bm, root_key, root_goal, phi, 1, low, high, rng, phi_on_keys=True)
+    # the root's hand is in cell (0, 0), phi 3; its child's at (0.5, 0), cell (1, 0), phi 1
+    assert on_keys.phi.tolist() == [3.0, 1.0]
+    assert (on_keys.target, on_keys.reason) == (1, "least-phi")
+    assert on_keys.goals.tolist() == [[9.0, 9.0], [9.0, 9.0]]  # the goal test still sees goals
+    on_goals = search_buffer(bm, root_key, root_goal, phi, 1, low, high, rng)
+    assert on_goals.phi.tolist() == [5.0, 5.0]  # no node below the root's phi
+    assert on_goals.reason == "random"
+
+
+def test_grouping_on_a_point_needs_the_env_to_declare_it():
+    with pytest.raises(UserError, match=r"group_on=point.*does not declare"):
+        EpsilonTGreedy(ETGreedyConfig(model="buffer", group_on="point"), make_ctx(WallMaze()))
+
+
 def test_buffer_explorer_builds_bm_from_what_it_observes():
     maze = WallMaze()
     ex = EpsilonTGreedy(ETGreedyConfig(model="buffer", delta=0.1), make_ctx(maze))

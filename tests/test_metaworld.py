@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import importlib.util
 import os
+from collections import Counter
 
 import gymnasium
 import numpy as np
@@ -315,6 +316,51 @@ def test_the_etgl_tree_keeps_the_hand_in_the_authors_box_on_their_three_tasks():
     assert kept and dropped
     plain = cfg.resolve(flag_data={**flags, "env": {"name": "metaworld:button-press-v3"}})
     assert build_components(plain).explorer.admit is None  # no box for other tasks
+
+
+def test_the_buffer_model_can_group_on_and_count_the_hand():
+    """explorer.group_on=point: B_M's groups are hands (observation[:3]) and phi counts the
+    hand, where grouping on the button (the achieved goal) puts every transition in one group."""
+    from etgl_cli import config as cfg
+    from etgl_cli.build import build_components
+    from etgl_cli.protocols import Transition
+
+    def run(group_on: str, steps: int = 150):
+        flags = {
+            "preset": "etgl-buffer",
+            "env": {"name": "metaworld:button-press-topdown-v3"},
+            "explorer": {"group_on": group_on},
+        }
+        parts = build_components(cfg.resolve(flag_data=flags))
+        explorer, env = parts.explorer, parts.env
+        obs, _ = env.reset(seed=0)
+        explorer.begin_episode(obs)
+        rng = np.random.default_rng(0)
+        hands = []
+        for _ in range(steps):
+            nxt, reward, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 4))
+            explorer.observe(Transition(obs, np.zeros(4), reward, nxt, terminated, truncated), True)
+            hands.append(nxt["observation"][:3])
+            obs = nxt
+        return explorer, obs, np.array(hands)
+
+    by_goal, _, _ = run("achieved_goal")
+    assert by_goal.bm.groups == 1  # the button stays put
+    explorer, obs, hands = run("point")
+    bm = explorer.bm
+    assert bm.key_dim == 3 and bm.groups > 1
+    first = bm.first[: bm.groups]  # every group's first hand is >= delta (0.02) from the others
+    gaps = np.linalg.norm(first[:, None] - first[None], axis=-1) + 9 * np.eye(len(first))
+    assert gaps.min() >= 0.02
+    # phi counts the hands: each one observed adds a visit in its 0.02 m cube
+    cubes = Counter(tuple(np.floor((h - (-0.5, 0.0, -0.5)) / 0.02).astype(int)) for h in hands)
+    for hand in hands[::25]:
+        cube = tuple(np.floor((hand - (-0.5, 0.0, -0.5)) / 0.02).astype(int))
+        assert explorer.density.value(hand[None])[0] == pytest.approx(cubes[cube])
+    explorer.make_option(obs)  # a search from the hand: its nodes' phi is the hand's count
+    result = explorer.last_search
+    cube = tuple(np.floor((obs["observation"][:3] - (-0.5, 0.0, -0.5)) / 0.02).astype(int))
+    assert result.phi[0] == pytest.approx(cubes[cube])
 
 
 def test_coverage_counts_the_hand_on_the_authors_3d_grid():

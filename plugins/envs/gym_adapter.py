@@ -361,6 +361,13 @@ class GymRobotEnvWithHand(GymGoalEnvWithModel):
         ``grip_pos``, ``observation[:3]``, but on PickAndPlace: see ``hand_positions``)."""
         return self._model.hand_positions(states)
 
+    def observation_points(self, observations: np.ndarray) -> np.ndarray:
+        """The gripper's observed position, ``grip_pos`` (``observation[:3]``), in each
+        observation [N, o] -> [N, 3]: what B_M groups on and phi counts with ``--set
+        explorer.group_on=point``."""
+        rows = np.asarray(observations, dtype=np.float64)
+        return rows.reshape(-1, rows.shape[-1])[:, :3].copy()
+
 
 # --------------------------------------------------------------------------- making the env
 

@@ -345,6 +345,12 @@ class MetaWorldTaskWithModel(MetaWorldTask):
         rows = np.asarray(states, dtype=np.float64).reshape(-1, self._model.width)
         return rows[:, self._model.size : self._model.size + 3].copy()
 
+    def observation_points(self, observations: np.ndarray) -> np.ndarray:
+        """The hand's position in each observation [N, 39] -> [N, 3] (its first three
+        numbers): what B_M groups on and phi counts with ``--set explorer.group_on=point``."""
+        rows = np.asarray(observations, dtype=np.float64)
+        return rows.reshape(-1, rows.shape[-1])[:, :3].copy()
+
 
 # --------------------------------------------------------------------------- making the env
 

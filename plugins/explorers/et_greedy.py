@@ -89,9 +89,14 @@ class ETGreedyConfig(ScheduleFields):
         description="B_M group radius (L2; 0.1 Wall-maze, 0.2 MuJoCo).",
         json_schema_extra=applies_when(model=("buffer",)),
     )
-    group_on: Literal["achieved_goal", "observation"] = Field(
+    group_on: Literal["achieved_goal", "observation", "point"] = Field(
         "achieved_goal",
-        description="B_M: the state vector transitions are grouped on.",
+        description="B_M: the state vector transitions are grouped on: the achieved goal, the "
+        "observation, or point, the point the env declares in its observation "
+        "(observation_points; Meta-World and Fetch: the hand), which phi then counts too, "
+        "as density_on=model does for the perfect model. For tasks whose achieved goal is an "
+        "object that stays put until touched: grouped on it, every transition falls into one "
+        "group.",
         json_schema_extra=applies_when(model=("buffer",)),
     )
     max_group_size: int = Field(
@@ -175,15 +180,23 @@ class EpsilonTGreedy(OptionExplorer):
             self._get_state = getattr(env, "get_state", None)
             self.reach_tolerance = float(config.reach_tolerance)
             self.max_walk_steps = int(config.max_walk_steps)
-        self.density = ctx.build("densities", config.density)
         self.group_on = config.group_on
+        goal_dim = ctx.goal_dim
+        # group_on=point: B_M's keys are the env's point of each observation, phi counts them
+        self.observation_points: Callable[[np.ndarray], np.ndarray] | None = None
+        if self.mode == "buffer" and config.group_on == "point":
+            self.observation_points, point_dim = _observation_points(ctx, env_name)
+            ctx = dataclasses.replace(ctx, goal_dim=point_dim, coverage=None)
+        self.density = ctx.build("densities", config.density)
         self.bm: BufferModel | None = None
         if self.mode == "buffer":
-            key_dim = ctx.goal_dim if config.group_on == "achieved_goal" else ctx.obs_dim
+            key_dim = {"achieved_goal": goal_dim, "observation": ctx.obs_dim}.get(
+                config.group_on, ctx.goal_dim
+            )
             self.bm = BufferModel(
                 key_dim,
                 ctx.act_dim,
-                ctx.goal_dim,
+                goal_dim,
                 config.delta,
                 config.max_group_size,
                 config.max_groups,
@@ -258,7 +271,7 @@ class EpsilonTGreedy(OptionExplorer):
             assert self.bm is not None
             result = search_buffer(
                 self.bm,
-                obs[self.group_on],
+                self._key(obs),
                 obs["achieved_goal"],
                 self.phi,
                 self.budget,
@@ -269,10 +282,17 @@ class EpsilonTGreedy(OptionExplorer):
                 stop_unvisited=self.stop_unvisited,
                 reaches_goal=reaches_goal,
                 least=self.least,
+                phi_on_keys=self.observation_points is not None,
             )
         self.last_search = result
         self.searches[result.reason] += 1
         return result.actions
+
+    def _key(self, obs: Obs) -> np.ndarray:
+        """What B_M groups ``obs`` on: one of its entries, or the env's point of it."""
+        if self.observation_points is not None:
+            return self.observation_points(np.asarray(obs["observation"])[None])[0]
+        return np.asarray(obs[self.group_on])
 
     def _state(self, obs: Obs) -> np.ndarray:
         """The real env's current state, as ``action_towards`` takes it."""
@@ -332,12 +352,14 @@ class EpsilonTGreedy(OptionExplorer):
             return
         if isinstance(self.model, _PointedModel):  # the env is at the next state now
             next_goal = self.model.points(self.model.get_state()[None])
+        elif self.observation_points is not None:
+            next_goal = self._key(transition.next_obs)[None]
         self.density.increment(next_goal)
         if self.bm is not None:
             self.bm.add(
-                transition.obs[self.group_on],
+                self._key(transition.obs),
                 transition.action,
-                transition.next_obs[self.group_on],
+                self._key(transition.next_obs),
                 transition.next_obs["achieved_goal"],
                 self.rng,
             )
@@ -415,6 +437,21 @@ def _goal_functions(
             "--set env.end_at_success=true, or --set explorer.stop=unvisited."
         )
     return goal_fns
+
+
+def _observation_points(
+    ctx: BuildContext, env_name: str
+) -> tuple[Callable[[np.ndarray], np.ndarray], int]:
+    """The env's ``observation_points`` (observations [N, o] -> points [N, d]) and d."""
+    points = getattr(ctx.model, "observation_points", None)
+    if not callable(points):
+        raise UserError(
+            f"explorer et-greedy with group_on=point groups B_M's transitions on the point "
+            f"the environment declares in its observation (observation_points, e.g. a hand), "
+            f"which '{env_name}' does not declare. Use --set explorer.group_on=achieved_goal "
+            "or --set explorer.group_on=observation."
+        )
+    return points, int(ctx.model.density_point_dim)
 
 
 def _reversible_env(ctx: BuildContext, caps: frozenset[str], env_name: str) -> Reversible:

@@ -393,10 +393,12 @@ def search_buffer(
     stop_unvisited: bool = True,
     reaches_goal: GoalTest | None = None,
     least: LeastRule = "first",
+    phi_on_keys: bool = False,
 ) -> TreeResult:
     """Algorithm 1 on B_M (``next_state_from_buffer``), one node at a time; arguments as in
     ``search_model``. The goal test runs once, when the search ends (budget, unvisited child
-    or frontier), on the children computed."""
+    or frontier), on the children computed. phi reads each node's achieved goal, or its key
+    (``phi_on_keys``: B_M grouped on a point phi counts)."""
     one = phi_one if phi_one is not None else (lambda goal: float(phi(goal)[0]))
     n_nodes = budget + 1
     keys = np.empty((n_nodes, np.asarray(root_key).shape[0]), dtype=np.float64)
@@ -405,7 +407,8 @@ def search_buffer(
     edge_actions = np.zeros((budget, low.shape[0]), dtype=np.float32)
     values = np.full(n_nodes, np.nan)
     keys[0], goals[0] = root_key, root_goal
-    values[0] = one(goals[:1])
+    counted = keys if phi_on_keys else goals
+    values[0] = one(counted[:1])
     group_of: dict[int, int] = {}
 
     def result(last: int, stop: int) -> TreeResult:
@@ -434,7 +437,7 @@ def search_buffer(
         child = n + 1
         parents[child], edge_actions[n] = x, action
         keys[child], goals[child] = next_key, next_goal
-        values[child] = one(goals[child : child + 1])
+        values[child] = one(counted[child : child + 1])
         if stop_unvisited and values[child] == 0.0:
             return result(child, child)
     return result(budget, n_nodes)

@@ -192,8 +192,15 @@ def strategy_values(
                 "delta": BM_DELTA[f],
                 "density": density,
                 # phi counts the hand (authors' code) where the perfect model declares it: in
-                # every preset, and wherever a flag switches epsilon_t-greedy in (ablations)
-                **({"density_on": "model"} if f in HAND_DENSITY_FAMILIES else {}),
+                # every preset, and wherever a flag switches epsilon_t-greedy in (ablations);
+                # B_M groups on the hand there too (and phi counts it), as the authors' B_M
+                # grouped on the agent's position: grouped on the achieved goal, an object
+                # that stays put until touched, all of B_M is one group
+                **(
+                    {"density_on": "model", "group_on": "point"}
+                    if f in HAND_DENSITY_FAMILIES
+                    else {}
+                ),
             },
             "ez-greedy": {"budget": EZ_BUDGET[f], "decay": ETGL_DECAY[f], "floor": 0.01},
             "count-bonus": {
