@@ -12,7 +12,8 @@ random action). The explorer builds B_M itself from the transitions it observes 
 stored ones), so data still flows one way and it never reads the replay buffer.
 
 Which state vector. ``key`` is what the caller groups on (``group_on``: the achieved goal by
-default, as the authors' code, which grouped by position; or the full observation). The
+default, as the authors' code, which grouped by position; the full observation; or a point
+the env declares in it, such as a hand where the achieved goal is an object at rest). The
 positions alone decide the density phi, but for the MuJoCo robot the observation also holds the
 heading (which decides where an action goes) and velocities (nearly irrelevant to the kinematic
 step, and ranging over +-10, so with delta = 0.2 an L2 ball over them almost never holds a second
