@@ -188,7 +188,7 @@ class MaskedAdam:
         device = self.params[0].device  # the counts stay on the CPU; the factors go there
         step_sizes = (self.lr / correction1).float().to(device)
         correction2_sqrt = correction2_sqrt.float().to(device)
-        row_mask = mask.repeat_interleave(rows).to(device)
+        row_mask = None if every else mask.repeat_interleave(rows).to(device)
         buffers = zip(self._denom, self._delta, strict=True)
         moments = zip(self.params, grads, self.exp_avg, self.exp_avg_sq, buffers, strict=True)
         for p, g, m, v, (denom, delta) in moments:
@@ -202,6 +202,7 @@ class MaskedAdam:
                 torch.mul(m, step_size, out=delta)
                 p.sub_(delta.div_(denom))
                 continue
+            assert row_mask is not None
             on = row_mask.view(shape)
             m.copy_(torch.where(on, m.lerp(g, 1 - beta1), m))
             v.copy_(torch.where(on, v * beta2 + (1 - beta2) * g * g, v))
