@@ -184,15 +184,15 @@ class EpsilonTGreedy(OptionExplorer):
         goal_dim = ctx.goal_dim
         # group_on=point: B_M's keys are the env's point of each observation, phi counts them
         self.observation_points: Callable[[np.ndarray], np.ndarray] | None = None
+        point_dim = 0
         if self.mode == "buffer" and config.group_on == "point":
             self.observation_points, point_dim = _observation_points(ctx, env_name)
             ctx = dataclasses.replace(ctx, goal_dim=point_dim, coverage=None)
         self.density = ctx.build("densities", config.density)
         self.bm: BufferModel | None = None
         if self.mode == "buffer":
-            key_dim = {"achieved_goal": goal_dim, "observation": ctx.obs_dim}.get(
-                config.group_on, ctx.goal_dim
-            )
+            key_dims = {"achieved_goal": goal_dim, "observation": ctx.obs_dim, "point": point_dim}
+            key_dim = key_dims[config.group_on]
             self.bm = BufferModel(
                 key_dim,
                 ctx.act_dim,
@@ -352,14 +352,15 @@ class EpsilonTGreedy(OptionExplorer):
             return
         if isinstance(self.model, _PointedModel):  # the env is at the next state now
             next_goal = self.model.points(self.model.get_state()[None])
-        elif self.observation_points is not None:
-            next_goal = self._key(transition.next_obs)[None]
+        next_key = None if self.bm is None else self._key(transition.next_obs)
+        if self.observation_points is not None and next_key is not None:
+            next_goal = next_key[None]  # phi counts the point B_M groups on
         self.density.increment(next_goal)
         if self.bm is not None:
             self.bm.add(
                 self._key(transition.obs),
                 transition.action,
-                self._key(transition.next_obs),
+                next_key,
                 transition.next_obs["achieved_goal"],
                 self.rng,
             )
