@@ -181,27 +181,14 @@ class EpsilonTGreedy(OptionExplorer):
             self.reach_tolerance = float(config.reach_tolerance)
             self.max_walk_steps = int(config.max_walk_steps)
         self.group_on = config.group_on
-        goal_dim = ctx.goal_dim
+        self.bm: BufferModel | None = None
         # group_on=point: B_M's keys are the env's point of each observation, phi counts them
         self.observation_points: Callable[[np.ndarray], np.ndarray] | None = None
-        point_dim = 0
-        if self.mode == "buffer" and config.group_on == "point":
-            self.observation_points, point_dim = _observation_points(ctx, env_name)
-            ctx = dataclasses.replace(ctx, goal_dim=point_dim, coverage=None)
-        self.density = ctx.build("densities", config.density)
-        self.bm: BufferModel | None = None
         if self.mode == "buffer":
-            key_dims = {"achieved_goal": goal_dim, "observation": ctx.obs_dim, "point": point_dim}
-            key_dim = key_dims[config.group_on]
-            self.bm = BufferModel(
-                key_dim,
-                ctx.act_dim,
-                goal_dim,
-                config.delta,
-                config.max_group_size,
-                config.max_groups,
-                key_is_goal=config.group_on == "achieved_goal",
-            )
+            self.bm, self.observation_points = _buffer_model(config, ctx, env_name)
+            if self.observation_points is not None:
+                ctx = dataclasses.replace(ctx, goal_dim=self.bm.key_dim, coverage=None)
+        self.density = ctx.build("densities", config.density)
         self.tree: RealtimeTree | None = None
         self.tree_desired: np.ndarray | None = None  # the desired goal of the tree's episode
         self.last_search: TreeResult | None = None
@@ -438,6 +425,28 @@ def _goal_functions(
             "--set env.end_at_success=true, or --set explorer.stop=unvisited."
         )
     return goal_fns
+
+
+def _buffer_model(
+    config: ETGreedyConfig, ctx: BuildContext, env_name: str
+) -> tuple[BufferModel, Callable[[np.ndarray], np.ndarray] | None]:
+    """B_M keyed as ``group_on`` says, and the env's ``observation_points`` where it keys on
+    them (None otherwise)."""
+    points = None
+    if config.group_on == "point":
+        points, key_dim = _observation_points(ctx, env_name)
+    else:
+        key_dim = ctx.goal_dim if config.group_on == "achieved_goal" else ctx.obs_dim
+    bm = BufferModel(
+        key_dim,
+        ctx.act_dim,
+        ctx.goal_dim,
+        config.delta,
+        config.max_group_size,
+        config.max_groups,
+        key_is_goal=config.group_on == "achieved_goal",
+    )
+    return bm, points
 
 
 def _observation_points(

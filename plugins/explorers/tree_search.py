@@ -395,10 +395,9 @@ def search_buffer(
     least: LeastRule = "first",
     phi_on_keys: bool = False,
 ) -> TreeResult:
-    """Algorithm 1 on B_M (``next_state_from_buffer``), one node at a time; arguments as in
-    ``search_model``. The goal test runs once, when the search ends (budget, unvisited child
-    or frontier), on the children computed. phi reads each node's achieved goal, or its key
-    (``phi_on_keys``: B_M grouped on a point phi counts)."""
+    """Algorithm 1 on B_M (``next_state_from_buffer``), node by node, arguments as in
+    ``search_model`` (``phi_on_keys``: phi reads a node's key, not its goal); the goal test
+    runs once, when the search ends (budget, unvisited child or frontier), on its children."""
     one = phi_one if phi_one is not None else (lambda goal: float(phi(goal)[0]))
     n_nodes = budget + 1
     keys = np.empty((n_nodes, np.asarray(root_key).shape[0]), dtype=np.float64)
@@ -423,9 +422,8 @@ def search_buffer(
 
     for n in range(budget):
         x = int(rng.random() * (n + 1))  # uniform over the n + 1 nodes so far
-        if x not in group_of:
-            group_of[x] = bm.find(keys[x], rng)
-        group = group_of[x]
+        if (group := group_of.get(x)) is None:  # (a node's group is looked up once)
+            group = group_of[x] = bm.find(keys[x], rng)
         if group < 0:  # a frontier: the option ends at s_x with one random action
             if first_goal(reaches_goal, goals[1 : n + 1]):  # an earlier child is at the goal
                 return result(n, n + 1)
