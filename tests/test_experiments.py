@@ -318,6 +318,9 @@ def test_bad_input_exits_2_with_one_paragraph_and_writes_nothing(
         (["plot", "{runs}", "--stat", "median"], "not a statistic"),
         (["report", "{runs}/ddpg-s0"], "say where with --out"),
         (["report", "{runs}", "--reference", "sac"], "--reference 'sac' is not a method"),
+        (["report", "{runs}", "--out", "/proc/rep"], "--out '/proc/rep' cannot be written"),
+        (["report", "{runs}", "--out", "/proc/rep", "--html"], "'/proc/rep' cannot be written"),
+        (["plot", "{runs}", "--out", "/proc/rep"], "--out '/proc/rep' cannot be written"),
     ],
 )
 def test_bad_report_and_plot_input_exits_2_and_writes_nothing(
@@ -773,7 +776,12 @@ def test_a_run_is_labelled_against_the_value_set_it_is_closest_to() -> None:
         ("junk", "2 row(s) are not evaluations", "finished"),
         ("cut", "its last line is cut short", "interrupted"),
         ("empty", "ends at no evaluation but the run finished at 3,000 frames", "interrupted"),
-        ("status", "run.json is not readable JSON", "interrupted"),
+        (
+            "status",  # said as it is listed: interrupted at its last evaluation
+            "run.json is not readable JSON, so its status is unknown; the run is shown as "
+            "interrupted at its last evaluation (3,000 frames)",
+            "interrupted",
+        ),
     ],
 )
 def test_report_names_each_damaged_file_and_never_shows_a_cut_run_as_finished(
@@ -802,6 +810,19 @@ def test_report_names_each_damaged_file_and_never_shows_a_cut_run_as_finished(
     assert "damaged" in notes and said in notes
     if status != "finished":
         assert "1 finished" not in notes
+
+
+def test_a_report_file_that_is_a_folder_is_refused_before_anything_is_written(
+    tmp_path: Path,
+) -> None:
+    runs = tmp_path / "runs"
+    write_run(runs / "ddpg-s0", "ddpg", 0, [(1000, 0.5, None)])
+    out = tmp_path / "out"
+    (out / "report.html").mkdir(parents=True)
+    result = invoke(["report", str(runs), "--backend", "numpy", "--out", str(out), "--html"])
+    assert result.exit_code == 2, result.output
+    assert "report.html' is a folder; etgl writes that file there" in one_paragraph(result.output)
+    assert sorted(p.name for p in out.iterdir()) == ["report.html"]
 
 
 # --------------------------------------------------------------------------- report --html

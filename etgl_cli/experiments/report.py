@@ -752,6 +752,19 @@ def _write_page(
     return [*figures, page_path]
 
 
+def _check_report_files(target: Path, html: bool) -> None:
+    """Each file the report writes can be written (a folder of that name is refused first)."""
+    from etgl_cli.experiments.html_report import HTML_FILE
+    from etgl_cli.output_paths import check_output_file
+
+    for name in [*REPORT_FILES, *([HTML_FILE] if html else [])]:
+        check_output_file(
+            target / name,
+            "The report file",
+            "etgl writes that file there: move the folder away, or give another --out",
+        )
+
+
 def report(
     dirs: DirsArg,
     at: AtOpt = None,
@@ -772,6 +785,7 @@ def report(
     checkpoints = parse_checkpoints(at) if at is not None else None
     chosen = parse_backend(backend)
     target = output_folder(dirs, out, "report")
+    _check_report_files(target, html)
     runs = collect_runs(dirs)
     warn_damaged(runs)
     args: list[str] = []

@@ -284,8 +284,19 @@ def _read_run(folder: Path) -> RunRecord:
     problems: list[str] = []
     found = inspect_run(folder)
     recorded = found.recorded
+    metrics_problems: list[str] = []
+    evals = read_evaluations(folder / "metrics.csv", metrics_problems)
     if recorded is None and (folder / "run.json").exists():
-        problems.append(f"{folder / 'run.json'} is not readable JSON; status unknown")
+        # Said as it is listed: a run with evaluations ran, whatever its status file says.
+        shown = (
+            f"the run is shown as interrupted at its last evaluation ({evals[-1].frames:,} frames)"
+            if evals
+            else "the run is shown as pending (metrics.csv has no evaluation)"
+        )
+        problems.append(
+            f"{folder / 'run.json'} is not readable JSON, so its status is unknown; {shown}"
+        )
+    problems += metrics_problems
     status = recorded or "pending"
     if status == "finished" and not (folder / "summary.json").is_file():
         status = "interrupted"
@@ -293,7 +304,6 @@ def _read_run(folder: Path) -> RunRecord:
     # without writing its end, as a sweep reads its trials.
     if status == "running" and found.holder is None:
         status = "interrupted"
-    evals = read_evaluations(folder / "metrics.csv", problems)
     if recorded is None and problems and evals:  # it ran, whatever its status file says
         status = "interrupted"
     return RunRecord(
@@ -309,7 +319,9 @@ def _read_run(folder: Path) -> RunRecord:
     )
 
 
-def _kind(folder: Path) -> str | None:
+def folder_kind(folder: Path) -> str | None:
+    """ "sweep" (it holds sweep.json), "run" (run files), or None (neither: maybe a folder
+    of runs)."""
     from etgl_cli.experiments.sweep import PLAN_FILE
     from etgl_cli.rundir import holds_run
 
@@ -323,7 +335,7 @@ def _kind(folder: Path) -> str | None:
 def _children(folder: Path) -> list[tuple[Path, str]]:
     found = []
     for child in sorted(p for p in folder.iterdir() if p.is_dir()):
-        kind = _kind(child)
+        kind = folder_kind(child)
         if kind is not None:
             found.append((child, kind))
     return found
@@ -340,7 +352,7 @@ def check_inputs(dirs: list[Path]) -> list[tuple[Path, str]]:
             raise UserError(f"'{folder}' does not exist; give a run folder or a sweep folder.")
         if not folder.is_dir():
             raise UserError(f"'{folder}' is a file; give a run folder or a sweep folder.")
-        kind = _kind(folder)
+        kind = folder_kind(folder)
         if kind is not None:
             found.append((folder, kind))
             continue
@@ -371,12 +383,12 @@ def collect_runs(dirs: list[Path]) -> list[RunRecord]:
 
 def output_folder(dirs: list[Path], out: Path | None, command: str) -> Path:
     """``--out``, or the one folder given when it is a sweep folder or a folder of runs."""
+    from etgl_cli.output_paths import check_output_folder
+
     if out is not None:
-        if out.exists() and not out.is_dir():
-            raise UserError(f"--out '{out}' is a file; give a folder (it is created).")
-        return out
-    if len(dirs) == 1 and _kind(dirs[0]) != "run":
-        return dirs[0]
+        return check_output_folder(out, "--out")
+    if len(dirs) == 1 and folder_kind(dirs[0]) != "run":
+        return check_output_folder(dirs[0], "The folder given")
     raise UserError(
         f"etgl {command} writes its files into the folder given when that is one sweep folder "
         "(or a folder of runs); for run folders or several folders, say where with --out DIR."
