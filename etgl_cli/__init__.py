@@ -4,7 +4,10 @@ from etgl_cli import numerics as _numerics
 
 _numerics.apply_requested()  # first: the pins must precede numpy and torch (numerics.py)
 
+from etgl_cli.errors import ArgumentError, ObservationError, UserError  # noqa: E402
+
 __version__ = "0.1.0"
+__all__ = ["ArgumentError", "ObservationError", "UserError", "load", "make_config", "train"]
 
 
 def load(run_dir, actor=None, checkpoint="last"):  # type: ignore[no-untyped-def]

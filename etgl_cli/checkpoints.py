@@ -78,7 +78,7 @@ class LoadedCheckpoint:
 
 def load_checkpoint(run_dir: Path, purpose: str = "resume") -> LoadedCheckpoint:
     """The newest checkpoint that verifies and loads; ``UserError`` if none does (its advice
-    for ``purpose``: ``resume`` a run, or ``evaluate`` its agent)."""
+    for ``purpose``: ``resume`` a run, or ``evaluate``, ``export`` or ``load`` its agent)."""
     ledger = _ledger(run_dir)
     problems: list[str] = []
     for name in (CHECKPOINT, PREVIOUS):
@@ -105,11 +105,11 @@ def load_checkpoint(run_dir: Path, purpose: str = "resume") -> LoadedCheckpoint:
             problems.append(f"{name} cannot be read ({type(err).__name__}: {str(err)[:120]})")
             continue
         return LoadedCheckpoint(state, name, problems)
-    if purpose == "evaluate":
+    if purpose != "resume":
         raise UserError(
-            f"The run in '{run_dir}' has no checkpoint to evaluate: {'; '.join(problems)}, and "
-            f"no earlier checkpoint ({PREVIOUS}) verifies. A run writes one every "
-            "schedule.checkpoint_every frames and at its end; evaluate it after that."
+            f"The run in '{run_dir}' has no checkpoint to {purpose}: {'; '.join(problems)}, "
+            f"and no earlier checkpoint ({PREVIOUS}) verifies. A run writes one every "
+            f"schedule.checkpoint_every frames and at its end; {purpose} it after that."
         )
     raise UserError(
         f"The run in '{run_dir}' cannot be resumed: {'; '.join(problems)}, and no earlier "

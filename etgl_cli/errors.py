@@ -23,6 +23,16 @@ class UserError(Exception):
     """
 
 
+class ArgumentError(UserError, TypeError):
+    """The Python API was given an argument it does not take (a misspelt keyword, a value of
+    the wrong type); the message names the argument and what it takes."""
+
+
+class ObservationError(UserError, ValueError):
+    """``Agent.act`` was given something that is not an observation of the agent's env (a
+    missing key, the wrong shape, NaN or inf); the message names the shapes it takes."""
+
+
 def did_you_mean(word: str, choices: Iterable[str], cutoff: float = 0.5) -> str:
     """`` Did you mean 'x'?`` for the nearest choice (similarity >= ``cutoff``), or ""."""
     close = difflib.get_close_matches(word, list(choices), n=1, cutoff=cutoff)

@@ -128,6 +128,19 @@ def load_run_config(run_dir: Path) -> RunConfig:
     from etgl_cli.config import load_config_file
 
     path = run_dir / "config.toml"
+    if not run_dir.exists():
+        raise UserError(
+            f"'{run_dir}' does not exist; give the folder of a run (the folder etgl train "
+            "wrote, holding its config.toml and checkpoints)."
+        )
+    if not run_dir.is_dir():
+        holder = run_dir.parent
+        hint = (
+            f": '{holder}', the run folder this file is in"
+            if holds_run(holder)
+            else " (the folder etgl train wrote, holding its config.toml and checkpoints)"
+        )
+        raise UserError(f"'{run_dir}' is a file, not a run folder; give the folder of a run{hint}.")
     if not path.is_file():
         raise UserError(f"'{run_dir}' holds no config.toml, so it is not an etgl run folder.")
     try:
@@ -385,9 +398,16 @@ class RunFolder:
                 signal.signal(sig, old)
 
 
-def check_unchanged(run_dir: Path, config: RunConfig, saved: dict[str, Any] | None) -> None:
-    """Refuse a config.toml edited since the checkpoint (checkpoints from before this check
-    carry no config: nothing to compare). Keys only one side has are new or retired options."""
+def check_unchanged(
+    run_dir: Path,
+    config: RunConfig,
+    saved: dict[str, Any] | None,
+    purpose: str = "resume",
+    checkpoint: str = "the run's last checkpoint",
+) -> None:
+    """Refuse a config.toml edited since the checkpoint, to resume it or to ``purpose`` its
+    agent (evaluate, export, load: one check for all). Checkpoints from before this check
+    carry no config: nothing to compare. Keys only one side has are new or retired options."""
     from etgl_cli.describe import flatten
 
     if saved is None:
@@ -398,16 +418,22 @@ def check_unchanged(run_dir: Path, config: RunConfig, saved: dict[str, Any] | No
         for key in sorted(now.keys() & then.keys())
         if now[key] != then[key] and key not in CHANGEABLE_ON_RESUME
     ]
-    if changed:
-        shown = "; ".join(changed[:5]) + (
-            f"; and {len(changed) - 5} more" if len(changed) > 5 else ""
-        )
+    if not changed:
+        return
+    shown = "; ".join(changed[:5]) + (f"; and {len(changed) - 5} more" if len(changed) > 5 else "")
+    file = run_dir / "config.toml"
+    new_run = f"etgl train --config {file} --out NEW_FOLDER"
+    if purpose == "resume":
         raise UserError(
-            f"'{run_dir / 'config.toml'}' was changed since the run's last checkpoint: {shown}. "
-            "A resumed run continues the run it was, so it refuses another config (only "
-            "--frames may change on resume). Undo the edit, or start a new run with the new "
-            f"settings: etgl train --config {run_dir / 'config.toml'} --out NEW_FOLDER."
+            f"'{file}' was changed since the run's last checkpoint: {shown}. A resumed run "
+            "continues the run it was, so it refuses another config (only --frames may change "
+            f"on resume). Undo the edit, or start a new run with the new settings: {new_run}."
         )
+    raise UserError(
+        f"'{file}' was changed since {checkpoint} was written: {shown}. The agent in it was "
+        f"trained with the config it records, so etgl {purpose}s it with that config only. "
+        f"Undo the edit, or train a new run with the new settings: {new_run}."
+    )
 
 
 def clear_run_files(run_dir: Path) -> None:

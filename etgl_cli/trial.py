@@ -469,11 +469,9 @@ class Trial:
         s.loss_sums, s.loss_count, s.last_eval_frames = {}, 0, s.frames
         if s.best_success is None or success >= s.best_success:  # ties: the later agent
             s.best_success = success
-            self.folder.save_best(
-                {"algo": comps.algo.state_dict(), "frames": s.frames, "success": success},
-                s.frames,
-                success,
-            )
+            best = {"algo": comps.algo.state_dict(), "frames": s.frames, "success": success}
+            best["config"] = self.config.model_dump(mode="json")  # as checkpoints: load checks
+            self.folder.save_best(best, s.frames, success)
 
     def record_video(self) -> None:
         """One greedy episode into videos/f<frames>.<format>: on an env of its own, seeded

@@ -190,7 +190,8 @@ def layout_frames(env: Any, tracks: list[dict[str, Any]]) -> list[Any]:
 
 def _caption(k: int, t: int, tracks: list[dict[str, Any]]) -> str:
     last = t == len(tracks[k]["positions"]) - 1
-    ending = ("reached the goal" if tracks[k]["success"] else "did not") if last else ""
+    reached = tracks[k]["success"]
+    ending = ("reached the goal" if reached else "did not reach the goal") if last else ""
     return f"episode {k + 1}, step {t} {ending}".strip()
 
 

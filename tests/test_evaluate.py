@@ -6,6 +6,7 @@ import csv
 import hashlib
 import itertools
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from etgl_cli import video
 from etgl_cli.build import build_components
 from etgl_cli.checkpoints import load_checkpoint
 from etgl_cli.cli import app
+from etgl_cli.errors import UserError
 from etgl_cli.experiments.evaluate import wilson_interval
 from etgl_cli.rundir import RunLock
 from etgl_cli.trial import restore_checkpoint
@@ -174,6 +176,7 @@ def test_evaluate_draws_a_video_of_the_first_episodes(trained: Path, tmp_path: P
     args = ["evaluate", str(trained), "--episodes", "2", "--out", str(tmp_path / "ev")]
     result = runner.invoke(app, [*args, "--video", str(video), "--video-episodes", "2"])
     assert result.exit_code == 0, result.output
+    assert f"video: {video}" in _words(result.output)  # the file, not only its folder
     with Image.open(video) as gif:
         frames = gif.n_frames
     # The same two episodes as the evaluation's (same seed): a frame per state, the last one
@@ -280,8 +283,15 @@ def test_a_folder_of_runs_is_evaluated_run_by_run_into_one_table(trained: Path, 
             etgl.make_config(env="wallmaze", preset="ddpg", frames=600, seed=seed, sets=TINY),
             root / f"s{seed}",
         )
-    result = runner.invoke(app, ["evaluate", str(root), "--episodes", "3", "--seed", "5"])
+    args = ["evaluate", str(root), "--episodes", "3", "--seed", "5"]
+    asked = runner.invoke(app, args)  # a folder of runs is not one run: asked for by --all
+    assert asked.exit_code == 2
+    said = _words(asked.output)
+    assert "each of the 2 runs found, 3 episodes each (6 in all)" in said and "--all" in said
+    assert not (root / "evaluation.csv").exists() and not (root / "s0" / "evaluations").exists()
+    result = runner.invoke(app, [*args, "--all"])
     assert result.exit_code == 0, result.output
+    assert "evaluating 2 runs x 3 episodes (6 episodes)" in result.output
     with open(root / "evaluation.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
     assert [Path(r["run_dir"]).name for r in rows] == ["s0", "s1"]
@@ -340,3 +350,196 @@ def test_auto_view_draws_the_layout_where_mujoco_cannot_render(
         app, [*args, "--video", str(tmp_path / "b.gif"), "--video-view", "env"]
     )
     assert explicit.exit_code == 2 and "cannot render offscreen" in explicit.output
+
+
+# --------------------------------------------------------------------------- hard to break
+
+
+def _words(output: str) -> str:
+    return " ".join(output.split())
+
+
+@pytest.mark.parametrize(
+    ("edit", "said"),
+    [
+        (("    128,\n", "    64,\n"), "algo.hidden (was [128, 128, 128], now [64, 64, 64])"),
+        (("max_steps = 100", "max_steps = 50"), "env.max_steps (was 100, now 50)"),
+    ],
+    ids=["shapes", "no-shapes"],
+)
+def test_a_config_edited_after_its_checkpoint_is_refused_everywhere(
+    trained: Path, tmp_path: Path, edit: tuple[str, str], said: str
+) -> None:
+    run = tmp_path / "run"
+    shutil.copytree(trained, run)
+    text = (run / "config.toml").read_text()
+    assert edit[0] in text
+    (run / "config.toml").write_text(text.replace(*edit))
+    for args in (
+        ["evaluate", str(run), "--episodes", "1"],
+        ["evaluate", str(run), "--episodes", "1", "--checkpoint", "best"],
+        ["export", str(run), "--out", str(tmp_path / "actor.pt2")],
+    ):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2, (args, result.output)
+        assert said in _words(result.output) and "was changed since" in result.output, args
+    with pytest.raises(UserError, match=r"was changed since checkpoint\.pt was written"):
+        etgl.load(run)
+    assert not (run / "evaluations").exists() and not (tmp_path / "actor.pt2").exists()
+
+
+def test_a_checkpoint_that_records_no_config_still_refuses_networks_that_do_not_fit(
+    trained: Path, tmp_path: Path
+) -> None:
+    import torch
+
+    run = tmp_path / "run"
+    shutil.copytree(trained, run)
+    best = torch.load(run / "best.pt", weights_only=False)
+    best.pop("config", None)  # as best.pt was written before it recorded its config
+    torch.save(best, run / "best.pt")
+    text = (run / "config.toml").read_text()
+    (run / "config.toml").write_text(text.replace("    128,\n", "    64,\n"))
+    with pytest.raises(UserError, match=r"do not fit the run's config\.toml"):
+        etgl.load(run, checkpoint="best")
+
+
+def _proc_missing() -> bool:
+    return not Path("/proc/self").is_dir()
+
+
+@pytest.mark.skipif(_proc_missing(), reason="needs Linux's /proc (a folder that takes no files)")
+@pytest.mark.parametrize(
+    ("args", "said"),
+    [
+        (["evaluate", "--video", "/proc/v.gif"], "--video '/proc/v.gif' cannot be written"),
+        (["evaluate", "--video", "/proc/v.mp4"], "--video '/proc/v.mp4' cannot be written"),
+        (["evaluate", "--video", "{tmp}/taken.gif"], "taken.gif' is a folder; give a file name"),
+        (["evaluate", "--out", "/proc/ev"], "--out '/proc/ev' cannot be written"),
+        (["export", "--out", "/proc/actor.pt2"], "--out '/proc/actor.pt2' cannot be written"),
+        (["export", "--out", "{tmp}"], "is a folder; give a file name, such as"),
+        (["export", "--format", "onnx", "--out", "{tmp}/x.pt2"], "ends in .pt2, the suffix"),
+    ],
+)
+def test_an_output_path_that_cannot_be_written_is_refused_before_the_work(
+    trained: Path, tmp_path: Path, args: list[str], said: str
+) -> None:
+    if args[-1].endswith(".mp4") and video.mp4_writer_missing():
+        pytest.skip("MP4 needs imageio-ffmpeg (the video extra)")
+    (tmp_path / "taken.gif").mkdir()  # a folder where a file is asked for
+    words = [arg.replace("{tmp}", str(tmp_path)) for arg in args]
+    command, options = words[0], words[1:]
+    if command == "evaluate":
+        options += ["--episodes", "1"]
+        if "--out" not in options:
+            options += ["--out", str(tmp_path / "ev")]
+    before = _digests(trained)
+    result = runner.invoke(app, [command, str(trained), *options])
+    assert result.exit_code == 2, result.output
+    assert said in _words(result.output)
+    assert list(tmp_path.iterdir()) == [tmp_path / "taken.gif"] and _digests(trained) == before
+    assert not (trained / "evaluations").exists()
+
+
+def test_export_names_its_format_by_the_suffix_and_keeps_torch_noise_off_the_terminal(
+    trained: Path, tmp_path: Path
+) -> None:
+    import subprocess
+    import sys
+
+    import onnxruntime
+
+    path = tmp_path / "actor.onnx"  # no --format: the suffix says ONNX
+    done = subprocess.run(
+        [sys.executable, "-m", "etgl_cli", "export", str(trained), "--out", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith(f"{path}: the online actor") and "onnxruntime" in done.stdout
+    assert done.stderr == ""  # e.g. torch's "torchvision is not installed" log lines
+    session = onnxruntime.InferenceSession(str(path))
+    assert [i.name for i in session.get_inputs()] == ["observation", "desired_goal"]
+
+
+def test_act_refuses_what_is_not_an_observation_naming_the_shapes(trained: Path) -> None:
+    import warnings
+
+    agent = etgl.load(trained)
+    obs, _ = agent.make_env().reset(seed=0)
+    o, g = obs["observation"], obs["desired_goal"]
+    bad = {
+        "no goal": {"observation": o},
+        "flat array": np.concatenate([o, g]),
+        "wrong length": {"observation": np.zeros(5), "desired_goal": g},
+        "4 observations, 3 goals": {
+            "observation": np.stack([o] * 4),
+            "desired_goal": np.stack([g] * 3),
+        },
+        "empty batch": {"observation": np.zeros((0, 2)), "desired_goal": np.zeros((0, 2))},
+        "None": None,
+        "not numbers": {"observation": ["a", "b"], "desired_goal": g},
+        "NaN": {"observation": o * np.nan, "desired_goal": g},
+        "inf": {"observation": o, "desired_goal": g + np.inf},
+    }
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no numpy warning on the way either
+        for case, given in bad.items():
+            with pytest.raises(etgl.ObservationError) as caught:
+                agent.act(given)
+            assert isinstance(caught.value, ValueError) and isinstance(caught.value, UserError)
+            message = str(caught.value)
+            named = "NaN or inf" if case in ("NaN", "inf") else "[B, 2] and [B, 2]"
+            assert named in message, (case, message)
+    assert agent.act({"observation": list(o), "desired_goal": tuple(g)}).shape == (2,)
+
+
+def test_a_path_that_is_not_a_run_is_said_for_what_it_is(trained: Path, tmp_path: Path) -> None:
+    with pytest.raises(UserError, match="'/no/such/path' does not exist"):
+        etgl.load("/no/such/path")
+    with pytest.raises(UserError, match="is a file, not a run folder") as caught:
+        etgl.load(trained / "config.toml")
+    assert f"'{trained}', the run folder this file is in" in str(caught.value)
+    sweep = tmp_path / "sweep"
+    (sweep / "trials").mkdir(parents=True)
+    (sweep / "sweep.json").write_text("{}")
+    shutil.copytree(trained, sweep / "trials" / "ddpg-s3")
+    result = runner.invoke(app, ["export", str(sweep)])
+    assert result.exit_code == 2
+    text = _words(result.output)
+    assert "is a sweep folder (sweep.json), not a run" in text
+    assert f"etgl export {sweep / 'trials' / 'ddpg-s3'}" in text
+    with pytest.raises(UserError, match=r"etgl_cli\.load\("):
+        etgl.load(sweep)
+    empty = tmp_path / "no-checkpoint"
+    empty.mkdir()
+    (empty / "config.toml").write_text((trained / "config.toml").read_text())
+    result = runner.invoke(app, ["export", str(empty)])
+    assert result.exit_code == 2
+    assert "no checkpoint to export" in _words(result.output)
+    assert "export it after that" in _words(result.output)
+
+
+def test_make_config_takes_str_and_path_and_names_a_bad_argument(tmp_path: Path) -> None:
+    file = tmp_path / "mine.toml"
+    file.write_text('[env]\nname = "wallmaze"\n[schedule]\nwarmup = 200\n')
+    for given in (str(file), file):
+        assert etgl.make_config(config_file=given).schedule.warmup == 200
+    one = etgl.make_config(env="wallmaze", sets="schedule.warmup=300")  # one setting
+    assert one.schedule.warmup == 300
+    with pytest.raises(etgl.ArgumentError, match=r"no argument 'frame'\. Did you mean 'frames'"):
+        etgl.make_config(frame=5000)
+    with pytest.raises(TypeError, match="sets takes a list"):
+        etgl.make_config(sets=[5])
+    with pytest.raises(TypeError, match="config_file takes a path"):
+        etgl.make_config(config_file=5)
+    signature = '`etgl.load(run_dir, actor=None, checkpoint="last")`'
+    assert signature in (Path(__file__).resolve().parents[1] / "docs" / "python-api.md").read_text()
+
+
+def test_the_video_caption_finishes_its_sentence() -> None:
+    tracks = [{"positions": [0, 1, 2], "success": False}, {"positions": [0, 1], "success": True}]
+    assert video._caption(0, 2, tracks) == "episode 1, step 2 did not reach the goal"
+    assert video._caption(1, 1, tracks) == "episode 2, step 1 reached the goal"
+    assert video._caption(0, 1, tracks) == "episode 1, step 1"

@@ -5,7 +5,10 @@ newest that verifies, never taking the writer's lock: a finished, interrupted or
 run), on a fresh evaluation env seeded with ``--seed``. It prints and saves the success rate
 with its 95% Wilson interval, the mean return and length, one row per episode, and where the
 episodes ended over the maze layout (envs that draw one). A sweep folder evaluates each of its
-runs, one table for all. Outputs go to ``<run>/evaluations/<name>/`` (``--out``: elsewhere).
+runs, one table for all; a folder of several runs (neither a run nor a sweep folder) only with
+``--all``, and more than one run is announced (runs x episodes) before the work. Outputs go to
+``<run>/evaluations/<name>/`` (``--out``: elsewhere); every output path is checked before the
+first episode.
 """
 
 from __future__ import annotations
@@ -92,9 +95,9 @@ def run_episodes(agent: Any, env: Any, episodes: int, seed: int) -> list[dict[st
 def evaluate_run(
     run_dir: Path, episodes: int, seed: int, actor: str | None, checkpoint: str = "last"
 ) -> Evaluation:
-    from etgl_cli.api import load
+    from etgl_cli.api import load_agent
 
-    agent = load(run_dir, actor=actor, checkpoint=checkpoint)
+    agent = load_agent(run_dir, actor, checkpoint, "evaluate")
     env = agent.make_env()
     try:
         rows = run_episodes(agent, env, episodes, seed)
@@ -195,6 +198,14 @@ VideoOpt = Annotated[
         "file; several: one file per run beside it).",
     ),
 ]
+AllOpt = Annotated[
+    bool,
+    typer.Option(
+        "--all",
+        help="Evaluate every run found inside a folder of runs (a folder that is neither a "
+        "run nor a sweep folder); without it such a folder is refused when it holds several.",
+    ),
+]
 VideoEpisodesOpt = Annotated[
     int, typer.Option("--video-episodes", min=1, help="Episodes in the video.")
 ]
@@ -209,14 +220,43 @@ VideoViewOpt = Annotated[
 
 
 def _check_options(actor: str | None, checkpoint: str, video: Path | None, view: str) -> None:
+    from etgl_cli.output_paths import check_output_file
+
     if actor is not None and actor not in ("online", "target"):
         raise UserError(f"--actor '{actor}' is not an actor; use online or target.")
     if checkpoint not in ("last", "best"):
         raise UserError(f"--checkpoint '{checkpoint}' is not one; use last or best.")
     if video is not None:
         check_video_path(video)
+        check_output_file(video, "--video", f"give a file name, such as '{video / 'agent.gif'}'")
         if view not in VIEWS:
             raise UserError(f"--video-view '{view}' is not a view; use env, layout or auto.")
+
+
+def _check_outputs(runs: list[Any], out: Path | None) -> None:
+    """Where the evaluations go can be written: --out, else each run's evaluations/."""
+    from etgl_cli.output_paths import check_output_folder
+
+    if out is not None:
+        check_output_folder(out, "--out")
+        return
+    for run in runs:
+        check_output_folder(run.run_dir / "evaluations", "The run's evaluation folder")
+
+
+def _check_many(dirs: list[Path], runs: int, episodes: int, every: bool) -> None:
+    """Evaluating the runs found inside a folder of runs is asked for (``--all``): run and
+    sweep folders name what they evaluate, a parent folder does not."""
+    from etgl_cli.experiments.runs import folder_kind
+
+    parents = [d for d in dirs if folder_kind(d) is None]
+    if runs > 1 and parents and not every:
+        raise UserError(
+            f"'{parents[0]}' is not a run or sweep folder but a folder of runs: evaluating it "
+            f"evaluates each of the {runs} runs found, {episodes:,} episodes each "
+            f"({runs * episodes:,} in all), and writes an evaluations/ folder into each run. "
+            "Add --all to evaluate all of them, or give the run (or sweep) folders you mean."
+        )
 
 
 def _table(results: list[Evaluation], episodes: int, seed: int) -> Any:
@@ -268,26 +308,37 @@ def evaluate_command(
     video: VideoOpt = None,
     video_episodes: VideoEpisodesOpt = 1,
     video_view: VideoViewOpt = "auto",
+    every: AllOpt = False,
 ) -> None:
     """Evaluate trained agents: success with a 95% interval, returns, where episodes end."""
     from rich.console import Console
 
-    from etgl_cli.api import load
+    from etgl_cli.api import load_agent
     from etgl_cli.experiments.runs import collect_runs
 
     _check_options(actor, checkpoint, video, video_view)
     runs = collect_runs(dirs)
-    results = [evaluate_run(r.run_dir, episodes, seed, actor, checkpoint) for r in runs]
+    _check_many(dirs, len(runs), episodes, every)
+    _check_outputs(runs, out)
     console = Console()
+    if len(runs) > 1:
+        Console(stderr=True).print(
+            f"evaluating {len(runs)} runs x {episodes:,} episodes ({len(runs) * episodes:,} "
+            "episodes)",
+            highlight=False,
+        )
+    results = [evaluate_run(r.run_dir, episodes, seed, actor, checkpoint) for r in runs]
     written = _write_all(results, out, Path(dirs[0]))
     console.print(_table(results, episodes, seed))
+    videos = []
     for result in results if video is not None else []:
         assert video is not None
         several = len(results) > 1
         target = video.with_name(f"{video.stem}-{result.run_dir.name}{video.suffix}")
-        agent = load(result.run_dir, actor=actor, checkpoint=checkpoint)
+        agent = load_agent(result.run_dir, actor, checkpoint, "evaluate")
         source = (result.run_dir, checkpoint, actor)
         path = target if several else video
-        written.append(record_video(agent, path, video_episodes, seed, video_view, source))
+        videos.append(record_video(agent, path, video_episodes, seed, video_view, source))
     folders = sorted({str(p.parent) for p in written})
-    console.print(f"written: {', '.join(folders)}", highlight=False, markup=False, soft_wrap=True)
+    for line in [f"written: {', '.join(folders)}", *(f"video: {v}" for v in videos)]:
+        console.print(line, highlight=False, markup=False, soft_wrap=True)

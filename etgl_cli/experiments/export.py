@@ -69,18 +69,37 @@ def export_agent(agent: Any, path: Path, fmt: str = "torch-export") -> Path:
     shapes = ({0: batch}, {0: batch})
     path.parent.mkdir(parents=True, exist_ok=True)
     if fmt == "onnx":
-        import contextlib
-        import io
-        import warnings
+        _onnx_program(module, example, shapes).save(str(path))
+        return path
+    with torch.no_grad():
+        program = torch.export.export(module, example, dynamic_shapes=shapes)
+    torch.export.save(program, str(path))
+    return path
 
+
+def _onnx_program(module: Any, example: tuple[Any, ...], shapes: Any) -> Any:
+    """torch's ONNX export of ``module``, its notes kept off the terminal: progress lines on
+    stdout, warnings about the batch axis and torch internals, and log lines about optional
+    packages (torchvision's operators when torchvision is not installed)."""
+    import contextlib
+    import io
+    import logging
+    import warnings
+
+    import torch
+
+    exporter_log = logging.getLogger("torch.onnx")
+    level = exporter_log.level
+    exporter_log.setLevel(logging.ERROR)
+    try:
         with (
             torch.no_grad(),
-            contextlib.redirect_stdout(io.StringIO()),  # the exporter's progress lines
+            contextlib.redirect_stdout(io.StringIO()),
             warnings.catch_warnings(),
         ):
-            warnings.simplefilter("ignore", UserWarning)  # its notes on the batch axis name
-            warnings.simplefilter("ignore", FutureWarning)  # torch internals it calls
-            onnx = torch.onnx.export(
+            warnings.simplefilter("ignore", UserWarning)
+            warnings.simplefilter("ignore", FutureWarning)
+            return torch.onnx.export(
                 module,
                 example,
                 dynamo=True,
@@ -88,12 +107,27 @@ def export_agent(agent: Any, path: Path, fmt: str = "torch-export") -> Path:
                 input_names=["observation", "desired_goal"],
                 output_names=["action"],
             )
-        onnx.save(str(path))
-        return path
-    with torch.no_grad():
-        program = torch.export.export(module, example, dynamic_shapes=shapes)
-    torch.export.save(program, str(path))
-    return path
+    finally:
+        exporter_log.setLevel(level)
+
+
+def export_format(fmt: str | None, out: Path | None) -> str:
+    """The format asked for; without ``--format``, the one ``--out``'s suffix names (else
+    torch-export). A suffix of the other format is refused: a file is never misnamed."""
+    by_suffix = {suffix: name for name, suffix in FORMATS.items()}
+    named = by_suffix.get(out.suffix.lower()) if out is not None else None
+    if fmt is None:
+        return named or "torch-export"
+    fmt = fmt.lower()
+    if fmt not in FORMATS:
+        raise UserError(f"--format '{fmt}' is not an export format; use {' or '.join(FORMATS)}.")
+    if out is not None and named is not None and named != fmt:
+        raise UserError(
+            f"--out '{out}' ends in {out.suffix}, the suffix of --format {named}, but --format "
+            f"{fmt} writes a {FORMATS[fmt]} file: give --out "
+            f"'{out.with_suffix(FORMATS[fmt])}', or --format {named}."
+        )
+    return fmt
 
 
 def export_command(
@@ -103,8 +137,14 @@ def export_command(
         typer.Option("--out", help="The file (default RUN/actor.pt2, or RUN/actor.onnx)."),
     ] = None,
     fmt: Annotated[
-        str, typer.Option("--format", help="torch-export or onnx (onnxruntime runs it).")
-    ] = "torch-export",
+        str | None,
+        typer.Option(
+            "--format",
+            help="torch-export or onnx (onnxruntime runs it); default: the one --out's suffix "
+            "names (.pt2, .onnx), else torch-export.",
+            show_default=False,
+        ),
+    ] = None,
     checkpoint: Annotated[
         str, typer.Option("--checkpoint", help="last or best (best.pt).")
     ] = "last",
@@ -114,15 +154,18 @@ def export_command(
     ] = None,
 ) -> None:
     """Export a run's greedy actor (observation + goal -> action) for use outside etgl."""
-    from etgl_cli.api import load
+    from etgl_cli.api import load_agent, run_folder_config
+    from etgl_cli.output_paths import check_output_file
 
-    fmt = fmt.lower()
-    if fmt not in FORMATS:
-        raise UserError(f"--format '{fmt}' is not an export format; use {' or '.join(FORMATS)}.")
+    fmt = export_format(fmt, out)
     if fmt == "onnx":
         _check_onnx()
-    agent = load(run, actor=actor, checkpoint=checkpoint)
-    path = export_agent(agent, out if out is not None else run / f"actor{FORMATS[fmt]}", fmt)
+    run_folder_config(run, "export")  # a path that is no run is said before --out's problems
+    name = f"actor{FORMATS[fmt]}"
+    path = out if out is not None else run / name
+    check_output_file(path, "--out", f"give a file name, such as '{path / name}'")
+    agent = load_agent(run, actor, checkpoint, "export")
+    path = export_agent(agent, path, fmt)
     how = (
         "onnxruntime.InferenceSession(path).run(None, {'observation': ..., 'desired_goal': ...})"
         if fmt == "onnx"
