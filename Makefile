@@ -8,7 +8,7 @@ TORCH_PIN ?= torch==2.13.0
 # differs from the thesis's protocol); the run folder, with success_curve.png, lands in runs/.
 TRAIN_ARGS ?= --config examples/configs/quickstart-umaze.toml
 
-.PHONY: setup setup-metaworld train test test-metaworld lint format bench clean lock lock-metaworld
+.PHONY: setup setup-metaworld train test test-metaworld results lint format bench clean lock lock-metaworld
 
 setup: $(VENV)/.installed
 
@@ -20,7 +20,7 @@ $(VENV)/.installed: pyproject.toml requirements.lock
 	touch $@
 
 # Upgrade the locked versions on purpose: the newest releases the project admits, installed in a
-# scratch venv beside torch and frozen into requirements.lock (then rerun what the README quotes).
+# scratch venv beside torch and frozen into requirements.lock (then rerun what docs/results.md quotes).
 LOCK_VENV ?= /tmp/etgl-lock-venv
 lock:
 	rm -rf $(LOCK_VENV) && python3 -m venv $(LOCK_VENV)
@@ -58,6 +58,10 @@ train: setup
 test: setup setup-metaworld
 	$(VENV)/bin/pytest -q
 	ETGL_REQUIRE_METAWORLD=1 $(MW_VENV)/bin/pytest -q -p no:cacheprovider tests/test_metaworld.py
+
+# docs/results.md's tables and figures (and the README's main-job figure) from results/.
+results: setup
+	$(PY) benchmarks/results_page.py
 
 test-metaworld: setup-metaworld
 	ETGL_REQUIRE_METAWORLD=1 $(MW_VENV)/bin/pytest -q -p no:cacheprovider tests/test_metaworld.py
