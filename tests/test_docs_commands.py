@@ -246,3 +246,35 @@ def test_the_checks_catch_a_wrong_flag_and_a_wrong_command() -> None:
     assert inline_commands("see `etgl train\n--seed 1` and `not a command`") == [
         "etgl train --seed 1"
     ]
+
+
+LINK = re.compile(r"\]\(([^)\s]+)\)")
+
+
+def anchors(page: Path) -> set[str]:
+    """GitHub's heading anchors of a Markdown page (duplicates get -1, -2, ...)."""
+    seen: dict[str, int] = {}
+    out = set()
+    text = FENCE.sub("", page.read_text())
+    for heading in re.findall(r"^#+ (.+)$", text, re.M):
+        slug = re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+        count = seen.get(slug, 0)
+        seen[slug] = count + 1
+        out.add(slug if count == 0 else f"{slug}-{count}")
+    return out
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_relative_link_and_anchor_resolves(page: Path) -> None:
+    """A number links to where it was measured: each link must land on a file and heading."""
+    problems = []
+    for target in LINK.findall(FENCE.sub("", page.read_text())):
+        if re.match(r"^[a-z]+:", target):
+            continue  # https:, mailto:
+        path, _, anchor = target.partition("#")
+        resolved = (page.parent / path).resolve() if path else page
+        if not resolved.exists():
+            problems.append(f"{target}: no such file")
+        elif anchor and resolved.suffix == ".md" and anchor not in anchors(resolved):
+            problems.append(f"{target}: no heading '#{anchor}' in {resolved.name}")
+    assert not problems, "\n".join(problems)
