@@ -319,7 +319,7 @@ def view_seeds_summary(page: Page, exp: Experiment, md: Path) -> str:
     results = link(ROOT / "docs/results.md", ROOT / md)
     anchor = exp.meta.get("anchor", exp.name)
     return (
-        f"![{exp.meta.get('title', exp.name)}: eval success over {stats.n} seeds, IQM and 95% "
+        f"![{exp.meta.get('title', exp.name)}: eval success over {stats.n} seed(s), IQM and 95% "
         f"CI, drawn by etgl plot]({figure})\n\n{stats.text()} ({where}; "
         f"[per seed, with the command]({results}#{anchor})).\n"
     )
