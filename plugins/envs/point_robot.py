@@ -165,6 +165,20 @@ class WallCollider:
         vertical = [(x1, y1, y2) for x1, y1, x2, y2 in raw if x1 == x2]
         self._h = _Lines(horizontal)  # lines y = c
         self._v = _Lines(vertical)  # lines x = c
+        self._h_cs, self._v_cs = self._h.cs, self._v.cs
+
+    def may_cross(self, ox: float, oy: float, nx: float, ny: float) -> bool:
+        """Whether a line of a segment lies between the end points of old -> new. Where none
+        does, ``first_hit`` tests no line and finds no crossing (the same comparisons)."""
+        h, v = self._h_cs, self._v_cs
+        if oy < ny:
+            if bisect_left(h, oy) < bisect_right(h, ny):
+                return True
+        elif bisect_left(h, ny) < bisect_right(h, oy):
+            return True
+        if ox < nx:
+            return bisect_left(v, ox) < bisect_right(v, nx)
+        return bisect_left(v, nx) < bisect_right(v, ox)
 
     def first_hit(self, ox: float, oy: float, nx: float, ny: float) -> tuple[float, int, float]:
         """The nearest crossing of old -> new: (t, axis, c), t = 2.0 when there is none.
@@ -221,6 +235,22 @@ def reflect(
         return px + RESTITUTION * (nx - px), c + RESTITUTION * (c - ny)
     py = oy + t * (ny - oy)
     return c + RESTITUTION * (c - nx), py + RESTITUTION * (ny - py)
+
+
+def teleport(
+    x: float, y: float, heading: float, move: float, turn: float
+) -> tuple[float, float, float]:
+    """The kinematic move of a step: (x, y, heading) after turning by ``turn`` (the heading
+    wrapped once into [-pi, pi]) and jumping ``move`` along the new heading, the action first
+    clipped to the action box (a value inside it is kept as it is)."""
+    move = -MOVE_HIGH if move < -MOVE_HIGH else (MOVE_HIGH if move > MOVE_HIGH else move)
+    turn = -TURN_HIGH if turn < -TURN_HIGH else (TURN_HIGH if turn > TURN_HIGH else turn)
+    heading += turn
+    if heading < -_PI:
+        heading += _TWO_PI
+    elif heading > _PI:
+        heading -= _TWO_PI
+    return x + math.cos(heading) * move, y + math.sin(heading) * move, heading
 
 
 # --------------------------------------------------------------------------- model
@@ -319,6 +349,61 @@ class _Sim:
         self.qvel = self.data.qvel
 
 
+EXACT_ROWS = 64
+"""Row counts up to this get a batch of their own size; larger ones share one of the next
+multiple of it (stepped by ids: a few microseconds more a call, bounded memory)."""
+
+
+def _native_batch() -> Any:
+    """MuJoCo's ``batch.Batch`` (MuJoCo 4.1+), or None (MuJoCo 3.x, e.g. Meta-World's venv)."""
+    try:
+        from mujoco.batch import Batch
+    except ImportError:
+        return None
+    return Batch
+
+
+class StateRows:
+    """Rows of ``mjSTATE_INTEGRATION`` states, each advanced by one ``mj_step`` per ``step``.
+
+    With MuJoCo's ``batch`` module the first ``n`` rows are stepped in one native call on the
+    calling thread (``nthread=1``): mj_setState, mj_step, mj_getState per row in C, which
+    MuJoCo states bit-identical to a loop over one MjData; without it (MuJoCo 3.x) by that
+    loop. ``qpos``, ``qvel`` and ``joints`` (qpos then qvel) are views of the rows.
+    """
+
+    __slots__ = ("_batch", "_data", "_ids", "_model", "joints", "qpos", "qvel", "state")
+
+    def __init__(self, model: mujoco.MjModel, size: int, native: bool = True) -> None:
+        batch_class = _native_batch() if native else None
+        self._model = model
+        self._batch = None if batch_class is None else batch_class(model, size, nthread=1)
+        if self._batch is not None:
+            self.state = self._batch.state
+            self._data = None
+        else:
+            self.state = np.zeros((size, mujoco.mj_stateSize(model, _INTEGRATION)))
+            self._data = mujoco.MjData(model)
+        self._ids = np.arange(size, dtype=np.int32)
+        qpos_at = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_TIME)
+        qvel_at = qpos_at + model.nq
+        self.qpos = self.state[:, qpos_at:qvel_at]
+        self.qvel = self.state[:, qvel_at : qvel_at + model.nv]
+        self.joints = self.state[:, qpos_at : qvel_at + model.nv]
+
+    def step(self, n: int) -> None:
+        """One mj_step for each of the first ``n`` rows."""
+        batch = self._batch
+        if batch is not None:
+            batch.step(None if n == self.state.shape[0] else self._ids[:n])
+            return
+        model, data, rows = self._model, self._data, self.state
+        for i in range(n):
+            mujoco.mj_setState(model, data, rows[i], _INTEGRATION)
+            mujoco.mj_step(model, data)
+            mujoco.mj_getState(model, data, rows[i], _INTEGRATION)
+
+
 class PointMazeEnv(gymnasium.Env):
     """A point robot (mujoco-maze v0.2.0) in a maze of wall blocks; see the module docstring.
 
@@ -354,6 +439,7 @@ class PointMazeEnv(gymnasium.Env):
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self._sim = _Sim(self.model)
         self._scratch = _Sim(self.model)  # simulate() steps here, never in the episode's data
+        self._rows: dict[int, StateRows] = {}  # simulate() of several states, by row count
         self.state_size = int(mujoco.mj_stateSize(self.model, _INTEGRATION))
         self.walls = WallCollider(layout)
         self._wall_centres = layout.walls
@@ -392,8 +478,14 @@ class PointMazeEnv(gymnasium.Env):
         """The observation vector: [x, y, heading, vx, vy, omega] (Point-push adds blocks)."""
         return sim.qpos.tolist() + sim.qvel.tolist()
 
-    def _collide(self, sim: _Sim, ox: float, oy: float, nx: float, ny: float) -> None:
-        """Resolve the move old -> new (new is in qpos) against the walls; writes qpos."""
+    def _touches(self, ox: float, oy: float, q: list[float]) -> bool:
+        """Whether ``_collide`` may change the move from (ox, oy) to the qpos ``q`` (a list):
+        False where it would write nothing (the common case, ruled out cheaply)."""
+        return self.walls.may_cross(ox, oy, q[0], q[1])
+
+    def _collide(self, qpos: np.ndarray, ox: float, oy: float, nx: float, ny: float) -> None:
+        """Resolve the move old -> new (new is in ``qpos``) against the walls; writes ``qpos``
+        (the robot's and, for Point-push, the blocks' joints)."""
         walls = self.walls
         t, axis, c = walls.first_hit(ox, oy, nx, ny)
         if t > 1.0:
@@ -401,41 +493,38 @@ class PointMazeEnv(gymnasium.Env):
         px, py = reflect(ox, oy, nx, ny, t, axis, c)
         if walls.first_hit(ox, oy, px, py)[0] <= 1.0:
             px, py = ox, oy
-        qpos = sim.qpos
         qpos[0] = px
         qpos[1] = py
 
     # ----------------------------------------------------------------- dynamics
 
     def _advance(self, sim: _Sim, a0: float, a1: float) -> None:
-        """The step function: kinematic teleport, one mj_step, manual collision (see module)."""
+        """The step function: kinematic teleport (the action clipped), one mj_step, manual
+        collision (see module)."""
         qpos = sim.qpos
         qvel = sim.qvel
         ox, oy, heading = qpos.tolist()[:3]
-        heading += a1
-        if heading < -_PI:
-            heading += _TWO_PI
-        elif heading > _PI:
-            heading -= _TWO_PI
+        x, y, heading = teleport(ox, oy, heading, a0, a1)
         qpos[2] = heading
-        qpos[0] = ox + math.cos(heading) * a0
-        qpos[1] = oy + math.sin(heading) * a0
+        qpos[0] = x
+        qpos[1] = y
         vel = qvel.tolist()
         if max(vel) > VELOCITY_LIMIT or min(vel) < -VELOCITY_LIMIT:
             np.clip(qvel, -VELOCITY_LIMIT, VELOCITY_LIMIT, out=qvel)
         mujoco.mj_step(self.model, sim.data)
-        self._collide(sim, ox, oy, qpos.item(0), qpos.item(1))
+        q = qpos.tolist()
+        if self._touches(ox, oy, q):
+            self._collide(qpos, ox, oy, q[0], q[1])
 
     @staticmethod
-    def _clip_action(action: Any) -> tuple[float, float]:
+    def _action_floats(action: Any) -> tuple[float, float]:
+        """The action as two floats, refused if not a number (``teleport`` clips it)."""
         if type(action) is np.ndarray and action.shape == (2,):
             a0, a1 = action.tolist()
         else:
             a0, a1 = np.asarray(action, dtype=np.float64).reshape(2).tolist()
         if a0 != a0 or a1 != a1:
             raise ValueError(f"action {action} is not a number")
-        a0 = -MOVE_HIGH if a0 < -MOVE_HIGH else (MOVE_HIGH if a0 > MOVE_HIGH else a0)
-        a1 = -TURN_HIGH if a1 < -TURN_HIGH else (TURN_HIGH if a1 > TURN_HIGH else a1)
         return a0, a1
 
     # ----------------------------------------------------------------- gymnasium API
@@ -464,7 +553,7 @@ class PointMazeEnv(gymnasium.Env):
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         if self._needs_reset:
             raise gymnasium.error.ResetNeeded("Call reset() before step().")
-        a0, a1 = self._clip_action(action)
+        a0, a1 = self._action_floats(action)
         self._advance(self._sim, a0, a1)
         self._elapsed += 1
         obs = self._obs()
@@ -605,9 +694,11 @@ class PointMazeEnv(gymnasium.Env):
     ) -> tuple[np.ndarray, np.ndarray]:
         """Step a batch of states [N, S] by actions [N, 2] without touching the episode.
 
-        Runs in a scratch ``MjData``: mj_setState, the step function ``step`` uses, mj_getState.
-        Returns ``(next_states [N, S], achieved_goals [N, 2])``, float64. The dynamics have no
-        noise, so ``rng`` is not drawn from.
+        One state runs in a scratch ``MjData`` (mj_setState, the step function ``step`` uses,
+        mj_getState); several run the same functions around one native step of all of them
+        (``_simulate_rows``), with the same numbers as one at a time, bit for bit. Returns
+        ``(next_states [N, S], achieved_goals [N, 2])``, float64. The dynamics have no noise,
+        so ``rng`` is not drawn from.
         """
         if (
             type(states) is np.ndarray
@@ -618,24 +709,51 @@ class PointMazeEnv(gymnasium.Env):
             and actions.size == 2
         ):
             return self._simulate_one(states, actions)
-        states = np.ascontiguousarray(states, dtype=np.float64).reshape(-1, self.state_size)
+        states = np.asarray(states, dtype=np.float64).reshape(-1, self.state_size)
         acts = np.asarray(actions, dtype=np.float64).reshape(-1, 2)
         if acts.shape[0] != states.shape[0]:
             raise ValueError(f"{states.shape[0]} states but {acts.shape[0]} actions")
-        if np.isnan(acts).any():
-            raise ValueError("actions contain NaN")
-        acts = np.clip(acts, self._action_low, self._action_high)
-        model, sim = self.model, self._scratch
-        data, qpos = sim.data, sim.qpos
-        out = np.empty_like(states)
-        goals = np.empty((states.shape[0], 2), dtype=np.float64)
-        set_state, get_state, advance = mujoco.mj_setState, mujoco.mj_getState, self._advance
-        for i, (a0, a1) in enumerate(acts.tolist()):
-            set_state(model, data, states[i], _INTEGRATION)
-            advance(sim, a0, a1)
-            get_state(model, data, out[i], _INTEGRATION)
-            goals[i] = qpos[:2]
-        return out, goals
+        return self._simulate_rows(states, acts)
+
+    def _rows_for(self, n: int) -> StateRows:
+        """The state rows for a batch of ``n`` (made on first use, kept for the next)."""
+        size = n if n <= EXACT_ROWS else -(-n // EXACT_ROWS) * EXACT_ROWS
+        rows = self._rows.get(size)
+        if rows is None:
+            rows = self._rows[size] = StateRows(self.model, size)
+        return rows
+
+    def _simulate_rows(self, states: np.ndarray, acts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``_advance`` on every row, with one native step for all of them: per row in plain
+        floats the kinematic move (``teleport``, which clips the action) and the velocity
+        test, then the step, then ``_collide`` on a view of the qpos of each row it
+        ``_touches``. The episode's own functions on the same numbers: equal by construction
+        (a tree level has a few rows, where numpy's per-call cost exceeds a row's Python)."""
+        n = states.shape[0]
+        if not n:
+            return states.copy(), np.empty((0, 2))
+        rows = self._rows_for(n)
+        state, qpos, qvel = rows.state[:n], rows.qpos[:n], rows.qvel[:n]
+        state[:] = states
+        nq = self.model.nq
+        joints = rows.joints[:n].tolist()  # each row's qpos then qvel
+        moved, fast = [], []
+        for i, (row, (a0, a1)) in enumerate(zip(joints, acts.tolist(), strict=True)):
+            if a0 != a0 or a1 != a1:
+                raise ValueError("actions contain NaN")
+            moved.append(teleport(row[0], row[1], row[2], a0, a1))
+            vel = row[nq:]
+            if max(vel) > VELOCITY_LIMIT or min(vel) < -VELOCITY_LIMIT:
+                fast.append(i)
+        qpos[:, :3] = moved
+        for i in fast:
+            np.clip(qvel[i], -VELOCITY_LIMIT, VELOCITY_LIMIT, out=qvel[i])
+        rows.step(n)
+        touches = self._touches
+        for i, (row, q) in enumerate(zip(joints, qpos.tolist(), strict=True)):
+            if touches(row[0], row[1], q):
+                self._collide(qpos[i], row[0], row[1], q[0], q[1])
+        return state.copy(), qpos[:, :2].copy()
 
     def _simulate_one(self, state: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``simulate`` of one state [1, S], as the tree search calls it once per node: the
@@ -644,8 +762,6 @@ class PointMazeEnv(gymnasium.Env):
         a0, a1 = action.reshape(2).tolist()
         if a0 != a0 or a1 != a1:
             raise ValueError("actions contain NaN")
-        a0 = -MOVE_HIGH if a0 < -MOVE_HIGH else (MOVE_HIGH if a0 > MOVE_HIGH else a0)
-        a1 = -TURN_HIGH if a1 < -TURN_HIGH else (TURN_HIGH if a1 > TURN_HIGH else a1)
         sim = self._scratch
         mujoco.mj_setState(self.model, sim.data, state[0], _INTEGRATION)
         self._advance(sim, a0, a1)

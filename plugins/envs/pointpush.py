@@ -59,6 +59,7 @@ from __future__ import annotations
 import math
 from typing import Any, ClassVar, Literal
 
+import numpy as np
 from pydantic import Field
 
 from etgl_plugins.envs.point_robot import (
@@ -139,6 +140,21 @@ def box_entry(
     return (t0 if t0 > 0.0 else 0.0), 1, (1 if dy > 0.0 else -1)
 
 
+def meets_any(
+    ox: float, oy: float, nx: float, ny: float, centres: list[tuple[float, float]]
+) -> bool:
+    """Whether the bounding box of the move old -> new meets the closed square of half-side
+    ``REACH`` around any of ``centres``. Where it meets none, ``box_entry`` finds no entry and
+    ``inside`` holds for no end point: a move wholly on one side of a face gives entry
+    fractions >= 1 or exits <= 0, rounding being monotone."""
+    lo_x, hi_x = (ox, nx) if ox < nx else (nx, ox)
+    lo_y, hi_y = (oy, ny) if oy < ny else (ny, oy)
+    for bx, by in centres:
+        if hi_x >= bx - REACH and lo_x <= bx + REACH and hi_y >= by - REACH and lo_y <= by + REACH:
+            return True
+    return False
+
+
 def inside(x: float, y: float, bx: float, by: float) -> bool:
     """Whether (x, y) lies in the open square of half-side ``REACH`` around (bx, by)."""
     return bx - REACH < x < bx + REACH and by - REACH < y < by + REACH
@@ -200,14 +216,23 @@ class PointPush(PointMazeEnv):
 
     # ----------------------------------------------------------------- solid blocks
 
-    def _collide(self, sim: _Sim, ox: float, oy: float, nx: float, ny: float) -> None:
+    def _centres(self, q: list[float]) -> list[tuple[float, float]]:
+        """The blocks' centres in the qpos ``q`` (start + joint)."""
+        return [(x + q[3 + 2 * k], y + q[4 + 2 * k]) for k, (x, y) in enumerate(self._block_starts)]
+
+    def _touches(self, ox: float, oy: float, q: list[float]) -> bool:
+        """A wall line between the end points, or (solid blocks) a block's square met."""
+        nx, ny = q[0], q[1]
+        if self.walls.may_cross(ox, oy, nx, ny):
+            return True
+        return self._solid and meets_any(ox, oy, nx, ny, self._centres(q))
+
+    def _collide(self, qpos: np.ndarray, ox: float, oy: float, nx: float, ny: float) -> None:
         if not self._solid:
-            super()._collide(sim, ox, oy, nx, ny)
+            super()._collide(qpos, ox, oy, nx, ny)
             return
-        qpos = sim.qpos
         q = qpos.tolist()
-        starts = self._block_starts
-        centres = [(x + q[3 + 2 * k], y + q[4 + 2 * k]) for k, (x, y) in enumerate(starts)]
+        centres = self._centres(q)
         tw, axis_w, c_w = self.walls.first_hit(ox, oy, nx, ny)
         entries = [box_entry(ox, oy, nx, ny, bx, by) for bx, by in centres]
         kb, hit = -1, None
@@ -227,7 +252,7 @@ class PointPush(PointMazeEnv):
                 tw > 1.0
                 and all(entries[k] is None for k in range(len(entries)) if k != kb)
                 and not any(inside(nx, ny, bx, by) for bx, by in others)
-                and self._push(sim, kb, axis, sign, nx, ny, centres)
+                and self._push(qpos, kb, axis, sign, nx, ny, centres)
             ):
                 return  # pushed: the robot ends at new, on the block's moved face
             bx, by = centres[kb]
@@ -254,7 +279,7 @@ class PointPush(PointMazeEnv):
 
     def _push(
         self,
-        sim: _Sim,
+        qpos: np.ndarray,
         k: int,
         axis: int,
         sign: int,
@@ -290,5 +315,5 @@ class PointPush(PointMazeEnv):
         for j, (cx, cy) in enumerate(centres):
             if j != k and abs(bx - cx) < SCALE and abs(by - cy) < SCALE:
                 return False
-        sim.qpos[3 + 2 * k + axis] = joint
+        qpos[3 + 2 * k + axis] = joint
         return True
