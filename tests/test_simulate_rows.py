@@ -81,7 +81,7 @@ def check_trees(env, starts: np.ndarray, rng: np.random.Generator, count: int) -
     """Trees as epsilon_t-greedy grows them, stepped level by level and node by node."""
     low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
     for _ in range(count):
-        budget = int(rng.choice([2, 10, 40, 120]))
+        budget = int(rng.choice([1, 2, 10, 40, 40, 120, 300]))
         parents, actions = draw_plan(rng, budget, low * 1.2, high * 1.2)  # edges clipped too
         tree_parents = np.concatenate([[0], parents])
         by_node = np.empty((budget + 1, env.state_size))
@@ -96,10 +96,13 @@ def check_trees(env, starts: np.ndarray, rng: np.random.Generator, count: int) -
             by_level[idx] = nxt
             assert np.array_equal(goals, nxt[:, 1:3])
         assert np.array_equal(by_level, by_node)
+        whole, goals = env.simulate_tree(by_node[0], parents, actions)
+        assert np.array_equal(whole, by_node) and np.array_equal(goals, by_node[:, 1:3])
 
 
 @pytest.mark.parametrize("name", sorted(ENVS))
-def test_levels_of_random_trees_step_exactly_as_node_by_node(name):
+def test_random_trees_step_exactly_as_node_by_node(name):
+    """Level by level (``simulate`` on each level) and whole (``simulate_tree``)."""
     env = ENVS[name]()
     rng = np.random.default_rng(7)
     starts = driven_states(env, rng, 1500)
@@ -134,6 +137,21 @@ def test_without_mujocos_batch_module_a_loop_steps_the_same(monkeypatch):
         looped = fallback.simulate(states, actions, None)
         assert fallback._rows_for(n)._batch is None
         assert np.array_equal(looped[0], per_node(env, states, actions)[0])
+
+
+def test_a_tree_needs_earlier_parents_and_an_action_each():
+    env = UMaze()
+    env.reset(seed=2)
+    root = env.get_state()
+    with pytest.raises(ValueError, match="node 2's parent 2 is not an earlier node"):
+        env.simulate_tree(root, np.array([0, 2]), np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="3 parents but 2 actions"):
+        env.simulate_tree(root, np.array([0, 0, 1]), np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="NaN"):
+        env.simulate_tree(root, np.array([0, 1]), np.array([[0.5, 0.0], [np.nan, 0.0]]))
+    states, goals = env.simulate_tree(root, np.zeros(0, np.int64), np.zeros((0, 2)))
+    assert np.array_equal(states, root[None]) and goals.shape == (1, 2)
+    assert np.array_equal(env.get_state(), root)
 
 
 def test_batch_inputs_refused_and_the_episode_untouched():

@@ -354,6 +354,22 @@ EXACT_ROWS = 64
 multiple of it (stepped by ids: a few microseconds more a call, bounded memory)."""
 
 
+def _levels_of(parent_of: list[int]) -> list[list[int]]:
+    """The nodes 1.. of a tree by depth (depth 1 first), ascending within a level; node k + 1's
+    parent is ``parent_of[k]``, an earlier node."""
+    depth = [0]
+    levels: list[list[int]] = []
+    for node, parent in enumerate(parent_of, start=1):
+        if not 0 <= parent < node:
+            raise ValueError(f"node {node}'s parent {parent} is not an earlier node")
+        d = depth[parent] + 1
+        depth.append(d)
+        if d > len(levels):
+            levels.append([])
+        levels[d - 1].append(node)
+    return levels
+
+
 def _native_batch() -> Any:
     """MuJoCo's ``batch.Batch`` (MuJoCo 4.1+), or None (MuJoCo 3.x, e.g. Meta-World's venv)."""
     try:
@@ -366,13 +382,13 @@ def _native_batch() -> Any:
 class StateRows:
     """Rows of ``mjSTATE_INTEGRATION`` states, each advanced by one ``mj_step`` per ``step``.
 
-    With MuJoCo's ``batch`` module the first ``n`` rows are stepped in one native call on the
-    calling thread (``nthread=1``): mj_setState, mj_step, mj_getState per row in C, which
-    MuJoCo states bit-identical to a loop over one MjData; without it (MuJoCo 3.x) by that
-    loop. ``qpos``, ``qvel`` and ``joints`` (qpos then qvel) are views of the rows.
+    With MuJoCo's ``batch`` module the rows are stepped in one native call on the calling
+    thread (``nthread=1``): mj_setState, mj_step, mj_getState per row in C, which MuJoCo states
+    bit-identical to a loop over one MjData; without it (MuJoCo 3.x) by that loop. ``qpos``,
+    ``qvel`` and ``joints`` (qpos then qvel) are views of the rows; ``ids`` is 0, 1, ...
     """
 
-    __slots__ = ("_batch", "_data", "_ids", "_model", "joints", "qpos", "qvel", "state")
+    __slots__ = ("_batch", "_data", "_model", "ids", "joints", "qpos", "qvel", "state")
 
     def __init__(self, model: mujoco.MjModel, size: int, native: bool = True) -> None:
         batch_class = _native_batch() if native else None
@@ -384,21 +400,21 @@ class StateRows:
         else:
             self.state = np.zeros((size, mujoco.mj_stateSize(model, _INTEGRATION)))
             self._data = mujoco.MjData(model)
-        self._ids = np.arange(size, dtype=np.int32)
+        self.ids = np.arange(size, dtype=np.int32)
         qpos_at = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_TIME)
         qvel_at = qpos_at + model.nq
         self.qpos = self.state[:, qpos_at:qvel_at]
         self.qvel = self.state[:, qvel_at : qvel_at + model.nv]
         self.joints = self.state[:, qpos_at : qvel_at + model.nv]
 
-    def step(self, n: int) -> None:
-        """One mj_step for each of the first ``n`` rows."""
+    def step(self, ids: np.ndarray | None = None) -> None:
+        """One mj_step for each row, or for the rows ``ids`` (sorted int32)."""
         batch = self._batch
         if batch is not None:
-            batch.step(None if n == self.state.shape[0] else self._ids[:n])
+            batch.step(ids)
             return
         model, data, rows = self._model, self._data, self.state
-        for i in range(n):
+        for i in range(rows.shape[0]) if ids is None else ids.tolist():
             mujoco.mj_setState(model, data, rows[i], _INTEGRATION)
             mujoco.mj_step(model, data)
             mujoco.mj_getState(model, data, rows[i], _INTEGRATION)
@@ -441,6 +457,7 @@ class PointMazeEnv(gymnasium.Env):
         self._scratch = _Sim(self.model)  # simulate() steps here, never in the episode's data
         self._rows: dict[int, StateRows] = {}  # simulate() of several states, by row count
         self.state_size = int(mujoco.mj_stateSize(self.model, _INTEGRATION))
+        self._qpos_at = int(mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME))
         self.walls = WallCollider(layout)
         self._wall_centres = layout.walls
         self._block_starts = layout.centres("M")
@@ -724,21 +741,48 @@ class PointMazeEnv(gymnasium.Env):
         return rows
 
     def _simulate_rows(self, states: np.ndarray, acts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``_advance`` on every row, with one native step for all of them: per row in plain
-        floats the kinematic move (``teleport``, which clips the action) and the velocity
-        test, then the step, then ``_collide`` on a view of the qpos of each row it
-        ``_touches``. The episode's own functions on the same numbers: equal by construction
-        (a tree level has a few rows, where numpy's per-call cost exceeds a row's Python)."""
-        n = states.shape[0]
-        if not n:
+        """``simulate`` of several states: ``_step_rows``, copied out."""
+        if not states.shape[0]:
             return states.copy(), np.empty((0, 2))
+        stepped = self._step_rows(states, acts.tolist())
+        return stepped.copy(), stepped[:, self._qpos_at : self._qpos_at + 2].copy()
+
+    def simulate_tree(
+        self, root_state: np.ndarray, parents: np.ndarray, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Every node of a tree without touching the episode: node k + 1 is node
+        ``parents[k]`` (an earlier node) stepped by ``actions[k]`` [B, 2], node 0
+        ``root_state`` [S].
+
+        Returns ``(states [B + 1, S], achieved_goals [B + 1, 2])`` (row 0 the root's), the
+        numbers of ``simulate`` node by node, bit for bit, with one native step a tree level.
+        """
+        parent_of = np.asarray(parents).reshape(-1).tolist()
+        acts = np.asarray(actions, dtype=np.float64).reshape(-1, 2).tolist()
+        if len(acts) != len(parent_of):
+            raise ValueError(f"{len(parent_of)} parents but {len(acts)} actions")
+        states = np.empty((len(parent_of) + 1, self.state_size))
+        states[0] = np.asarray(root_state, dtype=np.float64).reshape(self.state_size)
+        for nodes in _levels_of(parent_of):
+            parent_states = states[[parent_of[k - 1] for k in nodes]]
+            states[nodes] = self._step_rows(parent_states, [acts[k - 1] for k in nodes])
+        return states, states[:, self._qpos_at : self._qpos_at + 2].copy()
+
+    def _step_rows(self, states: np.ndarray, acts: list[list[float]]) -> np.ndarray:
+        """``_advance`` on every row of ``states`` [N, S] by ``acts`` (N pairs), with one
+        native step for all of them. Per row, in plain floats, the episode's own functions on
+        the same numbers: the kinematic move (``teleport``, which clips the action) and the
+        velocity clip where a velocity is past the limit, then after the step ``_collide`` on
+        a view of the qpos of each row that ``_touches``. Returns the stepped rows (a view,
+        valid until the next call)."""
+        n = states.shape[0]
         rows = self._rows_for(n)
         state, qpos, qvel = rows.state[:n], rows.qpos[:n], rows.qvel[:n]
         state[:] = states
-        nq = self.model.nq
         joints = rows.joints[:n].tolist()  # each row's qpos then qvel
+        nq = self.model.nq
         moved, fast = [], []
-        for i, (row, (a0, a1)) in enumerate(zip(joints, acts.tolist(), strict=True)):
+        for i, (row, (a0, a1)) in enumerate(zip(joints, acts, strict=True)):
             if a0 != a0 or a1 != a1:
                 raise ValueError("actions contain NaN")
             moved.append(teleport(row[0], row[1], row[2], a0, a1))
@@ -748,12 +792,12 @@ class PointMazeEnv(gymnasium.Env):
         qpos[:, :3] = moved
         for i in fast:
             np.clip(qvel[i], -VELOCITY_LIMIT, VELOCITY_LIMIT, out=qvel[i])
-        rows.step(n)
+        rows.step(None if n == rows.state.shape[0] else rows.ids[:n])
         touches = self._touches
         for i, (row, q) in enumerate(zip(joints, qpos.tolist(), strict=True)):
             if touches(row[0], row[1], q):
                 self._collide(qpos[i], row[0], row[1], q[0], q[1])
-        return state.copy(), qpos[:, :2].copy()
+        return state
 
     def _simulate_one(self, state: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``simulate`` of one state [1, S], as the tree search calls it once per node: the
