@@ -763,9 +763,17 @@ class PointMazeEnv(gymnasium.Env):
             raise ValueError(f"{len(parent_of)} parents but {len(acts)} actions")
         states = np.empty((len(parent_of) + 1, self.state_size))
         states[0] = np.asarray(root_state, dtype=np.float64).reshape(self.state_size)
-        for nodes in _levels_of(parent_of):
-            parent_states = states[[parent_of[k - 1] for k in nodes]]
-            states[nodes] = self._step_rows(parent_states, [acts[k - 1] for k in nodes])
+        levels = _levels_of(parent_of)
+        order = [node for nodes in levels for node in nodes]  # level after level
+        order_of = np.array(order, dtype=np.intp)
+        parent_rows = np.array([parent_of[node - 1] for node in order], dtype=np.intp)
+        end = 0
+        for nodes in levels:
+            start, end = end, end + len(nodes)
+            stepped = self._step_rows(
+                states[parent_rows[start:end]], [acts[node - 1] for node in nodes]
+            )
+            states[order_of[start:end]] = stepped
         return states, states[:, self._qpos_at : self._qpos_at + 2].copy()
 
     def _step_rows(self, states: np.ndarray, acts: list[list[float]]) -> np.ndarray:

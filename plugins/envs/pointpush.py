@@ -189,6 +189,10 @@ class PointPush(PointMazeEnv):
     ) -> None:
         super().__init__(config, render_mode, **overrides)
         self._solid = self.config.blocks == "solid"
+        # (start x, start y, qpos index of the x joint, of the y joint) per block
+        self._block_joints = [
+            (x, y, 3 + 2 * k, 4 + 2 * k) for k, (x, y) in enumerate(self._block_starts)
+        ]
 
     def _blocks_mode(self) -> Literal["solid", "original"]:
         return self.config.blocks
@@ -218,7 +222,7 @@ class PointPush(PointMazeEnv):
 
     def _centres(self, q: list[float]) -> list[tuple[float, float]]:
         """The blocks' centres in the qpos ``q`` (start + joint)."""
-        return [(x + q[3 + 2 * k], y + q[4 + 2 * k]) for k, (x, y) in enumerate(self._block_starts)]
+        return [(x + q[i], y + q[j]) for x, y, i, j in self._block_joints]
 
     def _touches(self, ox: float, oy: float, q: list[float]) -> bool:
         """A wall line between the end points, or (solid blocks) a block's square met."""
