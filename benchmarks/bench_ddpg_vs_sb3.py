@@ -32,7 +32,7 @@ def run_etgl(frames: int, warmup: int, updates: int, seed: int) -> float:
                 "frames": frames,
                 "warmup": warmup,
                 "updates_per_episode": updates,
-                "eval_every": 10 * frames,
+                "eval_every": frames,  # the closing evaluation alone
                 "eval_episodes": 1,
             },
         },

@@ -8,7 +8,8 @@
     action = agent.act(obs)            # the greedy action for a dict observation
     actions = agent.act(batch)         # or for a batch: dict of [B, ...] arrays
 
-    result = etgl.train(etgl.make_config(env="umaze", frames=20_000), "runs/mine")
+    config = etgl.make_config(env="umaze", frames=50_000, eval_every=5_000)
+    result = etgl.train(config, "runs/mine")  # warm-up 20k, then updates
 
 Loading never takes a run's lock and writes nothing: a run still training can be loaded (its
 newest checkpoint that verifies).

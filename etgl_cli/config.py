@@ -876,3 +876,49 @@ def _with_strategy_defaults(
 def dump_for_file(config: RunConfig) -> str:
     """The resolved config as TOML, as saved in the run folder (feed it back with --config)."""
     return config.to_toml()
+
+
+def schedule_misfits(schedule: ScheduleConfig) -> list[tuple[str, str]]:
+    """What in a schedule does not fit its frames, each as (what happens, the setting that
+    fits it); empty when it fits. A warm-up as long as the run while updates are asked for
+    trains nothing (``updates_per_episode = 0``, as coverage runs set, asks for none); an
+    evaluation interval longer than the run leaves only the closing evaluation."""
+    frames, tenth = schedule.frames, max(1, schedule.frames // 10)
+    problems = []
+    updates = schedule.update_every is not None or schedule.updates_per_episode > 0
+    if updates and schedule.warmup >= frames:
+        problems.append(
+            (
+                f"its warm-up (schedule.warmup = {schedule.warmup:,} frames) is not shorter "
+                "than the run, so it would make no update and train nothing",
+                f"--set schedule.warmup={tenth}",
+            )
+        )
+    if schedule.eval_every > frames:
+        problems.append(
+            (
+                f"its evaluation interval (schedule.eval_every = {schedule.eval_every:,}) is "
+                "longer than the run, so it would evaluate only once, at its end",
+                f"--set schedule.eval_every={tenth}",
+            )
+        )
+    return problems
+
+
+def refuse_misfit_schedule(
+    schedule: ScheduleConfig, what: str = "The run", first_fix: str = ""
+) -> None:
+    """Exit 2 with one paragraph when ``schedule_misfits`` finds anything: the numbers, and the
+    flags that fix it (``first_fix``, e.g. a sweep's --quick, offered before the others)."""
+    problems = schedule_misfits(schedule)
+    if not problems:
+        return
+    longer = 2 * max(
+        schedule.eval_every if "eval_every" in fix else schedule.warmup for _, fix in problems
+    )
+    raise UserError(
+        f"{what} is {schedule.frames:,} frames long but "
+        f"{'; and '.join(text for text, _ in problems)}. To fix it, {first_fix}train longer "
+        f"(--frames {longer} or more), or fit the schedule to the run "
+        f"({' '.join(fix for _, fix in problems)}: a tenth of it)."
+    )

@@ -28,7 +28,7 @@ import torch
 
 from etgl_cli import numerics, tracking
 from etgl_cli.build import Components, build_components
-from etgl_cli.config import RunConfig
+from etgl_cli.config import RunConfig, refuse_misfit_schedule, schedule_misfits
 from etgl_cli.coverage import VisitGrid, effective_threshold, points_of
 from etgl_cli.errors import UserError
 from etgl_cli.protocols import CountsOtherSteps, Transition, evaluation_end
@@ -234,6 +234,10 @@ class Trial:
         if not unique:
             RunFolder.check_new(run_dir)
         comps = build_components(config)
+        if lock is None and schedule_misfits(config.schedule):  # (a restart: as it was made)
+            comps.env.close()
+            comps.eval_env.close()
+            refuse_misfit_schedule(config.schedule)
         if config.tensorboard:
             TensorBoardSink.check_available()
         tracking.check_available(config.track)

@@ -211,6 +211,7 @@ def test_runs_started_in_the_same_second_get_their_own_folders(tmp_path, monkeyp
     fixed = tmp_path / "runs" / "same-second"
     monkeypatch.setattr(trial_module, "default_run_dir", lambda config: fixed)
     short = ["--preset", "ddpg", "--frames", "300", "--set", "schedule.warmup=100"]
+    short += ["--eval-every", "300"]
     for _ in range(2):
         result = runner.invoke(app, ["train", *short, "--quiet"])
         assert result.exit_code == 0, result.output
@@ -297,6 +298,8 @@ def test_the_cli_says_a_failure_in_one_paragraph_and_exits_1(tmp_path, monkeypat
             "400",
             "--set",
             "schedule.warmup=100",
+            "--eval-every",
+            "400",
             "--quiet",
             "--out",
             str(tmp_path / "run"),

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 
 import numpy as np
+import pytest
 
 from etgl_cli.config import parse_set, resolve
 from etgl_cli.trial import Trial
@@ -40,6 +41,7 @@ def _episodes(run_dir):
 
 def test_warmup_acting_actor_takes_the_noiseless_actor_and_never_asks_the_explorer(tmp_path):
     settings = ["schedule.frames=500", "schedule.warmup=600", "schedule.eval_every=500"]
+    settings.append("schedule.updates_per_episode=0")  # warm-up only, on purpose
     actor = Trial.start(
         _config(*settings, "schedule.warmup_acting=actor"), tmp_path / "actor"
     ).run()
@@ -66,6 +68,7 @@ def test_an_eval_interval_shorter_than_an_episode_evaluates_once_per_boundary(tm
     config = _config(
         "schedule.frames=600",
         "schedule.warmup=600",
+        "schedule.updates_per_episode=0",  # no update: evaluations alone
         "schedule.eval_every=30",
         preset="ddpg",
     )
@@ -100,7 +103,9 @@ def test_eval_actor_target_evaluates_the_averaged_actor_and_leaves_training_alon
 def test_target_policy_acts_with_the_target_actor(tmp_path):
     import torch
 
-    config = _config("schedule.frames=300", preset="ddpg")
+    config = _config(
+        "schedule.frames=300", "schedule.warmup=100", "schedule.eval_every=300", preset="ddpg"
+    )
     trial = Trial.start(config, tmp_path / "run")
     algo = trial.comps.algo
     obs, _ = trial.comps.eval_env.reset(seed=0)
@@ -115,8 +120,6 @@ def test_target_policy_acts_with_the_target_actor(tmp_path):
 
 
 def test_eval_actor_target_is_refused_where_there_is_no_target_actor(tmp_path):
-    import pytest
-
     from etgl_cli.errors import UserError
 
     config = resolve(
@@ -172,3 +175,66 @@ def test_decay_on_every_step_also_decays_epsilon_on_actor_warm_up_and_evaluation
         for _ in range(steps):
             expected = max(expected * 0.99, 0.01)
         assert explorer.epsilon == expected
+
+
+# --------------------------------------------------------------------------- a schedule that fits
+
+
+def test_a_run_shorter_than_its_warm_up_or_evaluation_interval_is_refused(tmp_path):
+    """The main job's config at 5,000 frames (warm-up 20k, evaluation every 25k) would make no
+    update and evaluate once: exit 2, one paragraph with the numbers and the flags that fix
+    it, no run folder."""
+    from typer.testing import CliRunner
+
+    from etgl_cli.cli import app
+
+    out = tmp_path / "run"
+    args = ["train", "--config", "examples/configs/quickstart-umaze.toml", "--frames", "5000"]
+    result = CliRunner().invoke(app, [*args, "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    text = " ".join(result.output.split())
+    assert "Traceback" not in text and "\n\n" not in result.output.strip()
+    for fact in ("5,000 frames", "schedule.warmup = 20,000", "train nothing", "25,000"):
+        assert fact in text, fact
+    for fix in ("--frames 50000", "--set schedule.warmup=500", "--set schedule.eval_every=500"):
+        assert fix in text, fix
+    assert not out.exists()
+    # The flags it names make the same run fit: it starts (checked, not trained, here).
+    fixed = _config("schedule.frames=5000", "schedule.warmup=500", "schedule.eval_every=500")
+    Trial.start(fixed, tmp_path / "fixed").lock.release()
+
+
+@pytest.mark.parametrize(
+    ("warmup", "eval_every", "updates", "refused"),
+    [
+        (500, 500, "schedule.updates_per_episode=10", ["warm-up"]),
+        (499, 500, "schedule.updates_per_episode=10", []),
+        (100, 501, "schedule.updates_per_episode=10", ["evaluation"]),
+        (900, 900, "schedule.update_every=10", ["warm-up", "evaluation"]),
+        # Exploration alone (etgl coverage --pure): no update is asked for, none is missed.
+        (500, 500, "schedule.updates_per_episode=0", []),
+    ],
+)
+def test_which_schedules_fit_their_frames(warmup, eval_every, updates, refused):
+    from etgl_cli.config import schedule_misfits
+
+    settings = [f"schedule.warmup={warmup}", f"schedule.eval_every={eval_every}", updates]
+    schedule = _config("schedule.frames=500", *settings).schedule
+    found = " ".join(text for text, _ in schedule_misfits(schedule))
+    assert [w for w in ("warm-up", "evaluation") if w in found] == refused
+
+
+def test_a_sweep_whose_trials_would_train_nothing_is_refused_and_quick_fits_it():
+    from etgl_cli.errors import UserError
+    from etgl_cli.experiments import plan as cmp
+
+    def plan(quick: bool) -> cmp.ExperimentPlan:
+        methods = cmp.parse_methods("ddpg", {})
+        return cmp.ExperimentPlan("compare", "wallmaze", methods, 1, 3000, quick)
+
+    with pytest.raises(UserError) as err:
+        cmp.build_trials(plan(quick=False))  # the thesis's 200k warm-up at 3,000 frames
+    text = str(err.value)
+    assert "Method 'ddpg' on wallmaze" in text and "--quick" in text and "200,000" in text
+    (trial,) = cmp.build_trials(plan(quick=True))
+    assert trial.config.schedule.warmup == 300 and trial.config.schedule.eval_every == 100

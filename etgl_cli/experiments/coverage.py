@@ -352,6 +352,7 @@ def build_plan(plan: CoveragePlan) -> list[Any]:
     explorer is built and dropped, so a capability an explorer needs and the env lacks (e.g.
     real-time trees on Point-push) stops the command before anything is written.
     """
+    from etgl_cli import config as cfg
     from etgl_cli.build import build_components
     from etgl_cli.experiments.sweep import TrialSpec
 
@@ -363,6 +364,8 @@ def build_plan(plan: CoveragePlan) -> list[Any]:
         comps = build_components(config)
         comps.env.close()
         comps.eval_env.close()
+        pure = "" if plan.pure else "give --pure (exploration alone, no update), "
+        cfg.refuse_misfit_schedule(config.schedule, "Each trial", pure)
     width = len(str(max(plan.budgets)))
     trials: list[Any] = []
     for choice in plan.explorers:

@@ -361,6 +361,7 @@ def method_trial_id(method: Method, seed: int) -> str:
 def build_trials(plan: ExperimentPlan) -> list[TrialSpec]:
     """Every trial of the plan, every config resolved and its components built once first,
     so a mistake (or a capability the env lacks) stops the command before anything runs."""
+    from etgl_cli import config as cfg
     from etgl_cli.build import build_components
     from etgl_cli.experiments.sweep import TrialSpec
 
@@ -374,13 +375,16 @@ def build_trials(plan: ExperimentPlan) -> list[TrialSpec]:
                 f"name ({ident}); rename one of them."
             )
         seen[ident] = method.name
+    quick = "" if plan.quick else "give --quick (warm-up and evaluation scaled to --frames), "
     for method in plan.methods:
         try:
-            comps = build_components(trial_config(plan, method, 0, set_data))
+            config = trial_config(plan, method, 0, set_data)
+            comps = build_components(config)
+            comps.env.close()
+            comps.eval_env.close()
+            cfg.refuse_misfit_schedule(config.schedule, "Each trial", quick)
         except UserError as err:
             raise UserError(f"Method '{method.name}' on {plan.env}: {err}") from None
-        comps.env.close()
-        comps.eval_env.close()
     labels_extra = {"study": plan.study} if plan.study else {}
     return [
         TrialSpec(
