@@ -640,14 +640,32 @@ def envs(ctx: typer.Context) -> None:
             name,
             str(space["observation"].shape[0]),
             str(space["desired_goal"].shape[0]),
-            f"{env.action_space.shape[0]} in [{env.action_space.low.min():g}, "
-            f"{env.action_space.high.max():g}]",
+            box_text(env.action_space.low, env.action_space.high),
             str(env_horizon(env)),
             " ".join(sorted(env_capabilities(env))),
             getattr(entry.obj, "source", ""),
         )
         env.close()
     console.print(table)
+
+
+def box_text(low: Any, high: Any) -> str:
+    """A box's bounds in a few characters: ``2 in [-1, 1]`` when every dimension shares them,
+    else each run of equal ones (``[-1, 1] x [-0.25, 0.25]``, ``[-1, 1]^3 x [0, 1]``)."""
+    pairs = [
+        (float(lo), float(hi)) for lo, hi in zip(low.reshape(-1), high.reshape(-1), strict=True)
+    ]
+    if len(set(pairs)) == 1:
+        return f"{len(pairs)} in [{pairs[0][0]:g}, {pairs[0][1]:g}]"
+    runs: list[list[Any]] = []
+    for pair in pairs:
+        if runs and runs[-1][0] == pair:
+            runs[-1][1] += 1
+        else:
+            runs.append([pair, 1])
+    return " x ".join(
+        f"[{lo:g}, {hi:g}]" + (f"^{count}" if count > 1 else "") for (lo, hi), count in runs
+    )
 
 
 PngOpt = Annotated[
@@ -782,17 +800,25 @@ def _config_text(entry: Any) -> str:
 
 
 def _draw_layout(name: str, env: Any, png: Path) -> None:
-    """``plot_layout`` on an Agg canvas, free coverage cells tinted underneath, saved."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    """``layout_figure``, saved."""
+    fig = layout_figure(name, env)
+    try:
+        fig.savefig(png, format="png")
+    except OSError as err:
+        raise UserError(f"--png {png} could not be written ({err}).") from None
+
+
+def layout_figure(name: str, env: Any) -> Any:
+    """``plot_layout`` on an Agg canvas, free coverage cells tinted underneath, with its
+    coordinates and a legend (start, goal, the free cells)."""
     from matplotlib.collections import PatchCollection
-    from matplotlib.figure import Figure
     from matplotlib.patches import Rectangle
 
+    from etgl_cli.plots import agg_figure, frame_layout
     from etgl_cli.protocols import HasCoverage
 
     base = env.unwrapped
-    fig = Figure(figsize=(6, 6), dpi=100)
-    FigureCanvasAgg(fig)
+    fig = agg_figure(6, 6, dpi=100)
     ax = fig.add_subplot()
     base.plot_layout(ax)
     spec = base.coverage_spec() if isinstance(base, HasCoverage) else None
@@ -814,11 +840,9 @@ def _draw_layout(name: str, env: Any, png: Path) -> None:
             ),
             autolim=False,
         )
+    frame_layout(ax)
     ax.set_title(name)
-    try:
-        fig.savefig(png, format="png")
-    except OSError as err:
-        raise UserError(f"--png {png} could not be written ({err}).") from None
+    return fig
 
 
 def main() -> None:

@@ -31,6 +31,22 @@ def agg_figure(width: float, height: float, dpi: int = 110) -> Any:
     return fig
 
 
+def frame_layout(ax: Any, legend: bool = True) -> None:
+    """A drawn layout (an env's ``plot_layout``) made readable: its coordinates on both axes
+    (layouts hide the ticks), x and y labelled, and a legend of what the drawing labelled
+    (start, goal) where ``legend``."""
+    from matplotlib.ticker import AutoLocator
+
+    ax.xaxis.set_major_locator(AutoLocator())
+    ax.yaxis.set_major_locator(AutoLocator())
+    ax.tick_params(labelsize=6)
+    ax.set_xlabel("x", fontsize=7, labelpad=1)
+    ax.set_ylabel("y", fontsize=7, labelpad=1)
+    handles, labels = ax.get_legend_handles_labels()
+    if legend and handles:
+        ax.legend(handles, labels, fontsize=6, loc="best", framealpha=0.8)
+
+
 def _read_rows(path: Path) -> list[dict[str, str]]:
     with path.open(newline="") as handle:
         return list(csv.DictReader(handle))

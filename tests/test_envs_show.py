@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -102,3 +103,32 @@ def test_gymnasium_robotics_env_facts():
     assert result.exit_code == 0, result.output
     for needle in ("observation: (4,) float64", "300", "goals model", "qpos[0, 1]"):
         assert needle in result.output, needle
+
+
+def test_envs_lists_each_action_dimensions_bounds():
+    """U-maze's and Point-push's action box is [-1, 1] x [-0.25, 0.25] (move, turn), not
+    "2 in [-1, 1]"; a box whose dimensions share their bounds stays short."""
+    result = runner.invoke(app, ["envs"])
+    assert result.exit_code == 0, result.output
+    rows = {line.split("│")[1].strip(): line for line in result.output.splitlines() if "│" in line}
+    for name in ("umaze", "pointpush"):
+        assert "[-1, 1] x [-0.25, 0.25]" in rows[name], rows[name]
+    assert "2 in [-0.95, 0.95]" in rows["wallmaze"]
+    low, high = np.array([-1, -1, -1, 0.0]), np.array([1, 1, 1, 1.0])
+    assert cli.box_text(low, high) == "[-1, 1]^3 x [0, 1]"
+
+
+@pytest.mark.parametrize("name", ["umaze", "wallmaze"])
+def test_the_layout_figure_has_coordinates_and_a_legend_for_start_and_goal(name):
+    from etgl_cli import registry
+
+    entry = registry.get("envs", name)
+    env = entry.obj(entry.config_model())
+    try:
+        (ax,) = cli.layout_figure(name, env).axes
+    finally:
+        env.close()
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels[:2] == ["start", "goal"] and "free coverage cells" in labels
+    assert len(ax.get_xticks()) > 1 and len(ax.get_yticks()) > 1
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("x", "y")
