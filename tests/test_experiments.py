@@ -348,16 +348,20 @@ def write_run(
     status: str = "finished",
     planned: int = 3000,
     episodes: list[tuple[int, float, float]] | None = None,
+    sets: tuple[str, ...] = (),
+    env: str = "wallmaze",
+    eval_every: int = 1000,
 ) -> Path:
     """A run folder as etgl train leaves it: config.toml, run.json, metrics.csv (and
     summary.json when finished, episodes.csv when given)."""
     folder.mkdir(parents=True)
     config = cfg.resolve(
         file_data={"preset": preset},
+        set_data=cfg.parse_set(list(sets)),
         flag_data={
-            "env": {"name": "wallmaze"},
+            "env": {"name": env},
             "seed": seed,
-            "schedule": {"frames": planned, "eval_every": 1000},
+            "schedule": {"frames": planned, "eval_every": eval_every},
         },
     )
     (folder / "config.toml").write_text(config.to_toml())
@@ -489,12 +493,17 @@ def test_plot_env_steps_axis_counts_the_tree_steps(tmp_path: Path) -> None:
     assert frames_grid == [1000, 2000, 3000]
     assert frames_values.tolist() == [[0.2, 0.6, 1.0], [0.4, 0.4, 0.8]]
     # Env steps = frames + tree steps: run 0 at 1.5k, 3.5k, 5.5k; run 1 at 1k, 2.1k, 7k. At
-    # grid point x a run shows its first evaluation at or past x; the grid ends at 5k, the
-    # last point both reach.
+    # grid point x a run shows its first evaluation at or past x; the grid goes on to 7k, the
+    # longer run's end, past 5k (the last point both reach) over run 1 alone.
     grid, values, note = plt_.curve_matrix(runs, "success", "env-steps")
-    assert grid == [1000, 2000, 3000, 4000, 5000]
-    assert values.tolist() == [[0.2, 0.6, 0.6, 1.0, 1.0], [0.4, 0.4, 0.8, 0.8, 0.8]]
-    assert note is not None and "env steps" in note
+    assert grid == [1000, 2000, 3000, 4000, 5000, 6000, 7000]
+    nan = math.nan
+    assert np.array_equal(
+        values,
+        [[0.2, 0.6, 0.6, 1.0, 1.0, nan, nan], [0.4, 0.4, 0.8, 0.8, 0.8, 0.8, 0.8]],
+        equal_nan=True,
+    )
+    assert note is not None and "past 5,000 env steps" in note
     fig = plt_.curves_figure(runs, "success", backend="numpy", axis="env-steps")
     (panel,) = [a for a in fig.axes if a.get_label().startswith("panel:")]
     assert panel.get_xlabel() == "environment steps (frames + tree steps)"
@@ -527,17 +536,22 @@ def test_plot_draws_every_figure_with_its_panels(hand_runs: Path) -> None:
     runs = rep.collect_runs([hand_runs])
     by_method = plt_.sections(runs)[("wallmaze", "unrecorded")]
     # etgl-model's curve: its finished runs (3,000 and 4,000 frames) up to 3,000 frames:
-    # means (0.5, 0.75, 0.75), one std (0, 0.25, 0.25).
+    # means (0.5, 0.75, 0.75), one std (0, 0.25, 0.25); then the 4,000-frame run alone.
     curve = plt_.make_curve(
         "etgl-model", by_method["etgl-model"], "success", "mean", 10, 0, "numpy"
     )
-    assert curve is not None and curve.frames == [1000, 2000, 3000]
-    assert curve.centre == pytest.approx([0.5, 0.75, 0.75])
-    assert curve.low == pytest.approx([0.5, 0.5, 0.5]) and curve.high == pytest.approx([0.5, 1, 1])
-    assert curve.cut is not None and "3,000" in curve.cut
+    assert curve is not None and curve.frames == [1000, 2000, 3000, 4000]
+    assert curve.centre == pytest.approx([0.5, 0.75, 0.75, 0.5])
+    assert curve.low == pytest.approx([0.5, 0.5, 0.5, 0.5])
+    assert curve.high == pytest.approx([0.5, 1, 1, 0.5])
+    assert curve.counts == [2, 2, 2, 1] and curve.full == 3
+    assert curve.cut is not None and "past 3,000 frames" in curve.cut
     fig = plt_.curves_figure(runs, "success", backend="numpy")
     panels = [a for a in fig.axes if a.get_label().startswith("panel:")]
-    assert len(panels) == 1 and len(panels[0].get_lines()) == 2  # a curve per method
+    (legend,) = [panels[0].get_legend()]
+    assert len(panels) == 1 and len(legend.get_texts()) == 2  # a curve per method
+    styles = [(line.get_linestyle(), list(line.get_xdata())) for line in panels[0].get_lines()]
+    assert ("--", [3000, 4000]) in styles  # past the shorter run: dashed, to the longer's end
     coverage = plt_.curves_figure(runs, "coverage", backend="numpy")
     assert [len(a.get_lines()) for a in coverage.axes] == [1]  # only ddpg has coverage
     terminal = plt_.terminal_figure("wallmaze", "unrecorded", by_method, max_points=10)
@@ -546,6 +560,130 @@ def test_plot_draws_every_figure_with_its_panels(hand_runs: Path) -> None:
     # at most 10 points a panel, spread over the runs with episodes: 3 x 3 and 1 x 10
     scatter = [c for a in terminal.axes for c in a.collections if c.get_gid() == "final-positions"]
     assert sorted(len(c.get_offsets()) for c in scatter) == [9, 10]
+
+
+def _legend_texts(ax) -> list[str]:
+    legend = ax.get_legend()
+    return [t.get_text() for t in legend.get_texts()] if legend is not None else []
+
+
+def _footnote_text(fig) -> str:
+    return " ".join(" ".join(t.get_text() for t in fig.texts).split())
+
+
+def test_plot_of_lone_runs_keeps_labels_short_and_draws_each_curve_to_its_end(
+    tmp_path: Path,
+) -> None:
+    """Lone runs: the legend label is short (the settings both curves share said once in the
+    notes, a label still too long cut, its method in full in the notes); a run of one
+    evaluation before the grid's first point is named, never dropped without a word."""
+    root = tmp_path / "runs"
+    shared = ("explorer.decay=0.99", "schedule.warmup=700", "schedule.updates_per_episode=3")
+    long = (*shared, "buffer.beta_capacity=12345", "buffer.e_capacity=2345", "algo.actor_lr=0.0005")
+    write_run(root / "a", "etgl-model", 0, [(1000, 0.2, None), (2000, 0.4, None)], sets=shared)
+    write_run(
+        root / "b", "etgl-model", 0, [(1000 * k, 0.1 * k, None) for k in range(1, 7)], sets=long
+    )
+    lone = write_run(root / "once", "ddpg", 0, [(500, 0.3, None)], planned=500, eval_every=900)
+    runs = rep.collect_runs([root])
+    fig = plt_.curves_figure(runs, "success", backend="numpy")
+    (panel,) = [a for a in fig.axes if a.get_label().startswith("panel:")]
+    labels = _legend_texts(panel)
+    assert len(labels) == 2 and all(len(t) <= plt_.LABEL_CHARS + len(" (1)") for t in labels)
+    assert labels[0] == "etgl-model[...] (1)"
+    notes = _footnote_text(fig)
+    full_b = runs_.run_method(load_run_config(root / "b"))
+    assert "every curve of the panel sets it" in notes and "explorer.decay=0.99" in notes
+    assert f"{labels[1].removesuffix(' (1)')}:{full_b}" in "".join(notes.split())
+    # Each curve to its own end: b's six evaluations, not a's two.
+    ends = [max(line.get_xdata()) for line in panel.get_lines()]
+    assert max(ends) == 6000 and panel.get_xlim()[1] >= 6000
+    assert f"{lone}notdrawn" in "".join(notes.split()) and "at 500 before" in notes
+    result = invoke(["plot", str(root), "--backend", "numpy", "--out", str(tmp_path / "f")])
+    assert result.exit_code == 0, result.output
+    said = " ".join(result.output.split())
+    assert "not drawn in the success curves" in said and "once" in said
+
+
+def test_a_run_whose_runs_end_at_one_point_draws_that_point(tmp_path: Path) -> None:
+    """Two runs of one method, one of them a single evaluation on the grid: the curve goes on
+    to the longer run's end (not a lone point at 1,000 on an axis of 960-1,040)."""
+    root = tmp_path / "runs"
+    write_run(root / "short", "ddpg", 0, [(1000, 0.5, None)], planned=1000)
+    write_run(root / "long", "ddpg", 1, [(1000 * k, 0.2, None) for k in range(1, 5)], planned=4000)
+    fig = plt_.curves_figure(rep.collect_runs([root]), "success", backend="numpy")
+    (panel,) = [a for a in fig.axes if a.get_label().startswith("panel:")]
+    assert panel.get_xlim()[0] == 0 and panel.get_xlim()[1] >= 4000
+    assert {x for line in panel.get_lines() for x in line.get_xdata()} == {1000, 2000, 3000, 4000}
+
+
+def test_a_mixed_set_of_quick_and_other_runs_is_not_titled_quick(hand_runs: Path) -> None:
+    import dataclasses
+
+    runs = rep.collect_runs([hand_runs])
+    quick = [dataclasses.replace(r, protocol="quick") for r in runs]
+    assert "quick protocol" in plt_.curves_figure(quick, "success")._suptitle.get_text()
+    # One quick trial among lone runs whose curves cannot be drawn (one evaluation each):
+    mixed = [*quick[:1], *runs[1:]]
+    assert "quick protocol:" not in plt_.curves_figure(mixed, "success")._suptitle.get_text()
+
+
+def test_mean_std_bands_stay_inside_zero_and_one(tmp_path: Path) -> None:
+    """Successes 1, 1, 0: mean 0.67 +- 0.47 would reach 1.14; the band stops at 1 (and a
+    band's low end at 0)."""
+    root = tmp_path / "runs"
+    for seed, value in enumerate((1.0, 1.0, 0.0)):
+        write_run(root / f"s{seed}", "ddpg", seed, [(1000, value, None), (2000, value, None)])
+    runs = rep.collect_runs([root])
+    curve = plt_.make_curve("ddpg", runs, "success", "mean", 10, 0, "numpy")
+    assert curve is not None and curve.centre == pytest.approx([2 / 3, 2 / 3])
+    assert max(curve.high) == 1.0 and min(curve.low) >= 0.0
+    fig = plt_.curves_figure(runs, "success", backend="numpy")
+    (panel,) = [a for a in fig.axes if a.get_label().startswith("panel:")]
+    (band,) = panel.collections
+    ys = np.concatenate([p.vertices[:, 1] for p in band.get_paths()])
+    assert ys.max() <= 1.0 and ys.min() >= 0.0
+    assert "clipped to [0, 1]" in _footnote_text(fig)
+
+
+def test_plot_iqm_writes_its_own_figures_beside_the_reports(hand_runs: Path) -> None:
+    """report --html draws mean +- std success.png; plot --stat iqm writes success-iqm.png
+    and leaves it as it was."""
+    result = invoke(["report", str(hand_runs), "--backend", "numpy", "--html"])
+    assert result.exit_code == 0, result.output
+    before = (hand_runs / "success.png").read_bytes()
+    result = invoke(["plot", str(hand_runs), "--stat", "iqm", "--backend", "numpy"])
+    assert result.exit_code == 0, result.output
+    assert (hand_runs / "success.png").read_bytes() == before
+    for name in ("success-iqm.png", "coverage-iqm.png"):
+        assert (hand_runs / name).read_bytes()[:4] == b"\x89PNG", name
+        assert name in result.output
+
+
+def test_terminal_figures_have_coordinates_a_legend_and_say_what_they_lack(
+    hand_runs: Path, tmp_path: Path
+) -> None:
+    runs = rep.collect_runs([hand_runs])
+    by_method = plt_.sections(runs)[("wallmaze", "unrecorded")]
+    fig = plt_.terminal_figure("wallmaze", "unrecorded", by_method, max_points=10)
+    first, second = (a for a in fig.axes if a.get_label().startswith("panel:"))
+    assert _legend_texts(first) == ["start", "goal"] and _legend_texts(second) == []
+    assert len(first.get_xticks()) > 1 and first.get_xlabel() == "x"
+    # An env with no layout drawing (etgl's Wall-maze through the Gymnasium adapter): the
+    # points with their coordinates, and the panel says there is no layout.
+    gym = write_run(
+        tmp_path / "gym",
+        "ddpg",
+        0,
+        [(1000, 0.1, None)],
+        env="gym:etgl/WallMaze-v0",
+        episodes=[(100 * k, 0.3 * k, 0.2 * k) for k in range(1, 11)],
+    )
+    (record,) = rep.collect_runs([gym])
+    fig = plt_.terminal_figure("gym:etgl/WallMaze-v0", "unrecorded", {"ddpg": [record]})
+    (panel,) = [a for a in fig.axes if a.get_label().startswith("panel:")]
+    assert any("no layout drawing" in t.get_text() for t in panel.texts)
+    assert len(panel.get_xticks()) > 1
 
 
 # --------------------------------------------------------------------------- end to end

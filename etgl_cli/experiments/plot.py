@@ -2,9 +2,11 @@
 
 - ``success.<fmt>``: evaluation success rate against training frames, one panel per
   environment (and protocol), one curve per method: the mean with one standard deviation
-  shaded, as the thesis (``--stat mean``), or the IQM with its 95% stratified bootstrap CI
-  (``--stat iqm``, ``stats.iqm_intervals`` at every evaluation point);
-- ``coverage.<fmt>``: the same for the ``coverage`` column (envs with a coverage spec);
+  shaded (clipped to [0, 1]), as the thesis (``--stat mean``); ``success-iqm.<fmt>``: the
+  IQM with its 95% stratified bootstrap CI (``--stat iqm``, ``stats.iqm_intervals`` at every
+  evaluation point), so neither statistic overwrites the other;
+- ``coverage.<fmt>`` (``coverage-iqm.<fmt>``): the same for the ``coverage`` column (envs
+  with a coverage spec);
 - ``terminal-<env>.<fmt>`` (Figs 5.7-5.9): where training episodes ended (``final_x``,
   ``final_y`` of ``episodes.csv``) drawn over the maze layout (the env's ``plot_layout``),
   coloured by training progress (frames / planned frames), one panel per method, all of its
@@ -15,16 +17,22 @@ Curves are drawn on the evaluation grid k x eval_every (k = 1, 2, ...): a run's 
 grid point is its first evaluation at or after it (evaluations land at episode ends). The
 x-axis is training frames, or with ``--x env-steps`` every env step (frames + the tree steps
 real-time trees walk, which are not frames), and the axis label says which. A curve
-uses the finished runs of its method (every run with evaluations, if none finished) and stops
-at the last grid point all of them reached; when runs differ in length, the figure's notes say
-so. Titles say the protocol ("quick protocol" for ``--quick`` trials), the notes the frames,
-seeds, statistic and the commands. Matplotlib runs on its Agg canvas only (no display).
+uses the finished runs of its method (every run with evaluations, if none finished) and goes
+to the end of the longest: past a shorter run's end it is dashed, over the runs that go on,
+and the notes say from where. Every run a curve leaves out (unfinished beside finished ones,
+or evaluated only before the grid's first point) is named in the notes and on the terminal.
+A lone run's method (its preset and every setting it changed) is shortened in the legend: the
+settings all of a panel's curves share are written "..." and said once in the notes, and a
+label still too long is cut, with its full name in the notes. Titles say the protocol ("quick
+protocol" only when every run is a ``--quick`` trial), the notes the frames, seeds, statistic
+and the commands. Matplotlib runs on its Agg canvas only (no display).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import textwrap
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -68,15 +76,17 @@ class Curve:
     low: list[float]
     high: list[float]
     runs: int
-    cut: str | None  # why the curve stops before some runs' ends, if it does
+    cut: str | None  # where the curve goes on over fewer runs, if it does
+    counts: list[int] = field(default_factory=list)  # runs with a value at each point
 
-
-def _runs_for_curves(runs: list[RunRecord]) -> list[RunRecord]:
-    finished = [r for r in runs if r.finished]
-    return finished or [r for r in runs if r.evals]
+    @property
+    def full(self) -> int:
+        """Points drawn over every run (the rest, past a shorter run's end, over fewer)."""
+        return next((i for i, n in enumerate(self.counts) if n < self.runs), len(self.frames))
 
 
 AXES = {"frames": "training frames", "env-steps": "environment steps (frames + tree steps)"}
+METRIC_RANGE = (0.0, 1.0)  # success rates and coverage are shares: a band never leaves them
 
 
 def _value(run: RunRecord, x: int, metric: str, axis: str = "frames") -> float | None:
@@ -88,11 +98,47 @@ def _value(run: RunRecord, x: int, metric: str, axis: str = "frames") -> float |
     return None
 
 
+def _has_metric(run: RunRecord, metric: str) -> bool:
+    return any((e.success if metric == "success" else e.coverage) is not None for e in run.evals)
+
+
+def curve_runs(
+    runs: list[RunRecord], metric: str, axis: str = "frames"
+) -> tuple[list[RunRecord], list[tuple[RunRecord, str]]]:
+    """The runs a method's curve uses (its finished runs; every run with evaluations if none
+    finished, each with a value on the grid k x eval_every), and each run it leaves out, with
+    why. Runs that never measured ``metric`` (coverage on an env without a grid) are neither."""
+    finished = [r for r in runs if r.finished]
+    pool = finished or [r for r in runs if r.evals]
+    chosen = {id(r) for r in pool}
+    step = max((r.eval_every for r in pool), default=1)
+    used: list[RunRecord] = []
+    dropped: list[tuple[RunRecord, str]] = []
+    for run in runs:
+        if not _has_metric(run, metric):
+            continue
+        if id(run) not in chosen:
+            dropped.append((run, f"it is {run.status} and its method has finished runs"))
+        elif _value(run, step, metric, axis) is None:
+            last = run.evals[-1].at_axis(axis)
+            dropped.append(
+                (
+                    run,
+                    f"its evaluations end at {last:,} before the curve's first point, "
+                    f"{step:,} (the grid is k x eval_every)",
+                )
+            )
+        else:
+            used.append(run)
+    return used, dropped
+
+
 def curve_matrix(
     runs: list[RunRecord], metric: str, axis: str = "frames"
 ) -> tuple[list[int], Any, str | None]:
     """(grid points, values[run, point], note): the grid k x eval_every on ``axis`` (frames,
-    or env steps) up to the last point every run has a value at."""
+    or env steps) up to the end of the longest run; NaN where a run has ended; the note says
+    from where the curve goes on over fewer runs."""
     import numpy as np
 
     if not runs:
@@ -103,19 +149,33 @@ def curve_matrix(
     columns: list[list[float]] = []
     for k in range(1, ends[-1] // step + 1):
         values = [_value(r, k * step, metric, axis) for r in runs]
-        if any(v is None for v in values):
+        if all(v is None for v in values):
             break
         grid.append(k * step)
-        columns.append([float(v) for v in values if v is not None])
-    note = None
-    unit = "frames" if axis == "frames" else "env steps"
-    if grid and ends[-1] - grid[-1] >= step:
-        note = (
-            f"curve stops at {grid[-1]:,} {unit}, the last evaluation all {len(runs)} runs "
-            f"reached (runs end between {ends[0]:,} and {ends[-1]:,})"
-        )
+        columns.append([math.nan if v is None else float(v) for v in values])
     matrix = np.array(columns, dtype=np.float64).T if columns else np.zeros((len(runs), 0))
+    counts = (~np.isnan(matrix)).sum(axis=0)
+    note = None
+    if grid and counts.min() < len(runs):
+        full = int(np.argmax(counts < len(runs)))
+        unit = "frames" if axis == "frames" else "env steps"
+        past = f"past {grid[full - 1]:,} {unit}" if full else "from its first point"
+        note = (
+            f"{past} the curve is dashed: over the runs that go on ({int(counts[-1])} of "
+            f"{len(runs)} at its end; runs end between {ends[0]:,} and {ends[-1]:,})"
+        )
     return grid, matrix, note
+
+
+def _blocks(present: Any) -> list[tuple[int, int]]:
+    """Runs of columns in which the same runs have a value: [start, stop) each."""
+    out: list[tuple[int, int]] = []
+    for column in range(present.shape[1]):
+        if out and (present[:, column] == present[:, out[-1][0]]).all():
+            out[-1] = (out[-1][0], column + 1)
+        else:
+            out.append((column, column + 1))
+    return out
 
 
 def make_curve(
@@ -128,21 +188,47 @@ def make_curve(
     backend: Backend,
     axis: str = "frames",
 ) -> Curve | None:
+    """The statistic at every grid point over the runs that have a value there (a bootstrap
+    per block of points that share those runs); mean +- std is clipped to the metric's range."""
+    import numpy as np
+
     from etgl_cli.experiments.stats import iqm_intervals
 
-    used = _runs_for_curves(runs)
+    used, _ = curve_runs(runs, metric, axis)
     grid, matrix, note = curve_matrix(used, metric, axis)
     if not grid:
         return None
-    if stat == "iqm":
-        intervals = iqm_intervals(matrix, reps=reps, seed=seed, backend=backend)
-        centre = [i.point for i in intervals]
-        low = [i.low for i in intervals]
-        high = [i.high for i in intervals]
-    else:
-        mean, std = matrix.mean(axis=0), matrix.std(axis=0)
-        centre, low, high = mean.tolist(), (mean - std).tolist(), (mean + std).tolist()
-    return Curve(method, grid, centre, low, high, len(used), note)
+    present = ~np.isnan(matrix)
+    centre: list[float] = []
+    low: list[float] = []
+    high: list[float] = []
+    for start, stop in _blocks(present):
+        block = matrix[present[:, start], start:stop]
+        if stat == "iqm":
+            intervals = iqm_intervals(block, reps=reps, seed=seed, backend=backend)
+            centre += [i.point for i in intervals]
+            low += [i.low for i in intervals]
+            high += [i.high for i in intervals]
+        else:
+            mean, std = block.mean(axis=0), block.std(axis=0)
+            centre += mean.tolist()
+            low += np.clip(mean - std, *METRIC_RANGE).tolist()
+            high += np.clip(mean + std, *METRIC_RANGE).tolist()
+    counts = [int(n) for n in present.sum(axis=0)]
+    return Curve(method, grid, centre, low, high, len(used), note, counts)
+
+
+def not_drawn(
+    runs: list[RunRecord], axis: str = "frames", metrics: tuple[str, ...] = ("success", "coverage")
+) -> list[str]:
+    """Every run a curve of ``metrics`` leaves out, by folder, with why."""
+    lines: dict[str, None] = {}
+    for metric in metrics:
+        for methods in sections(runs).values():
+            for method, mine in methods.items():
+                for run, why in curve_runs(mine, metric, axis)[1]:
+                    lines[f"{method}: {run.run_dir} not drawn in the {metric} curves: {why}"] = None
+    return list(lines)
 
 
 def sections(runs: list[RunRecord]) -> dict[tuple[str, str], dict[str, list[RunRecord]]]:
@@ -156,6 +242,52 @@ def sections(runs: list[RunRecord]) -> dict[tuple[str, str], dict[str, list[RunR
 def colours(runs: list[RunRecord]) -> dict[str, str]:
     methods = list(dict.fromkeys(r.method for r in runs))
     return {m: PALETTE[i % len(PALETTE)] for i, m in enumerate(methods)}
+
+
+LABEL_CHARS = 34  # a legend entry of a 6 pt legend that stays inside a 4.6-inch panel
+
+
+def _method_parts(method: str) -> tuple[str, list[str]]:
+    """``preset[a=1,b=[2,3]]`` -> ("preset", ["a=1", "b=[2,3]"]) (a lone run's method)."""
+    if not method.endswith("]") or "[" not in method:
+        return method, []
+    head, body = method[: method.index("[")], method[method.index("[") + 1 : -1]
+    parts, depth, current = [], 0, ""
+    for char in body:
+        depth += {"[": 1, "]": -1}.get(char, 0)
+        if char == "," and depth == 0:
+            parts.append(current)
+            current = ""
+        else:
+            current += char
+    return head, [*parts, current] if current else parts
+
+
+def short_labels(methods: list[str]) -> tuple[dict[str, str], list[str]]:
+    """Legend labels of a panel's methods and the caption lines that give them in full: the
+    settings every method shares are written once as "..." (said in the caption), and a
+    label still longer than ``LABEL_CHARS`` is cut there."""
+    parsed = {m: _method_parts(m) for m in methods}
+    lists = [parts for _, parts in parsed.values()]
+    shared = set.intersection(*map(set, lists)) if len(lists) > 1 and all(lists) else set()
+    labels: dict[str, str] = {}
+    caption: list[str] = []
+    if shared:
+        order = [p for p in lists[0] if p in shared]
+        caption.append(f"... in a label: {','.join(order)} (every curve of the panel sets it)")
+    for method, (head, parts) in parsed.items():
+        rest = [p for p in parts if p not in shared]
+        inside = ",".join((["..."] if shared else []) + rest)
+        label = f"{head}[{inside}]" if inside else head
+        cut = len(label) > LABEL_CHARS
+        if cut:
+            label = label[: LABEL_CHARS - 2] + "~]"
+        while label in labels.values():
+            label += "'"
+        labels[method] = label
+        if cut:
+            caption.append(f"{label}: {method}")
+    return labels, caption
 
 
 # --------------------------------------------------------------------------- notes
@@ -192,7 +324,7 @@ def _statistic_text(stat: str, reps: int, seed: int, backend: Backend) -> str:
             f"IQM over runs, shaded 95% stratified bootstrap CI ({reps:,} resamples, seed "
             f"{seed}; {backend_text(backend)})"
         )
-    return "mean over runs, shaded one standard deviation (as the thesis)"
+    return "mean over runs, shaded one standard deviation (as the thesis), clipped to [0, 1]"
 
 
 # --------------------------------------------------------------------------- figures
@@ -206,12 +338,11 @@ def _figure(width: float, height: float) -> Figure:
 
 FOOT_LINE_IN = 0.1  # height of one 6 pt footnote line, inches
 FOOT_CHARS_PER_IN = 19  # 6 pt monospace characters per inch
+TITLE_LINE_IN, TITLE_CHARS_PER_IN = 0.16, 13  # a 9 pt title line: its height, its characters
 
 
 def _wrap(lines: list[str], width_in: float) -> list[str]:
     """The notes wrapped to the figure's width (continuation lines indented)."""
-    import textwrap
-
     width = max(40, int(width_in * FOOT_CHARS_PER_IN))
     out: list[str] = []
     for line in lines:
@@ -241,7 +372,6 @@ def curves_figure(
 ) -> Figure | None:
     """Success (``metric="success"``) or coverage curves: a panel per (env, protocol) with
     data, a curve per method, against ``axis`` (``AXES``). None when no run has any value."""
-    from etgl_cli.experiments.quick import protocol_title
     from etgl_cli.experiments.stats import BOOTSTRAP_REPS, BOOTSTRAP_SEED, default_backend
 
     reps = reps or BOOTSTRAP_REPS
@@ -259,8 +389,17 @@ def curves_figure(
     if not panels:
         return None
     keys = [key for key, _ in panels]
-    notes = [f"{key[0]}, {c.method}: {c.cut}" for key, curves in panels for c in curves if c.cut]
-    lines = [*source_lines(runs, _statistic_text(stat, reps, seed, backend), command, keys), *notes]
+    labels: dict[tuple[str, str], dict[str, str]] = {}
+    captions: list[str] = []
+    for key, curves in panels:
+        labels[key], caption = short_labels([c.method for c in curves])
+        captions += [f"{key[0]}: {line}" for line in caption]
+    notes = [
+        f"{key[0]}, {labels[key][c.method]}: {c.cut}" for key, cs in panels for c in cs if c.cut
+    ]
+    notes += not_drawn(runs, axis, (metric,))
+    lines = source_lines(runs, _statistic_text(stat, reps, seed, backend), command, keys)
+    lines = [*lines, *captions, *notes]
     nrows, ncols = _grid(len(panels), 3)
     width = max(6.5, 4.6 * ncols)
     lines = _wrap(lines, width)
@@ -274,29 +413,52 @@ def curves_figure(
         gridspec_kw={"bottom": (foot + 0.55) / height, "top": 1 - 0.55 / height, "hspace": 0.5},
     )
     palette = colours(runs)
-    for k, ((env, protocol), curves) in enumerate(panels):
+    for k, (key, curves) in enumerate(panels):
         ax = axes[k // ncols][k % ncols]
-        ax.set_label(f"panel:{env}:{protocol}")
-        planned = sorted({r.planned_frames for r in runs if (r.env, r.protocol) == (env, protocol)})
-        for c in curves:
-            colour = palette[c.method]
-            ax.plot(c.frames, c.centre, "-", color=colour, label=f"{c.method} ({c.runs})")
-            ax.fill_between(c.frames, c.low, c.high, color=colour, alpha=0.18, linewidth=0)
-        ax.set_ylim(-0.03, 1.03)
+        _draw_panel(ax, key, curves, labels[key], palette, runs)
         ax.set_xlabel(AXES[axis], fontsize=8)
         ax.set_ylabel("success rate" if metric == "success" else "coverage", fontsize=8)
-        ax.tick_params(labelsize=7)
-        ax.grid(alpha=0.3)
-        ax.set_title(f"{env}: {protocol_title(protocol, planned)}", fontsize=8)
-        ax.legend(fontsize=6, loc="best", title="method (runs)", title_fontsize=6)
     for k in range(len(panels), nrows * ncols):
         axes[k // ncols][k % ncols].remove()
     what = "evaluation success rate" if metric == "success" else "coverage"
-    head = "quick protocol: " if all(protocol == "quick" for _, protocol in keys) else ""
+    head = "quick protocol: " if all(r.protocol == "quick" for r in runs) else ""
     shown = "IQM, 95% CI" if stat == "iqm" else "mean +- 1 std"
     fig.suptitle(f"{head}{what} during training ({shown})", fontsize=9)
     _footnote(fig, lines)
     return fig
+
+
+def _draw_panel(
+    ax: Any,
+    key: tuple[str, str],
+    curves: list[Curve],
+    labels: dict[str, str],
+    palette: dict[str, str],
+    runs: list[RunRecord],
+) -> None:
+    """One panel's curves: solid over all of a method's runs, dashed past a shorter run's end
+    (over the runs that go on), a marker on each point of a curve of few points."""
+    from etgl_cli.experiments.quick import protocol_title
+
+    env, protocol = key
+    ax.set_label(f"panel:{env}:{protocol}")
+    planned = sorted({r.planned_frames for r in runs if (r.env, r.protocol) == key})
+    for c in curves:
+        colour, full = palette[c.method], c.full
+        marker = "o" if len(c.frames) <= 3 else None
+        label = f"{labels[c.method]} ({c.runs})"
+        ax.plot(c.frames[:full], c.centre[:full], "-", color=colour, marker=marker, label=label)
+        if full < len(c.frames):  # joined to the solid part at its last point
+            rest = slice(max(full - 1, 0), None)
+            dashed = label if full == 0 else None
+            ax.plot(c.frames[rest], c.centre[rest], "--", color=colour, marker=marker, label=dashed)
+        ax.fill_between(c.frames, c.low, c.high, color=colour, alpha=0.18, linewidth=0)
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_xlim(left=0, right=1.02 * max(c.frames[-1] for c in curves))
+    ax.tick_params(labelsize=7)
+    ax.grid(alpha=0.3)
+    ax.set_title(f"{env}: {protocol_title(protocol, planned)}", fontsize=8)
+    ax.legend(fontsize=6, loc="best", title="method (runs)", title_fontsize=6)
 
 
 def _layout_env(run: RunRecord) -> Any:
@@ -347,8 +509,6 @@ def terminal_figure(
     command: str = "etgl plot",
 ) -> Figure:
     """Figs 5.7-5.9: training episodes' final positions over the layout, a panel per method."""
-    import numpy as np
-
     from etgl_cli.experiments.quick import protocol_title
 
     runs = [r for mine in methods.values() for r in mine]
@@ -359,60 +519,33 @@ def terminal_figure(
         command,
         [(env, protocol)],
     )
+    labels, caption = short_labels(list(methods))
+    lines += caption
     nrows, ncols = _grid(len(methods), 4)
     width = max(6.5, 3.3 * ncols + 1.3)
     lines = _wrap(lines, width)
-    foot = FOOT_LINE_IN * (len(lines) + 1)
-    height = 3.3 * nrows + 0.9 + foot
+    planned = sorted({r.planned_frames for r in runs})
+    title = textwrap.wrap(
+        f"{env}: {protocol_title(protocol, planned)}: where training episodes ended (Figs 5.7-5.9)",
+        int(width * TITLE_CHARS_PER_IN),
+    )
+    foot, head = FOOT_LINE_IN * (len(lines) + 1), 0.45 + TITLE_LINE_IN * len(title)
+    height = 3.3 * nrows + 0.95 + head + foot
     fig = _figure(width, height)
     axes = fig.subplots(
         nrows,
         ncols,
         squeeze=False,
-        gridspec_kw={"bottom": (foot + 0.2) / height, "top": 1 - 0.6 / height, "hspace": 0.35},
+        gridspec_kw={"bottom": (foot + 0.4) / height, "top": 1 - head / height, "hspace": 0.4},
     )
     layout = _layout_env(runs[0])
-    spec = None
-    if layout is not None and callable(getattr(layout.unwrapped, "coverage_spec", None)):
-        spec = layout.unwrapped.coverage_spec()
     scatter = None
     try:
         for k, (method, mine) in enumerate(methods.items()):
             ax = axes[k // ncols][k % ncols]
             ax.set_label(f"panel:{method}")
-            if layout is not None and callable(getattr(layout.unwrapped, "plot_layout", None)):
-                layout.unwrapped.plot_layout(ax)
-            chunks = [c for c in (read_final_positions(r) for r in mine) if len(c)]
-            per_run = max(1, max_points // max(1, len(chunks)))
-            total = sum(len(c) for c in chunks)
-            shown = [_spread(c, per_run) for c in chunks]
-            points = np.concatenate(shown) if shown else np.zeros((0, 3))
-            if len(points):
-                order = np.argsort(points[:, 2], kind="stable")  # late episodes on top
-                points = points[order]
-                scatter = ax.scatter(
-                    points[:, 0],
-                    points[:, 1],
-                    c=points[:, 2],
-                    cmap="viridis",
-                    vmin=0.0,
-                    vmax=1.0,
-                    s=6,
-                    alpha=0.8,
-                    linewidths=0,
-                    zorder=3,
-                    gid="final-positions",
-                )
-            if spec is not None:
-                x0, x1, y0, y1 = spec.bounds[:4]  # a 3-D grid: seen from above
-                ax.set_xlim(x0 - 0.1, x1 + 0.1)
-                ax.set_ylim(y0 - 0.1, y1 + 0.1)
-            ax.set_aspect("equal")
-            ax.set_xticks([])
-            ax.set_yticks([])
-            ax.set_title(
-                f"{method}\n{len(mine)} runs, {len(points):,} of {total:,} episodes", fontsize=7
-            )
+            drawn = _terminal_panel(ax, labels[method], mine, layout, max_points, legend=k == 0)
+            scatter = drawn if drawn is not None else scatter
     finally:
         if layout is not None:
             layout.close()
@@ -423,19 +556,81 @@ def terminal_figure(
         bar = fig.colorbar(scatter, ax=panels, shrink=0.8, pad=0.02)
         bar.set_label("training progress (frames / planned frames)", fontsize=7)
         bar.ax.set_label("colorbar")
-    planned = sorted({r.planned_frames for r in runs})
-    fig.suptitle(
-        f"{env}: {protocol_title(protocol, planned)}: where training episodes ended (Figs 5.7-5.9)",
-        fontsize=9,
-    )
+    fig.suptitle("\n".join(title), fontsize=9)
     _footnote(fig, lines)
     return fig
+
+
+def _terminal_panel(
+    ax: Any, label: str, runs: list[RunRecord], layout: Any, max_points: int, legend: bool
+) -> Any:
+    """One method's panel of the terminal figure: the layout (with coordinates, and a legend
+    of its start and goal where ``legend``), the runs' final positions; the scatter, if any.
+    A panel says in words what it lacks (no layout drawing, no final positions)."""
+    import numpy as np
+
+    from etgl_cli.plots import frame_layout
+
+    base = layout.unwrapped if layout is not None else None
+    missing = []
+    if callable(getattr(base, "plot_layout", None)):
+        base.plot_layout(ax)
+    else:
+        missing.append("no layout drawing (the env has no plot_layout)")
+    chunks = [c for c in (read_final_positions(r) for r in runs) if len(c)]
+    per_run = max(1, max_points // max(1, len(chunks)))
+    total = sum(len(c) for c in chunks)
+    shown = [_spread(c, per_run) for c in chunks]
+    points = np.concatenate(shown) if shown else np.zeros((0, 3))
+    scatter = None
+    if len(points):
+        points = points[np.argsort(points[:, 2], kind="stable")]  # late episodes on top
+        scatter = ax.scatter(
+            points[:, 0],
+            points[:, 1],
+            c=points[:, 2],
+            cmap="viridis",
+            vmin=0.0,
+            vmax=1.0,
+            s=6,
+            alpha=0.8,
+            linewidths=0,
+            zorder=3,
+            gid="final-positions",
+        )
+    else:
+        missing.append("no training episode with a final position")
+    if callable(getattr(base, "coverage_spec", None)):
+        x0, x1, y0, y1 = base.coverage_spec().bounds[:4]  # a 3-D grid: seen from above
+        ax.set_xlim(x0 - 0.1, x1 + 0.1)
+        ax.set_ylim(y0 - 0.1, y1 + 0.1)
+    ax.set_aspect("equal")
+    frame_layout(ax, legend=legend)
+    if missing:
+        ax.text(
+            0.5,
+            0.98,
+            "\n".join(missing),
+            transform=ax.transAxes,
+            ha="center",
+            va="top",
+            fontsize=6,
+            bbox={"facecolor": "white", "alpha": 0.8, "linewidth": 0},
+        )
+    ax.set_title(f"{label}\n{len(runs)} runs, {len(points):,} of {total:,} episodes", fontsize=7)
+    return scatter
 
 
 def _safe(name: str) -> str:
     from etgl_cli.experiments.sweep import trial_id
 
     return trial_id(name) or "env"
+
+
+def curves_name(metric: str, stat: str) -> str:
+    """A curves figure's file name, by its statistic: ``success`` (mean +- std, the thesis's
+    and the report's), ``success-iqm``; so one statistic never overwrites the other."""
+    return metric if stat == "mean" else f"{metric}-{stat}"
 
 
 def write_figures(
@@ -458,12 +653,12 @@ def write_figures(
     command = shlex.join(["etgl", "plot", *map(str, dirs), *(command_args or [])])
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for metric, name in (("success", "success"), ("coverage", "coverage")):
+    for metric in ("success", "coverage"):
         fig = curves_figure(
             runs, metric, stat=stat, reps=reps, backend=backend, command=command, axis=axis
         )
         if fig is not None:
-            path = out / f"{name}.{fmt}"
+            path = out / f"{curves_name(metric, stat)}.{fmt}"
             fig.savefig(path, format=fmt)
             written.append(path)
     grouped = sections(runs)
@@ -491,7 +686,9 @@ PlotDirsArg = Annotated[
 StatOpt = Annotated[
     str,
     typer.Option(
-        "--stat", help="mean: mean +- 1 std shaded (the thesis); iqm: IQM with a 95% CI band."
+        "--stat",
+        help="mean: mean +- 1 std shaded (the thesis; success.png); iqm: IQM with a 95% CI "
+        "band (success-iqm.png).",
     ),
 ]
 FormatOpt = Annotated[str, typer.Option("--format", help="png, svg or pdf.")]
@@ -578,8 +775,12 @@ def plot(
         axis=axis,
     )
     console = Console()
+    left_out = not_drawn(runs, axis)
+    for line in left_out:
+        console.print(f"note: {line}", highlight=False, markup=False, soft_wrap=True)
     if not written:
-        console.print("nothing to draw: no run has an evaluation or a training episode yet")
+        why = "every run is left out (above)" if left_out else "no run has an evaluation yet"
+        console.print(f"nothing to draw: {why}", highlight=False)
         return
     console.print(
         f"{', '.join(p.name for p in written)} written to {target}", highlight=False, markup=False
