@@ -703,6 +703,11 @@ def test_etgl_compare_end_to_end(tmp_path: Path) -> None:
     ]
     result = invoke(args)
     assert result.exit_code == 0, result.output
+    # The report phase says what it is doing, step by step, before its files are written.
+    steps = ["reading the trials' run folders", "the report: IQM", "drawing the figures"]
+    where = [result.output.find(f"sweep compare: {step}") for step in steps]
+    assert -1 not in where and where == sorted(where), result.output
+    assert where[-1] < result.output.find("written to")
     assert sorted(p.name for p in (out / "trials").iterdir()) == [
         "ddpg_s0",
         "ddpg_s1",

@@ -637,3 +637,49 @@ def test_the_ray_executor_runs_a_population_as_one_task(
     ]
     for spec in trials:
         same_up_to_float_order(out / "trials" / spec.id, finished["out"] / "trials" / spec.id)
+
+
+# --------------------------------------------------------------------------- the live view
+
+
+def test_the_live_view_counts_what_it_lists_and_prints_no_markup(tmp_path: Path) -> None:
+    """Every trial the header counts as running has its row (one started a moment after the
+    last poll too), and the view reads the same when a line is printed with markup off while
+    it is live (rich renders the live view inside that print)."""
+    from etgl_cli.experiments.sweep import _Progress
+
+    trials = [tiny_trial(seed) for seed in range(3)]
+    progress = _Progress("coverage", tmp_path / "sweep", trials, quiet(), live=False)
+    progress.started("ddpg_s0")
+    progress.render()  # polls: ddpg_s0 alone
+    progress.started("ddpg_s1")  # within the poll interval
+    console = Console(file=io.StringIO(), width=200, force_terminal=True, color_system=None)
+    console.print(progress.render(), markup=False)
+    shown = output(console)
+    assert "[bold]" not in shown and "[/]" not in shown
+    assert "sweep coverage: 0 done, 2 running, 0 failed, 1 left" in shown
+    rows = [line.split()[0] for line in shown.splitlines()[2:] if line.strip()]
+    assert rows == ["ddpg_s0", "ddpg_s1"]
+
+
+def test_the_eta_counts_from_the_first_progress_not_from_the_workers_start_up(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A minute of start-up (forkserver, imports, envs) before the first frame: the ETA is
+    the frames left over the rate since the first progress seen, not over the minute."""
+    from etgl_cli.experiments import sweep
+    from etgl_cli.experiments.sweep import _Progress
+
+    trials = [tiny_trial(0)]  # 1,200 frames
+    progress = _Progress("compare", tmp_path / "sweep", trials, quiet(), live=False)
+    progress.started("ddpg_s0")
+    progress.clock -= 60.0  # the sweep began a minute ago
+    frames = {"now": 200}
+    monkeypatch.setattr(sweep, "_status_of", lambda run_dir: {"frames": frames["now"]})
+    assert progress.eta_s() is None  # one sighting of progress: no rate yet
+    time.sleep(1.0)  # past the poll interval
+    frames["now"] = 400
+    eta = progress.eta_s()
+    # 200 frames in about a second, 800 left: about 4 s (from the sweep's start: 800 / (400 /
+    # 61 s) = 122 s)
+    assert eta is not None and 2.0 < eta < 8.0, eta

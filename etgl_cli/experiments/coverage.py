@@ -1000,6 +1000,7 @@ def run_plan(
         default_sweep_dir,
         report_outcome,
         run_sweep,
+        say_step,
     )
 
     console = console or Console()
@@ -1018,10 +1019,12 @@ def run_plan(
             console,
             command=shlex.split(plan.command()),
         )
+        say_step(console, "coverage", f"reading {len(result.finished)} trials' visit counts")
         results, unfinished = collect(plan, spec, configs, result.outcomes)
         if results:
             trial_wall = sum(float((o.summary or {}).get("wall_s", 0.0)) for o in result.finished)
             ctx = ReportContext(plan, spec, threshold, text, result.wall_s, trial_wall)
+            say_step(console, "coverage", "the tables (bootstrap CIs) and the figures")
             cells = summarise(results)
             write_reports(out, ctx, env, results, cells, unfinished, _preset_budget(trials))
             print_table(console, ctx, cells)

@@ -668,22 +668,33 @@ def run_experiment(
         return out
     result = run_sweep(plan.kind, trials, out, options, console, command=plan.command())
     if result.finished and not result.interrupted:  # stopped: exit now (etgl report later)
-        write_outputs(out, console)
+        write_outputs(out, console, plan.kind)
     code = report_outcome(result, console)
     if code:
         raise typer.Exit(code)
     return out
 
 
-def write_outputs(out: Path, console: Console) -> None:
-    """The report (tables) and figures of a sweep folder, written into it."""
+def write_outputs(out: Path, console: Console, kind: str = "report") -> None:
+    """The report (tables) and figures of a sweep folder, written into it; a line as each
+    step starts (``kind``: the sweep's, for those lines)."""
     from etgl_cli.experiments.plot import write_figures
     from etgl_cli.experiments.report import build_report, collect_runs, print_report
+    from etgl_cli.experiments.stats import BOOTSTRAP_REPS
+    from etgl_cli.experiments.sweep import say_step
 
+    say_step(console, kind, "reading the trials' run folders")
     runs = collect_runs([out])
+    say_step(
+        console,
+        kind,
+        f"the report: IQM and 95% CIs over {len(runs)} runs ({BOOTSTRAP_REPS:,} bootstrap "
+        "resamples per statistic)",
+    )
     report = build_report(runs, command_dirs=[out])
     written = report.write(out)
     print_report(console, report)
+    say_step(console, kind, "drawing the figures (curves, where episodes ended)")
     figures = write_figures(runs, out, command_dirs=[out])
     names = ", ".join(p.name for p in [*written, *figures])
     console.print(f"{names} written to {out}", highlight=False, markup=False, soft_wrap=True)

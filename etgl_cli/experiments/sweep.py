@@ -40,6 +40,7 @@ import shlex
 import sys
 import threading
 import time
+from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -574,6 +575,9 @@ class _Progress:
                 )
         self.reused = sum(o.reused for o in self.outcomes.values())
         self.clock = time.perf_counter()
+        # (when, frames done) at the first progress a poll saw: the ETA's rate counts from
+        # there, so the workers' start-up (imports, envs) before any frame does not slow it
+        self._first_progress: tuple[float, float] | None = None
         self._statuses: dict[str, dict[str, Any]] = {}
         self._polled = 0.0
         self._lock = threading.Lock()
@@ -660,13 +664,9 @@ class _Progress:
             self._polled = now
         return self._statuses
 
-    def counts(self) -> dict[str, int]:
-        with self._lock:
-            states = [o.status for o in self.outcomes.values()]
-        return {s: states.count(s) for s in ("finished", "running", "failed", "pending")}
-
     def eta_s(self) -> float | None:
-        """Frames left over frames/s made by this sweep so far (all its trials together)."""
+        """Frames left over the frames/s this sweep has made (all its trials together) since
+        the first progress it saw; None until progress has been seen twice."""
         statuses = self._poll()
         done = left = 0.0
         for ident, outcome in self.outcomes.items():
@@ -680,34 +680,54 @@ class _Progress:
                 now = max(now, self.start_frames.get(ident, 0))
             done += now - self.start_frames.get(ident, 0)
             left += total - now
-        elapsed = time.perf_counter() - self.clock
-        return left / (done / elapsed) if done > 0 and elapsed > 0 else None
+        clock = time.perf_counter()
+        if done > 0 and self._first_progress is None:
+            self._first_progress = (clock, done)
+        if self._first_progress is None:
+            return None
+        since, done_then = self._first_progress
+        rate = (done - done_then) / (clock - since) if clock > since else 0.0
+        return left / rate if rate > 0 else None
 
     def render(self) -> RenderableType:
+        """The header line and a row per running trial (the same set the header counts)."""
         from rich.console import Group
         from rich.table import Table
+        from rich.text import Text
 
         statuses = self._poll()
-        counts = self.counts()
+        with self._lock:  # one snapshot: the counts and the rows agree
+            states = {i: o.status for i, o in self.outcomes.items()}
+        counts = Counter(states.values())
         eta = self.eta_s()
-        header = (
-            f"[bold]sweep {self.kind}[/]: {counts['finished']} done, {counts['running']} "
-            f"running, {counts['failed']} failed, {counts['pending']} left  "
+        # Text, not markup: a console.print(markup=False) while live renders this view too
+        header = Text.assemble(
+            (f"sweep {self.kind}", "bold"),
+            f": {counts['finished']} done, {counts['running']} running, {counts['failed']} "
+            f"failed, {counts['pending']} left  "
             f"elapsed {_duration(time.perf_counter() - self.clock)}  "
-            f"ETA {_duration(eta) if eta is not None else '-'}"
+            f"ETA {_duration(eta) if eta is not None else '-'}",
         )
         table = Table(box=None, pad_edge=False, show_edge=False)
         for column in ("trial", "frames", "of", "eval success"):
             table.add_column(column, justify="left" if column == "trial" else "right")
-        for ident, status in statuses.items():
+        running = [i for i, state in states.items() if state == "running"]
+        for ident in running:
+            status = statuses.get(ident, {})
             success = status.get("eval_success")
             table.add_row(
-                ident,
-                f"{int(status.get('frames') or 0):,}",
+                Text(ident),
+                f"{int(status.get('frames') or 0):,}" if status else "starting",
                 f"{self.trials[ident].config.schedule.frames:,}",
                 "-" if success is None else f"{success:.2f}",
             )
-        return Group(header, table) if statuses else Group(header)
+        return Group(header, table) if running else Group(header)
+
+
+def say_step(console: Console, kind: str, what: str) -> None:
+    """One line as a sweep's report phase starts a step (reading runs, bootstrapping,
+    drawing), so the seconds after the last trial are never silent."""
+    console.print(f"sweep {kind}: {what} ...", markup=False, highlight=False, soft_wrap=True)
 
 
 def _status_of(run_dir: Path) -> dict[str, Any]:
