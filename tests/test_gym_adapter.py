@@ -348,6 +348,28 @@ def test_unfit_gym_ids_exit_2_without_a_traceback(env, needles):
     assert "Traceback" not in result.output
 
 
+def _mujoco_major() -> int:
+    from importlib import metadata
+
+    return int(metadata.version("mujoco").split(".")[0])
+
+
+@pytest.mark.skipif(_mujoco_major() < 4, reason="Fetch runs under MuJoCo 3 (.venv-metaworld)")
+def test_fetch_under_mujoco_4_points_to_the_metaworld_venv():
+    """Gymnasium-Robotics' Fetch fails inside its own code under MuJoCo 4 (an AssertionError in
+    set_joint_qpos): the paragraph says where it runs, as the Meta-World one does."""
+    result = invoke("train", "--env", "gym:FetchPush-v4", "--frames", "10", "--quiet")
+    assert result.exit_code == 2, result.output
+    text = " ".join(result.output.split())
+    assert "AssertionError" in text and "Traceback" not in text
+    for needle in (".venv-metaworld", "make setup-metaworld", "MuJoCo 3.3.0", "gym:FetchPush-v4"):
+        assert needle in text, needle
+    # Any other env that fails keeps the general advice.
+    from etgl_plugins.envs.gym_adapter import _robot_env_advice
+
+    assert _robot_env_advice(ENV_ID) == ""
+
+
 def test_print_config_with_her_on_a_gymnasium_env():
     result = invoke(
         "train",

@@ -442,10 +442,35 @@ def build_failure(env_id: str, stage: str, err: Exception) -> str:
         path = path.split("site-packages/")[-1]
         where = f" at {path}:{last.lineno} in {last.name}"
     versions = ", ".join(f"{name} {version}" for name, version in _versions().items())
-    return (
-        f"Environment 'gym:{env_id}' could not be built: {stage} raised {cause}{where}. "
+    advice = _robot_env_advice(env_id) or (
         f"The env, or the package that provides it, may not work with the installed versions "
         f"({versions}); pick another env (see `etgl envs`) or install versions it supports."
+    )
+    return f"Environment 'gym:{env_id}' could not be built: {stage} raised {cause}{where}. {advice}"
+
+
+ROBOT_ENTRY_POINTS = (
+    "gymnasium_robotics.envs.fetch",
+    "gymnasium_robotics.envs.shadow_dexterous_hand",
+)
+"""Gymnasium-Robotics' robot envs (Fetch, the Shadow hand): they fail under MuJoCo 4."""
+
+
+def _robot_env_advice(env_id: str) -> str:
+    """Where a Gymnasium-Robotics robot env runs, when it failed under MuJoCo 4 (its
+    ``set_joint_qpos`` assertion, docs/environments.md): ``.venv-metaworld`` and MuJoCo 3.3;
+    empty for any other env or MuJoCo."""
+    spec = gymnasium.registry.get(env_id)
+    if not str(getattr(spec, "entry_point", "")).startswith(ROBOT_ENTRY_POINTS):
+        return ""
+    mujoco = _versions().get("mujoco", "")
+    if not mujoco.split(".")[0].isdigit() or int(mujoco.split(".")[0]) < 4:
+        return ""
+    return (
+        f"Gymnasium-Robotics' Fetch and Shadow-hand envs do not run under MuJoCo {mujoco}, "
+        "the version this venv keeps for etgl's own envs; they run in .venv-metaworld, which "
+        "pins MuJoCo 3.3.0: make setup-metaworld, then .venv-metaworld/bin/etgl train --env "
+        f"gym:{env_id} ... (docs/environments.md, 'Meta-World and Fetch')."
     )
 
 
