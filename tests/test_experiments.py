@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import shutil
 import subprocess
 from html.parser import HTMLParser
@@ -1049,18 +1050,80 @@ def test_report_html_is_one_self_contained_page_of_the_tables_figures_and_runs(
     assert "report.html" in result.output
 
 
-@pytest.mark.skipif(not shutil.which("chromium"), reason="no chromium (Debian package chromium)")
+# What a headless Chromium needs here: no sandbox (root, containers), no GPU, and no network
+# traffic of its own (QUIC, background updates, sync), in a fresh profile.
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+def chromium() -> str:
+    """Chromium's path; without one, a skip, except under CI=true (.ci/run installs Debian's
+    chromium there), where a missing browser fails the test instead of hiding it."""
+    found = shutil.which("chromium") or shutil.which("chromium-browser")
+    if found:
+        return found
+    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+        pytest.fail("CI=true and no chromium on PATH: .ci/run installs Debian's chromium")
+    pytest.skip("no chromium (Debian package chromium: apt-get install -y chromium)")
+
+
+def test_the_browser_test_skips_only_outside_ci(monkeypatch) -> None:
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    monkeypatch.delenv("CI", raising=False)
+    with pytest.raises(pytest.skip.Exception):
+        chromium()
+    monkeypatch.setenv("CI", "true")
+    with pytest.raises(pytest.fail.Exception, match="CI=true and no chromium"):
+        chromium()
+
+
+def test_ci_installs_chromium_or_stops_saying_why(tmp_path: Path) -> None:
+    """.ci/run on a machine without chromium: apt-get installs it, then make test runs under
+    CI=true; when it cannot, .ci/run stops (exit 1) with why, before make test."""
+    root = Path(__file__).resolve().parents[1]
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    for tool in ("bash", "chmod", "dirname", "id"):
+        (bin_dir / tool).symlink_to(shutil.which(tool) or tool)
+    log = tmp_path / "log"
+
+    def stub(name: str, body: str) -> None:
+        (bin_dir / name).write_text(f"#!{shutil.which('bash')}\n{body}\n")
+        (bin_dir / name).chmod(0o755)
+
+    stub("make", f'echo "make $* CI=$CI" >> {log}')
+    env = {"PATH": str(bin_dir), "HOME": str(tmp_path)}
+    stub("apt-get", f'echo "apt-get $*" >> {log}; exit 100')
+    done = subprocess.run([str(root / ".ci" / "run")], env=env, capture_output=True, text=True)
+    assert done.returncode == 1 and "could not install chromium" in done.stderr
+    assert "make" not in log.read_text()
+    chromium_stub = f"echo > {bin_dir}/chromium; chmod +x {bin_dir}/chromium"  # installed
+    stub("apt-get", f'echo "apt-get $*" >> {log}; {chromium_stub}')
+    log.unlink()
+    done = subprocess.run([str(root / ".ci" / "run")], env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert log.read_text().splitlines() == ["apt-get install -y chromium", "make test CI=true"]
+
+
 def test_report_html_renders_in_headless_chromium(hand_runs: Path, tmp_path: Path) -> None:
     from PIL import Image
 
+    browser = chromium()
     assert invoke(["report", str(hand_runs), "--backend", "numpy", "--html"]).exit_code == 0
     shot = tmp_path / "page.png"
     subprocess.run(
         [
-            "chromium",
-            "--headless=new",
-            "--no-sandbox",
-            "--disable-gpu",
+            browser,
+            *CHROMIUM_FLAGS,
+            f"--user-data-dir={tmp_path / 'chromium-profile'}",
             "--window-size=1280,2400",
             f"--screenshot={shot}",
             (hand_runs / "report.html").resolve().as_uri(),
