@@ -352,6 +352,7 @@ def build_plan(plan: CoveragePlan) -> list[Any]:
     explorer is built and dropped, so a capability an explorer needs and the env lacks (e.g.
     real-time trees on Point-push) stops the command before anything is written.
     """
+    from etgl_cli import config as cfg
     from etgl_cli.build import build_components
     from etgl_cli.experiments.sweep import TrialSpec
 
@@ -363,6 +364,8 @@ def build_plan(plan: CoveragePlan) -> list[Any]:
         comps = build_components(config)
         comps.env.close()
         comps.eval_env.close()
+        pure = "" if plan.pure else "give --pure (exploration alone, no update), "
+        cfg.refuse_misfit_schedule(config.schedule, "Each trial", pure)
     width = len(str(max(plan.budgets)))
     trials: list[Any] = []
     for choice in plan.explorers:
@@ -997,6 +1000,7 @@ def run_plan(
         default_sweep_dir,
         report_outcome,
         run_sweep,
+        say_step,
     )
 
     console = console or Console()
@@ -1015,10 +1019,12 @@ def run_plan(
             console,
             command=shlex.split(plan.command()),
         )
+        say_step(console, "coverage", f"reading {len(result.finished)} trials' visit counts")
         results, unfinished = collect(plan, spec, configs, result.outcomes)
         if results:
             trial_wall = sum(float((o.summary or {}).get("wall_s", 0.0)) for o in result.finished)
             ctx = ReportContext(plan, spec, threshold, text, result.wall_s, trial_wall)
+            say_step(console, "coverage", "the tables (bootstrap CIs) and the figures")
             cells = summarise(results)
             write_reports(out, ctx, env, results, cells, unfinished, _preset_budget(trials))
             print_table(console, ctx, cells)
