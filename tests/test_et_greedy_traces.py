@@ -233,3 +233,21 @@ def test_the_perfect_model_source_replays_algorithm_2_written_plainly():
     assert seen == naive_epsilon_t_greedy(3, fresh, 400, 12)
     explored = sum(choice.exploratory for _, choice, _ in steps)
     assert explored > 100 and 400 - explored > 50  # both kinds of step, many times
+
+
+LAYOUT = {"rng", "epsilon", "options", "decisions", "queue", "density", "tree", "tree_desired"}
+"""The explorer's checkpoint entries on every model before the split (B_M adds ``bm``)."""
+
+
+@pytest.mark.parametrize("name", ["env-nodes", "buffer", "realtime"])
+def test_each_model_source_keeps_the_checkpoint_layout_of_before_the_split(name):
+    explorer, env = _cases()[name]()
+    for _ in loop(explorer, env, 50, right_policy):
+        pass
+    state = explorer.state_dict()
+    assert set(state) == LAYOUT | {"searches"} | ({"bm"} if name == "buffer" else set())
+    assert state["queue"].dtype == np.float32 and state["queue"].shape[1:] == (2,)
+    if name != "realtime":
+        assert state["tree"] is None and state["tree_desired"] is None
+    else:
+        assert not state["queue"].shape[0]  # a real-time tree runs no open-loop option

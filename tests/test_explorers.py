@@ -23,16 +23,13 @@ from etgl_cli.errors import UserError
 from etgl_cli.protocols import Transition, env_capabilities
 from etgl_plugins.envs.wallmaze import WallMaze
 from etgl_plugins.explorers.buffer_model import BufferModel
+from etgl_plugins.explorers.buffer_trees import search_buffer
 from etgl_plugins.explorers.count_bonus import CountBonus, CountBonusConfig
+from etgl_plugins.explorers.env_trees import search_model
 from etgl_plugins.explorers.et_greedy import EpsilonTGreedy, ETGreedyConfig
 from etgl_plugins.explorers.ez_greedy import EpsilonZGreedy, EZGreedyConfig
 from etgl_plugins.explorers.gaussian import GaussianConfig, GaussianNoise
-from etgl_plugins.explorers.tree_search import (
-    draw_plan,
-    plan_draws,
-    search_buffer,
-    search_model,
-)
+from etgl_plugins.explorers.tree_search import SearchRules, draw_plan, plan_draws
 
 # --------------------------------------------------------------------------- fixtures
 
@@ -223,9 +220,9 @@ def test_least_phi_by_hand(batch):
         world,
         [2, 2],
         [2, 2],
-        counts_phi(counts),
         parents,
         actions,
+        SearchRules(counts_phi(counts)),
         np.random.default_rng(0),
         batch=batch,
     )
@@ -237,9 +234,9 @@ def test_least_phi_by_hand(batch):
         world,
         [2, 2],
         [2, 2],
-        counts_phi(counts),
         parents,
         actions,
+        SearchRules(counts_phi(counts)),
         np.random.default_rng(0),
         batch=batch,
     )
@@ -259,9 +256,9 @@ def test_random_non_root_when_the_root_is_least(batch):
             world,
             [2, 2],
             [2, 2],
-            counts_phi(counts),
             parents,
             actions,
+            SearchRules(counts_phi(counts)),
             np.random.default_rng(seed),
             batch=batch,
         )
@@ -289,9 +286,9 @@ def test_first_unvisited_child_in_iteration_order(batch):
         world,
         [2, 2],
         [2, 2],
-        counts_phi(counts),
         parents,
         actions,
+        SearchRules(counts_phi(counts)),
         np.random.default_rng(0),
         batch=batch,
     )
@@ -315,7 +312,9 @@ def test_batched_levels_equal_the_naive_algorithm_on_random_plans():
             world, root, lambda g, f=one: f(np.array([g]))[0], parents, actions
         )
         for batch in ("nodes", "levels"):
-            res = search_model(world, root, root, phi, parents, actions, rng, batch=batch)
+            res = search_model(
+                world, root, root, parents, actions, SearchRules(phi), rng, batch=batch
+            )
             if expected is None:
                 assert res.reason == "random", trial
             else:
@@ -364,12 +363,11 @@ def test_perfect_model_finds_the_one_unvisited_wallmaze_cell():
         maze,
         maze.get_state(),
         maze.get_state(),
-        ex.phi,
         parents,
         actions,
+        SearchRules(ex.density.value, ex.density.value_one),
         noise,
         batch="nodes",
-        phi_one=ex.density.value_one,
     )
     assert res.reason == "unvisited"
     assert WallMaze.cell_of(res.goals[res.target]) == (1, 0)
@@ -389,9 +387,9 @@ def test_perfect_model_search_never_touches_the_running_episode():
     ex = EpsilonTGreedy(ETGreedyConfig(budget=20), make_ctx(maze))
     obs = maze._obs()
     for batch in ("nodes", "levels"):
-        ex.batch = batch
+        ex.trees.batch = batch
         for _ in range(30):
-            ex.queue.clear()
+            ex.trees.queue.clear()
             ex.epsilon = 1.0
             ex.act(obs, zero_policy)
     assert np.array_equal(maze.get_state(), before[0]) and maze._steps == before[1]
@@ -538,23 +536,16 @@ def test_buffer_search_children_come_from_the_nodes_group():
         return np.array([counts.get(tuple(np.floor(g / 0.5).astype(int)), 0) for g in goals], float)
 
     low, high = np.full(2, -1, "f"), np.full(2, 1, "f")
-    res = search_buffer(bm, np.array([0.02, 0.01]), np.array([0.02, 0.01]), phi, 1, low, high, rng)
+    root = np.array([0.02, 0.01])
+    res = search_buffer(bm, root, root, SearchRules(phi, budget=1), low, high, rng)
     # T(s_x, a) ~ T(s', a): the child is s'' = (0.5, 0), reached with a; phi 1 < 3.
     assert (res.target, res.reason) == (1, "least-phi")
     assert res.actions.tolist() == [[0.5, 0.0]] and res.goals[1].tolist() == [0.5, 0.0]
     # With budget 5, the child (0.5, 0) has no group: expanding it is a frontier, where the
     # option ends with one random action after the path to it.
     for seed in range(20):
-        res = search_buffer(
-            bm,
-            np.array([0.02, 0.01]),
-            np.array([0.02, 0.01]),
-            phi,
-            5,
-            low,
-            high,
-            np.random.default_rng(seed),
-        )
+        rules = SearchRules(phi, budget=5)
+        res = search_buffer(bm, root, root, rules, low, high, np.random.default_rng(seed))
         if res.reason == "frontier":
             assert len(res.actions) == 2 and res.actions[0].tolist() == [0.5, 0.0]
             assert np.all(np.abs(res.actions[1]) <= 1)
@@ -562,7 +553,8 @@ def test_buffer_search_children_come_from_the_nodes_group():
     else:
         pytest.fail("no frontier met in 20 searches")
     # A root with no group at all: the option is one random action.
-    res = search_buffer(bm, np.array([3.0, 3.0]), np.array([3.0, 3.0]), phi, 5, low, high, rng)
+    far = np.array([3.0, 3.0])
+    res = search_buffer(bm, far, far, SearchRules(phi, budget=5), low, high, rng)
     assert res.reason == "frontier" and res.actions.shape == (1, 2)
 
 
@@ -583,12 +575,13 @@ def test_buffer_search_can_count_the_key_where_the_goal_stays_put():
 
     low, high = np.full(2, -1, "f"), np.full(2, 1, "f")
     root_key, root_goal = np.array([0.02, 0.01]), np.array([9.0, 9.0])
-    on_keys = search_buffer(bm, root_key, root_goal, phi, 1, low, high, rng, phi_on_keys=True)
+    rules = SearchRules(phi, budget=1)
+    on_keys = search_buffer(bm, root_key, root_goal, rules, low, high, rng, phi_on_keys=True)
     # the root's hand is in cell (0, 0), phi 3; its child's at (0.5, 0), cell (1, 0), phi 1
     assert on_keys.phi.tolist() == [3.0, 1.0]
     assert (on_keys.target, on_keys.reason) == (1, "least-phi")
     assert on_keys.goals.tolist() == [[9.0, 9.0], [9.0, 9.0]]  # the goal test still sees goals
-    on_goals = search_buffer(bm, root_key, root_goal, phi, 1, low, high, rng)
+    on_goals = search_buffer(bm, root_key, root_goal, rules, low, high, rng)
     assert on_goals.phi.tolist() == [5.0, 5.0]  # no node below the root's phi
     assert on_goals.reason == "random"
 
@@ -605,11 +598,12 @@ def test_buffer_explorer_builds_bm_from_what_it_observes():
     for _, choice, _ in loop(ex, maze, 300):
         transitions += choice.stored
         assert choice.stored
-    assert int(ex.bm.seen[: ex.bm.groups].sum()) == transitions == 300  # every one offered
-    assert ex.bm.transitions() == sum(min(int(n), 80) for n in ex.bm.seen[: ex.bm.groups])
+    bm = ex.trees.bm
+    assert int(bm.seen[: bm.groups].sum()) == transitions == 300  # every one offered
+    assert bm.transitions() == sum(min(int(n), 80) for n in bm.seen[: bm.groups])
     assert ex.options > 0 and ex.last_search is not None
     # every group's first state is at least delta from every other one
-    first = ex.bm.first[: ex.bm.groups]
+    first = bm.first[: bm.groups]
     d = np.linalg.norm(first[:, None] - first[None], axis=-1) + np.eye(len(first)) * 9
     assert d.min() >= 0.1
 
@@ -624,7 +618,7 @@ def test_realtime_traversal_is_not_stored_and_the_tree_stays_consistent():
     kinds = Counter()
     trees = 0
     for obs, choice, _ in loop(ex, world, 600):
-        tree = ex.tree
+        tree = ex.trees.tree
         assert tree is not None  # epsilon = 1: always in a tree
         kind = tree.last_kind
         kinds[kind, choice.stored] += 1
@@ -639,7 +633,7 @@ def test_realtime_traversal_is_not_stored_and_the_tree_stays_consistent():
             trees += tree.iterations == 0
     assert set(kinds) == {("traversal", False), ("expansion", True), ("option", True)}
     # node states are the real states observed, and every edge is a real move
-    tree = ex.tree
+    tree = ex.trees.tree
     for node in range(1, len(tree.states)):
         parent = tree.states[tree.parents[node]]
         moved = world.simulate(parent[None], tree.edge_actions[node][None], None)[0][0]
@@ -658,7 +652,7 @@ def test_realtime_tree_stops_on_an_unvisited_child_and_walks_to_s_min():
     choice = ex.act(obs, zero_policy)
     nxt = world.step(choice.action)[0]
     ex.observe(Transition(obs, choice.action, -1.0, nxt, False, False), True)
-    assert ex.tree.phase == "done" and ex.tree.reason == "unvisited"
+    assert ex.trees.tree.phase == "done" and ex.trees.tree.reason == "unvisited"
     # all cells visited, (0, 0) least: the budget runs out, s_min is the root -> a random
     # non-root node, and the option walks there (stored)
     world.reset()
@@ -667,13 +661,13 @@ def test_realtime_tree_stops_on_an_unvisited_child_and_walks_to_s_min():
     obs, _ = world.reset()
     ex.begin_episode(obs)
     choice = ex.act(obs, zero_policy)
-    tree = ex.tree
+    tree = ex.trees.tree
     for _ in range(200):
         nxt = world.step(choice.action)[0]
         ex.observe(Transition(obs, choice.action, -1.0, nxt, False, False), choice.stored)
         obs = nxt
         choice = ex.act(obs, zero_policy)
-        if ex.tree is not tree:  # the tree is done: this act was a new decision
+        if ex.trees.tree is not tree:  # the tree is done: this act was a new decision
             break
     assert tree.phase == "done" and tree.iterations == 3
     assert tree.reason in ("random", "least-phi")
@@ -688,7 +682,7 @@ def test_realtime_on_wallmaze_with_a_walk_method():
     for obs, choice, _ in loop(ex, maze, 500):
         traversal += not choice.stored
         stored += choice.stored
-        tree = ex.tree
+        tree = ex.trees.tree
         if tree is not None and tree.expanding:
             # the expansion starts where its node is (within the tolerance), unless a walk
             # was given up on a wall
@@ -709,7 +703,7 @@ def test_realtime_on_umaze_walks_with_simulator_states():
     ex = EpsilonTGreedy(ETGreedyConfig(model="realtime", budget=40, delta=0.2), ctx)
     near = expansions = traversal = 0
     for obs, choice, _ in loop(ex, env, 1400):
-        tree = ex.tree
+        tree = ex.trees.tree
         traversal += not choice.stored
         if tree is not None and tree.expanding:
             expansions += 1
@@ -1033,10 +1027,13 @@ def test_a_tree_drops_children_its_box_refuses_and_draws_parents_over_the_kept_n
     phi = {0.0: 5.0, 1.0: 3.0, 3.0: 1.0}
 
     def search(admit):
+        rules = SearchRules(
+            lambda g: np.zeros(len(g)), lambda g: phi.get(float(g[0, 0]), 9.0),
+            stop_unvisited=False,
+        )  # fmt: skip
         return search_model(
-            LineModel(), np.zeros(1), np.zeros(1), lambda g: np.zeros(len(g)), draws, actions,
-            np.random.default_rng(0), batch="nodes", phi_one=lambda g: phi.get(float(g[0, 0]), 9.0),
-            stop_unvisited=False, admit=admit,
+            LineModel(), np.zeros(1), np.zeros(1), draws, actions, rules,
+            np.random.default_rng(0), batch="nodes", admit=admit,
         )  # fmt: skip
 
     # x = 0 -> (u 0.0: parent 0) 1 kept -> (u 0.9: parent floor(1.8) = 1) -4 dropped ->
@@ -1062,13 +1059,14 @@ def test_a_box_that_keeps_every_node_grows_the_unboxed_tree():
     for seed in range(5):
         parents, actions = draw_plan(np.random.default_rng(seed), 25, low, high)
         draws, same_actions = plan_draws(np.random.default_rng(seed), 25, low, high)
+        rules = SearchRules(None, phi_one)  # (a node search reads phi_one alone)
         plain = search_model(
-            env, root_state, root_goal, None, parents, actions, np.random.default_rng(0),
-            batch="nodes", phi_one=phi_one,
+            env, root_state, root_goal, parents, actions, rules, np.random.default_rng(0),
+            batch="nodes",
         )  # fmt: skip
         boxed = search_model(
-            env, root_state, root_goal, None, draws, same_actions, np.random.default_rng(0),
-            batch="nodes", phi_one=phi_one, admit=lambda goal: True,
+            env, root_state, root_goal, draws, same_actions, rules, np.random.default_rng(0),
+            batch="nodes", admit=lambda goal: True,
         )  # fmt: skip
         kept = boxed.parents.shape[0]  # (a node search lists its whole plan's parents)
         assert boxed.parents.tolist() == plain.parents[:kept].tolist()
@@ -1098,7 +1096,7 @@ def test_the_explorer_keeps_its_tree_in_the_box_the_model_declares():
         model="env", density_on="model", density=grid_density(), budget=30, node_box="none"
     )
     explorer = EpsilonTGreedy(config, make_ctx(env))
-    assert explorer.admit is None
+    assert explorer.trees.admit is None
     levels = ETGreedyConfig(
         model="env", density_on="model", density=grid_density(), budget=30, batch="levels"
     )

@@ -33,15 +33,11 @@ from etgl_plugins.buffers.reservoir import ReservoirRetention
 from etgl_plugins.buffers.retention import FIFORetention, RandomRetention, make_retention
 from etgl_plugins.envs.wallmaze import WallMaze
 from etgl_plugins.explorers.buffer_model import BufferModel
+from etgl_plugins.explorers.buffer_trees import search_buffer
+from etgl_plugins.explorers.env_trees import search_model
 from etgl_plugins.explorers.et_greedy import EpsilonTGreedy, ETGreedyConfig
-from etgl_plugins.explorers.tree_search import (
-    RealtimeTree,
-    draw_plan,
-    least_node,
-    path_to,
-    search_buffer,
-    search_model,
-)
+from etgl_plugins.explorers.realtime_trees import RealtimeMoves, RealtimeTree
+from etgl_plugins.explorers.tree_search import SearchRules, draw_plan, least_node, path_to
 
 SEARCH_KEYS = ["search_goal", "search_unvisited", "search_least_phi", "search_random"]
 
@@ -86,18 +82,17 @@ HAND_ACTIONS = np.array([[0, 1], [1, 0], [1, 0.2]], np.float32)
 HAND_COUNTS = {(2, 2): 5, (3, 2): 3, (4, 2): 4}
 
 
-def hand_search(counts: dict, batch: str, **options: Any) -> Any:
+def hand_search(counts: dict, batch: str, **rules: Any) -> Any:
     """``search_model`` from (2, 2) on the hand plan (HAND_PARENTS, HAND_ACTIONS)."""
     return search_model(
         GridWorld(),
         [2, 2],
         [2, 2],
-        counts_phi(counts),
         HAND_PARENTS,
         HAND_ACTIONS,
+        SearchRules(counts_phi(counts), **rules),
         np.random.default_rng(0),
         batch=batch,
-        **options,
     )
 
 
@@ -128,18 +123,13 @@ def test_goal_before_an_unvisited_node_wins_under_both(batch):
     parents, actions = np.array([0, 1, 0]), np.array([[1, 0], [1, 0], [0, 1]], np.float32)
     counts = {(2, 2): 5, (3, 2): 3}
     for stop_unvisited in (True, False):
-        res = search_model(
-            GridWorld(),
-            [2, 2],
-            [2, 2],
-            counts_phi(counts),
-            parents,
-            actions,
-            np.random.default_rng(0),
-            batch=batch,
-            stop_unvisited=stop_unvisited,
-            reaches_goal=at_cell((4, 2)),
+        rules = SearchRules(
+            counts_phi(counts), stop_unvisited=stop_unvisited, reaches_goal=at_cell((4, 2))
         )
+        res = search_model(
+            GridWorld(), [2, 2], [2, 2], parents, actions, rules, np.random.default_rng(0),
+            batch=batch,
+        )  # fmt: skip
         assert (res.target, res.reason) == (2, "goal")
         assert res.actions.tolist() == [[1, 0], [1, 0]]
 
@@ -187,19 +177,16 @@ def test_stop_rules_equal_a_plain_loop_on_random_plans(stop, least):
         phi, reaches = counts_phi(counts), at_cell(goal)
         expected = naive_search(world, root, phi, reaches, parents, actions, stop, least)
         for batch in ("nodes", "levels"):
-            res = search_model(
-                world,
-                root,
-                root,
+            rules = SearchRules(
                 phi,
-                parents,
-                actions,
-                np.random.default_rng(trial),
-                batch=batch,
                 stop_unvisited=stop != "goal",
                 reaches_goal=None if stop == "unvisited" else reaches,
                 least=least,
             )
+            res = search_model(
+                world, root, root, parents, actions, rules, np.random.default_rng(trial),
+                batch=batch,
+            )  # fmt: skip
             assert res.reason == expected[1], (trial, batch)
             if expected[0] is not None:
                 assert res.target == expected[0], (trial, batch)
@@ -228,18 +215,11 @@ def test_goal_rule_on_raw_counts_chooses_as_counts_from_0_01(batch):
 
         out = []
         for phi in (raw, shifted):
+            rules = SearchRules(phi, stop_unvisited=False, reaches_goal=at_cell((4, 4)))
             res = search_model(
-                world,
-                [2, 2],
-                [2, 2],
-                phi,
-                parents,
-                actions,
-                np.random.default_rng(trial),
+                world, [2, 2], [2, 2], parents, actions, rules, np.random.default_rng(trial),
                 batch=batch,
-                stop_unvisited=False,
-                reaches_goal=at_cell((4, 4)),
-            )
+            )  # fmt: skip
             out.append((res.target, res.reason, res.actions.tolist()))
         assert out[0] == out[1]
 
@@ -290,10 +270,10 @@ def test_buffer_model_least_rule_returns_the_last_tie_with_the_root():
     root = np.array([0.0, 0.0])
     phi = counts_phi({(x, 0): 2 for x in range(4)})
     for seed in range(10):
-        first = search_buffer(bm, root, root, phi, 2, low, high, np.random.default_rng(seed))
-        last = search_buffer(
-            bm, root, root, phi, 2, low, high, np.random.default_rng(seed), least="last"
-        )
+        rules = SearchRules(phi, budget=2)
+        first = search_buffer(bm, root, root, rules, low, high, np.random.default_rng(seed))
+        rules = SearchRules(phi, budget=2, least="last")
+        last = search_buffer(bm, root, root, rules, low, high, np.random.default_rng(seed))
         assert first.reason == "random" and first.target in (1, 2)
         assert (last.reason, last.target) == ("least-phi", 2)
         assert last.actions.tolist() == [[1.0, 0.0]] * len(path_to(last.parents, 2))
@@ -312,13 +292,9 @@ def test_realtime_least_rule_takes_the_last_tie_with_the_root():
                 world.get_state(),
                 obs["achieved_goal"],
                 3.0,
-                3,
-                world.action_towards,
-                lambda moves=moves: next(moves),
+                SearchRules(counts, budget=3, least=least),
+                RealtimeMoves(world.action_towards, lambda moves=moves: next(moves), 0.1, 8),
                 np.random.default_rng(seed),
-                tolerance=0.1,
-                max_walk_steps=8,
-                least=least,
             )
             decided = ""
             for _ in range(100):
@@ -350,25 +326,21 @@ def test_buffer_model_goal_stop_beats_the_unvisited_stop_and_the_frontier():
     # every cell visited but (1, 0): the thesis rule stops at once (node 1 is (1, 0))
     phi = counts_phi({(0, 0): 4, (2, 0): 2, (3, 0): 3})
     for seed in range(10):
-        res = search_buffer(bm, root, root, phi, 20, low, high, np.random.default_rng(seed))
+        rules = SearchRules(phi, budget=20)
+        res = search_buffer(bm, root, root, rules, low, high, np.random.default_rng(seed))
         assert (res.target, res.reason) == (1, "unvisited")
     # The goal (3, 0): its node has no group, so expanding it would be a frontier, but the
     # search ends at the goal node first: the path is three +1 moves.
     goals = 0
     for seed in range(40):
         for stop_unvisited in (False, True):
-            res = search_buffer(
-                bm,
-                root,
-                root,
+            rules = SearchRules(
                 phi if not stop_unvisited else counts_phi({(0, 0): 4, (1, 0): 1, (2, 0): 2}),
-                20,
-                low,
-                high,
-                np.random.default_rng(seed),
+                budget=20,
                 stop_unvisited=stop_unvisited,
                 reaches_goal=at_cell((3, 0)),
             )
+            res = search_buffer(bm, root, root, rules, low, high, np.random.default_rng(seed))
             reached = bool((res.goals[1:] == [3.0, 0.0]).all(axis=1).any())
             assert (res.reason == "goal") == reached, seed
             if reached:
@@ -402,7 +374,7 @@ def test_env_model_goal_options_reach_the_goal_and_are_counted():
         obs, _ = maze.reset(seed=0)
         for episode in range(40):
             maze.reset(seed=episode)
-            ex.make_option(obs)
+            ex.start_option(obs)
             res = ex.last_search
             if res.reason == "goal":  # the perfect model's option replays to the goal
                 terminated = False
@@ -439,7 +411,8 @@ def test_realtime_goal_stop_ends_the_tree_on_a_stored_terminal_expansion():
             for _ in range(300):  # the trial loop's calls, to the episode's end
                 choice = ex.act(obs, zero_policy)
                 nxt, reward, terminated, truncated, _ = world.step(choice.action)
-                tree, kind = ex.tree, ex.tree.last_kind
+                tree = ex.trees.tree
+                kind = tree.last_kind
                 ex.observe(
                     Transition(obs, choice.action, reward, nxt, terminated, truncated),
                     choice.stored or terminated,

@@ -301,21 +301,21 @@ def test_the_etgl_tree_keeps_the_hand_in_the_authors_box_on_their_three_tasks():
     flags = {"preset": "etgl-model", "env": {"name": "metaworld:window-open-v3"}}
     parts = build_components(cfg.resolve(flag_data=flags))
     explorer, env = parts.explorer, parts.env
-    assert explorer.admit is not None
+    assert explorer.trees.admit is not None
     low, high = (np.asarray(b) for b in HAND_BOXES["window-open-v3"])
     obs, _ = env.reset(seed=0)
     explorer.begin_episode(obs)
     kept = dropped = 0
     while obs["observation"][0] > low[0]:  # the hand to the box's x = -0.1 side, and trees
-        explorer.make_option(obs)  # from each state on the way
+        explorer.start_option(obs)  # from each state on the way
         hands = explorer.last_search.goals[1:, 3:]
         assert ((hands >= low) & (hands <= high)).all()
         kept += hands.shape[0]
-        dropped += explorer.budget - hands.shape[0]  # (it stops at the goal only)
+        dropped += explorer.trees.setup.budget - hands.shape[0]  # (it stops at the goal only)
         obs, *_ = env.step(np.array([-1.0, 0.0, 0.0, 0.0]))
     assert kept and dropped
     plain = cfg.resolve(flag_data={**flags, "env": {"name": "metaworld:button-press-v3"}})
-    assert build_components(plain).explorer.admit is None  # no box for other tasks
+    assert build_components(plain).explorer.trees.admit is None  # no box for other tasks
 
 
 def test_the_buffer_model_can_group_on_and_count_the_hand():
@@ -345,9 +345,9 @@ def test_the_buffer_model_can_group_on_and_count_the_hand():
         return explorer, obs, np.array(hands)
 
     by_goal, _, _ = run("achieved_goal")
-    assert by_goal.bm.groups == 1  # the button stays put
+    assert by_goal.trees.bm.groups == 1  # the button stays put
     explorer, obs, hands = run("point")
-    bm = explorer.bm
+    bm = explorer.trees.bm
     assert bm.key_dim == 3 and bm.groups > 1
     first = bm.first[: bm.groups]  # every group's first hand is >= delta (0.02) from the others
     gaps = np.linalg.norm(first[:, None] - first[None], axis=-1) + 9 * np.eye(len(first))
@@ -357,7 +357,7 @@ def test_the_buffer_model_can_group_on_and_count_the_hand():
     for hand in hands[::25]:
         cube = tuple(np.floor((hand - (-0.5, 0.0, -0.5)) / 0.02).astype(int))
         assert explorer.density.value(hand[None])[0] == pytest.approx(cubes[cube])
-    explorer.make_option(obs)  # a search from the hand: its nodes' phi is the hand's count
+    explorer.start_option(obs)  # a search from the hand: its nodes' phi is the hand's count
     result = explorer.last_search
     cube = tuple(np.floor((obs["observation"][:3] - (-0.5, 0.0, -0.5)) / 0.02).astype(int))
     assert result.phi[0] == pytest.approx(cubes[cube])

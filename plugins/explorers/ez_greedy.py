@@ -34,7 +34,7 @@ import numpy as np
 from pydantic import Field
 
 from etgl_cli.protocols import Obs
-from etgl_plugins.explorers.options import OptionExplorer, ScheduleFields
+from etgl_plugins.explorers.options import OpenLoopExplorer, ScheduleFields
 
 if TYPE_CHECKING:
     from etgl_cli.build import BuildContext
@@ -57,7 +57,7 @@ class EZGreedyConfig(ScheduleFields):
     mu: float = Field(2.0, gt=0.0, description="Exponent of the zeta duration law.")
 
 
-class EpsilonZGreedy(OptionExplorer):
+class EpsilonZGreedy(OpenLoopExplorer):
     """epsilon_z-greedy (Dabney et al. 2021): a random action repeated n ~ z times, else greedy."""
 
     Config = EZGreedyConfig

@@ -1,5 +1,6 @@
 """What epsilon_z- and epsilon_t-greedy share: the epsilon schedule (its config fields) and the
-explorer that, with probability epsilon, runs an option (an action sequence, open-loop)."""
+explorer that, with probability epsilon, runs an option (an action sequence, open-loop, or a
+real-time tree grown action by action)."""
 
 from __future__ import annotations
 
@@ -33,10 +34,41 @@ class ScheduleFields(ConfigModel):
     )
 
 
-class OptionExplorer:
-    """Decisions with probability epsilon of an option (an action sequence run open-loop).
+def greedy_choice(obs: Obs, policy: Policy) -> ActionChoice:
+    """A greedy step: the deterministic action (SAC: its mean, not a sample)."""
+    return ActionChoice(np.asarray(getattr(policy, "greedy", policy)(obs), dtype=np.float32))
 
-    Subclasses implement ``make_option(obs) -> float32 [L, act_dim]`` (L >= 1).
+
+class OptionQueue(deque):
+    """The actions of an open-loop option not yet taken (float32 [act_dim] each)."""
+
+    def next_choice(self) -> ActionChoice | None:
+        """The option's next action, or None when it is done."""
+        return ActionChoice(self.popleft(), exploratory=True) if self else None
+
+    def start(self, option: np.ndarray) -> ActionChoice:
+        """Run ``option`` float32 [L, act_dim] (L >= 1) in place of any under way: its first
+        action now, the rest next."""
+        self.clear()
+        self.extend(option[1:])
+        return ActionChoice(option[0], exploratory=True)
+
+    def state(self, act_dim: int) -> np.ndarray:
+        """The actions left, float32 [L, act_dim] (a checkpoint's ``queue``)."""
+        return np.array(list(self), dtype=np.float32).reshape(-1, act_dim)
+
+    def load(self, rows: Any) -> None:
+        self.clear()
+        self.extend(np.asarray(row, dtype=np.float32) for row in rows)
+
+
+class OptionExplorer:
+    """Decisions with probability epsilon of an option, else the greedy action.
+
+    The loop that calls it: ``act`` asks ``continue_option`` for the next action of the
+    option under way; with none, one decision: with probability epsilon ``start_option``
+    begins one (and returns its first action), else the greedy action. Subclasses implement
+    those two; ``OpenLoopExplorer`` does it for options that are action sequences.
     """
 
     def __init__(self, config: ScheduleFields, ctx: BuildContext) -> None:
@@ -49,7 +81,6 @@ class OptionExplorer:
         self.act_dim = int(ctx.act_dim)
         self.span = self.high.astype(np.float64) - self.low
         self.rng = ctx.rng("explorer")
-        self.queue: deque[np.ndarray] = deque()
         self.options = 0
         self.decisions = 0
 
@@ -78,23 +109,26 @@ class OptionExplorer:
         """Uniform in the action box (low + span * U[0, 1); ~5x faster than rng.uniform)."""
         return (self.low + self.span * self.rng.random(self.act_dim)).astype(np.float32)
 
-    def make_option(self, obs: Obs) -> np.ndarray:
+    # ----------------------------------------------------------------- options
+
+    def continue_option(self, obs: Obs) -> ActionChoice | None:
+        """The next action of the option under way, or None when none is."""
+        raise NotImplementedError
+
+    def start_option(self, obs: Obs) -> ActionChoice:
+        """A new option from ``obs`` (the decision was to explore): its first action."""
         raise NotImplementedError
 
     # ----------------------------------------------------------------- Explorer protocol
 
     def begin_episode(self, obs: Obs) -> None:
-        self.queue.clear()
+        pass
 
     def act(self, obs: Obs, policy: Policy) -> ActionChoice:
-        if self.queue:
-            return ActionChoice(self.queue.popleft(), exploratory=True)
-        if self.decide():
-            option = self.make_option(obs)
-            self.queue.extend(option[1:])
-            return ActionChoice(option[0], exploratory=True)
-        # A greedy step takes the deterministic action (SAC: its mean, not a sample).
-        return ActionChoice(np.asarray(getattr(policy, "greedy", policy)(obs), dtype=np.float32))
+        choice = self.continue_option(obs)
+        if choice is None and self.decide():
+            choice = self.start_option(obs)
+        return greedy_choice(obs, policy) if choice is None else choice
 
     def observe(self, transition: Transition, stored: bool) -> None:
         pass
@@ -103,13 +137,11 @@ class OptionExplorer:
         return {"epsilon": self.epsilon, "options": float(self.options)}
 
     def state_dict(self) -> dict[str, Any]:
-        queue = np.array(list(self.queue), dtype=np.float32).reshape(-1, self.act_dim)
         return {
             "rng": generator_state(self.rng),
             "epsilon": self.epsilon,
             "options": self.options,
             "decisions": self.decisions,
-            "queue": queue,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -117,4 +149,33 @@ class OptionExplorer:
         self.epsilon = float(state["epsilon"])
         self.options = int(state["options"])
         self.decisions = int(state["decisions"])
-        self.queue = deque(np.asarray(row, dtype=np.float32) for row in state["queue"])
+
+
+class OpenLoopExplorer(OptionExplorer):
+    """An option explorer whose options are action sequences run open-loop.
+
+    Subclasses implement ``make_option(obs) -> float32 [L, act_dim]`` (L >= 1).
+    """
+
+    def __init__(self, config: ScheduleFields, ctx: BuildContext) -> None:
+        super().__init__(config, ctx)
+        self.queue = OptionQueue()
+
+    def make_option(self, obs: Obs) -> np.ndarray:
+        raise NotImplementedError
+
+    def continue_option(self, obs: Obs) -> ActionChoice | None:
+        return self.queue.next_choice()
+
+    def start_option(self, obs: Obs) -> ActionChoice:
+        return self.queue.start(self.make_option(obs))
+
+    def begin_episode(self, obs: Obs) -> None:
+        self.queue.clear()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**super().state_dict(), "queue": self.queue.state(self.act_dim)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.queue.load(state["queue"])
