@@ -40,12 +40,13 @@ import numpy as np
 from etgl_plugins.envs.point_robot import VELOCITY_LIMIT, StateRows, teleport
 from etgl_plugins.envs.pointpush import PointPush
 from etgl_plugins.envs.umaze import UMaze
+from etgl_plugins.explorers.env_trees import search_model
 from etgl_plugins.explorers.tree_search import (
+    SearchRules,
     draw_plan,
     first_goal,
     least_node,
     path_to,
-    search_model,
 )
 
 ENVS: dict[str, Callable[[], Any]] = {"umaze": UMaze, "pointpush": PointPush}
@@ -191,7 +192,7 @@ def goal_test(env: Any) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def search_on_tree(
-    env: Any, tree: Tree, rng: np.random.Generator, test: Callable[[np.ndarray], np.ndarray]
+    env: Any, tree: Tree, rng: np.random.Generator, test: Any
 ) -> tuple[np.ndarray, int, str]:
     """A sketch of ``search_model`` on ``simulate_tree`` under the main job's rules (stop at
     the goal, checked after the tree: every node is computed, as in ``batch = "nodes"``): one
@@ -209,35 +210,32 @@ def search_on_tree(
     return tree.actions[nodes - 1], target, reason
 
 
-def searches(env: Any, rng: np.random.Generator) -> dict[str, Callable[[Tree], Any]]:
-    test = goal_test(env)
+def searches(env: Any, rng: np.random.Generator, budget: int) -> dict[str, Callable[[Tree], Any]]:
+    rules = SearchRules(phi, phi_one, budget, stop_unvisited=False, reaches_goal=goal_test(env))
 
     def search(batch: str) -> Callable[[Tree], Any]:
         return lambda tree: search_model(
             env,
             tree.root,
             tree.goal,
-            phi,
             tree.parents,
             tree.actions,
+            rules,
             rng,
             batch=batch,  # type: ignore[arg-type]
-            phi_one=phi_one,
-            stop_unvisited=False,
-            reaches_goal=test,
         )
 
     return {
         "search nodes": search("nodes"),
         "search levels": search("levels"),
-        "search on tree": lambda tree: search_on_tree(env, tree, rng, test),
+        "search on tree": lambda tree: search_on_tree(env, tree, rng, rules.reaches_goal),
     }
 
 
 def check_search_on_tree(env: Any, trees: list[Tree], seed: int) -> None:
     """The sketch picks the option ``search_model`` picks node by node, random draws included."""
     ours, theirs = np.random.default_rng(seed), np.random.default_rng(seed)
-    nodes = searches(env, theirs)["search nodes"]
+    nodes = searches(env, theirs, len(trees[0].parents))["search nodes"]
     for tree in trees:
         option, target, reason = search_on_tree(env, tree, ours, goal_test(env))
         result = nodes(tree)
@@ -263,7 +261,7 @@ def bench(name: str, args: argparse.Namespace) -> None:
         "simulate per node": lambda tree: per_node(env, tree),
         "simulate per level": lambda tree: per_level(env, tree),
         "simulate_tree": lambda tree: env.simulate_tree(tree.root, tree.parents, tree.actions),
-        **searches(env, rng),
+        **searches(env, rng, args.budget),
     }
     total = dict.fromkeys(["mj_step", *calls], 0.0)
     steps = dict.fromkeys(calls, 0.0)
