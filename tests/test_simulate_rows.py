@@ -9,7 +9,9 @@ cos/sin) on the same floats, and MuJoCo's batch steps each row as ``mj_step`` on
 
 from __future__ import annotations
 
+import copy
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -167,6 +169,17 @@ def test_batch_inputs_refused_and_the_episode_untouched():
     assert empty.shape == (0, env.state_size) and goals.shape == (0, 2)
     env.simulate(states, np.ones((4, 2)), None)
     assert np.array_equal(env.get_state(), before)
+
+
+def test_an_env_that_simulated_a_batch_still_pickles_and_copies():
+    env = PointPush()
+    env.reset(seed=6)
+    states = np.repeat(env.get_state()[None], 5, axis=0)
+    actions = random_actions(np.random.default_rng(1), 5)
+    before = env.simulate(states, actions, None)[0]
+    for twin in (pickle.loads(pickle.dumps(env)), copy.deepcopy(env)):
+        assert np.array_equal(twin.simulate(states, actions, None)[0], before)
+        assert np.array_equal(twin.get_state(), env.get_state())
 
 
 # --------------------------------------------------------------------------- the cheap tests

@@ -486,6 +486,13 @@ class PointMazeEnv(gymnasium.Env):
         self._elapsed = 0
         self._needs_reset = True
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled and deep-copied without ``simulate``'s batches (a cache, made again on use:
+        MuJoCo's ``Batch`` does not pickle)."""
+        state = self.__dict__.copy()
+        state["_rows"] = {}
+        return state
+
     # ----------------------------------------------------------------- hooks
 
     def _blocks_mode(self) -> Literal["solid", "original"] | None:
