@@ -145,14 +145,14 @@ def _saturated_actor(ctx, bias: float):
 
 
 def test_actor_objective_adds_the_preactivation_penalty_by_hand(ctx):
-    from etgl_cli.algorithms.common import actor_objective
+    from etgl_cli.algorithms.losses import actor_objective
 
     actor = _saturated_actor(ctx, 2.0)
     x = torch.zeros(3, 4)
     q_of = lambda s, a: -a.sum(dim=-1)  # noqa: E731  Q prefers the low corner
     # By hand: a = tanh(2) on both axes, Q = -2 tanh(2) = -1.92806; z^2 = 4 on every entry
-    plain = float(actor_objective(q_of, actor, x, 0.0).detach())
-    penalised = float(actor_objective(q_of, actor, x, 0.01).detach())
+    plain = float(actor_objective(q_of, actor.with_preactivation, x, 0.0).detach())
+    penalised = float(actor_objective(q_of, actor.with_preactivation, x, 0.01).detach())
     assert abs(plain - 2 * np.tanh(2.0)) < 1e-6
     assert abs(penalised - (2 * np.tanh(2.0) + 0.01 * 4.0)) < 1e-6
 
@@ -161,7 +161,7 @@ def test_preactivation_penalty_brings_a_saturated_actor_back(ctx):
     """Saturated at the high corner (z = 16, as measured in a main-job seed whose greedy policy
     never learned) while the critic prefers the low one: the tanh gradient (~1e-14) is far
     below Adam's epsilon, so without the penalty the actor never moves; with it, it follows."""
-    from etgl_cli.algorithms.common import actor_objective
+    from etgl_cli.algorithms.losses import actor_objective
 
     q_of = lambda s, a: -a.sum(dim=-1)  # noqa: E731
     x = torch.zeros(8, 4)
@@ -171,7 +171,7 @@ def test_preactivation_penalty_brings_a_saturated_actor_back(ctx):
         opt = torch.optim.Adam(actor.parameters(), lr=1e-2)
         for _ in range(2000):
             opt.zero_grad()
-            actor_objective(q_of, actor, x, l2).backward()
+            actor_objective(q_of, actor.with_preactivation, x, l2).backward()
             opt.step()
         finals[l2] = actor(x)[0].detach().numpy()
     assert (finals[0.0] > 0.999).all(), finals  # stuck in the corner it started in

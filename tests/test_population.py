@@ -13,15 +13,13 @@ import torch
 from conftest import context_for
 from etgl_cli.algorithms.ddpg import DDPG, DDPGConfig
 from etgl_cli.algorithms.population import (
-    HELD_MEMORY,
-    M_MMAP_THRESHOLD,
     PopulationDDPG,
     PopulationSAC,
     PopulationTD3,
-    keep_freed_memory,
     stacked_population,
 )
 from etgl_cli.algorithms.sac import SAC, SACConfig
+from etgl_cli.algorithms.stacked import HELD_MEMORY, M_MMAP_THRESHOLD, keep_freed_memory
 from etgl_cli.algorithms.td3 import TD3, TD3Config
 from etgl_cli.protocols import Targets
 
@@ -34,14 +32,21 @@ def member_ctx(seed: int):
     return context_for(seed, obs_dim=4, **box)
 
 
-def random_targets(rng: np.random.Generator, batch: int = 32, windows: int | None = None):
+def random_targets(
+    rng: np.random.Generator, batch: int = 32, windows: int | None = None, per: bool = False
+):
+    """``per``: with importance weights, as PER gives them (in (0, 1], the largest 1)."""
     shape = (batch,) if windows is None else (batch, windows)
+    weights = rng.uniform(0.05, 1.0, batch).astype(np.float32) if per else None
+    if weights is not None:
+        weights /= weights.max()
     return Targets(
         inputs=rng.standard_normal((batch, 6)).astype(np.float32),
         actions=rng.uniform(-1, 1, (batch, 2)).astype(np.float32),
         ret=rng.standard_normal(shape).astype(np.float32),
         discount=rng.choice([0.0, 0.9], shape).astype(np.float32),
         bootstrap_input=rng.standard_normal((*shape, 6)).astype(np.float32),
+        weights=weights,
     )
 
 
@@ -54,15 +59,17 @@ def networks(algo: DDPG | TD3) -> list[torch.Tensor]:
 
 
 @pytest.mark.parametrize(
-    ("config", "windows"),
+    ("config", "windows", "per"),
     [
-        ({}, None),
-        ({"preact_l2": 1e-3}, None),
-        ({"update_order": "actor-first"}, None),
-        ({}, 3),  # avg-n: K windows per transition, averaged
+        ({}, None, False),
+        ({"preact_l2": 1e-3}, None, False),
+        ({"update_order": "actor-first"}, None, False),
+        ({}, 3, False),  # avg-n: K windows per transition, averaged
+        ({}, None, True),  # PER's importance weights, each member its own
+        ({"update_order": "actor-first"}, 3, True),
     ],
 )
-def test_each_member_gets_its_single_runs_update(config, windows) -> None:
+def test_each_member_gets_its_single_runs_update(config, windows, per) -> None:
     cfg = DDPGConfig(hidden=[32, 32], **config)
     singles = [DDPG(cfg, member_ctx(seed)) for seed in range(3)]
     members = [DDPG(cfg, member_ctx(seed)) for seed in range(3)]
@@ -72,7 +79,7 @@ def test_each_member_gets_its_single_runs_update(config, windows) -> None:
     for round_ in range(30):
         # Member 1 is still warming up for the first 10 rounds: it gets no batch.
         batches = [
-            None if (k == 1 and round_ < 10) else random_targets(rng, windows=windows)
+            None if (k == 1 and round_ < 10) else random_targets(rng, windows=windows, per=per)
             for k in range(3)
         ]
         pairs = zip(singles, batches, strict=True)
@@ -183,10 +190,15 @@ def test_written_back_members_carry_their_adam_state_into_checkpoints_and_go_on_
 
 
 @pytest.mark.parametrize(
-    ("config", "windows"),
-    [({}, None), ({"preact_l2": 1e-3, "policy_delay": 3}, None), ({}, 3)],
+    ("config", "windows", "per"),
+    [
+        ({}, None, False),
+        ({"preact_l2": 1e-3, "policy_delay": 3}, None, False),
+        ({}, 3, False),
+        ({}, None, True),  # PER's importance weights
+    ],
 )
-def test_each_td3_member_gets_its_single_runs_update(config, windows) -> None:
+def test_each_td3_member_gets_its_single_runs_update(config, windows, per) -> None:
     # Twin critics, each member's own smoothing noise, and each member's own delayed actor
     # step: member 1 starts 5 rounds late, so its actor steps fall on other rounds.
     cfg = TD3Config(hidden=[32, 32], **config)
@@ -197,7 +209,7 @@ def test_each_td3_member_gets_its_single_runs_update(config, windows) -> None:
     rng = np.random.default_rng(0)
     for round_ in range(25):
         batches = [
-            None if (k == 1 and round_ < 5) else random_targets(rng, windows=windows)
+            None if (k == 1 and round_ < 5) else random_targets(rng, windows=windows, per=per)
             for k in range(3)
         ]
         pairs = zip(singles, batches, strict=True)
@@ -258,9 +270,15 @@ def sac_state(algo: SAC) -> list[torch.Tensor]:
 
 
 @pytest.mark.parametrize(
-    ("config", "windows"), [({}, None), ({"autotune": False, "init_alpha": 0.2}, None), ({}, 3)]
+    ("config", "windows", "per"),
+    [
+        ({}, None, False),
+        ({"autotune": False, "init_alpha": 0.2}, None, False),
+        ({}, 3, False),
+        ({}, None, True),  # PER's importance weights
+    ],
 )
-def test_each_sac_member_gets_its_single_runs_update(config, windows) -> None:
+def test_each_sac_member_gets_its_single_runs_update(config, windows, per) -> None:
     # Twin critics, each member's own reparameterisation noise and its own temperature.
     cfg = SACConfig(hidden=[32, 32], **config)
     singles = [SAC(cfg, member_ctx(seed)) for seed in range(3)]
@@ -270,7 +288,7 @@ def test_each_sac_member_gets_its_single_runs_update(config, windows) -> None:
     rng = np.random.default_rng(0)
     for round_ in range(20):
         batches = [
-            None if (k == 2 and round_ < 6) else random_targets(rng, windows=windows)
+            None if (k == 2 and round_ < 6) else random_targets(rng, windows=windows, per=per)
             for k in range(3)
         ]
         pairs = zip(singles, batches, strict=True)
@@ -290,7 +308,7 @@ def test_each_sac_member_gets_its_single_runs_update(config, windows) -> None:
     if cfg.autotune:  # the temperatures moved, each its own way
         assert len({float(m.log_alpha.detach()) for m in members}) == 3
     # Written back, a member goes on as its single run (Adam states of log_alpha too).
-    batch = random_targets(rng, windows=windows)
+    batch = random_targets(rng, windows=windows, per=per)
     singles[0].update(batch)
     members[0].update(batch)
     for a, b in zip(sac_state(singles[0]), sac_state(members[0]), strict=True):
@@ -324,8 +342,8 @@ def test_the_stacked_update_keeps_every_tensor_on_its_device(algo):
         member.update(random_targets(np.random.default_rng(0), 16))
     population = stacked_population(members, device="meta")
     rng = np.random.default_rng(1)
-    for masked in (None, 0):
-        targets = [random_targets(rng, 16) for _ in range(3)]
+    for masked, per in ((None, False), (0, True)):  # PER's weights go there too
+        targets = [random_targets(rng, 16, per=per) for _ in range(3)]
         if masked is not None:
             targets[masked] = None
         out = population.update(targets)

@@ -88,19 +88,9 @@ class Actor(BoxScaled):
         z = relu_mlp(self.net, x)
         return torch.tanh(z) * self.scale + self.offset, z
 
-
-def actor_objective(q_of: Any, actor: Actor, x: torch.Tensor, preact_l2: float) -> torch.Tensor:
-    """-mean Q(s, mu(s)), plus ``preact_l2 * mean(z^2)`` on the tanh's input when set.
-
-    A saturated tanh passes back almost no gradient (tanh' ~ 1e-12 at |z| = 14, below Adam's
-    epsilon), so an actor driven into a corner of the action box stays there whatever the
-    critic learns next; the penalty's own gradient brings z back to where the critic's acts
-    (docs/reproducing.md, the main job).
-    """
-    if not preact_l2:
-        return -q_of(x, actor(x)).mean()
-    action, z = actor.with_preactivation(x)
-    return -q_of(x, action).mean() + preact_l2 * z.square().mean()
+    def mean_action(self, x: torch.Tensor) -> torch.Tensor:
+        """The greedy action: a deterministic actor's action itself."""
+        return self(x)
 
 
 PREACT_L2_TEXT = (
@@ -222,24 +212,6 @@ def frozen(params: list[torch.nn.Parameter]) -> Iterator[None]:
             p.requires_grad_(True)
 
 
-def squared_td(td: torch.Tensor, weights: np.ndarray | None) -> torch.Tensor:
-    """mean_j w_j td_j^2 (w = 1 unless the buffer gives importance weights, PER)."""
-    if weights is None:
-        return td.square().mean()
-    return (torch.from_numpy(weights) * td.square()).mean()
-
-
-def mean_over_windows(y: torch.Tensor) -> torch.Tensor:
-    """The mean of K targets per transition ([B, K] -> [B]); [B] stays as it is (avg-n)."""
-    return y.mean(dim=1) if y.dim() == 2 else y
-
-
-def flat_bootstrap(bootstrap_input: np.ndarray) -> torch.Tensor:
-    """Bootstrap inputs [B, d] or [B, K, d] as one [B * K, d] batch."""
-    boot = torch.from_numpy(bootstrap_input)
-    return boot.reshape(-1, boot.shape[-1])
-
-
 def generator_state(generator: torch.Generator) -> torch.Tensor:
     return generator.get_state()
 
@@ -307,3 +279,90 @@ def module_states(owner: Any, names: Iterable[str]) -> dict[str, Any]:
 def load_module_states(owner: Any, names: Iterable[str], state: dict[str, Any]) -> None:
     for name in names:
         getattr(owner, name).load_state_dict(state[name])
+
+
+# --------------------------------------------------------------------------- the algorithms
+
+
+class ActorCritic:
+    """What DDPG, TD3 and SAC build and keep alike: an actor and a critic initialised from the
+    run's ``algo.init`` seed (the actor first), a frozen Polyak copy of each (``actor_target``,
+    ``critic_target``), Adam on each (``actor_groups``: more parameter groups in the actor's,
+    SAC's temperature), the update count, and the numpy policy ``_inference`` the subclass
+    sets. A checkpoint holds ``MODULES`` and the update count."""
+
+    MODULES: tuple[str, ...] = (
+        "actor",
+        "critic",
+        "actor_target",
+        "critic_target",
+        "actor_opt",
+        "critic_opt",
+    )
+    _inference: Any  # NumpyActor or SAC's numpy actor
+
+    def __init__(
+        self,
+        config: Any,
+        ctx: BuildContext,
+        networks: tuple[Any, Any],
+        actor_args: tuple[Any, ...] = (),
+        actor_groups: tuple[dict[str, Any], ...] = (),
+    ) -> None:
+        """``networks``: the actor's and the critic's classes, called as
+        ``(in_dim, act_dim, hidden, low, high, *actor_args)`` and ``(in_dim, act_dim, hidden)``."""
+        self.config = config
+        actor_cls, critic_cls = networks
+        in_dim, act_dim = ctx.obs_dim + ctx.goal_dim, ctx.act_dim
+        with seeded_init(ctx):
+            self.actor = actor_cls(
+                in_dim, act_dim, config.hidden, ctx.action_low, ctx.action_high, *actor_args
+            )
+            self.critic = critic_cls(in_dim, act_dim, config.hidden)
+        self.actor_target = target_copy(self.actor)
+        self.critic_target = target_copy(self.critic)
+        groups = [{"params": list(self.actor.parameters())}, *actor_groups]
+        self.actor_opt = adam(groups, config.actor_lr)
+        self.critic_opt = adam(self.critic.parameters(), config.critic_lr)
+        self._online = [*self.actor.parameters(), *self.critic.parameters()]
+        self._target = [*self.actor_target.parameters(), *self.critic_target.parameters()]
+        self._critic_params = list(self.critic.parameters())
+        self.updates = 0
+
+    def policy(self) -> Any:
+        """The greedy policy (evaluation, an explorer's greedy steps), as of the last sync."""
+        return self._inference
+
+    def sync_inference(self) -> None:
+        self._inference.refresh(self.actor)
+
+    @torch.no_grad()
+    def policy_change(self, inputs: np.ndarray) -> float:
+        """Mean |greedy action - that of the actor's Polyak average| on ``inputs``: how much
+        the policy still changes (RS-DRB)."""
+        x = torch.from_numpy(inputs)
+        return float((self.actor.mean_action(x) - self.actor_target.mean_action(x)).abs().mean())
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**module_states(self, self.MODULES), "updates": self.updates}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        load_module_states(self, self.MODULES, state)
+        self.updates = int(state["updates"])
+        self.sync_inference()
+
+
+class DeterministicActorCritic(ActorCritic):
+    """DDPG's and TD3's frame: the deterministic ``Actor``, acting through its numpy copy, and
+    the target actor's policy (``schedule.eval_actor = 'target'``)."""
+
+    actor: Actor
+    actor_target: Actor
+
+    def __init__(self, config: Any, ctx: BuildContext, critic_cls: Any) -> None:
+        super().__init__(config, ctx, (Actor, critic_cls))
+        self._inference = NumpyActor(self.actor)
+
+    def target_policy(self) -> NumpyActor:
+        """The target (Polyak-averaged) actor's deterministic policy, as it is now."""
+        return NumpyActor(self.actor_target)

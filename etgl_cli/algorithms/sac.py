@@ -14,28 +14,28 @@ import numpy as np
 import torch
 from pydantic import Field, model_validator
 from torch import nn
-from torch.nn import functional as F
 
 from etgl_cli.algorithms.common import (
+    ActorCritic,
     BoxScaled,
     NumpyMLP,
     TwinCritic,
-    adam,
-    flat_bootstrap,
     frozen,
     generator_state,
-    load_module_states,
-    mean_over_windows,
     mlp,
-    module_states,
     obs_input,
     relu_mlp,
-    seeded_init,
     set_generator_state,
     soft_update,
-    squared_td,
-    target_copy,
     update_generator,
+)
+from etgl_cli.algorithms.losses import (
+    Batch,
+    gaussian_head,
+    sac_actor_losses,
+    sac_target,
+    squashed_gaussian,
+    twin_critic_loss,
 )
 from etgl_cli.config import LAYER_SIZES_TEXT, ConfigModel, LayerSizes
 from etgl_cli.protocols import Obs, Targets
@@ -44,10 +44,6 @@ from etgl_cli.seeding import set_generator_state as set_np_generator_state
 
 if TYPE_CHECKING:
     from etgl_cli.build import BuildContext
-
-MODULES = ("actor", "critic", "critic_target", "actor_average", "critic_opt", "actor_opt")
-LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
-LOG_2 = math.log(2.0)
 
 
 class SACConfig(ConfigModel):
@@ -99,24 +95,18 @@ class GaussianActor(BoxScaled):
     ) -> None:
         super().__init__(low, high)
         self.act_dim = act_dim
-        self.log_std_min, self.log_std_max = log_std_range
+        self.log_std_range = log_std_range
         self.net = mlp([in_dim, *hidden, 2 * act_dim])
         self.register_buffer("log_scale_sum", self.scale.log().sum())
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Mean and (clamped) log-std of u."""
-        out = relu_mlp(self.net, x)
-        mean, log_std = out.split(self.act_dim, dim=-1)
-        return mean, log_std.clamp(self.log_std_min, self.log_std_max)
+        return gaussian_head(relu_mlp(self.net, x), self.act_dim, self.log_std_range)
 
     def sample(self, x: torch.Tensor, xi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """a = tanh(m + exp(l) xi) * h + o and log pi(a|s, g), for given standard normals xi."""
         mean, log_std = self(x)
-        u = mean + log_std.exp() * xi
-        log_prob = (-0.5 * xi.square() - log_std - LOG_SQRT_2PI).sum(-1)
-        # log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u)), finite for any u.
-        log_prob = log_prob - (2.0 * (LOG_2 - u - F.softplus(-2.0 * u))).sum(-1)
-        return torch.tanh(u) * self.scale + self.offset, log_prob - self.log_scale_sum
+        return squashed_gaussian(mean, log_std, xi, (self.scale, self.offset), self.log_scale_sum)
 
     def mean_action(self, x: torch.Tensor) -> torch.Tensor:
         return torch.tanh(self(x)[0]) * self.scale + self.offset
@@ -128,7 +118,7 @@ class NumpyGaussianActor(NumpyMLP):
     def __init__(self, actor: GaussianActor, rng: np.random.Generator) -> None:
         self.rng = rng
         self.act_dim = actor.act_dim
-        self.log_std_min, self.log_std_max = actor.log_std_min, actor.log_std_max
+        self.log_std_min, self.log_std_max = actor.log_std_range
         self.refresh(actor)
 
     def refresh(self, actor: GaussianActor) -> None:
@@ -160,46 +150,46 @@ class BehaviourPolicy:
         return self.greedy.sample(obs)
 
 
-class SAC:
+class SAC(ActorCritic):
     """Goal-conditioned SAC: squashed Gaussian actor, twin critics, learned temperature."""
 
     Config = SACConfig
+    # (actor_average: the checkpoint's name for the actor's Polyak average, actor_target)
+    MODULES = ("actor", "critic", "critic_target", "actor_average", "critic_opt", "actor_opt")
+    actor: GaussianActor
+    actor_target: GaussianActor
+    critic: TwinCritic
+    critic_target: TwinCritic
 
     def __init__(self, config: SACConfig, ctx: BuildContext) -> None:
-        self.config = config
-        in_dim = ctx.obs_dim + ctx.goal_dim
-        act_dim = ctx.act_dim
-        log_std_range = (config.log_std_min, config.log_std_max)
-        with seeded_init(ctx):
-            self.actor = GaussianActor(
-                in_dim, act_dim, config.hidden, ctx.action_low, ctx.action_high, log_std_range
-            )
-            self.critic = TwinCritic(in_dim, act_dim, config.hidden)
-        self.critic_target = target_copy(self.critic)
-        self.actor_average = target_copy(self.actor)  # only for policy_change (RS-DRB)
         self.log_alpha = nn.Parameter(
             torch.tensor(math.log(config.init_alpha)), requires_grad=config.autotune
+        )
+        alpha_group = ({"params": [self.log_alpha], "lr": config.alpha_lr},)
+        super().__init__(
+            config,
+            ctx,
+            (GaussianActor, TwinCritic),
+            actor_args=((config.log_std_min, config.log_std_max),),
+            actor_groups=alpha_group if config.autotune else (),
         )
         # log pi is a density in the env's action units; -|A| is the rule for the [-1, 1]
         # box, so the default target moves with the box (-|A| + sum log h), keeping alpha's
         # equilibrium that of Stable-Baselines3 / Haarnoja et al. whatever the action box.
-        default_target = -float(act_dim) + float(self.actor.log_scale_sum)
+        default_target = -float(ctx.act_dim) + float(self.actor.log_scale_sum)
         self.target_entropy = (
             default_target if config.target_entropy is None else float(config.target_entropy)
         )
-        self.critic_opt = adam(self.critic.parameters(), config.critic_lr)
-        groups: list[dict[str, Any]] = [{"params": list(self.actor.parameters())}]
-        if config.autotune:
-            groups.append({"params": [self.log_alpha], "lr": config.alpha_lr})
-        self.actor_opt = adam(groups, config.actor_lr)
-        self._online = [*self.critic.parameters(), *self.actor.parameters()]
-        self._target = [*self.critic_target.parameters(), *self.actor_average.parameters()]
-        self._critic_params = list(self.critic.parameters())
         self.generator = update_generator(ctx)
         self.act_rng = ctx.rng("algo.act")
         self._inference = NumpyGaussianActor(self.actor, self.act_rng)
         self._behaviour = BehaviourPolicy(self._inference)
-        self.updates = 0
+
+    @property
+    def actor_average(self) -> GaussianActor:
+        """The actor's Polyak average: SAC bootstraps through no target actor, only
+        ``policy_change`` (RS-DRB) reads it."""
+        return self.actor_target
 
     @property
     def alpha(self) -> torch.Tensor:
@@ -213,38 +203,40 @@ class SAC:
         """Training acting: draws from pi; ``.greedy`` is ``policy()``."""
         return self._behaviour
 
-    def sync_inference(self) -> None:
-        self._inference.refresh(self.actor)
-
     def _xi(self, rows: int) -> torch.Tensor:
         return torch.randn((rows, self.actor.act_dim), generator=self.generator)
 
     @torch.no_grad()
     def target_values(self, targets: Targets) -> torch.Tensor:
         """y = R + discount * (min_i Q'_i(s_k, a') - alpha log pi(a'|s_k)), a' ~ pi(.|s_k)."""
-        ret = torch.from_numpy(targets.ret)
-        discount = torch.from_numpy(targets.discount)
-        flat = flat_bootstrap(targets.bootstrap_input)
-        action, log_prob = self.actor.sample(flat, self._xi(flat.shape[0]))
-        soft_value = self.critic_target.min_q(flat, action) - self.alpha * log_prob
-        return mean_over_windows(ret + discount * soft_value.reshape(ret.shape))
+        return self._target_values(Batch.of(targets))
+
+    def _target_values(self, batch: Batch) -> torch.Tensor:
+        xi = self._xi(batch.bootstrap.shape[0])
+        return sac_target(batch, self.actor.sample, self.critic_target.min_q, self.alpha, xi)
 
     def update(self, targets: Targets) -> dict[str, Any]:
-        x = torch.from_numpy(targets.inputs)
-        a = torch.from_numpy(targets.actions)
+        batch = Batch.of(targets)
+        x = batch.inputs
         alpha = self.alpha
-        y = self.target_values(targets)
-        q1, q2 = self.critic(x, a)
-        td = y - q1
-        critic_loss = squared_td(td, targets.weights) + squared_td(y - q2, targets.weights)
+        with torch.no_grad():
+            y = self._target_values(batch)
+        q1, q2 = self.critic(x, batch.actions)
+        critic_loss, td = twin_critic_loss(y, q1, q2, batch.weights)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
 
         with frozen(self._critic_params):
-            action, log_prob = self.actor.sample(x, self._xi(x.shape[0]))
-            actor_loss = (alpha * log_prob - self.critic.min_q(x, action)).mean()
-            alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()
+            actor_loss, alpha_loss, log_prob = sac_actor_losses(
+                self.actor.sample,
+                self.critic.min_q,
+                x,
+                self._xi(x.shape[0]),
+                alpha,
+                self.log_alpha,
+                self.target_entropy,
+            )
             self.actor_opt.zero_grad(set_to_none=True)
             (actor_loss + alpha_loss if self.config.autotune else actor_loss).backward()
             self.actor_opt.step()
@@ -260,26 +252,17 @@ class SAC:
             "td_error": td.detach(),
         }
 
-    @torch.no_grad()
-    def policy_change(self, inputs: np.ndarray) -> float:
-        """Mean |mean action - that of the actor's Polyak average| on ``inputs``."""
-        x = torch.from_numpy(inputs)
-        return float((self.actor.mean_action(x) - self.actor_average.mean_action(x)).abs().mean())
-
     def state_dict(self) -> dict[str, Any]:
         return {
-            **module_states(self, MODULES),
+            **super().state_dict(),
             "log_alpha": self.log_alpha.detach().clone(),
-            "updates": self.updates,
             "generator": generator_state(self.generator),
             "act_rng": np_generator_state(self.act_rng),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        load_module_states(self, MODULES, state)
+        super().load_state_dict(state)
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])
-        self.updates = int(state["updates"])
         set_generator_state(self.generator, state["generator"])
         set_np_generator_state(self.act_rng, state["act_rng"])
-        self.sync_inference()

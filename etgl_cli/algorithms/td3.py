@@ -39,37 +39,25 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
 import torch
 from pydantic import Field
 
 from etgl_cli.algorithms.common import (
     PREACT_L2_TEXT,
-    Actor,
-    NumpyActor,
+    DeterministicActorCritic,
     TwinCritic,
-    actor_objective,
-    adam,
-    flat_bootstrap,
     frozen,
     generator_state,
-    load_module_states,
-    mean_over_windows,
-    module_states,
-    seeded_init,
     set_generator_state,
     soft_update,
-    squared_td,
-    target_copy,
     update_generator,
 )
+from etgl_cli.algorithms.losses import Batch, actor_objective, td3_target, twin_critic_loss
 from etgl_cli.config import LAYER_SIZES_TEXT, ConfigModel, LayerSizes
 from etgl_cli.protocols import Targets
 
 if TYPE_CHECKING:
     from etgl_cli.build import BuildContext
-
-MODULES = ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt")
 
 
 class TD3Config(ConfigModel):
@@ -95,45 +83,22 @@ class TD3Config(ConfigModel):
     preact_l2: float = Field(0.0, ge=0, description=PREACT_L2_TEXT)
 
 
-class TD3:
+class TD3(DeterministicActorCritic):
     """Goal-conditioned TD3: twin critics, target-policy smoothing, delayed actor updates."""
 
     Config = TD3Config
+    critic: TwinCritic
+    critic_target: TwinCritic
 
     def __init__(self, config: TD3Config, ctx: BuildContext) -> None:
-        self.config = config
-        in_dim = ctx.obs_dim + ctx.goal_dim
-        act_dim = ctx.act_dim
-        low, high = ctx.action_low, ctx.action_high
-        with seeded_init(ctx):
-            self.actor = Actor(in_dim, act_dim, config.hidden, low, high)
-            self.critic = TwinCritic(in_dim, act_dim, config.hidden)
-        self.actor_target = target_copy(self.actor)
-        self.critic_target = target_copy(self.critic)
-        self.actor_opt = adam(self.actor.parameters(), config.actor_lr)
-        self.critic_opt = adam(self.critic.parameters(), config.critic_lr)
-        self._online = [*self.actor.parameters(), *self.critic.parameters()]
-        self._target = [*self.actor_target.parameters(), *self.critic_target.parameters()]
-        self._critic_params = list(self.critic.parameters())
-        self.low = torch.as_tensor(low, dtype=torch.float32)
-        self.high = torch.as_tensor(high, dtype=torch.float32)
+        super().__init__(config, ctx, TwinCritic)
+        self.low = torch.as_tensor(ctx.action_low, dtype=torch.float32)
+        self.high = torch.as_tensor(ctx.action_high, dtype=torch.float32)
         half_width = self.actor.scale
         self.noise_std = config.target_noise * half_width
         self.noise_limit = config.noise_clip * half_width
         self.generator = update_generator(ctx)
-        self._inference = NumpyActor(self.actor)
         self._actor_loss: torch.Tensor | None = None
-        self.updates = 0
-
-    def policy(self) -> NumpyActor:
-        return self._inference
-
-    def sync_inference(self) -> None:
-        self._inference.refresh(self.actor)
-
-    def target_policy(self) -> NumpyActor:
-        """The target (Polyak-averaged) actor's deterministic policy, as it is now."""
-        return NumpyActor(self.actor_target)
 
     def smoothing_noise(self, shape: tuple[int, ...]) -> torch.Tensor:
         """clip(N(0, (sigma h)^2), -c h, c h), drawn from the algorithm's own stream."""
@@ -143,22 +108,25 @@ class TD3:
     @torch.no_grad()
     def target_values(self, targets: Targets) -> torch.Tensor:
         """y = R + discount * min_i Q'_i(s_k, g, clip(mu'(s_k, g) + eps)), mean over K."""
-        ret = torch.from_numpy(targets.ret)
-        discount = torch.from_numpy(targets.discount)
-        flat = flat_bootstrap(targets.bootstrap_input)
-        action = self.actor_target(flat)
-        action = action + self.smoothing_noise(tuple(action.shape))
-        action = torch.maximum(torch.minimum(action, self.high), self.low)
-        q_next = self.critic_target.min_q(flat, action).reshape(ret.shape)
-        return mean_over_windows(ret + discount * q_next)
+        return self._target_values(Batch.of(targets))
+
+    def _target_values(self, batch: Batch) -> torch.Tensor:
+        noise = self.smoothing_noise((batch.bootstrap.shape[0], self.actor.scale.shape[0]))
+        return td3_target(
+            batch,
+            self.actor_target.with_preactivation,
+            self.critic_target.min_q,
+            noise,
+            (self.low, self.high),
+        )
 
     def update(self, targets: Targets) -> dict[str, Any]:
-        x = torch.from_numpy(targets.inputs)
-        a = torch.from_numpy(targets.actions)
-        y = self.target_values(targets)
-        q1, q2 = self.critic(x, a)
-        td = y - q1
-        critic_loss = squared_td(td, targets.weights) + squared_td(y - q2, targets.weights)
+        batch = Batch.of(targets)
+        x = batch.inputs
+        with torch.no_grad():
+            y = self._target_values(batch)
+        q1, q2 = self.critic(x, batch.actions)
+        critic_loss, td = twin_critic_loss(y, q1, q2, batch.weights)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
@@ -166,7 +134,7 @@ class TD3:
         self.updates += 1
         if self.updates % self.config.policy_delay == 0:
             with frozen(self._critic_params):
-                actor_loss = actor_objective(self.critic.q1, self.actor, x, self.config.preact_l2)
+                actor_loss = self._actor_objective(x, self.config.preact_l2)
                 self.actor_opt.zero_grad(set_to_none=True)
                 actor_loss.backward()
                 self.actor_opt.step()
@@ -174,31 +142,26 @@ class TD3:
             self._actor_loss = actor_loss.detach()
         elif self._actor_loss is None:
             with torch.no_grad():  # no actor step yet: report the objective as it stands
-                self._actor_loss = -self.critic.q1(x, self.actor(x)).mean()
+                self._actor_loss = self._actor_objective(x, 0.0)
         return {
             "critic_loss": critic_loss.detach(),
             "actor_loss": self._actor_loss,
             "td_error": td.detach(),
         }
 
-    @torch.no_grad()
-    def policy_change(self, inputs: np.ndarray) -> float:
-        """Mean |mu(s, g) - mu'(s, g)| on ``inputs``: how much the policy still changes."""
-        x = torch.from_numpy(inputs)
-        return float((self.actor(x) - self.actor_target(x)).abs().mean())
+    def _actor_objective(self, x: torch.Tensor, preact_l2: float) -> torch.Tensor:
+        """L_mu on Q_1 alone (half the work of both twins)."""
+        return actor_objective(self.critic.q1, self.actor.with_preactivation, x, preact_l2)
 
     def state_dict(self) -> dict[str, Any]:
         return {
-            **module_states(self, MODULES),
-            "updates": self.updates,
+            **super().state_dict(),
             "generator": generator_state(self.generator),
             "actor_loss": None if self._actor_loss is None else float(self._actor_loss),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        load_module_states(self, MODULES, state)
-        self.updates = int(state["updates"])
+        super().load_state_dict(state)
         set_generator_state(self.generator, state["generator"])
         loss = state["actor_loss"]
         self._actor_loss = None if loss is None else torch.tensor(loss, dtype=torch.float32)
-        self.sync_inference()
