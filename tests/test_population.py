@@ -50,7 +50,7 @@ def random_targets(
     )
 
 
-def networks(algo: DDPG | TD3) -> list[torch.Tensor]:
+def networks(algo: DDPG | TD3 | SAC) -> list[torch.Tensor]:
     return [
         p.detach().clone()
         for name in ("actor", "critic", "actor_target", "critic_target")
@@ -315,6 +315,53 @@ def test_each_sac_member_gets_its_single_runs_update(config, windows, per) -> No
         np.testing.assert_allclose(b.numpy(), a.numpy(), rtol=0, atol=1e-6)
 
 
+KINDS = {
+    "ddpg": (DDPG, DDPGConfig(hidden=[16, 16])),
+    "td3": (TD3, TD3Config(hidden=[16, 16])),
+    "sac": (SAC, SACConfig(hidden=[16, 16])),
+}
+
+
+def member_state(algo) -> list[torch.Tensor]:
+    """Every tensor of a member's state: networks, targets, Adam moments, random streams."""
+    state = algo.state_dict()
+    tensors = [v for v in state.values() if isinstance(v, torch.Tensor)]
+    for opt in ("actor_opt", "critic_opt"):
+        for moments in state[opt]["state"].values():
+            tensors += list(moments.values())
+    return tensors + networks(algo)
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
+def test_a_stopped_member_with_nan_in_its_rows_changes_no_other_members_numbers(algo) -> None:
+    """Member 1's critic goes NaN and it stops after round 3, as a run whose losses went
+    non-finite does in a population: members 0 and 2 end bit for bit where they end beside a
+    member 1 that goes on (the masked Adam step is the unmasked one's arithmetic)."""
+    kind, config = KINDS[algo]
+    ends = []
+    for broken in (False, True):
+        members = [kind(config, member_ctx(seed)) for seed in range(3)]
+        population = stacked_population(members)
+        rng = np.random.default_rng(4)
+        for round_ in range(8):
+            batches = [random_targets(rng, 16, per=True) for _ in range(3)]
+            if broken and round_ == 2:
+                with torch.no_grad():
+                    rows = population.critic.member_rows(1)
+                    population.critic.weights[-1][rows] = float("nan")
+            if broken and round_ > 2:
+                batches[1] = None
+            stats = population.update(batches)
+            assert all(torch.isfinite(stats[k]["critic_loss"]) for k in (0, 2))
+        population.write_back()
+        ends.append(members)
+    clean, nan = ends
+    assert not all(torch.isfinite(p).all() for p in nan[1].critic.parameters())
+    for k in (0, 2):
+        for a, b in zip(member_state(clean[k]), member_state(nan[k]), strict=True):
+            assert torch.equal(a, b)
+
+
 @pytest.mark.skipif(
     platform.system() != "Linux" or platform.libc_ver()[0] != "glibc", reason="glibc only"
 )
@@ -331,12 +378,7 @@ def test_the_stacked_update_keeps_every_tensor_on_its_device(algo):
     """--device cuda moves the stacked networks, Adam and batches to the GPU. On the meta
     device (shapes, no data) any tensor left on the CPU raises, so this checks the placement
     without a GPU: members with Adam states already, a masked member, TD3's and SAC's draws."""
-    kinds = {
-        "ddpg": (DDPG, DDPGConfig(hidden=[16, 16])),
-        "td3": (TD3, TD3Config(hidden=[16, 16])),
-        "sac": (SAC, SACConfig(hidden=[16, 16])),
-    }
-    kind, config = kinds[algo]
+    kind, config = KINDS[algo]
     members = [kind(config, member_ctx(seed)) for seed in range(3)]
     for member in members:  # Adam states to carry over
         member.update(random_targets(np.random.default_rng(0), 16))

@@ -14,7 +14,6 @@ from etgl_cli.cli import app
 from etgl_cli.config import parse_set, resolve
 from etgl_cli.errors import UserError
 from etgl_cli.population import Population, parse_seeds
-from etgl_cli.run_folder import NonFiniteError
 from etgl_cli.rundir import read_status
 
 runner = CliRunner()
@@ -67,24 +66,45 @@ def test_each_member_is_the_single_run_of_its_seed_up_to_float_order(tmp_path: P
     assert int(rows(tmp_path / "pop" / "s2" / "metrics.csv")[-1]["frames"]) >= 3500
 
 
-def test_a_member_whose_losses_go_non_finite_stops_alone(tmp_path: Path, monkeypatch) -> None:
+CLOCK_COLUMNS = {"wall_s", "fps"}  # what a run's CSVs measure of the machine, not the run
+
+
+def run_numbers(run_dir: Path) -> dict[str, list[dict[str, str]]]:
+    """Every number a run wrote (episodes, metrics), the clock's left out."""
+    return {
+        name: [
+            {k: v for k, v in row.items() if k not in CLOCK_COLUMNS} for row in rows(run_dir / name)
+        ]
+        for name in ("episodes.csv", "metrics.csv")
+    }
+
+
+def test_a_member_whose_losses_go_non_finite_stops_alone(tmp_path: Path) -> None:
+    """A real NaN in member 1's stacked critic: its losses go NaN and it stops (failed),
+    while members 0 and 2 write the numbers of a population without the NaN, bit for bit
+    (nothing of member 1's crosses into theirs: not through the batched matmuls, the summed
+    loss, the masked Adam step nor the masked soft update once member 1 is stopped)."""
     config = resolve(
         set_data=parse_set([*SETS, "schedule.frames=2000"]), flag_data={"preset": "ddpg"}
     )
-    dirs = [tmp_path / f"s{seed}" for seed in (0, 1, 2)]
+    clean_dirs = [tmp_path / "clean" / f"s{seed}" for seed in (0, 1, 2)]
+    Population.start(config, [0, 1, 2], clean_dirs).run()
+    dirs = [tmp_path / "nan" / f"s{seed}" for seed in (0, 1, 2)]
     population = Population.start(config, [0, 1, 2], dirs)
-    broken = population.trials[1]
-
-    def nan(self=broken):
-        raise NonFiniteError("The critic_loss became non-finite (NaN or inf) in a test.")
-
-    monkeypatch.setattr(broken, "_check_losses", nan)
+    critic = population.stacked.critic
+    with torch.no_grad():  # member 1's rows of the critic's output layer
+        critic.weights[-1][critic.member_rows(1)] = float("nan")
     results = population.run()
     assert [r.run_dir for r in results] == [dirs[0], dirs[2]]  # the others went on
-    assert (read_status(dirs[1]) or {})["status"] == "failed"
+    status = read_status(dirs[1]) or {}
+    assert status["status"] == "failed" and "non-finite" in status["error"], status
     assert list(population.failed) == [dirs[1]]
-    for run_dir in (dirs[0], dirs[2]):
+    for run_dir, clean in ((dirs[0], clean_dirs[0]), (dirs[2], clean_dirs[2])):
         assert (read_status(run_dir) or {})["status"] == "finished"
+        assert run_numbers(run_dir) == run_numbers(clean)
+    # member 1 stopped in its first update phase, after its warm-up's episodes
+    warmup = run_numbers(dirs[1])["episodes.csv"]
+    assert warmup and warmup == run_numbers(clean_dirs[1])["episodes.csv"][: len(warmup)]
 
 
 def test_bad_populations_are_refused_with_one_paragraph(tmp_path: Path, monkeypatch) -> None:

@@ -185,21 +185,25 @@ class MaskedAdam:
         moments = zip(self.params, grads, self.exp_avg, self.exp_avg_sq, buffers, strict=True)
         for p, g, m, v, (denom, delta) in moments:
             shape = (-1,) + (1,) * (p.dim() - 1)
-            step_size = step_sizes.view(shape)
-            if every:  # (the same operations, in the same order, as below; in place)
-                m.lerp_(g, 1 - beta1)
-                v.mul_(beta2).addcmul_(g, g, value=1 - beta2)
-                torch.sqrt(v, out=denom)
-                denom.div_(correction2_sqrt.view(shape)).add_(ADAM_EPS)
-                torch.mul(m, step_size, out=delta)
-                p.sub_(delta.div_(denom))
+            # torch.optim.Adam's operations, in its order: in place when every member steps;
+            # else on copies, kept for the members in the mask alone, so a masked member
+            # (or a NaN in its rows) changes no other member's numbers, not even a bit
+            if every:
+                new_m, new_v = m.lerp_(g, 1 - beta1), v.mul_(beta2).addcmul_(g, g, value=1 - beta2)
+            else:
+                new_m, new_v = m.lerp(g, 1 - beta1), (v * beta2).addcmul_(g, g, value=1 - beta2)
+            torch.sqrt(new_v, out=denom)
+            denom.div_(correction2_sqrt.view(shape)).add_(ADAM_EPS)
+            torch.mul(new_m, step_sizes.view(shape), out=delta)
+            delta.div_(denom)
+            if every:
+                p.sub_(delta)
                 continue
             assert row_mask is not None
             on = row_mask.view(shape)
-            m.copy_(torch.where(on, m.lerp(g, 1 - beta1), m))
-            v.copy_(torch.where(on, v * beta2 + (1 - beta2) * g * g, v))
-            denom = v.sqrt() / correction2_sqrt.view(shape) + ADAM_EPS
-            p.sub_(torch.where(on, step_size * m / denom, torch.zeros_like(p)))
+            m.copy_(torch.where(on, new_m, m))
+            v.copy_(torch.where(on, new_v, v))
+            p.sub_(delta.masked_fill_(~on, 0.0))
 
 
 @torch.no_grad()
