@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from test_population import member_ctx, random_targets
 from torch.nn import functional as F
 
-from conftest import context_for
 from etgl_cli.algorithms.ddpg import DDPG, DDPGConfig
 from etgl_cli.algorithms.sac import SAC, SACConfig
 from etgl_cli.algorithms.td3 import TD3, TD3Config
@@ -37,26 +37,6 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
-
-
-def box_ctx(seed: int):
-    box = {
-        "action_low": np.array([-1.0, -0.25], np.float32),
-        "action_high": np.array([1.0, 0.25], np.float32),
-    }
-    return context_for(seed, obs_dim=4, **box)
-
-
-def batch(rng: np.random.Generator, windows: int | None, per: bool, n: int = 32) -> Targets:
-    shape = (n,) if windows is None else (n, windows)
-    return Targets(
-        inputs=rng.standard_normal((n, 6)).astype(np.float32),
-        actions=rng.uniform(-1, 1, (n, 2)).astype(np.float32),
-        ret=rng.standard_normal(shape).astype(np.float32),
-        discount=rng.choice([0.0, 0.9], shape).astype(np.float32),
-        bootstrap_input=rng.standard_normal((*shape, 6)).astype(np.float32),
-        weights=rng.uniform(0.1, 1.0, n).astype(np.float32) if per else None,
-    )
 
 
 # --------------------------------------------------------------------------- the reference
@@ -236,12 +216,12 @@ CASES = [
 @pytest.mark.parametrize(("windows", "per"), [(None, False), (None, True), (3, True)])
 @pytest.mark.parametrize(("kind", "config_cls", "options"), CASES)
 def test_an_update_is_its_docstrings_formulas_bit_for_bit(kind, config_cls, options, windows, per):
-    algo = kind(config_cls(hidden=[32, 32], **options), box_ctx(3))
+    algo = kind(config_cls(hidden=[32, 32], **options), member_ctx(3))
     reference = copy.deepcopy(algo)
     td3_state: dict[str, Any] = {"updates": 0, "actor_loss": None}
     rng = np.random.default_rng(5)
     for i in range(UPDATES):
-        t = batch(rng, windows, per)
+        t = random_targets(rng, 32, windows, per)
         got = algo.update(t)
         if kind is DDPG:
             expected = ddpg_reference(reference, t)

@@ -112,14 +112,18 @@ class _StackedActorCritic:
         self.critic_opt.step(torch.autograd.grad(loss.sum(), self.critic.params()), mask)
         return loss, td
 
-    def _begin(self, targets: Sequence[Targets | None]) -> tuple[torch.Tensor, Batch] | None:
-        """The members' mask and stacked batch; None when no member updates."""
+    def update(self, targets: Sequence[Targets | None]) -> Stats:
+        """One update of every member with targets (None: the member does not update)."""
         if len(targets) != len(self.members):
             raise ValueError(f"{len(targets)} target batches for {len(self.members)} members")
         mask = torch.tensor([t is not None for t in targets])  # (on the CPU: it steers Python)
         if not bool(mask.any()):
-            return None
-        return mask, _stack(targets, self.device)
+            return [None] * len(targets)
+        return self._update(targets, mask, _stack(targets, self.device))
+
+    def _update(self, targets: Sequence[Targets | None], mask: torch.Tensor, batch: Batch) -> Stats:
+        """The update of the members in ``mask`` on their stacked ``batch``."""
+        raise NotImplementedError
 
     def _count_updates(self, mask: torch.Tensor) -> None:
         for k in torch.nonzero(mask).flatten().tolist():
@@ -172,12 +176,7 @@ class PopulationDDPG(_StackedActorCritic):
     def _q(self, net: StackedNet, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         return net.forward(torch.cat([x, a], dim=-1)).squeeze(-1)
 
-    def update(self, targets: Sequence[Targets | None]) -> Stats:
-        """One update of every member with targets (None: the member does not update)."""
-        begun = self._begin(targets)
-        if begun is None:
-            return [None] * len(targets)
-        mask, batch = begun
+    def _update(self, targets: Sequence[Targets | None], mask: torch.Tensor, batch: Batch) -> Stats:
         actor_first = self.config.update_order == "actor-first"
         if actor_first:
             actor_loss = self._actor_step(batch.inputs, mask)
@@ -225,12 +224,7 @@ class PopulationTD3(_StackedActorCritic):
     def _q1(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         return self._twin_q(self.critic, x, a)[:, 0]
 
-    def update(self, targets: Sequence[Targets | None]) -> Stats:
-        """One update of every member with targets (None: the member does not update)."""
-        begun = self._begin(targets)
-        if begun is None:
-            return [None] * len(targets)
-        mask, batch = begun
+    def _update(self, targets: Sequence[Targets | None], mask: torch.Tensor, batch: Batch) -> Stats:
         with torch.no_grad():
             y = td3_target(
                 batch,
@@ -308,12 +302,7 @@ class PopulationSAC(_StackedActorCritic):
         """Each updating member's standard normals from its own stream (as its single run)."""
         return self._draws(targets, lambda m: m._xi(rows), (rows, self.act_dim))
 
-    def update(self, targets: Sequence[Targets | None]) -> Stats:
-        """One update of every member with targets (None: the member does not update)."""
-        begun = self._begin(targets)
-        if begun is None:
-            return [None] * len(targets)
-        mask, batch = begun
+    def _update(self, targets: Sequence[Targets | None], mask: torch.Tensor, batch: Batch) -> Stats:
         x = batch.inputs
         log_alpha = self.log_alpha.weights[0]
         alpha = log_alpha.detach().exp()[:, None]
