@@ -30,7 +30,7 @@ from pydantic import (
 )
 
 from etgl_cli import registry
-from etgl_cli.errors import UserError, did_you_mean
+from etgl_cli.errors import UserError, cut_for_message, did_you_mean
 from etgl_cli.numerics import NUMERICS_TEXT, NumericsName
 
 # Section of the run config -> registry kind that names its strategies.
@@ -46,6 +46,7 @@ SECTIONS: dict[str, str] = {
 MAX_BATCH_SIZE = 65_536
 MAX_LAYER_WIDTH = 4096
 MAX_HIDDEN_LAYERS = 8
+MAX_TORCH_THREADS = 256  # a fixed cap, not this machine's cores: a run resumes elsewhere
 MAX_HIDDEN_WEIGHTS = 2 * MAX_LAYER_WIDTH * MAX_LAYER_WIDTH
 """Weights between hidden layers: two 4096 x 4096 layers, about 1.5 GB once the networks,
 their target copies, gradients and Adam's moments are counted (~11 floats a weight)."""
@@ -211,7 +212,13 @@ class RunConfig(ConfigModel):
         default_factory=CoverageConfig,
         description="Coverage (thesis 5.3): visits K per cell, optionally scaled by frames.",
     )
-    torch_threads: int = Field(1, ge=1, description="Torch threads per process.")
+    torch_threads: int = Field(
+        1,
+        ge=1,
+        le=MAX_TORCH_THREADS,
+        description=f"Torch threads per process (at most {MAX_TORCH_THREADS}: past a few, "
+        "more threads only slow the small networks down; a sweep runs one per trial).",
+    )
     numerics: NumericsName = Field("native", description=NUMERICS_TEXT)
     tensorboard: bool = Field(False, description="Also write TensorBoard event files.")
     track: list[Literal["wandb", "mlflow"]] = Field(
@@ -299,19 +306,10 @@ def _key_path(loc: tuple[Any, ...]) -> tuple[Any, ...]:
     return tuple(p for p in loc if not (isinstance(p, str) and _UNION_TAG.match(p)))
 
 
-MESSAGE_VALUE_CHARS = 80  # a value echoed in an error is cut to this (a 100 KB --set...)
-
-
 def _literal(value: Any) -> str:
     """A value as it is written in TOML (``true``, ``"5"``, ``nan``), for messages; a long
     one is cut, saying how long it was."""
     return cut_for_message(_full_literal(value))
-
-
-def cut_for_message(text: str) -> str:
-    if len(text) <= MESSAGE_VALUE_CHARS:
-        return text
-    return f"{text[: MESSAGE_VALUE_CHARS - 20]}... ({len(text):,} characters)"
 
 
 def _full_literal(value: Any) -> str:
@@ -355,7 +353,8 @@ def _type_hint(problem: dict[str, Any]) -> str:
         if isinstance(value, str) and _is_number(value):
             return " (write numbers without quotes)"
         if isinstance(value, float) and problem["type"] != "float_type":
-            return " (a whole number is written without a decimal point)"
+            example = f", e.g. {int(value)}" if value.is_integer() and abs(value) < 1e18 else ""
+            return f" (a whole number is written without a decimal point{example})"
     return ""
 
 
@@ -405,6 +404,7 @@ def _unknown_key_text(
     """An unknown key: the keys its table knows, or the strategies of that kind that take it."""
     field = str(path[-1])
     owner, where = _owner(model, path[:-1]), ".".join(str(p) for p in (prefix, *path[:-1]) if p)
+    where = cut_for_message(where)
     known = sorted(owner.model_fields)
     others = _strategies_with(strategy, field) if len(path) == 1 else []
     if strategy and others:
@@ -444,6 +444,7 @@ def _explain(
         key = prefix
         for part in path:  # algo.hidden[0]
             key = f"{key}[{part}]" if isinstance(part, int) else f"{key}.{part}" if key else part
+        key = cut_for_message(key)
         first = problems[0]
         value = first.get("input")
         if first["type"] == "extra_forbidden":
@@ -522,12 +523,15 @@ class _YamlLoader(yaml.SafeLoader):
     and refusing a key given twice in one mapping (PyYAML keeps the last silently).
 
     YAML 1.1, which PyYAML follows, needs a dot in a float (``1.0e-4``); a string would now
-    be refused where a number is meant, since config types are strict.
+    be refused where a number is meant, since config types are strict. Merge keys
+    (``<<: *defaults``) work as in YAML 1.1: a key of the mapping itself wins over a merged one.
     """
 
     def construct_mapping(self, node: Any, deep: bool = False) -> dict[Any, Any]:
         seen: set[Any] = set()
         for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue  # merged by SafeLoader below (its keys may repeat this mapping's)
             key = self.construct_object(key_node, deep=deep)
             if key in seen:
                 raise DuplicateKey(
@@ -569,8 +573,19 @@ def parse_set(assignments: list[str]) -> dict[str, Any]:
     return out
 
 
+# ``1e5``, ``2E+6``: digits and a non-negative exponent, no decimal point: a whole number.
+_WHOLE_EXPONENT = re.compile(r"^[+-]?[0-9][0-9_]*[eE]\+?([0-9]+)$")
+
+
 def parse_value(raw: str) -> Any:
-    """``3`` -> 3, ``0.5`` -> 0.5, ``true`` -> True, ``[1, 2]`` -> [1, 2], else the string."""
+    """``3`` -> 3, ``0.5`` -> 0.5, ``true`` -> True, ``[1, 2]`` -> [1, 2], else the string.
+    ``1e5`` is the whole number 100000 (TOML reads it as a float, which a count refuses); a
+    number field takes it either way."""
+    whole = _WHOLE_EXPONENT.match(raw)
+    if whole and int(whole.group(1)) <= 308:  # past 1e308 it is inf, refused as not finite
+        from decimal import Decimal
+
+        return int(Decimal(raw.replace("_", "")))
     try:
         return tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
@@ -583,7 +598,10 @@ def set_dotted(target: dict[str, Any], key: str, value: Any) -> None:
     for part in parents:
         child = node.setdefault(part, {})
         if not isinstance(child, dict):
-            raise UserError(f"--set '{key}': '{part}' is a value, not a section.")
+            raise UserError(
+                f"--set '{cut_for_message(key)}': '{cut_for_message(part)}' is a value, not a "
+                "section."
+            )
         node = child
     node[leaf] = value
 
@@ -641,16 +659,28 @@ def _refuse_unknown_top_level(keys: set[str]) -> None:
     if unknown:
         key = sorted(unknown)[0]
         section, dot, rest = key.partition(".")
+        shown, rest = cut_for_message(key), cut_for_message(rest)
         if dot and section in RunConfig.model_fields:  # YAML and JSON keys do not nest by dots
             raise UserError(
-                f"Unknown setting '{key}': in a YAML or JSON file a dotted key is one name, not "
-                f"a path; nest it instead ({section}: then {rest}: on the next line, indented; "
-                f'in JSON {{"{section}": {{"{rest}": ...}}}}). TOML and --set read dots as paths.'
+                f"Unknown setting '{shown}': in a YAML or JSON file a dotted key is one name, "
+                f"not a path; nest it instead ({section}: then {rest}: on the next line, "
+                f'indented; in JSON {{"{section}": {{"{rest}": ...}}}}). TOML and --set read dots '
+                "as paths."
             )
         raise UserError(
-            f"Unknown setting '{key}'.{did_you_mean(key, RunConfig.model_fields)} "
+            f"Unknown setting '{shown}'.{did_you_mean(key, RunConfig.model_fields)} "
             f"Top-level settings: {', '.join(RunConfig.model_fields)}."
         )
+
+
+def validate_config(data: dict[str, Any]) -> RunConfig:
+    """A whole config (a run folder's config.toml) as a ``RunConfig``, or ``UserError`` in
+    one paragraph (an unknown table, a bad value), as for a config built from flags."""
+    _refuse_unknown_top_level(set(data))
+    try:
+        return RunConfig.model_validate(data)
+    except ValidationError as err:
+        raise UserError(_explain(err, "", RunConfig)) from None
 
 
 def resolve(
@@ -758,14 +788,23 @@ def _inapplicable(section: str, key: str, other: str, allowed: list[Any], now: A
     )
 
 
-def parse_track(text: str) -> list[str]:
-    """``--track wandb,mlflow,tensorboard`` -> the names, each known, none twice."""
+def parse_track(text: str, resuming: bool = False) -> list[str]:
+    """``--track wandb,mlflow,tensorboard`` -> the names, each known, none twice. No name at
+    all (``--track ""``) means untracked: refused on a new run (leave --track out), taken by
+    ``--resume`` (continue without the run's trackers)."""
     known = ("tensorboard", "wandb", "mlflow")
     names = [part.strip().lower() for part in text.split(",") if part.strip()]
+    if not names and not resuming:
+        raise UserError(
+            f"--track '{cut_for_message(text)}' names no tracker; leave --track out to train "
+            "without one, or name them (e.g. --track wandb,mlflow). With --resume, --track '' "
+            "continues a tracked run without its trackers."
+        )
     for name in names:
         if name not in known:
             raise UserError(
-                f"--track '{text}': '{name}' is not a tracker; use any of {', '.join(known)}, "
+                f"--track '{cut_for_message(text)}': '{cut_for_message(name)}' is not a "
+                f"tracker; use any of {', '.join(known)}, "
                 "comma-separated (e.g. --track wandb,mlflow)."
             )
     return list(dict.fromkeys(names))

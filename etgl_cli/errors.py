@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import difflib
 import os
+import sys
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -23,10 +24,36 @@ class UserError(Exception):
     """
 
 
-def did_you_mean(word: str, choices: Iterable[str], cutoff: float = 0.5) -> str:
-    """`` Did you mean 'x'?`` for the nearest choice (similarity >= ``cutoff``), or ""."""
-    close = difflib.get_close_matches(word, list(choices), n=1, cutoff=cutoff)
+MESSAGE_VALUE_CHARS = 80  # a value echoed in an error is cut to this (a 100 KB --set...)
+
+
+def cut_for_message(text: str) -> str:
+    """A user's value as a message echoes it: at most ``MESSAGE_VALUE_CHARS`` characters, a
+    longer one cut, saying how long it was."""
+    if len(text) <= MESSAGE_VALUE_CHARS:
+        return text
+    return f"{text[: MESSAGE_VALUE_CHARS - 20]}... ({len(text):,} characters)"
+
+
+def did_you_mean(
+    word: str, choices: Iterable[str], cutoff: float = 0.5, prefer: str | None = None
+) -> str:
+    """`` Did you mean 'x'?`` for the likeliest choice, or "": a choice that ``word`` begins
+    (``prefer``, a default, first among them, then the shortest), else the most similar one
+    (similarity >= ``cutoff``)."""
+    options = list(choices)
+    starts = [c for c in options if c.lower().startswith(word.lower()) and c != word]
+    if len(word) >= 2 and starts:
+        ranked = sorted(starts, key=lambda c: (c != prefer, len(c), options.index(c)))
+        return f" Did you mean '{ranked[0]}'?"
+    close = difflib.get_close_matches(word, options, n=1, cutoff=cutoff)
     return f" Did you mean '{close[0]}'?" if close else ""
+
+
+def warn(message: str) -> None:
+    """One ``warning:`` paragraph on stderr: something the user should know that does not
+    stop the work (a tracker that dropped out, a damaged index rebuilt)."""
+    print(f"warning: {message}", file=sys.stderr, flush=True)
 
 
 def memory_limit() -> int | None:

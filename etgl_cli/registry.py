@@ -16,7 +16,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from etgl_cli.errors import UserError, did_you_mean
+from etgl_cli.errors import UserError, cut_for_message, did_you_mean
 
 KINDS: dict[str, str] = {
     "envs": "environment",
@@ -80,18 +80,19 @@ def _family_member(name: str) -> Entry:
     family, ident = env_family(name) or ("", "")
     families = [n for n in names("envs") if is_family(get("envs", n).obj)]
     known = ", ".join(f"{f}:ID" for f in families) or "none"
+    shown = cut_for_message(name)
     if family not in _entry_points("envs"):
         raise UserError(
-            f"Environment '{name}' names an env of the family '{family}', which no installed "
-            f"plugin registers; families: {known}."
+            f"Environment '{shown}' names an env of the family '{cut_for_message(family)}', "
+            f"which no installed plugin registers; families: {known}."
         )
     if not is_family(get("envs", family).obj):
         raise UserError(
-            f"Environment '{name}': '{family}' is one environment, not a family of them "
+            f"Environment '{shown}': '{family}' is one environment, not a family of them "
             f"(FAMILY:ID); use --env {family}, or one of the families: {known}."
         )
     if not ident:
-        raise UserError(f"Environment '{name}' names no env of its family; write {family}:ID.")
+        raise UserError(f"Environment '{shown}' names no env of its family; write {family}:ID.")
     return Entry("envs", name, get("envs", family).obj)
 
 
@@ -103,8 +104,9 @@ def get(kind: str, name: str) -> Entry:
     available = _entry_points(kind)
     if name not in available:
         choices = ", ".join(names(kind)) or "(none registered)"
+        hint = did_you_mean(name, names(kind), prefer=_default_of(kind))
         raise UserError(
-            f"Unknown {KINDS[kind]} '{name}'.{did_you_mean(name, available)} "
+            f"Unknown {KINDS[kind]} '{cut_for_message(name)}'.{hint} "
             f"Registered {KINDS[kind]}s: {choices}."
         )
     try:
@@ -115,6 +117,17 @@ def get(kind: str, name: str) -> Entry:
             "(see the README's optional extras) or pick another one."
         ) from err
     return Entry(kind, name, obj)
+
+
+def _default_of(kind: str) -> str | None:
+    """The plugins' default of ``kind`` where they declare one (presets, envs): the likeliest
+    meaning of a name it begins."""
+    if kind not in ("presets", "envs"):
+        return None
+    try:
+        return default(kind.removesuffix("s"))
+    except UserError:
+        return None
 
 
 @cache

@@ -125,16 +125,15 @@ def read_summary(run_dir: Path) -> dict[str, Any] | None:
 
 def load_run_config(run_dir: Path) -> RunConfig:
     """The config a run folder was started with (its ``config.toml``)."""
-    from etgl_cli.config import load_config_file
+    from etgl_cli.config import load_config_file, validate_config
 
     path = run_dir / "config.toml"
     if not path.is_file():
         raise UserError(f"'{run_dir}' holds no config.toml, so it is not an etgl run folder.")
+    data = load_config_file(path)
     try:
-        return RunConfig.model_validate(load_config_file(path))
-    except Exception as err:  # pydantic's error, or a strategy that is no longer installed
-        if isinstance(err, UserError):
-            raise
+        return validate_config(data)
+    except UserError as err:  # an edit, or a strategy that is no longer installed
         raise UserError(f"'{path}' no longer validates: {err}") from None
 
 

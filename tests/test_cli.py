@@ -221,3 +221,22 @@ def test_update_scale_frames_ties_updates_to_stored_frames(tmp_path):
     updates = torch.load(out / "checkpoint.pt", weights_only=False)["loop"]["updates"]
     assert updates == (2 * sum(after_warmup)) // 100
     assert updates < 2 * len(after_warmup)
+
+
+def test_a_name_a_preset_begins_suggests_the_default_preset_first():
+    result = invoke("train", "--preset", "etgl", "--print-config")
+    assert result.exit_code == 2 and "Did you mean 'etgl-model'?" in result.output
+    shorter = invoke("train", "--preset", "ddpg-h", "--print-config")
+    assert "Did you mean 'ddpg-her'?" in shorter.output
+
+
+def test_an_unknown_table_in_a_runs_config_on_resume_is_one_paragraph(tmp_path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    config = invoke("train", "--env", "wallmaze", "--preset", "ddpg", "--print-config")
+    (run_dir / "config.toml").write_text(config.output + "\n[bogus]\nx = 1\n")
+    result = invoke("train", "--resume", str(run_dir))
+    assert result.exit_code == 2, result.output
+    text = " ".join(result.output.split())
+    assert "config.toml' no longer validates: Unknown setting 'bogus'." in text
+    assert "pydantic" not in text and "\n\n" not in result.output.strip()

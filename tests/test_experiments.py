@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 import shutil
 import subprocess
 from html.parser import HTMLParser
@@ -975,3 +976,15 @@ def test_a_sweeps_device_is_refused_where_it_cannot_apply(tmp_path: Path, monkey
     monkeypatch.setattr("etgl_cli.population.run_or_resume_population", population_run)
     run_unit(unit)
     assert seen == {"device": "cuda"}
+
+
+@pytest.mark.parametrize("name", ["../evil", "..-evil", ".hidden", "-x", "+=y", "_a"])
+def test_a_refused_variant_name_suggests_one_that_is_accepted(tmp_path: Path, name: str) -> None:
+    path = tmp_path / "variants.toml"
+    path.write_text(f'["{name}"]\nexplorer.budget = 3\n')
+    with pytest.raises(UserError) as refused:
+        cmp.load_variants(path, "wallmaze")
+    found = re.search(r"\(e\.g\. '([^']+)'\)", str(refused.value))
+    assert found is not None, str(refused.value)
+    path.write_text(f'["{found.group(1)}"]\nexplorer.budget = 3\n')
+    assert found.group(1) in cmp.load_variants(path, "wallmaze")  # no endless loop

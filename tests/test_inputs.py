@@ -440,3 +440,54 @@ def test_a_dotted_key_in_yaml_says_yaml_needs_nesting(tmp_path, monkeypatch):
     path.write_text("schedule.batch_size: 64\n")
     message = refused(tmp_path, monkeypatch, "--config", str(path), *FAST)
     assert "'schedule.batch_size'" in message and "nest it instead" in message
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--set", "algo.name=" + "x" * 100_000],
+        ["--env", "y" * 100_000],
+        ["--env", "gym:" + "y" * 100_000],
+        ["--env", "z" * 100_000 + ":ID"],
+        ["--set", "k" * 100_000 + "=1"],
+        ["--set", "schedule." + "k" * 100_000 + "=1"],
+        ["--track", "w" * 100_000],
+    ],
+    ids=["algo-name", "env", "gym-id", "env-family", "key", "nested-key", "tracker"],
+)
+def test_a_huge_name_or_key_is_cut_in_the_error(tmp_path, monkeypatch, args):
+    message = refused(tmp_path, monkeypatch, *args, *FAST)
+    assert len(message) < 800 and "characters)" in message, message[:1000]
+
+
+def test_torch_threads_is_bounded_and_an_empty_track_is_refused(tmp_path, monkeypatch):
+    message = refused(tmp_path, monkeypatch, "--set", "torch_threads=10000", *FAST)
+    assert "'torch_threads' = 10000: Input should be less than or equal to 256" in message
+    message = refused(tmp_path, monkeypatch, "--track", "", *FAST)
+    assert "--track '' names no tracker; leave --track out" in message
+
+
+def test_an_exponent_without_a_point_is_a_whole_number():
+    printed = runner.invoke(
+        app, ["train", "--set", "schedule.frames=1e5", "--set", "gamma=1e0", "--print-config"]
+    )
+    assert printed.exit_code == 0, printed.output
+    config = tomllib.loads(printed.output)
+    assert config["schedule"]["frames"] == 100_000 and config["gamma"] == 1.0
+    point = runner.invoke(app, ["train", "--set", "schedule.frames=1.5e5", "--print-config"])
+    assert point.exit_code == 2
+    assert "without a decimal point, e.g. 150000" in " ".join(point.output.split())
+
+
+def test_yaml_merge_keys_are_read(tmp_path, monkeypatch):
+    path = tmp_path / "c.yaml"
+    path.write_text(
+        "algo: &net\n  name: ddpg\n  hidden: [32, 32]\n"
+        "schedule:\n  <<: {warmup: 100, eval_every: 300}\n  eval_every: 600\n  frames: 900\n"
+    )
+    printed = runner.invoke(app, ["train", "--config", str(path), "--print-config"])
+    assert printed.exit_code == 0, printed.output
+    schedule = tomllib.loads(printed.output)["schedule"]
+    assert (schedule["warmup"], schedule["eval_every"], schedule["frames"]) == (100, 600, 900)
+    path.write_text("schedule:\n  <<: {warmup: 100}\n  frames: 900\n  frames: 300\n")
+    assert "'frames' is given twice" in refused(tmp_path, monkeypatch, "--config", str(path))

@@ -239,7 +239,12 @@ def test_a_trial_that_raises_does_not_stop_the_sweep(
     saved = (out / "errors" / "ddpg_s0.txt").read_text()
     assert saved.startswith("RuntimeError: boom in the trial") and "Traceback" in saved
     assert report_outcome(result, console) == 1
-    assert "failed trials (1 of 2)" in output(console)
+    footer = " ".join(output(console).split())
+    assert "failed trials (1 of 2)" in footer
+    # What rerunning does (trial.open_trial), agreeing with an unresumable trial's error.
+    assert "reruns the failed trials" not in footer
+    assert "resumes each failed one from its last good checkpoint" in footer
+    assert "a trial whose error says to remove its folder starts over once" in footer
 
 
 def _command_app(trials: list[TrialSpec]) -> typer.Typer:

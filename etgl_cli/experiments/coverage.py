@@ -140,7 +140,7 @@ def parse_budgets(text: str, trials_per_budget: int = 1, frames: int | None = No
 def _check_size(raw: str, count: int, per_budget: int, frames: int | None, hint: str) -> None:
     if count <= MAX_BUDGETS:
         return
-    from etgl_cli.config import cut_for_message  # not at import: --help stays light
+    from etgl_cli.errors import cut_for_message
 
     trials = count * per_budget
     cost = (

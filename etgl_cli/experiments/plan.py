@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from etgl_cli.errors import UserError, did_you_mean
+from etgl_cli.errors import UserError, cut_for_message, did_you_mean
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -173,17 +173,25 @@ def _check_variant_name(name: str, earlier: dict[str, Method], where: str) -> No
     characters only, and unlike any earlier variant's but in case."""
     from etgl_cli.experiments.sweep import trial_id
 
-    ident = trial_id(name)
+    # The folder-safe form, from its first letter or digit: itself a valid name ('../evil'
+    # suggests 'evil', never '..-evil', which would be refused in turn).
+    folder = trial_id(name)
+    ident = re.sub(r"^[^A-Za-z0-9]+", "", folder)
     if not ident or len(ident) > MAX_NAME:
         raise UserError(
             f"{where}: the name cannot name the trials' folders; give it a letter or digit "
             f"and at most {MAX_NAME} characters (e.g. etgl-n40)."
         )
     if not VARIANT_NAME.match(name):
+        shown = cut_for_message(name)
+        named = (
+            f"would be named '{folder}_s0' and so on, not after '{shown}'"
+            if folder == ident
+            else f"cannot be named after '{shown}'"
+        )
         raise UserError(
-            f"{where}: its trials' folders would be named '{ident}_s0' and so on, not "
-            f"after '{name}'; name variants with letters, digits and . _ + = - only, "
-            f"starting with a letter or digit (e.g. '{ident}')."
+            f"{where}: its trials' folders {named}; name variants with letters, digits and "
+            f". _ + = - only, starting with a letter or digit (e.g. '{ident}')."
         )
     same_folder = next((other for other in earlier if other.lower() == name.lower()), None)
     if same_folder is not None:

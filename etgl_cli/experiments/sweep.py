@@ -728,6 +728,15 @@ def _duration(seconds: float) -> str:
 # --------------------------------------------------------------------------- reporting
 
 
+RERUN_FAILED = (
+    "Rerunning the same command keeps the finished trials and resumes each failed one from its "
+    "last good checkpoint (one without a checkpoint starts over), so a failure its config "
+    "causes (a non-finite loss) comes back; a trial whose error says to remove its folder "
+    "starts over once that folder is removed."
+)
+"""What rerunning a sweep does to its failed trials (``trial.open_trial``), for its footer."""
+
+
 def print_failures(result: SweepResult, console: Console) -> None:
     """The failed trials as a table: id, the error's first line, the trial's folder."""
     from rich.table import Table
@@ -743,8 +752,7 @@ def print_failures(result: SweepResult, console: Console) -> None:
         table.add_row(outcome.id, Text(outcome.error_line), Text(str(outcome.run_dir)))
     console.print(table)
     console.print(
-        f"Full errors: {result.out / ERRORS_DIR}/<trial>.txt. Rerunning the same command "
-        "reruns the failed trials and keeps the finished ones.",
+        f"Full errors: {result.out / ERRORS_DIR}/<trial>.txt. {RERUN_FAILED}",
         markup=False,
         highlight=False,
         soft_wrap=True,

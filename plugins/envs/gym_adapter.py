@@ -61,7 +61,7 @@ from pydantic import Field, model_serializer
 
 from etgl_cli.build import env_horizon
 from etgl_cli.config import ConfigModel
-from etgl_cli.errors import UserError, did_you_mean
+from etgl_cli.errors import UserError, cut_for_message, did_you_mean
 from etgl_plugins.envs.common import checked_actions, env_config, wrapped_rgb_frame
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
@@ -378,7 +378,7 @@ def _make(env_id: str, config: GymGoalEnvConfig, render_mode: str | None) -> gym
             "The Gymnasium adapter needs an id: name the environment gym:ID "
             "(e.g. gym:PointMaze_UMaze-v3)."
         )
-    robotics_note = ""
+    robotics_note, shown = "", cut_for_message(env_id)
     if env_id not in gymnasium.registry:
         robotics_note = _import_robotics(env_id)
     if env_id not in gymnasium.registry and ":" not in env_id:  # module:ID imports itself
@@ -391,8 +391,7 @@ def _make(env_id: str, config: GymGoalEnvConfig, render_mode: str | None) -> gym
             "python -c 'import gymnasium; gymnasium.pprint_registry()'."
         )
         raise UserError(
-            f"Gymnasium has no environment '{env_id}' (asked for as 'gym:{env_id}').{hint} "
-            f"{listing}"
+            f"Gymnasium has no environment '{shown}' (asked for as 'gym:{shown}').{hint} {listing}"
         )
     options: dict[str, Any] = dict(config.kwargs)
     if render_mode is not None:  # not every env takes the argument
@@ -404,16 +403,16 @@ def _make(env_id: str, config: GymGoalEnvConfig, render_mode: str | None) -> gym
             return gymnasium.make(env_id, **options)
     except gymnasium.error.Error as err:
         raise UserError(
-            f"gymnasium.make('{env_id}') failed: {err}. {robotics_note}".rstrip()
+            f"gymnasium.make('{shown}') failed: {err}. {robotics_note}".rstrip()
         ) from None
     except TypeError as err:
         given = ", ".join(sorted(config.kwargs)) or "none"
         raise UserError(
-            f"gymnasium.make('{env_id}') rejected its arguments ({err}); the kwargs given were: "
+            f"gymnasium.make('{shown}') rejected its arguments ({err}); the kwargs given were: "
             f"{given}. Fix or drop them (--set env.kwargs.NAME=VALUE)."
         ) from None
     except Exception as err:  # anything the env's own constructor raises
-        raise UserError(build_failure(env_id, f"gymnasium.make('{env_id}')", err)) from None
+        raise UserError(build_failure(env_id, f"gymnasium.make('{shown}')", err)) from None
 
 
 @contextlib.contextmanager
@@ -443,7 +442,8 @@ def build_failure(env_id: str, stage: str, err: Exception) -> str:
         where = f" at {path}:{last.lineno} in {last.name}"
     versions = ", ".join(f"{name} {version}" for name, version in _versions().items())
     return (
-        f"Environment 'gym:{env_id}' could not be built: {stage} raised {cause}{where}. "
+        f"Environment 'gym:{cut_for_message(env_id)}' could not be built: {stage} raised "
+        f"{cause}{where}. "
         f"The env, or the package that provides it, may not work with the installed versions "
         f"({versions}); pick another env (see `etgl envs`) or install versions it supports."
     )
