@@ -5,7 +5,9 @@ lists the SHA-256 of the checkpoints written whole (the last few). Writing: the 
 temporary file (fsynced), their checksum into the ledger, then the latest becomes the previous
 and the new file the latest, each by an atomic rename; a crash or a full disk at any point
 leaves at least one checkpoint that verifies. Reading takes the latest that verifies and loads,
-saying what was wrong with any it passed over.
+saying what was wrong with any it passed over. A damaged ledger is not trusted (it would
+condemn good checkpoints): the checkpoints are verified by loading them, with a warning, and a
+resume writes the ledger anew.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from typing import Any
 
 import torch
 
-from etgl_cli.errors import UserError
+from etgl_cli.errors import UserError, warn
 from etgl_cli.rundir import atomic_write, fsync_dir
 
 CHECKPOINT = "checkpoint.pt"
@@ -37,15 +39,23 @@ def _digest(data: bytes | memoryview) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def _ledger(run_dir: Path) -> list[str] | None:
-    """The verified checksums, or None for a run written before checksums were kept."""
+def _ledger(run_dir: Path) -> tuple[list[str] | None, str | None]:
+    """The recorded checksums (None where there are none to trust: a run written before they
+    were kept, or a damaged ledger), and what is wrong with a damaged one."""
     path = run_dir / LEDGER
     try:
-        return list(json.loads(path.read_text())["sha256"])
+        digests = json.loads(path.read_text())["sha256"]
     except FileNotFoundError:
-        return None
-    except (OSError, ValueError, KeyError, TypeError):
-        return []  # a damaged ledger vouches for nothing
+        return None, None
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        return None, f"{type(err).__name__}: {str(err)[:80]}"
+    if not isinstance(digests, list) or not all(isinstance(d, str) for d in digests):
+        return None, "its sha256 entry is not a list of checksums"
+    return digests, None
+
+
+def _write_ledger(run_dir: Path, digests: list[str]) -> None:
+    atomic_write(run_dir / LEDGER, json.dumps({"sha256": digests[-KEEP_DIGESTS:]}, indent=1))
 
 
 def write_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
@@ -58,8 +68,7 @@ def write_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        digests = [*(_ledger(run_dir) or []), _digest(data)][-KEEP_DIGESTS:]
-        atomic_write(run_dir / LEDGER, json.dumps({"sha256": digests}, indent=1))
+        _write_ledger(run_dir, [*(_ledger(run_dir)[0] or []), _digest(data)])
         if (run_dir / CHECKPOINT).exists():
             os.replace(run_dir / CHECKPOINT, run_dir / PREVIOUS)
         os.replace(tmp, run_dir / CHECKPOINT)
@@ -76,35 +85,67 @@ class LoadedCheckpoint:
     passed_over: list[str]  # what was wrong with the newer ones, if any
 
 
+def _verified(
+    run_dir: Path, name: str, ledger: list[str] | None
+) -> tuple[dict[str, Any], str] | str:
+    """The checkpoint ``name`` as a state and its checksum, or what is wrong with it."""
+    path = run_dir / name
+    if not path.is_file():
+        return f"{name} is missing"
+    data = path.read_bytes()
+    if not data:
+        return f"{name} is empty (0 bytes)"
+    digest = _digest(data)
+    if ledger is not None and digest not in ledger:
+        return (
+            f"{name} ({len(data):,} bytes) does not match the checksum recorded when it "
+            "was written: it was cut short or changed"
+        )
+    try:
+        state = torch.load(io.BytesIO(data), weights_only=False)
+        if not isinstance(state, dict) or "loop" not in state:
+            raise ValueError("not an etgl checkpoint")
+    except Exception as err:  # torch raises many kinds for a damaged file
+        return f"{name} cannot be read ({type(err).__name__}: {str(err)[:120]})"
+    return state, digest
+
+
+def _rebuild_ledger(run_dir: Path, loaded: str, digest: str) -> None:
+    """A ledger from the checkpoints that load: the one a resume goes on from, and the
+    previous one when it loads too (so either can still be verified later)."""
+    digests = [digest]
+    if loaded == CHECKPOINT and (run_dir / PREVIOUS).is_file():
+        previous = _verified(run_dir, PREVIOUS, None)
+        if not isinstance(previous, str):
+            digests.insert(0, previous[1])
+    _write_ledger(run_dir, digests)
+
+
 def load_checkpoint(run_dir: Path, purpose: str = "resume") -> LoadedCheckpoint:
     """The newest checkpoint that verifies and loads; ``UserError`` if none does (its advice
-    for ``purpose``: ``resume`` a run, or ``evaluate`` its agent)."""
-    ledger = _ledger(run_dir)
+    for ``purpose``: ``resume`` a run, or ``evaluate`` its agent).
+
+    A ledger that is missing or damaged vouches for nothing and condemns nothing: the
+    checkpoints are verified by loading them, and a resume (which holds the folder's lock)
+    writes the ledger anew from those that load."""
+    ledger, damage = _ledger(run_dir)
     problems: list[str] = []
     for name in (CHECKPOINT, PREVIOUS):
-        path = run_dir / name
-        if not path.is_file():
-            if name == CHECKPOINT:
-                problems.append(f"{name} is missing")
+        found = _verified(run_dir, name, ledger)
+        if isinstance(found, str):
+            if name == CHECKPOINT or (run_dir / name).is_file():
+                problems.append(found)
             continue
-        data = path.read_bytes()
-        if not data:
-            problems.append(f"{name} is empty (0 bytes)")
-            continue
-        if ledger is not None and _digest(data) not in ledger:
-            problems.append(
-                f"{name} ({len(data):,} bytes) does not match the checksum recorded when it "
-                "was written: it was cut short or changed"
+        if ledger is None and purpose == "resume":
+            _rebuild_ledger(run_dir, name, found[1])
+        if damage is not None:
+            rebuilt = "written anew" if purpose == "resume" else "left as it is"
+            warn(
+                f"{LEDGER} in '{run_dir}' (the checkpoints' checksums) is damaged ({damage}), "
+                f"so it was not trusted: {name} was verified by loading it instead, and the "
+                f"ledger is {rebuilt}."
             )
-            continue
-        try:
-            state = torch.load(io.BytesIO(data), weights_only=False)
-            if not isinstance(state, dict) or "loop" not in state:
-                raise ValueError("not an etgl checkpoint")
-        except Exception as err:  # torch raises many kinds for a damaged file
-            problems.append(f"{name} cannot be read ({type(err).__name__}: {str(err)[:120]})")
-            continue
-        return LoadedCheckpoint(state, name, problems)
+        return LoadedCheckpoint(found[0], name, problems)
     if purpose == "evaluate":
         raise UserError(
             f"The run in '{run_dir}' has no checkpoint to evaluate: {'; '.join(problems)}, and "

@@ -166,3 +166,27 @@ def test_a_full_disk_during_a_checkpoint_keeps_a_checkpoint_to_resume_from(strai
     again = resume(kept)  # on a disk with room: the run goes on to the straight run's end
     assert again.returncode == 0, again.stderr
     assert_same_run(straight, kept)
+
+
+def test_a_junk_ledger_is_not_trusted_the_checkpoints_are_verified_and_it_is_rebuilt(
+    killed, tmp_path, capsys
+):
+    import hashlib
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(killed, run_dir)
+    (run_dir / LEDGER).write_text("not json {")
+    for_evaluate = load_checkpoint(run_dir, purpose="evaluate")  # reads, writes nothing
+    assert for_evaluate.name == CHECKPOINT and not for_evaluate.passed_over
+    assert (run_dir / LEDGER).read_text() == "not json {"
+    loaded = load_checkpoint(run_dir)  # a resume: the ledger is written anew
+    assert loaded.name == CHECKPOINT and not loaded.passed_over
+    warning = " ".join(capsys.readouterr().err.split())
+    assert "warning: checkpoints.json" in warning and "is damaged" in warning
+    assert "verified by loading it instead, and the ledger is written anew" in warning
+    digests = json.loads((run_dir / LEDGER).read_text())["sha256"]
+    for name in (PREVIOUS, CHECKPOINT):
+        assert hashlib.sha256((run_dir / name).read_bytes()).hexdigest() in digests
+    # The rebuilt ledger guards again: a changed latest checkpoint passes to the previous one.
+    damage(run_dir / CHECKPOINT, "4096", np.random.default_rng(0))
+    assert load_checkpoint(run_dir).name == PREVIOUS
