@@ -220,15 +220,16 @@ def train(
     from etgl_cli.config import build_config
     from etgl_cli.records import ProgressSink
 
-    if resume is not None:  # all but --frames, --quiet (and a population's --device) are the run's
-        kept = ("resume", "frames", "quiet", "device")
+    if resume is not None:  # all but --frames, --quiet, --track (and a population's --device)
+        kept = ("resume", "frames", "quiet", "device", "track")
         _refuse_beside_resume(*((FLAG_NAMES[k], v) for k, v in given.items() if k not in kept))
         members = _population_members(resume)
         if members:
+            _refuse_track_beside_population(resume, track)
             _resume_population(resume, members, frames, device or "cpu")
             return
         _refuse_single_device(device)
-        trial = _resume_trial(resume, frames, quiet, ProgressSink)
+        trial = _resume_trial(resume, frames, quiet, ProgressSink, _resume_track(track))
     else:
         if video_every is not None:  # before MuJoCo is imported: it picks its GL then
             from etgl_cli.video import prepare_gl
@@ -239,6 +240,7 @@ def train(
             **{k: given[k] for k in BUILD_FLAGS}, sets=set_, config_file=config, track=track
         )
         if print_config:
+            _check_as_train_would(run_config, seeds, device, seed)
             typer.echo(run_config.to_toml(), nl=False)
             return
         if seeds is not None:
@@ -279,13 +281,30 @@ BUILD_FLAGS = (
 )
 
 
+def _check_as_train_would(
+    run_config: Any, seeds: str | None, device: str | None, seed: int | None
+) -> None:
+    """``--print-config`` refuses what ``train`` would (an env that cannot be built, a
+    strategy the env cannot serve, bad --seeds...), writing nothing."""
+    from etgl_cli.trial import check_config
+
+    if seeds is not None:
+        from etgl_cli.population import check_device, check_population, parse_seeds
+
+        _refuse_seed_beside_seeds(seeds, seed)
+        check_population(run_config, parse_seeds(seeds))
+        check_device(device or "cpu")
+    else:
+        _refuse_single_device(device)
+    check_config(run_config)
+
+
 def _train_population(run_config: Any, text: str, given: dict[str, Any], quiet: bool) -> None:
     """``--seeds``: the members' run folders, one population run, a table of the members."""
     from etgl_cli.population import Population, parse_seeds
     from etgl_cli.trial import TrialFailed, TrialInterrupted, default_run_dir
 
-    if given["seed"] is not None:
-        raise UserError(f"--seeds {text} and --seed {given['seed']}: give one of them.")
+    _refuse_seed_beside_seeds(text, given["seed"])
     seeds = parse_seeds(text)
     out = given["out"]
     dirs = [
@@ -314,6 +333,11 @@ def _train_population(run_config: Any, text: str, given: dict[str, Any], quiet: 
     outcomes: dict[Path, Any] = {r.run_dir: r for r in population.results}
     outcomes.update(population.failed)
     _report_population([t.run_dir for t in population.trials], outcomes, out)
+
+
+def _refuse_seed_beside_seeds(text: str, seed: int | None) -> None:
+    if seed is not None:
+        raise UserError(f"--seeds {text} and --seed {seed}: give one of them.")
 
 
 def _say_population_interrupted(stop: Exception, out: Path | None) -> None:
@@ -451,7 +475,38 @@ def _refuse_beside_resume(*flags: tuple[str, Any]) -> None:
         raise UserError(
             f"--resume continues a run with the config saved in its folder, so "
             f"{', '.join(given)} cannot be combined with it; only --frames (a new, larger "
-            "total) and --quiet can. Start a new run to change settings."
+            "total), --track (the trackers from now on) and --quiet can. Start a new run to "
+            "change settings."
+        )
+
+
+def _resume_track(text: str | None) -> list[str] | None:
+    """``--resume RUN --track ...``: the wandb/MLflow trackers the rest of the run streams to
+    (``--track ""``: none), checked as a new run's are; None: the run's own."""
+    from etgl_cli.config import parse_track
+    from etgl_cli.tracking import check_trackers
+
+    if text is None:
+        return None
+    names = parse_track(text, resuming=True)
+    if "tensorboard" in names:
+        raise UserError(
+            "--track tensorboard cannot be switched on with --resume: TensorBoard's event files "
+            "follow a run from its start (tensorboard = true in its config). Name only wandb "
+            "and mlflow with --resume."
+        )
+    check_trackers(names)
+    if not names:
+        console.print("--track '': the rest of the run is not tracked.", highlight=False)
+    return names
+
+
+def _refuse_track_beside_population(folder: Path, track: str | None) -> None:
+    if track is not None:
+        raise UserError(
+            f"--track with --resume of the population folder '{folder}': its members resume "
+            "with their own trackers; to change them, set track in each member's config.toml "
+            "(track = [] for none; a resume takes that edit), or resume members one by one."
         )
 
 
@@ -512,8 +567,11 @@ def _print_summary(result: Any, run_dir: Path, quiet: bool) -> None:
     console.print(table)
 
 
-def _resume_trial(run_dir: Path, frames: int | None, quiet: bool, progress: Any) -> Any:
-    """The trial ``--resume`` continues, or None when there is nothing to do (said why)."""
+def _resume_trial(
+    run_dir: Path, frames: int | None, quiet: bool, progress: Any, track: list[str] | None
+) -> Any:
+    """The trial ``--resume`` continues, or None when there is nothing to do (said why);
+    ``track``: its trackers from now on (None: its own)."""
     from etgl_cli.run_folder import inspect_run
     from etgl_cli.trial import Trial, load_run_config, restart_trial
 
@@ -544,8 +602,10 @@ def _resume_trial(run_dir: Path, frames: int | None, quiet: bool, progress: Any)
         sinks.append(progress(total, console=console))
     if not folder.has_checkpoint:
         typer.echo(f"{run_dir} has no checkpoint yet: restarting that trial from scratch.")
+        if track is not None:
+            config = config.model_copy(update={"track": track})
         return restart_trial(config, run_dir, sinks, frames=frames)
-    trial = Trial.from_checkpoint(run_dir, sinks, frames=frames)
+    trial = Trial.from_checkpoint(run_dir, sinks, frames=frames, track=track)
     for problem in trial.passed_over:
         err_console.print(
             f"warning: {problem}; continuing from the previous checkpoint instead.",

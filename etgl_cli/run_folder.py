@@ -42,8 +42,9 @@ from etgl_cli.rundir import (
 )
 
 BEST = "best.pt"  # the agent of the best evaluation so far (``etgl evaluate --checkpoint best``)
-# What a resume may change in config.toml: --frames rewrites it (docs/concepts.md).
-CHANGEABLE_ON_RESUME = ("schedule.frames",)
+# What a resume may change in config.toml: --frames rewrites the length, --track the
+# trackers (views of the run, not part of it: docs/concepts.md).
+CHANGEABLE_ON_RESUME = ("schedule.frames", "track")
 
 
 class TrialFailed(Exception):
@@ -196,11 +197,16 @@ class RunFolder:
 
     @classmethod
     def reopen(
-        cls, path: Path, config: RunConfig, frames: int | None
+        cls,
+        path: Path,
+        config: RunConfig,
+        frames: int | None,
+        track: Sequence[str] | None = None,
     ) -> tuple[RunFolder, RunConfig, dict[str, Any]]:
         """Lock a folder to continue it from its last good checkpoint: returns the folder, the
-        config (with ``frames`` as its new total) and the checkpoint's state. run.json says
-        ``running`` only once ``begin`` is called (after the components are restored)."""
+        config (with ``frames`` as its new total, ``track`` as its trackers) and the
+        checkpoint's state. run.json says ``running`` only once ``begin`` is called (after
+        the components are restored)."""
         lock = RunLock(path).acquire()
         try:
             remove_stale_temporaries(path)
@@ -215,6 +221,9 @@ class RunFolder:
                         f"checkpoint in '{path}' already has; give a larger total."
                     )
                 config = with_frames(config, frames)
+            if track is not None:
+                config = config.model_copy(update={"track": list(track)})
+            if frames is not None or track is not None:
                 atomic_write(path / "config.toml", dump_for_file(config))
             previous = read_status(path) or {}
             status = RunStatus(path, config.schedule.frames, started=previous.get("started"))
@@ -268,7 +277,11 @@ class RunFolder:
         if track:
             from etgl_cli.tracking import tracker_sinks
 
-            self.sinks += tracker_sinks(list(track), self.path, config or {})
+            # A reopened folder goes on from its checkpoint: the trackers say so where their
+            # saved runs cannot be continued.
+            self.sinks += tracker_sinks(
+                list(track), self.path, config or {}, resumed_at=self.checkpoint_frames
+            )
 
     def episode(self, row: dict[str, Any]) -> None:
         for sink in self.sinks:
@@ -404,8 +417,9 @@ def check_unchanged(run_dir: Path, config: RunConfig, saved: dict[str, Any] | No
         raise UserError(
             f"'{run_dir / 'config.toml'}' was changed since the run's last checkpoint: {shown}. "
             "A resumed run continues the run it was, so it refuses another config (only "
-            "--frames may change on resume). Undo the edit, or start a new run with the new "
-            f"settings: etgl train --config {run_dir / 'config.toml'} --out NEW_FOLDER."
+            "--frames and --track may change on resume). Undo the edit, or start a new run "
+            f"with the new settings: etgl train --config {run_dir / 'config.toml'} --out "
+            "NEW_FOLDER."
         )
 
 

@@ -54,6 +54,7 @@ __all__ = [
     "TrialFailed",
     "TrialInterrupted",
     "TrialResult",
+    "check_config",
     "check_run_dir",
     "default_run_dir",
     "load_run_config",
@@ -158,6 +159,20 @@ def check_video_settings(config: RunConfig, comps: Components) -> None:
         )
 
 
+def check_config(config: RunConfig) -> Components:
+    """Everything a new trial checks about its config before it writes a folder: numerics,
+    the components (env, strategies, capabilities), the optional sinks' packages, the trackers
+    and their servers, the video settings. ``--print-config`` runs the same checks."""
+    numerics.require(config.numerics)
+    comps = build_components(config)
+    if config.tensorboard:
+        TensorBoardSink.check_available()
+    tracking.check_trackers(config.track)
+    if config.schedule.video_every:
+        check_video_settings(config, comps)
+    return comps
+
+
 class Trial:
     """One agent trained from ``config`` into its run folder: the thesis's loop. Build it with
     ``start`` or ``from_checkpoint``, then ``run()``; the folder (``RunFolder``) owns the lock,
@@ -233,10 +248,7 @@ class Trial:
         torch.set_num_threads(config.torch_threads)
         if not unique:
             RunFolder.check_new(run_dir)
-        comps = build_components(config)
-        if config.tensorboard:
-            TensorBoardSink.check_available()
-        tracking.check_available(config.track)
+        comps = check_config(config)
         folder = RunFolder.create(config, run_dir, unique=unique, lock=lock)
         state = LoopState(
             next_eval=config.schedule.eval_every,
@@ -250,13 +262,19 @@ class Trial:
 
     @classmethod
     def from_checkpoint(
-        cls, run_dir: Path, sinks: Sequence[Sink] = (), frames: int | None = None
+        cls,
+        run_dir: Path,
+        sinks: Sequence[Sink] = (),
+        frames: int | None = None,
+        track: Sequence[str] | None = None,
     ) -> Trial:
-        """Continue the run in ``run_dir`` from its last checkpoint (``frames``: a new total)."""
+        """Continue the run in ``run_dir`` from its last checkpoint (``frames``: a new total;
+        ``track``: the trackers from now on, saved in its config.toml). A tracker whose
+        package is missing here is left out, with a warning: trackers never stop a resume."""
         config = load_run_config(run_dir)
         numerics.require(config.numerics)
-        tracking.check_available(config.track)
-        folder, config, saved = RunFolder.reopen(run_dir, config, frames)
+        folder, config, saved = RunFolder.reopen(run_dir, config, frames, track)
+        config = config.model_copy(update={"track": tracking.usable_on_resume(config.track)})
         try:
             state = LoopState(**saved["loop"])
             torch.set_num_threads(config.torch_threads)

@@ -132,7 +132,9 @@ def test_resume_refuses_an_edited_config_naming_the_keys(killed, tmp_path, edit,
     done = resume(run_dir)
     assert done.returncode == 2, done.stderr
     said = " ".join(done.stderr.split())
-    assert named in said and "only --frames may change" in said and "Traceback" not in said
+    assert (
+        named in said and "only --frames and --track may change" in said and "Traceback" not in said
+    )
 
 
 def _mount_tmpfs(path: Path, size: str) -> None:

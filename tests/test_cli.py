@@ -223,6 +223,26 @@ def test_update_scale_frames_ties_updates_to_stored_frames(tmp_path):
     assert updates < 2 * len(after_warmup)
 
 
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--env", "gym:NoSuchEnv-v0"], "Gymnasium has no environment 'NoSuchEnv-v0'"),
+        (["--env", "wallmaze", "--seeds", "0-9"], "--seeds '0-9' is not a list of seeds"),
+        (["--env", "wallmaze", "--seeds", "0..2", "--seed", "1"], "give one of them"),
+        (["--env", "pointpush", "--preset", "etgl-realtime"], "needs a reversible environment"),
+        (["--env", "wallmaze", "--device", "cuda"], "--device cuda places a population's"),
+    ],
+    ids=["unknown-gym-id", "bad-seeds", "seed-and-seeds", "realtime-on-pointpush", "device"],
+)
+def test_print_config_refuses_what_train_refuses(args, needle, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    printed = invoke("train", *args, "--print-config")
+    trained = invoke("train", *args, "--frames", "300", "--out", str(tmp_path / "run"))
+    assert printed.exit_code == trained.exit_code == 2, (printed.output, trained.output)
+    assert needle in " ".join(printed.output.split()) and "Traceback" not in printed.output
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_name_a_preset_begins_suggests_the_default_preset_first():
     result = invoke("train", "--preset", "etgl", "--print-config")
     assert result.exit_code == 2 and "Did you mean 'etgl-model'?" in result.output

@@ -1,18 +1,33 @@
 """--track wandb,mlflow: the run's config and curves in real trackers (wandb offline, MLflow's
-file store in the run folder), resumed with the run, and clear errors when they cannot be."""
+file store in the run folder), resumed with the run, and clear errors when they cannot be.
+Trackers never hold a run hostage: a tracker that cannot be used at a new run's start is exit
+2 before the folder exists (within seconds, and a signal ends the wait); one that fails later,
+or cannot go on at a resume, is a warning and the run goes on without it."""
 
 from __future__ import annotations
 
 import csv
+import itertools
 import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
 import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from typer.testing import CliRunner
 
+from etgl_cli import tracking
 from etgl_cli.cli import app
-from etgl_cli.rundir import RUN_FILES
+from etgl_cli.config import build_config
+from etgl_cli.trial import Trial
 
 pytest.importorskip("wandb")
 pytest.importorskip("mlflow")
@@ -87,18 +102,250 @@ def test_an_unknown_tracker_or_a_missing_package_is_one_paragraph_and_writes_not
     assert not run_dir.exists()
 
 
-def test_a_tracker_that_cannot_start_leaves_no_half_made_run(
+def tree(root: Path) -> list[str]:
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*"))
+
+
+def said(result: Any) -> str:
+    return " ".join(result.output.split())
+
+
+def test_a_tracker_that_fails_once_the_run_has_started_is_a_warning_and_the_run_finishes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from etgl_cli import tracking
-
-    def refuse(self, run_dir, config):
+    def refuse(self, run_dir, config, resumed_at=None):
         raise ConnectionError("no server at http://127.0.0.1:1\nmore lines")
 
     monkeypatch.setattr(tracking.MlflowSink, "__init__", refuse)
     run_dir = tmp_path / "run"
-    result = runner.invoke(app, ["train", *TINY, "--track", "mlflow", "--out", str(run_dir)])
+    result = runner.invoke(
+        app, ["train", *TINY, "--frames", "400", "--track", "mlflow", "--out", str(run_dir)]
+    )
+    assert result.exit_code == 0, result.output
+    text = said(result)
+    assert "warning: --track mlflow: the mlflow run could not start (ConnectionError: no " in text
+    assert "the run goes on without mlflow" in text and "more lines" not in text
+    assert json.loads((run_dir / "run.json").read_text())["status"] == "finished"
+    assert not (run_dir / "tracking.json").exists()
+
+
+@pytest.mark.parametrize(
+    "uri", ["::::", "foo://bar", "file:///proc/x", "http://127.0.0.1:1"], ids=str
+)
+def test_an_mlflow_uri_that_cannot_be_used_is_exit_2_before_the_run_folder_exists(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, uri: str
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    before, run_dir, start = tree(tmp_path), tmp_path / "run", time.monotonic()
+    args = ["train", *TINY, "--frames", "400", "--track", "mlflow", "--out", str(run_dir)]
+    result = runner.invoke(app, args)
     assert result.exit_code == 2, result.output
-    text = " ".join(result.output.split())
-    assert "--track mlflow: the mlflow run could not start (ConnectionError: no server" in text
-    assert not any((run_dir / name).exists() for name in RUN_FILES)
+    assert time.monotonic() - start < 30  # a server that is not there: no 2-minute retries
+    assert f"MLFLOW_TRACKING_URI='{uri}' cannot be used for --track mlflow" in said(result)
+    assert "Traceback" not in result.output and "\n\n" not in result.output.strip()
+    assert not run_dir.exists() and tree(tmp_path) == before  # no '::::' folder either
+
+
+@pytest.fixture
+def silent_server() -> Iterator[socket.socket]:
+    """A loopback port that takes connections and never answers."""
+    server = socket.create_server(("127.0.0.1", 0))
+    server.settimeout(120)
+    yield server
+    server.close()
+
+
+def start_tracked_run(port: int, run_dir: Path, timeout_s: str) -> subprocess.Popen:
+    """``etgl train --track mlflow`` against the server at ``port``, in a process of its own."""
+    env = {
+        **os.environ,
+        "MLFLOW_TRACKING_URI": f"http://127.0.0.1:{port}",
+        "ETGL_TRACKER_TIMEOUT": timeout_s,
+    }
+    cmd = [sys.executable, "-m", "etgl_cli.cli", "train", *TINY, "--frames", "400"]
+    return subprocess.Popen(
+        [*cmd, "--track", "mlflow", "--out", str(run_dir)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+def ended(proc: subprocess.Popen, server: socket.socket, sig: int | None = None) -> float:
+    """Once ``proc`` asks ``server`` (send it ``sig`` then): seconds until it ended."""
+    try:
+        connection, _ = server.accept()  # etgl waits for the server now
+        if sig is not None:
+            proc.send_signal(sig)
+        start = time.monotonic()
+        proc.wait(timeout=60)
+        connection.close()
+        return time.monotonic() - start
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def test_a_silent_mlflow_server_is_given_up_within_the_timeout(
+    tmp_path: Path, silent_server: socket.socket
+) -> None:
+    run_dir = tmp_path / "run"
+    proc = start_tracked_run(silent_server.getsockname()[1], run_dir, "1")
+    assert ended(proc, silent_server) < 10  # 1 s and no retries (MLflow's own: minutes)
+    output = proc.stdout.read() if proc.stdout else ""
+    assert proc.returncode == 2, output
+    assert "cannot be used for --track mlflow: no answer within 1 s" in " ".join(output.split())
+    assert "Traceback" not in output and not run_dir.exists()
+
+
+def test_sigint_ends_the_wait_for_a_silent_mlflow_server_within_seconds(
+    tmp_path: Path, silent_server: socket.socket
+) -> None:
+    run_dir = tmp_path / "run"
+    proc = start_tracked_run(silent_server.getsockname()[1], run_dir, "300")
+    assert ended(proc, silent_server, signal.SIGINT) < 10
+    output = proc.stdout.read() if proc.stdout else ""
+    assert proc.returncode == 130 and "Traceback" not in output and not run_dir.exists()
+
+
+# --------------------------------------------------------------------------- resuming
+
+
+@pytest.fixture(scope="module")
+def tracked(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A run tracked with MLflow, finished at 400 frames (extended by the tests)."""
+    run_dir = tmp_path_factory.mktemp("tracked") / "run"
+    args = ["train", *TINY, "--frames", "400", "--track", "mlflow", "--out", str(run_dir)]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    return run_dir
+
+
+def extended(
+    tracked: Path, tmp_path: Path, *args: str, before: Callable[[Path], Any] = print
+) -> tuple[Path, Any]:
+    """A copy of the tracked run, changed by ``before``, resumed to 800 frames with ``args``."""
+    run_dir = tmp_path / "run"
+    shutil.copytree(tracked, run_dir)
+    before(run_dir)
+    command = ["train", "--resume", str(run_dir), "--frames", "800", "--quiet", *args]
+    return run_dir, runner.invoke(app, command)
+
+
+def test_a_resume_whose_mlflow_store_is_gone_goes_on_in_a_new_mlflow_run(
+    tracked: Path, tmp_path: Path
+) -> None:
+    old = json.loads((tracked / "tracking.json").read_text())["mlflow"]
+    run_dir, result = extended(tracked, tmp_path, before=lambda d: shutil.rmtree(d / "mlruns"))
+    assert result.exit_code == 0, result.output
+    text = said(result)
+    assert f"warning: --track mlflow: the run's MLflow run {old} is not in" in text
+    assert "goes to a new MLflow run" in text
+    new = json.loads((run_dir / "tracking.json").read_text())["mlflow"]
+    assert new != old
+    logged = metric(mlflow_run(run_dir), "eval_success")
+    assert logged and logged[0][0] > 400 and logged[-1][0] >= 800  # the rest of the run
+
+
+def test_a_resume_where_the_tracker_package_is_missing_goes_on_without_it(
+    tracked: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(sys.modules, "mlflow", None)  # as if uninstalled
+    run_dir, result = extended(tracked, tmp_path)
+    assert result.exit_code == 0, result.output
+    assert "but the mlflow-skinny (or mlflow) package is not installed here" in said(result)
+    assert json.loads((run_dir / "run.json").read_text())["status"] == "finished"
+    assert 'track = [\n    "mlflow",\n]' in (run_dir / "config.toml").read_text()  # kept
+
+
+def test_resume_with_an_empty_track_or_an_edited_track_goes_on_untracked(
+    tracked: Path, tmp_path: Path
+) -> None:
+    logged = metric(mlflow_run(tracked), "eval_success")
+    run_dir, result = extended(tracked, tmp_path / "flag", "--track", "")
+    assert result.exit_code == 0, result.output
+    assert "the rest of the run is not tracked" in said(result)
+    assert "track = []" in (run_dir / "config.toml").read_text()
+    assert metric(mlflow_run(run_dir), "eval_success") == logged  # nothing more was logged
+
+    def untrack(folder: Path) -> None:
+        config = folder / "config.toml"
+        config.write_text(config.read_text().replace('track = [\n    "mlflow",\n]', "track = []"))
+
+    edited, result = extended(tracked, tmp_path / "edited", before=untrack)
+    assert result.exit_code == 0, result.output  # a tracker is no part of the run's identity
+    assert metric(mlflow_run(edited), "eval_success") == logged
+    refused = runner.invoke(app, ["train", "--resume", str(edited), "--track", "tensorboard"])
+    assert refused.exit_code == 2 and "cannot be switched on with --resume" in said(refused)
+
+
+def test_a_junk_tracking_json_says_that_a_new_tracked_run_starts(
+    tracked: Path, tmp_path: Path
+) -> None:
+    old = json.loads((tracked / "tracking.json").read_text())["mlflow"]
+    run_dir, result = extended(
+        tracked, tmp_path, before=lambda d: (d / "tracking.json").write_text("{junk")
+    )
+    assert result.exit_code == 0, result.output
+    text = said(result)
+    assert "warning: --track mlflow: tracking.json is damaged (it cannot be read" in text
+    assert "from 400 frames, goes to a new mlflow run" in text
+    assert json.loads((run_dir / "tracking.json").read_text())["mlflow"] != old
+
+
+def test_the_documented_commands_read_a_tracked_run_back(
+    tracked: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """docs/concepts.md: with the track extra (mlflow-skinny) alone, `mlflow runs describe` and
+    MlflowClient read the run's file store, given MLFLOW_ALLOW_FILE_STORE=true."""
+    from click.testing import CliRunner as ClickRunner
+    from mlflow.cli import cli
+    from mlflow.tracking import MlflowClient
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"file://{tracked.resolve()}/mlruns")
+    monkeypatch.setenv("MLFLOW_ALLOW_FILE_STORE", "true")
+    run_id = json.loads((tracked / "tracking.json").read_text())["mlflow"]
+    described = ClickRunner().invoke(cli, ["runs", "describe", "--run-id", run_id])
+    assert described.exit_code == 0, described.output
+    run = json.loads(described.output[described.output.index("{") :])
+    assert run["data"]["params"]["env.name"] == "wallmaze"
+    assert "eval_success" in run["data"]["metrics"]
+    history = MlflowClient().get_metric_history(run_id, "eval_success")
+    assert [(m.step, m.value) for m in history] == evaluations(tracked)
+    docs = (Path(__file__).parents[1] / "docs" / "concepts.md").read_text()
+    assert "MLFLOW_ALLOW_FILE_STORE=true" in docs and "mlflow runs describe --run-id" in docs
+    assert 'get_metric_history(run, "eval_success")' in docs
+
+
+# --------------------------------------------------------------------------- start-up
+
+
+def test_the_first_frames_do_not_wait_for_a_tracker_to_start(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """wandb.init takes seconds (tens on a loaded machine): the loop runs meanwhile."""
+    first_episode, started_after_it = threading.Event(), []
+
+    class SlowToStart:
+        def __init__(self, run_dir: Path, config: dict[str, Any], resumed_at: Any) -> None:
+            started_after_it.append(first_episode.wait(15))
+
+        def on_episode(self, row: dict[str, Any]) -> None: ...
+
+        def on_eval(self, row: dict[str, Any]) -> None: ...
+
+        def close(self) -> None: ...
+
+    class Watch(SlowToStart):
+        def __init__(self) -> None: ...
+
+        def on_episode(self, row: dict[str, Any]) -> None:
+            first_episode.set()
+
+    monkeypatch.setattr(tracking, "WandbSink", SlowToStart)
+    sets = [arg for flag, arg in itertools.pairwise(TINY) if flag == "--set"]
+    config = build_config(env="wallmaze", preset="ddpg", frames=400, sets=sets, track="wandb")
+    Trial.start(config, tmp_path / "run", [Watch()]).run()
+    assert started_after_it == [True]
