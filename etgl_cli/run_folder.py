@@ -42,8 +42,9 @@ from etgl_cli.rundir import (
 )
 
 BEST = "best.pt"  # the agent of the best evaluation so far (``etgl evaluate --checkpoint best``)
-# What a resume may change in config.toml: --frames rewrites it (docs/concepts.md).
-CHANGEABLE_ON_RESUME = ("schedule.frames",)
+# What a resume may change in config.toml: --frames rewrites the length, --track the
+# trackers (views of the run, not part of it: docs/concepts.md).
+CHANGEABLE_ON_RESUME = ("schedule.frames", "track")
 
 
 class TrialFailed(Exception):
@@ -125,7 +126,7 @@ def read_summary(run_dir: Path) -> dict[str, Any] | None:
 
 def load_run_config(run_dir: Path) -> RunConfig:
     """The config a run folder was started with (its ``config.toml``)."""
-    from etgl_cli.config import load_config_file
+    from etgl_cli.config import load_config_file, validate_config
 
     path = run_dir / "config.toml"
     if not run_dir.exists():
@@ -143,11 +144,10 @@ def load_run_config(run_dir: Path) -> RunConfig:
         raise UserError(f"'{run_dir}' is a file, not a run folder; give the folder of a run{hint}.")
     if not path.is_file():
         raise UserError(f"'{run_dir}' holds no config.toml, so it is not an etgl run folder.")
+    data = load_config_file(path)
     try:
-        return RunConfig.model_validate(load_config_file(path))
-    except Exception as err:  # pydantic's error, or a strategy that is no longer installed
-        if isinstance(err, UserError):
-            raise
+        return validate_config(data)
+    except UserError as err:  # an edit, or a strategy that is no longer installed
         raise UserError(f"'{path}' no longer validates: {err}") from None
 
 
@@ -210,11 +210,16 @@ class RunFolder:
 
     @classmethod
     def reopen(
-        cls, path: Path, config: RunConfig, frames: int | None
+        cls,
+        path: Path,
+        config: RunConfig,
+        frames: int | None,
+        track: Sequence[str] | None = None,
     ) -> tuple[RunFolder, RunConfig, dict[str, Any]]:
         """Lock a folder to continue it from its last good checkpoint: returns the folder, the
-        config (with ``frames`` as its new total) and the checkpoint's state. run.json says
-        ``running`` only once ``begin`` is called (after the components are restored)."""
+        config (with ``frames`` as its new total, ``track`` as its trackers) and the
+        checkpoint's state. run.json says ``running`` only once ``begin`` is called (after
+        the components are restored)."""
         lock = RunLock(path).acquire()
         try:
             remove_stale_temporaries(path)
@@ -229,6 +234,9 @@ class RunFolder:
                         f"checkpoint in '{path}' already has; give a larger total."
                     )
                 config = with_frames(config, frames)
+            if track is not None:
+                config = config.model_copy(update={"track": list(track)})
+            if frames is not None or track is not None:
                 atomic_write(path / "config.toml", dump_for_file(config))
             previous = read_status(path) or {}
             status = RunStatus(path, config.schedule.frames, started=previous.get("started"))
@@ -282,7 +290,11 @@ class RunFolder:
         if track:
             from etgl_cli.tracking import tracker_sinks
 
-            self.sinks += tracker_sinks(list(track), self.path, config or {})
+            # A reopened folder goes on from its checkpoint: the trackers say so where their
+            # saved runs cannot be continued.
+            self.sinks += tracker_sinks(
+                list(track), self.path, config or {}, resumed_at=self.checkpoint_frames
+            )
 
     def episode(self, row: dict[str, Any]) -> None:
         for sink in self.sinks:
@@ -426,8 +438,9 @@ def check_unchanged(
     if purpose == "resume":
         raise UserError(
             f"'{file}' was changed since the run's last checkpoint: {shown}. A resumed run "
-            "continues the run it was, so it refuses another config (only --frames may change "
-            f"on resume). Undo the edit, or start a new run with the new settings: {new_run}."
+            "continues the run it was, so it refuses another config (only --frames and --track "
+            f"may change on resume). Undo the edit, or start a new run with the new settings: "
+            f"{new_run}."
         )
     raise UserError(
         f"'{file}' was changed since {checkpoint} was written: {shown}. The agent in it was "
