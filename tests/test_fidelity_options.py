@@ -698,15 +698,20 @@ def test_random_beta_retention_trains_from_the_cli(tmp_path):
 
 
 def test_table_5_2_and_code_capacities_are_reachable_by_set():
-    for value, expected in (("500000", 500_000), ("1000000", 1_000_000), ("1_000_000", 1_000_000)):
+    for value, expected in (
+        ("500000", 500_000),
+        ("1000000", 1_000_000),
+        ("1_000_000", 1_000_000),
+        ("1e6", 1_000_000),  # an exponent without a decimal point is a whole number
+    ):
         result = runner.invoke(
             app,
             ["train", "--set", f"buffer.beta_capacity={value}", "--print-config"],
         )
         assert result.exit_code == 0, result.output
         assert f"beta_capacity = {expected}" in result.output
-    # Types are strict: 1e6 is a float in TOML, and the message says how to write it.
-    result = runner.invoke(app, ["train", "--set", "buffer.beta_capacity=1e6", "--print-config"])
+    # A decimal point makes a float, which a count refuses, saying how to write it.
+    result = runner.invoke(app, ["train", "--set", "buffer.beta_capacity=1.5e6", "--print-config"])
     assert result.exit_code == 2 and "without a decimal point" in result.output
     result = runner.invoke(
         app, ["train", "--set", "buffer.beta_retention=newest", "--print-config"]
