@@ -44,6 +44,14 @@ SECTIONS: dict[str, str] = {
 }
 
 MAX_BATCH_SIZE = 65_536
+MAX_UPDATES_PER_EPISODE = 100_000
+"""C: 5,000 times the thesis's 20 (400 times the authors' Meta-World 250); minutes of updates
+per episode on a CPU."""
+MAX_PHASE_TRANSITIONS = 2**25
+"""Transitions an update phase draws at once (C x batch_size, ~33.5M, ~0.5 GiB of indices and
+goals): 100,000 updates of 256, or the authors' 250 of 512 some 260 times over."""
+MAX_EVAL_EPISODES = 10_000
+"""Episodes per evaluation: 1,000 times the thesis's 10."""
 MAX_LAYER_WIDTH = 4096
 MAX_HIDDEN_LAYERS = 8
 MAX_HIDDEN_WEIGHTS = 2 * MAX_LAYER_WIDTH * MAX_LAYER_WIDTH
@@ -122,8 +130,10 @@ class ScheduleConfig(ConfigModel):
     updates_per_episode: int = Field(
         20,
         ge=0,
+        le=MAX_UPDATES_PER_EPISODE,
         description="Gradient updates C after each episode (once warm-up is over; not with "
-        "update_every).",
+        f"update_every); at most {MAX_UPDATES_PER_EPISODE:,}, and C x batch_size at most "
+        f"{MAX_PHASE_TRANSITIONS:,} (an update phase draws its batches at once).",
         json_schema_extra=applies_when(update_every=(None,)),
     )
     update_scale: Literal["episode", "frames"] = Field(
@@ -163,7 +173,11 @@ class ScheduleConfig(ConfigModel):
         "boundary), and always at the end; a run resumes from its last checkpoint.",
     )
     eval_episodes: int = Field(
-        10, ge=1, description="Episodes of the deterministic policy per evaluation."
+        10,
+        ge=1,
+        le=MAX_EVAL_EPISODES,
+        description="Episodes of the deterministic policy per evaluation (at most "
+        f"{MAX_EVAL_EPISODES:,}; `etgl evaluate` runs more, after training).",
     )
     eval_actor: Literal["online", "target"] = Field(
         "online",
@@ -180,6 +194,19 @@ class ScheduleConfig(ConfigModel):
     video_format: Literal["gif", "mp4"] = Field(
         "gif", description="Format of those videos (mp4 needs the 'video' extra)."
     )
+
+    @model_validator(mode="after")
+    def _bound_update_phase(self) -> ScheduleConfig:
+        drawn = self.updates_per_episode * self.batch_size
+        if self.update_every is None and drawn > MAX_PHASE_TRANSITIONS:
+            raise UserError(
+                f"schedule.updates_per_episode = {self.updates_per_episode:,} updates of "
+                f"schedule.batch_size = {self.batch_size:,} draw {drawn:,} transitions per "
+                f"update phase, all at once; etgl takes at most {MAX_PHASE_TRANSITIONS:,} "
+                "(some 0.5 GiB of sampled indices and goals beside the buffer). Lower one of "
+                "them."
+            )
+        return self
 
 
 class RunConfig(ConfigModel):

@@ -86,6 +86,40 @@ def test_non_finite_numbers_are_refused(tmp_path, monkeypatch, args, needles):
 
 
 @pytest.mark.parametrize(
+    ("settings", "needle"),
+    [
+        (
+            ["schedule.updates_per_episode=1000000000"],
+            "'schedule.updates_per_episode' = 1000000000: Input should be less than or equal "
+            "to 100000",
+        ),
+        (
+            ["schedule.eval_episodes=1000000000"],
+            "'schedule.eval_episodes' = 1000000000: Input should be less than or equal to 10000",
+        ),
+        (
+            ["schedule.updates_per_episode=100000", "schedule.batch_size=1024"],
+            "draw 102,400,000 transitions per update phase, all at once; etgl takes at most "
+            "33,554,432",
+        ),
+    ],
+)
+def test_counts_that_would_run_for_days_are_refused(tmp_path, monkeypatch, settings, needle):
+    sets = [arg for setting in settings for arg in ("--set", setting)]
+    text = refused(tmp_path, monkeypatch, "--preset", "ddpg", *FAST, *sets)
+    assert needle in text
+
+
+def test_the_count_bounds_refuse_no_protocol_of_the_presets_or_the_thesis():
+    from etgl_cli.config import MAX_EVAL_EPISODES, MAX_PHASE_TRANSITIONS, MAX_UPDATES_PER_EPISODE
+
+    # The largest in use: the authors' Meta-World 250 updates of 512, evaluations of 20.
+    assert MAX_UPDATES_PER_EPISODE >= 100 * 250 and MAX_PHASE_TRANSITIONS >= 100 * 250 * 512
+    assert MAX_EVAL_EPISODES >= 100 * 20
+    ScheduleConfig(updates_per_episode=100_000, batch_size=256, eval_episodes=10_000)
+
+
+@pytest.mark.parametrize(
     ("hidden", "needle"),
     [
         ("[-3, 5]", "'algo.hidden[0]' = -3: Input should be greater than or equal to 1"),
