@@ -515,7 +515,7 @@ def _print_summary(result: Any, run_dir: Path, quiet: bool) -> None:
 def _resume_trial(run_dir: Path, frames: int | None, quiet: bool, progress: Any) -> Any:
     """The trial ``--resume`` continues, or None when there is nothing to do (said why)."""
     from etgl_cli.run_folder import inspect_run
-    from etgl_cli.trial import Trial, load_run_config, restart_trial
+    from etgl_cli.trial import Trial, load_run_config, refuse_lost_checkpoints, restart_trial
 
     folder = inspect_run(run_dir)
     if not folder.holds_run:
@@ -543,7 +543,8 @@ def _resume_trial(run_dir: Path, frames: int | None, quiet: bool, progress: Any)
     if not quiet:
         sinks.append(progress(total, console=console))
     if not folder.has_checkpoint:
-        typer.echo(f"{run_dir} has no checkpoint yet: restarting that trial from scratch.")
+        refuse_lost_checkpoints(folder)
+        typer.echo(f"{run_dir} has no checkpoint yet: restarting the run from scratch.")
         return restart_trial(config, run_dir, sinks, frames=frames)
     trial = Trial.from_checkpoint(run_dir, sinks, frames=frames)
     for problem in trial.passed_over:

@@ -28,6 +28,7 @@ import torch
 
 from etgl_cli import numerics, tracking
 from etgl_cli.build import Components, build_components
+from etgl_cli.checkpoints import CHECKPOINT, PREVIOUS
 from etgl_cli.config import RunConfig
 from etgl_cli.coverage import VisitGrid, effective_threshold, points_of
 from etgl_cli.errors import UserError
@@ -36,6 +37,7 @@ from etgl_cli.records import EPISODE_COLUMNS, METRIC_COLUMNS, Sink, TensorBoardS
 from etgl_cli.run_folder import (
     NonFiniteError,
     RunFolder,
+    RunFolderState,
     TrialFailed,
     TrialInterrupted,
     clear_run_files,
@@ -58,6 +60,7 @@ __all__ = [
     "default_run_dir",
     "load_run_config",
     "read_status",
+    "refuse_lost_checkpoints",
     "restart_trial",
     "restore_checkpoint",
     "run_or_resume",
@@ -659,8 +662,32 @@ def open_trial(
     if folder.summary is not None and (frames is None or frames <= folder.summary["frames"]):
         return TrialResult.from_dict(folder.summary)
     if not folder.has_checkpoint:
+        refuse_lost_checkpoints(folder)
         return restart_trial(config or saved, run_dir, sinks, frames=frames)
     return Trial.from_checkpoint(run_dir, sinks, frames=frames)
+
+
+def refuse_lost_checkpoints(folder: RunFolderState) -> None:
+    """A folder with no checkpoint restarts from scratch, unless it had one (finished, or
+    run.json names one): then its checkpoints were deleted, and a restart would train over
+    results it cannot give back."""
+    if folder.recorded != "finished" and not folder.checkpoint_frames:
+        return
+    path, frames = folder.path, max(folder.frames, folder.checkpoint_frames)
+    what = (
+        f"a finished run of {frames:,} frames"
+        if folder.recorded == "finished"
+        else f"a run checkpointed at {folder.checkpoint_frames:,} frames"
+    )
+    raise UserError(
+        f"'{path}' holds {what} (its metrics.csv and episodes.csv), but its checkpoint files "
+        f"({CHECKPOINT}, {PREVIOUS}) are gone, so it cannot be continued: starting it over "
+        "in place would train over those results. To train longer, start a new run with its "
+        f"config (the same config and seed give the same first frames): etgl train --config "
+        f"{path / 'config.toml'} --frames N --out NEW_FOLDER. To train it again in place, "
+        "remove the folder first (in a sweep: remove the trial's folder and rerun the sweep "
+        "command)."
+    )
 
 
 def restart_trial(

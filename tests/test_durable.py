@@ -20,6 +20,7 @@ from typer.testing import CliRunner
 from etgl_cli import trial as trial_module
 from etgl_cli.cli import app
 from etgl_cli.config import parse_set, resolve
+from etgl_cli.errors import UserError
 from etgl_cli.rundir import create_run_dir, read_status
 from etgl_cli.trial import Trial, TrialFailed, run_or_resume
 
@@ -322,7 +323,7 @@ def test_resume_finished_extend_and_restart_without_checkpoint(tmp_path):
     assert (fresh / "metrics.csv").read_text().startswith("frames,episodes,eval_success")
     restarted = runner.invoke(app, ["train", "--resume", str(fresh), "--quiet"])
     assert restarted.exit_code == 0, restarted.output
-    assert "restarting that trial from scratch" in restarted.output
+    assert "restarting the run from scratch" in restarted.output
     reference = tmp_path / "reference"
     Trial.start(_config(), reference).run()
     assert_same_run(reference, fresh)
@@ -392,3 +393,20 @@ def test_a_run_paused_with_stop_at_then_resumed_equals_the_straight_run(straight
     assert rows(run_dir / "metrics.csv") == straight_evals[: len(rows(run_dir / "metrics.csv"))]
     Trial.from_checkpoint(run_dir).run()
     assert_same_run(straight, run_dir)
+
+
+def test_a_finished_run_whose_checkpoints_are_gone_is_not_retrained_over(tmp_path):
+    run_dir = tmp_path / "run"
+    Trial.start(_config(), run_dir).run()
+    for name in ("checkpoint.pt", "checkpoint.prev.pt"):
+        (run_dir / name).unlink()
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
+    result = runner.invoke(app, ["train", "--resume", str(run_dir), "--frames", "4000"])
+    assert result.exit_code == 2, result.output
+    said = " ".join(result.output.split())
+    assert "holds a finished run of 3,000 frames" in said and "checkpoint files" in said
+    assert "etgl train --config" in said and "trial" not in said.split("(in a sweep")[0]
+    with pytest.raises(UserError, match="finished run"):  # a sweep's trial: the same refusal
+        run_or_resume(None, run_dir, frames=4000)
+    after = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
+    assert after == before
