@@ -318,7 +318,12 @@ def _train_population(run_config: Any, text: str, given: dict[str, Any], quiet: 
 
 def _say_population_interrupted(stop: Exception, out: Path | None) -> None:
     if out is None:  # the members' folders are apart: each resumes alone
-        message = f"{stop} (every member checkpointed; each resumes alone the same way)"
+        how = (
+            "every member checkpointed"
+            if getattr(stop, "checkpointed", True)
+            else "every member stopped at once, from its last checkpoint"
+        )
+        message = f"{stop} ({how}; each resumes alone the same way)"
     else:
         what = str(stop).split(";")[0]
         message = f"{what}; resume the population with: etgl train --resume {out}"

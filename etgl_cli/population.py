@@ -14,6 +14,7 @@ alone (``failed``, its last checkpoint kept), the others go on.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from contextlib import ExitStack
 from pathlib import Path
@@ -26,6 +27,7 @@ from etgl_cli.algorithms.population import STACKED, stacked_population
 from etgl_cli.config import SECTIONS, RunConfig
 from etgl_cli.errors import UserError
 from etgl_cli.run_folder import NonFiniteError, RunFolder, TrialFailed, TrialInterrupted
+from etgl_cli.signals import StopSignal
 from etgl_cli.trial import Trial, TrialResult
 
 
@@ -93,6 +95,10 @@ class Population:
 
     def __init__(self, trials: list[Trial], device: str = "cpu") -> None:
         self.trials = trials
+        signals = StopSignal()  # one for all: a signal stops every member, whichever took it
+        for trial in trials:
+            trial.folder.signals = signals
+        self.signals = signals
         self.stacked = stacked_population([t.comps.algo for t in trials], device)
         self.on_cpu = self.stacked.device.type == "cpu"
         self.failed: dict[Path, str] = {}
@@ -133,8 +139,6 @@ class Population:
         """Every member to its ``schedule.frames``; the finished members' results (a failed
         member's error is in ``failed``). A signal raises the first member's
         ``TrialInterrupted`` after every running member checkpointed."""
-        import time
-
         names = [t.run_dir.name for t in self.trials]
         for trial in self.trials:
             trial._session_start, trial._wall_before = time.perf_counter(), trial.state.wall_s
@@ -145,11 +149,14 @@ class Population:
             for trial in self.trials:
                 sessions.enter_context(trial.folder.writing(lambda t=trial: t.state.frames))
             active = [t for t in self.trials if t.state.frames < t.config.schedule.frames]
+            # evaluations a signal cut short run first, as they would have
+            self._after_episodes([t for t in active if t.state.frames >= t.state.next_eval])
+            active = [t for t in active if t.run_dir not in self.failed]
             while active:
                 lengths = self._each(active, Trial.run_episode)  # Algorithm 2, each
                 active = self._update_phase(active, lengths)  # Algorithm 3, stacked
                 self._stop_all_if_signalled(active)
-                self._each(active, Trial.after_episode)
+                self._after_episodes(active)
                 done = [t for t in active if t.state.frames >= t.config.schedule.frames]
                 results.extend(self._each(done, Trial.end_run).values())
                 active = [t for t in active if t.state.frames < t.config.schedule.frames]
@@ -174,7 +181,10 @@ class Population:
         rounds = max((len(b) for b in due.values()), default=0)
         if not rounds:
             return active
+        started = time.perf_counter()
         for r in range(rounds):
+            if self.signals.give_up(started, r, rounds):  # as a single run's update phase
+                raise active[0].folder.interrupted(active[0].state.frames, checkpointed=False)
             samples: list[Any] = [None] * len(self.trials)
             targets: list[Any] = [None] * len(self.trials)
             for k, trial in enumerate(self.trials):
@@ -197,17 +207,28 @@ class Population:
                 self.failed[trial.run_dir] = str(err)
         return going
 
+    def _after_episodes(self, active: list[Trial]) -> None:
+        """Each member's evaluation and checkpoint that are due. A signal (in one member's
+        evaluation, say) stops every member, each checkpointed where it is."""
+        stops: dict[int, TrialInterrupted] = {}
+        for trial in list(active):
+            try:
+                trial.after_episode()
+            except TrialInterrupted as stop:  # it checkpointed itself
+                stops[id(trial)] = stop
+            except OSError as err:  # as in _each
+                self.failed[trial.run_dir] = trial.folder.write_failed(err)
+                active.remove(trial)
+        if stops:
+            self._stop_all_if_signalled([t for t in active if id(t) not in stops])
+            raise next(iter(stops.values()))
+
     def _stop_all_if_signalled(self, active: list[Trial]) -> None:
-        """A signal reaches one member's handler (the innermost): every member stops."""
-        signals = [t.folder.stop_signal for t in self.trials if t.folder.stop_signal is not None]
-        if not signals:
+        """A signal: every member in ``active`` checkpoints and stops."""
+        if self.signals.received is None:
             return
-        stops = []
-        for trial in active:
-            trial.folder.stop_signal = signals[0]
         self._each(active, Trial.checkpoint)
-        for trial in active:
-            stops.append(trial.folder.interrupted(trial.state.frames, checkpointed=True))
+        stops = [trial.folder.interrupted(trial.state.frames, True) for trial in active]
         if stops:
             raise stops[0]
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import signal
-import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass
@@ -40,6 +39,7 @@ from etgl_cli.rundir import (
     read_status,
     remove_stale_temporaries,
 )
+from etgl_cli.signals import StopSignal, signal_name
 
 BEST = "best.pt"  # the agent of the best evaluation so far (``etgl evaluate --checkpoint best``)
 # What a resume may change in config.toml: --frames rewrites it (docs/concepts.md).
@@ -56,17 +56,32 @@ class NonFiniteError(Exception):
 
 
 class TrialInterrupted(Exception):
-    """SIGINT or SIGTERM: the trial checkpointed (unless a second signal stopped it at once)
-    and marked itself ``interrupted``; ``exit_code`` is 130 or 143."""
+    """SIGINT or SIGTERM: the trial checkpointed and marked itself ``interrupted``, or stopped
+    at once from its last checkpoint (``checkpointed`` False: a second signal, or work too long
+    to finish within seconds); ``exit_code`` is 130 or 143."""
 
-    def __init__(self, signum: int, run_dir: Path, frames: int, checkpointed: bool) -> None:
+    def __init__(
+        self,
+        signum: int,
+        run_dir: Path,
+        frames: int,
+        checkpointed: bool,
+        last_checkpoint: int | None = None,
+    ) -> None:
         self.signum, self.run_dir, self.frames = signum, run_dir, frames
         self.checkpointed = checkpointed
         self.exit_code = 128 + signum
-        where = f"at {frames:,} frames" if checkpointed else "at once, from its last checkpoint"
+        if checkpointed:
+            how = f"at {frames:,} frames; resume with"
+        elif last_checkpoint is not None:
+            how = (
+                "at once, before its next checkpoint; resume from its last checkpoint "
+                f"({last_checkpoint:,} frames) with"
+            )
+        else:
+            how = "at once, before its first checkpoint; start it again with"
         super().__init__(
-            f"interrupted ({signal.Signals(signum).name}); resume {where} with: "
-            f"etgl train --resume {run_dir}"
+            f"interrupted ({signal_name(signum)}) {how}: etgl train --resume {run_dir}"
         )
 
 
@@ -170,7 +185,16 @@ class RunFolder:
         self.sinks: list[Sink] = []
         self.checkpoint_frames: int | None = None  # the last good checkpoint's frames
         self.passed_over: list[str] = []  # damaged checkpoints a reopen skipped (said why)
-        self.stop_signal: int | None = None  # SIGINT/SIGTERM received, not yet acted on
+        self.signals = StopSignal()  # a population's members share one
+
+    @property
+    def stop_signal(self) -> int | None:
+        """SIGINT/SIGTERM received in ``writing()``, not yet acted on."""
+        return self.signals.received
+
+    @stop_signal.setter
+    def stop_signal(self, signum: int | None) -> None:
+        self.signals.received = signum
 
     @staticmethod
     def check_new(path: Path) -> None:
@@ -330,11 +354,14 @@ class RunFolder:
         next episode boundary; a second one stops at once); a fault becomes ``failed`` in
         run.json with one message; the sinks close and the lock goes, whatever happens."""
         try:
-            with self._signals():
+            with self.signals.catching():
                 yield self
-        except TrialInterrupted:
+        except TrialInterrupted as stop:
+            if self.status.data.get("status") == "running":  # a population's other member
+                self.stop_signal = self.stop_signal or stop.signum
+                self.interrupted(frames(), checkpointed=False)
             raise
-        except KeyboardInterrupt:  # a second Ctrl-C: stop at once, keep the last checkpoint
+        except KeyboardInterrupt:  # a second signal: stop at once, keep the last checkpoint
             raise self.interrupted(frames(), checkpointed=False) from None
         except NonFiniteError as err:
             self.status.try_update("failed", error=str(err))
@@ -360,29 +387,11 @@ class RunFolder:
         return message
 
     def interrupted(self, frames: int, checkpointed: bool) -> TrialInterrupted:
-        """Mark the run interrupted; the exception the trial raises for it."""
+        """Mark the run interrupted; the exception the trial raises for it (``checkpointed``
+        False: it resumes from its last checkpoint, if it has one)."""
         signum = self.stop_signal or signal.SIGINT
-        self.status.try_update("interrupted", signal=signal.Signals(signum).name)
-        return TrialInterrupted(signum, self.path, frames, checkpointed)
-
-    @contextmanager
-    def _signals(self) -> Iterator[None]:
-        """Handlers can only be set in the main thread (elsewhere: none)."""
-        if threading.current_thread() is not threading.main_thread():
-            yield
-            return
-
-        def handle(signum: int, frame: Any) -> None:
-            if self.stop_signal is not None:
-                raise KeyboardInterrupt
-            self.stop_signal = signum
-
-        previous = {sig: signal.signal(sig, handle) for sig in (signal.SIGINT, signal.SIGTERM)}
-        try:
-            yield
-        finally:
-            for sig, old in previous.items():
-                signal.signal(sig, old)
+        self.status.try_update("interrupted", signal=signal_name(signum))
+        return TrialInterrupted(signum, self.path, frames, checkpointed, self.checkpoint_frames)
 
 
 def check_unchanged(run_dir: Path, config: RunConfig, saved: dict[str, Any] | None) -> None:

@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 import torch
@@ -122,11 +122,18 @@ class LoopState:
 
 
 def evaluate(
-    comps: Components, episodes: int, seed: int | None, actor: str = "online"
-) -> tuple[float, float, int]:
+    comps: Components,
+    episodes: int,
+    seed: int | None,
+    actor: str = "online",
+    stop: Callable[[], bool] = lambda: False,
+) -> tuple[float, float, int] | None:
     """Success rate, mean return and steps of the deterministic policy on the evaluation env
-    (``actor``: the online actor, or the target one: ``schedule.eval_actor``)."""
+    (``actor``: the online actor, or the target one: ``schedule.eval_actor``). None when
+    ``stop()`` turns true first (checked every step): the env's stream is then put back as it
+    was, so the evaluation can run again, whole, from a checkpoint taken now."""
     env = comps.eval_env
+    stream = env.unwrapped.np_random.bit_generator.state
     policy = comps.algo.target_policy() if actor == "target" else comps.algo.policy()
     over = evaluation_end(env)
     successes = steps = 0
@@ -134,6 +141,9 @@ def evaluate(
     for i in range(episodes):
         obs, _ = env.reset(seed=seed if i == 0 else None)
         while True:
+            if stop():
+                env.unwrapped.np_random.bit_generator.state = stream
+                return None
             obs, reward, terminated, truncated, info = env.step(policy(obs))
             total_return += float(reward)
             steps += 1
@@ -291,6 +301,8 @@ class Trial:
         self._session_start, self._wall_before = time.perf_counter(), s.wall_s
         folder.status.data.pop("population", None)  # this session trains alone
         with folder.writing(lambda: s.frames):
+            if s.frames >= s.next_eval:  # an evaluation a signal cut short: it runs first
+                self.after_episode()
             while s.frames < end:
                 length = self.run_episode()  # Algorithm 2
                 self.update_phase(length)  # Algorithm 3
@@ -305,13 +317,18 @@ class Trial:
             self.record_eval()  # the episode was against eval_every
             while s.next_eval <= s.frames:
                 s.next_eval += schedule.eval_every
-        if folder.stop_signal is not None:  # SIGINT/SIGTERM: checkpoint, then stop
-            self.checkpoint()
-            raise folder.interrupted(s.frames, checkpointed=True)
+        if folder.stop_signal is not None:
+            self.stop_for_signal()
         if s.frames >= s.next_checkpoint:
             while s.next_checkpoint <= s.frames:  # saved: the next one to take
                 s.next_checkpoint += schedule.checkpoint_every
             self.checkpoint()
+
+    def stop_for_signal(self) -> NoReturn:
+        """SIGINT/SIGTERM at an episode boundary (before or after its evaluation): checkpoint
+        everything a continuation needs, then stop."""
+        self.checkpoint()
+        raise self.folder.interrupted(self.state.frames, checkpointed=True)
 
     def end_run(self) -> TrialResult:
         """After the last episode: finished (a final evaluation and checkpoint), or paused
@@ -397,7 +414,12 @@ class Trial:
         samples = self.due_batches(episode_length)
         if not samples:
             return
-        for sample in samples:
+        started, signals = time.perf_counter(), self.folder.signals
+        for done, sample in enumerate(samples):
+            if signals.give_up(started, done, len(samples)):
+                # Half a phase cannot be checkpointed (its batches were drawn up front): stop
+                # now, from the last checkpoint, which resumes exactly.
+                raise self.folder.interrupted(self.state.frames, checkpointed=False)
             sample = comps.relabel.relabel(sample)
             stats = comps.algo.update(comps.returns.targets(sample))
             self.updated(sample, stats)
@@ -437,12 +459,16 @@ class Trial:
 
     def record_eval(self) -> None:
         comps, s, schedule = self.comps, self.state, self.config.schedule
-        success, mean_return, steps = evaluate(
+        outcome = evaluate(
             comps,
             schedule.eval_episodes,
             self.eval_seed if not s.evals else None,
             schedule.eval_actor,
+            stop=lambda: self.folder.stop_signal is not None,
         )
+        if outcome is None:  # a signal: nothing of this evaluation stays, it runs on resume
+            self.stop_for_signal()
+        success, mean_return, steps = outcome
         if isinstance(comps.explorer, CountsOtherSteps):
             comps.explorer.other_steps(steps)
         s.evals.append((success, mean_return))

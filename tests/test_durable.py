@@ -395,6 +395,194 @@ def test_a_run_paused_with_stop_at_then_resumed_equals_the_straight_run(straight
     assert_same_run(straight, run_dir)
 
 
+# --------------------------------------------------------------------------- stopping long work
+
+STOP_S = 20  # a signal must end the process this soon, start-up of the stop included
+LONG = ["--env", "wallmaze", "--preset", "ddpg", "--frames", "100000", "--quiet"]
+LONG += ["--checkpoint-every", "100", "--set", "schedule.warmup=200"]
+
+
+def stop_when(cmd: list[str], ready, sig: int) -> tuple[int, str]:
+    """Start ``cmd``; once ``ready()`` (and a moment more), send ``sig``. Its exit code and
+    stderr; fails if it has not ended ``STOP_S`` after the signal."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 180
+        while proc.poll() is None and not ready() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert proc.poll() is None, proc.communicate()[1]
+        time.sleep(1.0)  # well into the long work
+        proc.send_signal(sig)
+        try:
+            _, err = proc.communicate(timeout=STOP_S)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"{signal.Signals(sig).name} did not stop it within {STOP_S} s")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    return proc.returncode, err
+
+
+def checkpointed_at(run_dir: Path) -> int:
+    return int((read_status(run_dir) or {}).get("checkpoint_frames") or 0)
+
+
+def assert_resumable(run_dir: Path) -> dict:
+    """The folder says interrupted, and its last checkpoint is the one a resume continues."""
+    from etgl_cli.checkpoints import load_checkpoint
+
+    status = read_status(run_dir)
+    assert status["status"] == "interrupted", status
+    loop = load_checkpoint(run_dir).state["loop"]
+    assert loop["frames"] == status["checkpoint_frames"]
+    assert count_rows(run_dir / "episodes.csv") >= loop["csv_rows"]["episodes.csv"]
+    trial = Trial.from_checkpoint(run_dir)  # builds and restores: a resume would go on
+    trial.folder.release()
+    return loop
+
+
+def test_sigterm_in_a_long_update_phase_stops_within_seconds(tmp_path):
+    # 50,000 updates after every episode from frame 200 on: minutes per phase on a CPU.
+    run_dir = tmp_path / "run"
+    updates = ["--set", "schedule.updates_per_episode=50000"]
+    cmd = etgl("train", *LONG, *updates, "--out", str(run_dir))
+    code, err = stop_when(cmd, lambda: checkpointed_at(run_dir) > 0, signal.SIGTERM)
+    assert code == 143, err
+    said = " ".join(err.split())
+    assert "interrupted (SIGTERM) at once, before its next checkpoint" in said
+    assert f"resume from its last checkpoint ({checkpointed_at(run_dir):,} frames)" in said
+    assert read_status(run_dir)["signal"] == "SIGTERM"
+    loop = assert_resumable(run_dir)
+    assert loop["updates"] == 0 and loop["frames"] < 200  # from before the phase
+
+
+def test_sigterm_in_a_long_evaluation_stops_within_seconds_and_keeps_its_boundary(tmp_path):
+    # 10,000 evaluation episodes at frame 300: a quarter of an hour on a CPU.
+    run_dir = tmp_path / "run"
+    cmd = etgl(
+        "train",
+        *LONG,
+        "--eval-every",
+        "300",
+        "--set",
+        "schedule.eval_episodes=10000",
+        "--out",
+        str(run_dir),
+    )
+    code, err = stop_when(cmd, lambda: checkpointed_at(run_dir) >= 200, signal.SIGTERM)
+    assert code == 143, err
+    assert "interrupted (SIGTERM) at " in err and "Traceback" not in err
+    loop = assert_resumable(run_dir)
+    # Checkpointed at the boundary the evaluation began at, the evaluation still due (it runs
+    # first on resume), and none of it in metrics.csv.
+    assert loop["frames"] >= 300 and loop["next_eval"] <= loop["frames"]
+    assert count_rows(run_dir / "metrics.csv") == 0
+
+
+EXACT = ("schedule.eval_episodes=3",)
+
+
+@pytest.fixture(scope="module")
+def straight_short(tmp_path_factory) -> Path:
+    run_dir = tmp_path_factory.mktemp("straight-short") / "run"
+    Trial.start(_config(*EXACT), run_dir).run()
+    return run_dir
+
+
+def _signal_on(obj, name: str, when, nth: int, sig: int, folder) -> None:
+    """``obj.name`` receives ``sig`` (as the handler would) on the ``nth`` call while
+    ``when()`` holds."""
+    inner, calls = getattr(obj, name), [0]
+
+    def wrapped(*args, **kwargs):
+        calls[0] += bool(when())
+        if calls[0] == nth and folder.signals.received is None:
+            folder.signals.received = sig
+            folder.signals.at = time.perf_counter()
+        return inner(*args, **kwargs)
+
+    setattr(obj, name, wrapped)
+
+
+def test_a_signal_mid_evaluation_checkpoints_before_it_and_resumes_exactly(
+    straight_short, tmp_path
+):
+    from etgl_cli.trial import TrialInterrupted
+
+    run_dir = tmp_path / "run"
+    trial = Trial.start(_config(*EXACT), run_dir)
+    second = int(rows(straight_short / "metrics.csv")[1]["frames"])
+    # The second evaluation is cut 50 steps in.
+    cut = lambda: len(trial.state.evals) == 1 and trial.state.frames >= second  # noqa: E731
+    _signal_on(trial.comps.eval_env, "step", cut, 50, signal.SIGTERM, trial.folder)
+    with pytest.raises(TrialInterrupted) as stop:
+        trial.run()
+    assert stop.value.checkpointed and stop.value.exit_code == 143
+    assert f"interrupted (SIGTERM) at {second:,} frames" in str(stop.value)
+    status = read_status(run_dir)
+    assert (status["status"], status["signal"], status["checkpoint_frames"]) == (
+        "interrupted",
+        "SIGTERM",
+        second,
+    )
+    assert count_rows(run_dir / "metrics.csv") == 1  # the cut evaluation left no row
+    Trial.from_checkpoint(run_dir).run()
+    assert_same_run(straight_short, run_dir)
+
+
+@pytest.mark.parametrize("grace", [0.0, 60.0])
+def test_a_signal_mid_update_phase_stops_consistently_and_resumes_exactly(
+    straight_short, tmp_path, monkeypatch, grace
+):
+    """Grace 0: the rest of the phase is too long, it stops at once from the last checkpoint;
+    60 s: the phase ends and the boundary checkpoints. Either resumes exactly."""
+    from etgl_cli import signals
+    from etgl_cli.trial import TrialInterrupted
+
+    monkeypatch.setattr(signals, "STOP_GRACE_S", grace)
+    run_dir = tmp_path / "run"
+    trial = Trial.start(_config(*EXACT), run_dir)
+    first = int(rows(straight_short / "metrics.csv")[0]["frames"])  # the first checkpoint too
+    # The second update of the first phase after that checkpoint.
+    after = lambda: trial.state.frames > first  # noqa: E731
+    _signal_on(trial.comps.algo, "update", after, 2, signal.SIGINT, trial.folder)
+    with pytest.raises(TrialInterrupted) as stop:
+        trial.run()
+    assert stop.value.exit_code == 130
+    status = read_status(run_dir)
+    assert status["status"] == "interrupted" and status["signal"] == "SIGINT"
+    if grace == 0.0:
+        assert not stop.value.checkpointed
+        assert f"resume from its last checkpoint ({first:,} frames)" in str(stop.value)
+        assert status["checkpoint_frames"] == first
+    else:
+        assert stop.value.checkpointed
+        assert status["checkpoint_frames"] == stop.value.frames > first
+    Trial.from_checkpoint(run_dir).run()
+    assert_same_run(straight_short, run_dir)
+
+
+def test_a_second_signal_is_the_one_named(tmp_path):
+    from etgl_cli.trial import TrialInterrupted
+
+    run_dir = tmp_path / "run"
+    trial = Trial.start(_config(*EXACT), run_dir)
+    update, calls = trial.comps.algo.update, [0]
+
+    def update_then_signal(*args, **kwargs):  # SIGTERM, then Ctrl-C, through the handler
+        calls[0] += 1
+        if calls[0] in (2, 3):  # the first phase's 2nd and 3rd of 4
+            trial.folder.signals._handle(signal.SIGTERM if calls[0] == 2 else signal.SIGINT, None)
+        return update(*args, **kwargs)
+
+    trial.comps.algo.update = update_then_signal
+    with pytest.raises(TrialInterrupted) as stop:
+        trial.run()
+    assert stop.value.exit_code == 130 and str(stop.value).startswith("interrupted (SIGINT)")
+    assert read_status(run_dir)["signal"] == "SIGINT"
+
+
 def test_a_finished_run_whose_checkpoints_are_gone_is_not_retrained_over(tmp_path):
     run_dir = tmp_path / "run"
     Trial.start(_config(), run_dir).run()

@@ -4,12 +4,14 @@ seed up to float reduction order, each with a run folder of its own that resumes
 from __future__ import annotations
 
 import csv
+import signal
 from pathlib import Path
 
 import pytest
 import torch
 from typer.testing import CliRunner
 
+from etgl_cli.checkpoints import load_checkpoint
 from etgl_cli.cli import app
 from etgl_cli.config import parse_set, resolve
 from etgl_cli.errors import UserError
@@ -259,3 +261,88 @@ def test_a_td3_or_sac_population_member_is_the_single_run_of_its_seed(
     assert first_ours["updates"] == first_theirs["updates"] == "120"
     for loss in ("critic_loss", "actor_loss"):
         assert float(first_ours[loss]) == pytest.approx(float(first_theirs[loss]), rel=1e-4)
+
+
+POP_SETS = [*SETS, "schedule.frames=2000", "schedule.eval_episodes=3"]
+
+
+def _same_members(a: Path, b: Path) -> None:
+    from test_durable import rows as untimed_rows
+
+    for seed in (0, 1):
+        for name in ("episodes.csv", "metrics.csv"):
+            assert untimed_rows(a / f"s{seed}" / name) == untimed_rows(b / f"s{seed}" / name)
+
+
+@pytest.fixture(scope="module")
+def straight_population(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("straight-population")
+    config = resolve(set_data=parse_set(POP_SETS), flag_data={"preset": "ddpg"})
+    Population.start(config, [0, 1], [out / "s0", out / "s1"]).run()
+    return out
+
+
+def _resume_population(out: Path) -> None:
+    from etgl_cli.population import run_or_resume_population
+    from etgl_cli.trial import load_run_config
+
+    members = [(load_run_config(out / f"s{seed}"), out / f"s{seed}") for seed in (0, 1)]
+    outcomes, stopped = run_or_resume_population(members)
+    assert stopped is None and len(outcomes) == 2
+
+
+def test_a_signal_in_one_members_evaluation_checkpoints_every_member(
+    straight_population: Path, tmp_path: Path
+) -> None:
+    from test_durable import _signal_on
+
+    from etgl_cli.trial import TrialInterrupted
+
+    config = resolve(set_data=parse_set(POP_SETS), flag_data={"preset": "ddpg"})
+    dirs = [tmp_path / "s0", tmp_path / "s1"]
+    population = Population.start(config, [0, 1], dirs)
+    second = population.trials[1]  # its first evaluation is cut 20 steps in
+    _signal_on(second.comps.eval_env, "step", lambda: True, 20, signal.SIGTERM, second.folder)
+    with pytest.raises(TrialInterrupted) as stop:
+        population.run()
+    assert stop.value.exit_code == 143
+    for run_dir in dirs:  # each checkpointed at the boundary: s0 after its evaluation, s1 before
+        status = read_status(run_dir) or {}
+        assert status["status"] == "interrupted" and status["signal"] == "SIGTERM", status
+        assert status["checkpoint_frames"] == status["frames"] > 0
+    assert len(rows(dirs[0] / "metrics.csv")) == 1 and not rows(dirs[1] / "metrics.csv")
+    _resume_population(tmp_path)
+    _same_members(straight_population, tmp_path)
+
+
+def test_a_signal_in_a_long_stacked_update_stops_every_member_at_once(
+    straight_population: Path, tmp_path: Path, monkeypatch
+) -> None:
+    from etgl_cli import signals
+    from etgl_cli.trial import TrialInterrupted
+
+    monkeypatch.setattr(signals, "STOP_GRACE_S", 0.0)  # any rest of a phase is too long
+    config = resolve(set_data=parse_set(POP_SETS), flag_data={"preset": "ddpg"})
+    dirs = [tmp_path / "s0", tmp_path / "s1"]
+    population = Population.start(config, [0, 1], dirs)
+    update, calls = population.stacked.update, [0]
+
+    def signal_in_the_phase_after_the_first_checkpoint(targets):
+        calls[0] += 1
+        if population.trials[0].folder.checkpoint_frames and population.signals.received is None:
+            population.signals.received, population.signals.at = signal.SIGINT, 0.0
+        return update(targets)
+
+    population.stacked.update = signal_in_the_phase_after_the_first_checkpoint
+    with pytest.raises(TrialInterrupted) as stop:
+        population.run()
+    assert stop.value.exit_code == 130 and not stop.value.checkpointed
+    for run_dir in dirs:  # none checkpointed mid-phase: each resumes from its last one
+        status = read_status(run_dir) or {}
+        assert status["status"] == "interrupted" and status["signal"] == "SIGINT", status
+        loop = load_checkpoint(run_dir).state["loop"]
+        assert loop["frames"] == status["checkpoint_frames"] > 0
+        assert len(rows(run_dir / "episodes.csv")) > loop["csv_rows"]["episodes.csv"]
+    _resume_population(tmp_path)
+    _same_members(straight_population, tmp_path)
+
