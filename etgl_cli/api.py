@@ -16,7 +16,7 @@ newest checkpoint that verifies).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +37,7 @@ class Agent:
     checkpoint_frames: int
     run_dir: Path
     actor_module: Any = None  # the torch actor the policy was copied from (``export``)
+    passed_over: list[str] = field(default_factory=list)  # newer checkpoints that failed (why)
 
     def act(self, obs: dict[str, Any]) -> np.ndarray:
         """The greedy action for one observation dict, or [B, act] for a dict of batches."""
@@ -73,7 +74,7 @@ def load(run_dir: str | Path, actor: str | None = None, checkpoint: str = "last"
         raise UserError(f"actor '{actor}' is not an actor; use online or target.")
     if checkpoint not in ("last", "best"):
         raise UserError(f"checkpoint '{checkpoint}' is not one; use last or best.")
-    name, frames, algo_state = _agent_state(run_dir, checkpoint)
+    name, frames, algo_state, passed_over = _agent_state(run_dir, checkpoint)
     comps = build_components(config)
     comps.algo.load_state_dict(algo_state)
     algo = comps.algo
@@ -83,11 +84,12 @@ def load(run_dir: str | Path, actor: str | None = None, checkpoint: str = "last"
         )
     policy = algo.target_policy() if actor == "target" else algo.policy()
     module = algo.actor_target if actor == "target" else algo.actor
-    return Agent(config, policy, actor, name, frames, run_dir, module)
+    return Agent(config, policy, actor, name, frames, run_dir, module, passed_over=passed_over)
 
 
-def _agent_state(run_dir: Path, checkpoint: str) -> tuple[str, int, dict[str, Any]]:
-    """(file, frames, the algorithm's state) of the checkpoint asked for."""
+def _agent_state(run_dir: Path, checkpoint: str) -> tuple[str, int, dict[str, Any], list[str]]:
+    """(file, frames, the algorithm's state, what was wrong with newer checkpoints it passed
+    over) of the checkpoint asked for."""
     import torch
 
     from etgl_cli.checkpoints import load_checkpoint
@@ -95,11 +97,12 @@ def _agent_state(run_dir: Path, checkpoint: str) -> tuple[str, int, dict[str, An
 
     if checkpoint == "last":
         loaded = load_checkpoint(run_dir, purpose="evaluate")
-        return loaded.name, int(loaded.state["loop"]["frames"]), loaded.state["algo"]
+        frames = int(loaded.state["loop"]["frames"])
+        return loaded.name, frames, loaded.state["algo"], loaded.passed_over
     path = run_dir / BEST
     try:
         state = torch.load(path, weights_only=False)
-        return BEST, int(state["frames"]), state["algo"]
+        return BEST, int(state["frames"]), state["algo"], []
     except FileNotFoundError:
         raise UserError(
             f"'{run_dir}' has no {BEST} (a run keeps the agent of its best evaluation there "

@@ -340,3 +340,108 @@ def test_auto_view_draws_the_layout_where_mujoco_cannot_render(
         app, [*args, "--video", str(tmp_path / "b.gif"), "--video-view", "env"]
     )
     assert explicit.exit_code == 2 and "cannot render offscreen" in explicit.output
+
+
+def test_evaluate_bounds_its_counts(trained: Path, tmp_path: Path) -> None:
+    for flag, value in (("--episodes", "1000000000000"), ("--video-episodes", "1000")):
+        result = runner.invoke(app, ["evaluate", str(trained), flag, value, "--out", str(tmp_path)])
+        assert result.exit_code == 2, result.output
+        assert f"{flag}': Input should be less than or equal to" in result.output
+    assert not list(tmp_path.iterdir())
+
+
+def test_an_interrupted_evaluate_keeps_the_episodes_that_finished(
+    trained: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import os
+    import signal
+
+    from etgl_cli.experiments import evaluate
+
+    episodes, calls = evaluate.greedy_episodes, [0]
+
+    def ctrl_c_after_the_fifth(*args, **kwargs):  # Ctrl-C as the 5th episode ends
+        calls[0] += 1
+        done = episodes(*args, **kwargs)
+        if calls[0] == 5:
+            os.kill(os.getpid(), signal.SIGINT)
+        return done
+
+    monkeypatch.setattr(evaluate, "greedy_episodes", ctrl_c_after_the_fifth)
+    result = runner.invoke(
+        app, ["evaluate", str(trained), "--episodes", "100000", "--out", str(tmp_path / "cut")]
+    )
+    assert result.exit_code == 130, result.output
+    said = " ".join(result.output.split())
+    assert "interrupted (SIGINT)" in said and "holds 5 of 100,000 episodes" in said
+    (folder,) = [p for p in (tmp_path / "cut").iterdir() if p.is_dir()]
+    assert folder.name.endswith("-online-n5-s0")
+    summary = json.loads((folder / "summary.json").read_text())
+    assert (summary["episodes"], summary["episodes_requested"], summary["interrupted"]) == (
+        5,
+        100_000,
+        "SIGINT",
+    )
+    monkeypatch.setattr(evaluate, "greedy_episodes", episodes)
+    whole = runner.invoke(
+        app, ["evaluate", str(trained), "--episodes", "5", "--out", str(tmp_path / "whole")]
+    )
+    assert whole.exit_code == 0, whole.output
+    (full,) = [p for p in (tmp_path / "whole").iterdir() if p.is_dir()]
+    assert (folder / "episodes.csv").read_text() == (full / "episodes.csv").read_text()
+    assert json.loads((full / "summary.json").read_text())["interrupted"] is None
+
+
+def test_sigterm_ends_a_long_evaluate_within_seconds(trained: Path, tmp_path: Path) -> None:
+    import select
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "ev"
+    cmd = [sys.executable, "-m", "etgl_cli.cli", "evaluate", str(trained), "--out", str(out)]
+    proc = subprocess.Popen(
+        [*cmd, "--episodes", "1000000"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout is not None
+        started, _, _ = select.select([proc.stdout], [], [], 120)  # its first line: evaluating
+        assert started and "etgl evaluate" in proc.stdout.readline()
+        time.sleep(5)  # loaded, and some episodes in
+        proc.send_signal(signal.SIGTERM)
+        try:
+            _, err = proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            pytest.fail("SIGTERM did not stop etgl evaluate within 20 s")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 143, err
+    assert "interrupted (SIGTERM)" in err and "of 1,000,000 episodes" in err
+    (folder,) = [p for p in out.iterdir() if p.is_dir()]
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["interrupted"] == "SIGTERM" and 0 < summary["episodes"] < 1_000_000
+
+
+def test_evaluate_says_when_it_passes_over_a_damaged_checkpoint(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    sets = [*TINY, "schedule.checkpoint_every=300"]  # checkpoints at ~300 and the end, ~500
+    etgl.train(
+        etgl.make_config(env="wallmaze", preset="ddpg", frames=500, seed=3, sets=sets), run_dir
+    )
+    previous = load_checkpoint(run_dir).state["loop"]["frames"]
+    checkpoint = run_dir / "checkpoint.pt"
+    checkpoint.write_bytes(checkpoint.read_bytes()[:1000])  # cut short
+    result = runner.invoke(
+        app, ["evaluate", str(run_dir), "--episodes", "2", "--out", str(tmp_path / "ev")]
+    )
+    assert result.exit_code == 0, result.output
+    said = " ".join(result.output.split())
+    assert f"warning: '{run_dir}': checkpoint.pt" in said and "checksum" in said
+    assert "evaluating the previous checkpoint (checkpoint.prev.pt" in said
+    (folder,) = [p for p in (tmp_path / "ev").iterdir() if p.is_dir()]
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["checkpoint"] == "checkpoint.prev.pt"
+    assert summary["checkpoint_frames"] < previous

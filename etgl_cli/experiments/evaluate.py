@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
@@ -20,9 +21,12 @@ from typing import Annotated, Any
 import typer
 
 from etgl_cli.errors import UserError
+from etgl_cli.signals import StopSignal, signal_name
 from etgl_cli.video import VIEWS, check_video_path, greedy_episodes, record_video
 
 WILSON_Z = 1.959963984540054  # the 97.5% normal quantile: a 95% interval
+MAX_EPISODES = 1_000_000  # a success rate to +-0.1% (95%); days of episodes on a CPU
+MAX_VIDEO_EPISODES = 100  # a video holds MAX_VIDEO_FRAMES frames: a few each, at most
 
 
 def wilson_interval(successes: int, n: int, z: float = WILSON_Z) -> tuple[float, float]:
@@ -46,6 +50,8 @@ class Evaluation:
     actor: str
     seed: int
     episodes: list[dict[str, Any]] = field(default_factory=list)
+    requested: int | None = None  # the episodes asked for (None: as many as it holds)
+    interrupted: str | None = None  # the signal that stopped it short of ``requested``
 
     @property
     def success_rate(self) -> float:
@@ -70,14 +76,17 @@ class Evaluation:
             "success_high_95": high,
             "mean_return": sum(e["return"] for e in self.episodes) / n,
             "mean_length": sum(e["length"] for e in self.episodes) / n,
+            "episodes_requested": self.requested if self.requested is not None else n,
+            "interrupted": self.interrupted,
         }
 
 
-def run_episodes(agent: Any, env: Any, episodes: int, seed: int) -> list[dict[str, Any]]:
-    """``episodes`` greedy episodes of ``agent`` on ``env`` (reset with ``seed`` first), a row
-    each for episodes.csv."""
-    return [
-        {
+def episode_rows(agent: Any, env: Any, episodes: int, seed: int) -> Iterator[dict[str, Any]]:
+    """``episodes`` greedy episodes of ``agent`` on ``env`` (reset with ``seed`` first, then
+    unseeded), a row each for episodes.csv, each as soon as it ends."""
+    for i in range(episodes):
+        (track,) = greedy_episodes(agent, env, 1, seed if i == 0 else None)  # type: ignore[arg-type]
+        yield {
             "episode": i + 1,
             "success": int(track["success"]),
             "return": track["return"],
@@ -85,22 +94,42 @@ def run_episodes(agent: Any, env: Any, episodes: int, seed: int) -> list[dict[st
             "final_x": float(track["final"][0]),
             "final_y": float(track["final"][1]) if len(track["final"]) > 1 else "",
         }
-        for i, track in enumerate(greedy_episodes(agent, env, episodes, seed))
-    ]
 
 
 def evaluate_run(
-    run_dir: Path, episodes: int, seed: int, actor: str | None, checkpoint: str = "last"
+    run_dir: Path,
+    episodes: int,
+    seed: int,
+    actor: str | None,
+    checkpoint: str = "last",
+    signals: StopSignal | None = None,
+    done: Callable[[], None] = lambda: None,
 ) -> Evaluation:
+    """``run_dir``'s agent over ``episodes`` episodes (``done()`` after each). A signal caught
+    by ``signals`` ends it after the episode under way (a second one: at once, that episode
+    dropped), keeping the episodes that finished; ``interrupted`` names the signal."""
     from etgl_cli.api import load
 
     agent = load(run_dir, actor=actor, checkpoint=checkpoint)
+    warn_passed_over(agent)
     env = agent.make_env()
+    evaluation = Evaluation(
+        run_dir, agent.checkpoint, agent.checkpoint_frames, agent.actor, seed, [], episodes
+    )
     try:
-        rows = run_episodes(agent, env, episodes, seed)
+        for row in episode_rows(agent, env, episodes, seed):
+            evaluation.episodes.append(row)
+            done()
+            if signals is not None and signals.received is not None:
+                break
+    except KeyboardInterrupt:  # a second signal, mid-episode
+        if signals is None:
+            raise
     finally:
         env.close()
-    return Evaluation(run_dir, agent.checkpoint, agent.checkpoint_frames, agent.actor, seed, rows)
+    if len(evaluation.episodes) < episodes:
+        evaluation.interrupted = signal_name(signals.received if signals else None)
+    return evaluation
 
 
 def write_evaluation(evaluation: Evaluation, folder: Path) -> list[Path]:
@@ -165,7 +194,16 @@ EvalDirsArg = Annotated[
 ]
 
 
-EpisodesOpt = Annotated[int, typer.Option("--episodes", min=1, help="Evaluation episodes per run.")]
+EpisodesOpt = Annotated[
+    int,
+    typer.Option(
+        "--episodes",
+        min=1,
+        max=MAX_EPISODES,
+        help="Evaluation episodes per run. Ctrl-C stops after the episode under way and "
+        "writes the episodes that finished.",
+    ),
+]
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the evaluation env.")]
 ActorOpt = Annotated[
     str | None,
@@ -196,7 +234,8 @@ VideoOpt = Annotated[
     ),
 ]
 VideoEpisodesOpt = Annotated[
-    int, typer.Option("--video-episodes", min=1, help="Episodes in the video.")
+    int,
+    typer.Option("--video-episodes", min=1, max=MAX_VIDEO_EPISODES, help="Episodes in the video."),
 ]
 VideoViewOpt = Annotated[
     str,
@@ -219,10 +258,13 @@ def _check_options(actor: str | None, checkpoint: str, video: Path | None, view:
             raise UserError(f"--video-view '{view}' is not a view; use env, layout or auto.")
 
 
-def _table(results: list[Evaluation], episodes: int, seed: int) -> Any:
+def _table(results: list[Evaluation], episodes: int | None, seed: int) -> Any:
+    """``episodes`` None: an interrupted evaluation (the count each run holds)."""
     from rich.table import Table
 
-    table = Table(title=f"etgl evaluate: {episodes} episodes per run, seed {seed}")
+    counts = sorted({len(r.episodes) for r in results})
+    shown = f"{episodes}" if episodes is not None else "/".join(map(str, counts)) + " (interrupted)"
+    table = Table(title=f"etgl evaluate: {shown} episodes per run, seed {seed}")
     for column in ("run", "checkpoint", "actor", "success [95% CI]", "return", "length"):
         table.add_column(column, justify="left" if column == "run" else "right")
     for result in results:
@@ -277,10 +319,21 @@ def evaluate_command(
 
     _check_options(actor, checkpoint, video, video_view)
     runs = collect_runs(dirs)
-    results = [evaluate_run(r.run_dir, episodes, seed, actor, checkpoint) for r in runs]
-    console = Console()
-    written = _write_all(results, out, Path(dirs[0]))
-    console.print(_table(results, episodes, seed))
+    console, signals = Console(), StopSignal()
+    console.print(
+        f"[bold]etgl evaluate[/] {len(runs)} run(s), {episodes:,} episodes each, seed {seed} "
+        "(Ctrl-C stops and keeps the episodes that finished)",
+        highlight=False,
+    )
+    with signals.catching():  # a signal stops the episodes; what finished is written
+        run_dirs = [r.run_dir for r in runs]
+        evaluations = _evaluate_all(run_dirs, episodes, seed, actor, checkpoint, signals)
+        results = [e for e in evaluations if e.episodes]
+        written = _write_all(results, out, Path(dirs[0])) if results else []
+        if results:
+            console.print(_table(results, episodes if signals.received is None else None, seed))
+        if signals.received is not None:
+            _say_interrupted(signals.received, results, len(run_dirs) - len(results), written)
     for result in results if video is not None else []:
         assert video is not None
         several = len(results) > 1
@@ -291,3 +344,95 @@ def evaluate_command(
         written.append(record_video(agent, path, video_episodes, seed, video_view, source))
     folders = sorted({str(p.parent) for p in written})
     console.print(f"written: {', '.join(folders)}", highlight=False, markup=False, soft_wrap=True)
+
+
+def _evaluate_all(
+    run_dirs: list[Path],
+    episodes: int,
+    seed: int,
+    actor: str | None,
+    checkpoint: str,
+    signals: StopSignal,
+) -> list[Evaluation]:
+    """Each run's evaluation, under a progress bar with an ETA (on a terminal); a signal
+    stops them (the runs not reached are left out)."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    progress = Progress(
+        TextColumn("evaluate"),
+        BarColumn(bar_width=20),
+        MofNCompleteColumn(),
+        TextColumn("episodes"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        transient=True,
+    )
+    task = progress.add_task("evaluate", total=len(run_dirs) * episodes)
+    results: list[Evaluation] = []
+    with progress:
+        for run_dir in run_dirs:
+            results.append(
+                evaluate_run(
+                    run_dir,
+                    episodes,
+                    seed,
+                    actor,
+                    checkpoint,
+                    signals,
+                    lambda: progress.advance(task),
+                )
+            )
+            if signals.received is not None:
+                break
+    return results
+
+
+def _say_interrupted(
+    signum: int, results: list[Evaluation], not_evaluated: int, written: list[Path]
+) -> None:
+    """What an interrupted evaluate kept, on stderr; exit 130 (SIGINT) or 143 (SIGTERM)."""
+    from rich.console import Console
+
+    held = "; ".join(
+        f"'{r.run_dir}' holds {len(r.episodes):,} of {r.requested or len(r.episodes):,} episodes"
+        for r in results
+    )
+    kept = (
+        f"it wrote the episodes that finished ({held}; each interval is that of the episodes "
+        f"held) to {', '.join(sorted({str(p.parent) for p in written}))}"
+        if results
+        else "no episode had finished, so nothing was written"
+    )
+    rest = f"; {not_evaluated:,} run(s) were not evaluated" if results and not_evaluated else ""
+    Console(stderr=True).print(
+        f"etgl evaluate was interrupted ({signal_name(signum)}): {kept}{rest}. Run it again "
+        "for the full count.",
+        highlight=False,
+        markup=False,
+        soft_wrap=True,
+    )
+    raise typer.Exit(128 + signum)
+
+
+def warn_passed_over(agent: Any) -> None:
+    """A damaged newer checkpoint the agent's load passed over, on stderr (as --resume)."""
+    from rich.console import Console
+
+    for problem in getattr(agent, "passed_over", []):
+        Console(stderr=True).print(
+            f"warning: '{agent.run_dir}': {problem}; evaluating the previous checkpoint "
+            f"({agent.checkpoint}, {agent.checkpoint_frames:,} frames) instead.",
+            highlight=False,
+            markup=False,
+            soft_wrap=True,
+        )
