@@ -116,7 +116,14 @@ PresetOpt = Annotated[
         help="Preset of defaults (see `etgl strategies presets`; default: the plugins' default).",
     ),
 ]
-FramesOpt = Annotated[int | None, typer.Option("--frames", help="Training frames.")]
+FramesOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--frames",
+        help="Training frames: the run stops at the first episode boundary at or past them "
+        "(with --seeds, each member where its single run would).",
+    ),
+]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Run seed.")]
 OutOpt = Annotated[
     str | None,

@@ -346,3 +346,20 @@ def test_a_signal_in_a_long_stacked_update_stops_every_member_at_once(
     _resume_population(tmp_path)
     _same_members(straight_population, tmp_path)
 
+
+def test_a_members_budget_is_its_single_runs(tmp_path: Path) -> None:
+    """--frames N: a run ends at the first episode boundary at or past N, a member as its single
+    run of that seed. Seed 3 here succeeds in episode 29 (33 frames, 2,800 -> 2,833)."""
+    args = ["--env", "wallmaze", "--preset", "ddpg", "--frames", "2810", "--quiet"]
+    for setting in ("env.goal=[1.5, 1.5]", "schedule.warmup=1000", *SETS[1:]):
+        args += ["--set", setting]
+    pop = runner.invoke(app, ["train", *args, "--seeds", "3,4", "--out", str(tmp_path / "pop")])
+    assert pop.exit_code == 0, pop.output
+    single = runner.invoke(app, ["train", *args, "--seed", "3", "--out", str(tmp_path / "one")])
+    assert single.exit_code == 0, single.output
+    member, alone = tmp_path / "pop" / "s3", tmp_path / "one"
+    frames = [int(rows(d / "episodes.csv")[-1]["frames"]) for d in (member, alone)]
+    assert frames == [2833, 2833]  # past 2,810: the episode under way ends
+    assert (read_status(member) or {})["frames"] == (read_status(alone) or {})["frames"] == 2833
+    table = {r["seed"]: int(r["frames"]) for r in rows(tmp_path / "pop" / "population.csv")}
+    assert table["3"] == 2833 and table["4"] >= 2810
