@@ -227,15 +227,16 @@ def train(
     from etgl_cli.config import build_config
     from etgl_cli.records import ProgressSink
 
-    if resume is not None:  # all but --frames, --quiet (and a population's --device) are the run's
-        kept = ("resume", "frames", "quiet", "device")
+    if resume is not None:  # all but --frames, --quiet, --track (and a population's --device)
+        kept = ("resume", "frames", "quiet", "device", "track")
         _refuse_beside_resume(*((FLAG_NAMES[k], v) for k, v in given.items() if k not in kept))
         members = _population_members(resume)
         if members:
+            _refuse_track_beside_population(resume, track)
             _resume_population(resume, members, frames, device or "cpu")
             return
         _refuse_single_device(device)
-        trial = _resume_trial(resume, frames, quiet, ProgressSink)
+        trial = _resume_trial(resume, frames, quiet, ProgressSink, _resume_track(track))
     else:
         if video_every is not None:  # before MuJoCo is imported: it picks its GL then
             from etgl_cli.video import prepare_gl
@@ -246,6 +247,7 @@ def train(
             **{k: given[k] for k in BUILD_FLAGS}, sets=set_, config_file=config, track=track
         )
         if print_config:
+            _check_as_train_would(run_config, seeds, device, seed)
             typer.echo(run_config.to_toml(), nl=False)
             return
         if seeds is not None:
@@ -286,13 +288,30 @@ BUILD_FLAGS = (
 )
 
 
+def _check_as_train_would(
+    run_config: Any, seeds: str | None, device: str | None, seed: int | None
+) -> None:
+    """``--print-config`` refuses what ``train`` would (an env that cannot be built, a
+    strategy the env cannot serve, bad --seeds...), writing nothing."""
+    from etgl_cli.trial import check_config
+
+    if seeds is not None:
+        from etgl_cli.population import check_device, check_population, parse_seeds
+
+        _refuse_seed_beside_seeds(seeds, seed)
+        check_population(run_config, parse_seeds(seeds))
+        check_device(device or "cpu")
+    else:
+        _refuse_single_device(device)
+    check_config(run_config)
+
+
 def _train_population(run_config: Any, text: str, given: dict[str, Any], quiet: bool) -> None:
     """``--seeds``: the members' run folders, one population run, a table of the members."""
     from etgl_cli.population import Population, parse_seeds
     from etgl_cli.trial import TrialFailed, TrialInterrupted, default_run_dir
 
-    if given["seed"] is not None:
-        raise UserError(f"--seeds {text} and --seed {given['seed']}: give one of them.")
+    _refuse_seed_beside_seeds(text, given["seed"])
     seeds = parse_seeds(text)
     out = given["out"]
     dirs = [
@@ -321,6 +340,11 @@ def _train_population(run_config: Any, text: str, given: dict[str, Any], quiet: 
     outcomes: dict[Path, Any] = {r.run_dir: r for r in population.results}
     outcomes.update(population.failed)
     _report_population([t.run_dir for t in population.trials], outcomes, out)
+
+
+def _refuse_seed_beside_seeds(text: str, seed: int | None) -> None:
+    if seed is not None:
+        raise UserError(f"--seeds {text} and --seed {seed}: give one of them.")
 
 
 def _say_population_interrupted(stop: Exception, out: Path | None) -> None:
@@ -463,7 +487,38 @@ def _refuse_beside_resume(*flags: tuple[str, Any]) -> None:
         raise UserError(
             f"--resume continues a run with the config saved in its folder, so "
             f"{', '.join(given)} cannot be combined with it; only --frames (a new, larger "
-            "total) and --quiet can. Start a new run to change settings."
+            "total), --track (the trackers from now on) and --quiet can. Start a new run to "
+            "change settings."
+        )
+
+
+def _resume_track(text: str | None) -> list[str] | None:
+    """``--resume RUN --track ...``: the wandb/MLflow trackers the rest of the run streams to
+    (``--track ""``: none), checked as a new run's are; None: the run's own."""
+    from etgl_cli.config import parse_track
+    from etgl_cli.tracking import check_trackers
+
+    if text is None:
+        return None
+    names = parse_track(text, resuming=True)
+    if "tensorboard" in names:
+        raise UserError(
+            "--track tensorboard cannot be switched on with --resume: TensorBoard's event files "
+            "follow a run from its start (tensorboard = true in its config). Name only wandb "
+            "and mlflow with --resume."
+        )
+    check_trackers(names)
+    if not names:
+        console.print("--track '': the rest of the run is not tracked.", highlight=False)
+    return names
+
+
+def _refuse_track_beside_population(folder: Path, track: str | None) -> None:
+    if track is not None:
+        raise UserError(
+            f"--track with --resume of the population folder '{folder}': its members resume "
+            "with their own trackers; to change them, set track in each member's config.toml "
+            "(track = [] for none; a resume takes that edit), or resume members one by one."
         )
 
 
@@ -524,8 +579,11 @@ def _print_summary(result: Any, run_dir: Path, quiet: bool) -> None:
     console.print(table)
 
 
-def _resume_trial(run_dir: Path, frames: int | None, quiet: bool, progress: Any) -> Any:
-    """The trial ``--resume`` continues, or None when there is nothing to do (said why)."""
+def _resume_trial(
+    run_dir: Path, frames: int | None, quiet: bool, progress: Any, track: list[str] | None
+) -> Any:
+    """The trial ``--resume`` continues, or None when there is nothing to do (said why);
+    ``track``: its trackers from now on (None: its own)."""
     from etgl_cli.run_folder import inspect_run
     from etgl_cli.trial import Trial, load_run_config, refuse_lost_checkpoints, restart_trial
 
@@ -557,8 +615,10 @@ def _resume_trial(run_dir: Path, frames: int | None, quiet: bool, progress: Any)
     if not folder.has_checkpoint:
         refuse_lost_checkpoints(folder)
         typer.echo(f"{run_dir} has no checkpoint yet: restarting the run from scratch.")
+        if track is not None:
+            config = config.model_copy(update={"track": track})
         return restart_trial(config, run_dir, sinks, frames=frames)
-    trial = Trial.from_checkpoint(run_dir, sinks, frames=frames)
+    trial = Trial.from_checkpoint(run_dir, sinks, frames=frames, track=track)
     for problem in trial.passed_over:
         err_console.print(
             f"warning: {problem}; continuing from the previous checkpoint instead.",
@@ -653,14 +713,32 @@ def envs(ctx: typer.Context) -> None:
             name,
             str(space["observation"].shape[0]),
             str(space["desired_goal"].shape[0]),
-            f"{env.action_space.shape[0]} in [{env.action_space.low.min():g}, "
-            f"{env.action_space.high.max():g}]",
+            box_text(env.action_space.low, env.action_space.high),
             str(env_horizon(env)),
             " ".join(sorted(env_capabilities(env))),
             getattr(entry.obj, "source", ""),
         )
         env.close()
     console.print(table)
+
+
+def box_text(low: Any, high: Any) -> str:
+    """A box's bounds in a few characters: ``2 in [-1, 1]`` when every dimension shares them,
+    else each run of equal ones (``[-1, 1] x [-0.25, 0.25]``, ``[-1, 1]^3 x [0, 1]``)."""
+    pairs = [
+        (float(lo), float(hi)) for lo, hi in zip(low.reshape(-1), high.reshape(-1), strict=True)
+    ]
+    if len(set(pairs)) == 1:
+        return f"{len(pairs)} in [{pairs[0][0]:g}, {pairs[0][1]:g}]"
+    runs: list[list[Any]] = []
+    for pair in pairs:
+        if runs and runs[-1][0] == pair:
+            runs[-1][1] += 1
+        else:
+            runs.append([pair, 1])
+    return " x ".join(
+        f"[{lo:g}, {hi:g}]" + (f"^{count}" if count > 1 else "") for (lo, hi), count in runs
+    )
 
 
 PngOpt = Annotated[
@@ -795,17 +873,25 @@ def _config_text(entry: Any) -> str:
 
 
 def _draw_layout(name: str, env: Any, png: Path) -> None:
-    """``plot_layout`` on an Agg canvas, free coverage cells tinted underneath, saved."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    """``layout_figure``, saved."""
+    fig = layout_figure(name, env)
+    try:
+        fig.savefig(png, format="png")
+    except OSError as err:
+        raise UserError(f"--png {png} could not be written ({err}).") from None
+
+
+def layout_figure(name: str, env: Any) -> Any:
+    """``plot_layout`` on an Agg canvas, free coverage cells tinted underneath, with its
+    coordinates and a legend (start, goal, the free cells)."""
     from matplotlib.collections import PatchCollection
-    from matplotlib.figure import Figure
     from matplotlib.patches import Rectangle
 
+    from etgl_cli.plots import agg_figure, frame_layout
     from etgl_cli.protocols import HasCoverage
 
     base = env.unwrapped
-    fig = Figure(figsize=(6, 6), dpi=100)
-    FigureCanvasAgg(fig)
+    fig = agg_figure(6, 6, dpi=100)
     ax = fig.add_subplot()
     base.plot_layout(ax)
     spec = base.coverage_spec() if isinstance(base, HasCoverage) else None
@@ -827,11 +913,9 @@ def _draw_layout(name: str, env: Any, png: Path) -> None:
             ),
             autolim=False,
         )
+    frame_layout(ax)
     ax.set_title(name)
-    try:
-        fig.savefig(png, format="png")
-    except OSError as err:
-        raise UserError(f"--png {png} could not be written ({err}).") from None
+    return fig
 
 
 def main() -> None:

@@ -42,8 +42,9 @@ from etgl_cli.rundir import (
 from etgl_cli.signals import StopSignal, signal_name
 
 BEST = "best.pt"  # the agent of the best evaluation so far (``etgl evaluate --checkpoint best``)
-# What a resume may change in config.toml: --frames rewrites it (docs/concepts.md).
-CHANGEABLE_ON_RESUME = ("schedule.frames",)
+# What a resume may change in config.toml: --frames rewrites the length, --track the
+# trackers (views of the run, not part of it: docs/concepts.md).
+CHANGEABLE_ON_RESUME = ("schedule.frames", "track")
 
 
 class TrialFailed(Exception):
@@ -140,16 +141,28 @@ def read_summary(run_dir: Path) -> dict[str, Any] | None:
 
 def load_run_config(run_dir: Path) -> RunConfig:
     """The config a run folder was started with (its ``config.toml``)."""
-    from etgl_cli.config import load_config_file
+    from etgl_cli.config import load_config_file, validate_config
 
     path = run_dir / "config.toml"
+    if not run_dir.exists():
+        raise UserError(
+            f"'{run_dir}' does not exist; give the folder of a run (the folder etgl train "
+            "wrote, holding its config.toml and checkpoints)."
+        )
+    if not run_dir.is_dir():
+        holder = run_dir.parent
+        hint = (
+            f": '{holder}', the run folder this file is in"
+            if holds_run(holder)
+            else " (the folder etgl train wrote, holding its config.toml and checkpoints)"
+        )
+        raise UserError(f"'{run_dir}' is a file, not a run folder; give the folder of a run{hint}.")
     if not path.is_file():
         raise UserError(f"'{run_dir}' holds no config.toml, so it is not an etgl run folder.")
+    data = load_config_file(path)
     try:
-        return RunConfig.model_validate(load_config_file(path))
-    except Exception as err:  # pydantic's error, or a strategy that is no longer installed
-        if isinstance(err, UserError):
-            raise
+        return validate_config(data)
+    except UserError as err:  # an edit, or a strategy that is no longer installed
         raise UserError(f"'{path}' no longer validates: {err}") from None
 
 
@@ -221,11 +234,16 @@ class RunFolder:
 
     @classmethod
     def reopen(
-        cls, path: Path, config: RunConfig, frames: int | None
+        cls,
+        path: Path,
+        config: RunConfig,
+        frames: int | None,
+        track: Sequence[str] | None = None,
     ) -> tuple[RunFolder, RunConfig, dict[str, Any]]:
         """Lock a folder to continue it from its last good checkpoint: returns the folder, the
-        config (with ``frames`` as its new total) and the checkpoint's state. run.json says
-        ``running`` only once ``begin`` is called (after the components are restored)."""
+        config (with ``frames`` as its new total, ``track`` as its trackers) and the
+        checkpoint's state. run.json says ``running`` only once ``begin`` is called (after
+        the components are restored)."""
         lock = RunLock(path).acquire()
         try:
             remove_stale_temporaries(path)
@@ -240,6 +258,9 @@ class RunFolder:
                         f"checkpoint in '{path}' already has; give a larger total."
                     )
                 config = with_frames(config, frames)
+            if track is not None:
+                config = config.model_copy(update={"track": list(track)})
+            if frames is not None or track is not None:
                 atomic_write(path / "config.toml", dump_for_file(config))
             previous = read_status(path) or {}
             status = RunStatus(path, config.schedule.frames, started=previous.get("started"))
@@ -293,7 +314,11 @@ class RunFolder:
         if track:
             from etgl_cli.tracking import tracker_sinks
 
-            self.sinks += tracker_sinks(list(track), self.path, config or {})
+            # A reopened folder goes on from its checkpoint: the trackers say so where their
+            # saved runs cannot be continued.
+            self.sinks += tracker_sinks(
+                list(track), self.path, config or {}, resumed_at=self.checkpoint_frames
+            )
 
     def episode(self, row: dict[str, Any]) -> None:
         for sink in self.sinks:
@@ -394,9 +419,16 @@ class RunFolder:
         return TrialInterrupted(signum, self.path, frames, checkpointed, self.checkpoint_frames)
 
 
-def check_unchanged(run_dir: Path, config: RunConfig, saved: dict[str, Any] | None) -> None:
-    """Refuse a config.toml edited since the checkpoint (checkpoints from before this check
-    carry no config: nothing to compare). Keys only one side has are new or retired options."""
+def check_unchanged(
+    run_dir: Path,
+    config: RunConfig,
+    saved: dict[str, Any] | None,
+    purpose: str = "resume",
+    checkpoint: str = "the run's last checkpoint",
+) -> None:
+    """Refuse a config.toml edited since the checkpoint, to resume it or to ``purpose`` its
+    agent (evaluate, export, load: one check for all). Checkpoints from before this check
+    carry no config: nothing to compare. Keys only one side has are new or retired options."""
     from etgl_cli.describe import flatten
 
     if saved is None:
@@ -407,16 +439,23 @@ def check_unchanged(run_dir: Path, config: RunConfig, saved: dict[str, Any] | No
         for key in sorted(now.keys() & then.keys())
         if now[key] != then[key] and key not in CHANGEABLE_ON_RESUME
     ]
-    if changed:
-        shown = "; ".join(changed[:5]) + (
-            f"; and {len(changed) - 5} more" if len(changed) > 5 else ""
-        )
+    if not changed:
+        return
+    shown = "; ".join(changed[:5]) + (f"; and {len(changed) - 5} more" if len(changed) > 5 else "")
+    file = run_dir / "config.toml"
+    new_run = f"etgl train --config {file} --out NEW_FOLDER"
+    if purpose == "resume":
         raise UserError(
-            f"'{run_dir / 'config.toml'}' was changed since the run's last checkpoint: {shown}. "
-            "A resumed run continues the run it was, so it refuses another config (only "
-            "--frames may change on resume). Undo the edit, or start a new run with the new "
-            f"settings: etgl train --config {run_dir / 'config.toml'} --out NEW_FOLDER."
+            f"'{file}' was changed since the run's last checkpoint: {shown}. A resumed run "
+            "continues the run it was, so it refuses another config (only --frames and --track "
+            f"may change on resume). Undo the edit, or start a new run with the new settings: "
+            f"{new_run}."
         )
+    raise UserError(
+        f"'{file}' was changed since {checkpoint} was written: {shown}. The agent in it was "
+        f"trained with the config it records, so etgl {purpose}s it with that config only. "
+        f"Undo the edit, or train a new run with the new settings: {new_run}."
+    )
 
 
 def clear_run_files(run_dir: Path) -> None:

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from etgl_cli.errors import UserError, did_you_mean
+from etgl_cli.errors import UserError, cut_for_message, did_you_mean
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -173,17 +173,25 @@ def _check_variant_name(name: str, earlier: dict[str, Method], where: str) -> No
     characters only, and unlike any earlier variant's but in case."""
     from etgl_cli.experiments.sweep import trial_id
 
-    ident = trial_id(name)
+    # The folder-safe form, from its first letter or digit: itself a valid name ('../evil'
+    # suggests 'evil', never '..-evil', which would be refused in turn).
+    folder = trial_id(name)
+    ident = re.sub(r"^[^A-Za-z0-9]+", "", folder)
     if not ident or len(ident) > MAX_NAME:
         raise UserError(
             f"{where}: the name cannot name the trials' folders; give it a letter or digit "
             f"and at most {MAX_NAME} characters (e.g. etgl-n40)."
         )
     if not VARIANT_NAME.match(name):
+        shown = cut_for_message(name)
+        named = (
+            f"would be named '{folder}_s0' and so on, not after '{shown}'"
+            if folder == ident
+            else f"cannot be named after '{shown}'"
+        )
         raise UserError(
-            f"{where}: its trials' folders would be named '{ident}_s0' and so on, not "
-            f"after '{name}'; name variants with letters, digits and . _ + = - only, "
-            f"starting with a letter or digit (e.g. '{ident}')."
+            f"{where}: its trials' folders {named}; name variants with letters, digits and "
+            f". _ + = - only, starting with a letter or digit (e.g. '{ident}')."
         )
     same_folder = next((other for other in earlier if other.lower() == name.lower()), None)
     if same_folder is not None:
@@ -361,6 +369,7 @@ def method_trial_id(method: Method, seed: int) -> str:
 def build_trials(plan: ExperimentPlan) -> list[TrialSpec]:
     """Every trial of the plan, every config resolved and its components built once first,
     so a mistake (or a capability the env lacks) stops the command before anything runs."""
+    from etgl_cli import config as cfg
     from etgl_cli.build import build_components
     from etgl_cli.experiments.sweep import TrialSpec
 
@@ -374,13 +383,16 @@ def build_trials(plan: ExperimentPlan) -> list[TrialSpec]:
                 f"name ({ident}); rename one of them."
             )
         seen[ident] = method.name
+    quick = "" if plan.quick else "give --quick (warm-up and evaluation scaled to --frames), "
     for method in plan.methods:
         try:
-            comps = build_components(trial_config(plan, method, 0, set_data))
+            config = trial_config(plan, method, 0, set_data)
+            comps = build_components(config)
+            comps.env.close()
+            comps.eval_env.close()
+            cfg.refuse_misfit_schedule(config.schedule, "Each trial", quick)
         except UserError as err:
             raise UserError(f"Method '{method.name}' on {plan.env}: {err}") from None
-        comps.env.close()
-        comps.eval_env.close()
     labels_extra = {"study": plan.study} if plan.study else {}
     return [
         TrialSpec(
@@ -664,22 +676,33 @@ def run_experiment(
         return out
     result = run_sweep(plan.kind, trials, out, options, console, command=plan.command())
     if result.finished and not result.interrupted:  # stopped: exit now (etgl report later)
-        write_outputs(out, console)
+        write_outputs(out, console, plan.kind)
     code = report_outcome(result, console)
     if code:
         raise typer.Exit(code)
     return out
 
 
-def write_outputs(out: Path, console: Console) -> None:
-    """The report (tables) and figures of a sweep folder, written into it."""
+def write_outputs(out: Path, console: Console, kind: str = "report") -> None:
+    """The report (tables) and figures of a sweep folder, written into it; a line as each
+    step starts (``kind``: the sweep's, for those lines)."""
     from etgl_cli.experiments.plot import write_figures
     from etgl_cli.experiments.report import build_report, collect_runs, print_report
+    from etgl_cli.experiments.stats import BOOTSTRAP_REPS
+    from etgl_cli.experiments.sweep import say_step
 
+    say_step(console, kind, "reading the trials' run folders")
     runs = collect_runs([out])
+    say_step(
+        console,
+        kind,
+        f"the report: IQM and 95% CIs over {len(runs)} runs ({BOOTSTRAP_REPS:,} bootstrap "
+        "resamples per statistic)",
+    )
     report = build_report(runs, command_dirs=[out])
     written = report.write(out)
     print_report(console, report)
+    say_step(console, kind, "drawing the figures (curves, where episodes ended)")
     figures = write_figures(runs, out, command_dirs=[out])
     names = ", ".join(p.name for p in [*written, *figures])
     console.print(f"{names} written to {out}", highlight=False, markup=False, soft_wrap=True)
