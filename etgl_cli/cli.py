@@ -116,7 +116,14 @@ PresetOpt = Annotated[
         help="Preset of defaults (see `etgl strategies presets`; default: the plugins' default).",
     ),
 ]
-FramesOpt = Annotated[int | None, typer.Option("--frames", help="Training frames.")]
+FramesOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--frames",
+        help="Training frames: the run stops at the first episode boundary at or past them "
+        "(with --seeds, each member where its single run would).",
+    ),
+]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Run seed.")]
 OutOpt = Annotated[
     str | None,
@@ -342,7 +349,12 @@ def _refuse_seed_beside_seeds(text: str, seed: int | None) -> None:
 
 def _say_population_interrupted(stop: Exception, out: Path | None) -> None:
     if out is None:  # the members' folders are apart: each resumes alone
-        message = f"{stop} (every member checkpointed; each resumes alone the same way)"
+        how = (
+            "every member checkpointed"
+            if getattr(stop, "checkpointed", True)
+            else "every member stopped at once, from its last checkpoint"
+        )
+        message = f"{stop} ({how}; each resumes alone the same way)"
     else:
         what = str(stop).split(";")[0]
         message = f"{what}; resume the population with: etgl train --resume {out}"
@@ -573,7 +585,7 @@ def _resume_trial(
     """The trial ``--resume`` continues, or None when there is nothing to do (said why);
     ``track``: its trackers from now on (None: its own)."""
     from etgl_cli.run_folder import inspect_run
-    from etgl_cli.trial import Trial, load_run_config, restart_trial
+    from etgl_cli.trial import Trial, load_run_config, refuse_lost_checkpoints, restart_trial
 
     folder = inspect_run(run_dir)
     if not folder.holds_run:
@@ -601,7 +613,8 @@ def _resume_trial(
     if not quiet:
         sinks.append(progress(total, console=console))
     if not folder.has_checkpoint:
-        typer.echo(f"{run_dir} has no checkpoint yet: restarting that trial from scratch.")
+        refuse_lost_checkpoints(folder)
+        typer.echo(f"{run_dir} has no checkpoint yet: restarting the run from scratch.")
         if track is not None:
             config = config.model_copy(update={"track": track})
         return restart_trial(config, run_dir, sinks, frames=frames)
