@@ -10,11 +10,11 @@ draws it, roots from real episodes that drive into walls and blocks), tree by tr
   step of the level: ``StateRows``), as ``batch = "levels"`` calls it;
 - ``simulate_tree``: the whole tree in one call (``env.simulate_tree``: the same level steps,
   without a call and its copies per level);
-- ``search nodes`` / ``search levels``: the whole ``search_model`` in each mode, under the
-  main job's rules (stop at the goal, so every node is computed), with a stand-in phi (a few
-  float operations: a density's own lookups are not timed);
-- ``search on tree``: a sketch of ``search_model`` on ``simulate_tree`` (one phi and one goal
-  test for the whole tree), checked to pick the options the node-by-node search picks.
+- ``search nodes`` / ``search levels`` / ``search auto``: the whole ``search_model`` in each
+  mode, under the main job's rules (stop at the goal, so every node is computed), with a
+  stand-in phi (a few float operations: a density's own lookups are not timed); ``auto`` is
+  the default, here one ``simulate_tree`` call, one phi and one goal test a tree, checked to
+  pick the options the node-by-node search picks, draw for draw.
 
 Times are CPU seconds of the calling thread (``time.thread_time``), for each tree the best of
 ``--rounds`` runs, summed over the trees, so the load of a shared machine inflates them less
@@ -41,13 +41,7 @@ from etgl_plugins.envs.point_robot import VELOCITY_LIMIT, StateRows, teleport
 from etgl_plugins.envs.pointpush import PointPush
 from etgl_plugins.envs.umaze import UMaze
 from etgl_plugins.explorers.env_trees import search_model
-from etgl_plugins.explorers.tree_search import (
-    SearchRules,
-    draw_plan,
-    first_goal,
-    least_node,
-    path_to,
-)
+from etgl_plugins.explorers.tree_search import SearchRules, draw_plan
 
 ENVS: dict[str, Callable[[], Any]] = {"umaze": UMaze, "pointpush": PointPush}
 INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -191,27 +185,10 @@ def goal_test(env: Any) -> Callable[[np.ndarray], np.ndarray]:
     return lambda goals: env.compute_terminated(goals, desired[: goals.shape[0]], None)
 
 
-def search_on_tree(
-    env: Any, tree: Tree, rng: np.random.Generator, test: Any
-) -> tuple[np.ndarray, int, str]:
-    """A sketch of ``search_model`` on ``simulate_tree`` under the main job's rules (stop at
-    the goal, checked after the tree: every node is computed, as in ``batch = "nodes"``): one
-    phi and one goal test on all the nodes."""
-    _, goals = env.simulate_tree(tree.root, tree.parents, tree.actions)
-    goals[0] = tree.goal
-    at_goal = first_goal(test, goals[1:])
-    if at_goal:
-        target, reason = at_goal, "goal"
-    else:
-        target, reason = least_node(phi(goals)), "least-phi"
-        if not target:
-            target, reason = int(rng.integers(1, goals.shape[0])), "random"
-    nodes = np.asarray(path_to(tree.search_parents, target), dtype=np.int64)
-    return tree.actions[nodes - 1], target, reason
-
-
 def searches(env: Any, rng: np.random.Generator, budget: int) -> dict[str, Callable[[Tree], Any]]:
-    rules = SearchRules(phi, phi_one, budget, stop_unvisited=False, reaches_goal=goal_test(env))
+    rules = SearchRules(
+        phi, phi_one, budget, stop_unvisited=False, reaches_goal=goal_test(env), exact_rows=True
+    )
 
     def search(batch: str) -> Callable[[Tree], Any]:
         return lambda tree: search_model(
@@ -228,19 +205,20 @@ def searches(env: Any, rng: np.random.Generator, budget: int) -> dict[str, Calla
     return {
         "search nodes": search("nodes"),
         "search levels": search("levels"),
-        "search on tree": lambda tree: search_on_tree(env, tree, rng, rules.reaches_goal),
+        "search auto": search("auto"),
     }
 
 
-def check_search_on_tree(env: Any, trees: list[Tree], seed: int) -> None:
-    """The sketch picks the option ``search_model`` picks node by node, random draws included."""
+def check_search_auto(env: Any, trees: list[Tree], seed: int) -> None:
+    """``auto`` picks the option ``nodes`` picks, random draws included."""
     ours, theirs = np.random.default_rng(seed), np.random.default_rng(seed)
+    auto = searches(env, ours, len(trees[0].parents))["search auto"]
     nodes = searches(env, theirs, len(trees[0].parents))["search nodes"]
     for tree in trees:
-        option, target, reason = search_on_tree(env, tree, ours, goal_test(env))
-        result = nodes(tree)
-        assert (target, reason) == (result.target, result.reason), (target, reason)
-        assert np.array_equal(option, result.actions)
+        result, expected = auto(tree), nodes(tree)
+        assert (result.target, result.reason) == (expected.target, expected.reason)
+        assert np.array_equal(result.actions, expected.actions)
+    assert ours.bit_generator.state == theirs.bit_generator.state
 
 
 def bench(name: str, args: argparse.Namespace) -> None:
@@ -254,7 +232,7 @@ def bench(name: str, args: argparse.Namespace) -> None:
         assert np.array_equal(per_level(env, tree), tree.states), "per level != per node"
         whole = env.simulate_tree(tree.root, tree.parents, tree.actions)[0]
         assert np.array_equal(whole, tree.states), "simulate_tree != per node"
-    check_search_on_tree(env, trees, args.seed)
+    check_search_auto(env, trees, args.seed)
     sizes = [len(level) for tree in trees for level in tree.levels]
     pool = [mujoco.MjData(env.model) for _ in range(args.budget)]
     calls: dict[str, Callable[[Tree], Any]] = {

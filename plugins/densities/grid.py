@@ -22,7 +22,7 @@ Nothing happens at episode start, termination or truncation: counts span the who
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from pydantic import Field
@@ -58,6 +58,9 @@ class GridDensity:
     """Visit counts on a grid of cubic goal-space cells of side cell (phi of the thesis)."""
 
     Config = GridConfig
+    exact_rows: ClassVar[bool] = True
+    """``value`` of many points gives each point's own lookup (``scalar_lookup``,
+    ``value_one``) bit for bit: the same floor of the same float division, one table entry."""
 
     def __init__(self, config: GridConfig, ctx: BuildContext) -> None:
         self.cell = float(config.cell)

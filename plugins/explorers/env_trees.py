@@ -1,11 +1,12 @@
 """Trees on the perfect model (``explorer.model = "env"``): Algorithm 1 stepped through the
-env's ``simulate``, which never touches the running episode, node by node or level by level.
+env's ``simulate``, which never touches the running episode: node by node, level by level, or
+(where no search can stop early) the whole tree in one ``simulate_tree`` call.
 
 ``search_model`` grows one tree from a plan drawn up front (``draw_plan``); ``EnvTreeModel`` is
 the model source that runs it at each decision to explore. With ``density_on = "model"`` each
 node's row is [achieved goal | the point the model declares for its state] (``PointedModel``):
-phi reads the point, the goal test the goal. Why nodes are the default and what levels cost:
-docs/design-notes.md ("The tree search").
+phi reads the point, the goal test the goal. Why ``auto`` is the default and what each mode
+costs: docs/design-notes.md ("The tree search").
 """
 
 from __future__ import annotations
@@ -39,6 +40,10 @@ if TYPE_CHECKING:
 Admit = Callable[[np.ndarray], bool]
 """Whether a tree keeps a child: its row [1, ...] -> bool."""
 
+Batch = Literal["auto", "nodes", "levels"]
+"""How a search steps the model (``explorer.batch``): ``auto`` is ``_search_tree`` where it
+gives the numbers of ``nodes`` (``whole_tree``), ``nodes`` everywhere else."""
+
 
 class EnvTreeModel(PlannedTrees):
     """The perfect model as a source of trees: each search a tree on ``ctx.model``."""
@@ -54,7 +59,7 @@ class EnvTreeModel(PlannedTrees):
         self.model: Any = ctx.model  # what a search steps
         self.rows: GoalRows | PointedModel = GoalRows()
         self.admit: Admit | None = None
-        self.batch: Literal["nodes", "levels"] = config.batch
+        self.batch: Batch = config.batch
         point_dim = None
         if config.density_on == "model":
             self.model = self.rows = PointedModel.of(ctx.model, ctx.goal_dim, env_name)
@@ -69,11 +74,12 @@ class EnvTreeModel(PlannedTrees):
                     "to keep every node."
                 )
         super().__init__(setup, build_density(config.density, ctx, point_dim))
+        self.exact_rows = bool(getattr(self.density, "exact_rows", False))
 
     def search(self, obs: Obs) -> TreeResult:
         setup, rows = self.setup, self.rows
         phi_one = rows.phi_one(density_lookup(self.density))
-        rules = setup.rules(rows.phi(self.density), phi_one, obs["desired_goal"])
+        rules = setup.rules(rows.phi(self.density), phi_one, obs["desired_goal"], self.exact_rows)
         draw = draw_plan if self.admit is None else plan_draws  # (the same draws)
         parents, actions = draw(setup.rng, rules.budget, setup.low, setup.high)
         state = self.model.get_state()
@@ -117,6 +123,8 @@ class PointedModel:
         self.points = model.density_points
         box = getattr(model, "density_point_box", None)
         self.admit = None if box is None else _box_test(goal_dim, *box)
+        if callable(getattr(model, "simulate_tree", None)):  # offered where the model has it
+            self.simulate_tree = self._simulate_tree
 
     @staticmethod
     def of(model: Any, goal_dim: int, env_name: str) -> PointedModel:
@@ -139,6 +147,13 @@ class PointedModel:
     ) -> tuple[np.ndarray, np.ndarray]:
         nxt, goals = self.model.simulate(states, actions, rng)
         return nxt, np.concatenate([goals, self.points(nxt)], axis=1)
+
+    def _simulate_tree(
+        self, root_state: np.ndarray, parents: np.ndarray, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The model's ``simulate_tree``, each node's point after its goal."""
+        states, goals = self.model.simulate_tree(root_state, parents, actions)
+        return states, np.concatenate([goals, self.points(states)], axis=1)
 
     # ----------------------------------------------------------------- rows [goal | point]
 
@@ -184,21 +199,58 @@ def search_model(
     rules: SearchRules,
     rng: np.random.Generator,
     *,
-    batch: Literal["levels", "nodes"] = "levels",
+    batch: Batch = "levels",
     admit: Admit | None = None,
 ) -> TreeResult:
     """Algorithm 1 on a perfect model under ``rules``, with the plan from ``draw_plan``
     (``parents``, ``actions``; its length is the budget).
 
-    ``batch``: one ``simulate`` call per tree level, or per node. With ``admit(row [1, ...])
-    -> bool`` a child it refuses is not added (its iteration is spent), node by node;
-    ``parents`` are then ``plan_draws``' uniforms, not node indices.
+    ``batch``: one ``simulate`` call per tree level, or per node; ``auto``: the whole tree in
+    one ``simulate_tree`` call where that gives the numbers of ``nodes`` (``whole_tree``),
+    else ``nodes``. With ``admit(row [1, ...]) -> bool`` a child it refuses is not added (its
+    iteration is spent), node by node; ``parents`` are then ``plan_draws``' uniforms, not
+    node indices.
     """
     if admit is not None:
         return _search_admitted(model, root_state, root_goal, parents, actions, rules, rng, admit)
-    if batch == "nodes":
+    if batch == "auto" and whole_tree(model, rules):
+        return _search_tree(model, root_state, root_goal, parents, actions, rules, rng)
+    if batch != "levels":
         return _search_nodes(model, root_state, root_goal, parents, actions, rules, rng)
     return _search_levels(model, root_state, root_goal, parents, actions, rules, rng)
+
+
+def whole_tree(model: Any, rules: SearchRules) -> bool:
+    """Whether a search under ``rules`` may step the whole tree in one ``simulate_tree``
+    call with the numbers of ``batch = "nodes"``: no search can stop early (no unvisited
+    stop; the goal test runs after the tree in both), so the node-by-node search computes
+    every node too, and the model offers ``simulate_tree`` (a model with noise of its own
+    offers none: it would draw it in another order)."""
+    return not rules.stop_unvisited and callable(getattr(model, "simulate_tree", None))
+
+
+def _search_tree(
+    model: Any,
+    root_state: np.ndarray,
+    root_goal: np.ndarray,
+    parents: np.ndarray,
+    actions: np.ndarray,
+    rules: SearchRules,
+    rng: np.random.Generator,
+) -> TreeResult:
+    """Algorithm 1 with every node computed (``whole_tree``) in one ``simulate_tree`` call:
+    one phi for all the nodes, one goal test for all the children, then ``finish``. The
+    result, its arrays and every draw from ``rng`` are ``_search_nodes``' (a test checks)."""
+    states, goals = model.simulate_tree(root_state, parents, actions)
+    goals[0] = np.asarray(root_goal, dtype=np.float64).reshape(-1)  # (the model's: its qpos)
+    values = rules.rows(goals)
+    at_goal = first_goal(rules.reaches_goal, goals[1:])
+    tree_parents = np.empty(parents.shape[0] + 1, dtype=np.int64)
+    tree_parents[0], tree_parents[1:] = -1, parents
+    option, target, reason = finish(
+        tree_parents, actions, values, tree_parents.shape[0], rng, at_goal, rules.least
+    )
+    return TreeResult(option, target, reason, tree_parents, goals, values, states)
 
 
 def _levels(tree_parents: np.ndarray) -> list[np.ndarray]:

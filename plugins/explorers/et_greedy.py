@@ -108,9 +108,13 @@ class ETGreedyConfig(ScheduleFields):
         description="B_M: most groups (memory cap).",
         json_schema_extra=applies_when(model=("buffer",)),
     )
-    batch: Literal["nodes", "levels"] = Field(
-        "nodes",
-        description="Perfect model: one simulate call per node, or per tree level (speculative).",
+    batch: Literal["auto", "nodes", "levels"] = Field(
+        "auto",
+        description="Perfect model: how a tree is stepped. auto: where no search can stop "
+        "early (stop=goal, no node_box) and the model offers simulate_tree, the whole tree "
+        "in one call, with the numbers of nodes; else nodes. nodes: one simulate call per "
+        "node. levels: one per tree level (speculative; a model's own noise is drawn in "
+        "another order).",
         json_schema_extra=applies_when(model=("env",)),
     )
     reach_tolerance: float = Field(

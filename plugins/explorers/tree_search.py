@@ -52,7 +52,8 @@ class SearchRules:
     [1, ...] (None: ``phi``'s first value); ``budget`` is N, the nodes a search adds (a
     perfect-model plan holds N draws); ``stop_unvisited`` stops at the first child with
     phi = 0; ``reaches_goal`` (None: no goal stop) at the first child at the desired goal;
-    ``least`` picks the least-phi node of a full tree.
+    ``least`` picks the least-phi node of a full tree; ``exact_rows``: ``phi`` of many rows
+    gives each row's ``one()`` bit for bit (the density's ``exact_rows``).
     """
 
     phi: Phi
@@ -61,6 +62,7 @@ class SearchRules:
     stop_unvisited: bool = True
     reaches_goal: GoalTest | None = None
     least: LeastRule = "first"
+    exact_rows: bool = False
 
     def one(self) -> PhiOne:
         """``phi_one``, or ``phi`` read for one row where the density has no scalar form."""
@@ -68,6 +70,15 @@ class SearchRules:
             return self.phi_one
         phi = self.phi
         return lambda row: float(phi(row)[0])
+
+    def rows(self, rows: np.ndarray) -> np.ndarray:
+        """phi of every row of ``rows`` [K, ...] -> float64 [K], each row's number as
+        ``one()`` reads it alone: in one ``phi`` call where that is exact, else row by row
+        (a density's vectorised arithmetic may round differently from its one-row form)."""
+        if self.exact_rows:
+            return np.asarray(self.phi(rows), dtype=np.float64)
+        one = self.one()
+        return np.array([one(rows[i : i + 1]) for i in range(rows.shape[0])], dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -85,7 +96,9 @@ class TreeSetup:
     high: np.ndarray
     random_action: Callable[[], np.ndarray]
 
-    def rules(self, phi: Phi, phi_one: PhiOne | None, desired_goal: Any) -> SearchRules:
+    def rules(
+        self, phi: Phi, phi_one: PhiOne | None, desired_goal: Any, exact_rows: bool = False
+    ) -> SearchRules:
         """The rules of one search towards ``desired_goal`` (None only without the goal
         stop), reading ``phi`` as it stands."""
         return SearchRules(
@@ -95,6 +108,7 @@ class TreeSetup:
             self.stop_unvisited,
             self.goal_test(desired_goal),
             self.least,
+            exact_rows,
         )
 
     def goal_test(self, desired_goal: Any) -> GoalTest | None:
