@@ -1,27 +1,25 @@
-"""Wall-clock cost of epsilon_t-greedy next to DDPG on Wall-maze, same frames, side by side.
+"""CPU cost of ETGL-DDPG next to DDPG per frame, on Wall-maze, U-maze and Point-push side by side.
 
-Targets (thesis 5.5 reports 1.5x and 2x; ours are tighter):
+For each environment two runs of the same frames: the ``ddpg`` preset and the ``etgl-model``
+preset, each with its own C (updates per episode), buffer and returns, as the thesis compares
+them (5.5: 1.5x). Per line: the process CPU seconds of the training loop and where they went,
+timed per call in CPU time of the thread (one torch thread):
 
-- ETGL with the perfect model / DDPG <= 1.15x, with the same updates per episode C for both
-  (the DDPG preset with only the explorer switched), and also each preset with its own C
-  (``etgl-model``: C = 10, GDRB, longest n-step; ``ddpg``: C = 20); the perfect model with the
-  authors' stopping rule (``explorer.stop=goal``: N nodes per tree, no stop at phi = 0) beside
-  the thesis's (``unvisited``);
-- real-time trees / DDPG <= 1.5x (same C), with the extra environment steps they cost (tree
-  steps: traversal steps, not frames). Skipped with a message when ``WallMaze`` has no
-  ``action_towards``.
+- ``explorer``: epsilon_t-greedy's (or the Gaussian noise's) ``act`` and ``observe``, the
+  greedy action's actor forward included; ``trees' MuJoCo``: of it, MuJoCo's own steps inside
+  the tree searches (native batch steps and ``mj_step``; none on Wall-maze, a numpy model);
+- ``env``: the training env's ``step``; ``update``: sampling, returns and the updates;
+  ``eval``: the evaluations; ``other``: the rest of the loop (episode storage, bookkeeping).
 
-Per line: the training loop's wall time (``TrialResult.wall_s``: first frame to the end, so
-construction and imports are excluded), the process CPU time of the trial, and the time spent
-inside the explorer (``act`` + ``observe``). On a shared machine the update phases' time
-varies by 10% from run to run, more than the explorer costs, so besides the plain wall ratio
-the benchmark prints the explorer's own cost added to DDPG's loop,
-(wall_DDPG - explorer_DDPG + explorer_X) / wall_DDPG, which that noise does not reach.
-Repeats go round-robin over the lines; each line keeps its fastest run. One torch thread,
-the same seed everywhere.
+Then, per environment, the ratio etgl-model / ddpg of CPU per frame, and what ETGL's extra CPU
+per frame is made of. Start-up (imports, building the components) is outside the timed loop,
+and a first untimed run pays one-off costs. Repeats go round-robin over the lines; each line
+keeps its run of least CPU (on a shared machine another process's load inflates CPU time too,
+less than wall time). ``--same-c`` adds the Wall-maze lines with one C for all (the DDPG preset
+with only the explorer switched: perfect model, both stop rules, B_M, real-time trees).
 
-    .venv/bin/python benchmarks/bench_etgl_overhead.py [--frames 20000] [--warmup 2000]
-        [--updates 20] [--seed 0] [--repeats 3]
+    .venv/bin/python benchmarks/bench_etgl_overhead.py [--envs wallmaze,umaze,pointpush]
+        [--frames 20000] [--warmup 2000] [--repeats 2] [--seed 0] [--same-c] [--updates 20]
 """
 
 from __future__ import annotations
@@ -31,37 +29,82 @@ import copy
 import shutil
 import tempfile
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+PARTS = ("explorer", "trees' MuJoCo", "env", "update", "eval")
 
 
 @dataclass
 class Timing:
     result: Any
     cpu_s: float
-    explorer_s: float
+    parts: dict[str, float] = field(default_factory=dict)
 
     @property
-    def wall_s(self) -> float:
-        return self.result.wall_s
+    def per_frame_us(self) -> float:
+        return self.cpu_s / max(self.result.frames, 1) * 1e6
+
+    def part_us(self, name: str) -> float:
+        return self.parts.get(name, 0.0) / max(self.result.frames, 1) * 1e6
 
 
-def _timed(fn: Any, box: list[float]) -> Any:
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        start = time.perf_counter()
-        try:
-            return fn(*args, **kwargs)
-        finally:
-            box[0] += time.perf_counter() - start
+class Clock:
+    """CPU time of the calling thread spent in wrapped calls, by part; MuJoCo's steps are
+    counted (as "trees' MuJoCo") only inside the explorer's calls."""
 
-    return wrapper
+    def __init__(self) -> None:
+        self.parts = dict.fromkeys(PARTS, 0.0)
+        self.in_explorer = False
+
+    def wrap(self, fn: Callable[..., Any], part: str) -> Callable[..., Any]:
+        clock, parts = time.thread_time, self.parts
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            start = clock()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                parts[part] += clock() - start
+
+        return timed
+
+    def wrap_explorer(self, fn: Callable[..., Any]) -> Callable[..., Any]:
+        timed = self.wrap(fn, "explorer")
+
+        def inside(*args: Any, **kwargs: Any) -> Any:
+            self.in_explorer = True
+            try:
+                return timed(*args, **kwargs)
+            finally:
+                self.in_explorer = False
+
+        return inside
+
+    def wrap_native(self, fn: Callable[..., Any]) -> Callable[..., Any]:
+        clock, parts = time.thread_time, self.parts
+
+        def native(*args: Any) -> Any:
+            if not self.in_explorer:
+                return fn(*args)
+            start = clock()
+            try:
+                return fn(*args)
+            finally:
+                parts["trees' MuJoCo"] += clock() - start
+
+        return native
 
 
-def run(preset: str, frames: int, warmup: int, seed: int, **sections: Any) -> Timing:
-    """One trial on Wall-maze; times its loop, its CPU and its explorer calls."""
+def run(preset: str, env: str, frames: int, warmup: int, seed: int, **sections: Any) -> Timing:
+    """One trial; times its loop's CPU and its parts."""
+    import mujoco
+
     import etgl_cli.trial as trial
     from etgl_cli.config import resolve
+    from etgl_plugins.envs.point_robot import StateRows
 
     schedule = {
         "frames": frames,
@@ -72,142 +115,147 @@ def run(preset: str, frames: int, warmup: int, seed: int, **sections: Any) -> Ti
     }
     config = resolve(
         set_data={"seed": seed, "schedule": schedule, **sections},
-        flag_data={"env": {"name": "wallmaze"}, "preset": preset},
+        flag_data={"env": {"name": env}, "preset": preset},
     )
-    box = [0.0]
-    build = trial.build_components
+    clock = Clock()
+    build, evaluate = trial.build_components, trial.evaluate
 
     def timed_build(cfg: Any) -> Any:
         comps = build(cfg)
-        comps.explorer.act = _timed(comps.explorer.act, box)
-        comps.explorer.observe = _timed(comps.explorer.observe, box)
+        comps.explorer.act = clock.wrap_explorer(comps.explorer.act)
+        comps.explorer.observe = clock.wrap_explorer(comps.explorer.observe)
+        comps.env.step = clock.wrap(comps.env.step, "env")
+        comps.algo.update = clock.wrap(comps.algo.update, "update")
+        comps.buffer.sample_batches = clock.wrap(comps.buffer.sample_batches, "update")
+        comps.returns.targets = clock.wrap(comps.returns.targets, "update")
         return comps
 
     out = Path(tempfile.mkdtemp()) / "run"
+    saved = (mujoco.mj_step, StateRows.step)
     trial.build_components = timed_build
+    trial.evaluate = clock.wrap(evaluate, "eval")
+    mujoco.mj_step = clock.wrap_native(saved[0])
+    StateRows.step = clock.wrap_native(saved[1])  # type: ignore[method-assign]
     cpu = time.process_time()
     try:
         result = trial.run_trial(config, out)
     finally:
-        trial.build_components = build
+        trial.build_components, trial.evaluate = build, evaluate
+        mujoco.mj_step, StateRows.step = saved  # type: ignore[method-assign]
         shutil.rmtree(out.parent)
-    return Timing(result, time.process_time() - cpu, box[0])
+    return Timing(result, time.process_time() - cpu, clock.parts)
+
+
+def same_c_lines(c: int, has_walk: bool) -> list[tuple[str, str, str, dict[str, Any]]]:
+    """Wall-maze with one C for every line: the DDPG preset with only the explorer switched."""
+    same_c = {"schedule": {"updates_per_episode": c}}
+
+    def et(model: str, **options: Any) -> dict[str, Any]:
+        return {**same_c, "explorer": {"name": "et-greedy", "model": model, **options}}
+
+    lines = [
+        (f"wallmaze ddpg (C={c})", "wallmaze", "ddpg", same_c),
+        (f"wallmaze et-greedy env (C={c})", "wallmaze", "ddpg", et("env")),
+        (f"wallmaze env stop=goal (C={c})", "wallmaze", "ddpg", et("env", stop="goal")),
+        (f"wallmaze et-greedy buffer (C={c})", "wallmaze", "ddpg", et("buffer")),
+    ]
+    if has_walk:
+        per_frames = et("realtime")
+        per_frames["schedule"] = {**per_frames["schedule"], "update_scale": "frames"}
+        lines += [
+            (f"wallmaze realtime (C={c})", "wallmaze", "ddpg", et("realtime")),
+            (f"wallmaze realtime (C={c}/100 fr)", "wallmaze", "ddpg", per_frames),
+        ]
+    return lines
+
+
+def print_line(label: str, t: Timing) -> None:
+    parts = "  ".join(f"{name} {t.part_us(name):6.0f}" for name in PARTS)
+    other = t.per_frame_us - sum(t.part_us(name) for name in PARTS if name != "trees' MuJoCo")
+    print(
+        f"{label:34s} cpu {t.cpu_s:6.2f} s {t.per_frame_us:6.0f} us/frame | {parts}  other "
+        f"{other:5.0f} | episodes {t.result.episodes:4d} updates {t.result.updates:5d}",
+        flush=True,
+    )
+
+
+def print_ratios(envs: list[str], results: dict[str, Timing]) -> None:
+    print("\netgl-model / ddpg, each preset with its own C (CPU per frame):")
+    for env in envs:
+        ddpg, etgl = results[f"{env} ddpg"], results[f"{env} etgl-model"]
+        extra = {name: etgl.part_us(name) - ddpg.part_us(name) for name in PARTS}
+        total = etgl.per_frame_us - ddpg.per_frame_us
+        trees = etgl.part_us("trees' MuJoCo")
+        print(
+            f"  {env:9s} {etgl.per_frame_us / ddpg.per_frame_us:5.2f}x  (target <= 1.3; thesis "
+            f"1.5)  extra {total:5.0f} us/frame: explorer {extra['explorer']:+5.0f} (trees' "
+            f"MuJoCo {trees:4.0f}, the rest {extra['explorer'] - trees:+5.0f}), env "
+            f"{extra['env']:+4.0f}, update {extra['update']:+5.0f}, eval {extra['eval']:+4.0f}"
+        )
+    floors = []
+    for env in envs:
+        etgl, ddpg = results[f"{env} etgl-model"], results[f"{env} ddpg"]
+        without = etgl.per_frame_us - etgl.part_us("trees' MuJoCo")
+        floors.append(f"{env} {without / ddpg.per_frame_us:.2f}x")
+    print(
+        "  without the trees' MuJoCo steps (what the Python around them costs): "
+        + ", ".join(floors)
+    )
+
+
+def print_same_c(results: dict[str, Timing], c: int, has_walk: bool) -> None:
+    base = results[f"wallmaze ddpg (C={c})"]
+    print(f"\nWall-maze, same C = {c} (CPU per frame against DDPG's):")
+    for label in [k for k in results if k.startswith("wallmaze ") and f"C={c}" in k]:
+        if label != f"wallmaze ddpg (C={c})":
+            t = results[label]
+            print(f"  {label:34s} {t.per_frame_us / base.per_frame_us:.3f}x")
+    if not has_walk:
+        print("  real-time trees: SKIPPED - WallMaze has no action_towards(state, target_state).")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--envs", default="wallmaze,umaze,pointpush")
     parser.add_argument("--frames", type=int, default=20_000)
     parser.add_argument("--warmup", type=int, default=2_000)
-    parser.add_argument("--updates", type=int, default=20, help="C for the same-C comparison")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--repeats", type=int, default=3, help="runs per line (fastest kept)")
+    parser.add_argument("--repeats", type=int, default=2, help="runs per line (least CPU kept)")
+    parser.add_argument("--same-c", action="store_true", help="add Wall-maze's same-C lines")
+    parser.add_argument("--updates", type=int, default=20, help="C of the same-C lines")
     args = parser.parse_args()
     import torch
 
     torch.set_num_threads(1)
     from etgl_plugins.envs.wallmaze import WallMaze
 
+    envs = args.envs.split(",")
+    lines: list[tuple[str, str, str, dict[str, Any]]] = []
+    for env in envs:
+        lines += [(f"{env} ddpg", env, "ddpg", {}), (f"{env} etgl-model", env, "etgl-model", {})]
     has_walk = callable(getattr(WallMaze, "action_towards", None))
-    c = args.updates
-    same_c = {"schedule": {"updates_per_episode": c}}
-
-    def et(model: str, **options: Any) -> dict[str, Any]:
-        return {**same_c, "explorer": {"name": "et-greedy", "model": model, **options}}
-
-    ddpg, env, buffer, realtime = (
-        f"ddpg (C={c})",
-        f"et-greedy env (C={c})",
-        f"et-greedy buffer (C={c})",
-        f"et-greedy realtime (C={c})",
-    )
-    own_ddpg, own_etgl = "ddpg preset (own C=20)", "etgl-model preset (own C)"
-    env_goal = f"et-greedy env stop=goal (C={c})"
-    lines: list[tuple[str, str, dict[str, Any]]] = [
-        (ddpg, "ddpg", same_c),
-        (env, "ddpg", et("env")),
-        (env_goal, "ddpg", et("env", stop="goal")),
-        (buffer, "ddpg", et("buffer")),
-    ]
-    realtime_frames = f"et-greedy realtime (C={c}/100 fr)"
-    if has_walk:
-        lines.append((realtime, "ddpg", et("realtime")))
-        per_frames = et("realtime")
-        per_frames["schedule"] = {**per_frames["schedule"], "update_scale": "frames"}
-        lines.append((realtime_frames, "ddpg", per_frames))
-    lines += [(own_ddpg, "ddpg", {}), (own_etgl, "etgl-model", {})]
-
+    if args.same_c:
+        lines += same_c_lines(args.updates, has_walk)
     # An untimed short run first: the first trial of a process pays one-off costs (torch's
     # first backward, allocator warm-up) that would otherwise land on whichever line is first.
-    run("ddpg", 2 * args.warmup, args.warmup // 2, args.seed)
+    run("ddpg", envs[0], 2 * args.warmup, args.warmup // 2, args.seed)
     results: dict[str, Timing] = {}
     for _ in range(args.repeats):
-        for label, preset, sections in lines:
-            timing = run(preset, args.frames, args.warmup, args.seed, **copy.deepcopy(sections))
-            if label not in results or timing.wall_s < results[label].wall_s:
+        for label, env, preset, sections in lines:
+            timing = run(
+                preset, env, args.frames, args.warmup, args.seed, **copy.deepcopy(sections)
+            )
+            if label not in results or timing.cpu_s < results[label].cpu_s:
                 results[label] = timing
+    print(
+        f"\n{args.frames} frames, warm-up {args.warmup}, seed {args.seed}; each line the least "
+        f"CPU of {args.repeats} runs; parts in CPU us a frame"
+    )
     for label, *_ in lines:
-        t = results[label]
-        print(
-            f"{label:27s} wall {t.wall_s:6.2f} s  cpu {t.cpu_s:6.2f} s  explorer "
-            f"{t.explorer_s:5.2f} s  frames/s {t.result.fps:5.0f}  episodes "
-            f"{t.result.episodes:4d}  updates {t.result.updates:5d}  tree steps "
-            f"{t.result.tree_steps:6d}",
-            flush=True,
-        )
-
-    base = results[ddpg]
-
-    def ratios(label: str, against: Timing = base, attribute: bool = True) -> str:
-        t = results[label]
-        text = f"wall {t.wall_s / against.wall_s:.3f}x, cpu {t.cpu_s / against.cpu_s:.3f}x"
-        if attribute:  # only where the two loops do the same env steps and updates
-            attributed = (against.wall_s - against.explorer_s + t.explorer_s) / against.wall_s
-            text += f", explorer cost added to DDPG's loop {attributed:.3f}x"
-        return text
-
-    print(f"\nratios on {args.frames} frames, warm-up {args.warmup} (fastest of {args.repeats}):")
-    print(f"  ETGL perfect model / DDPG, same C = {c}: {ratios(env)}  (target <= 1.15)")
-    print(f"  ETGL model stop=goal / DDPG, same C = {c}: {ratios(env_goal)}")
-    print(
-        f"    stop=goal / stop=unvisited: explorer time "
-        f"{results[env_goal].explorer_s / results[env].explorer_s:.2f}x, wall "
-        f"{results[env_goal].wall_s / results[env].wall_s:.3f}x"
-    )
-    print(f"  ETGL buffer model  / DDPG, same C = {c}: {ratios(buffer)}")
-    if has_walk:
-        rt = results[realtime]
-        per_update = (rt.wall_s / max(rt.result.updates, 1)) / (
-            base.wall_s / max(base.result.updates, 1)
-        )
-        print(
-            f"  real-time trees    / DDPG, same C = {c}: "
-            f"{ratios(realtime, attribute=False)}  (target <= 1.5)"
-        )
-        print(
-            f"    extra env steps {rt.result.tree_steps} "
-            f"({rt.result.tree_steps / max(rt.result.frames, 1):.2f} per frame); "
-            f"{rt.result.episodes} episodes against {base.result.episodes} (traversal steps use "
-            f"up the 100-step time limit, and C is per episode), so {rt.result.updates} "
-            f"updates against {base.result.updates}; wall per update {per_update:.3f}x"
-        )
-        print(
-            f"  real-time trees    / DDPG, C = {c} per 100 stored frames "
-            f"(schedule.update_scale=frames, same updates): "
-            f"{ratios(realtime_frames, attribute=False)}  (target <= 1.5)"
-        )
-    else:
-        print(
-            "  real-time trees: SKIPPED - WallMaze has no action_towards(state, target_state) "
-            "(the reversible capability real-time trees need)."
-        )
-    print(
-        f"  etgl-model preset / ddpg preset, each its own C: "
-        f"{ratios(own_etgl, results[own_ddpg], attribute=False)}"
-    )
-    print(
-        f"  (noise gauge: the two identical DDPG C=20 lines differ by "
-        f"{abs(results[own_ddpg].wall_s / base.wall_s - 1) * 100:.1f}% in wall time)"
-    )
+        print_line(label, results[label])
+    print_ratios(envs, results)
+    if args.same_c:
+        print_same_c(results, args.updates, has_walk)
 
 
 if __name__ == "__main__":

@@ -14,7 +14,12 @@ draws it, roots from real episodes that drive into walls and blocks), tree by tr
   mode, under the main job's rules (stop at the goal, so every node is computed), with a
   stand-in phi (a few float operations: a density's own lookups are not timed); ``auto`` is
   the default, here one ``simulate_tree`` call, one phi and one goal test a tree, checked to
-  pick the options the node-by-node search picks, draw for draw.
+  pick the options the node-by-node search picks, draw for draw;
+- ``unvisited: nodes`` / ``unvisited: auto``: the same under the presets' rule (the thesis's
+  stop at the first unvisited child), phi a grid of 0.5 cells counted at every
+  ``--visit-every``-th driven state, so that some trees stop early; ``auto`` then reads phi
+  level by level and steps no node past the first unvisited child's level that it does not
+  need (some of a level's nodes are stepped for nothing), also checked against the node search.
 
 Times are CPU seconds of the calling thread (``time.thread_time``), for each tree the best of
 ``--rounds`` runs, summed over the trees, so the load of a shared machine inflates them less
@@ -32,11 +37,13 @@ import argparse
 import math
 import time
 from collections.abc import Callable
+from types import SimpleNamespace
 from typing import Any
 
 import mujoco
 import numpy as np
 
+from etgl_plugins.densities.grid import GridConfig, GridDensity
 from etgl_plugins.envs.point_robot import VELOCITY_LIMIT, StateRows, teleport
 from etgl_plugins.envs.pointpush import PointPush
 from etgl_plugins.envs.umaze import UMaze
@@ -185,12 +192,27 @@ def goal_test(env: Any) -> Callable[[np.ndarray], np.ndarray]:
     return lambda goals: env.compute_terminated(goals, desired[: goals.shape[0]], None)
 
 
-def searches(env: Any, rng: np.random.Generator, budget: int) -> dict[str, Callable[[Tree], Any]]:
-    rules = SearchRules(
+def visits(env: Any, points: np.ndarray) -> GridDensity:
+    """The presets' phi (0.5 cells) with one visit at each of ``points`` [K, 2]."""
+    ctx = SimpleNamespace(goal_dim=2, coverage=None)
+    density = GridDensity(GridConfig(cell=0.5), ctx)  # type: ignore[arg-type]
+    density.increment(points)
+    return density
+
+
+def searches(
+    env: Any, rng: np.random.Generator, budget: int, visited: np.ndarray
+) -> dict[str, Callable[[Tree], Any]]:
+    """The searches timed: under the main job's rules (stop at the goal; a stand-in phi) and
+    under the presets' (the thesis's stop at the first unvisited child; phi a grid counted at
+    ``visited``, so that some trees stop early)."""
+    goal = SearchRules(
         phi, phi_one, budget, stop_unvisited=False, reaches_goal=goal_test(env), exact_rows=True
     )
+    grid = visits(env, visited)
+    unvisited = SearchRules(grid.value, grid.scalar_lookup(), budget, exact_rows=True)
 
-    def search(batch: str) -> Callable[[Tree], Any]:
+    def search(batch: str, rules: SearchRules) -> Callable[[Tree], Any]:
         return lambda tree: search_model(
             env,
             tree.root,
@@ -203,22 +225,29 @@ def searches(env: Any, rng: np.random.Generator, budget: int) -> dict[str, Calla
         )
 
     return {
-        "search nodes": search("nodes"),
-        "search levels": search("levels"),
-        "search auto": search("auto"),
+        "search nodes": search("nodes", goal),
+        "search levels": search("levels", goal),
+        "search auto": search("auto", goal),
+        "unvisited: nodes": search("nodes", unvisited),
+        "unvisited: auto": search("auto", unvisited),
     }
 
 
-def check_search_auto(env: Any, trees: list[Tree], seed: int) -> None:
-    """``auto`` picks the option ``nodes`` picks, random draws included."""
+def check_search_auto(env: Any, trees: list[Tree], seed: int, visited: np.ndarray) -> float:
+    """``auto`` picks the option ``nodes`` picks, random draws included, under both rules;
+    returns the share of the trees that stop at an unvisited child."""
     ours, theirs = np.random.default_rng(seed), np.random.default_rng(seed)
-    auto = searches(env, ours, len(trees[0].parents))["search auto"]
-    nodes = searches(env, theirs, len(trees[0].parents))["search nodes"]
+    auto = searches(env, ours, len(trees[0].parents), visited)
+    nodes = searches(env, theirs, len(trees[0].parents), visited)
+    stops = 0
     for tree in trees:
-        result, expected = auto(tree), nodes(tree)
-        assert (result.target, result.reason) == (expected.target, expected.reason)
-        assert np.array_equal(result.actions, expected.actions)
+        for a, b in (("search auto", "search nodes"), ("unvisited: auto", "unvisited: nodes")):
+            result, expected = auto[a](tree), nodes[b](tree)
+            assert (result.target, result.reason) == (expected.target, expected.reason)
+            assert np.array_equal(result.actions, expected.actions)
+            stops += result.reason == "unvisited"
     assert ours.bit_generator.state == theirs.bit_generator.state
+    return stops / len(trees)
 
 
 def bench(name: str, args: argparse.Namespace) -> None:
@@ -232,14 +261,15 @@ def bench(name: str, args: argparse.Namespace) -> None:
         assert np.array_equal(per_level(env, tree), tree.states), "per level != per node"
         whole = env.simulate_tree(tree.root, tree.parents, tree.actions)[0]
         assert np.array_equal(whole, tree.states), "simulate_tree != per node"
-    check_search_auto(env, trees, args.seed)
+    visited = starts[:, 1:3][:: args.visit_every]
+    early = check_search_auto(env, trees, args.seed, visited)
     sizes = [len(level) for tree in trees for level in tree.levels]
     pool = [mujoco.MjData(env.model) for _ in range(args.budget)]
     calls: dict[str, Callable[[Tree], Any]] = {
         "simulate per node": lambda tree: per_node(env, tree),
         "simulate per level": lambda tree: per_level(env, tree),
         "simulate_tree": lambda tree: env.simulate_tree(tree.root, tree.parents, tree.actions),
-        **searches(env, rng, args.budget),
+        **searches(env, rng, args.budget, visited),
     }
     total = dict.fromkeys(["mj_step", *calls], 0.0)
     steps = dict.fromkeys(calls, 0.0)
@@ -255,13 +285,24 @@ def bench(name: str, args: argparse.Namespace) -> None:
         f"of {args.rounds}; x mj_step: against MuJoCo's steps in a loop; x own steps: against "
         "the run's own steps, as it makes them"
     )
+    print(
+        f"  under the unvisited stop {early:.0%} of the trees stop early; x nodes' own: against "
+        "the own steps of the node search under the same rules (the nodes it must compute)"
+    )
     floor = total["mj_step"]
-    print(f"  {'':20s} {'us a node':>10s} {'x mj_step':>10s} {'own steps':>10s} {'x own':>7s}")
+    print(
+        f"  {'':20s} {'us a node':>10s} {'x mj_step':>10s} {'own steps':>10s} {'x own':>7s} "
+        f"{'x nodes own':>12s}"
+    )
     for label, seconds in total.items():
         own = steps.get(label, floor)
+        reference = "unvisited: nodes" if label.startswith("unvisited") else "search nodes"
+        against = (
+            f"{seconds / steps[reference]:11.2f}x" if label.startswith(("search", "unv")) else ""
+        )
         print(
             f"  {label:20s} {seconds / nodes * 1e6:10.2f} {seconds / floor:9.2f}x "
-            f"{own / nodes * 1e6:10.2f} {seconds / own:6.2f}x"
+            f"{own / nodes * 1e6:10.2f} {seconds / own:6.2f}x {against}"
         )
 
 
@@ -273,6 +314,9 @@ def main() -> None:
     parser.add_argument("--states", type=int, default=3000, help="episode steps for the roots")
     parser.add_argument("--envs", default="umaze,pointpush")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--visit-every", type=int, default=1, help="phi counts every k-th driven state"
+    )
     args = parser.parse_args()
     for name in args.envs.split(","):
         bench(name, args)

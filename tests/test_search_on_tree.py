@@ -25,8 +25,9 @@ from etgl_plugins.explorers.tree_search import SearchRules, TreeResult, draw_pla
 class DriftWorld:
     """A deterministic stand-in model: a state (x, y) moves by 0.7 x the action, clipped to
     [0, 6]^2 (corners and edges make repeated cells). ``simulate`` one row at a time (as the
-    node search calls it), ``simulate_tree`` of a whole tree; ``density_points`` the state
-    halved (a point of its own for ``PointedModel``)."""
+    node search calls it), ``simulate_tree`` of a whole tree level by level, as the MuJoCo
+    envs step it (``until`` included); ``density_points`` the state halved (a point of its
+    own for ``PointedModel``)."""
 
     density_point_dim = 2
 
@@ -41,15 +42,27 @@ class DriftWorld:
         return nxt, nxt.copy()
 
     def simulate_tree(
-        self, root_state: Any, parents: np.ndarray, actions: np.ndarray
+        self, root_state: Any, parents: np.ndarray, actions: np.ndarray, until: Any = None
     ) -> tuple[np.ndarray, np.ndarray]:
         self.tree_calls += 1
-        states = np.empty((parents.shape[0] + 1, 2))
+        n = parents.shape[0] + 1
+        states = np.full((n, 2), np.nan)
         states[0] = root_state
-        for node, parent in enumerate(parents.tolist(), start=1):
-            states[node] = self.step(states[parent], actions[node - 1])
+        depth = [0]
+        for parent in parents.tolist():
+            depth.append(depth[parent] + 1)
+        bound = n
+        for d in range(1, max(depth) + 1):
+            nodes = [k for k in range(1, n) if depth[k] == d and k < bound]
+            if not nodes:
+                break
+            states[nodes] = self.step(
+                states[parents[np.array(nodes) - 1]], actions[np.array(nodes) - 1]
+            )
+            if until is not None:
+                bound = min(bound, until(nodes, states[nodes], states[nodes].copy()))
         # the row the model returns for the root is its own (the search replaces it)
-        return states, states + 100.0 * (np.arange(states.shape[0]) == 0)[:, None]
+        return states, states + 100.0 * (np.arange(n) == 0)[:, None]
 
     def density_points(self, states: np.ndarray) -> np.ndarray:
         return np.asarray(states)[:, :2] / 2.0
@@ -111,8 +124,8 @@ def test_whole_tree_search_equals_the_node_search_on_random_trees(pointed: bool)
     world = DriftWorld()
     model: Any = PointedModel(world, 2, 2) if pointed else world
     low, high = np.full(2, -1.0), np.full(2, 1.0)
-    ends = {"goal": 0, "least-phi": 0, "random": 0}
-    for trial in range(300):
+    ends = dict.fromkeys(["goal", "unvisited", "least-phi", "random"], 0)
+    for trial in range(400):
         root = rng.uniform(0, 6, 2).round(1)
         cells = rng.uniform(0, 6, (60, 2))
         density = grid(float(rng.choice([0.5, 1.0, 2.0])), rng, cells / (2 if pointed else 1))
@@ -124,8 +137,10 @@ def test_whole_tree_search_equals_the_node_search_on_random_trees(pointed: bool)
             phi,
             phi_one,
             budget=int(rng.integers(1, 41)),
-            stop_unvisited=False,
-            reaches_goal=goal_test(desired, float(rng.choice([0.0, 0.3, 1.0]))),
+            stop_unvisited=bool(trial % 3),  # (and with a goal test: stop = "both")
+            reaches_goal=goal_test(desired, float(rng.choice([0.0, 0.3, 1.0])))
+            if trial % 3 != 1
+            else None,
             least=rng.choice(["first", "last"]),
             exact_rows=bool(trial % 2),  # row by row, or one vectorised lookup
         )
@@ -136,7 +151,7 @@ def test_whole_tree_search_equals_the_node_search_on_random_trees(pointed: bool)
         assert world.tree_calls == calls + 1  # auto stepped the tree in one call
         assert_same_search(tree, nodes)
         ends[tree.reason] += 1
-    assert min(ends.values()) >= 10, ends  # every way a full tree ends, many times
+    assert min(ends.values()) >= 10, ends  # every way a search ends, many times
 
 
 def real_states(env: Any, rng: np.random.Generator, steps: int) -> np.ndarray:
@@ -163,7 +178,7 @@ def test_whole_tree_search_equals_the_node_search_on_the_mujoco_envs(env_class: 
     xy = states[:, 1:3]  # mjSTATE_INTEGRATION: time, then qpos (x, y, ...)
     low, high = env.action_space.low, env.action_space.high
     reasons = set()
-    for trial in range(24):
+    for trial in range(36):
         root = states[rng.integers(states.shape[0])]
         density = grid(0.5, rng, xy + rng.normal(0, 0.3, xy.shape))
         desired = np.tile(root[1:3] + rng.normal(0, 1.0, 2), (41, 1))
@@ -171,8 +186,10 @@ def test_whole_tree_search_equals_the_node_search_on_the_mujoco_envs(env_class: 
             density.value,
             density.scalar_lookup(),
             budget=40,
-            stop_unvisited=False,
-            reaches_goal=lambda g, d=desired: env.compute_terminated(g, d[: g.shape[0]], None),
+            stop_unvisited=trial % 3 != 0,
+            reaches_goal=None
+            if trial % 3 == 1
+            else lambda g, d=desired: env.compute_terminated(g, d[: g.shape[0]], None),
             least=("first", "last")[trial % 2],
             exact_rows=True,
         )
@@ -180,7 +197,7 @@ def test_whole_tree_search_equals_the_node_search_on_the_mujoco_envs(env_class: 
         tree, nodes = both_searches(env, root, root[1:3].astype("f"), plan, rules, trial)
         assert_same_search(tree, nodes)
         reasons.add(tree.reason)
-    assert {"goal", "least-phi"} <= reasons, reasons
+    assert {"goal", "unvisited", "least-phi"} <= reasons, reasons
 
 
 class CountingUMaze(UMaze):
@@ -233,6 +250,11 @@ def test_auto_is_the_default_and_runs_the_explorer_as_nodes_does() -> None:
     assert np.array_equal(np.array(auto), np.array(nodes))
     assert auto_explorer.rng.bit_generator.state == nodes_explorer.rng.bit_generator.state
     assert auto_explorer.searches == nodes_explorer.searches
-    # where a search can stop at an unvisited child, auto steps node by node
-    _, _, unvisited_env = run_explorer("auto", "unvisited", steps=60)
-    assert unvisited_env.calls["simulate_tree"] == 0 < unvisited_env.calls["simulate"]
+    # and so where a search stops at the first unvisited child (the thesis's rule)
+    auto, auto_explorer, auto_env = run_explorer("auto", "unvisited")
+    nodes, nodes_explorer, _ = run_explorer("nodes", "unvisited")
+    assert auto_env.calls["simulate"] == 0 and auto_env.calls["simulate_tree"] > 20
+    assert np.array_equal(np.array(auto), np.array(nodes))
+    assert auto_explorer.rng.bit_generator.state == nodes_explorer.rng.bit_generator.state
+    assert auto_explorer.searches == nodes_explorer.searches
+    assert auto_explorer.searches["unvisited"] > 5

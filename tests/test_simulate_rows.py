@@ -82,6 +82,7 @@ def tree_levels(parents: np.ndarray) -> list[np.ndarray]:
 def check_trees(env, starts: np.ndarray, rng: np.random.Generator, count: int) -> None:
     """Trees as epsilon_t-greedy grows them, stepped level by level and node by node."""
     low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
+    left_out = 0
     for _ in range(count):
         budget = int(rng.choice([1, 2, 10, 40, 40, 120, 300]))
         parents, actions = draw_plan(rng, budget, low * 1.2, high * 1.2)  # edges clipped too
@@ -100,6 +101,34 @@ def check_trees(env, starts: np.ndarray, rng: np.random.Generator, count: int) -
         assert np.array_equal(by_level, by_node)
         whole, goals = env.simulate_tree(by_node[0], parents, actions)
         assert np.array_equal(whole, by_node) and np.array_equal(goals, by_node[:, 1:3])
+        left_out += check_bounded_tree(
+            env, by_node, parents, actions, int(rng.integers(1, budget + 1))
+        )
+    assert left_out > count  # the bound saves steps
+
+
+def check_bounded_tree(env, by_node, parents, actions, bound: int) -> int:
+    """``simulate_tree`` with ``until`` answering ``bound`` once a level holds a node at or
+    past it: each level reported in order, ascending, with its own rows; every node below the
+    bound computed as node by node; the levels after the answer step no node at or past it."""
+    seen: list[int] = []
+    told = [len(by_node)]
+
+    def until(nodes, rows, goals):
+        assert nodes == sorted(nodes) and not set(nodes) & set(seen)
+        assert np.array_equal(rows, by_node[nodes]) and np.array_equal(goals, rows[:, 1:3])
+        assert all(node < told[0] for node in nodes)
+        seen.extend(nodes)
+        if max(nodes) >= bound:
+            told[0] = bound
+        return told[0]
+
+    whole, goals = env.simulate_tree(by_node[0], parents, actions, until)
+    assert np.array_equal(whole[:bound], by_node[:bound])
+    assert set(range(1, bound)) <= set(seen)
+    left_out = sorted(set(range(1, len(by_node))) - set(seen))
+    assert np.isnan(whole[left_out]).all() and np.isnan(goals[left_out]).all()
+    return len(left_out)
 
 
 @pytest.mark.parametrize("name", sorted(ENVS))

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_left, bisect_right
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
@@ -348,6 +349,10 @@ class _Sim:
         self.qpos = self.data.qpos
         self.qvel = self.data.qvel
 
+
+TreeBound = Callable[[list[int], np.ndarray, np.ndarray], int]
+"""``simulate_tree``'s ``until``: a level's nodes, their states [k, S] and achieved goals
+[k, 2] -> the node index from which no node is needed (the number of nodes: none)."""
 
 EXACT_ROWS = 64
 """Row counts up to this get a batch of their own size; larger ones share one of the next
@@ -755,7 +760,11 @@ class PointMazeEnv(gymnasium.Env):
         return stepped.copy(), stepped[:, self._qpos_at : self._qpos_at + 2].copy()
 
     def simulate_tree(
-        self, root_state: np.ndarray, parents: np.ndarray, actions: np.ndarray
+        self,
+        root_state: np.ndarray,
+        parents: np.ndarray,
+        actions: np.ndarray,
+        until: TreeBound | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Every node of a tree without touching the episode: node k + 1 is node
         ``parents[k]`` (an earlier node) stepped by ``actions[k]`` [B, 2], node 0
@@ -763,25 +772,38 @@ class PointMazeEnv(gymnasium.Env):
 
         Returns ``(states [B + 1, S], achieved_goals [B + 1, 2])`` (row 0 the root's), the
         numbers of ``simulate`` node by node, bit for bit, with one native step a tree level.
+        ``until(nodes, states, goals)``, called after each level with its nodes (ascending)
+        and their rows (valid during the call), returns a node index from which no node is
+        needed (B + 1: all): the levels after it step only the nodes below the least index
+        returned, and the rows of the nodes left out are NaN.
         """
         parent_of = np.asarray(parents).reshape(-1).tolist()
         acts = np.asarray(actions, dtype=np.float64).reshape(-1, 2).tolist()
         if len(acts) != len(parent_of):
             raise ValueError(f"{len(parent_of)} parents but {len(acts)} actions")
-        states = np.empty((len(parent_of) + 1, self.state_size))
+        n = len(parent_of) + 1
+        states = np.empty((n, self.state_size))
+        if until is not None:
+            states[1:] = np.nan
         states[0] = np.asarray(root_state, dtype=np.float64).reshape(self.state_size)
         levels = _levels_of(parent_of)
         order = [node for nodes in levels for node in nodes]  # level after level
         order_of = np.array(order, dtype=np.intp)
         parent_rows = np.array([parent_of[node - 1] for node in order], dtype=np.intp)
-        end = 0
+        q, bound, end = self._qpos_at, n, 0  # nodes from ``bound`` on are not needed
         for nodes in levels:
             start, end = end, end + len(nodes)
-            stepped = self._step_rows(
-                states[parent_rows[start:end]], [acts[node - 1] for node in nodes]
-            )
-            states[order_of[start:end]] = stepped
-        return states, states[:, self._qpos_at : self._qpos_at + 2].copy()
+            take, put = parent_rows[start:end], order_of[start:end]
+            if nodes[-1] >= bound:
+                keep = [i for i, node in enumerate(nodes) if node < bound]
+                if not keep:
+                    break  # (a deeper node below the bound has a parent below it here)
+                nodes, take, put = [nodes[i] for i in keep], take[keep], put[keep]
+            stepped = self._step_rows(states[take], [acts[node - 1] for node in nodes])
+            states[put] = stepped
+            if until is not None:
+                bound = min(bound, until(nodes, stepped, stepped[:, q : q + 2]))
+        return states, states[:, q : q + 2].copy()
 
     def _step_rows(self, states: np.ndarray, acts: list[list[float]]) -> np.ndarray:
         """``_advance`` on every row of ``states`` [N, S] by ``acts`` (N pairs), with one

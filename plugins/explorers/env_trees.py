@@ -41,8 +41,8 @@ Admit = Callable[[np.ndarray], bool]
 """Whether a tree keeps a child: its row [1, ...] -> bool."""
 
 Batch = Literal["auto", "nodes", "levels"]
-"""How a search steps the model (``explorer.batch``): ``auto`` is ``_search_tree`` where it
-gives the numbers of ``nodes`` (``whole_tree``), ``nodes`` everywhere else."""
+"""How a search steps the model (``explorer.batch``): ``auto`` is ``_search_tree`` where the
+model steps trees (``whole_tree``), with the numbers of ``nodes``; ``nodes`` everywhere else."""
 
 
 class EnvTreeModel(PlannedTrees):
@@ -149,10 +149,18 @@ class PointedModel:
         return nxt, np.concatenate([goals, self.points(nxt)], axis=1)
 
     def _simulate_tree(
-        self, root_state: np.ndarray, parents: np.ndarray, actions: np.ndarray
+        self, root_state: np.ndarray, parents: np.ndarray, actions: np.ndarray, until: Any = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The model's ``simulate_tree``, each node's point after its goal."""
-        states, goals = self.model.simulate_tree(root_state, parents, actions)
+        """The model's ``simulate_tree``, each node's point after its goal (in ``until``'s
+        rows too)."""
+        pointed = None
+        if until is not None:
+            points = self.points
+
+            def pointed(nodes: list[int], rows: np.ndarray, goals: np.ndarray) -> int:
+                return until(nodes, rows, np.concatenate([goals, points(rows)], axis=1))
+
+        states, goals = self.model.simulate_tree(root_state, parents, actions, pointed)
         return states, np.concatenate([goals, self.points(states)], axis=1)
 
     # ----------------------------------------------------------------- rows [goal | point]
@@ -205,28 +213,26 @@ def search_model(
     """Algorithm 1 on a perfect model under ``rules``, with the plan from ``draw_plan``
     (``parents``, ``actions``; its length is the budget).
 
-    ``batch``: one ``simulate`` call per tree level, or per node; ``auto``: the whole tree in
-    one ``simulate_tree`` call where that gives the numbers of ``nodes`` (``whole_tree``),
-    else ``nodes``. With ``admit(row [1, ...]) -> bool`` a child it refuses is not added (its
-    iteration is spent), node by node; ``parents`` are then ``plan_draws``' uniforms, not
-    node indices.
+    ``batch``: one ``simulate`` call per tree level, or per node; ``auto``: one
+    ``simulate_tree`` call where the model offers it (``whole_tree``; the numbers of
+    ``nodes``), else ``nodes``. With ``admit(row [1, ...]) -> bool`` a child it refuses is
+    not added (its iteration is spent), node by node; ``parents`` are then ``plan_draws``'
+    uniforms, not node indices.
     """
     if admit is not None:
         return _search_admitted(model, root_state, root_goal, parents, actions, rules, rng, admit)
-    if batch == "auto" and whole_tree(model, rules):
+    if batch == "auto" and whole_tree(model):
         return _search_tree(model, root_state, root_goal, parents, actions, rules, rng)
     if batch != "levels":
         return _search_nodes(model, root_state, root_goal, parents, actions, rules, rng)
     return _search_levels(model, root_state, root_goal, parents, actions, rules, rng)
 
 
-def whole_tree(model: Any, rules: SearchRules) -> bool:
-    """Whether a search under ``rules`` may step the whole tree in one ``simulate_tree``
-    call with the numbers of ``batch = "nodes"``: no search can stop early (no unvisited
-    stop; the goal test runs after the tree in both), so the node-by-node search computes
-    every node too, and the model offers ``simulate_tree`` (a model with noise of its own
-    offers none: it would draw it in another order)."""
-    return not rules.stop_unvisited and callable(getattr(model, "simulate_tree", None))
+def whole_tree(model: Any) -> bool:
+    """Whether a search may step the model as a tree (``_search_tree``) with the numbers of
+    ``batch = "nodes"``: where the model offers ``simulate_tree`` (a model with noise of its
+    own offers none: a level would draw it in another order)."""
+    return callable(getattr(model, "simulate_tree", None))
 
 
 def _search_tree(
@@ -238,19 +244,43 @@ def _search_tree(
     rules: SearchRules,
     rng: np.random.Generator,
 ) -> TreeResult:
-    """Algorithm 1 with every node computed (``whole_tree``) in one ``simulate_tree`` call:
-    one phi for all the nodes, one goal test for all the children, then ``finish``. The
-    result, its arrays and every draw from ``rng`` are ``_search_nodes``' (a test checks)."""
-    states, goals = model.simulate_tree(root_state, parents, actions)
-    goals[0] = np.asarray(root_goal, dtype=np.float64).reshape(-1)  # (the model's: its qpos)
-    values = rules.rows(goals)
-    at_goal = first_goal(rules.reaches_goal, goals[1:])
-    tree_parents = np.empty(parents.shape[0] + 1, dtype=np.int64)
+    """Algorithm 1 in one ``simulate_tree`` call (one native step a tree level), with the
+    result, the arrays and every draw from ``rng`` of ``_search_nodes`` (a test checks).
+
+    Without the unvisited stop the node search computes every node: one phi for all the
+    nodes. With it, phi is read level by level (``simulate_tree``'s ``until``) and the levels
+    after the first unvisited child step only the nodes before it; the nodes after it are
+    left out of the result, as the node search never computes them. The goal test runs once,
+    on the children kept, as the node search runs it."""
+    n_nodes = parents.shape[0] + 1
+    goal = np.asarray(root_goal, dtype=np.float64).reshape(-1)
+    stop = n_nodes  # the first unvisited child (n_nodes: none)
+    until = None
+    if rules.stop_unvisited:
+        one = rules.one()
+        values = np.empty(n_nodes)
+        values[0] = one(goal[None])
+
+        def until(nodes: list[int], rows: np.ndarray, goals: np.ndarray) -> int:
+            nonlocal stop
+            for i, node in enumerate(nodes):  # ascending: the first unvisited one counts
+                value = values[node] = one(goals[i : i + 1])
+                if value == 0.0 and node < stop:
+                    stop = node
+            return stop
+
+    states, goals = model.simulate_tree(root_state, parents, actions, until)
+    goals[0] = goal  # (the model's row 0 is its own: the root's position in float64)
+    if until is None:
+        values = rules.rows(goals)
+    end = stop + 1 if stop < n_nodes else n_nodes  # the nodes computed node by node
+    at_goal = first_goal(rules.reaches_goal, goals[1:end])
+    tree_parents = np.empty(n_nodes, dtype=np.int64)  # (the whole plan's, as theirs)
     tree_parents[0], tree_parents[1:] = -1, parents
     option, target, reason = finish(
-        tree_parents, actions, values, tree_parents.shape[0], rng, at_goal, rules.least
+        tree_parents, actions, values[:end], stop, rng, at_goal, rules.least
     )
-    return TreeResult(option, target, reason, tree_parents, goals, values, states)
+    return TreeResult(option, target, reason, tree_parents, goals[:end], values[:end], states[:end])
 
 
 def _levels(tree_parents: np.ndarray) -> list[np.ndarray]:
