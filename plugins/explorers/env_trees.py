@@ -1,6 +1,6 @@
 """Trees on the perfect model (``explorer.model = "env"``): Algorithm 1 stepped through the
 env's ``simulate``, which never touches the running episode: node by node, level by level, or
-(where no search can stop early) the whole tree in one ``simulate_tree`` call.
+(where the model offers it) as a whole tree in one ``simulate_tree`` call.
 
 ``search_model`` grows one tree from a plan drawn up front (``draw_plan``); ``EnvTreeModel`` is
 the model source that runs it at each decision to explore. With ``density_on = "model"`` each

@@ -110,11 +110,11 @@ class ETGreedyConfig(ScheduleFields):
     )
     batch: Literal["auto", "nodes", "levels"] = Field(
         "auto",
-        description="Perfect model: how a tree is stepped. auto: where no search can stop "
-        "early (stop=goal, no node_box) and the model offers simulate_tree, the whole tree "
-        "in one call, with the numbers of nodes; else nodes. nodes: one simulate call per "
-        "node. levels: one per tree level (speculative; a model's own noise is drawn in "
-        "another order).",
+        description="Perfect model: how a tree is stepped. auto: where the model offers "
+        "simulate_tree (U-maze, Point-push) and no node box drops nodes, in one call (one "
+        "native step a tree level), with the numbers of nodes; else nodes. nodes: one "
+        "simulate call per node. levels: one per tree level (speculative; a model's own "
+        "noise is drawn in another order).",
         json_schema_extra=applies_when(model=("env",)),
     )
     reach_tolerance: float = Field(
