@@ -149,3 +149,61 @@ def test_env_families_are_declared_by_their_plugins_and_routed_by_name() -> None
     ):
         with pytest.raises(UserError, match=words):
             registry.get("envs", name)
+
+
+def _docstrings(tree: ast.AST) -> set[int]:
+    """``id`` of every docstring node (module, class, function): prose, not behaviour."""
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            body = node.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+                found.add(id(body[0].value))
+    return found
+
+
+def words_named(root: Path, words: set[str]) -> list[str]:
+    """``path:line word`` for each of ``words`` that a string of the code under ``root`` holds
+    as a word (a message, a comparison, a default), docstrings aside."""
+    import re
+
+    pattern = re.compile(r"(?<![\w-])(" + "|".join(map(re.escape, sorted(words))) + r")(?![\w-])")
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        tree = ast.parse(path.read_text())
+        prose = _docstrings(tree)
+        for node in ast.walk(tree):
+            if (
+                isinstance(node, ast.Constant)
+                and isinstance(node.value, str)
+                and id(node) not in prose
+            ):
+                found += [
+                    f"{path.relative_to(root.parent).as_posix()}:{node.lineno} {m}"
+                    for m in pattern.findall(node.value)
+                ]
+    return found
+
+
+def test_the_word_finder_finds_a_value_set_in_a_message_not_in_a_docstring(tmp_path: Path) -> None:
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "pkg" / "m.py").write_text(
+        'def f(x):\n    """fidelity is prose here."""\n'
+        "    raise ValueError(f\"{x}: 'fidelity' reproduces the figures (not fidelity-like)\")\n"
+    )
+    assert words_named(tmp_path / "pkg", {"fidelity"}) == ["pkg/m.py:3 fidelity"]
+
+
+def test_the_core_names_no_value_set_of_a_preset() -> None:
+    """Value sets (``preset_values``) are the presets' to declare; the core offers what a
+    preset declares (``config.value_sets``), so a third-party preset's sets read alike."""
+    from etgl_cli import registry
+    from etgl_cli.config import preset_value_sets
+
+    declared = {
+        name
+        for preset in registry.names("presets")
+        for name in preset_value_sets(registry.get("presets", preset).obj())
+    }
+    assert {"fidelity", "thesis-text"} <= declared
+    assert words_named(CORE, declared) == []

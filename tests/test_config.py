@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import pytest
 
 from etgl_cli import config as cfg
@@ -56,8 +58,50 @@ def test_value_set_reaches_a_strategy_switched_by_flag_and_baselines_keep_their_
 
 @pytest.mark.parametrize("value", ["paper", 3, ""])
 def test_unknown_value_set_is_a_user_error_naming_the_sets(value: object) -> None:
-    with pytest.raises(UserError, match="fidelity, thesis-text"):
+    with pytest.raises(UserError, match=r"fidelity \(.*\), thesis-text \(Tables 5.1-5.3"):
         cfg.resolve(set_data={"preset_values": value})
+
+
+def test_the_value_sets_offered_are_the_ones_the_preset_declares(monkeypatch) -> None:
+    """The core names no value set: a preset's own (names, or names with what each holds)
+    are what a wrong preset_values is offered, and a preset without any says so."""
+    from etgl_cli import registry
+
+    real = registry.get("presets", "ddpg").obj
+
+    class Declared(real):
+        value_sets: ClassVar[dict[str, str]] = {
+            "quick": "short runs",
+            "long": "the thesis's budget",
+        }
+
+        def defaults(self, env: str, value_set: str = "quick") -> dict:
+            return super().defaults(env)
+
+    class Plain(real):
+        value_sets = ("a", "b")
+
+    class NoSets(real):
+        value_sets = ()
+
+    made = {"declared": Declared, "plain": Plain, "none": NoSets}
+    original = registry.get
+
+    def get(kind: str, name: str) -> registry.Entry:
+        if kind == "presets" and name in made:
+            return registry.Entry(kind, name, made[name])
+        return original(kind, name)
+
+    monkeypatch.setattr(registry, "get", get)
+    assert cfg.resolve(file_data={"preset": "declared"}).preset_values == "quick"
+    for preset, said in (
+        ("declared", "its value sets are quick (short runs), long (the thesis's budget)"),
+        ("plain", "its value sets are a, b, the first the default (e.g. --set preset_values=b)"),
+        ("none", "which has none; leave preset_values out"),
+    ):
+        with pytest.raises(UserError) as err:
+            cfg.resolve(file_data={"preset": preset, "preset_values": "fidelity"})
+        assert said in str(err.value) and "thesis-text" not in str(err.value), preset
 
 
 def test_ddpg_preset_defaults_for_wallmaze_and_mujoco_noise():

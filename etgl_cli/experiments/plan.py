@@ -140,7 +140,7 @@ def load_variants(path: Path, env: str) -> dict[str, Method]:
         if not isinstance(body, dict):
             raise UserError(
                 f"{where}: a variant is a table of settings (e.g. [{name}] then "
-                f"explorer.budget = 40), not {cfg._literal(body)}."
+                f"explorer.budget = 40), not {cfg.echoed_value(body)}."
             )
         _check_variant_name(name, methods, where)
         if name in presets or name in builtin:

@@ -80,8 +80,13 @@ VALUE_SETS: dict[str, dict[str, Any]] = {
         "etgl_warmup": ETGL_WARMUP,
     },
 }
-VALUE_SET_NAMES = tuple(VALUE_SETS)
-DEFAULT_VALUE_SET = "fidelity"
+# What each value set holds, in VALUE_SETS's order: the core lists them (``etgl strategies``,
+# a preset_values that is not one of them), naming none itself.
+VALUE_SET_NOTES: dict[str, str] = {
+    "fidelity": "the values that reproduced the thesis's figures here",
+    "thesis-text": "Tables 5.1-5.3 as printed",
+}
+DEFAULT_VALUE_SET = next(iter(VALUE_SETS))
 GDRB_E_CAPACITY = 50_000
 # Table 5.3 (DDPG variants) and 5.1.
 # Meta-World: PG-baselines/main.py's NormalActionNoise, sigma 0.15 on every action. Other
@@ -255,8 +260,9 @@ class TablePreset:
     etgl = False
     explorer_options: ClassVar[dict[str, Any]] = {}
     schedule_options: ClassVar[dict[str, Any]] = {}
-    # The value sets a config picks with ``preset_values`` (the first is the default).
-    value_sets: ClassVar[tuple[str, ...]] = VALUE_SET_NAMES
+    # The value sets a config picks with ``preset_values`` (the first is the default), each
+    # with what it holds.
+    value_sets: ClassVar[dict[str, str]] = VALUE_SET_NOTES
 
     def defaults(self, env: str, value_set: str = DEFAULT_VALUE_SET) -> dict[str, Any]:
         updates = ETGL_UPDATES[family(env)] if self.etgl else DDPG_UPDATES
