@@ -46,18 +46,13 @@ def wilson_low(successes: int, n: int, z: float = 1.96) -> float:
 
 
 def _same_training(data: dict) -> bool:
-    """The probe's config but for the seed and how evaluations are made."""
-    from etgl_cli.config import RunConfig
+    """The probe's trial but for the seed and how evaluations are made (and checkpoints)."""
+    from etgl_cli.config import RunConfig, trial_identity
+    from etgl_cli.config.identity import RECORDING, SEED
 
-    def comparable(config: dict) -> dict:
-        config = json.loads(json.dumps(config))
-        config.pop("seed", None)
-        for key in ("eval_actor", "eval_episodes", "checkpoint_every"):
-            config["schedule"].pop(key, None)
-        return config
-
-    mine = RunConfig.model_validate(data).model_dump(mode="json")
-    return comparable(mine) == comparable(probe_config(0).model_dump(mode="json"))
+    apart = SEED | RECORDING | {"schedule.eval_actor"}
+    mine = RunConfig.model_validate(data)
+    return trial_identity(mine, apart) == trial_identity(probe_config(0), apart)
 
 
 def from_runs(root: Path, any_actor: bool) -> list[dict]:

@@ -8,7 +8,6 @@ strategies) are imported inside the commands, so ``etgl --help`` stays fast.
 from __future__ import annotations
 
 import functools
-import json
 import os
 import sys
 from collections.abc import Callable
@@ -367,13 +366,12 @@ def _resume_population(
     folder: Path, members: list[Path], frames: int | None, device: str = "cpu"
 ) -> None:
     """``--resume DIR`` of a population folder: its unfinished members as one population."""
+    from etgl_cli.config import population_key
     from etgl_cli.population import run_or_resume_population
-    from etgl_cli.run_folder import comparable
     from etgl_cli.trial import TrialFailed, load_run_config
 
     configs = [load_run_config(d) for d in members]
-    shapes = {json.dumps({**comparable(c), "seed": None}, sort_keys=True) for c in configs}
-    if len(shapes) != 1:
+    if len({population_key(c) for c in configs}) != 1:
         raise UserError(
             f"--resume '{folder}': its run folders ({', '.join(d.name for d in members)}) hold "
             "runs of different configs, not one population; resume each with --resume FOLDER."

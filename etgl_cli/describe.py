@@ -26,7 +26,7 @@ from rich.table import Table
 from rich.text import Text
 
 from etgl_cli import registry
-from etgl_cli.config import SECTIONS, preset_value_sets
+from etgl_cli.config import SECTIONS, flatten, preset_value_sets, toml_value
 from etgl_cli.errors import UserError, did_you_mean
 
 KIND_OF_SECTION: dict[str, str] = dict(SECTIONS)
@@ -68,18 +68,8 @@ class FieldFacts:
 
 
 def value_text(value: Any) -> str:
-    """A value as written in a config file (TOML-like): ``0.5``, ``"grid"``, ``[128, 128]``."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if value is None:
-        return "unset"
-    if isinstance(value, str):
-        return f'"{value}"'
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(value_text(v) for v in value) + "]"
-    if isinstance(value, dict):
-        return "{" + ", ".join(f"{k} = {value_text(v)}" for k, v in value.items()) + "}"
-    return repr(value)
+    """A value as written in a config file (``toml_value``); ``unset`` for None."""
+    return "unset" if value is None else toml_value(value)
 
 
 def _choices(annotation: Any) -> list[Any]:
@@ -339,18 +329,6 @@ def _usage(entry: registry.Entry) -> str:
     if flag is None:
         return ""
     return f"etgl train {flag}{'' if flag.endswith('=') else ' '}{entry.name}"
-
-
-def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """``{"explorer": {"budget": 20}}`` -> ``{"explorer.budget": 20}`` (lists stay values)."""
-    out: dict[str, Any] = {}
-    for key, value in data.items():
-        dotted = f"{prefix}.{key}" if prefix else str(key)
-        if isinstance(value, dict) and value:
-            out.update(flatten(value, dotted))
-        else:
-            out[dotted] = value
-    return out
 
 
 def preset_table(entry: registry.Entry) -> Table:

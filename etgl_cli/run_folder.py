@@ -23,7 +23,13 @@ import numpy as np
 
 from etgl_cli import numerics
 from etgl_cli.checkpoints import CHECKPOINT, has_checkpoint, load_checkpoint, write_checkpoint
-from etgl_cli.config import RunConfig, dump_for_file
+from etgl_cli.config import (
+    CHANGEABLE_ON_RESUME,
+    RunConfig,
+    changes_since_saved,
+    differences_text,
+    dump_for_file,
+)
 from etgl_cli.errors import UserError
 from etgl_cli.records import CsvSink, Sink, TensorBoardSink
 from etgl_cli.rundir import (
@@ -42,9 +48,6 @@ from etgl_cli.rundir import (
 )
 
 BEST = "best.pt"  # the agent of the best evaluation so far (``etgl evaluate --checkpoint best``)
-# What a resume may change in config.toml: --frames rewrites the length, --track the
-# trackers (views of the run, not part of it: docs/concepts.md).
-CHANGEABLE_ON_RESUME = ("schedule.frames", "track")
 
 
 class TrialFailed(Exception):
@@ -155,14 +158,6 @@ def default_run_dir(config: RunConfig, root: Path = Path("runs")) -> Path:
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     env = config.env["name"].replace(":", "-").replace("/", "-")
     return root / f"{env}-{config.preset}-s{config.seed}-{stamp}"
-
-
-def comparable(config: RunConfig) -> dict[str, Any]:
-    """A config as a trial's identity: a longer run of the same config is the same trial."""
-    data = config.model_dump(mode="json")
-    data["schedule"].pop("frames")
-    data["schedule"].pop("checkpoint_every")
-    return data
 
 
 def with_frames(config: RunConfig, frames: int) -> RunConfig:
@@ -419,20 +414,13 @@ def check_unchanged(
 ) -> None:
     """Refuse a config.toml edited since the checkpoint, to resume it or to ``purpose`` its
     agent (evaluate, export, load: one check for all). Checkpoints from before this check
-    carry no config: nothing to compare. Keys only one side has are new or retired options."""
-    from etgl_cli.describe import flatten
-
+    carry no config: nothing to compare (``identity.changes_since_saved``)."""
     if saved is None:
         return
-    now, then = flatten(config.model_dump(mode="json")), flatten(saved)
-    changed = [
-        f"{key} (was {then[key]!r}, now {now[key]!r})"
-        for key in sorted(now.keys() & then.keys())
-        if now[key] != then[key] and key not in CHANGEABLE_ON_RESUME
-    ]
+    changed = changes_since_saved(saved, config, CHANGEABLE_ON_RESUME)
     if not changed:
         return
-    shown = "; ".join(changed[:5]) + (f"; and {len(changed) - 5} more" if len(changed) > 5 else "")
+    shown = differences_text(changed)
     file = run_dir / "config.toml"
     new_run = f"etgl train --config {file} --out NEW_FOLDER"
     if purpose == "resume":

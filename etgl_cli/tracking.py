@@ -222,7 +222,7 @@ def _saved_id(run_dir: Path, tracker: str, resumed_at: int | None) -> str | None
 
 def flat_params(data: dict[str, Any]) -> dict[str, str]:
     """``{"algo": {"hidden": [128]}}`` -> ``{"algo.hidden": "[128]"}`` (trackers' params)."""
-    from etgl_cli.describe import flatten
+    from etgl_cli.config import flatten
 
     return {k: v if isinstance(v, str) else json.dumps(v) for k, v in flatten(data).items()}
 

@@ -28,7 +28,13 @@ import torch
 
 from etgl_cli import numerics, tracking
 from etgl_cli.build import Components, build_components
-from etgl_cli.config import RunConfig, refuse_misfit_schedule, schedule_misfits
+from etgl_cli.config import (
+    RunConfig,
+    differences_text,
+    refuse_misfit_schedule,
+    schedule_misfits,
+    trial_differences,
+)
 from etgl_cli.coverage import VisitGrid, effective_threshold, points_of
 from etgl_cli.errors import UserError
 from etgl_cli.protocols import CountsOtherSteps, Transition, evaluation_end
@@ -39,7 +45,6 @@ from etgl_cli.run_folder import (
     TrialFailed,
     TrialInterrupted,
     clear_run_files,
-    comparable,
     default_run_dir,
     inspect_run,
     load_run_config,
@@ -667,10 +672,12 @@ def open_trial(
             raise UserError(f"'{run_dir}' holds no etgl run to resume.")
         return Trial.start(config, run_dir, sinks)
     saved = load_run_config(run_dir)
-    if config is not None and comparable(config) != comparable(saved):
+    changed = trial_differences(saved, config) if config is not None else []
+    if changed:
         raise UserError(
-            f"'{run_dir}' holds a run of a different config; etgl never mixes two configs in "
-            "one folder. Use another folder, or resume it with its own config."
+            f"'{run_dir}' holds a run of a different config ({differences_text(changed)}); "
+            "etgl never mixes two configs in one folder, and a run continues only the config "
+            "it was started with. Use another folder, or resume it with its own config."
         )
     if folder.holder is not None:
         raise UserError(

@@ -772,7 +772,7 @@ def test_etgl_ablate_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "abl"
     result = invoke(["ablate", "--env", "wallmaze", "--study", "returns", *TINY, "--out", str(out)])
     assert result.exit_code == 0, result.output
-    assert "etgl-avg-8" in result.output and "returns.name=avg-n" in result.output  # the plan
+    assert "etgl-avg-8" in result.output and 'returns.name="avg-n"' in result.output  # the plan
     plan = json.loads((out / "sweep.json").read_text())
     assert plan["kind"] == "ablate"
     assert {t["labels"]["study"] for t in plan["trials"]} == {"returns"}

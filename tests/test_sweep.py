@@ -173,7 +173,7 @@ def test_a_changed_plan_is_refused_and_nothing_is_written(finished: dict[str, An
     message = str(err.value)
     assert "trials added: ddpg_s7" in message
     assert "trials removed: ddpg_s2" in message
-    assert "ddpg_s1 (schedule.frames 1200 -> 2400)" in message
+    assert "ddpg_s1: schedule.frames (was 1200, now 2400)" in message
     assert "etgl test" in message  # the command that made the folder
     with pytest.raises(UserError, match="'test' sweep, not 'coverage'"):
         run_sweep("coverage", [s0, s1, finished["trials"][2]], out, SweepOptions(), quiet())

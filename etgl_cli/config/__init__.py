@@ -13,10 +13,21 @@ One module per concept; the names other modules and plugins use are imported fro
 - ``value_sets``: the value sets a preset declares (``preset_values``);
 - ``resolve``: the config from its sources, and settings that do not apply refused;
 - ``flags``: ``etgl train``'s flags as a config;
+- ``identity``: when two configs are the same trial, and what sets two configs apart.
 """
 
 from etgl_cli.config.files import DuplicateKey, load_config_file
 from etgl_cli.config.flags import build_config, parse_track
+from etgl_cli.config.identity import (
+    CHANGEABLE_ON_RESUME,
+    changes_since_saved,
+    differences,
+    differences_text,
+    population_key,
+    same_trial,
+    trial_differences,
+    trial_identity,
+)
 from etgl_cli.config.resolve import merge, refuse_inapplicable, resolve, validate_config
 from etgl_cli.config.schema import (
     LAYER_SIZES_TEXT,
@@ -48,6 +59,7 @@ from etgl_cli.config.values import (
 )
 
 __all__ = [
+    "CHANGEABLE_ON_RESUME",
     "LAYER_SIZES_TEXT",
     "MAX_BATCH_SIZE",
     "MAX_HIDDEN_LAYERS",
@@ -63,6 +75,9 @@ __all__ = [
     "ScheduleConfig",
     "applies_when",
     "build_config",
+    "changes_since_saved",
+    "differences",
+    "differences_text",
     "dump_for_file",
     "echoed_value",
     "flatten",
@@ -71,13 +86,17 @@ __all__ = [
     "parse_set",
     "parse_track",
     "parse_value",
+    "population_key",
     "preset_value_sets",
     "refuse_inapplicable",
     "refuse_misfit_schedule",
     "resolve",
+    "same_trial",
     "schedule_misfits",
     "set_dotted",
     "toml_value",
+    "trial_differences",
+    "trial_identity",
     "validate_config",
     "validate_section",
     "value_set_notes",

@@ -246,16 +246,6 @@ class CoveragePlan:
         return shlex.join(args)
 
 
-def _flatten(data: dict[str, Any], prefix: str = "") -> list[str]:
-    keys = []
-    for key, value in data.items():
-        dotted = f"{prefix}{key}"
-        keys.append(dotted)
-        if isinstance(value, dict):
-            keys += _flatten(value, f"{dotted}.")
-    return keys
-
-
 def coverage_trial_id(choice: ExplorerChoice, budget: int, seed: int, width: int = 2) -> str:
     """Readable and filesystem-safe (the sweep's ``trial_id``): ``et-greedy-env_N05_s0``."""
     from etgl_cli.experiments.sweep import trial_id
@@ -317,7 +307,7 @@ def parse_sets(sets: list[str], pure: bool) -> dict[str, Any]:
 
     data = cfg.parse_set(sets)
     owned = {**OWNED_KEYS, **(PURE_OWNED_KEYS if pure else {})}
-    for key in _flatten(data):
+    for key in cfg.flatten(data):
         if key in owned:
             raise UserError(
                 f"--set {key}=... cannot be used with etgl coverage: the command sets it "

@@ -61,27 +61,10 @@ class Method:
 
     def changes(self) -> str:
         """The method's own settings over its base, as ``dotted.key=value`` pairs."""
-        pairs = [f"{k}={_literal(v)}" for k, v in _flat(self.data).items() if k != "preset"]
+        from etgl_cli.config import flatten, toml_value
+
+        pairs = [f"{k}={toml_value(v)}" for k, v in flatten(self.data).items() if k != "preset"]
         return ", ".join(pairs) or "-"
-
-
-def _flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in data.items():
-        dotted = f"{prefix}{key}"
-        if isinstance(value, dict):
-            out.update(_flat(value, f"{dotted}."))
-        else:
-            out[dotted] = value
-    return out
-
-
-def _literal(value: Any) -> str:
-    if isinstance(value, str):
-        return value
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    return repr(value) if isinstance(value, float) else str(value)
 
 
 def preset_method(name: str) -> Method:
@@ -102,18 +85,6 @@ METHOD_OWNED = {
 SET_OWNED = {**METHOD_OWNED, "preset": "--methods (or a variant's preset)"}
 VARIANT_EXTRA_KEYS = {"description"}
 MAX_NAME = 100  # a trial id adds _s<seed>, and ids hold at most 128 characters
-
-
-def _keys(data: dict[str, Any], prefix: str = "") -> list[str]:
-    """Every dotted key that holds a value (not a table): {"a": {"b": 1}} -> ["a.b"]."""
-    keys = []
-    for key, value in data.items():
-        dotted = f"{prefix}{key}"
-        if isinstance(value, dict):
-            keys += _keys(value, f"{dotted}.")
-        else:
-            keys.append(dotted)
-    return keys
 
 
 def load_variants(path: Path, env: str) -> dict[str, Method]:
@@ -153,7 +124,7 @@ def load_variants(path: Path, env: str) -> dict[str, Method]:
         if not isinstance(description, str):
             raise UserError(f"{where}: description must be a string.")
         settings = {k: v for k, v in body.items() if k not in VARIANT_EXTRA_KEYS}
-        for key in _keys(settings):
+        for key in cfg.flatten(settings):
             if key in METHOD_OWNED:
                 raise UserError(
                     f"{where}: '{key}' is set by the command itself ({METHOD_OWNED[key]}); "
@@ -328,7 +299,7 @@ def parse_sets(sets: list[str], command: str) -> dict[str, Any]:
     from etgl_cli import config as cfg
 
     data = cfg.parse_set(sets)
-    for key in _keys(data):
+    for key in cfg.flatten(data):
         if key in SET_OWNED:
             raise UserError(
                 f"--set {key}=... cannot be used with etgl {command}: the command sets it "
@@ -353,7 +324,7 @@ def trial_config(
     config = cfg.resolve(file_data=method.data, set_data=set_data, flag_data=flags)
     if not plan.quick:
         return config
-    fixed = set(_keys(set_data))
+    fixed = set(cfg.flatten(set_data))
     changes = quick_settings(config, plan.frames, fixed)
     return cfg.resolve(
         file_data=method.data, set_data=cfg.merge(set_data, changes), flag_data=flags

@@ -157,11 +157,6 @@ def _checked_status(folder: Path, status: str, evals: list[Evaluation], problems
     return status
 
 
-# How long a run trains, how it is measured and how often it checkpoints: runs that differ
-# only in these are the same method (the report notes different lengths and eval grids).
-SCHEDULE_KEYS_NOT_METHOD = ("frames", "checkpoint_every", "eval_every", "eval_episodes")
-
-
 def _option_text(value: Any) -> str:
     if isinstance(value, float):
         return f"{value:g}"
@@ -172,7 +167,8 @@ def _option_text(value: Any) -> str:
 
 def _differences(config: RunConfig, base: RunConfig) -> list[str]:
     """What ``config`` sets apart from ``base``: switched strategies, then options."""
-    from etgl_cli.describe import flatten
+    from etgl_cli.config import flatten
+    from etgl_cli.config.identity import METHOD_APART_FROM
 
     changed = []
     for section in ("algo", "explorer", "buffer", "returns", "relabel"):
@@ -189,12 +185,14 @@ def _differences(config: RunConfig, base: RunConfig) -> list[str]:
             for key, value in ours.items()
             if key in preset and preset[key] != value
         ]
-    ours = config.schedule.model_dump()
-    preset = base.schedule.model_dump()
+    # Runs that differ only in their length and how they are recorded are the same method
+    # (the report notes different lengths and eval grids).
+    ours = flatten({"schedule": config.schedule.model_dump()})
+    preset = flatten({"schedule": base.schedule.model_dump()})
     changed += [
-        f"schedule.{key}={_option_text(value)}"
+        f"{key}={_option_text(value)}"
         for key, value in ours.items()
-        if key not in SCHEDULE_KEYS_NOT_METHOD and preset.get(key) != value
+        if key not in METHOD_APART_FROM and preset.get(key) != value
     ]
     return changed
 

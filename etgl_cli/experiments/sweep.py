@@ -289,23 +289,6 @@ def _normalised_config(data: Any) -> dict[str, Any] | str:
         return f"no longer validates ({str(err).splitlines()[0]})"
 
 
-def _flat(data: Any, prefix: str = "") -> dict[str, Any]:
-    if isinstance(data, dict):
-        out: dict[str, Any] = {}
-        for key, value in data.items():
-            out.update(_flat(value, f"{prefix}.{key}" if prefix else str(key)))
-        return out
-    return {prefix: data}
-
-
-def _config_changes(old: dict[str, Any], new: dict[str, Any], limit: int = 3) -> str:
-    before, after = _flat(old), _flat(new)
-    keys = sorted(k for k in before.keys() | after.keys() if before.get(k) != after.get(k))
-    parts = [f"{k} {before.get(k, '(unset)')!r} -> {after.get(k, '(unset)')!r}" for k in keys]
-    more = f" and {len(parts) - limit} more" if len(parts) > limit else ""
-    return ", ".join(parts[:limit]) + more
-
-
 def _names(ids: list[str], limit: int = 5) -> str:
     more = f" and {len(ids) - limit} more" if len(ids) > limit else ""
     return ", ".join(ids[:limit]) + more
@@ -313,6 +296,8 @@ def _names(ids: list[str], limit: int = 5) -> str:
 
 def plan_differences(saved: dict[str, Any], kind: str, trials: list[TrialSpec]) -> list[str]:
     """What separates a saved plan from this one (empty when they are the same plan)."""
+    from etgl_cli.config import differences, differences_text
+
     problems = []
     if saved.get("kind") != kind:
         problems.append(f"it is a '{saved.get('kind')}' sweep, not '{kind}'")
@@ -331,12 +316,15 @@ def plan_differences(saved: dict[str, Any], kind: str, trials: list[TrialSpec]) 
         before = _normalised_config(old[ident].get("config"))
         if isinstance(before, str):
             changed.append(f"{ident} (its saved config {before})")
-        elif before != entry["config"]:
-            changed.append(f"{ident} ({_config_changes(before, entry['config'])})")
+        elif settings := differences(before, entry["config"]):
+            changed.append(f"{ident}: {differences_text(settings, 3)}")
         elif old[ident].get("labels") != entry["labels"]:
-            changed.append(f"{ident} (labels {old[ident].get('labels')} -> {entry['labels']})")
-    if changed:
-        problems.append(f"trials changed: {_names(changed, 3)}")
+            changed.append(
+                f"{ident}: labels (was {old[ident].get('labels')}, now {entry['labels']})"
+            )
+    if changed:  # last: its trials are apart by "; " too
+        more = f"; and {len(changed) - 3} more trials" if len(changed) > 3 else ""
+        problems.append(f"trials changed: {'; '.join(changed[:3])}{more}")
     return problems
 
 
@@ -533,12 +521,13 @@ def pack_populations(jobs: list[Job], size: int, device: str = "cpu") -> list[Un
     """The jobs whose configs differ only in the seed, packed into populations of up to
     ``size`` members in plan order (a lone one stays a single trial, but with a ``device``
     other than the CPU: a population of one, so its update runs there too)."""
+    from etgl_cli.config import population_key
+
     if size == 1:
         return list(jobs)
     groups: dict[str, list[Job]] = {}
     for job in jobs:
-        key = json.dumps({k: v for k, v in job.config.items() if k != "seed"}, sort_keys=True)
-        groups.setdefault(key, []).append(job)
+        groups.setdefault(population_key(job.config), []).append(job)
     units: list[Unit] = []
     for members in groups.values():
         for start in range(0, len(members), size):
