@@ -37,8 +37,9 @@ from etgl_cli.config import (
     trial_differences,
 )
 from etgl_cli.coverage import VisitGrid, effective_threshold, points_of
+from etgl_cli.episodes import end_point, greedy_episode
 from etgl_cli.errors import UserError
-from etgl_cli.protocols import CountsOtherSteps, Transition, evaluation_end
+from etgl_cli.protocols import CountsOtherSteps, Transition
 from etgl_cli.records import EPISODE_COLUMNS, METRIC_COLUMNS, Sink, TensorBoardSink
 from etgl_cli.run_folder import (
     NonFiniteError,
@@ -141,21 +142,16 @@ def evaluate(
     env = comps.eval_env
     stream = env.unwrapped.np_random.bit_generator.state
     policy = comps.algo.target_policy() if actor == "target" else comps.algo.policy()
-    over = evaluation_end(env)
     successes = steps = 0
     total_return = 0.0
     for i in range(episodes):
-        obs, _ = env.reset(seed=seed if i == 0 else None)
-        while True:
-            if stop():
-                env.unwrapped.np_random.bit_generator.state = stream
-                return None
-            obs, reward, terminated, truncated, info = env.step(policy(obs))
-            total_return += float(reward)
-            steps += 1
-            if over(terminated, truncated, info):
-                successes += bool(info.get("is_success", terminated))
-                break
+        episode = greedy_episode(env, policy, seed if i == 0 else None, stop=stop)
+        if episode is None:
+            env.unwrapped.np_random.bit_generator.state = stream
+            return None
+        total_return = episode.add_return(total_return)
+        steps += episode.length
+        successes += episode.success
     return successes / episodes, total_return / episodes, steps
 
 
@@ -421,15 +417,13 @@ class Trial:
             if self.visits is not None:
                 self.visits.add_batch(points_of(self.visits.spec, episode))
             comps.buffer.add_episode(episode)
-        final = next_obs["achieved_goal"]
         row = {
             "episode": s.episodes,
             "frames": s.frames,
             "return": episode_return,
             "length": builder.length,
             "success": int(success),
-            "final_x": float(final[0]),
-            "final_y": float(final[1]) if len(final) > 1 else "",
+            **end_point(next_obs["achieved_goal"]),
             **explorer.stats(),
         }
         self.folder.episode(row)

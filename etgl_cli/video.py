@@ -117,42 +117,45 @@ def record_episode(env: Any, policy: Callable[[Any], Any], seed: int, path: Path
 
 
 def greedy_episodes(
-    agent: Any, env: Any, episodes: int, seed: int, frame: Callable[[Any], Any] | None = None
+    agent: Any,
+    env: Any,
+    episodes: int,
+    seed: int | None,
+    frame: Callable[[Any], Any] | None = None,
 ) -> list[dict[str, Any]]:
     """``episodes`` greedy episodes from ``seed`` (the env reset with it first, then unseeded):
     each one's positions, goal, final achieved goal, return, length and success, and with
     ``frame`` the frame ``frame(env)`` gives after the reset and after every step."""
+    return [_track(agent, env, seed if i == 0 else None, frame) for i in range(episodes)]
+
+
+def _track(
+    agent: Any, env: Any, seed: int | None, frame: Callable[[Any], Any] | None
+) -> dict[str, Any]:
     import numpy as np
 
-    from etgl_cli.protocols import evaluation_end
+    from etgl_cli.episodes import greedy_episode
 
-    out = []
-    over = evaluation_end(env)
-    for i in range(episodes):
-        obs, _ = env.reset(seed=seed if i == 0 else None)
-        positions = [np.asarray(obs["achieved_goal"], dtype=float)[:2]]
-        frames = [frame(env)] if frame else []
-        total = 0.0
-        while True:
-            obs, reward, terminated, truncated, info = env.step(agent.act(obs))
-            total += float(reward)
-            positions.append(np.asarray(obs["achieved_goal"], dtype=float)[:2])
-            if frame:
-                frames.append(frame(env))
-            if over(terminated, truncated, info):  # as the trial's evaluation
-                break
-        out.append(
-            {
-                "positions": positions,
-                "goal": np.asarray(obs["desired_goal"], dtype=float)[:2],
-                "final": np.asarray(obs["achieved_goal"], dtype=float),
-                "return": total,
-                "length": len(positions) - 1,
-                "success": bool(info.get("is_success", terminated)),
-                "frames": frames,
-            }
-        )
-    return out
+    positions: list[Any] = []
+    frames: list[Any] = []
+
+    def watch(obs: Any) -> None:
+        positions.append(np.asarray(obs["achieved_goal"], dtype=float)[:2])
+        if frame:
+            frames.append(frame(env))
+
+    episode = greedy_episode(env, agent.act, seed, watch)
+    assert episode is not None  # nothing stops it
+    last = episode.last_obs
+    return {
+        "positions": positions,
+        "goal": np.asarray(last["desired_goal"], dtype=float)[:2],
+        "final": np.asarray(last["achieved_goal"], dtype=float),
+        "return": episode.add_return(),
+        "length": episode.length,
+        "success": episode.success,
+        "frames": frames,
+    }
 
 
 def subsample(count: int) -> list[int]:

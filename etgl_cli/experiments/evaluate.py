@@ -23,6 +23,7 @@ from typing import Annotated, Any
 
 import typer
 
+from etgl_cli.episodes import end_point
 from etgl_cli.errors import UserError
 from etgl_cli.signals import StopSignal, signal_name
 from etgl_cli.video import VIEWS, check_video_path, greedy_episodes, record_video
@@ -88,14 +89,13 @@ def episode_rows(agent: Any, env: Any, episodes: int, seed: int) -> Iterator[dic
     """``episodes`` greedy episodes of ``agent`` on ``env`` (reset with ``seed`` first, then
     unseeded), a row each for episodes.csv, each as soon as it ends."""
     for i in range(episodes):
-        (track,) = greedy_episodes(agent, env, 1, seed if i == 0 else None)  # type: ignore[arg-type]
+        (track,) = greedy_episodes(agent, env, 1, seed if i == 0 else None)
         yield {
             "episode": i + 1,
             "success": int(track["success"]),
             "return": track["return"],
             "length": track["length"],
-            "final_x": float(track["final"][0]),
-            "final_y": float(track["final"][1]) if len(track["final"]) > 1 else "",
+            **end_point(track["final"]),
         }
 
 
