@@ -378,9 +378,9 @@ def test_the_uniformity_check_detects_a_length_bias(monkeypatch):
     # The tempting adaptation: accept with probability capacity / seen and evict episodes
     # drawn in proportion to their length. Each transition is then evicted with probability
     # proportional to its episode's length, so short episodes survive longer.
-    from etgl_plugins.buffers import reservoir
+    from etgl_plugins.buffers import retention
 
-    class LengthProportional(reservoir.ReservoirRetention):
+    class LengthProportional(retention.ReservoirRetention):
         seen = 0
 
         def add(self, episode):
@@ -395,7 +395,7 @@ def test_the_uniformity_check_detects_a_length_bias(monkeypatch):
                     s.evict(int(self.rng.choice(eps, p=weight)))
             return s.insert(episode)
 
-    monkeypatch.setattr(reservoir, "ReservoirRetention", LengthProportional)
+    monkeypatch.setitem(retention.RETENTIONS, "reservoir", LengthProportional)
     _, lengths, kept = reservoir_trials("reservoir", reps=10)
     stat, df = chi_square_by_group((lengths - 1) // 8, kept)
     assert stat > 10 * CHI2_999[df]
@@ -409,6 +409,52 @@ def test_reservoir_keeps_everything_until_full():
     assert len(buffer) == 200 and buffer.storage.num_episodes == 10
     buffer.add_episode(tagged_episode(10, 20))  # one of the 11 goes
     assert len(buffer) == 200 and buffer.storage.num_episodes == 10
+
+
+# Tags of the batches each buffer drew, recorded before FIFO and reservoir became one class
+# over ``make_retention``: the same seed must give the same samples after it.
+PINNED_DRAWS = {
+    "fifo": [
+        [7, 7, 7, 8, 8, 6],
+        [9, 8, 6, 6, 4, 6],
+        [18, 17, 14, 13, 16, 16],
+        [14, 18, 13, 17, 16, 14],
+        [22, 24, 25, 23, 29, 23],
+        [29, 23, 24, 25, 25, 25],
+    ],
+    "reservoir": [
+        [0, 0, 4, 7, 4, 0],
+        [7, 7, 8, 0, 8, 7],
+        [11, 11, 7, 7, 15, 7],
+        [7, 4, 8, 4, 11, 8],
+        [20, 7, 20, 20, 8, 4],
+        [8, 4, 7, 17, 8, 27],
+    ],
+}
+
+
+@pytest.mark.parametrize("name", sorted(PINNED_DRAWS))
+def test_fifo_and_reservoir_draw_the_pinned_samples_for_a_seed(name):
+    buffer = build(name, seed=3)
+    drawn = []
+    for i, episode in enumerate(random_episodes(np.random.default_rng(7), 30)):
+        buffer.add_episode(episode)
+        if i % 10 == 9:
+            for sample in buffer.sample_batches(2, 6, 0.5):
+                drawn.append([int(t) for t in sample.storage.reward[sample.slots]])
+    assert drawn == PINNED_DRAWS[name]
+
+
+def test_a_fifo_checkpoint_from_before_its_retention_was_saved_still_loads():
+    # FIFO checkpoints written before FIFO and reservoir became one class hold no "retention"
+    source = build("fifo", seed=1)
+    for episode in random_episodes(np.random.default_rng(2), 12):
+        source.add_episode(episode)
+    state = copy.deepcopy(source.state_dict())
+    del state["retention"]
+    loaded = build("fifo", seed=5)
+    loaded.load_state_dict(state)
+    assert_same_samples(source.sample_batches(3, 6, 0.5), loaded.sample_batches(3, 6, 0.5))
 
 
 # --------------------------------------------------------------------------- CER

@@ -29,8 +29,12 @@ from etgl_cli.protocols import Transition
 from etgl_cli.returns import GoalFunctions
 from etgl_cli.storage import EpisodeStorage
 from etgl_plugins.buffers.gdrb import GDRBConfig, GDRBuffer
-from etgl_plugins.buffers.reservoir import ReservoirRetention
-from etgl_plugins.buffers.retention import FIFORetention, RandomRetention, make_retention
+from etgl_plugins.buffers.retention import (
+    FIFORetention,
+    RandomRetention,
+    ReservoirRetention,
+    make_retention,
+)
 from etgl_plugins.envs.wallmaze import WallMaze
 from etgl_plugins.explorers.buffer_model import BufferModel
 from etgl_plugins.explorers.buffer_trees import search_buffer

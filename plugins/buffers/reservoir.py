@@ -44,98 +44,18 @@ transition-level reservoir keeps exactly ``capacity`` transitions.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
-
-import numpy as np
 from pydantic import Field
 
 from etgl_cli.config import ConfigModel
-from etgl_cli.protocols import Sample
-from etgl_cli.seeding import generator_state, set_generator_state
-from etgl_cli.storage import Episode, EpisodeStorage
-from etgl_plugins.buffers.episodes import storage_for, uniform_sample
-
-if TYPE_CHECKING:
-    from etgl_cli.build import BuildContext
+from etgl_plugins.buffers.retention import RetentionBuffer
 
 
 class ReservoirConfig(ConfigModel):
     capacity: int = Field(1_000_000, ge=1, description="Capacity in transitions.")
 
 
-class ReservoirRetention:
-    """Random-key reservoir retention over whole episodes of one storage (see module doc)."""
-
-    def __init__(self, storage: EpisodeStorage, rng: np.random.Generator) -> None:
-        self.storage = storage
-        self.rng = rng
-        self.keys = np.full(len(storage.order), -1.0)  # per episode slot; -1 = not live
-        self.threshold = np.inf  # smallest key ever evicted or rejected
-
-    def add(self, episode: Episode) -> int | None:
-        """Offer ``episode``: store it (evicting others) or reject it; its slot or None."""
-        key = float(self.rng.random())
-        if not self.make_room(len(episode), key):
-            return None
-        ep = self.storage.insert(episode)
-        self.keys[ep] = key
-        return ep
-
-    def make_room(self, length: int, key: float) -> bool:
-        """Evict largest-key episodes until ``length`` fits; False if the newcomer loses."""
-        if key >= self.threshold:
-            return False
-        storage = self.storage
-        if length > storage.capacity:  # never fits: not a candidate (capacity < horizon)
-            return False
-        while not storage.fits(length):
-            ep = int(np.argmax(self.keys))
-            if self.keys[ep] < key:  # the newcomer has the largest key: it is the one dropped
-                self.threshold = key
-                return False
-            self.threshold = float(self.keys[ep])
-            storage.evict(ep)
-            self.keys[ep] = -1.0
-        return True
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"keys": self.keys.copy(), "threshold": float(self.threshold)}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.keys[:] = state["keys"]
-        self.threshold = float(state["threshold"])
-
-
-class ReservoirBuffer:
+class ReservoirBuffer(RetentionBuffer):
     """Reservoir retention over whole episodes (every transition kept equally likely)."""
 
     Config = ReservoirConfig
-
-    def __init__(self, config: ReservoirConfig, ctx: BuildContext) -> None:
-        self.storage = storage_for(ctx, config.capacity)
-        self.rng = ctx.rng("buffer")
-        self.retention = ReservoirRetention(self.storage, self.rng)
-
-    def add_episode(self, episode: Episode) -> None:
-        self.retention.add(episode)
-
-    def sample_batches(self, count: int, batch_size: int, progress: float) -> list[Sample]:
-        return [uniform_sample(self.storage, self.rng, batch_size) for _ in range(count)]
-
-    def feedback(self, sample: Sample, td_error: Any) -> None:
-        pass
-
-    def __len__(self) -> int:
-        return len(self.storage)
-
-    def state_dict(self) -> dict[str, Any]:
-        return {
-            "storage": self.storage.state_dict(),
-            "retention": self.retention.state_dict(),
-            "rng": generator_state(self.rng),
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.storage.load_state_dict(state["storage"])
-        self.retention.load_state_dict(state["retention"])
-        set_generator_state(self.rng, state["rng"])
+    retention_name = "reservoir"

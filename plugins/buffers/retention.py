@@ -4,11 +4,14 @@ A retention decides which whole episodes make room for a new one (design.md sect
 windows must never read an evicted transition; capacity is counted in transitions). Each has
 ``add(episode) -> episode slot | None`` (None: not stored), ``state_dict`` and
 ``load_state_dict``, and draws only from the buffer's own generator. ``make_retention`` builds
-one by name, so a buffer offering a retention option (GDRB's D_beta) gets every policy here.
+one by name, so a buffer offering a retention option (GDRB's D_beta) gets every policy here;
+``RetentionBuffer`` is one storage under one of them, sampled uniformly (the ``fifo`` and
+``reservoir`` buffers).
 
 - ``fifo``: evict the oldest episodes until the new one fits (``episodes.evict_oldest_until_fits``).
-- ``reservoir``: random-key reservoir over whole episodes (``reservoir.ReservoirRetention``):
-  every transition of the whole training is kept with about equal probability.
+- ``reservoir``: random-key reservoir over whole episodes (``ReservoirRetention``; the rule
+  and why it holds in ``reservoir.py``): every transition of the whole training is kept with
+  about equal probability.
 - ``random``: while the new episode does not fit, evict a stored episode drawn uniformly
   (the new one always enters). This is the authors' D_beta: in the Wall-maze code behind
   Fig 5.2a a ``deque(maxlen=5e5)`` shuffled every 2.5e5 pushes (1e6 and 5e5 in their later
@@ -39,13 +42,17 @@ mean age is half the training (3M transitions of 6M).
 
 from __future__ import annotations
 
-from typing import Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol
 
 import numpy as np
 
+from etgl_cli.protocols import Sample
+from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode, EpisodeStorage
-from etgl_plugins.buffers.episodes import evict_oldest_until_fits
-from etgl_plugins.buffers.reservoir import ReservoirRetention
+from etgl_plugins.buffers.episodes import evict_oldest_until_fits, storage_for, uniform_sample
+
+if TYPE_CHECKING:
+    from etgl_cli.build import BuildContext
 
 RetentionName = Literal["reservoir", "fifo", "random"]
 
@@ -77,6 +84,50 @@ class FIFORetention:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         pass
+
+
+class ReservoirRetention:
+    """Random-key reservoir retention over whole episodes of one storage (``reservoir.py``
+    says the rule and why it keeps every transition about equally likely)."""
+
+    def __init__(self, storage: EpisodeStorage, rng: np.random.Generator) -> None:
+        self.storage = storage
+        self.rng = rng
+        self.keys = np.full(len(storage.order), -1.0)  # per episode slot; -1 = not live
+        self.threshold = np.inf  # smallest key ever evicted or rejected
+
+    def add(self, episode: Episode) -> int | None:
+        """Offer ``episode``: store it (evicting others) or reject it; its slot or None."""
+        key = float(self.rng.random())
+        if not self.make_room(len(episode), key):
+            return None
+        ep = self.storage.insert(episode)
+        self.keys[ep] = key
+        return ep
+
+    def make_room(self, length: int, key: float) -> bool:
+        """Evict largest-key episodes until ``length`` fits; False if the newcomer loses."""
+        if key >= self.threshold:
+            return False
+        storage = self.storage
+        if length > storage.capacity:  # never fits: not a candidate (capacity < horizon)
+            return False
+        while not storage.fits(length):
+            ep = int(np.argmax(self.keys))
+            if self.keys[ep] < key:  # the newcomer has the largest key: it is the one dropped
+                self.threshold = key
+                return False
+            self.threshold = float(self.keys[ep])
+            storage.evict(ep)
+            self.keys[ep] = -1.0
+        return True
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"keys": self.keys.copy(), "threshold": float(self.threshold)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.keys[:] = state["keys"]
+        self.threshold = float(state["threshold"])
 
 
 class RandomRetention:
@@ -113,3 +164,41 @@ RETENTIONS: dict[str, type[Any]] = {
 def make_retention(name: str, storage: EpisodeStorage, rng: np.random.Generator) -> Retention:
     """The retention ``name`` (``RetentionName``) over ``storage``, drawing from ``rng``."""
     return RETENTIONS[name](storage, rng)
+
+
+class RetentionBuffer:
+    """One episode storage kept by one retention (``retention_name``, ``make_retention``),
+    sampled uniformly: the ``fifo`` and ``reservoir`` buffers. A subclass names its retention
+    and its ``Config`` (a ``capacity`` in transitions)."""
+
+    retention_name: ClassVar[str]
+
+    def __init__(self, config: Any, ctx: BuildContext) -> None:
+        self.storage = storage_for(ctx, config.capacity)
+        self.rng = ctx.rng("buffer")
+        self.retention = make_retention(self.retention_name, self.storage, self.rng)
+
+    def add_episode(self, episode: Episode) -> None:
+        self.retention.add(episode)
+
+    def sample_batches(self, count: int, batch_size: int, progress: float) -> list[Sample]:
+        return [uniform_sample(self.storage, self.rng, batch_size) for _ in range(count)]
+
+    def feedback(self, sample: Sample, td_error: Any) -> None:
+        pass
+
+    def __len__(self) -> int:
+        return len(self.storage)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "storage": self.storage.state_dict(),
+            "retention": self.retention.state_dict(),
+            "rng": generator_state(self.rng),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.storage.load_state_dict(state["storage"])
+        # a FIFO buffer's checkpoints from before this class hold no retention (it has none)
+        self.retention.load_state_dict(state.get("retention", {}))
+        set_generator_state(self.rng, state["rng"])

@@ -57,7 +57,7 @@ from etgl_cli.returns import network_input
 from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode
 from etgl_plugins.buffers.episodes import evict_oldest_until_fits, split_sample, storage_for
-from etgl_plugins.buffers.reservoir import ReservoirRetention
+from etgl_plugins.buffers.retention import ReservoirRetention
 
 if TYPE_CHECKING:
     from etgl_cli.build import BuildContext
