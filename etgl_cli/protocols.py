@@ -28,9 +28,9 @@ generator states), so a checkpoint is the union of them.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, NamedTuple, Protocol, runtime_checkable
+from typing import Any, Literal, NamedTuple, Protocol, overload, runtime_checkable
 
 import numpy as np
 
@@ -239,9 +239,11 @@ class ReplayBuffer(Stateful, Protocol):
     def add_episode(self, episode: Any) -> None:  # etgl_cli.storage.Episode
         ...
 
-    def sample_batches(self, count: int, batch_size: int, progress: float) -> list[Sample]:
+    def sample_batches(self, count: int, batch_size: int, progress: float) -> Sequence[Sample]:
         """``count`` mini-batches for one update phase; ``progress`` in [0, 1] is frames
-        done / total frames (GDRB's tau_e). Sampling never changes what is stored."""
+        done / total frames (GDRB's tau_e). Sampling never changes what is stored. A list
+        draws them all now; ``LazyBatches`` draws each when the loop reads it, after the
+        update (and ``feedback``) on the one before: PER's priorities reach the next batch."""
         ...
 
     def feedback(self, sample: Sample, td_error: np.ndarray | None) -> None:
@@ -249,6 +251,36 @@ class ReplayBuffer(Stateful, Protocol):
         ...
 
     def __len__(self) -> int: ...
+
+
+class LazyBatches(Sequence[Sample]):
+    """An update phase's ``count`` mini-batches, each drawn by ``draw()`` when it is first
+    read (in order). The loop reads batch i+1 after its update on batch i, so a buffer whose
+    draws depend on the feedback (PER) samples as after each update."""
+
+    def __init__(self, count: int, draw: Callable[[], Sample]) -> None:
+        self.count = count
+        self.draw = draw
+        self.drawn: list[Sample] = []
+
+    def __len__(self) -> int:
+        return self.count
+
+    @overload
+    def __getitem__(self, index: int) -> Sample: ...
+
+    @overload
+    def __getitem__(self, index: slice) -> list[Sample]: ...
+
+    def __getitem__(self, index: int | slice) -> Sample | list[Sample]:
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(self.count))]
+        if not -self.count <= index < self.count:
+            raise IndexError(f"batch {index} of a phase of {self.count}")
+        index %= self.count
+        while len(self.drawn) <= index:
+            self.drawn.append(self.draw())
+        return self.drawn[index]
 
 
 @dataclass

@@ -439,8 +439,8 @@ class Trial:
         started, signals = time.perf_counter(), self.folder.signals
         for done, sample in enumerate(samples):
             if signals.give_up(started, done, len(samples)):
-                # Half a phase cannot be checkpointed (its batches were drawn up front): stop
-                # now, from the last checkpoint, which resumes exactly.
+                # Half a phase cannot be checkpointed (the buffer's draws for it are under
+                # way): stop now, from the last checkpoint, which resumes exactly.
                 raise self.folder.interrupted(self.state.frames, checkpointed=False)
             sample = comps.relabel.relabel(sample)
             stats = comps.algo.update(comps.returns.targets(sample))
@@ -448,8 +448,9 @@ class Trial:
         comps.algo.sync_inference()
         self._check_losses()
 
-    def due_batches(self, episode_length: int) -> list[Any]:
-        """The mini-batches this update phase takes (none during warm-up)."""
+    def due_batches(self, episode_length: int) -> Sequence[Any]:
+        """The mini-batches this update phase takes (none during warm-up), read in order: a
+        buffer may draw each when it is read (``LazyBatches``: PER)."""
         comps, s, schedule = self.comps, self.state, self.config.schedule
         buffer = comps.buffer
         count = 0
@@ -467,7 +468,7 @@ class Trial:
         if not count:
             return []
         progress = min(s.frames / schedule.frames, 1.0)
-        return list(buffer.sample_batches(count, schedule.batch_size, progress))
+        return buffer.sample_batches(count, schedule.batch_size, progress)
 
     def updated(self, sample: Any, stats: dict[str, Any]) -> None:
         """After one update on ``sample``: the buffer's feedback and the loss bookkeeping."""

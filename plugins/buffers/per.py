@@ -10,7 +10,9 @@ the start), so each is replayed at least about once. beta is annealed linearly f
 ``beta0`` at the start of training to 1 at the end (``progress`` = frames done / total).
 The p^alpha live in a sum tree over the storage's slots (``sum_tree.py``): sampling and
 updating cost O(log N) per transition, vectorised over the batch; sampling is stratified
-(one draw in each of ``batch_size`` equal ranges of the total, as in the paper).
+(one draw in each of ``batch_size`` equal ranges of the total, as in the paper). An update
+phase's batches are drawn one at a time (``LazyBatches``), each after the update on the one
+before, so every batch sees the priorities of the updates before it, as in the paper.
 
 Retention is FIFO over whole episodes (like ``fifo``); the buffer evicts itself so that it
 can set the priority of every freed slot to 0, and a slot of priority 0 is never drawn.
@@ -32,7 +34,7 @@ import numpy as np
 from pydantic import Field
 
 from etgl_cli.config import ConfigModel
-from etgl_cli.protocols import Sample
+from etgl_cli.protocols import LazyBatches, Sample
 from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode
 from etgl_plugins.buffers.episodes import storage_for
@@ -87,25 +89,26 @@ class PERBuffer:
         b0 = self.config.beta0
         return b0 + (1.0 - b0) * min(max(progress, 0.0), 1.0)
 
-    def sample_batches(self, count: int, batch_size: int, progress: float) -> list[Sample]:
+    def sample_batches(self, count: int, batch_size: int, progress: float) -> LazyBatches:
+        """Each batch drawn when the loop reads it, after the update on the one before, so
+        it sees the priorities that update set (Schaul et al.'s Algorithm 1)."""
         beta = self.beta(progress)
-        n = len(self.storage)
-        out = []
-        for _ in range(count):
-            slots = self.tree.sample(self.rng, batch_size)
-            prob = self.tree.get(slots) / self.tree.total
-            weights = (n * prob) ** -beta
-            weights /= weights.max()
-            out.append(
-                Sample(
-                    self.storage,
-                    slots,
-                    self.storage.desired[slots],
-                    np.zeros(batch_size, bool),
-                    weights=weights.astype(np.float32),
-                )
-            )
-        return out
+        n = len(self.storage)  # nothing is stored during an update phase
+        return LazyBatches(count, lambda: self.draw(batch_size, beta, n))
+
+    def draw(self, batch_size: int, beta: float, n: int) -> Sample:
+        """One stratified mini-batch from the priorities as they are now, with its weights."""
+        slots = self.tree.sample(self.rng, batch_size)
+        prob = self.tree.get(slots) / self.tree.total
+        weights = (n * prob) ** -beta
+        weights /= weights.max()
+        return Sample(
+            self.storage,
+            slots,
+            self.storage.desired[slots],
+            np.zeros(batch_size, bool),
+            weights=weights.astype(np.float32),
+        )
 
     def feedback(self, sample: Sample, td_error: Any) -> None:
         if td_error is None:

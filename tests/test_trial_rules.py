@@ -1,0 +1,116 @@
+"""Rules of the trial's loop that a buffer or an env relies on: when an update phase draws its
+mini-batches (PER's priorities), and how an episode is judged a success."""
+
+from __future__ import annotations
+
+import csv
+from itertools import pairwise
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from etgl_cli.config import parse_set, resolve
+from etgl_cli.population import Population
+from etgl_cli.trial import Trial
+from etgl_plugins.buffers.per import PERBuffer
+from etgl_plugins.buffers.sum_tree import SumTree
+
+SHORT = [
+    "schedule.frames=600",
+    "schedule.warmup=200",
+    "schedule.eval_every=600",
+    "schedule.eval_episodes=1",
+    "schedule.updates_per_episode=4",
+    "schedule.batch_size=16",
+    "algo.hidden=[16, 16]",
+]
+
+
+def _config(*settings: str, buffer: str = "per", preset: str = "ddpg") -> Any:
+    flags = {"preset": preset, "env": "wallmaze", "buffer": buffer}
+    return resolve(set_data=parse_set([*SHORT, *settings]), flag_data=flags)
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as handle:
+        return [
+            {k: v for k, v in row.items() if k not in ("fps", "wall_s")}
+            for row in csv.DictReader(handle)
+        ]
+
+
+# --------------------------------------------------------------------------- PER
+
+
+def _watch_per(monkeypatch: pytest.MonkeyPatch) -> dict[int, list[tuple[str, np.ndarray]]]:
+    """Per PER buffer (by its tree): each draw with the priorities it drew from, each
+    feedback with the priorities it left, and each stored episode, in order."""
+    events: dict[int, list[tuple[str, np.ndarray]]] = {}
+    draw, feedback, add = SumTree.sample, PERBuffer.feedback, PERBuffer.add_episode
+
+    def sample(tree: SumTree, rng: Any, n: int) -> Any:
+        events.setdefault(id(tree), []).append(("draw", tree.values().copy()))
+        return draw(tree, rng, n)
+
+    def after_update(buffer: PERBuffer, sample_: Any, td_error: Any) -> None:
+        feedback(buffer, sample_, td_error)
+        events.setdefault(id(buffer.tree), []).append(("feedback", buffer.tree.values().copy()))
+
+    def store(buffer: PERBuffer, episode: Any) -> None:
+        add(buffer, episode)
+        events.setdefault(id(buffer.tree), []).append(("episode", buffer.tree.values().copy()))
+
+    monkeypatch.setattr(SumTree, "sample", sample)
+    monkeypatch.setattr(PERBuffer, "feedback", after_update)
+    monkeypatch.setattr(PERBuffer, "add_episode", store)
+    return events
+
+
+def _assert_each_draw_follows_the_update_before_it(events: list[tuple[str, np.ndarray]]) -> None:
+    kinds = [kind for kind, _ in events]
+    pairs = list(pairwise(events))
+    # Schaul et al.'s Algorithm 1: sample, update, set priorities; then the next sample
+    assert ("draw", "draw") not in pairwise(kinds)
+    followed = [(a, b) for a, b in pairs if a[0] == "feedback" and b[0] == "draw"]
+    assert len(followed) >= 10  # batches 2..C of several phases
+    for (_, left), (_, drawn_from) in followed:
+        assert np.array_equal(left, drawn_from)
+    assert any(not np.array_equal(a[1], b[1]) for a, b in pairs if a[0] == "draw")
+
+
+def test_per_draws_each_batch_from_the_priorities_the_update_before_it_set(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    events = _watch_per(monkeypatch)
+    Trial.start(_config("buffer.capacity=2000"), tmp_path / "run").run()
+    (only,) = events.values()
+    _assert_each_draw_follows_the_update_before_it(only)
+
+
+def test_a_per_population_member_draws_each_batch_after_its_update_before_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    events = _watch_per(monkeypatch)
+    runs = [tmp_path / "s0", tmp_path / "s1"]
+    Population.start(_config("buffer.capacity=2000"), [0, 1], runs).run()
+    assert len(events) == 2
+    for member in events.values():
+        _assert_each_draw_follows_the_update_before_it(member)
+
+
+@pytest.mark.parametrize("buffer", ["gdrb", "fifo", "rs-drb"])
+def test_buffers_other_than_per_give_the_numbers_of_drawing_a_phase_at_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, buffer: str
+) -> None:
+    # Their batches are drawn at once (a list) as before PER drew lazily: a run equals one
+    # whose phase is materialised up front, losses and all, bit for bit.
+    config = _config(buffer=buffer)
+    Trial.start(config, tmp_path / "lazy").run()
+    due = Trial.due_batches
+    monkeypatch.setattr(Trial, "due_batches", lambda self, n: list(due(self, n)))
+    Trial.start(config, tmp_path / "at-once").run()
+    for name in ("metrics.csv", "episodes.csv"):
+        assert _rows(tmp_path / "lazy" / name) == _rows(tmp_path / "at-once" / name)
+    assert float(_rows(tmp_path / "lazy" / "metrics.csv")[-1]["critic_loss"]) > 0
