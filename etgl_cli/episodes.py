@@ -1,5 +1,17 @@
-"""One greedy episode, as every evaluation runs it (the trial's evaluations, ``etgl evaluate``,
-the videos), and the fields of an episode row that say where an episode ended."""
+"""How an episode is judged, one greedy episode as every evaluation runs it (the trial's
+evaluations, ``etgl evaluate``, the videos), and the fields of an episode row that say where
+an episode ended.
+
+Success is one rule, the env's, for training (the episode row, the ``success`` a buffer gets
+with the episode) and evaluation alike. By default an episode is a success when
+``info["is_success"]`` holds at its last step (without that key: when it terminated); on an env
+whose episodes end at success the two are the same step. An env whose episodes may run past
+success and whose success is reached at any step declares ``success_at_any_step = True`` (a
+success rate that counts an episode which succeeded at any step, as some benchmarks' do): an
+episode is then a success from the first step at which ``is_success`` holds, whatever follows,
+and an evaluation episode ends there, as nothing after it can change the verdict (a training
+episode runs on: its steps are data).
+"""
 
 from __future__ import annotations
 
@@ -7,7 +19,26 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from etgl_cli.protocols import Obs, evaluation_end
+from etgl_cli.protocols import Obs
+
+
+class EpisodeSuccess:
+    """One episode's verdict by its env's rule (module doc), told each step as it comes."""
+
+    def __init__(self, env: Any) -> None:
+        base = getattr(env, "unwrapped", env)
+        self.any_step = bool(getattr(base, "success_at_any_step", False))
+        self.success = False
+
+    def step(self, terminated: bool, info: dict[str, Any]) -> bool:
+        """The verdict so far, after a step that ``terminated`` (or not) with ``info``."""
+        now = bool(info.get("is_success", terminated))
+        self.success = (self.success or now) if self.any_step else now
+        return self.success
+
+    def ends_evaluation(self, terminated: bool, truncated: bool) -> bool:
+        """Whether an evaluation episode ends after this step."""
+        return bool(terminated or truncated or (self.any_step and self.success))
 
 
 @dataclass
@@ -37,11 +68,11 @@ def greedy_episode(
     watch: Callable[[Obs], None] | None = None,
     stop: Callable[[], bool] | None = None,
 ) -> GreedyEpisode | None:
-    """One episode of ``policy`` on ``env``, reset with ``seed`` (None: unseeded), ended as an
-    evaluation episode ends (``evaluation_end``). ``watch(obs)`` sees the observation after the
-    reset and after every step. ``stop()`` is asked before every step; when it is true the
-    episode is dropped: None."""
-    over = evaluation_end(env)
+    """One episode of ``policy`` on ``env``, reset with ``seed`` (None: unseeded), ended and
+    judged as an evaluation episode is (``EpisodeSuccess``). ``watch(obs)`` sees the
+    observation after the reset and after every step. ``stop()`` is asked before every step;
+    when it is true the episode is dropped: None."""
+    verdict = EpisodeSuccess(env)
     obs, _ = env.reset(seed=seed)
     rewards: list[float] = []
     if watch is not None:
@@ -53,8 +84,9 @@ def greedy_episode(
         rewards.append(float(reward))
         if watch is not None:
             watch(obs)
-        if over(terminated, truncated, info):
-            return GreedyEpisode(rewards, obs, bool(info.get("is_success", terminated)))
+        success = verdict.step(terminated, info)
+        if verdict.ends_evaluation(terminated, truncated):
+            return GreedyEpisode(rewards, obs, success)
 
 
 def end_point(achieved_goal: Any) -> dict[str, float | str]:

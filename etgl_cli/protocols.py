@@ -160,18 +160,6 @@ class HasCoverage(Protocol):
     def coverage_spec(self) -> CoverageSpec: ...
 
 
-def evaluation_end(env: Any) -> Callable[[bool, bool, dict[str, Any]], bool]:
-    """``over(terminated, truncated, info)``: whether an evaluation episode on ``env`` ends.
-    An env whose episodes may run past success declares ``evaluation_ends_at_success`` to end
-    its evaluation episodes at the first success."""
-    at_success = bool(getattr(getattr(env, "unwrapped", env), "evaluation_ends_at_success", False))
-
-    def over(terminated: bool, truncated: bool, info: dict[str, Any]) -> bool:
-        return bool(terminated or truncated or (at_success and info.get("is_success")))
-
-    return over
-
-
 def env_capabilities(env: Any) -> frozenset[str]:
     """The capability names an environment offers; strategies declare the ones they need."""
     base = getattr(env, "unwrapped", env)

@@ -37,7 +37,7 @@ from etgl_cli.config import (
     trial_differences,
 )
 from etgl_cli.coverage import VisitGrid, effective_threshold, points_of
-from etgl_cli.episodes import end_point, greedy_episode
+from etgl_cli.episodes import EpisodeSuccess, end_point, greedy_episode
 from etgl_cli.errors import UserError
 from etgl_cli.protocols import CountsOtherSteps, Transition
 from etgl_cli.records import EPISODE_COLUMNS, METRIC_COLUMNS, Sink, TensorBoardSink
@@ -382,6 +382,7 @@ class Trial:
         builder.reset()
         policy = algo.policy()
         behaviour = getattr(algo, "behaviour_policy", algo.policy)()
+        verdict = EpisodeSuccess(env)
         episode_return = 0.0
         actor_steps = 0  # warm-up steps the explorer was not asked for
         while True:
@@ -404,12 +405,12 @@ class Trial:
             explorer.observe(
                 Transition(obs, action, float(reward), next_obs, terminated, truncated), stored
             )
+            success = verdict.step(terminated, info)  # the env's rule, as evaluation's
             if terminated or truncated:
                 break
             obs = next_obs
         if actor_steps and isinstance(explorer, CountsOtherSteps):
             explorer.other_steps(actor_steps)
-        success = bool(info.get("is_success", terminated))
         s.episodes += 1
         length = builder.length
         if length:

@@ -114,3 +114,48 @@ def test_buffers_other_than_per_give_the_numbers_of_drawing_a_phase_at_once(
     for name in ("metrics.csv", "episodes.csv"):
         assert _rows(tmp_path / "lazy" / name) == _rows(tmp_path / "at-once" / name)
     assert float(_rows(tmp_path / "lazy" / "metrics.csv")[-1]["critic_loss"]) > 0
+
+
+# --------------------------------------------------------------------------- success
+
+PRESSED = range(5, 8)  # the steps (1-based) at which the scripted env says is_success
+
+
+def _press_and_let_go(monkeypatch: pytest.MonkeyPatch, any_step: bool) -> None:
+    """Wall-maze whose episodes run past success: ``is_success`` on steps 5-7 only (the
+    button pressed, then let go), never terminated; ``any_step``: the env declares that an
+    episode succeeds at any step (``success_at_any_step``, Meta-World's rule)."""
+    from etgl_plugins.envs.wallmaze import WallMaze
+
+    reset, step = WallMaze.reset, WallMaze.step
+
+    def scripted_reset(env: WallMaze, **kw: Any) -> Any:
+        env.steps_taken = 0
+        return reset(env, **kw)
+
+    def scripted_step(env: WallMaze, action: Any) -> Any:
+        obs, reward, _, truncated, info = step(env, action)
+        env.steps_taken += 1
+        return obs, reward, False, truncated, {**info, "is_success": env.steps_taken in PRESSED}
+
+    monkeypatch.setattr(WallMaze, "reset", scripted_reset)
+    monkeypatch.setattr(WallMaze, "step", scripted_step)
+    monkeypatch.setattr(WallMaze, "success_at_any_step", any_step, raising=False)
+
+
+@pytest.mark.parametrize("any_step", [True, False])
+def test_training_and_evaluation_judge_an_episode_that_lets_go_by_one_rule(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, any_step: bool
+) -> None:
+    _press_and_let_go(monkeypatch, any_step)
+    config = _config("buffer.e_capacity=1000", "buffer.beta_capacity=5000", buffer="gdrb")
+    trial = Trial.start(config, tmp_path / "run")
+    trial.run()
+    episodes = _rows(tmp_path / "run" / "episodes.csv")
+    evaluations = _rows(tmp_path / "run" / "metrics.csv")
+    assert len(episodes) == 6 and {row["length"] for row in episodes} == {"100"}
+    # The env's rule, in training (the episode row, and GDRB's D_e) and in evaluation alike
+    expected = 1 if any_step else 0
+    assert {int(row["success"]) for row in episodes} == {expected}
+    assert len(trial.comps.buffer.e) == (600 if any_step else 0)
+    assert {float(row["eval_success"]) for row in evaluations} == {float(expected)}

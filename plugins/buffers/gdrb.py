@@ -14,10 +14,12 @@ its storage in ``source`` ("D_beta" or "D_e"); sampling within a storage is unif
 its transitions.
 
 Episode start, termination and truncation: an episode is stored whole in D_beta (if its
-retention keeps it) and, when ``success`` is set, also in D_e. ``success`` is the env's
-``info["is_success"]`` at the episode's last step: on the built-in envs that is termination at
-the goal; a continuing gym task (which never terminates) counts an episode whose time ran out
-at the goal, and a failure termination (terminated, not is_success) never enters D_e. Windows
+retention keeps it) and, when ``success`` is set, also in D_e. ``success`` is the episode's
+verdict by its env's rule, the one evaluation uses (``etgl_cli/episodes.py``): by default
+``info["is_success"]`` at the last step, so on the built-in envs termination at the goal; a
+continuing gym task (which never terminates) counts an episode whose time ran out at the goal,
+an env declaring ``success_at_any_step`` (Meta-World) one that succeeded at any step, and a
+failure termination (terminated, not is_success) never enters D_e. Windows
 read only within an episode of one storage.
 
 Capacities: Table 5.2 gives D_beta 5e5 transitions (Wall-maze, U-maze; the default) and 1e6

@@ -277,9 +277,10 @@ class MetaWorldTask(gymnasium.Env):
         """Whether a success ends the episode (``end_at_success``); a tree's goal stop needs it."""
         return bool(self.config.end_at_success)
 
-    # The authors' evaluation stops an episode at its first success, as Meta-World's success
-    # rate reads success at any step: so does etgl's evaluation, also past end_at_success.
-    evaluation_ends_at_success: ClassVar[bool] = True
+    # Meta-World's success rate counts an episode that succeeded at any step, and the
+    # authors' evaluation stops an episode at its first success: past end_at_success, an
+    # episode is a success from its first successful step, in training and evaluation alike.
+    success_at_any_step: ClassVar[bool] = True
 
     def compute_truncated(self, achieved_goal: Any, desired_goal: Any, info: Any) -> np.ndarray:
         shape = np.broadcast_shapes(np.shape(achieved_goal), np.shape(desired_goal))[:-1]
