@@ -577,6 +577,42 @@ def test_greedy_explorer_steps_take_sacs_mean_action(box_ctx, explorer, options)
     np.testing.assert_allclose(action, algo.policy()(obs), rtol=1e-6)
 
 
+def test_greedy_action_sample_steps_between_options_with_a_draw_of_sacs_policy(box_ctx):
+    from etgl_cli import registry
+    from etgl_cli.errors import UserError
+
+    algo = sac_with_probes(box_ctx)
+    algo.sync_inference()
+    entry = registry.get("explorers", "ez-greedy")
+    options = {"epsilon": 0.0, "floor": 0.0, "greedy_action": "sample"}
+    sac_ctx = SimpleNamespace(**{**vars(box_ctx), "algorithm": algo})
+    chooser = entry.obj(entry.config_model.model_validate(options), sac_ctx)
+    obs = {
+        "observation": np.array([4.0, 1.0], np.float32),
+        "achieved_goal": np.array([4.0, 1.0], np.float32),
+        "desired_goal": np.array([9.0, 9.0], np.float32),
+    }
+    chooser.begin_episode(obs)
+    stream = algo.act_rng.bit_generator.state
+    action = chooser.act(obs, algo.behaviour_policy()).action
+    algo.act_rng.bit_generator.state = stream
+    np.testing.assert_array_equal(action, algo.behaviour_policy()(obs))  # the draw pi gives
+    assert not np.allclose(action, algo.policy()(obs))  # not the mean
+    # a deterministic algorithm has nothing to draw: refused, not ignored
+    ddpg_ctx = SimpleNamespace(**{**vars(box_ctx), "algorithm": DDPG(DDPGConfig(), box_ctx)})
+    with pytest.raises(UserError, match="acts deterministically"):
+        entry.obj(entry.config_model.model_validate(options), ddpg_ctx)
+
+
+def test_greedy_action_sample_with_ddpg_exits_2_before_a_frame(tmp_path):
+    sample = ["--set", "explorer.greedy_action=sample"]
+    args = ["train", "--preset", "etgl-model", *sample, "--frames", "1000"]
+    result = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "run")])
+    assert result.exit_code == 2, result.output
+    assert "explorer.greedy_action = 'sample'" in result.output
+    assert "Traceback" not in result.output and not (tmp_path / "run").exists()
+
+
 def test_sacs_default_target_entropy_is_minus_a_on_the_normalised_box(ctx):
     # U-maze's point robot: half-widths (1, 0.25). log pi is in action units, so -|A| on the
     # [-1, 1] box is -2 + log 1 + log 0.25 here; a set target is taken as given.

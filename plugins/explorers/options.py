@@ -1,6 +1,6 @@
-"""What epsilon_z- and epsilon_t-greedy share: the epsilon schedule (its config fields) and the
-explorer that, with probability epsilon, runs an option (an action sequence, open-loop, or a
-real-time tree grown action by action)."""
+"""What epsilon_z- and epsilon_t-greedy share: the epsilon schedule and the greedy step (their
+config fields), and the explorer that, with probability epsilon, runs an option (an action
+sequence, open-loop, or a real-time tree grown action by action), else takes a greedy step."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import numpy as np
 from pydantic import Field
 
 from etgl_cli.config import ConfigModel
+from etgl_cli.errors import UserError
 from etgl_cli.protocols import ActionChoice, Obs, Policy, Transition
 from etgl_cli.seeding import generator_state, set_generator_state
 
@@ -19,7 +20,7 @@ if TYPE_CHECKING:
 
 
 class ScheduleFields(ConfigModel):
-    """The epsilon schedule shared by epsilon_z- and epsilon_t-greedy."""
+    """The epsilon schedule and the greedy step shared by epsilon_z- and epsilon_t-greedy."""
 
     epsilon: float = Field(1.0, ge=0.0, le=1.0, description="Initial exploration probability.")
     decay: float = Field(
@@ -32,11 +33,32 @@ class ScheduleFields(ConfigModel):
         "training (the thesis); every-step: also after each warm-up step the actor takes "
         "and each evaluation step, as the authors' get_action decays on every call.",
     )
+    greedy_action: Literal["mean", "sample"] = Field(
+        "mean",
+        description="What a step between options takes from an algorithm that acts "
+        "stochastically in training (SAC): mean, its deterministic mean action (as "
+        "evaluation takes); sample, a draw from its policy (as it acts with no explorer). "
+        "Only with such an algorithm; deterministic ones (DDPG, TD3) have only the first.",
+    )
 
 
-def greedy_choice(obs: Obs, policy: Policy) -> ActionChoice:
-    """A greedy step: the deterministic action (SAC: its mean, not a sample)."""
-    return ActionChoice(np.asarray(getattr(policy, "greedy", policy)(obs), dtype=np.float32))
+def greedy_choice(obs: Obs, policy: Policy, sample: bool = False) -> ActionChoice:
+    """A greedy step: the deterministic action (SAC: its mean, the behaviour policy's
+    ``greedy``), or with ``sample`` the behaviour policy's own draw (SAC: a ~ pi)."""
+    act = policy if sample else getattr(policy, "greedy", policy)
+    return ActionChoice(np.asarray(act(obs), dtype=np.float32))
+
+
+def refuse_sampling_a_deterministic_algorithm(config: ScheduleFields, ctx: BuildContext) -> None:
+    """``greedy_action = "sample"`` needs an algorithm whose training policy is a distribution
+    (a ``behaviour_policy``): elsewhere there is nothing to draw, and it would do nothing."""
+    if config.greedy_action == "sample" and not hasattr(ctx.algorithm, "behaviour_policy"):
+        raise UserError(
+            "explorer.greedy_action = 'sample' draws the steps between options from an "
+            "algorithm that acts stochastically in training (SAC: --algo sac); this run's "
+            "algorithm acts deterministically, so it would do nothing. Remove "
+            "explorer.greedy_action, or use --algo sac."
+        )
 
 
 class OptionQueue(deque):
@@ -72,6 +94,8 @@ class OptionExplorer:
     """
 
     def __init__(self, config: ScheduleFields, ctx: BuildContext) -> None:
+        refuse_sampling_a_deterministic_algorithm(config, ctx)
+        self.sample_greedy = config.greedy_action == "sample"
         self.epsilon = float(config.epsilon)
         self.decay = float(config.decay)
         self.floor = float(config.floor)
@@ -128,7 +152,7 @@ class OptionExplorer:
         choice = self.continue_option(obs)
         if choice is None and self.decide():
             choice = self.start_option(obs)
-        return greedy_choice(obs, policy) if choice is None else choice
+        return greedy_choice(obs, policy, self.sample_greedy) if choice is None else choice
 
     def observe(self, transition: Transition, stored: bool) -> None:
         pass
