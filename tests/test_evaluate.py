@@ -66,6 +66,31 @@ def _digests(run_dir: Path) -> dict[str, str]:
     }
 
 
+def _episodes_by_hand(run_dir: Path, episodes: int, seed: int) -> list[dict]:
+    """Greedy episodes of the run's last checkpoint, played without etgl's evaluation code."""
+    config = etgl.load(run_dir).config
+    comps = build_components(config)
+    restore_checkpoint(comps, load_checkpoint(run_dir).state)
+    policy, env = comps.algo.policy(), comps.env
+    out = []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed if i == 0 else None)
+        total, steps, done = 0.0, 0, False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(policy(obs))
+            total, steps, done = total + float(reward), steps + 1, terminated or truncated
+        final = obs["achieved_goal"]
+        out.append(
+            {
+                "success": int(info["is_success"]),
+                "length": steps,
+                "return": total,
+                "final": (float(final[0]), float(final[1])),
+            }
+        )
+    return out
+
+
 def test_evaluate_a_run_while_its_writer_holds_it(trained: Path, tmp_path: Path) -> None:
     before = _digests(trained)
     lock = RunLock(trained).acquire()  # a live writer: evaluate reads, never locks or writes
@@ -82,9 +107,19 @@ def test_evaluate_a_run_while_its_writer_holds_it(trained: Path, tmp_path: Path)
     summary = json.loads((folder / "summary.json").read_text())
     with open(folder / "episodes.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
-    assert summary["episodes"] == len(rows) == 6
-    successes = sum(int(r["success"]) for r in rows)
-    assert summary["success_rate"] == successes / 6
+    # The same 6 episodes played here by hand: the checkpoint's actor on a fresh env reset
+    # with seed 0, then unseeded, each to its end (Wall-maze ends at success or 100 steps).
+    by_hand = _episodes_by_hand(trained, 6, seed=0)
+    assert [(int(r["success"]), int(r["length"])) for r in rows] == [
+        (e["success"], e["length"]) for e in by_hand
+    ]
+    for row, episode in zip(rows, by_hand, strict=True):
+        assert float(row["return"]) == pytest.approx(episode["return"], abs=1e-9)
+        assert (float(row["final_x"]), float(row["final_y"])) == episode["final"]
+    successes = sum(e["success"] for e in by_hand)
+    assert summary["episodes"] == 6 and summary["success_rate"] == successes / 6
+    assert summary["mean_return"] == pytest.approx(sum(e["return"] for e in by_hand) / 6)
+    assert summary["mean_length"] == sum(e["length"] for e in by_hand) / 6
     assert (summary["success_low_95"], summary["success_high_95"]) == pytest.approx(
         wilson_interval(successes, 6)
     )

@@ -56,9 +56,60 @@ def metric(run: Path, name: str) -> list[tuple[int, float]]:
     return [(int(step), float(value)) for _, value, step in rows]
 
 
-def evaluations(run_dir: Path) -> list[tuple[int, float]]:
+def evaluations(run_dir: Path, column: str = "eval_success") -> list[tuple[int, float]]:
     with open(run_dir / "metrics.csv", newline="") as handle:
-        return [(int(r["frames"]), float(r["eval_success"])) for r in csv.DictReader(handle)]
+        return [(int(r["frames"]), float(r[column])) for r in csv.DictReader(handle)]
+
+
+WANDB_BLOCK = 32_768  # a .wandb file is a LevelDB-style log of 32 KiB blocks
+
+
+def wandb_records(path: Path) -> Iterator[Any]:
+    """The protobuf records of an offline run's .wandb file, read without a server: a 7-byte
+    file header (':W&B', magic, version), then in 32 KiB blocks records of a 7-byte header
+    (checksum, length, kind: 1 whole, 2-3-4 first, middle and last piece) and their bytes."""
+    import struct
+
+    from wandb.proto import wandb_internal_pb2
+
+    data = path.read_bytes()
+    assert data[:4] == b":W&B", path
+    pos, pieces = 7, b""
+    while pos + 7 <= len(data):
+        left = WANDB_BLOCK - pos % WANDB_BLOCK
+        _, length, kind = struct.unpack("<IHB", data[pos : pos + 7]) if left >= 7 else (0, 0, 0)
+        if kind == 0:  # a block's zero padding
+            pos += left
+            continue
+        chunk, pos = data[pos + 7 : pos + 7 + length], pos + 7 + length
+        pieces = chunk if kind in (1, 2) else pieces + chunk
+        if kind in (1, 4):
+            record = wandb_internal_pb2.Record()
+            record.ParseFromString(pieces)
+            yield record
+
+
+def wandb_run(run_dir: Path) -> tuple[set[str], dict[str, Any], dict[str, list[tuple[int, float]]]]:
+    """What the run folder's offline wandb runs recorded, every session's file in order: the
+    run ids, the config, and each logged number's (step, value) history."""
+    ids: set[str] = set()
+    config: dict[str, Any] = {}
+    history: dict[str, list[tuple[int, float]]] = {}
+    for path in sorted((run_dir / "wandb").glob("offline-run-*/*.wandb")):
+        for record in wandb_records(path):
+            kind = record.WhichOneof("record_type")
+            if kind == "run":
+                ids.add(record.run.run_id)
+                config.update({u.key: json.loads(u.value_json) for u in record.run.config.update})
+            elif kind == "history":
+                row = {
+                    item.key or "/".join(item.nested_key): json.loads(item.value_json)
+                    for item in record.history.item
+                }
+                for key, value in row.items():
+                    if isinstance(value, int | float) and not key.startswith("_"):
+                        history.setdefault(key, []).append((int(row["_step"]), float(value)))
+    return ids, config, history
 
 
 def test_track_streams_config_curves_and_the_success_curve_and_resume_continues_the_run(
@@ -77,9 +128,15 @@ def test_track_streams_config_curves_and_the_success_curve_and_resume_continues_
     assert {"config.toml", "success_curve.png"} <= artifacts
     assert "status: 3" in (run / "meta.yaml").read_text()  # FINISHED
     (offline,) = list((run_dir / "wandb").glob("offline-run-*"))
-    assert list(offline.glob("*.wandb"))  # the run's records, for `wandb sync`
     ids = json.loads((run_dir / "tracking.json").read_text())
     assert ids["wandb"] in offline.name
+    # The wandb run read back from its records (what `wandb sync` would upload)
+    run_ids, config, history = wandb_run(run_dir)
+    assert run_ids == {ids["wandb"]}
+    assert config["env"]["name"] == "wallmaze" and config["schedule"]["eval_every"] == 400
+    assert history["eval/success"] == evaluations(run_dir)
+    assert history["eval/critic_loss"] == evaluations(run_dir, "critic_loss")
+    assert [step for step, _ in history["train/episode_return"]] == list(range(100, 801, 100))
     # Extended on resume: the same tracked runs go on, up to the new total.
     more = runner.invoke(app, ["train", "--resume", str(run_dir), "--frames", "1600", "--quiet"])
     assert more.exit_code == 0, more.output
@@ -87,6 +144,8 @@ def test_track_streams_config_curves_and_the_success_curve_and_resume_continues_
     assert mlflow_run(run_dir) == run and len(list((run_dir / "mlruns").glob("*/*/meta.yaml"))) == 1
     logged = metric(run, "eval_success")
     assert logged == evaluations(run_dir) and logged[-1][0] >= 1600
+    run_ids, _, history = wandb_run(run_dir)  # the same wandb run, on to the new total
+    assert run_ids == {ids["wandb"]} and history["eval/success"] == logged
 
 
 def test_an_unknown_tracker_or_a_missing_package_is_one_paragraph_and_writes_nothing(
