@@ -411,9 +411,17 @@ def test_reservoir_keeps_everything_until_full():
     assert len(buffer) == 200 and buffer.storage.num_episodes == 10
 
 
-# Tags of the batches each buffer drew, recorded before FIFO and reservoir became one class
-# over ``make_retention``: the same seed must give the same samples after it.
+# Tags of the batches each buffer drew, recorded before FIFO, reservoir and CER became one
+# class over ``make_retention``: the same seed must give the same samples after it.
 PINNED_DRAWS = {
+    "cer": [
+        [7, 7, 7, 8, 8, 9],
+        [9, 8, 6, 6, 4, 9],
+        [18, 17, 14, 13, 16, 19],
+        [14, 18, 13, 17, 16, 19],
+        [22, 24, 25, 23, 29, 29],
+        [29, 23, 24, 25, 25, 29],
+    ],
     "fifo": [
         [7, 7, 7, 8, 8, 6],
         [9, 8, 6, 6, 4, 6],
@@ -434,7 +442,7 @@ PINNED_DRAWS = {
 
 
 @pytest.mark.parametrize("name", sorted(PINNED_DRAWS))
-def test_fifo_and_reservoir_draw_the_pinned_samples_for_a_seed(name):
+def test_fifo_reservoir_and_cer_draw_the_pinned_samples_for_a_seed(name):
     buffer = build(name, seed=3)
     drawn = []
     for i, episode in enumerate(random_episodes(np.random.default_rng(7), 30)):
@@ -445,14 +453,15 @@ def test_fifo_and_reservoir_draw_the_pinned_samples_for_a_seed(name):
     assert drawn == PINNED_DRAWS[name]
 
 
-def test_a_fifo_checkpoint_from_before_its_retention_was_saved_still_loads():
-    # FIFO checkpoints written before FIFO and reservoir became one class hold no "retention"
-    source = build("fifo", seed=1)
+@pytest.mark.parametrize("name", ["fifo", "cer"])
+def test_a_checkpoint_from_before_its_retention_was_saved_still_loads(name):
+    # FIFO and CER checkpoints written before they shared a class hold no "retention"
+    source = build(name, seed=1)
     for episode in random_episodes(np.random.default_rng(2), 12):
         source.add_episode(episode)
     state = copy.deepcopy(source.state_dict())
     del state["retention"]
-    loaded = build("fifo", seed=5)
+    loaded = build(name, seed=5)
     loaded.load_state_dict(state)
     assert_same_samples(source.sample_batches(3, 6, 0.5), loaded.sample_batches(3, 6, 0.5))
 

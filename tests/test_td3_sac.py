@@ -556,23 +556,31 @@ def test_cli_algo_flag_and_its_mistakes():
     assert "Traceback" not in foreign.output
 
 
-@pytest.mark.parametrize(
-    ("explorer", "options"),
-    [("ez-greedy", {"epsilon": 0.0, "floor": 0.0}), ("gaussian", {"noise_probability": 0.0})],
-)
-def test_greedy_explorer_steps_take_sacs_mean_action(box_ctx, explorer, options):
+def sac_and_explorer(ctx, explorer: str, options: dict):
+    """A probed SAC, the explorer ``explorer`` built beside it, and an observation it began
+    an episode with."""
     from etgl_cli import registry
 
-    algo = sac_with_probes(box_ctx)
+    algo = sac_with_probes(ctx)
     algo.sync_inference()
     entry = registry.get("explorers", explorer)
-    chooser = entry.obj(entry.config_model.model_validate(options), box_ctx)
+    sac_ctx = SimpleNamespace(**{**vars(ctx), "algorithm": algo})
+    chooser = entry.obj(entry.config_model.model_validate(options), sac_ctx)
     obs = {
         "observation": np.array([4.0, 1.0], np.float32),
         "achieved_goal": np.array([4.0, 1.0], np.float32),
         "desired_goal": np.array([9.0, 9.0], np.float32),
     }
     chooser.begin_episode(obs)
+    return algo, chooser, obs
+
+
+@pytest.mark.parametrize(
+    ("explorer", "options"),
+    [("ez-greedy", {"epsilon": 0.0, "floor": 0.0}), ("gaussian", {"noise_probability": 0.0})],
+)
+def test_greedy_explorer_steps_take_sacs_mean_action(box_ctx, explorer, options):
+    algo, chooser, obs = sac_and_explorer(box_ctx, explorer, options)
     action = chooser.act(obs, algo.behaviour_policy()).action
     np.testing.assert_allclose(action, algo.policy()(obs), rtol=1e-6)
 
@@ -581,24 +589,15 @@ def test_greedy_action_sample_steps_between_options_with_a_draw_of_sacs_policy(b
     from etgl_cli import registry
     from etgl_cli.errors import UserError
 
-    algo = sac_with_probes(box_ctx)
-    algo.sync_inference()
-    entry = registry.get("explorers", "ez-greedy")
     options = {"epsilon": 0.0, "floor": 0.0, "greedy_action": "sample"}
-    sac_ctx = SimpleNamespace(**{**vars(box_ctx), "algorithm": algo})
-    chooser = entry.obj(entry.config_model.model_validate(options), sac_ctx)
-    obs = {
-        "observation": np.array([4.0, 1.0], np.float32),
-        "achieved_goal": np.array([4.0, 1.0], np.float32),
-        "desired_goal": np.array([9.0, 9.0], np.float32),
-    }
-    chooser.begin_episode(obs)
+    algo, chooser, obs = sac_and_explorer(box_ctx, "ez-greedy", options)
     stream = algo.act_rng.bit_generator.state
     action = chooser.act(obs, algo.behaviour_policy()).action
     algo.act_rng.bit_generator.state = stream
     np.testing.assert_array_equal(action, algo.behaviour_policy()(obs))  # the draw pi gives
     assert not np.allclose(action, algo.policy()(obs))  # not the mean
     # a deterministic algorithm has nothing to draw: refused, not ignored
+    entry = registry.get("explorers", "ez-greedy")
     ddpg_ctx = SimpleNamespace(**{**vars(box_ctx), "algorithm": DDPG(DDPGConfig(), box_ctx)})
     with pytest.raises(UserError, match="acts deterministically"):
         entry.obj(entry.config_model.model_validate(options), ddpg_ctx)

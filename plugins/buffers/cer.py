@@ -23,9 +23,8 @@ from pydantic import Field
 
 from etgl_cli.config import ConfigModel
 from etgl_cli.protocols import Sample
-from etgl_cli.seeding import generator_state, set_generator_state
 from etgl_cli.storage import Episode
-from etgl_plugins.buffers.episodes import evict_oldest_until_fits, storage_for, uniform_sample
+from etgl_plugins.buffers.retention import RetentionBuffer
 
 if TYPE_CHECKING:
     from etgl_cli.build import BuildContext
@@ -35,45 +34,31 @@ class CERConfig(ConfigModel):
     capacity: int = Field(1_000_000, ge=1, description="Capacity in transitions (FIFO).")
 
 
-class CERBuffer:
+class CERBuffer(RetentionBuffer):
     """Uniform replay plus the newest transition in every mini-batch, FIFO retention."""
 
     Config = CERConfig
+    retention_name = "fifo"
 
     def __init__(self, config: CERConfig, ctx: BuildContext) -> None:
-        self.storage = storage_for(ctx, config.capacity)
-        self.rng = ctx.rng("buffer")
+        super().__init__(config, ctx)
         self.newest = -1  # slot of the newest transition
 
     def add_episode(self, episode: Episode) -> None:
-        evict_oldest_until_fits(self.storage, len(episode))
-        ep = self.storage.insert(episode)
-        self.newest = int(self.storage.episode_slots(ep)[-1])
+        ep = self.retention.add(episode)
+        if ep is not None:
+            self.newest = int(self.storage.episode_slots(ep)[-1])
 
     def sample_batches(self, count: int, batch_size: int, progress: float) -> list[Sample]:
-        out = []
-        for _ in range(count):
-            sample = uniform_sample(self.storage, self.rng, batch_size)
-            if batch_size > 0:
-                sample.slots[-1] = self.newest
-                sample.goals[-1] = self.storage.desired[self.newest]
-            out.append(sample)
+        out = super().sample_batches(count, batch_size, progress)
+        for sample in out if batch_size > 0 else []:
+            sample.slots[-1] = self.newest
+            sample.goals[-1] = self.storage.desired[self.newest]
         return out
 
-    def feedback(self, sample: Sample, td_error: Any) -> None:
-        pass
-
-    def __len__(self) -> int:
-        return len(self.storage)
-
     def state_dict(self) -> dict[str, Any]:
-        return {
-            "storage": self.storage.state_dict(),
-            "newest": self.newest,
-            "rng": generator_state(self.rng),
-        }
+        return {**super().state_dict(), "newest": self.newest}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.storage.load_state_dict(state["storage"])
+        super().load_state_dict(state)
         self.newest = int(state["newest"])
-        set_generator_state(self.rng, state["rng"])

@@ -5,8 +5,8 @@ windows must never read an evicted transition; capacity is counted in transition
 ``add(episode) -> episode slot | None`` (None: not stored), ``state_dict`` and
 ``load_state_dict``, and draws only from the buffer's own generator. ``make_retention`` builds
 one by name, so a buffer offering a retention option (GDRB's D_beta) gets every policy here;
-``RetentionBuffer`` is one storage under one of them, sampled uniformly (the ``fifo`` and
-``reservoir`` buffers).
+``RetentionBuffer`` is one storage under one of them, sampled uniformly (the ``fifo``,
+``reservoir`` and ``cer`` buffers).
 
 - ``fifo``: evict the oldest episodes until the new one fits (``episodes.evict_oldest_until_fits``).
 - ``reservoir``: random-key reservoir over whole episodes (``ReservoirRetention``; the rule
@@ -168,8 +168,8 @@ def make_retention(name: str, storage: EpisodeStorage, rng: np.random.Generator)
 
 class RetentionBuffer:
     """One episode storage kept by one retention (``retention_name``, ``make_retention``),
-    sampled uniformly: the ``fifo`` and ``reservoir`` buffers. A subclass names its retention
-    and its ``Config`` (a ``capacity`` in transitions)."""
+    sampled uniformly: the ``fifo``, ``reservoir`` and ``cer`` buffers. A subclass names its
+    retention and its ``Config`` (a ``capacity`` in transitions)."""
 
     retention_name: ClassVar[str]
 
@@ -199,6 +199,6 @@ class RetentionBuffer:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.storage.load_state_dict(state["storage"])
-        # a FIFO buffer's checkpoints from before this class hold no retention (it has none)
+        # FIFO and CER checkpoints from before this class hold no retention (they have none)
         self.retention.load_state_dict(state.get("retention", {}))
         set_generator_state(self.rng, state["rng"])
