@@ -919,7 +919,9 @@ def layout_figure(name: str, env: Any) -> Any:
 def main() -> None:
     """Console entry point."""
     from etgl_cli.numerics import RestartWithPortableNumerics, restart_command
+    from etgl_cli.signals import ignore_after_stop
 
+    ignore_after_stop()  # this process ends after a stop: a further Ctrl-C cannot cut it short
     try:
         app()
     except RestartWithPortableNumerics:

@@ -145,7 +145,9 @@ class Population:
             # run.json says whose updates this session stacked with (a single run's drops it)
             trial.folder.status.update(population=names)
         results = self.results
-        with ExitStack() as sessions:
+        # One handler for the whole population, around every member's session: whatever
+        # the signals, each member's status is written as the sessions end.
+        with self.signals.catching(), ExitStack() as sessions:
             for trial in self.trials:
                 sessions.enter_context(trial.folder.writing(lambda t=trial: t.state.frames))
             active = [t for t in self.trials if t.state.frames < t.config.schedule.frames]

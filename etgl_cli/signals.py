@@ -1,7 +1,10 @@
 """SIGINT and SIGTERM as a request to stop: long work (a trial's loop, its update phases and
 evaluations, ``etgl evaluate``) polls ``StopSignal.received`` and stops at its next safe point;
-a second signal raises ``KeyboardInterrupt`` at once. Work that would take longer than
-``STOP_GRACE_S`` to finish after a signal stops unfinished (``StopSignal.give_up``)."""
+a second signal raises ``KeyboardInterrupt`` at once, and any further one is ignored, so the
+stop under way (each run's status, its files closed) is never cut short. Work that would take
+longer than ``STOP_GRACE_S`` to finish after a signal stops unfinished (``StopSignal.give_up``).
+In the ``etgl`` process (``ignore_after_stop``), signals after a stop are ignored until it
+exits."""
 
 from __future__ import annotations
 
@@ -15,6 +18,15 @@ from typing import Any
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 STOP_GRACE_S = 2.0
 """After a signal, work (an update phase) is finished only if the rest takes under this."""
+_ignore_after_stop = False
+
+
+def ignore_after_stop() -> None:
+    """The console entry point's choice: this process ends once a signal has stopped its work,
+    so signals after that are ignored until it exits (the default handler would turn its exit,
+    already under way, into a traceback) instead of the handlers before ``catching()``."""
+    global _ignore_after_stop
+    _ignore_after_stop = True
 
 
 def signal_name(signum: int | None) -> str:
@@ -24,32 +36,42 @@ def signal_name(signum: int | None) -> str:
 class StopSignal:
     """The stop signal received while ``catching()`` (None: none yet). The first one is kept
     for the work to act on; a second one (either kind, named in ``received``) raises
-    ``KeyboardInterrupt`` where the code is. Several sessions may share one (a population's
-    members): each sees the signal whichever handler took it."""
+    ``KeyboardInterrupt`` where the code is; later ones are ignored. Several sessions may share
+    one (a population's members) under one ``catching()``: the first signal reaches all."""
 
     def __init__(self) -> None:
         self.received: int | None = None
         self.at: float | None = None  # time.perf_counter() of the first signal
+        self.stopping_at_once = False  # a second signal raised KeyboardInterrupt
+        self._catching = False
 
     def _handle(self, signum: int, frame: Any) -> None:
+        if self.stopping_at_once:  # the stop at once is writing what it must: let it finish
+            return
         second = self.received is not None
         self.received = signum
         if second:
+            self.stopping_at_once = True
             raise KeyboardInterrupt
         self.at = time.perf_counter()
 
     @contextmanager
     def catching(self) -> Iterator[StopSignal]:
-        """Handlers can only be set in the main thread (elsewhere: none, the default ones)."""
-        if threading.current_thread() is not threading.main_thread():
+        """This object handles SIGINT and SIGTERM while inside; inside one already (the
+        population around its members' sessions), nothing changes: one handler for all.
+        Handlers can only be set in the main thread (elsewhere: none, the default ones)."""
+        if self._catching or threading.current_thread() is not threading.main_thread():
             yield self
             return
         previous = {sig: signal.signal(sig, self._handle) for sig in STOP_SIGNALS}
+        self._catching = True
         try:
             yield self
         finally:
+            self._catching = False
+            stopped = _ignore_after_stop and self.received is not None
             for sig, old in previous.items():
-                signal.signal(sig, old)
+                signal.signal(sig, signal.SIG_IGN if stopped else old)
 
     def give_up(self, started: float, done: int, total: int) -> bool:
         """Whether work of ``total`` steps, ``done`` of them since ``started`` (perf_counter),

@@ -383,3 +383,49 @@ def test_a_members_budget_is_its_single_runs(tmp_path: Path) -> None:
     assert (read_status(member) or {})["frames"] == (read_status(alone) or {})["frames"] == 2833
     table = {r["seed"]: int(r["frames"]) for r in rows(tmp_path / "pop" / "population.csv")}
     assert table["3"] == 2833 and table["4"] >= 2810
+
+
+def _press_ctrl_c(proc, presses: int | None) -> None:
+    """SIGINT ``presses`` times in quick succession (None: every few ms until it ends)."""
+    import time
+
+    sent, deadline = 0, time.monotonic() + 30
+    while proc.poll() is None and (presses is None or sent < presses):
+        proc.send_signal(signal.SIGINT)
+        sent += 1
+        time.sleep(0.005)
+        assert time.monotonic() < deadline, "Ctrl-C did not stop the population"
+
+
+@pytest.mark.parametrize("presses", [2, None], ids=["twice", "until-it-ends"])
+def test_every_member_says_interrupted_after_any_number_of_ctrl_c(
+    tmp_path: Path, presses: int | None
+) -> None:
+    """A real population process: every member's run.json says interrupted however many times
+    Ctrl-C is pressed (none is left "running"), and the process exits 130 with no traceback."""
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "pop"
+    dirs = [out / f"s{seed}" for seed in (0, 1, 2)]
+    cmd = [sys.executable, "-m", "etgl_cli.cli", "train", *ARGS, "--frames", "200000"]
+    cmd += ["--seeds", "0..2", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120  # every member some episodes in
+        while proc.poll() is None and time.monotonic() < deadline:
+            files = [d / "episodes.csv" for d in dirs]
+            if all(f.is_file() and len(f.read_text().splitlines()) > 3 for f in files):
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, proc.communicate()[1]
+        _press_ctrl_c(proc, presses)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    statuses = {d.name: (read_status(d) or {}).get("status") for d in dirs}
+    assert statuses == dict.fromkeys(statuses, "interrupted"), statuses
+    assert proc.returncode == 130 and "Traceback" not in err, err
