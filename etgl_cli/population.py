@@ -18,7 +18,7 @@ import time
 from collections.abc import Callable
 from contextlib import ExitStack
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
@@ -26,27 +26,13 @@ from etgl_cli import registry
 from etgl_cli.algorithms.population import STACKED, stacked_population
 from etgl_cli.config import SECTIONS, RunConfig
 from etgl_cli.errors import UserError
+from etgl_cli.options import seeds_text
 from etgl_cli.run_folder import NonFiniteError, RunFolder, TrialFailed, TrialInterrupted
 from etgl_cli.signals import StopSignal
 from etgl_cli.trial import Trial, TrialResult
 
-
-def parse_seeds(text: str) -> list[int]:
-    """``0..9`` (inclusive) or ``0,3,5`` -> the seeds."""
-    try:
-        if ".." in text:
-            low, high = (int(part) for part in text.split("..", 1))
-            seeds = list(range(low, high + 1))
-        else:
-            seeds = [int(part) for part in text.split(",") if part.strip()]
-    except ValueError:
-        seeds = []
-    if not seeds or min(seeds) < 0:
-        raise UserError(
-            f"--seeds '{text}' is not a list of seeds; write a range such as 0..9 (both ends "
-            "included) or a list such as 0,3,5 (seeds are whole numbers >= 0)."
-        )
-    return seeds
+if TYPE_CHECKING:
+    from rich.console import Console
 
 
 def member_config(config: RunConfig, seed: int) -> RunConfig:
@@ -164,6 +150,13 @@ class Population:
                 active = [t for t in active if t.state.frames < t.config.schedule.frames]
         return results
 
+    def outcomes(self) -> dict[Path, TrialResult | str]:
+        """Member folder -> its ``TrialResult``, or the error it failed with, for every member
+        that ended (a member a signal stopped is missing)."""
+        ended: dict[Path, TrialResult | str] = {r.run_dir: r for r in self.results}
+        ended.update(self.failed)
+        return ended
+
     def _each(self, members: list[Trial], step: Callable[[Trial], Any]) -> dict[int, Any]:
         """``step(member)`` for every member, by ``id``. A member whose run folder cannot be
         written stops alone (``failed``, as its single run would) and leaves ``members``."""
@@ -273,9 +266,170 @@ def run_or_resume_population(
         population.run()
     except TrialInterrupted as stop:
         stopped = stop
-    outcomes.update({r.run_dir: r for r in population.results})
-    outcomes.update(population.failed)
+    outcomes.update(population.outcomes())
     return outcomes, stopped
+
+
+# --------------------------------------------------------------------------- etgl train --seeds
+# The command's steps (``cli.train`` parses the flags): start or resume, run, say how it ended.
+
+
+def member_run_dirs(config: RunConfig, seeds: list[int], out: str | None) -> list[Path]:
+    """Each member's run folder: ``OUT/s<seed>``, else the name its single run would get."""
+    from etgl_cli.trial import default_run_dir
+
+    if out:
+        return [Path(out) / f"s{seed}" for seed in seeds]
+    return [default_run_dir(config.model_copy(update={"seed": seed})) for seed in seeds]
+
+
+def train_population(
+    config: RunConfig,
+    seeds: list[int],
+    out: str | None,
+    device: str,
+    quiet: bool,
+    console: Console,
+    err_console: Console,
+) -> int:
+    """``etgl train --seeds``: the members' run folders, one population run, a table of the
+    members (``out``: their shared folder); the exit code."""
+    dirs = member_run_dirs(config, seeds, out)
+    population = Population.start(config, seeds, dirs, unique=out is None, device=device)
+    if not quiet:
+        console.print(
+            f"[bold]etgl train[/] a population of {len(seeds)} seeds ({seeds_text(seeds)}) "
+            f"of env={config.env['name']} "
+            f"preset={config.preset} frames={config.schedule.frames:,} -> "
+            f"{', '.join(str(t.run_dir) for t in population.trials)}",
+            highlight=False,
+        )
+    try:
+        population.run()
+    except TrialInterrupted as stop:
+        return _say_interrupted(stop, Path(out) if out else None, err_console)
+    except TrialFailed as failure:  # a fault outside any one member's step
+        return _say_failed(failure, err_console)
+    run_dirs = [t.run_dir for t in population.trials]
+    return report_population(run_dirs, population.outcomes(), out, console, err_console)
+
+
+def population_members(folder: Path) -> list[Path]:
+    """The member folders of a population folder (``--seeds ... --out DIR``): DIR holds no run
+    itself, its ``s<seed>`` folders do. Empty for anything else."""
+    from etgl_cli.run_folder import inspect_run
+
+    if not folder.is_dir() or inspect_run(folder).holds_run:
+        return []
+    return sorted(
+        (d for d in folder.iterdir() if d.is_dir() and inspect_run(d).holds_run),
+        key=lambda d: (len(d.name), d.name),
+    )
+
+
+def resume_population_folder(
+    folder: Path,
+    members: list[Path],
+    frames: int | None,
+    device: str,
+    console: Console,
+    err_console: Console,
+) -> int:
+    """``--resume DIR`` of a population folder: its unfinished members as one population;
+    the exit code."""
+    from etgl_cli.config import population_key
+    from etgl_cli.trial import load_run_config
+
+    configs = [load_run_config(d) for d in members]
+    if len({population_key(c) for c in configs}) != 1:
+        raise UserError(
+            f"--resume '{folder}': its run folders ({', '.join(d.name for d in members)}) hold "
+            "runs of different configs, not one population; resume each with --resume FOLDER."
+        )
+    console.print(
+        f"[bold]etgl train --resume[/] {folder}: a population of {len(members)} members "
+        f"({', '.join(d.name for d in members)})",
+        highlight=False,
+    )
+    try:
+        pairs = list(zip(configs, members, strict=True))
+        outcomes, stopped = run_or_resume_population(pairs, frames, device)
+    except TrialFailed as failure:
+        return _say_failed(failure, err_console)
+    if stopped is not None:
+        return _say_interrupted(stopped, folder, err_console)
+    return report_population(members, outcomes, folder, console, err_console)
+
+
+def _say_interrupted(stop: TrialInterrupted, out: Path | None, err_console: Console) -> int:
+    if out is None:  # the members' folders are apart: each resumes alone
+        how = (
+            "every member checkpointed"
+            if stop.checkpointed
+            else "every member stopped at once, from its last checkpoint"
+        )
+        message = f"{stop} ({how}; each resumes alone the same way)"
+    else:
+        what = str(stop).split(";")[0]
+        message = f"{what}; resume the population with: etgl train --resume {out}"
+    err_console.print(message, markup=False, highlight=False, soft_wrap=True)
+    return stop.exit_code
+
+
+def _say_failed(failure: TrialFailed, err_console: Console) -> int:
+    err_console.print(f"error: {failure}", markup=False, highlight=False, soft_wrap=True)
+    return 1
+
+
+MEMBER_COLUMNS = ("seed", "final eval success", "best", "frames", "run folder")
+
+
+def report_population(
+    run_dirs: list[Path],
+    outcomes: dict[Path, Any],
+    folder: Path | str | None,
+    console: Console,
+    err_console: Console,
+) -> int:
+    """The members' table (a failed member: its error below it), also ``folder``/population.csv
+    where the members share a folder, and their curves; the exit code (1: a member failed)."""
+    import csv
+    import io
+
+    from rich.table import Table
+
+    from etgl_cli.plots import plot_success_curve
+    from etgl_cli.rundir import atomic_write
+
+    table = Table(title=f"etgl train: a population of {len(run_dirs)} seeds")
+    for column in MEMBER_COLUMNS:
+        table.add_column(column, justify="left" if column == "run folder" else "right")
+    rows = []
+    for run_dir in run_dirs:
+        plot_success_curve(run_dir)
+        rows.append(_member_row(run_dir, outcomes.get(run_dir)))
+    for row in rows:
+        table.add_row(*row[:3], f"{int(row[3]):,}" if row[3] != "-" else "-", row[4])
+    console.print(table)
+    if folder is not None:
+        text = io.StringIO()
+        csv.writer(text).writerows([MEMBER_COLUMNS, *rows])
+        atomic_write(Path(folder) / "population.csv", text.getvalue())
+    failed = {d: e for d, e in outcomes.items() if isinstance(e, str)}
+    for run_dir, error in failed.items():
+        err_console.print(f"error: {run_dir}: {error}", markup=False, highlight=False)
+    return 1 if failed else 0
+
+
+def _member_row(run_dir: Path, result: TrialResult | str | None) -> tuple[str, ...]:
+    """One member's row of population.csv (its seed from its own config)."""
+    from etgl_cli.trial import load_run_config
+
+    seed = str(load_run_config(run_dir).seed)
+    if result is None or isinstance(result, str):
+        return (seed, "failed", "-", "-", str(run_dir))
+    frames = str(result.frames)
+    return (seed, f"{result.final_success:.3f}", f"{result.best_success:.3f}", frames, str(run_dir))
 
 
 __all__ = [
@@ -283,6 +437,7 @@ __all__ = [
     "TrialFailed",
     "TrialInterrupted",
     "check_population",
-    "parse_seeds",
+    "resume_population_folder",
     "run_or_resume_population",
+    "train_population",
 ]

@@ -19,17 +19,17 @@ EXAMPLES = {
         "etgl train --config examples/configs/quickstart-umaze.toml --seeds 0..9 --out runs/pop",
     ],
     "coverage": [
-        "etgl coverage --env wallmaze --budget 5..50 --pure --seeds 3",
+        "etgl coverage --env wallmaze --budget 5..50 --pure --seeds 0..2",
         "etgl coverage --env umaze --budget 20,40 --frames 1000000 --workers 2",
     ],
     "ablate": [
         "etgl ablate --env umaze --quick --dry-run",
-        "etgl ablate --env wallmaze --study returns --seeds 10 --workers 8",
+        "etgl ablate --env wallmaze --study returns --n-seeds 10 --workers 8",
     ],
     "compare": [
         "etgl compare --env wallmaze-s2 --quick --methods etgl-model,etgl-buffer,ddpg",
         "etgl compare --env umaze --executor ray --ray-address auto",
-        "etgl compare --env wallmaze --methods ddpg,td3 --seeds 10 --population 5",
+        "etgl compare --env wallmaze --methods ddpg,td3 --seeds 0..9 --population 5",
     ],
     "report": ["etgl report runs/compare-umaze-1a2b3c4d --at 1M,3M,6M --html"],
     "plot": ["etgl plot runs/compare-umaze-1a2b3c4d --stat iqm --format pdf"],

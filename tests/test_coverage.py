@@ -546,7 +546,7 @@ def invoke(args: list[str]):
 def test_etgl_coverage_pure_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "cov"
     args = ["coverage", "--env", "wallmaze", "--budget", "5,10", "--pure", "--frames", "3000"]
-    args += ["--seeds", "1", "--workers", "1", "--out", str(out)]
+    args += ["--n-seeds", "1", "--workers", "1", "--out", str(out)]
     result = invoke(args)
     assert result.exit_code == 0, result.output
     with open(out / "coverage.csv", newline="") as handle:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from etgl_cli import cli
+from etgl_cli import cli, env_facts
 from etgl_cli.cli import app
 
 runner = CliRunner()
@@ -115,7 +115,7 @@ def test_envs_lists_each_action_dimensions_bounds():
         assert "[-1, 1] x [-0.25, 0.25]" in rows[name], rows[name]
     assert "2 in [-0.95, 0.95]" in rows["wallmaze"]
     low, high = np.array([-1, -1, -1, 0.0]), np.array([1, 1, 1, 1.0])
-    assert cli.box_text(low, high) == "[-1, 1]^3 x [0, 1]"
+    assert env_facts.box_text(low, high) == "[-1, 1]^3 x [0, 1]"
 
 
 @pytest.mark.parametrize("name", ["umaze", "wallmaze"])
@@ -125,7 +125,7 @@ def test_the_layout_figure_has_coordinates_and_a_legend_for_start_and_goal(name)
     entry = registry.get("envs", name)
     env = entry.obj(entry.config_model())
     try:
-        (ax,) = cli.layout_figure(name, env).axes
+        (ax,) = env_facts.layout_figure(name, env).axes
     finally:
         env.close()
     labels = [t.get_text() for t in ax.get_legend().get_texts()]

@@ -35,7 +35,7 @@ BACKENDS = [
     pytest.param("rliable", marks=pytest.mark.skipif(not HAS_RLIABLE, reason="no rliable")),
 ]
 # Tiny budgets: a few evaluations of one episode each.
-TINY = ["--quick", "--frames", "1500", "--seeds", "2", "--workers", "1", "--no-live"]
+TINY = ["--quick", "--frames", "1500", "--seeds", "0..1", "--workers", "1", "--no-live"]
 TINY += ["--set", "schedule.eval_episodes=1"]
 
 
@@ -292,7 +292,7 @@ def test_bad_input_exits_2_with_one_paragraph_and_writes_nothing(
     tmp_path: Path, args, variants, message
 ) -> None:
     out = tmp_path / "sweep"
-    extra = ["--out", str(out), "--frames", "1000", "--seeds", "1"]
+    extra = ["--out", str(out), "--frames", "1000", "--n-seeds", "1"]
     if variants is not None:
         path = tmp_path / "variants.toml"
         path.write_text(variants)
@@ -307,6 +307,55 @@ def test_bad_input_exits_2_with_one_paragraph_and_writes_nothing(
         assert "variants.toml" in text
         assert "variant 'mine" in text.lower() or "'ddpg'" in text
     assert not out.exists()
+
+
+SWEEPS = ["coverage", "compare", "ablate"]
+
+
+@pytest.mark.parametrize("command", SWEEPS)
+@pytest.mark.parametrize(
+    ("seeds", "message"),
+    [
+        (["--seeds", "3"], "For 3 seeds (0..2) write --seeds 0..2 or --n-seeds 3"),
+        (["--seeds", "1"], "For seed 0 alone write --seeds 0..0 or --n-seeds 1"),
+        (["--seeds", "2..4"], "a sweep runs the seeds 0..N-1"),
+        (["--seeds", "0..2", "--n-seeds", "3"], "give one of them"),
+        (["--seeds", "0-2"], "is not a list of seeds"),
+    ],
+)
+def test_a_sweeps_seeds_that_once_meant_a_count_are_refused_not_reread(
+    tmp_path: Path, command: str, seeds: list[str], message: str
+) -> None:
+    """``--seeds 3`` was a count in a sweep (seeds 0..2): now that --seeds names seeds, a
+    bare number is refused rather than silently run as seed 3."""
+    out = tmp_path / "sweep"
+    result = invoke([command, *seeds, "--frames", "1000", "--out", str(out), "--dry-run"])
+    assert result.exit_code == 2, result.output
+    assert message in one_paragraph(result.output)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(("command", "default"), [("coverage", 3), ("compare", 10), ("ablate", 10)])
+def test_seeds_as_a_range_a_list_or_a_count_run_the_same_trials(
+    monkeypatch, command: str, default: int
+) -> None:
+    """No seed flag runs the seeds each command ran before (coverage 0..2; compare and ablate
+    the thesis's 0..9); ``--seeds 0..N-1``, ``--seeds 0,1,...`` and ``--n-seeds N`` name the
+    same plan, and the command line a plan records parses back to it."""
+    from etgl_cli.experiments import ablate, compare, coverage
+
+    plans: list = []
+    monkeypatch.setattr(coverage, "run_plan", lambda plan, out, options: plans.append(plan))
+    for module in (compare, ablate):
+        monkeypatch.setattr(module, "run_experiment", lambda plan, *a, **k: plans.append(plan))
+    base = [command, "--env", "wallmaze", "--frames", "1000"]
+    for seeds in ([], ["--seeds", "0..2"], ["--seeds", "0,1,2"], ["--n-seeds", "3"]):
+        result = invoke([*base, *seeds])
+        assert result.exit_code == 0, result.output
+    assert [plan.seeds for plan in plans] == [default, 3, 3, 3]
+    recorded = plans[1].command()
+    recorded = recorded if isinstance(recorded, list) else recorded.split()
+    assert recorded[recorded.index("--seeds") + 1] == "0..2"
 
 
 @pytest.mark.parametrize(
@@ -795,7 +844,7 @@ def test_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
     monkeypatch.setattr(cmp, "PROBE_FRAMES", 400)
     monkeypatch.setattr(cmp, "PROBE_WARMUP", 200)
     out = tmp_path / "abl"
-    args = ["ablate", "--env", "wallmaze", "--study", "retention", "--quick", "--seeds", "4"]
+    args = ["ablate", "--env", "wallmaze", "--study", "retention", "--quick", "--n-seeds", "4"]
     result = invoke([*args, "--dry-run", "--out", str(out), "--workers", "2"])
     assert result.exit_code == 0, result.output
     text = " ".join(result.output.split())
@@ -818,7 +867,7 @@ def test_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
 def test_a_variants_file_without_methods_runs_the_files_methods(tmp_path: Path) -> None:
     path = tmp_path / "mine.toml"
     path.write_text('["n30"]\nexplorer.budget = 30\n["n50"]\nexplorer.budget = 50\n')
-    args = ["compare", "--env", "wallmaze", "--variants", str(path), "--quick", "--seeds", "1"]
+    args = ["compare", "--env", "wallmaze", "--variants", str(path), "--quick", "--seeds", "0..0"]
     result = invoke([*args, "--dry-run", "--out", str(tmp_path / "sweep")])
     assert result.exit_code == 0, result.output
     text = " ".join(result.output.split())
@@ -832,7 +881,7 @@ def test_coverage_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
     monkeypatch.setattr(cmp, "PROBE_FRAMES", 400)
     monkeypatch.setattr(cmp, "PROBE_WARMUP", 200)
     monkeypatch.chdir(tmp_path)
-    args = ["coverage", "--env", "wallmaze", "--budget", "5,20", "--seeds", "2", "--pure"]
+    args = ["coverage", "--env", "wallmaze", "--budget", "5,20", "--seeds", "0,1", "--pure"]
     result = invoke([*args, "--frames", "20000", "--dry-run", "--workers", "2"])
     assert result.exit_code == 0, result.output
     text = " ".join(result.output.split())
@@ -1178,7 +1227,7 @@ def test_a_sweeps_device_is_refused_where_it_cannot_apply(tmp_path: Path, monkey
     from etgl_cli.experiments.sweep import pack_populations
 
     out = tmp_path / "sweep"
-    base = ["compare", "--env", "wallmaze", "--methods", "ddpg", "--seeds", "2"]
+    base = ["compare", "--env", "wallmaze", "--methods", "ddpg", "--n-seeds", "2"]
     base += ["--frames", "1000", "--workers", "1", "--no-live", "--out", str(out)]
     cases = [
         (["--device", "cuda"], "--population 1 trains each trial alone"),

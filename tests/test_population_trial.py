@@ -15,7 +15,8 @@ from etgl_cli.checkpoints import load_checkpoint
 from etgl_cli.cli import app
 from etgl_cli.config import parse_set, resolve
 from etgl_cli.errors import UserError
-from etgl_cli.population import Population, parse_seeds
+from etgl_cli.options import parse_seeds
+from etgl_cli.population import Population
 from etgl_cli.rundir import read_status
 
 runner = CliRunner()
@@ -127,6 +128,7 @@ def test_bad_populations_are_refused_with_one_paragraph(tmp_path: Path, monkeypa
         assert words in " ".join(result.output.split()), (args, result.output)
         assert not (tmp_path / "p").exists()
     assert parse_seeds("0..3") == [0, 1, 2, 3] and parse_seeds("0,3,5") == [0, 3, 5]
+    assert parse_seeds("7") == [7]  # one number: that one seed, as in every command
     # An algorithm (a plugin's, say) without a stacked update is refused before anything.
     from etgl_cli import population, registry
 

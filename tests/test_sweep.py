@@ -25,21 +25,21 @@ from etgl_cli import trial
 from etgl_cli.config import RunConfig, parse_set, resolve
 from etgl_cli.errors import UserError
 from etgl_cli.experiments import executors
-from etgl_cli.experiments.options import (
-    ExecutorOpt,
-    NoLiveOpt,
-    OutOpt,
-    RayAddressOpt,
-    WorkersOpt,
-    sweep_options,
-)
 from etgl_cli.experiments.sweep import (
     SweepOptions,
     TrialSpec,
     load_sweep,
     report_outcome,
     run_sweep,
+    sweep_options,
     trial_id,
+)
+from etgl_cli.options import (
+    ExecutorOpt,
+    NoLiveOpt,
+    OutOpt,
+    RayAddressOpt,
+    WorkersOpt,
 )
 from etgl_cli.rundir import lock_holder, read_status
 

@@ -15,22 +15,11 @@ from typing import Annotated
 import typer
 
 from etgl_cli.errors import UserError, did_you_mean
-from etgl_cli.experiments.options import (
-    DeviceOpt,
-    DryRunOpt,
-    ExecutorOpt,
-    NoLiveOpt,
-    PopulationOpt,
-    RayAddressOpt,
-    SetOpt,
-    WorkersOpt,
-)
 from etgl_cli.experiments.plan import (
     EnvOpt,
     ExperimentPlan,
     ExpFramesOpt,
     ExpOutOpt,
-    ExpSeedsOpt,
     Method,
     QuickOpt,
     Study,
@@ -39,6 +28,18 @@ from etgl_cli.experiments.plan import (
     registered_studies,
     resolve_counts,
     run_experiment,
+)
+from etgl_cli.options import (
+    DeviceOpt,
+    DryRunOpt,
+    ExecutorOpt,
+    NoLiveOpt,
+    NSeedsOpt,
+    PopulationOpt,
+    RayAddressOpt,
+    SeedsOpt,
+    SetOpt,
+    WorkersOpt,
 )
 
 
@@ -83,7 +84,8 @@ def ablate(
     env: EnvOpt = None,
     study: StudyOpt = None,
     variants: VariantsOpt = None,
-    seeds: ExpSeedsOpt = None,
+    seeds: SeedsOpt = None,
+    n_seeds: NSeedsOpt = None,
     frames: ExpFramesOpt = None,
     quick: QuickOpt = False,
     dry_run: DryRunOpt = False,
@@ -98,17 +100,17 @@ def ablate(
 ) -> None:
     """Ablations of ETGL-DDPG's components (thesis Figs 5.5-5.6) over a sweep of trials."""
     from etgl_cli import registry
+    from etgl_cli.experiments.sweep import sweep_options
+    from etgl_cli.options import sweep_seed_count
 
     env = env or registry.default("env")
-    from etgl_cli.experiments.options import sweep_options
-
     options = sweep_options(workers, executor, ray_address, no_live, population, device)
     chosen = parse_study(study) if study is not None else None
     if chosen is None and variants is None:
         chosen = default_study()
     file_methods = load_variants(variants, env) if variants is not None else {}
     methods = study_methods(chosen, file_methods)
-    seeds, frames = resolve_counts(quick, seeds, frames)
+    count, frames = resolve_counts(quick, sweep_seed_count(seeds, n_seeds), frames)
     args: list[str] = []
     if chosen is not None:
         args += ["--study", chosen.name]
@@ -118,7 +120,7 @@ def ablate(
         kind="ablate",
         env=env,
         methods=methods,
-        seeds=seeds,
+        seeds=count,
         frames=frames,
         quick=quick,
         sets=list(set_ or []),

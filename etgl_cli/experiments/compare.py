@@ -35,28 +35,29 @@ from typing import Annotated
 
 import typer
 
-from etgl_cli.experiments.options import (
-    DeviceOpt,
-    DryRunOpt,
-    ExecutorOpt,
-    NoLiveOpt,
-    PopulationOpt,
-    RayAddressOpt,
-    SetOpt,
-    WorkersOpt,
-)
 from etgl_cli.experiments.plan import (
     EnvOpt,
     ExperimentPlan,
     ExpFramesOpt,
     ExpOutOpt,
-    ExpSeedsOpt,
     QuickOpt,
     VariantsOpt,
     load_variants,
     parse_methods,
     resolve_counts,
     run_experiment,
+)
+from etgl_cli.options import (
+    DeviceOpt,
+    DryRunOpt,
+    ExecutorOpt,
+    NoLiveOpt,
+    NSeedsOpt,
+    PopulationOpt,
+    RayAddressOpt,
+    SeedsOpt,
+    SetOpt,
+    WorkersOpt,
 )
 
 # Figs 5.2-5.3's methods: ETGL-DDPG (perfect model, replay-buffer model), DDPG, DDPG + HER,
@@ -78,7 +79,8 @@ def compare(
     env: EnvOpt = None,
     methods: MethodsOpt = None,
     variants: VariantsOpt = None,
-    seeds: ExpSeedsOpt = None,
+    seeds: SeedsOpt = None,
+    n_seeds: NSeedsOpt = None,
     frames: ExpFramesOpt = None,
     quick: QuickOpt = False,
     dry_run: DryRunOpt = False,
@@ -93,16 +95,16 @@ def compare(
 ) -> None:
     """Methods side by side (thesis Figs 5.2-5.3): success and coverage curves, IQM table."""
     from etgl_cli import registry
+    from etgl_cli.experiments.sweep import sweep_options
+    from etgl_cli.options import sweep_seed_count
 
     env = env or registry.default("env")
-    from etgl_cli.experiments.options import sweep_options
-
     options = sweep_options(workers, executor, ray_address, no_live, population, device)
     file_methods = load_variants(variants, env) if variants is not None else {}
     if methods is None:  # a variants file is run for its own methods, not the thesis's
         methods = ",".join(file_methods) if file_methods else registry.default("compare_methods")
     chosen = parse_methods(methods, file_methods)
-    seeds, frames = resolve_counts(quick, seeds, frames)
+    count, frames = resolve_counts(quick, sweep_seed_count(seeds, n_seeds), frames)
     args = ["--methods", ",".join(m.name for m in chosen)]
     if variants is not None:
         args += ["--variants", str(variants)]
@@ -110,7 +112,7 @@ def compare(
         kind="compare",
         env=env,
         methods=chosen,
-        seeds=seeds,
+        seeds=count,
         frames=frames,
         quick=quick,
         sets=list(set_ or []),

@@ -46,16 +46,18 @@ import typer
 
 from etgl_cli.errors import UserError, did_you_mean
 from etgl_cli.experiments.catalogue import ExplorerChoice, installed
-from etgl_cli.experiments.options import (
+from etgl_cli.options import (
     DeviceOpt,
     DryRunOpt,
     ExecutorOpt,
     NoLiveOpt,
+    NSeedsOpt,
     PopulationOpt,
     RayAddressOpt,
     SeedsOpt,
     SetOpt,
     WorkersOpt,
+    seeds_args,
 )
 
 if TYPE_CHECKING:
@@ -234,8 +236,7 @@ class CoveragePlan:
             ",".join(c.label for c in self.explorers),
             "--frames",
             str(self.frames),
-            "--seeds",
-            str(self.seeds),
+            *seeds_args(self.seeds),
         ]
         if self.pure:
             args.append("--pure")
@@ -899,7 +900,8 @@ def coverage(
     budget: BudgetOpt = "5..50",
     explorers: ExplorersOpt = None,
     frames: CovFramesOpt = 1_000_000,
-    seeds: SeedsOpt = 3,
+    seeds: SeedsOpt = None,
+    n_seeds: NSeedsOpt = None,
     pure: PureOpt = False,
     scale_threshold: ScaleOpt = False,
     workers: WorkersOpt = None,
@@ -914,18 +916,20 @@ def coverage(
 ) -> None:
     """Coverage per explorer and budget N (thesis Table 5.6, Fig 5.4) over a sweep of trials."""
     from etgl_cli import registry
-    from etgl_cli.experiments.options import sweep_options
+    from etgl_cli.experiments.sweep import sweep_options
+    from etgl_cli.options import sweep_seed_count
 
     env = env or registry.default("env")
+    count = sweep_seed_count(seeds, n_seeds) or 3  # seeds 0..2 unless told otherwise
 
     options = sweep_options(workers, executor, ray_address, no_live, population, device)
     chosen = parse_explorers(explorers if explorers is not None else default_explorers())
     plan = CoveragePlan(
         env=env,
-        budgets=parse_budgets(budget, len(chosen) * seeds, frames),
+        budgets=parse_budgets(budget, len(chosen) * count, frames),
         explorers=chosen,
         frames=frames,
-        seeds=seeds,
+        seeds=count,
         pure=pure,
         scale_threshold=scale_threshold,
         sets=list(set_ or []),

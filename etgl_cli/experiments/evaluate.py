@@ -207,7 +207,7 @@ EpisodesOpt = Annotated[
         "writes the episodes that finished.",
     ),
 ]
-SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the evaluation env.")]
+EvalSeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the evaluation env.")]
 ActorOpt = Annotated[
     str | None,
     typer.Option(
@@ -343,7 +343,7 @@ def _write_all(results: list[Evaluation], out: Path | None, first_dir: Path) -> 
 def evaluate_command(
     dirs: EvalDirsArg,
     episodes: EpisodesOpt = 100,
-    seed: SeedOpt = 0,
+    seed: EvalSeedOpt = 0,
     actor: ActorOpt = None,
     checkpoint: CheckpointOpt = "last",
     out: EvalOutOpt = None,

@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from etgl_cli.errors import UserError, cut_for_message, did_you_mean
+from etgl_cli.options import seeds_args
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -281,7 +282,7 @@ class ExperimentPlan:
     def command(self) -> list[str]:
         """The command line that makes this plan (recorded in sweep.json and every output)."""
         out = ["etgl", self.kind, "--env", self.env, *self.args]
-        out += ["--seeds", str(self.seeds), "--frames", str(self.frames)]
+        out += [*seeds_args(self.seeds), "--frames", str(self.frames)]
         if self.quick:
             out.append("--quick")
         for item in self.sets:
@@ -707,10 +708,6 @@ VariantsOpt = Annotated[
         help="A TOML (or YAML) file of your own methods: one table per name, its keys config "
         'settings over a preset (preset = "NAME", then section.key = value lines).',
     ),
-]
-ExpSeedsOpt = Annotated[
-    int | None,
-    typer.Option("--seeds", min=1, help="Seeds per method, 0..N-1 (thesis 10; --quick 3)."),
 ]
 ExpFramesOpt = Annotated[
     int | None, typer.Option("--frames", min=1, help="Frames per trial (thesis 6M; --quick 300k).")

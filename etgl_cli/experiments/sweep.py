@@ -223,6 +223,32 @@ def check_device_option(options: SweepOptions) -> None:
     check_device(options.device)
 
 
+def sweep_options(
+    workers: int | None = None,
+    executor: str | None = None,
+    ray_address: str | None = None,
+    no_live: bool = False,
+    population: int = 1,
+    device: str = "cpu",
+) -> SweepOptions:
+    """The sweep flags (``etgl_cli.options``) as ``SweepOptions``: ``--ray-address`` alone
+    implies ``--executor ray``."""
+    name = getattr(executor, "value", executor)  # an ExecutorChoice, or its name
+    if name is None:
+        name = "ray" if ray_address else "local"
+    options = SweepOptions(
+        workers=workers,
+        executor=name,  # type: ignore[arg-type]  # run_sweep refuses anything else
+        ray_address=ray_address,
+        live=not no_live,
+        population=population,
+        device=device,
+    )
+    if device != "cpu":  # (a dry run's plan too)
+        check_device_option(options)
+    return options
+
+
 def _check_options(options: SweepOptions) -> None:
     if options.executor not in ("local", "ray"):
         raise UserError(f"--executor '{options.executor}' is not an executor; use local or ray.")

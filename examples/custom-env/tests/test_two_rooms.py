@@ -104,7 +104,7 @@ def test_coverage_runs_on_the_env(tmp_path):
         app,
         [
             *("coverage", "--env", "two-rooms", "--budget", "5", "--explorers", "et-greedy:env"),
-            *("--pure", "--frames", "1000", "--seeds", "1", "--workers", "1", "--out", str(out)),
+            *("--pure", "--frames", "1000", "--n-seeds", "1", "--workers", "1", "--out", str(out)),
         ],
     )
     assert result.exit_code == 0, result.output
