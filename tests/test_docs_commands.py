@@ -194,6 +194,41 @@ def test_every_etgl_command_and_flag_exists(page: Path) -> None:
     assert not problems, "\n".join(problems)
 
 
+SWEEP_COMMANDS = ("coverage", "compare", "ablate")
+
+
+def seeds_problems(tokens: list[str]) -> list[str]:
+    """``--seeds`` of an etgl command as the command reads it: seeds (``0..9``, ``0,3,5``;
+    in a sweep 0..N-1, never one number, which once meant a count there)."""
+    from etgl_cli.errors import UserError
+    from etgl_cli.options import parse_seeds, sweep_seed_count
+
+    words = [t for t in tokens[1:] if not t.startswith("-")]
+    sweep = bool(words) and words[0] in SWEEP_COMMANDS
+    problems = []
+    for at, token in enumerate(tokens[:-1]):
+        value = tokens[at + 1]
+        if token != "--seeds" or placeholder(value):
+            continue
+        try:
+            sweep_seed_count(value, None) if sweep else parse_seeds(value)
+        except UserError as err:
+            problems.append(str(err))
+    return problems
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_seeds_value_is_read_as_the_command_reads_it(page: Path) -> None:
+    problems = []
+    for line in page_lines(page):
+        for tokens in segments(line):
+            at = next((i for i, t in enumerate(tokens) if Path(t).name == "etgl"), None)
+            if at is not None:
+                where = f"{page.relative_to(ROOT)}: {line}"
+                problems += [f"{where}\n    {p}" for p in seeds_problems(tokens[at:])]
+    assert not problems, "\n".join(problems)
+
+
 def test_every_benchmark_and_flag_exists(all_lines: list[str], benchmark_help) -> None:
     problems = []
     for script, args in benchmark_calls(all_lines):
@@ -242,6 +277,9 @@ def test_the_checks_catch_a_wrong_flag_and_a_wrong_command() -> None:
     assert check_etgl(["etgl", "train", "--seeed", "1"]) == ["`etgl train` has no option --seeed"]
     assert check_etgl(["etgl", "trian"]) == ["`etgl` has no command 'trian'"]
     assert check_etgl(["etgl", "envs", "show", "umaze"]) == []
+    assert seeds_problems(["etgl", "train", "--seeds", "3"]) == []  # seed 3
+    assert seeds_problems(["etgl", "coverage", "--seeds", "0..2"]) == []
+    assert "--n-seeds 3" in seeds_problems(["etgl", "coverage", "--seeds", "3"])[0]
     assert segments("a --x 1 && b | c # note") == [["a", "--x", "1"], ["b"], ["c"]]
     assert inline_commands("see `etgl train\n--seed 1` and `not a command`") == [
         "etgl train --seed 1"
