@@ -29,11 +29,12 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from learning_probe import SEEDS, STOP_AT, csv_checks, probe, probe_config
-from seeds_table import SETTINGS, parse_seeds
+from seeds_table import SETTINGS
 from test_learning import RULES, per_seed_checks
 
 from etgl_cli.config import load_config_file
 from etgl_cli.numerics import machine
+from etgl_cli.options import parse_seeds
 
 
 def wilson_low(successes: int, n: int, z: float = 1.96) -> float:

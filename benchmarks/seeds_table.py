@@ -29,6 +29,7 @@ from pathlib import Path
 
 from etgl_cli.config import load_config_file
 from etgl_cli.numerics import machine
+from etgl_cli.options import parse_seeds
 
 SETTINGS: dict[str, dict[str, str]] = {
     "native": {},
@@ -37,13 +38,6 @@ SETTINGS: dict[str, dict[str, str]] = {
     "mkl-sse42": {"MKL_ENABLE_INSTRUCTIONS": "SSE4_2"},
 }
 ETGL = str(Path(sys.executable).with_name("etgl"))
-
-
-def parse_seeds(text: str) -> list[int]:
-    if ".." in text:
-        lo, hi = text.split("..")
-        return list(range(int(lo), int(hi) + 1))
-    return [int(s) for s in text.split(",")]
 
 
 def run_one(run_dir: Path, seed: int, setting: str, args: argparse.Namespace) -> None:
