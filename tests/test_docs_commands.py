@@ -182,15 +182,21 @@ def test_the_pages_show_commands_at_all(all_lines: list[str]) -> None:
     assert len(all_lines) > 100
 
 
-@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
-def test_every_etgl_command_and_flag_exists(page: Path) -> None:
+def etgl_problems(page: Path, check) -> list[str]:
+    """``check(tokens)`` of every etgl command the page shows, each problem with its line."""
     problems = []
     for line in page_lines(page):
         for tokens in segments(line):
             at = next((i for i, t in enumerate(tokens) if Path(t).name == "etgl"), None)
             if at is not None:
                 where = f"{page.relative_to(ROOT)}: {line}"
-                problems += [f"{where}\n    {p}" for p in check_etgl(tokens[at:])]
+                problems += [f"{where}\n    {p}" for p in check(tokens[at:])]
+    return problems
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_etgl_command_and_flag_exists(page: Path) -> None:
+    problems = etgl_problems(page, check_etgl)
     assert not problems, "\n".join(problems)
 
 
@@ -219,13 +225,7 @@ def seeds_problems(tokens: list[str]) -> list[str]:
 
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
 def test_every_seeds_value_is_read_as_the_command_reads_it(page: Path) -> None:
-    problems = []
-    for line in page_lines(page):
-        for tokens in segments(line):
-            at = next((i for i, t in enumerate(tokens) if Path(t).name == "etgl"), None)
-            if at is not None:
-                where = f"{page.relative_to(ROOT)}: {line}"
-                problems += [f"{where}\n    {p}" for p in seeds_problems(tokens[at:])]
+    problems = etgl_problems(page, seeds_problems)
     assert not problems, "\n".join(problems)
 
 
