@@ -8,8 +8,11 @@ with its own batches, targets and Adam state; a member with fewer updates due is
 the networks and Adam states are written back, so every member acts, evaluates and checkpoints
 as its single run, and a member's folder resumes alone with ``--resume``.
 
-A signal checkpoints every member and stops them all; a member whose losses go non-finite stops
-alone (``failed``, its last checkpoint kept), the others go on.
+A signal checkpoints every member and stops them all (one handler for the whole population;
+a second signal stops them at once, and every member's status is written whatever follows); a
+member whose losses go non-finite stops alone (``failed``, its last checkpoint kept), the others
+go on. ``train_population`` and ``resume_population_folder`` are ``etgl train --seeds`` and
+``--resume`` of a population folder, from the parsed flags to the members' table.
 """
 
 from __future__ import annotations
