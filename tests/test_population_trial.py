@@ -387,6 +387,24 @@ def test_a_members_budget_is_its_single_runs(tmp_path: Path) -> None:
     assert table["3"] == 2833 and table["4"] >= 2810
 
 
+def test_one_handler_for_all_sessions_and_signals_after_the_second_are_ignored() -> None:
+    from etgl_cli.signals import StopSignal
+
+    stop, before = StopSignal(), signal.getsignal(signal.SIGINT)
+    with stop.catching():
+        handler = signal.getsignal(signal.SIGINT)
+        with stop.catching():  # a member's session inside the population's: the same handler
+            assert signal.getsignal(signal.SIGINT) == handler
+        assert signal.getsignal(signal.SIGINT) == handler  # still set for the other members
+        handler(signal.SIGTERM, None)  # the first: the work stops at its next safe point
+        assert stop.received == signal.SIGTERM and not stop.stopping_at_once
+        with pytest.raises(KeyboardInterrupt):  # the second: at once
+            handler(signal.SIGINT, None)
+        handler(signal.SIGINT, None)  # any later one: the stop under way is not cut short
+        assert stop.received == signal.SIGINT and stop.stopping_at_once
+    assert signal.getsignal(signal.SIGINT) == before  # in-process: the handlers come back
+
+
 def _press_ctrl_c(proc, presses: int | None) -> None:
     """SIGINT ``presses`` times in quick succession (None: every few ms until it ends)."""
     import time
