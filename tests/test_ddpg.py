@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from conftest import make_episode
-from etgl_cli.algorithms.ddpg import DDPG, DDPGConfig
+from etgl_cli.algorithms.ddpg import DDPG, DDPGConfig, ddpg_actor_step
 from etgl_cli.protocols import Sample, Targets
 from etgl_cli.storage import EpisodeStorage
 from etgl_plugins.returns.one_step import OneStepConfig, OneStepReturns
@@ -97,21 +97,22 @@ def test_soft_update_moves_targets_by_tau(ctx):
         np.testing.assert_allclose(new, 0.75 * old + 0.25 * online.detach(), rtol=1e-5, atol=1e-7)
 
 
-def test_actor_step_leaves_the_critic_trainable_and_numpy_policy_matches_torch(ctx):
+def test_actor_step_moves_the_actor_through_the_critic_not_the_critic(ctx):
     algo = DDPG(DDPGConfig(hidden=[16, 16]), ctx)
     rng = np.random.default_rng(1)
     x = torch.from_numpy(rng.standard_normal((32, 4)).astype(np.float32))
     critic_before = [p.detach().clone() for p in algo.critic.parameters()]
     actor_before = [p.detach().clone() for p in algo.actor.parameters()]
-    algo._actor_step(x)  # the actor's half of an update: through the critic, not into it
+    # the actor's half of an update: through the critic, not into it
+    ddpg_actor_step(algo.stacks, algo.config, x[None], None)
     for old, new in zip(critic_before, algo.critic.parameters(), strict=True):
         assert torch.equal(old, new.detach())
-    assert all(p.grad is None for p in algo.critic.parameters())
+    assert not algo.stacks.critic.grad.any()  # the critic got no gradient
+    assert algo.stacks.actor.grad.any()
     assert any(
         not torch.equal(o, n.detach())
         for o, n in zip(actor_before, algo.actor.parameters(), strict=True)
     )
-    assert all(p.requires_grad for p in algo.critic.parameters())  # and trainable again after
     algo.sync_inference()  # the numpy policy follows the actor once synced (per update phase)
     obs = {
         "observation": np.array([0.3, -0.2], np.float32),
@@ -144,36 +145,54 @@ def _saturated_actor(ctx, bias: float):
     return actor
 
 
+def _low_corner_critic():
+    """A critic stack with Q(x, a) = -(a_0 + a_1) on the action box: it prefers the low corner
+    (one hidden unit, relu(100 - a_0 - a_1) - 100)."""
+    from etgl_cli.algorithms.common import Critic
+
+    critic = Critic(4, 2, [1])
+    first, last = critic.net._etgl_linears
+    with torch.no_grad():
+        first.weight.copy_(torch.tensor([[0.0, 0.0, 0.0, 0.0, -1.0, -1.0]]))
+        first.bias.fill_(100.0)
+        last.weight.fill_(1.0)
+        last.bias.fill_(-100.0)
+    return critic.stack
+
+
 def test_actor_objective_adds_the_preactivation_penalty_by_hand(ctx):
-    from etgl_cli.algorithms.losses import actor_objective
+    from etgl_cli.algorithms.losses import deterministic_actor_grad
 
     actor = _saturated_actor(ctx, 2.0)
-    x = torch.zeros(3, 4)
-    q_of = lambda s, a: -a.sum(dim=-1)  # noqa: E731  Q prefers the low corner
+    box, x = (actor.scale, actor.offset), torch.zeros(1, 3, 4)
     # By hand: a = tanh(2) on both axes, Q = -2 tanh(2) = -1.92806; z^2 = 4 on every entry
-    plain = float(actor_objective(q_of, actor.with_preactivation, x, 0.0).detach())
-    penalised = float(actor_objective(q_of, actor.with_preactivation, x, 0.01).detach())
+    plain = float(deterministic_actor_grad(actor.stack, _low_corner_critic(), x, box, 0.0)[0])
+    penalised = float(deterministic_actor_grad(actor.stack, _low_corner_critic(), x, box, 0.01)[0])
     assert abs(plain - 2 * np.tanh(2.0)) < 1e-6
     assert abs(penalised - (2 * np.tanh(2.0) + 0.01 * 4.0)) < 1e-6
+    # and its gradient in the output bias, summed over the 3 states: 3 d/dz_j of
+    # -mean_j Q_j + l2 mean z^2 = (1 - tanh(z)^2) + l2 * 2 z / |A|, by hand
+    by_hand = (1 - np.tanh(2.0) ** 2) + 0.01 * 2 * 2.0 / 2
+    np.testing.assert_allclose(actor.stack.grad_biases[-1][0, 0].numpy(), by_hand, rtol=1e-5)
 
 
 def test_preactivation_penalty_brings_a_saturated_actor_back(ctx):
     """Saturated at the high corner (z = 16, as measured in a main-job seed whose greedy policy
     never learned) while the critic prefers the low one: the tanh gradient (~1e-14) is far
     below Adam's epsilon, so without the penalty the actor never moves; with it, it follows."""
-    from etgl_cli.algorithms.losses import actor_objective
+    from etgl_cli.algorithms.losses import deterministic_actor_grad
+    from etgl_cli.algorithms.stacked import FlatAdam
 
-    q_of = lambda s, a: -a.sum(dim=-1)  # noqa: E731
-    x = torch.zeros(8, 4)
+    critic = _low_corner_critic()
+    x = torch.zeros(1, 8, 4)
     finals = {}
     for l2 in (0.0, 1e-3):
         actor = _saturated_actor(ctx, 16.0)
-        opt = torch.optim.Adam(actor.parameters(), lr=1e-2)
+        adam = FlatAdam.of(actor.stack, 1e-2)
         for _ in range(2000):
-            opt.zero_grad()
-            actor_objective(q_of, actor.with_preactivation, x, l2).backward()
-            opt.step()
-        finals[l2] = actor(x)[0].detach().numpy()
+            deterministic_actor_grad(actor.stack, critic, x, (actor.scale, actor.offset), l2)
+            adam.step()
+        finals[l2] = actor(x[0])[0].detach().numpy()
     assert (finals[0.0] > 0.999).all(), finals  # stuck in the corner it started in
     assert (finals[1e-3] < 0.0).all(), finals  # back through zero, towards the critic's corner
 
@@ -211,7 +230,7 @@ def test_actor_first_steps_the_actor_on_the_critic_before_its_update(ctx):
         for order in ("critic-first", "actor-first")
     }
     alone = DDPG(DDPGConfig(hidden=[8]), ctx)  # the same start: only the actor's step
-    alone._actor_step(torch.from_numpy(targets.inputs))
+    ddpg_actor_step(alone.stacks, alone.config, torch.from_numpy(targets.inputs)[None], None)
     for algo in algos.values():
         algo.update(targets)
     first, second = algos["critic-first"], algos["actor-first"]

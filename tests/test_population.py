@@ -110,7 +110,7 @@ def test_a_masked_member_does_not_move() -> None:
     population.write_back()
     for a, b in zip(before, networks(members[0]), strict=True):
         assert torch.equal(a, b)
-    assert population.actor_opt.steps.tolist() == [0.0, 5.0]
+    assert population.stacks.actor_adam.steps.tolist() == [0.0, 5.0]
     assert members[0].updates == 0 and members[1].updates == 5
     # A member joining later starts its Adam at step 1 (bias correction as a fresh run's).
     single = DDPG(cfg, member_ctx(0))
@@ -142,7 +142,7 @@ def test_a_population_continues_members_that_have_updated_alone() -> None:
         single.update(batch)
         member.update(batch)
     population = PopulationDDPG([member])
-    assert population.critic_opt.steps.tolist() == [5.0]
+    assert population.stacks.critic_adam.steps.tolist() == [5.0]
     for _ in range(5):
         batch = random_targets(rng)
         single.update(batch)
@@ -169,11 +169,11 @@ def test_written_back_members_carry_their_adam_state_into_checkpoints_and_go_on_
     population.write_back()
     for single, member in zip(singles, members, strict=True):
         for name in ("actor_opt", "critic_opt"):
-            ours, theirs = getattr(member, name), getattr(single, name)
-            for p_ours, p_theirs in zip(
-                ours.param_groups[0]["params"], theirs.param_groups[0]["params"], strict=True
-            ):
-                a, b = ours.state[p_ours], theirs.state[p_theirs]
+            ours = getattr(member, name).state_dict()["state"]
+            theirs = getattr(single, name).state_dict()["state"]
+            assert sorted(ours) == sorted(theirs) == list(range(6))
+            for i in ours:
+                a, b = ours[i], theirs[i]
                 assert float(a["step"]) == float(b["step"])  # 8 and 5 updates
                 for key in ("exp_avg", "exp_avg_sq"):
                     assert a[key].shape == b[key].shape
@@ -347,8 +347,8 @@ def test_a_stopped_member_with_nan_in_its_rows_changes_no_other_members_numbers(
             batches = [random_targets(rng, 16, per=True) for _ in range(3)]
             if broken and round_ == 2:
                 with torch.no_grad():
-                    rows = population.critic.member_rows(1)
-                    population.critic.weights[-1][rows] = float("nan")
+                    critic = population.stacks.critic
+                    critic.weights[-1][critic.member_rows(1)] = float("nan")
             if broken and round_ > 2:
                 batches[1] = None
             stats = population.update(batches)
@@ -390,4 +390,8 @@ def test_the_stacked_update_keeps_every_tensor_on_its_device(algo):
             targets[masked] = None
         out = population.update(targets)
         assert out[1] is not None and out[1]["td_error"].device.type == "meta"
-    assert all(p.device.type == "meta" for p in population.actor.params())
+    stacks = population.stacks
+    for net in (stacks.actor, stacks.critic, stacks.actor_target, stacks.critic_target):
+        assert net.flat.device.type == net.grad.device.type == "meta"
+    for adam in (stacks.actor_adam, stacks.critic_adam):
+        assert all(t.device.type == "meta" for t in (*adam.buffers(), adam.steps))

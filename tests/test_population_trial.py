@@ -91,7 +91,7 @@ def test_a_member_whose_losses_go_non_finite_stops_alone(tmp_path: Path) -> None
     Population.start(config, [0, 1, 2], clean_dirs).run()
     dirs = [tmp_path / "nan" / f"s{seed}" for seed in (0, 1, 2)]
     population = Population.start(config, [0, 1, 2], dirs)
-    critic = population.stacked.critic
+    critic = population.stacked.stacks.critic
     with torch.no_grad():  # member 1's rows of the critic's output layer
         critic.weights[-1][critic.member_rows(1)] = float("nan")
     results = population.run()

@@ -1,10 +1,12 @@
 """Pieces the actor-critic algorithms share (DDPG, TD3, SAC): networks, inference, updates.
 
-Networks are ReLU MLPs whose forward pass skips per-module call overhead (``relu_mlp``);
-acting uses a numpy copy of the actor (``NumpyMLP`` and its subclasses) refreshed after each
-update phase, so a step pays no autograd and no tensor allocation (design.md section 6).
-Updates use fused Adam, one foreach lerp for every soft target update, and no critic
-gradients during the actor step.
+Networks are ReLU MLPs whose parameters are views of a ``StackedMLP``'s flat buffer
+(``algorithms/stacked.py``): the update runs on the stack (a hand-written forward and backward,
+one fused Adam call per optimiser, one foreach lerp for every soft target update), while the
+modules keep their parameters' names and shapes (checkpoints) and an autograd forward for
+inference and export (``relu_mlp``). Acting uses a numpy copy of the actor (``NumpyMLP`` and
+its subclasses) refreshed after each update phase, so a step pays no autograd and no tensor
+allocation (design.md section 6).
 
 Random streams: network initialisation draws from torch's global generator inside
 ``fork_rng`` seeded with ``ctx.seed_for("algo.init")`` (so it never shifts anyone else's draws);
@@ -17,7 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
@@ -25,6 +27,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from etgl_cli.algorithms.stacked import ActorCriticStacks, FlatAdam, FlatParameter, StackedMLP
 from etgl_cli.protocols import Obs
 
 if TYPE_CHECKING:
@@ -48,6 +51,21 @@ def mlp(sizes: list[int], out_act: nn.Module | None = None) -> nn.Sequential:
     net = nn.Sequential(*layers)
     net._etgl_linears = [m for m in layers if isinstance(m, nn.Linear)]  # type: ignore[attr-defined]
     return net
+
+
+def linear_stack(net: nn.Sequential) -> StackedMLP:
+    """The Linear layers of ``net`` (as initialised) moved into a stack of one, whose flat
+    buffer its weights and biases then are views of."""
+    linears = net._etgl_linears  # type: ignore[attr-defined]
+    sizes = [linears[0].in_features, *(m.out_features for m in linears)]
+    stack = StackedMLP.zeros(sizes, 1, transposed=True)  # stored [out, in], as nn.Linear
+    with torch.no_grad():
+        for layer, weight, bias in zip(linears, stack.stored, stack.biases, strict=True):
+            weight[0].copy_(layer.weight)
+            bias[0, 0].copy_(layer.bias)
+            layer.weight = FlatParameter(weight[0])
+            layer.bias = FlatParameter(bias[0, 0])
+    return stack
 
 
 def relu_mlp(net: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
@@ -79,6 +97,7 @@ class Actor(BoxScaled):
     ) -> None:
         super().__init__(low, high)
         self.net = mlp([in_dim, *hidden, act_dim])  # the tanh is applied in forward
+        self.stack = linear_stack(self.net)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.tanh(relu_mlp(self.net, x)) * self.scale + self.offset
@@ -105,6 +124,7 @@ class Critic(nn.Module):
     def __init__(self, in_dim: int, act_dim: int, hidden: list[int]) -> None:
         super().__init__()
         self.net = mlp([in_dim + act_dim, *hidden, 1])
+        self.stack = linear_stack(self.net)
 
     def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         return relu_mlp(self.net, torch.cat([x, a], dim=-1)).squeeze(-1)
@@ -114,23 +134,25 @@ class TwinCritic(nn.Module):
     """Two independent critics Q_1, Q_2 on one input (TD3, SAC: clipped double Q).
 
     Stored stacked: layer l of both critics is one [2, in, out] weight and one [2, 1, out]
-    bias, so both run in one batched matmul per layer (about 20% less time per critic
-    forward and backward than two MLPs: the update is overhead-bound on a CPU). Each critic
-    starts as ``Critic`` would (PyTorch's ``nn.Linear`` initialisation, Q_1 drawn first).
+    bias (views of a ``StackedMLP`` of two), so both run in one batched matmul per layer.
+    Each critic starts as ``Critic`` would (PyTorch's ``nn.Linear`` initialisation, Q_1 drawn
+    first).
     """
 
     def __init__(self, in_dim: int, act_dim: int, hidden: list[int]) -> None:
         super().__init__()
         sizes = [in_dim + act_dim, *hidden, 1]
         pair = [mlp(sizes)._etgl_linears for _ in range(2)]  # type: ignore[attr-defined]
-        self.weights = nn.ParameterList(
-            nn.Parameter(torch.stack([q1.weight.detach().T, q2.weight.detach().T]))
-            for q1, q2 in zip(*pair, strict=True)
-        )
-        self.biases = nn.ParameterList(
-            nn.Parameter(torch.stack([q1.bias.detach()[None], q2.bias.detach()[None]]))
-            for q1, q2 in zip(*pair, strict=True)
-        )
+        self.stack = StackedMLP.zeros(sizes, 2, rows=2)
+        with torch.no_grad():
+            for weight, bias, *layers in zip(
+                self.stack.stored, self.stack.biases, *pair, strict=True
+            ):
+                for row, layer in enumerate(layers):
+                    weight[row].copy_(layer.weight.T)
+                    bias[row, 0].copy_(layer.bias)
+        self.weights = nn.ParameterList(FlatParameter(w) for w in self.stack.stored)
+        self.biases = nn.ParameterList(FlatParameter(b) for b in self.stack.biases)
 
     def both(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         """[Q_1, Q_2] as one [2, B] tensor."""
@@ -170,7 +192,8 @@ def seeded_init(ctx: BuildContext) -> Iterator[None]:
 
 
 def target_copy(module: ModuleT) -> ModuleT:
-    """A frozen copy of ``module`` for soft target updates."""
+    """A frozen copy of ``module`` for soft target updates (its parameters views of its own
+    copy of the stack)."""
     target = copy.deepcopy(module)
     for p in target.parameters():
         p.requires_grad_(False)
@@ -187,29 +210,76 @@ def update_generator(ctx: BuildContext) -> torch.Generator:
 # --------------------------------------------------------------------------- updates
 
 
-def adam(
-    params: Iterable[torch.nn.Parameter] | list[dict[str, Any]], lr: float
-) -> torch.optim.Adam:
-    """Fused Adam (one kernel for all parameters on the CPU)."""
-    return torch.optim.Adam(params, lr=lr, fused=True)
+def adam_hyperparameters(lr: float) -> dict[str, Any]:
+    """A ``torch.optim.Adam(fused=True)`` parameter group's settings, as its state_dict
+    writes them (all but ``params``)."""
+    probe = torch.optim.Adam([torch.zeros(1, requires_grad=True)], lr=lr, fused=True)
+    group = dict(probe.state_dict()["param_groups"][0])
+    del group["params"]
+    return group
 
 
-@torch.no_grad()
-def soft_update(targets: list[torch.Tensor], online: list[torch.Tensor], tau: float) -> None:
-    """theta' <- tau * theta + (1 - tau) * theta', for every pair at once."""
-    torch._foreach_lerp_(targets, online, tau)
+def _alias(param: torch.Tensor, flat: torch.Tensor, other: torch.Tensor) -> torch.Tensor:
+    """In ``other`` (laid out as ``flat``), the view that ``param`` is of ``flat``."""
+    offset = other.storage_offset() + param.storage_offset() - flat.storage_offset()
+    return other.as_strided(param.shape, param.stride(), offset)
 
 
-@contextlib.contextmanager
-def frozen(params: list[torch.nn.Parameter]) -> Iterator[None]:
-    """No gradients for ``params`` inside (the critic during the actor step)."""
-    for p in params:
-        p.requires_grad_(False)
-    try:
-        yield
-    finally:
-        for p in params:
-            p.requires_grad_(True)
+class Optimizer:
+    """An algorithm's optimiser: flat Adams (``FlatAdam``), each over a module's parameters,
+    with ``torch.optim.Adam``'s ``state_dict`` (one parameter group per Adam, one state per
+    parameter: exp_avg, exp_avg_sq, step), so a checkpoint means what it meant when each
+    network had its own ``torch.optim.Adam(fused=True)``: either loads the other's."""
+
+    def __init__(self, groups: Sequence[tuple[FlatAdam, Sequence[nn.Parameter]]]) -> None:
+        self.groups = [(adam, list(params)) for adam, params in groups]
+
+    @property
+    def adams(self) -> list[FlatAdam]:
+        return [adam for adam, _ in self.groups]
+
+    def grads(self) -> list[torch.Tensor]:
+        """Each parameter's gradient in the last step, as torch's ``p.grad`` (views)."""
+        return [_alias(p, adam.param, adam.grad) for adam, params in self.groups for p in params]
+
+    def state_dict(self) -> dict[str, Any]:
+        state: dict[int, dict[str, torch.Tensor]] = {}
+        param_groups: list[dict[str, Any]] = []
+        index = 0
+        for adam, params in self.groups:
+            ids = list(range(index, index + len(params)))
+            index += len(params)
+            param_groups.append({**adam_hyperparameters(adam.lr), "params": ids})
+            if float(adam.steps[0]) == 0:
+                continue  # torch's Adam keeps no state before its first step
+            for i, param in zip(ids, params, strict=True):
+                state[i] = {"step": adam.steps[0].clone()}
+                for name in ("exp_avg", "exp_avg_sq"):
+                    moment = _alias(param, adam.param, getattr(adam, name))
+                    state[i][name] = moment.clone(memory_format=torch.contiguous_format)
+        return {"state": state, "param_groups": param_groups}
+
+    @torch.no_grad()
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """As ``torch.optim.Adam.load_state_dict``: moments, step counts and learning rates."""
+        saved_groups = state["param_groups"]
+        if len(saved_groups) != len(self.groups) or any(
+            len(g["params"]) != len(params)
+            for g, (_, params) in zip(saved_groups, self.groups, strict=True)
+        ):
+            raise ValueError("the optimiser's saved parameter groups do not fit the networks")
+        for saved, (adam, params) in zip(saved_groups, self.groups, strict=True):
+            adam.lr = float(saved["lr"])
+            adam.exp_avg.zero_()
+            adam.exp_avg_sq.zero_()
+            adam.steps.zero_()
+            for i, param in zip(saved["params"], params, strict=True):
+                if i not in state["state"]:
+                    continue
+                entry = state["state"][i]
+                for name in ("exp_avg", "exp_avg_sq"):
+                    _alias(param, adam.param, getattr(adam, name)).copy_(entry[name])
+                adam.steps.fill_(float(entry["step"]))
 
 
 def generator_state(generator: torch.Generator) -> torch.Tensor:
@@ -288,8 +358,9 @@ class ActorCritic:
     """What DDPG, TD3 and SAC build and keep alike: an actor and a critic initialised from the
     run's ``algo.init`` seed (the actor first), a frozen Polyak copy of each (``actor_target``,
     ``critic_target``), Adam on each (``actor_groups``: more parameter groups in the actor's,
-    SAC's temperature), the update count, and the numpy policy ``_inference`` the subclass
-    sets. A checkpoint holds ``MODULES`` and the update count."""
+    SAC's temperature), their stacks as an update works on them (``stacks``), the update
+    count, and the numpy policy ``_inference`` the subclass sets. A checkpoint holds
+    ``MODULES`` and the update count."""
 
     MODULES: tuple[str, ...] = (
         "actor",
@@ -307,7 +378,7 @@ class ActorCritic:
         ctx: BuildContext,
         networks: tuple[Any, Any],
         actor_args: tuple[Any, ...] = (),
-        actor_groups: tuple[dict[str, Any], ...] = (),
+        actor_groups: tuple[tuple[FlatAdam, list[nn.Parameter]], ...] = (),
     ) -> None:
         """``networks``: the actor's and the critic's classes, called as
         ``(in_dim, act_dim, hidden, low, high, *actor_args)`` and ``(in_dim, act_dim, hidden)``."""
@@ -321,12 +392,19 @@ class ActorCritic:
             self.critic = critic_cls(in_dim, act_dim, config.hidden)
         self.actor_target = target_copy(self.actor)
         self.critic_target = target_copy(self.critic)
-        groups = [{"params": list(self.actor.parameters())}, *actor_groups]
-        self.actor_opt = adam(groups, config.actor_lr)
-        self.critic_opt = adam(self.critic.parameters(), config.critic_lr)
-        self._online = [*self.actor.parameters(), *self.critic.parameters()]
-        self._target = [*self.actor_target.parameters(), *self.critic_target.parameters()]
-        self._critic_params = list(self.critic.parameters())
+        actor_adam = FlatAdam.of(self.actor.stack, config.actor_lr)
+        critic_adam = FlatAdam.of(self.critic.stack, config.critic_lr)
+        self.actor_opt = Optimizer([(actor_adam, list(self.actor.parameters())), *actor_groups])
+        self.critic_opt = Optimizer([(critic_adam, list(self.critic.parameters()))])
+        self.stacks = ActorCriticStacks(
+            self.actor.stack,
+            self.critic.stack,
+            self.actor_target.stack,
+            self.critic_target.stack,
+            actor_adam,
+            critic_adam,
+            (self.actor.scale, self.actor.offset),
+        )
         self.updates = 0
 
     def policy(self) -> Any:

@@ -12,27 +12,25 @@ target specs (``etgl_cli.returns``)::
 special-cases n, "longest", success or truncation.
 
 Speed (design.md section 6): acting uses a numpy copy of the actor refreshed after each update
-phase (a per-step torch forward costs ~5x more); the update uses fused Adam, foreach target
-updates, no critic gradients during the actor step, and no ``.item()`` syncs. The networks and
-the frame live in ``common.py``, the target and losses in ``losses.py`` (a population's
-stacked update computes them with the same functions), shared with TD3 and SAC.
+phase (a per-step torch forward costs ~5x more); the update runs on the networks' flat stacks
+(``stacked.py``: a hand-written backward, no autograd graph, one fused Adam call per network,
+one foreach lerp for the targets, no critic gradients during the actor step, no ``.item()``
+syncs). The networks and the frame live in ``common.py``, the target and losses with their
+gradients in ``losses.py``; ``ddpg_update`` is the whole update, a single run's (M = 1) and a
+population's (``population.py``) alike.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, Literal
 
 import torch
 from pydantic import Field
 
-from etgl_cli.algorithms.common import (
-    PREACT_L2_TEXT,
-    Critic,
-    DeterministicActorCritic,
-    frozen,
-    soft_update,
-)
-from etgl_cli.algorithms.losses import Batch, actor_objective, critic_loss, ddpg_target
+from etgl_cli.algorithms.common import PREACT_L2_TEXT, Critic, DeterministicActorCritic
+from etgl_cli.algorithms.losses import Batch, critic_grad, ddpg_target, deterministic_actor_grad
+from etgl_cli.algorithms.stacked import ActorCriticStacks
 from etgl_cli.config import LAYER_SIZES_TEXT, ConfigModel, LayerSizes
 from etgl_cli.protocols import Targets
 
@@ -65,42 +63,43 @@ class DDPG(DeterministicActorCritic):
         super().__init__(config, ctx, Critic)
         self.gamma = ctx.gamma
 
-    @torch.no_grad()
     def target_values(self, targets: Targets) -> torch.Tensor:
         """y = R + discount * Q'(s_boot, g, mu'(s_boot, g)), averaged over K windows."""
-        return self._target_values(Batch.of(targets))
-
-    def _target_values(self, batch: Batch) -> torch.Tensor:
-        return ddpg_target(batch, self.actor_target.with_preactivation, self.critic_target)
+        nets = self.stacks
+        return ddpg_target(Batch.of(targets), nets.actor_target, nets.critic_target, nets.box)[0]
 
     def update(self, targets: Targets) -> dict[str, Any]:
-        batch = Batch.of(targets)
-        actor_first = self.config.update_order == "actor-first"
-        if actor_first:
-            actor_loss = self._actor_step(batch.inputs)
-        with torch.no_grad():
-            y = self._target_values(batch)
-        loss, td = critic_loss(y, self.critic(batch.inputs, batch.actions), batch.weights)
-        self.critic_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        self.critic_opt.step()
-        if not actor_first:
-            actor_loss = self._actor_step(batch.inputs)
-
-        soft_update(self._target, self._online, self.config.tau)
+        critic_loss, actor_loss, td = ddpg_update(self.stacks, self.config, Batch.of(targets))
         self.updates += 1
-        return {
-            "critic_loss": loss.detach(),
-            "actor_loss": actor_loss.detach(),
-            "td_error": td.detach(),
-        }
+        return {"critic_loss": critic_loss[0], "actor_loss": actor_loss[0], "td_error": td[0]}
 
-    def _actor_step(self, x: torch.Tensor) -> torch.Tensor:
-        with frozen(self._critic_params):
-            actor_loss = actor_objective(
-                self.critic, self.actor.with_preactivation, x, self.config.preact_l2
-            )
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
-            self.actor_opt.step()
-        return actor_loss
+
+def ddpg_update(
+    nets: ActorCriticStacks,
+    config: DDPGConfig,
+    batch: Batch,
+    members: Sequence[int] | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """One DDPG update of ``members`` (all when None) on their stacked ``batch``: the critic's
+    step, the actor's (before or after it, ``update_order``), the soft target update.
+    Returns each member's L_Q, L_mu [M] and TD errors [M, B]."""
+    actor_first = config.update_order == "actor-first"
+    if actor_first:
+        actor_loss = ddpg_actor_step(nets, config, batch.inputs, members)
+    y = ddpg_target(batch, nets.actor_target, nets.critic_target, nets.box)
+    critic_loss, td = critic_grad(nets.critic, batch, y)
+    nets.critic_adam.step(members)
+    if not actor_first:
+        actor_loss = ddpg_actor_step(nets, config, batch.inputs, members)
+    nets.soft_update(config.tau, members)
+    return critic_loss, actor_loss, td
+
+
+def ddpg_actor_step(
+    nets: ActorCriticStacks, config: DDPGConfig, x: torch.Tensor, members: Sequence[int] | None
+) -> torch.Tensor:
+    """The actor's step of ``members`` (all when None), through the critic and not into it;
+    returns each member's L_mu [M]."""
+    loss = deterministic_actor_grad(nets.actor, nets.critic, x, nets.box, config.preact_l2)
+    nets.actor_adam.step(members)
+    return loss

@@ -8,35 +8,36 @@ The decisions behind it, with what was measured for them: docs/design-notes.md
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 from pydantic import Field, model_validator
-from torch import nn
 
 from etgl_cli.algorithms.common import (
     ActorCritic,
     BoxScaled,
     NumpyMLP,
     TwinCritic,
-    frozen,
     generator_state,
+    linear_stack,
     mlp,
     obs_input,
     relu_mlp,
     set_generator_state,
-    soft_update,
     update_generator,
 )
 from etgl_cli.algorithms.losses import (
     Batch,
-    gaussian_head,
-    sac_actor_losses,
+    GaussianHead,
+    alpha_loss_grad,
+    critic_grad,
+    sac_actor_grad,
     sac_target,
     squashed_gaussian,
-    twin_critic_loss,
 )
+from etgl_cli.algorithms.stacked import ActorCriticStacks, FlatAdam, FlatParameter
 from etgl_cli.config import LAYER_SIZES_TEXT, ConfigModel, LayerSizes
 from etgl_cli.protocols import Obs, Targets
 from etgl_cli.seeding import generator_state as np_generator_state
@@ -97,16 +98,23 @@ class GaussianActor(BoxScaled):
         self.act_dim = act_dim
         self.log_std_range = log_std_range
         self.net = mlp([in_dim, *hidden, 2 * act_dim])
+        self.stack = linear_stack(self.net)
         self.register_buffer("log_scale_sum", self.scale.log().sum())
+
+    def head(self) -> GaussianHead:
+        """The output's mean and log-std columns, the clamp, the box (live views)."""
+        box = (self.scale, self.offset)
+        return GaussianHead(self.act_dim, self.log_std_range, box, self.log_scale_sum)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Mean and (clamped) log-std of u."""
-        return gaussian_head(relu_mlp(self.net, x), self.act_dim, self.log_std_range)
+        mean, log_std = relu_mlp(self.net, x).split(self.act_dim, dim=-1)
+        return mean, log_std.clamp(*self.log_std_range)
 
     def sample(self, x: torch.Tensor, xi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """a = tanh(m + exp(l) xi) * h + o and log pi(a|s, g), for given standard normals xi."""
-        mean, log_std = self(x)
-        return squashed_gaussian(mean, log_std, xi, (self.scale, self.offset), self.log_scale_sum)
+        drawn = squashed_gaussian(relu_mlp(self.net, x), xi, self.head())
+        return drawn.action, drawn.log_prob
 
     def mean_action(self, x: torch.Tensor) -> torch.Tensor:
         return torch.tanh(self(x)[0]) * self.scale + self.offset
@@ -162,10 +170,13 @@ class SAC(ActorCritic):
     critic_target: TwinCritic
 
     def __init__(self, config: SACConfig, ctx: BuildContext) -> None:
-        self.log_alpha = nn.Parameter(
-            torch.tensor(math.log(config.init_alpha)), requires_grad=config.autotune
+        # log_alpha, a view of a stack of one number (what a population stacks and Adam steps)
+        self.temperature = torch.tensor([math.log(config.init_alpha)])
+        self.log_alpha = FlatParameter(self.temperature[0], requires_grad=config.autotune)
+        self.alpha_adam = FlatAdam(
+            self.temperature, torch.zeros_like(self.temperature), config.alpha_lr, 1
         )
-        alpha_group = ({"params": [self.log_alpha], "lr": config.alpha_lr},)
+        alpha_group = ((self.alpha_adam, [self.log_alpha]),)
         super().__init__(
             config,
             ctx,
@@ -184,6 +195,7 @@ class SAC(ActorCritic):
         self.act_rng = ctx.rng("algo.act")
         self._inference = NumpyGaussianActor(self.actor, self.act_rng)
         self._behaviour = BehaviourPolicy(self._inference)
+        self.head = self.actor.head()
 
     @property
     def actor_average(self) -> GaussianActor:
@@ -206,51 +218,27 @@ class SAC(ActorCritic):
     def _xi(self, rows: int) -> torch.Tensor:
         return torch.randn((rows, self.actor.act_dim), generator=self.generator)
 
-    @torch.no_grad()
     def target_values(self, targets: Targets) -> torch.Tensor:
         """y = R + discount * (min_i Q'_i(s_k, a') - alpha log pi(a'|s_k)), a' ~ pi(.|s_k)."""
-        return self._target_values(Batch.of(targets))
-
-    def _target_values(self, batch: Batch) -> torch.Tensor:
-        xi = self._xi(batch.bootstrap.shape[0])
-        return sac_target(batch, self.actor.sample, self.critic_target.min_q, self.alpha, xi)
+        batch = Batch.of(targets)
+        xi = self._xi(batch.bootstrap.shape[1])[None]
+        alpha = self.temperature.exp()[:, None]
+        return sac_target(batch, self.actor.stack, self.critic_target.stack, self.head, alpha, xi)[
+            0
+        ]
 
     def update(self, targets: Targets) -> dict[str, Any]:
-        batch = Batch.of(targets)
-        x = batch.inputs
-        alpha = self.alpha
-        with torch.no_grad():
-            y = self._target_values(batch)
-        q1, q2 = self.critic(x, batch.actions)
-        critic_loss, td = twin_critic_loss(y, q1, q2, batch.weights)
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_opt.step()
-
-        with frozen(self._critic_params):
-            actor_loss, alpha_loss, log_prob = sac_actor_losses(
-                self.actor.sample,
-                self.critic.min_q,
-                x,
-                self._xi(x.shape[0]),
-                alpha,
-                self.log_alpha,
-                self.target_entropy,
-            )
-            self.actor_opt.zero_grad(set_to_none=True)
-            (actor_loss + alpha_loss if self.config.autotune else actor_loss).backward()
-            self.actor_opt.step()
-
-        soft_update(self._target, self._online, self.config.tau)
+        alpha_adam = self.alpha_adam if self.config.autotune else None
+        stats = sac_update(
+            self.stacks,
+            (self.temperature, alpha_adam, self.target_entropy),
+            self.head,
+            self.config.tau,
+            Batch.of(targets),
+            lambda rows: self._xi(rows)[None],
+        )
         self.updates += 1
-        return {
-            "critic_loss": critic_loss.detach(),
-            "actor_loss": actor_loss.detach(),
-            "alpha_loss": alpha_loss.detach(),
-            "alpha": alpha,
-            "entropy": -log_prob.detach().mean(),
-            "td_error": td.detach(),
-        }
+        return {key: value[0] for key, value in stats.items()}
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -266,3 +254,42 @@ class SAC(ActorCritic):
             self.log_alpha.copy_(state["log_alpha"])
         set_generator_state(self.generator, state["generator"])
         set_np_generator_state(self.act_rng, state["act_rng"])
+
+
+def sac_update(
+    nets: ActorCriticStacks,
+    temperature: tuple[torch.Tensor, FlatAdam | None, float],
+    head: GaussianHead,
+    tau: float,
+    batch: Batch,
+    draw: Callable[[int], torch.Tensor],
+    members: Sequence[int] | None = None,
+) -> dict[str, torch.Tensor]:
+    """One SAC update of ``members`` (all when None) on their stacked ``batch``: both critics'
+    step, the actor's, the temperature's where it is learned (``temperature``: log_alpha [M],
+    its Adam or None, the target entropy), the soft target update. ``draw(rows)`` gives each
+    member's standard normals [M, rows, |A|] (the target's, then the actor's). Returns each
+    member's statistics, [M] or [M, B] (TD errors)."""
+    log_alpha, alpha_adam, target_entropy = temperature
+    alpha = log_alpha.exp()[:, None]  # [M, 1]
+    y = sac_target(
+        batch, nets.actor, nets.critic_target, head, alpha, draw(batch.bootstrap.shape[1])
+    )
+    critic_loss, td = critic_grad(nets.critic, batch, y)
+    nets.critic_adam.step(members)
+    x = batch.inputs
+    actor_loss, log_prob = sac_actor_grad(nets.actor, nets.critic, x, draw(x.shape[1]), alpha, head)
+    nets.actor_adam.step(members)
+    alpha_loss, alpha_grad = alpha_loss_grad(log_alpha, log_prob, target_entropy)
+    if alpha_adam is not None:
+        alpha_adam.grad.copy_(alpha_grad)
+        alpha_adam.step(members)
+    nets.soft_update(tau, members)
+    return {
+        "critic_loss": critic_loss,
+        "actor_loss": actor_loss,
+        "alpha_loss": alpha_loss,
+        "alpha": alpha[:, 0],
+        "entropy": -log_prob.mean(dim=-1),
+        "td_error": td,
+    }

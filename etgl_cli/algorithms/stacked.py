@@ -1,28 +1,42 @@
-"""Networks of K members stacked along a leading member axis, and their Adam and soft
-updates, masked member by member: the machinery under a population's stacked update
-(``algorithms/population.py``).
+"""The machinery under every DDPG, TD3 and SAC update: ReLU MLPs stacked along a leading axis
+with a hand-written forward and backward, and Adam and soft updates on their flat parameters.
 
-Member k's rows of a stacked tensor are its own network's parameters; ``write_back`` puts them
-back. A masked member's parameters, Adam moments, step count and target networks do not move.
+A ``StackedMLP`` holds R networks of one shape in one flat buffer [R, N]: a single run's actor
+is a stack of one, its twin critic a stack of two, a population's K members' networks a stack
+of K (or 2K). Each layer of all R networks is one batched matmul (``torch.baddbmm``); the
+backward is written out (weights' gradients as matmuls, biases' as sums, ReLU's as autograd's
+own ``threshold_backward``), so an update builds no autograd graph: on a CPU the update was
+mostly the cost of calls (graph, dispatch, optimiser bookkeeping), not arithmetic.
+
+``FlatAdam`` is ``torch.optim.Adam``'s fused kernel on the flat buffer, one step count per
+member: member k's parameters, moments and step count move only when it is stepped.
+``soft_update`` is one foreach lerp over the members' flat parameters.
 """
 
 from __future__ import annotations
 
+import copy
 import ctypes
+import itertools
+import math
 import platform
-from collections.abc import Callable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import nn
 
-from etgl_cli.algorithms.common import TwinCritic
-
-ADAM_BETAS = (0.9, 0.999)  # torch.optim.Adam's defaults, which DDPG uses
+ADAM_BETAS = (0.9, 0.999)  # torch.optim.Adam's defaults, which every algorithm uses
 ADAM_EPS = 1e-8
+# ReLU's and tanh's backward as autograd computes them (from the outputs)
+RELU_BACKWARD = torch.ops.aten.threshold_backward.default
+TANH_BACKWARD = torch.ops.aten.tanh_backward.default
 # glibc's mallopt parameters, and what a stacked update sets them to (keep_freed_memory)
 M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD = -1, -2, -3
 HELD_MEMORY = {M_MMAP_THRESHOLD: 32 << 20, M_TRIM_THRESHOLD: 256 << 20, M_TOP_PAD: 64 << 20}
+
+Device = str | torch.device  # where a population's stacked update runs ("cpu", "cuda")
 
 
 def keep_freed_memory() -> bool:
@@ -39,181 +53,310 @@ def keep_freed_memory() -> bool:
     return all(libc.mallopt(param, value) == 1 for param, value in HELD_MEMORY.items())
 
 
-Device = str | torch.device  # where a population's stacked update runs ("cpu", "cuda")
+class FlatParameter(nn.Parameter):
+    """A module's parameter that is a view of a stack's flat buffer: ``copy.deepcopy`` keeps
+    it a view (of the copied buffer), where ``nn.Parameter``'s own deepcopy would clone it."""
 
-# How a member's parameter maps into its rows of a stacked one: (the member's parameter, its
-# value as those rows, and the inverse). A Linear's weight [out, in] is one [in, out] row; a
-# twin critic's [2, in, out] weight is two rows as it is.
-ParamView = tuple[nn.Parameter, Callable[[torch.Tensor], torch.Tensor], Callable[..., torch.Tensor]]
-
-
-def _linear_views(net: nn.Sequential) -> list[ParamView]:
-    """Weights first, then biases, as ``StackedNet.params()``."""
-    linears = net._etgl_linears  # type: ignore[attr-defined]
-    weights = [(m.weight, lambda t: t.T[None], lambda t: t[0].T) for m in linears]
-    biases = [(m.bias, lambda t: t[None, None], lambda t: t[0, 0]) for m in linears]
-    return [*weights, *biases]
+    def __deepcopy__(self, memo: dict[int, Any]) -> FlatParameter:
+        if id(self) not in memo:
+            memo[id(self)] = type(self)(copy.deepcopy(self.data, memo), self.requires_grad)
+        return memo[id(self)]
 
 
-def _twin_views(critic: TwinCritic) -> list[ParamView]:
-    same = (lambda t: t, lambda t: t)
-    return [(w, *same) for w in critic.weights] + [(b, *same) for b in critic.biases]
+@dataclass(frozen=True)
+class Layout:
+    """Where R networks of layer sizes ``sizes`` lie in a flat buffer: layer by layer, the
+    R weights ([R, out, in] as ``nn.Linear`` stores them when ``transposed``, else
+    [R, in, out]), then the R biases [R, 1, out]; member k owns rows k * rows ... of each."""
 
-
-@dataclass
-class StackedNet:
-    """The Linear/ReLU stacks of K members of one shape, ``rows`` networks per member (a twin
-    critic has two): layer l is a [K * rows, in, out] weight and a [K * rows, 1, out] bias,
-    member k's networks in rows k * rows ... (k + 1) * rows - 1."""
-
-    weights: list[torch.Tensor]
-    biases: list[torch.Tensor]
-    views: list[list[ParamView]]  # per member
+    sizes: tuple[int, ...]
+    networks: int
     rows: int = 1
+    transposed: bool = False
+
+    @property
+    def members(self) -> int:
+        return self.networks // self.rows
+
+    def shapes(self) -> list[tuple[int, ...]]:
+        """Each block's shape, in the buffer's order."""
+        out: list[tuple[int, ...]] = []
+        for fan_in, fan_out in itertools.pairwise(self.sizes):
+            weight = (fan_out, fan_in) if self.transposed else (fan_in, fan_out)
+            out += [(self.networks, *weight), (self.networks, 1, fan_out)]
+        return out
+
+    @property
+    def size(self) -> int:
+        return sum(math.prod(shape) for shape in self.shapes())
+
+    def blocks(self, buffer: torch.Tensor) -> list[torch.Tensor]:
+        """``buffer`` [size] as its blocks (views)."""
+        out, offset = [], 0
+        for shape in self.shapes():
+            out.append(buffer[offset : offset + math.prod(shape)].view(shape))
+            offset += math.prod(shape)
+        return out
+
+    def member_blocks(self, buffer: torch.Tensor, k: int) -> list[torch.Tensor]:
+        """Member k's rows of each block of ``buffer`` (views)."""
+        rows = slice(k * self.rows, (k + 1) * self.rows)
+        return [block[rows] for block in self.blocks(buffer)]
+
+    def member_chunks(self, buffer: torch.Tensor, k: int) -> list[torch.Tensor]:
+        """Member k's part of ``buffer`` as few 1-d views as it is contiguous in (one, for a
+        stack of one member)."""
+        spans: list[list[int]] = []
+        offset = 0
+        for shape in self.shapes():
+            size = self.rows * math.prod(shape[1:])
+            start = offset + k * size
+            if spans and spans[-1][1] == start:
+                spans[-1][1] = start + size
+            else:
+                spans.append([start, start + size])
+            offset += math.prod(shape)
+        return [buffer[start:end] for start, end in spans]
+
+
+class StackedMLP:
+    """R ReLU MLPs of one shape in one flat buffer ``flat`` (laid out by ``layout``), and
+    their gradient ``grad`` (as ``flat``); ``layout.rows`` networks per member (a twin
+    critic: 2). ``weights[l]`` [R, in, out] and ``biases[l]`` [R, 1, out] are views.
+
+    ``forward_keep`` returns what ``backward`` (the parameters' gradients, into ``grad``) and
+    ``input_grad`` (the gradient with respect to some input columns, no parameter's) need: the
+    input and each hidden layer's output."""
+
+    def __init__(
+        self, layout: Layout, flat: torch.Tensor, grad: torch.Tensor | None = None
+    ) -> None:
+        self.layout = layout
+        self.flat = flat
+        self.grad = torch.zeros_like(flat) if grad is None else grad
+        blocks, grad_blocks = layout.blocks(flat), layout.blocks(self.grad)
+        self._views(blocks[::2], blocks[1::2], grad_blocks[::2], grad_blocks[1::2])
+        self._first: StackedMLP | None = None
+
+    def _views(self, stored: list, biases: list, grad_stored: list, grad_biases: list) -> None:
+        """The layers' weights as stored, biases, and their gradients' (views)."""
+        transposed = self.transposed = self.layout.transposed
+        self.stored, self.biases = stored, biases
+        self.grad_stored, self.grad_biases = grad_stored, grad_biases
+        # x @ W: [R, in, out]; the backward's g @ W^T: [R, out, in]
+        self.weights = [w.mT for w in self.stored] if transposed else self.stored
+        self._back = self.stored if transposed else [w.mT for w in self.stored]
+        self._layers = list(zip(self.weights, self.biases, strict=True))
 
     @classmethod
-    def of(cls, nets: Sequence[nn.Sequential], trainable: bool, device: Device) -> StackedNet:
-        return cls._stacked([_linear_views(n) for n in nets], trainable, 1, device)
+    def zeros(
+        cls, sizes: Sequence[int], networks: int, rows: int = 1, transposed: bool = False
+    ) -> StackedMLP:
+        layout = Layout(tuple(sizes), networks, rows, transposed)
+        return cls(layout, torch.zeros(layout.size))
 
     @classmethod
-    def of_twins(cls, critics: Sequence[TwinCritic], trainable: bool, device: Device) -> StackedNet:
-        return cls._stacked([_twin_views(c) for c in critics], trainable, 2, device)
+    def of(cls, stacks: Sequence[StackedMLP], device: Device = "cpu") -> StackedMLP:
+        """The networks of ``stacks`` (one layout each, one member each) stacked in their
+        order, as a copy on ``device``."""
+        first = stacks[0].layout
+        layout = Layout(first.sizes, first.rows * len(stacks), first.rows, first.transposed)
+        flat = torch.zeros(layout.size)
+        for k, stack in enumerate(stacks):
+            for mine, theirs in zip(layout.member_blocks(flat, k), stack.blocks(), strict=True):
+                mine.copy_(theirs)
+        return cls(layout, flat.to(device))
 
-    @classmethod
-    def _stacked(
-        cls, views: list[list[ParamView]], trainable: bool, rows: int, device: Device
-    ) -> StackedNet:
-        stacked = [
-            torch.cat([to_rows(param.detach()) for param, to_rows, _ in per_param])
-            .to(device)
-            .contiguous()
-            for per_param in zip(*views, strict=True)
-        ]
-        for t in stacked:
-            t.requires_grad_(trainable)
-        layers = len(stacked) // 2
-        return cls(stacked[:layers], stacked[layers:], views, rows)
+    def blocks(self, k: int = 0) -> list[torch.Tensor]:
+        """Member k's parameters, block by block (views)."""
+        return self.layout.member_blocks(self.flat, k)
 
-    def params(self) -> list[torch.Tensor]:
-        return [*self.weights, *self.biases]
+    @property
+    def rows(self) -> int:
+        return self.layout.rows
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """[K * rows, B, in] -> [K * rows, B, out]."""
-        last = len(self.weights) - 1
-        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.baddbmm(bias, x, weight)
-            if i < last:
-                x = torch.relu(x)
-        return x
+    @property
+    def members(self) -> int:
+        return self.layout.members
 
     def member_rows(self, k: int) -> slice:
         return slice(k * self.rows, (k + 1) * self.rows)
 
-    @torch.no_grad()
-    def write_back(self) -> None:
-        """Each member's rows back into its own parameters."""
-        for k, per_param in enumerate(self.views):
-            for stacked, (param, _, from_rows) in zip(self.params(), per_param, strict=True):
-                param.copy_(from_rows(stacked[self.member_rows(k)]))
+    def every_other(self) -> StackedMLP:
+        """Each member's first network (rows 0, 2, 4, ...: a twin critic's Q_1), as views;
+        for the forward and ``input_grad`` only."""
+        if self._first is None:
+            first = self._first = StackedMLP.__new__(StackedMLP)
+            step, layout = self.rows, self.layout
+            # rows 1: its own buffer would be laid out so; these views are not one buffer
+            first.layout = Layout(layout.sizes, layout.members, 1, layout.transposed)
+            first._first = None
+            first._views(
+                *([t[::step] for t in ts] for ts in (self.stored, self.biases)),
+                *([t[::step] for t in ts] for ts in (self.grad_stored, self.grad_biases)),
+            )
+        return self._first
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """[R, B, in] -> [R, B, out]."""
+        last = len(self._layers) - 1
+        for i, (weight, bias) in enumerate(self._layers):
+            x = torch.baddbmm(bias, x, weight)
+            if i < last:
+                x.relu_()
+        return x
+
+    def forward_keep(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """``forward``, and the input of each layer (what the backward passes need)."""
+        inputs = [x]
+        last = len(self._layers) - 1
+        for i, (weight, bias) in enumerate(self._layers):
+            x = torch.baddbmm(bias, x, weight)
+            if i < last:
+                x.relu_()
+                inputs.append(x)
+        return x, inputs
+
+    def backward(self, inputs: list[torch.Tensor], grad_out: torch.Tensor) -> None:
+        """d/d parameters of sum(grad_out * output), into ``grad``: each network its own."""
+        grad = grad_out
+        for i in range(len(self._layers) - 1, -1, -1):
+            if self.transposed:
+                torch.bmm(grad.mT, inputs[i], out=self.grad_stored[i])
+            else:
+                torch.bmm(inputs[i].mT, grad, out=self.grad_stored[i])
+            torch.sum(grad, dim=1, keepdim=True, out=self.grad_biases[i])
+            if i:
+                grad = RELU_BACKWARD(torch.bmm(grad, self._back[i]), inputs[i], 0.0)
+
+    def input_grad(
+        self, inputs: list[torch.Tensor], grad_out: torch.Tensor, columns: slice
+    ) -> torch.Tensor:
+        """d/d input[..., columns] of sum(grad_out * output) (the critic's action gradient
+        in an actor step); no parameter's gradient."""
+        grad = grad_out
+        for i in range(len(self._layers) - 1, 0, -1):
+            grad = RELU_BACKWARD(torch.bmm(grad, self._back[i]), inputs[i], 0.0)
+        return torch.bmm(grad, self._back[0][:, :, columns])
 
 
-class MaskedAdam:
-    """Adam over stacked parameters with a step count per member: member k's moments and
-    parameters move only where ``mask[k]`` (``torch.optim.Adam``'s update, member by member).
-    It starts from the members' own Adam states (zeros for a member that never updated)."""
+class FlatAdam:
+    """``torch.optim.Adam`` (its fused kernel, default betas and eps) on a flat parameter
+    buffer ``param`` and its gradient ``grad``, one step count per member (member k's part of
+    the buffer: as ``layout`` says, or entry k without one): ``step(members)`` moves those
+    members' parameters, moments and step counts, and nothing else (not a masked member's
+    numbers, not even where they are NaN)."""
 
     def __init__(
         self,
-        stacked: StackedNet,
-        optimizers: Sequence[torch.optim.Optimizer],
-        lr: float | None = None,
+        param: torch.Tensor,
+        grad: torch.Tensor,
+        lr: float,
+        members: int,
+        layout: Layout | None = None,
     ) -> None:
-        self.stacked = stacked
-        self.params = stacked.params()
-        self.lr = float(optimizers[0].param_groups[0]["lr"] if lr is None else lr)
-        self.steps = torch.zeros(len(optimizers), dtype=torch.float64)
-        self.exp_avg = [torch.zeros_like(p, requires_grad=False) for p in self.params]
-        self.exp_avg_sq = [torch.zeros_like(p, requires_grad=False) for p in self.params]
-        # the step's two temporaries per parameter, kept: K x 128 x 128 floats fresh from the
-        # allocator on every step cost more than the arithmetic (page faults)
-        self._denom = [torch.empty_like(p, requires_grad=False) for p in self.params]
-        self._delta = [torch.empty_like(p, requires_grad=False) for p in self.params]
-        for k, (per_param, opt) in enumerate(zip(stacked.views, optimizers, strict=True)):
-            rows = stacked.member_rows(k)
-            for i, (param, to_rows, _) in enumerate(per_param):
-                state = opt.state.get(param, {})
-                if not state:
-                    continue
-                self.exp_avg[i][rows] = to_rows(state["exp_avg"])
-                self.exp_avg_sq[i][rows] = to_rows(state["exp_avg_sq"])
-                self.steps[k] = float(state["step"])
+        self.param, self.grad, self.lr = param, grad, float(lr)
+        self.exp_avg = torch.zeros_like(param)
+        self.exp_avg_sq = torch.zeros_like(param)
+        # as torch's fused Adam keeps them: float32, on the parameters' device
+        self.steps = torch.zeros(members, dtype=torch.float32, device=param.device)
+        self.layout = layout
+        step_views = self.steps.unbind()
+        self._members = []
+        for k, step in enumerate(step_views):
+            lists = [self._chunks(t, k) for t in self.buffers()]
+            self._members.append((*lists, [step] * len(lists[0])))
+        self._step_views = list(step_views)
+        self._all = self._lists(range(members))
+
+    def _lists(self, members: Iterable[int]) -> list[list[torch.Tensor]]:
+        """The fused kernel's five tensor lists for ``members``."""
+        return [[t for k in members for t in self._members[k][i]] for i in range(5)]
+
+    def _chunks(self, buffer: torch.Tensor, k: int) -> list[torch.Tensor]:
+        """Member k's part of ``buffer``, as few 1-d views as it is contiguous in."""
+        return [buffer[k : k + 1]] if self.layout is None else self.layout.member_chunks(buffer, k)
+
+    def _blocks(self, buffer: torch.Tensor, k: int) -> list[torch.Tensor]:
+        """Member k's part of ``buffer``, block by block (what another layout's matches)."""
+        return [buffer[k : k + 1]] if self.layout is None else self.layout.member_blocks(buffer, k)
+
+    @classmethod
+    def of(cls, net: StackedMLP, lr: float) -> FlatAdam:
+        return cls(net.flat, net.grad, lr, net.members, net.layout)
+
+    def buffers(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        return self.param, self.grad, self.exp_avg, self.exp_avg_sq
 
     @torch.no_grad()
-    def write_back(self, optimizers: Sequence[torch.optim.Optimizer]) -> None:
-        """Each member's moments and step count into its own ``torch.optim.Adam`` (the
-        inverse of ``__init__``), so its checkpoint, or a single run's next update, continues
-        exactly where the population left it. A member that never updated keeps no state."""
-        for k, (per_param, opt) in enumerate(zip(self.stacked.views, optimizers, strict=True)):
-            if self.steps[k] == 0:
-                continue
-            rows = self.stacked.member_rows(k)
-            for i, (param, _, from_rows) in enumerate(per_param):
-                opt.state[param] = {
-                    "step": torch.tensor(float(self.steps[k])),
-                    "exp_avg": from_rows(self.exp_avg[i][rows])
-                    .to(param.device)
-                    .clone(memory_format=torch.contiguous_format),
-                    "exp_avg_sq": from_rows(self.exp_avg_sq[i][rows])
-                    .to(param.device)
-                    .clone(memory_format=torch.contiguous_format),
-                }
+    def step(self, members: Sequence[int] | None = None) -> None:
+        """One Adam step of ``members`` (all when None) on the gradient in ``grad``."""
+        if members is None:
+            params, grads, exp_avgs, exp_avg_sqs, steps = self._all
+            self.steps.add_(1)
+        else:
+            if not members:
+                return
+            params, grads, exp_avgs, exp_avg_sqs, steps = self._lists(members)
+            torch._foreach_add_([self._step_views[k] for k in members], 1)
+        torch._fused_adam_(
+            params,
+            grads,
+            exp_avgs,
+            exp_avg_sqs,
+            [],
+            steps,
+            lr=self.lr,
+            beta1=ADAM_BETAS[0],
+            beta2=ADAM_BETAS[1],
+            weight_decay=0.0,
+            eps=ADAM_EPS,
+            amsgrad=False,
+            maximize=False,
+        )
 
     @torch.no_grad()
-    def step(self, grads: Sequence[torch.Tensor], mask: torch.Tensor) -> None:
-        beta1, beta2 = ADAM_BETAS
-        self.steps += mask.double()
-        rows = self.stacked.rows
-        steps = self.steps.clamp(min=1.0).repeat_interleave(rows)
-        correction1 = 1 - beta1**steps  # [K * rows], in float64 as torch computes it
-        correction2_sqrt = (1 - beta2**steps).sqrt()
-        every = bool(mask.all())  # the usual case: no member is masked, no torch.where
-        device = self.params[0].device  # the counts stay on the CPU; the factors go there
-        step_sizes = (self.lr / correction1).float().to(device)
-        correction2_sqrt = correction2_sqrt.float().to(device)
-        row_mask = None if every else mask.repeat_interleave(rows).to(device)
-        buffers = zip(self._denom, self._delta, strict=True)
-        moments = zip(self.params, grads, self.exp_avg, self.exp_avg_sq, buffers, strict=True)
-        for p, g, m, v, (denom, delta) in moments:
-            shape = (-1,) + (1,) * (p.dim() - 1)
-            # torch.optim.Adam's operations, in its order: in place when every member steps;
-            # else on copies, kept for the members in the mask alone, so a masked member
-            # (or a NaN in its rows) changes no other member's numbers, not even a bit
-            if every:
-                new_m, new_v = m.lerp_(g, 1 - beta1), v.mul_(beta2).addcmul_(g, g, value=1 - beta2)
-            else:
-                new_m, new_v = m.lerp(g, 1 - beta1), (v * beta2).addcmul_(g, g, value=1 - beta2)
-            torch.sqrt(new_v, out=denom)
-            denom.div_(correction2_sqrt.view(shape)).add_(ADAM_EPS)
-            torch.mul(new_m, step_sizes.view(shape), out=delta)
-            delta.div_(denom)
-            if every:
-                p.sub_(delta)
-                continue
-            assert row_mask is not None
-            on = row_mask.view(shape)
-            m.copy_(torch.where(on, new_m, m))
-            v.copy_(torch.where(on, new_v, v))
-            p.sub_(delta.masked_fill_(~on, 0.0))
+    def load_member(self, k: int, source: FlatAdam, source_k: int = 0) -> None:
+        """Member ``k``'s moments and step count from ``source``'s member ``source_k``."""
+        for mine, theirs in ((self.exp_avg, source.exp_avg), (self.exp_avg_sq, source.exp_avg_sq)):
+            for a, b in zip(self._blocks(mine, k), source._blocks(theirs, source_k), strict=True):
+                a.copy_(b)
+        self._step_views[k].copy_(source._step_views[source_k])
 
 
 @torch.no_grad()
-def soft_update_masked(
-    pairs: Sequence[tuple[StackedNet, StackedNet]], tau: float, mask: torch.Tensor
+def soft_update(
+    pairs: Sequence[tuple[StackedMLP, StackedMLP]], tau: float, members: Sequence[int] | None
 ) -> None:
-    """theta' <- tau * theta + (1 - tau) * theta' for the members in ``mask`` only."""
-    for target, online in pairs:
-        row_mask = mask.repeat_interleave(target.rows)
-        for t, o in zip(target.params(), online.params(), strict=True):
-            weight = torch.where(row_mask, tau, 0.0).to(t.device, t.dtype)
-            weight = weight.view((-1,) + (1,) * (t.dim() - 1))
-            t.lerp_(o.detach(), weight)
+    """theta' <- tau * theta + (1 - tau) * theta' for each (target, online) pair, of the
+    ``members`` given (all when None): one foreach lerp."""
+    targets: list[torch.Tensor] = []
+    online: list[torch.Tensor] = []
+    for target, net in pairs:
+        if members is None:
+            targets.append(target.flat)
+            online.append(net.flat)
+            continue
+        for k in members:
+            targets += target.layout.member_chunks(target.flat, k)
+            online += net.layout.member_chunks(net.flat, k)
+    if targets:
+        torch._foreach_lerp_(targets, online, tau)
+
+
+@dataclass
+class ActorCriticStacks:
+    """What an actor-critic update works on: the stacks of the actor, the critic and their
+    Polyak averages, the two Adams, and the action box (h, o), broadcast over [M, B, |A|]."""
+
+    actor: StackedMLP
+    critic: StackedMLP
+    actor_target: StackedMLP
+    critic_target: StackedMLP
+    actor_adam: FlatAdam
+    critic_adam: FlatAdam
+    box: tuple[torch.Tensor, torch.Tensor]
+
+    def soft_update(self, tau: float, members: Sequence[int] | None = None) -> None:
+        pairs = ((self.actor_target, self.actor), (self.critic_target, self.critic))
+        soft_update(pairs, tau, members)

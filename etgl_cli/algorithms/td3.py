@@ -37,6 +37,7 @@ step; here the schedule decides (``schedule.updates_per_episode`` by default).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import torch
@@ -46,13 +47,18 @@ from etgl_cli.algorithms.common import (
     PREACT_L2_TEXT,
     DeterministicActorCritic,
     TwinCritic,
-    frozen,
     generator_state,
     set_generator_state,
-    soft_update,
     update_generator,
 )
-from etgl_cli.algorithms.losses import Batch, actor_objective, td3_target, twin_critic_loss
+from etgl_cli.algorithms.losses import (
+    Batch,
+    critic_grad,
+    deterministic_actor_grad,
+    deterministic_objective,
+    td3_target,
+)
+from etgl_cli.algorithms.stacked import ActorCriticStacks
 from etgl_cli.config import LAYER_SIZES_TEXT, ConfigModel, LayerSizes
 from etgl_cli.protocols import Targets
 
@@ -105,53 +111,29 @@ class TD3(DeterministicActorCritic):
         noise = torch.randn(shape, generator=self.generator) * self.noise_std
         return torch.maximum(torch.minimum(noise, self.noise_limit), -self.noise_limit)
 
-    @torch.no_grad()
     def target_values(self, targets: Targets) -> torch.Tensor:
         """y = R + discount * min_i Q'_i(s_k, g, clip(mu'(s_k, g) + eps)), mean over K."""
-        return self._target_values(Batch.of(targets))
+        batch = Batch.of(targets)
+        return td3_target(batch, *self._target_parts(batch))[0]
 
-    def _target_values(self, batch: Batch) -> torch.Tensor:
-        noise = self.smoothing_noise((batch.bootstrap.shape[0], self.actor.scale.shape[0]))
-        return td3_target(
-            batch,
-            self.actor_target.with_preactivation,
-            self.critic_target.min_q,
-            noise,
-            (self.low, self.high),
-        )
+    def _target_parts(self, batch: Batch) -> tuple[Any, ...]:
+        noise = self.smoothing_noise((batch.bootstrap.shape[1], self.actor.scale.shape[0]))
+        nets = self.stacks
+        return nets.actor_target, nets.critic_target, noise[None], nets.box, (self.low, self.high)
 
     def update(self, targets: Targets) -> dict[str, Any]:
         batch = Batch.of(targets)
-        x = batch.inputs
-        with torch.no_grad():
-            y = self._target_values(batch)
-        q1, q2 = self.critic(x, batch.actions)
-        critic_loss, td = twin_critic_loss(y, q1, q2, batch.weights)
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_opt.step()
-
+        y = td3_target(batch, *self._target_parts(batch))
         self.updates += 1
-        if self.updates % self.config.policy_delay == 0:
-            with frozen(self._critic_params):
-                actor_loss = self._actor_objective(x, self.config.preact_l2)
-                self.actor_opt.zero_grad(set_to_none=True)
-                actor_loss.backward()
-                self.actor_opt.step()
-            soft_update(self._target, self._online, self.config.tau)
-            self._actor_loss = actor_loss.detach()
-        elif self._actor_loss is None:
-            with torch.no_grad():  # no actor step yet: report the objective as it stands
-                self._actor_loss = self._actor_objective(x, 0.0)
-        return {
-            "critic_loss": critic_loss.detach(),
-            "actor_loss": self._actor_loss,
-            "td_error": td.detach(),
-        }
-
-    def _actor_objective(self, x: torch.Tensor, preact_l2: float) -> torch.Tensor:
-        """L_mu on Q_1 alone (half the work of both twins)."""
-        return actor_objective(self.critic.q1, self.actor.with_preactivation, x, preact_l2)
+        actor_step = self.updates % self.config.policy_delay == 0
+        critic_loss, actor_loss, td = td3_update(
+            self.stacks, self.config, batch, y, None, None if actor_step else []
+        )
+        if actor_loss is not None:
+            self._actor_loss = actor_loss[0]
+        elif self._actor_loss is None:  # no actor step yet: report the objective as it stands
+            self._actor_loss = td3_objective(self.stacks, batch.inputs)[0]
+        return {"critic_loss": critic_loss[0], "actor_loss": self._actor_loss, "td_error": td[0]}
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -165,3 +147,32 @@ class TD3(DeterministicActorCritic):
         set_generator_state(self.generator, state["generator"])
         loss = state["actor_loss"]
         self._actor_loss = None if loss is None else torch.tensor(loss, dtype=torch.float32)
+
+
+def td3_update(
+    nets: ActorCriticStacks,
+    config: TD3Config,
+    batch: Batch,
+    y: torch.Tensor,
+    members: Sequence[int] | None,
+    actor_members: Sequence[int] | None,
+) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+    """One TD3 update on the stacked ``batch`` towards its targets ``y``: both critics' step
+    for ``members``, and the delayed actor step with the soft target update for
+    ``actor_members`` (all when None; [] for none). Returns each member's L_Q [M], L_mu [M]
+    (None without an actor step) and Q_1's TD errors [M, B]."""
+    critic_loss, td = critic_grad(nets.critic, batch, y)
+    nets.critic_adam.step(members)
+    if actor_members is not None and not actor_members:
+        return critic_loss, None, td
+    x, q1 = batch.inputs, nets.critic.every_other()  # L_mu on Q_1 alone: half the work
+    actor_loss = deterministic_actor_grad(nets.actor, q1, x, nets.box, config.preact_l2)
+    nets.actor_adam.step(actor_members)
+    nets.soft_update(config.tau, actor_members)
+    return critic_loss, actor_loss, td
+
+
+def td3_objective(nets: ActorCriticStacks, x: torch.Tensor) -> torch.Tensor:
+    """L_mu on Q_1 without its penalty, no gradient: what TD3 reports before its first actor
+    step."""
+    return deterministic_objective(nets.actor, nets.critic.every_other(), x, nets.box)
