@@ -155,32 +155,13 @@ class TwinCritic(nn.Module):
         self.biases = nn.ParameterList(FlatParameter(b) for b in self.stack.biases)
 
     def both(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        """[Q_1, Q_2] as one [2, B] tensor."""
+        """[Q_1, Q_2] as one [2, B] tensor (inspection and probes; no gradient kept)."""
         xa = torch.cat([x, a], dim=-1)
-        h = xa.expand(2, *xa.shape)
-        last = len(self.weights) - 1
-        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
-            h = torch.baddbmm(bias, h, weight)
-            if i < last:
-                h = torch.relu(h)
-        return h.squeeze(-1)
+        return self.stack.forward(xa.expand(2, *xa.shape)).squeeze(-1)
 
     def forward(self, x: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         q = self.both(x, a)
         return q[0], q[1]
-
-    def min_q(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        return self.both(x, a).amin(dim=0)
-
-    def q1(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        """Q_1 alone (TD3's actor objective): half the work of ``both``."""
-        h = torch.cat([x, a], dim=-1)
-        last = len(self.weights) - 1
-        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
-            h = torch.addmm(bias[0], h, weight[0])
-            if i < last:
-                h = torch.relu(h)
-        return h.squeeze(-1)
 
 
 @contextlib.contextmanager
