@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +48,7 @@ class Agent:
     actor_module: Any = None  # the torch actor the policy was copied from (``export``)
     observation_dim: int | None = None  # the env's observation and goal sizes (``act`` checks)
     goal_dim: int | None = None
+    passed_over: list[str] = field(default_factory=list)  # newer checkpoints that failed (why)
 
     def act(self, obs: Mapping[str, Any]) -> np.ndarray:
         """The greedy action for one observation dict, or [B, act] for a dict of batches;
@@ -145,7 +146,7 @@ def load_agent(run_dir: Path, actor: str | None, checkpoint: str, purpose: str) 
         raise UserError(f"actor '{actor}' is not an actor; use online or target.")
     if checkpoint not in ("last", "best"):
         raise UserError(f"checkpoint '{checkpoint}' is not one; use last or best.")
-    name, frames, state = _agent_state(run_dir, checkpoint, purpose)
+    name, frames, state, passed_over = _agent_state(run_dir, checkpoint, purpose)
     check_unchanged(run_dir, config, state.get("config"), purpose=purpose, checkpoint=name)
     comps = build_components(config)
     try:
@@ -164,7 +165,7 @@ def load_agent(run_dir: Path, actor: str | None, checkpoint: str, purpose: str) 
     policy = algo.target_policy() if actor == "target" else algo.policy()
     module = algo.actor_target if actor == "target" else algo.actor
     dims = (comps.ctx.obs_dim, comps.ctx.goal_dim)
-    return Agent(config, policy, actor, name, frames, run_dir, module, *dims)
+    return Agent(config, policy, actor, name, frames, run_dir, module, *dims, passed_over)
 
 
 def run_folder_config(run_dir: Path, purpose: str) -> RunConfig:
@@ -190,9 +191,12 @@ def run_folder_config(run_dir: Path, purpose: str) -> RunConfig:
     )
 
 
-def _agent_state(run_dir: Path, checkpoint: str, purpose: str) -> tuple[str, int, dict[str, Any]]:
-    """(file, frames, state) of the checkpoint asked for; ``state`` has the algorithm's
-    ``algo`` and, where the checkpoint recorded it, the ``config`` it was made with."""
+def _agent_state(
+    run_dir: Path, checkpoint: str, purpose: str
+) -> tuple[str, int, dict[str, Any], list[str]]:
+    """(file, frames, state, passed over) of the checkpoint asked for; ``state`` has the
+    algorithm's ``algo`` and, where the checkpoint recorded it, the ``config`` it was made
+    with; ``passed over``: what was wrong with the newer checkpoints it passed over."""
     import torch
 
     from etgl_cli.checkpoints import load_checkpoint
@@ -200,11 +204,12 @@ def _agent_state(run_dir: Path, checkpoint: str, purpose: str) -> tuple[str, int
 
     if checkpoint == "last":
         loaded = load_checkpoint(run_dir, purpose=purpose)
-        return loaded.name, int(loaded.state["loop"]["frames"]), loaded.state
+        frames = int(loaded.state["loop"]["frames"])
+        return loaded.name, frames, loaded.state, loaded.passed_over
     path = run_dir / BEST
     try:
         state = torch.load(path, weights_only=False)
-        return BEST, int(state["frames"]), state
+        return BEST, int(state["frames"]), state, []
     except FileNotFoundError:
         raise UserError(
             f"'{run_dir}' has no {BEST} (a run keeps the agent of its best evaluation there "

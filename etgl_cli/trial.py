@@ -18,17 +18,24 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 import torch
 
 from etgl_cli import numerics, tracking
 from etgl_cli.build import Components, build_components
-from etgl_cli.config import RunConfig, refuse_misfit_schedule, schedule_misfits
+from etgl_cli.checkpoints import CHECKPOINT, PREVIOUS
+from etgl_cli.config import (
+    RunConfig,
+    differences_text,
+    refuse_misfit_schedule,
+    schedule_misfits,
+    trial_differences,
+)
 from etgl_cli.coverage import VisitGrid, effective_threshold, points_of
 from etgl_cli.errors import UserError
 from etgl_cli.protocols import CountsOtherSteps, Transition, evaluation_end
@@ -36,10 +43,10 @@ from etgl_cli.records import EPISODE_COLUMNS, METRIC_COLUMNS, Sink, TensorBoardS
 from etgl_cli.run_folder import (
     NonFiniteError,
     RunFolder,
+    RunFolderState,
     TrialFailed,
     TrialInterrupted,
     clear_run_files,
-    comparable,
     default_run_dir,
     inspect_run,
     load_run_config,
@@ -59,6 +66,7 @@ __all__ = [
     "default_run_dir",
     "load_run_config",
     "read_status",
+    "refuse_lost_checkpoints",
     "restart_trial",
     "restore_checkpoint",
     "run_or_resume",
@@ -120,11 +128,18 @@ class LoopState:
 
 
 def evaluate(
-    comps: Components, episodes: int, seed: int | None, actor: str = "online"
-) -> tuple[float, float, int]:
+    comps: Components,
+    episodes: int,
+    seed: int | None,
+    actor: str = "online",
+    stop: Callable[[], bool] = lambda: False,
+) -> tuple[float, float, int] | None:
     """Success rate, mean return and steps of the deterministic policy on the evaluation env
-    (``actor``: the online actor, or the target one: ``schedule.eval_actor``)."""
+    (``actor``: the online actor, or the target one: ``schedule.eval_actor``). None when
+    ``stop()`` turns true first (checked every step): the env's stream is then put back as it
+    was, so the evaluation can run again, whole, from a checkpoint taken now."""
     env = comps.eval_env
+    stream = env.unwrapped.np_random.bit_generator.state
     policy = comps.algo.target_policy() if actor == "target" else comps.algo.policy()
     over = evaluation_end(env)
     successes = steps = 0
@@ -132,6 +147,9 @@ def evaluate(
     for i in range(episodes):
         obs, _ = env.reset(seed=seed if i == 0 else None)
         while True:
+            if stop():
+                env.unwrapped.np_random.bit_generator.state = stream
+                return None
             obs, reward, terminated, truncated, info = env.step(policy(obs))
             total_return += float(reward)
             steps += 1
@@ -311,6 +329,8 @@ class Trial:
         self._session_start, self._wall_before = time.perf_counter(), s.wall_s
         folder.status.data.pop("population", None)  # this session trains alone
         with folder.writing(lambda: s.frames):
+            if s.frames >= s.next_eval:  # an evaluation a signal cut short: it runs first
+                self.after_episode()
             while s.frames < end:
                 length = self.run_episode()  # Algorithm 2
                 self.update_phase(length)  # Algorithm 3
@@ -325,13 +345,18 @@ class Trial:
             self.record_eval()  # the episode was against eval_every
             while s.next_eval <= s.frames:
                 s.next_eval += schedule.eval_every
-        if folder.stop_signal is not None:  # SIGINT/SIGTERM: checkpoint, then stop
-            self.checkpoint()
-            raise folder.interrupted(s.frames, checkpointed=True)
+        if folder.stop_signal is not None:
+            self.stop_for_signal()
         if s.frames >= s.next_checkpoint:
             while s.next_checkpoint <= s.frames:  # saved: the next one to take
                 s.next_checkpoint += schedule.checkpoint_every
             self.checkpoint()
+
+    def stop_for_signal(self) -> NoReturn:
+        """SIGINT/SIGTERM at an episode boundary (before or after its evaluation): checkpoint
+        everything a continuation needs, then stop."""
+        self.checkpoint()
+        raise self.folder.interrupted(self.state.frames, checkpointed=True)
 
     def end_run(self) -> TrialResult:
         """After the last episode: finished (a final evaluation and checkpoint), or paused
@@ -417,7 +442,12 @@ class Trial:
         samples = self.due_batches(episode_length)
         if not samples:
             return
-        for sample in samples:
+        started, signals = time.perf_counter(), self.folder.signals
+        for done, sample in enumerate(samples):
+            if signals.give_up(started, done, len(samples)):
+                # Half a phase cannot be checkpointed (its batches were drawn up front): stop
+                # now, from the last checkpoint, which resumes exactly.
+                raise self.folder.interrupted(self.state.frames, checkpointed=False)
             sample = comps.relabel.relabel(sample)
             stats = comps.algo.update(comps.returns.targets(sample))
             self.updated(sample, stats)
@@ -457,12 +487,16 @@ class Trial:
 
     def record_eval(self) -> None:
         comps, s, schedule = self.comps, self.state, self.config.schedule
-        success, mean_return, steps = evaluate(
+        outcome = evaluate(
             comps,
             schedule.eval_episodes,
             self.eval_seed if not s.evals else None,
             schedule.eval_actor,
+            stop=lambda: self.folder.stop_signal is not None,
         )
+        if outcome is None:  # a signal: nothing of this evaluation stays, it runs on resume
+            self.stop_for_signal()
+        success, mean_return, steps = outcome
         if isinstance(comps.explorer, CountsOtherSteps):
             comps.explorer.other_steps(steps)
         s.evals.append((success, mean_return))
@@ -667,10 +701,12 @@ def open_trial(
             raise UserError(f"'{run_dir}' holds no etgl run to resume.")
         return Trial.start(config, run_dir, sinks)
     saved = load_run_config(run_dir)
-    if config is not None and comparable(config) != comparable(saved):
+    changed = trial_differences(saved, config) if config is not None else []
+    if changed:
         raise UserError(
-            f"'{run_dir}' holds a run of a different config; etgl never mixes two configs in "
-            "one folder. Use another folder, or resume it with its own config."
+            f"'{run_dir}' holds a run of a different config ({differences_text(changed)}); "
+            "etgl never mixes two configs in one folder, and a run continues only the config "
+            "it was started with. Use another folder, or resume it with its own config."
         )
     if folder.holder is not None:
         raise UserError(
@@ -680,8 +716,32 @@ def open_trial(
     if folder.summary is not None and (frames is None or frames <= folder.summary["frames"]):
         return TrialResult.from_dict(folder.summary)
     if not folder.has_checkpoint:
+        refuse_lost_checkpoints(folder)
         return restart_trial(config or saved, run_dir, sinks, frames=frames)
     return Trial.from_checkpoint(run_dir, sinks, frames=frames)
+
+
+def refuse_lost_checkpoints(folder: RunFolderState) -> None:
+    """A folder with no checkpoint restarts from scratch, unless it had one (finished, or
+    run.json names one): then its checkpoints were deleted, and a restart would train over
+    results it cannot give back."""
+    if folder.recorded != "finished" and not folder.checkpoint_frames:
+        return
+    path, frames = folder.path, max(folder.frames, folder.checkpoint_frames)
+    what = (
+        f"a finished run of {frames:,} frames"
+        if folder.recorded == "finished"
+        else f"a run checkpointed at {folder.checkpoint_frames:,} frames"
+    )
+    raise UserError(
+        f"'{path}' holds {what} (its metrics.csv and episodes.csv), but its checkpoint files "
+        f"({CHECKPOINT}, {PREVIOUS}) are gone, so it cannot be continued: starting it over "
+        "in place would train over those results. To train longer, start a new run with its "
+        f"config (the same config and seed give the same first frames): etgl train --config "
+        f"{path / 'config.toml'} --frames N --out NEW_FOLDER. To train it again in place, "
+        "remove the folder first (in a sweep: remove the trial's folder and rerun the sweep "
+        "command)."
+    )
 
 
 def restart_trial(
