@@ -396,3 +396,14 @@ def test_a_population_update_is_each_members_formulas(kind, config_cls, options)
             check_update(
                 member, refs[k], got[k], expected[k], member_grads(population, k, member), what
             )
+
+
+def test_the_saved_adam_settings_are_torchs_own() -> None:
+    """A checkpoint's optimiser groups read as torch.optim.Adam(fused=True) writes them, so
+    either loads the other's (the settings are written out to keep torch._dynamo unimported)."""
+    from etgl_cli.algorithms.common import adam_hyperparameters
+
+    probe = torch.optim.Adam([torch.zeros(1, requires_grad=True)], lr=3e-4, fused=True)
+    group = dict(probe.state_dict()["param_groups"][0])
+    del group["params"]
+    assert adam_hyperparameters(3e-4) == group

@@ -27,7 +27,14 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from etgl_cli.algorithms.stacked import ActorCriticStacks, FlatAdam, FlatParameter, StackedMLP
+from etgl_cli.algorithms.stacked import (
+    ADAM_BETAS,
+    ADAM_EPS,
+    ActorCriticStacks,
+    FlatAdam,
+    FlatParameter,
+    StackedMLP,
+)
 from etgl_cli.protocols import Obs
 
 if TYPE_CHECKING:
@@ -193,11 +200,22 @@ def update_generator(ctx: BuildContext) -> torch.Generator:
 
 def adam_hyperparameters(lr: float) -> dict[str, Any]:
     """A ``torch.optim.Adam(fused=True)`` parameter group's settings, as its state_dict
-    writes them (all but ``params``)."""
-    probe = torch.optim.Adam([torch.zeros(1, requires_grad=True)], lr=lr, fused=True)
-    group = dict(probe.state_dict()["param_groups"][0])
-    del group["params"]
-    return group
+    writes them (all but ``params``). Written out, not read off a probe Adam: constructing
+    any ``torch.optim`` optimiser imports ``torch._dynamo`` (seconds of start-up);
+    tests/test_update_reference.py holds this to torch's own."""
+    return {
+        "lr": lr,
+        "betas": ADAM_BETAS,
+        "eps": ADAM_EPS,
+        "weight_decay": 0,
+        "amsgrad": False,
+        "maximize": False,
+        "foreach": None,
+        "capturable": False,
+        "differentiable": False,
+        "fused": True,
+        "decoupled_weight_decay": False,
+    }
 
 
 def _alias(param: torch.Tensor, flat: torch.Tensor, other: torch.Tensor) -> torch.Tensor:
