@@ -453,6 +453,19 @@ def test_bootstrap_is_deterministic_and_brackets_the_mean() -> None:
     assert low < mean < high and min(samples) <= low and high <= max(samples)
 
 
+def test_coverage_bootstraps_with_the_reports_resampling() -> None:
+    # One bootstrap (stats.py): below 4 runs the IQM drops nothing, so the report's IQM
+    # interval (numpy backend) and coverage's mean interval are one statistic over the same
+    # draws and must agree to the last bit.
+    from etgl_cli.experiments.stats import iqm_intervals, mean_intervals
+
+    for samples in ([0.31, 0.52], [0.31, 0.52, 0.44], [0.1, 0.1, 0.9]):
+        ours = mean_intervals(samples, reps=10_000)
+        assert ours == iqm_intervals(samples, reps=10_000, backend="numpy")
+        interval = ours[0]
+        assert exp.bootstrap_ci(samples) == (interval.point, interval.low, interval.high)
+
+
 # --------------------------------------------------------------------------- thesis data
 
 

@@ -60,6 +60,7 @@ from etgl_cli.experiments.options import (
 
 if TYPE_CHECKING:
     from etgl_cli.config import RunConfig
+    from etgl_cli.experiments.report import Cell
 
 # --------------------------------------------------------------------------- explorers
 
@@ -377,35 +378,16 @@ BOOTSTRAP_RESAMPLES = 10_000
 BOOTSTRAP_SEED = 0
 
 
-def bootstrap_ci(
-    samples: Any,
-    confidence: float = 0.95,
-    resamples: int = BOOTSTRAP_RESAMPLES,
-    seed: int = BOOTSTRAP_SEED,
-) -> tuple[float, float, float]:
-    """(mean, low, high): the mean and its percentile bootstrap interval.
+def bootstrap_ci(samples: Any, confidence: float = 0.95) -> tuple[float, float, float]:
+    """(mean, low, high): the mean over seeds and its 95% percentile bootstrap interval
+    (``stats.mean_intervals``: ``BOOTSTRAP_RESAMPLES`` resamples from a generator seeded
+    ``BOOTSTRAP_SEED``, so the same samples always give the same interval)."""
+    from etgl_cli.experiments.stats import mean_intervals
 
-    Each of ``resamples`` resamples draws len(samples) values with replacement (a generator
-    seeded with ``seed``, so the same samples always give the same interval); the interval is
-    the (1 - confidence) / 2 and (1 + confidence) / 2 quantiles of the resampled means. One
-    sample (or equal samples) gives a zero-width interval.
-    """
-    import numpy as np
-
-    values = np.asarray(samples, dtype=np.float64).reshape(-1)
-    if values.size == 0:
-        raise ValueError("bootstrap_ci needs at least one sample")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
-    mean = float(values.mean())
-    if values.size == 1:
-        return mean, mean, mean
-    rng = np.random.default_rng(seed)
-    picks = rng.integers(0, values.size, size=(resamples, values.size))
-    means = values[picks].mean(axis=1)
-    alpha = (1.0 - confidence) / 2.0
-    low, high = np.quantile(means, [alpha, 1.0 - alpha])
-    return mean, float(low), float(high)
+    interval = mean_intervals(
+        samples, reps=BOOTSTRAP_RESAMPLES, seed=BOOTSTRAP_SEED, confidence=confidence
+    )[0]
+    return interval.point, interval.low, interval.high
 
 
 # --------------------------------------------------------------------------- results
@@ -472,25 +454,19 @@ def trial_coverage(
     )
 
 
-@dataclass
-class Cell:
-    """One explorer x budget cell of the table: the seeds' coverage and their statistic."""
-
-    values: list[float]
-    mean: float
-    low: float
-    high: float
-
-
 def summarise(results: list[TrialCoverage]) -> dict[tuple[str, int], Cell]:
-    """Mean and 95% bootstrap CI over seeds, per (explorer, budget)."""
+    """Mean and 95% bootstrap CI over seeds, per (explorer, budget): a report ``Cell``
+    whose interval's point is the mean."""
+    from etgl_cli.experiments.report import Cell
+    from etgl_cli.experiments.stats import Interval
+
     groups: dict[tuple[str, int], list[float]] = {}
     for r in sorted(results, key=lambda r: (r.explorer, r.budget, r.seed)):
         groups.setdefault((r.explorer, r.budget), []).append(r.coverage)
     cells = {}
     for key, values in groups.items():
         mean, low, high = bootstrap_ci(values)
-        cells[key] = Cell(values, mean, low, high)
+        cells[key] = Cell(values, len(values), Interval(mean, low, high), mean)
     return cells
 
 
@@ -563,9 +539,11 @@ def threshold_text(plan: CoveragePlan, config: RunConfig) -> tuple[float, str]:
 def _cell_text(cell: Cell | None, sep: str = " ") -> str:
     if cell is None:
         return "-"
+    i = cell.interval
+    assert i is not None  # every cell of the table holds a seed's coverage
     if len(cell.values) == 1:
-        return f"{cell.mean:.2f}"
-    return f"{cell.mean:.2f}{sep}[{cell.low:.2f}, {cell.high:.2f}]"
+        return f"{i.point:.2f}"
+    return f"{i.point:.2f}{sep}[{i.low:.2f}, {i.high:.2f}]"
 
 
 def _thesis_text(value: float | None) -> str:
@@ -683,9 +661,9 @@ def plot_budgets(path: Path, ctx: ReportContext, cells: dict[tuple[str, int], Ce
         budgets = [b for b in ctx.plan.budgets if (choice.label, b) in cells]
         if not budgets:
             continue
-        stats = [cells[(choice.label, b)] for b in budgets]
+        stats = [cells[(choice.label, b)].interval for b in budgets]
         colour = colours[choice.label]
-        ax.plot(budgets, [s.mean for s in stats], "o-", color=colour, label=choice.label)
+        ax.plot(budgets, [s.point for s in stats], "o-", color=colour, label=choice.label)
         ax.fill_between(
             budgets, [s.low for s in stats], [s.high for s in stats], color=colour, alpha=0.2
         )

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import contextlib
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any, Literal
@@ -192,17 +192,59 @@ def iqm_intervals(
         assert np.allclose(found["scores"], points)
         low, high = np.asarray(intervals["scores"]).reshape(2, -1)
     else:
-        rng = np.random.default_rng(seed)
-        runs, columns = matrix.shape
-        picks = rng.integers(0, runs, size=(reps, runs, columns))
-        resampled = matrix[picks, np.arange(columns)]  # [reps, runs, columns]
-        stats = _iqm_columns(resampled)
-        alpha = (1.0 - confidence) / 2.0
-        low, high = np.percentile(stats, [100 * alpha, 100 * (1 - alpha)], axis=0)
+        low, high = _numpy_bootstrap(matrix, _iqm_columns, reps, seed, confidence)
     return [
         Interval(float(p), float(lo), float(hi))
         for p, lo, hi in zip(points, low, high, strict=True)
     ]
+
+
+def _numpy_bootstrap(
+    matrix: np.ndarray,
+    statistic: Callable[[np.ndarray], np.ndarray],
+    reps: int,
+    seed: int,
+    confidence: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The percentile interval of ``statistic`` ([..., runs, columns] -> [..., columns]) over
+    ``reps`` resamples of the runs, drawn independently per column from ``default_rng(seed)``."""
+    rng = np.random.default_rng(seed)
+    runs, columns = matrix.shape
+    picks = rng.integers(0, runs, size=(reps, runs, columns))
+    resampled = matrix[picks, np.arange(columns)]  # [reps, runs, columns]
+    stats = statistic(resampled)
+    alpha = (1.0 - confidence) / 2.0
+    low, high = np.percentile(stats, [100 * alpha, 100 * (1 - alpha)], axis=0)
+    return low, high
+
+
+def mean_intervals(
+    scores: Any,
+    *,
+    reps: int = BOOTSTRAP_REPS,
+    seed: int = BOOTSTRAP_SEED,
+    confidence: float = CONFIDENCE,
+) -> list[Interval]:
+    """The mean over runs and its percentile bootstrap CI, per column of ``scores[run,
+    column]``: the numpy backend's resampling of ``iqm_intervals`` with the mean as the
+    statistic (so the same scores and seed always give the same interval, rliable installed
+    or not). One run, or equal scores, give a zero-width interval."""
+    matrix = _as_matrix(scores)
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
+    points = matrix.mean(axis=0)
+    if matrix.shape[0] == 1:
+        return [Interval(float(p), float(p), float(p)) for p in points]
+    low, high = _numpy_bootstrap(matrix, _mean_columns, reps, seed, confidence)
+    return [
+        Interval(float(p), float(lo), float(hi))
+        for p, lo, hi in zip(points, low, high, strict=True)
+    ]
+
+
+def _mean_columns(scores: np.ndarray) -> np.ndarray:
+    """The mean of every column over axis -2 (runs): [..., runs, columns] -> [..., columns]."""
+    return scores.mean(axis=-2)
 
 
 def probability_of_improvement(x: Any, y: Any) -> float:
