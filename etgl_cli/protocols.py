@@ -28,7 +28,7 @@ generator states), so a checkpoint is the union of them.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple, Protocol, runtime_checkable
 
@@ -211,6 +211,43 @@ class CountsOtherSteps(Protocol):
     decays on those as well)."""
 
     def other_steps(self, steps: int) -> None: ...
+
+
+@runtime_checkable
+class SweepsBudget(Protocol):
+    """An explorer class that ``etgl coverage`` can run at a budget N: the explorer's own
+    settings that N stands for (the built-ins: a tree budget, a longest option)."""
+
+    @classmethod
+    def budget_settings(cls, budget: int) -> dict[str, Any]: ...
+
+
+@runtime_checkable
+class ExploresPurely(Protocol):
+    """An explorer class whose settings can make every one of its decisions explore, for
+    ``etgl coverage --pure`` (the built-ins: epsilon = 1 throughout). An explorer without them
+    acts as its settings say (every action of ``--pure`` is the explorer's anyway)."""
+
+    @classmethod
+    def pure_settings(cls) -> dict[str, Any]: ...
+
+
+@runtime_checkable
+class ScalesWithFrames(Protocol):
+    """An explorer class with settings tied to the training length: ``--quick`` asks it for
+    their values in a run ``shorter_by`` (thesis frames / frames) times shorter, given the
+    explorer's settings for the thesis's length."""
+
+    @classmethod
+    def rescaled_settings(cls, options: Mapping[str, Any], shorter_by: float) -> dict[str, Any]: ...
+
+
+@runtime_checkable
+class ShowsProgress(Protocol):
+    """An explorer whose stats the live progress line of ``etgl train`` shows: stats key ->
+    the short label shown before its value (e.g. ``{"epsilon": "eps"}``)."""
+
+    progress_columns: Mapping[str, str]
 
 
 # --------------------------------------------------------------------------- replay

@@ -26,7 +26,6 @@ from etgl_cli.experiments import report as rep
 from etgl_cli.experiments import runs as runs_
 from etgl_cli.experiments import stats
 from etgl_cli.experiments.plan import registered_studies
-from etgl_cli.experiments.quick import scaled_decay
 from etgl_cli.trial import load_run_config
 
 HAS_RLIABLE = stats.default_backend() == "rliable"
@@ -163,11 +162,14 @@ def test_quick_protocol_rescales_what_is_tied_to_the_frame_budget() -> None:
     # Untouched: learning, the tree budget, epsilon's floor.
     assert etgl.schedule.updates_per_episode == 10 and etgl.explorer["budget"] == 20
     assert etgl.explorer["floor"] == 0.01
-    # Epsilon after half the decisions is the thesis's after half of its decisions.
+    # Epsilon after half the decisions is the thesis's after half of its decisions (the
+    # explorer declares how its decay scales: protocols.ScalesWithFrames).
+    from etgl_plugins.explorers.ez_greedy import EpsilonZGreedy
+
     thesis_decisions, quick_decisions = 6_000_000, 300_000
-    assert scaled_decay(0.9999988, 300_000) ** (quick_decisions / 2) == pytest.approx(
-        0.9999988 ** (thesis_decisions / 2)
-    )
+    decay = EpsilonZGreedy.rescaled_settings({"decay": 0.9999988}, 20.0)["decay"]
+    assert decay == etgl.explorer["decay"] == ez.explorer["decay"]
+    assert decay ** (quick_decisions / 2) == pytest.approx(0.9999988 ** (thesis_decisions / 2))
 
 
 def test_quick_warmup_has_a_floor_and_set_has_the_last_word() -> None:

@@ -5,10 +5,11 @@ The thesis trains every agent 6M frames, 10 seeds, evaluating every 1e5 frames (
 ``--frames`` / ``--seeds`` say otherwise, and rescales what is tied to the frame budget F so
 that a quick run goes through the same stages at the same share of its training:
 
-- epsilon decay (explorers whose config has ``decay``, applied once per decision: epsilon_t-
-  and epsilon_z-greedy): ``decay_quick = decay ** (6e6 / F)``, so epsilon after a share p of
-  the run, ``decay ** (p * decisions)``, is the thesis's epsilon after the same share p (the
-  decisions per frame being the same);
+- the explorer's settings tied to the training length, as the explorer declares them
+  (``protocols.ScalesWithFrames``: ``rescaled_settings(options, 6e6 / F)``); the built-in
+  epsilon_t- and epsilon_z-greedy rescale their per-decision epsilon decay,
+  ``decay_quick = decay ** (6e6 / F)``, so epsilon after a share p of the run is the thesis's
+  epsilon after the same share p (the decisions per frame being the same);
 - warm-up: ``warmup * F / 6e6`` (200k -> 10k at 300k frames), at least
   ``min(QUICK_WARMUP_FLOOR, F // 10)`` so a few dozen episodes are stored before the first
   update even on a tiny budget;
@@ -63,11 +64,6 @@ def scaled_capacity(capacity: int, frames: int, batch_size: int) -> int:
     return max(round(capacity * frames / THESIS_FRAMES), floor, batch_size)
 
 
-def scaled_decay(decay: float, frames: int) -> float:
-    """A per-decision epsilon decay at ``frames``: ``decay ** (6e6 / frames)``."""
-    return float(decay ** (THESIS_FRAMES / frames))
-
-
 def quick_settings(config: RunConfig, frames: int, fixed: set[str]) -> dict[str, Any]:
     """The settings ``--quick`` changes in ``config`` (a thesis-protocol config), as nested
     data for ``config.resolve``; dotted keys in ``fixed`` (given with ``--set``) are left out.
@@ -80,9 +76,14 @@ def quick_settings(config: RunConfig, frames: int, fixed: set[str]) -> dict[str,
         section, key = dotted.split(".")
         out.setdefault(section, {})[key] = value
 
-    decay = config.explorer.get("decay")
-    if isinstance(decay, float) and not isinstance(decay, bool):
-        put("explorer.decay", scaled_decay(decay, frames))
+    from etgl_cli import registry
+    from etgl_cli.protocols import ScalesWithFrames
+
+    explorer = registry.get("explorers", str(config.explorer["name"])).obj
+    if isinstance(explorer, ScalesWithFrames):
+        rescaled = explorer.rescaled_settings(config.explorer, THESIS_FRAMES / frames)
+        for key, value in rescaled.items():
+            put(f"explorer.{key}", value)
     put("schedule.warmup", scaled_warmup(config.schedule.warmup, frames))
     put("schedule.eval_every", max(1, frames // QUICK_EVALUATIONS))
     for key, value in config.buffer.items():

@@ -147,6 +147,11 @@ class EpsilonTGreedy(OptionExplorer):
 
     Config = ETGreedyConfig
 
+    @classmethod
+    def budget_settings(cls, budget: int) -> dict[str, Any]:
+        """``etgl coverage``'s budget N: the tree budget, ``budget`` nodes per search."""
+        return {"budget": budget}
+
     def __init__(self, config: ETGreedyConfig, ctx: BuildContext) -> None:
         super().__init__(config, ctx)
         env_name = getattr(ctx, "env_name", "this environment")

@@ -28,7 +28,7 @@ it shares with epsilon_t-greedy.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from pydantic import Field
@@ -61,6 +61,11 @@ class EpsilonZGreedy(OpenLoopExplorer):
     """epsilon_z-greedy (Dabney et al. 2021): a random action repeated n ~ z times, else greedy."""
 
     Config = EZGreedyConfig
+
+    @classmethod
+    def budget_settings(cls, budget: int) -> dict[str, Any]:
+        """``etgl coverage``'s budget N: the longest option, ``budget``."""
+        return {"budget": budget}
 
     def __init__(self, config: EZGreedyConfig, ctx: BuildContext) -> None:
         super().__init__(config, ctx)

@@ -5,7 +5,8 @@ real-time tree grown action by action)."""
 from __future__ import annotations
 
 from collections import deque
-from typing import TYPE_CHECKING, Any, Literal
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
@@ -70,6 +71,20 @@ class OptionExplorer:
     begins one (and returns its first action), else the greedy action. Subclasses implement
     those two; ``OpenLoopExplorer`` does it for options that are action sequences.
     """
+
+    progress_columns: ClassVar[dict[str, str]] = {"epsilon": "eps"}  # etgl train's live line
+
+    @classmethod
+    def pure_settings(cls) -> dict[str, Any]:
+        """Every decision explores (``etgl coverage --pure``): epsilon = 1 throughout."""
+        return {"epsilon": 1.0, "decay": 1.0, "floor": 1.0}
+
+    @classmethod
+    def rescaled_settings(cls, options: Mapping[str, Any], shorter_by: float) -> dict[str, Any]:
+        """The decay in a run ``shorter_by`` times shorter (``--quick``): ``decay **
+        shorter_by``, so epsilon after a share p of the run, ``decay ** (p * decisions)``, is
+        the thesis's after the same share (the decisions per frame being the same)."""
+        return {"decay": float(options["decay"] ** shorter_by)}
 
     def __init__(self, config: ScheduleFields, ctx: BuildContext) -> None:
         self.epsilon = float(config.epsilon)
