@@ -360,10 +360,18 @@ def plan_of(**overrides) -> exp.CoveragePlan:
     return exp.CoveragePlan(**values)
 
 
+def config_of(plan: exp.CoveragePlan, label: str, budget: int, seed: int, sets=()):
+    """One trial's config, as the plan path (``plan.trial_config``) makes it."""
+    from etgl_cli.experiments import plan as planning
+
+    set_data = planning.parse_sets(list(sets), "coverage", plan.owned_keys())
+    arm = next(a for a in plan.arms() if a.labels == {"explorer": label, "budget": budget})
+    return planning.trial_config(plan, arm, seed, set_data)
+
+
 def test_trial_configs_set_the_budget_and_the_pure_protocol() -> None:
     plan = plan_of()
-    by_label = {c.label: c for c in plan.explorers}
-    model = exp.trial_config(plan, by_label["et-greedy:env"], 20, 2, {})
+    model = config_of(plan, "et-greedy:env", 20, 2)
     assert model.preset == "etgl-model" and model.seed == 2
     assert model.explorer["name"] == "et-greedy" and model.explorer["model"] == "env"
     assert model.explorer["budget"] == 20
@@ -379,12 +387,12 @@ def test_trial_configs_set_the_budget_and_the_pure_protocol() -> None:
     assert schedule.eval_every == 300 and schedule.eval_episodes == 1
     # nothing reads the buffer: it keeps a few episodes, not 5e5 transitions
     assert model.buffer["beta_capacity"] == model.buffer["e_capacity"] == 5_000
-    mine = exp.trial_config(plan, by_label["et-greedy:env"], 20, 2, {"buffer": {"e_capacity": 700}})
+    mine = config_of(plan, "et-greedy:env", 20, 2, ["buffer.e_capacity=700"])
     assert mine.buffer["e_capacity"] == 700 and mine.buffer["beta_capacity"] == 5_000
-    buffer = exp.trial_config(plan, by_label["et-greedy:buffer"], 5, 0, {})
+    buffer = config_of(plan, "et-greedy:buffer", 5, 0)
     assert buffer.preset == "etgl-buffer" and buffer.explorer["model"] == "buffer"
     assert buffer.explorer["budget"] == 5
-    ez = exp.trial_config(plan, by_label["ez-greedy"], 5, 0, {})
+    ez = config_of(plan, "ez-greedy", 5, 0)
     # the ETGL agent of etgl-model with epsilon_z-greedy: same buffer, returns and updates
     assert ez.preset == "etgl-model" and ez.explorer["name"] == "ez-greedy"
     assert ez.explorer["budget"] == 5 and ez.explorer["epsilon"] == 1.0
@@ -392,9 +400,8 @@ def test_trial_configs_set_the_budget_and_the_pure_protocol() -> None:
 
 
 def test_thesis_protocol_keeps_the_presets_learning_schedule() -> None:
-    plan = plan_of(pure=False, frames=1_000_000)
-    choice = plan.explorers[0]
-    config = exp.trial_config(plan, choice, 30, 0, exp.parse_sets(["coverage.threshold=7"], False))
+    plan = plan_of(pure=False, frames=1_000_000, budgets=[30])
+    config = config_of(plan, "et-greedy:env", 30, 0, ["coverage.threshold=7"])
     preset = cfg.resolve(file_data={"preset": "etgl-model"})
     assert config.explorer["budget"] == 30
     assert config.explorer["decay"] == preset.explorer["decay"]
@@ -409,20 +416,139 @@ def test_thesis_protocol_keeps_the_presets_learning_schedule() -> None:
     [("explorer.budget=3", "--budget"), ("seed=3", "--seeds"), ("schedule.frames=9", "--frames")],
 )
 def test_set_may_not_change_what_the_command_sets(item, flag) -> None:
+    from etgl_cli.experiments.plan import parse_sets
+
+    def parsed(items: list[str], pure: bool):
+        return parse_sets(items, "coverage", plan_of(pure=pure).owned_keys())
+
     with pytest.raises(UserError, match=flag):
-        exp.parse_sets([item], pure=False)
+        parsed([item], pure=False)
     with pytest.raises(UserError, match="--pure"):
-        exp.parse_sets(["explorer.decay=0.5"], pure=True)
-    assert exp.parse_sets(["explorer.decay=0.5"], pure=False) == {"explorer": {"decay": 0.5}}
+        parsed(["explorer.decay=0.5"], pure=True)
+    assert parsed(["explorer.decay=0.5"], pure=False) == {"explorer": {"decay": 0.5}}
 
 
 def test_trial_ids_are_readable_and_filesystem_safe() -> None:
-    choice = installed().explorers["et-greedy:env"]
-    assert exp.coverage_trial_id(choice, 5, 0) == "et-greedy-env_N05_s0"
-    assert (
-        exp.coverage_trial_id(installed().explorers["ez-greedy"], 50, 2, width=3)
-        == "ez-greedy_N050_s2"
+    from etgl_cli.experiments.sweep import trial_id
+
+    ids = [trial_id(*arm.id_parts, "s0") for arm in plan_of().arms()]
+    assert ids[:2] == ["et-greedy-env_N05_s0", "et-greedy-env_N20_s0"]
+    wide = plan_of(budgets=[5, 50, 100]).arms()
+    assert trial_id(*wide[-1].id_parts, "s2") == "ez-greedy_N100_s2"
+    assert trial_id(*wide[0].id_parts, "s2") == "et-greedy-env_N005_s2"
+
+
+def reference_trials(
+    env: str,
+    budgets: list[int],
+    labels: list[str],
+    frames: int,
+    seeds: int,
+    pure: bool,
+    scale: bool,
+    sets: list[str],
+) -> list:
+    """The trials of the built-in catalogue as etgl coverage planned them before its plan
+    went through plan.py (its own trial_config, written out): the column's preset and
+    explorer, then --set, then the command's flags (the budget, --pure's epsilon = 1 and no
+    update, evaluation every frames / 10), and --pure's small buffers unless --set sized one."""
+    from etgl_cli.experiments.sweep import TrialSpec, trial_id
+
+    set_data = cfg.parse_set(sets)
+    user_schedule, user_buffer = set_data.get("schedule", {}), set_data.get("buffer", {})
+    width = len(str(max(budgets)))
+    trials = []
+    for label in labels:
+        choice = installed().explorers[label]
+        base = {"preset": choice.preset}
+        if choice.explorer is not None:
+            base["explorer"] = {"name": choice.explorer}
+        for budget, seed in ((b, s) for b in budgets for s in range(seeds)):
+            explorer, schedule = {"budget": budget}, {"frames": frames}
+            if "eval_every" not in user_schedule:
+                schedule["eval_every"] = max(1, frames // 10)
+            if pure:
+                explorer |= {"epsilon": 1.0, "decay": 1.0, "floor": 1.0}
+                schedule |= {"warmup": frames, "updates_per_episode": 0, "update_every": None}
+                schedule["warmup_acting"] = "explorer"
+                if "eval_episodes" not in user_schedule:
+                    schedule["eval_episodes"] = 1
+            flags = {"env": {"name": env}, "seed": seed, "explorer": explorer}
+            flags["schedule"] = schedule
+            if scale:
+                flags["coverage"] = {"scale_threshold": True}
+            config = cfg.resolve(file_data=base, set_data=set_data, flag_data=flags)
+            small = {
+                k: exp.PURE_BUFFER_CAPACITY
+                for k, v in config.buffer.items()
+                if (k == "capacity" or k.endswith("_capacity"))
+                and isinstance(v, int)
+                and k not in user_buffer
+            }
+            if pure and small:
+                flags["buffer"] = small
+                config = cfg.resolve(file_data=base, set_data=set_data, flag_data=flags)
+            ident = trial_id(label, f"N{budget:0{width}d}", f"s{seed}")
+            trials.append(
+                TrialSpec(ident, config, {"explorer": label, "budget": budget, "seed": seed})
+            )
+    return trials
+
+
+@pytest.mark.parametrize(
+    ("env", "budgets", "labels", "frames", "seeds", "pure", "scale", "sets"),
+    [
+        (
+            "wallmaze",
+            [5, 20],
+            ["et-greedy:env", "et-greedy:buffer", "ez-greedy"],
+            3000,
+            2,
+            True,
+            False,
+            [],
+        ),
+        (
+            "umaze",
+            [5, 10, 50],
+            ["ez-greedy", "et-greedy:env"],
+            1_000_000,
+            1,
+            False,
+            True,
+            ["coverage.threshold=7"],
+        ),
+        (
+            "wallmaze",
+            [7, 100],
+            ["et-greedy:realtime", "ez-greedy"],
+            5000,
+            1,
+            True,
+            False,
+            ["buffer.e_capacity=700", "schedule.eval_episodes=3", "schedule.eval_every=1000"],
+        ),
+    ],
+)
+def test_the_plan_path_makes_the_trials_coverage_always_made(
+    env, budgets, labels, frames, seeds, pure, scale, sets
+) -> None:
+    # Coverage plans through plan.py with the explorers' own declarations; for the built-in
+    # catalogue its trials (ids, labels, configs, their order, so the sweep folder's hash)
+    # are the ones its own planner made.
+    from etgl_cli.experiments.plan import build_trials
+    from etgl_cli.experiments.sweep import default_sweep_dir
+
+    plan = exp.CoveragePlan(
+        env, budgets, exp.parse_explorers(",".join(labels)), frames, seeds, pure, scale, sets
     )
+    made = build_trials(plan)
+    expected = reference_trials(env, budgets, labels, frames, seeds, pure, scale, sets)
+    assert [(t.id, t.labels) for t in made] == [(t.id, t.labels) for t in expected]
+    for ours, theirs in zip(made, expected, strict=True):
+        assert ours.config.model_dump(mode="json") == theirs.config.model_dump(mode="json")
+    name = f"coverage-{env}"
+    assert default_sweep_dir(name, made) == default_sweep_dir(name, expected)
 
 
 # --------------------------------------------------------------------------- bootstrap
@@ -494,7 +620,7 @@ def test_trial_coverage_reads_a_run_folder(tmp_path: Path) -> None:
         "frames,eval_success,coverage\n1000,0.0,0.0\n2000,0.0,0.0909\n2003,0.0,0.0909\n"
     )
     plan = plan_of(frames=2000, scale_threshold=True)
-    config = exp.trial_config(plan, plan.explorers[0], 5, 1, {})
+    config = config_of(plan, "et-greedy:env", 5, 1)
     labels = {"explorer": "et-greedy:env", "budget": 5, "seed": 1}
     found = exp.trial_coverage("wallmaze", FREE, labels, config, tmp_path, {"frames": 2003})
     # K = 1000 x 2000 / 1e6 = 2 visits: (0, 0) and (1, 1) pass, of 11 free cells
@@ -556,24 +682,31 @@ def invoke(args: list[str]):
     return CliRunner().invoke(app, args)
 
 
+# coverage.csv of the end-to-end run below as etgl coverage wrote it before its plan went
+# through plan.py (so every trial's config, seed and numbers are the same since).
+PINNED_CSV = """env,explorer,budget,seed,frames,K,coverage
+wallmaze,et-greedy:buffer,5,0,3000,3,0.042500
+wallmaze,et-greedy:buffer,10,0,3000,3,0.057500
+wallmaze,et-greedy:env,5,0,3000,3,0.710000
+wallmaze,et-greedy:env,10,0,3000,3,0.792500
+wallmaze,ez-greedy,5,0,3000,3,0.460000
+wallmaze,ez-greedy,10,0,3000,3,0.360000
+"""
+
+
 def test_etgl_coverage_pure_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "cov"
     args = ["coverage", "--env", "wallmaze", "--budget", "5,10", "--pure", "--frames", "3000"]
-    args += ["--seeds", "1", "--workers", "1", "--out", str(out)]
+    args += ["--seeds", "1", "--scale-threshold", "--workers", "1", "--out", str(out)]
     result = invoke(args)
     assert result.exit_code == 0, result.output
+    assert (out / "coverage.csv").read_text() == PINNED_CSV  # (newlines read as \n)
     with open(out / "coverage.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
     assert tuple(rows[0]) == exp.CSV_COLUMNS
-    assert sorted((r["explorer"], r["budget"]) for r in rows) == sorted(
-        (e, b) for e in ("et-greedy:env", "et-greedy:buffer", "ez-greedy") for b in ("5", "10")
-    )
     for row in rows:
-        assert row["env"] == "wallmaze" and row["seed"] == "0" and row["K"] == "1000"
+        assert row["env"] == "wallmaze" and row["seed"] == "0" and row["K"] == "3"
         assert int(row["frames"]) >= 3000
-        # 3000 frames over 400 cells never reach K = 1000 visits in one cell ... except near
-        # the start, where et-greedy's short options pile up; coverage stays a fraction
-        assert 0.0 <= float(row["coverage"]) <= 1.0
         trial = out / "trials" / f"{row['explorer'].replace(':', '-')}_N{int(row['budget']):02d}_s0"
         visits = np.load(trial / "visits.npy")
         assert visits.shape == (20, 20) and visits.sum() == int(row["frames"])

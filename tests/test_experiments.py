@@ -140,6 +140,11 @@ def test_improvement_interval_of_separated_methods_is_certain(backend) -> None:
 # --------------------------------------------------------------------------- quick protocol
 
 
+def arm(method: cmp.Method) -> cmp.Arm:
+    """A compare plan's arm of ``method`` (its trials: <name>_s<seed>)."""
+    return cmp.Arm(method, (method.name,), {"method": method.name})
+
+
 def plan_of(methods: str = "etgl-model", env: str = "wallmaze", **kw) -> cmp.ExperimentPlan:
     args = {"kind": "compare", "env": env, "seeds": 2, "frames": 300_000, "quick": True} | kw
     return cmp.ExperimentPlan(methods=cmp.parse_methods(methods, {}), **args)
@@ -147,7 +152,7 @@ def plan_of(methods: str = "etgl-model", env: str = "wallmaze", **kw) -> cmp.Exp
 
 def test_quick_protocol_rescales_what_is_tied_to_the_frame_budget() -> None:
     plan = plan_of("etgl-model,ddpg-ez,ddpg")
-    etgl, ez, ddpg = (cmp.trial_config(plan, m, 0, {}) for m in plan.methods)
+    etgl, ez, ddpg = (cmp.trial_config(plan, arm(m), 0, {}) for m in plan.methods)
     assert etgl.explorer["decay"] == pytest.approx(0.9999988**20)  # 6M / 300k = 20
     assert ez.explorer["decay"] == pytest.approx(0.9999988**20)
     assert etgl.schedule.warmup == 5_000  # 20k x 300k / 6M = 1k -> the 5k floor
@@ -175,9 +180,9 @@ def test_quick_protocol_rescales_what_is_tied_to_the_frame_budget() -> None:
 def test_quick_warmup_has_a_floor_and_set_has_the_last_word() -> None:
     plan = plan_of(frames=3_000)
     method = plan.methods[0]
-    assert cmp.trial_config(plan, method, 0, {}).schedule.warmup == 300  # floor: frames / 10
+    assert cmp.trial_config(plan, arm(method), 0, {}).schedule.warmup == 300  # floor: frames / 10
     sets = cmp.parse_sets(["schedule.warmup=123", "explorer.decay=0.9"], "compare")
-    config = cmp.trial_config(plan, method, 0, sets)
+    config = cmp.trial_config(plan, arm(method), 0, sets)
     assert config.schedule.warmup == 123 and config.explorer["decay"] == 0.9
     assert config.schedule.eval_every == 100  # still rescaled
 
@@ -185,7 +190,7 @@ def test_quick_warmup_has_a_floor_and_set_has_the_last_word() -> None:
 def test_set_may_switch_a_strategy_and_set_env_options_but_not_the_commands_keys() -> None:
     plan = plan_of()
     sets = cmp.parse_sets(["explorer=ez-greedy"], "compare")
-    config = cmp.trial_config(plan, plan.methods[0], 0, sets)
+    config = cmp.trial_config(plan, arm(plan.methods[0]), 0, sets)
     assert config.explorer["name"] == "ez-greedy"
     assert config.explorer["decay"] == pytest.approx(0.9999988**20)  # still rescaled
     assert cmp.parse_sets(["env.max_steps=50"], "compare") == {"env": {"max_steps": 50}}
@@ -198,7 +203,7 @@ def test_thesis_protocol_is_the_default() -> None:
     assert cmp.resolve_counts(False, None, None) == (10, 6_000_000)
     assert cmp.resolve_counts(True, None, None) == (3, 300_000)
     plan = plan_of(quick=False, frames=6_000_000)
-    config = cmp.trial_config(plan, plan.methods[0], 3, {})
+    config = cmp.trial_config(plan, arm(plan.methods[0]), 3, {})
     assert config.schedule.eval_every == 100_000 and config.schedule.warmup == 20_000
     assert config.explorer["decay"] == 0.9999988 and config.seed == 3
     assert not config.coverage.scale_threshold
@@ -210,7 +215,7 @@ def test_thesis_protocol_is_the_default() -> None:
 def test_components_study_is_ddpg_plus_one_and_etgl_minus_one() -> None:
     methods = registered_studies()["components"].methods
     plan = cmp.ExperimentPlan("ablate", "umaze", methods, 1, 6_000_000, False, study="components")
-    got = {m.name: cmp.trial_config(plan, m, 0, {}) for m in methods}
+    got = {m.name: cmp.trial_config(plan, arm(m), 0, {}) for m in methods}
     names = {
         n: (c.explorer["name"], c.explorer.get("model"), c.buffer["name"], c.returns["name"])
         for n, c in got.items()
@@ -240,7 +245,7 @@ def test_returns_and_retention_studies() -> None:
     returns = {m.name: m for m in registered_studies()["returns"].methods}
     retention = {m.name: m for m in registered_studies()["retention"].methods}
     plan = cmp.ExperimentPlan("ablate", "wallmaze", [], 1, 6_000_000, False)
-    avg8 = cmp.trial_config(plan, returns["etgl-avg-8"], 0, {})
+    avg8 = cmp.trial_config(plan, arm(returns["etgl-avg-8"]), 0, {})
     assert avg8.returns == {"name": "avg-n", "n": 8}
     assert avg8.explorer["name"] == "et-greedy" and avg8.buffer["name"] == "gdrb"
     for name, retention_name in (
@@ -248,7 +253,7 @@ def test_returns_and_retention_studies() -> None:
         ("etgl-beta-reservoir", "reservoir"),
         ("etgl-beta-random", "random"),
     ):
-        config = cmp.trial_config(plan, retention[name], 0, {})
+        config = cmp.trial_config(plan, arm(retention[name]), 0, {})
         assert config.buffer["beta_retention"] == retention_name
 
 
@@ -262,9 +267,9 @@ def test_a_variants_file_gives_methods_for_compare(tmp_path: Path) -> None:
     methods = cmp.parse_methods("her-longest,ddpg,etgl-n40,ddpg+gdrb", variants)
     assert [m.name for m in methods] == ["her-longest", "ddpg", "etgl-n40", "ddpg+gdrb"]
     plan = plan_of("ddpg", quick=False, frames=6_000_000)
-    n40 = cmp.trial_config(plan, variants["etgl-n40"], 0, {})
+    n40 = cmp.trial_config(plan, arm(variants["etgl-n40"]), 0, {})
     assert n40.explorer["budget"] == 40 and n40.preset == "etgl-model"
-    her = cmp.trial_config(plan, variants["her-longest"], 0, {})
+    her = cmp.trial_config(plan, arm(variants["her-longest"]), 0, {})
     assert her.relabel["name"] == "her" and her.returns["name"] == "longest"
     assert variants["etgl-n40"].changes() == "explorer.budget=40"
 

@@ -40,7 +40,7 @@ import re
 import shlex
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar
 
 import typer
 
@@ -59,8 +59,12 @@ from etgl_cli.experiments.options import (
 )
 
 if TYPE_CHECKING:
+    from rich.console import Console
+
     from etgl_cli.config import RunConfig
+    from etgl_cli.experiments.plan import Arm, Method
     from etgl_cli.experiments.report import Cell
+    from etgl_cli.experiments.sweep import SweepResult, TrialSpec
 
 # --------------------------------------------------------------------------- explorers
 
@@ -185,29 +189,70 @@ def parse_explorers(text: str) -> list[ExplorerChoice]:
 
 # --------------------------------------------------------------------------- the plan
 
-# Settings the command decides from its own flags; ``--set`` may not change them.
+# Settings the command decides from its own flags; ``--set`` may not change them (with the
+# explorers' own keys for the budget and --pure, as they declare them).
 OWNED_KEYS = {
     "preset": "--explorers",
     "seed": "--seeds",
     "env.name": "--env",
     "explorer.name": "--explorers",
-    "explorer.budget": "--budget",
     "schedule.frames": "--frames",
 }
-PURE_OWNED_KEYS = {
-    "explorer.epsilon": "--pure",
-    "explorer.decay": "--pure",
-    "explorer.floor": "--pure",
-    "schedule.warmup": "--pure",
-    "schedule.updates_per_episode": "--pure",
-    "schedule.update_every": "--pure",
-    "schedule.warmup_acting": "--pure",
-}
+
+
+def pure_schedule(frames: int) -> dict[str, Any]:
+    """--pure's schedule: no update, the explorer acting from the first frame."""
+    return {
+        "warmup": frames,
+        "updates_per_episode": 0,
+        "update_every": None,
+        "warmup_acting": "explorer",
+    }
+
+
+def explorer_class(config: RunConfig) -> Any:
+    """The class of ``config``'s explorer (what it declares for a study: ``protocols``)."""
+    from etgl_cli import registry
+
+    return registry.get("explorers", str(config.explorer["name"])).obj
+
+
+def budget_settings(config: RunConfig, budget: int) -> dict[str, Any]:
+    """The explorer's settings for budget N (``SweepsBudget``); one without any: UserError."""
+    from etgl_cli.protocols import SweepsBudget
+
+    explorer = explorer_class(config)
+    if not isinstance(explorer, SweepsBudget):
+        raise UserError(
+            f"Explorer '{config.explorer['name']}' declares no budget N (a budget_settings "
+            "class method, etgl_cli.protocols.SweepsBudget), so etgl coverage cannot sweep "
+            "it; give an explorer that declares one, or declare it in the plugin."
+        )
+    return dict(explorer.budget_settings(budget))
+
+
+def pure_settings(config: RunConfig) -> dict[str, Any]:
+    """The explorer's settings that make it explore at every decision (``ExploresPurely``)."""
+    from etgl_cli.protocols import ExploresPurely
+
+    explorer = explorer_class(config)
+    return dict(explorer.pure_settings()) if isinstance(explorer, ExploresPurely) else {}
+
+
+def choice_method(choice: ExplorerChoice) -> Method:
+    """A catalogue's column as a plan's method: its preset, its explorer switched in."""
+    from etgl_cli.experiments.plan import Method
+
+    data: dict[str, Any] = {"preset": choice.preset}
+    if choice.explorer is not None:
+        data["explorer"] = {"name": choice.explorer}
+    return Method(choice.label, data, choice.description, "etgl coverage")
 
 
 @dataclass(frozen=True)
 class CoveragePlan:
-    """What ``etgl coverage`` was asked for (also what its outputs say they were made from)."""
+    """What ``etgl coverage`` was asked for (also what its outputs say they were made from):
+    a ``plan.TrialPlan`` whose arms are explorer x budget N."""
 
     env: str
     budgets: list[int]
@@ -217,104 +262,118 @@ class CoveragePlan:
     pure: bool
     scale_threshold: bool
     sets: list[str] = field(default_factory=list)
+    kind: ClassVar[str] = "coverage"
+    method_label: ClassVar[str] = "explorer"
 
     @property
     def protocol(self) -> str:
         return "pure" if self.pure else "thesis"
 
-    def command(self) -> str:
+    def command(self) -> list[str]:
         """The command line that makes this plan (written into every table and figure)."""
-        args = [
-            "etgl",
-            "coverage",
-            "--env",
-            self.env,
-            "--budget",
-            ",".join(map(str, self.budgets)),
-            "--explorers",
-            ",".join(c.label for c in self.explorers),
-            "--frames",
-            str(self.frames),
-            "--seeds",
-            str(self.seeds),
-        ]
+        args = ["etgl", "coverage", "--env", self.env, "--budget"]
+        args += [",".join(map(str, self.budgets)), "--explorers"]
+        args += [",".join(c.label for c in self.explorers), "--frames", str(self.frames)]
+        args += ["--seeds", str(self.seeds)]
         if self.pure:
             args.append("--pure")
         if self.scale_threshold:
             args.append("--scale-threshold")
         for item in self.sets:
             args += ["--set", item]
-        return shlex.join(args)
+        return args
 
+    def folder_name(self) -> str:
+        return f"coverage-{self.env}"
 
-def coverage_trial_id(choice: ExplorerChoice, budget: int, seed: int, width: int = 2) -> str:
-    """Readable and filesystem-safe (the sweep's ``trial_id``): ``et-greedy-env_N05_s0``."""
-    from etgl_cli.experiments.sweep import trial_id
+    def owned_keys(self) -> dict[str, str]:
+        from etgl_cli import config as cfg
 
-    return trial_id(choice.label, f"N{budget:0{width}d}", f"s{seed}")
+        owned = dict(OWNED_KEYS)
+        for choice in self.explorers:
+            data = choice_method(choice).data
+            config = cfg.resolve(file_data=data, flag_data={"env": {"name": self.env}})
+            owned |= {f"explorer.{k}": "--budget" for k in budget_settings(config, 1)}
+            if self.pure:
+                owned |= {f"explorer.{k}": "--pure" for k in pure_settings(config)}
+        if self.pure:
+            owned |= {f"schedule.{k}": "--pure" for k in pure_schedule(self.frames)}
+        return owned
 
+    def arms(self) -> list[Arm]:
+        """Explorer x budget, each budget as wide as the largest (``et-greedy-env_N05``)."""
+        from etgl_cli.experiments.plan import Arm
 
-def trial_config(
-    plan: CoveragePlan, choice: ExplorerChoice, budget: int, seed: int, set_data: dict[str, Any]
-) -> RunConfig:
-    """The run config of one trial: the explorer's preset, then ``--set``, then the plan."""
-    from etgl_cli import config as cfg
+        width = len(str(max(self.budgets)))
+        return [
+            Arm(method, (c.label, f"N{b:0{width}d}"), {"explorer": c.label, "budget": b}, b)
+            for c, method in ((c, choice_method(c)) for c in self.explorers)
+            for b in self.budgets
+        ]
 
-    base: dict[str, Any] = {"preset": choice.preset}
-    if choice.explorer is not None:
-        base["explorer"] = {"name": choice.explorer}
-    user_schedule = set_data.get("schedule", {})
-    explorer: dict[str, Any] = {"budget": budget}
-    schedule: dict[str, Any] = {"frames": plan.frames}
-    if "eval_every" not in user_schedule:
-        schedule["eval_every"] = max(1, plan.frames // 10)
-    if plan.pure:
-        explorer.update(epsilon=1.0, decay=1.0, floor=1.0)
-        schedule.update(
-            warmup=plan.frames, updates_per_episode=0, update_every=None, warmup_acting="explorer"
-        )
-        if "eval_episodes" not in user_schedule:
+    def flags(self, seed: int) -> dict[str, Any]:
+        flags: dict[str, Any] = {"env": {"name": self.env}, "seed": seed}
+        flags["schedule"] = {"frames": self.frames}
+        if self.scale_threshold:
+            flags["coverage"] = {"scale_threshold": True}
+        return flags
+
+    def settings(self, arm: Arm, config: RunConfig, fixed: set[str]) -> dict[str, Any]:
+        """The budget N, evaluation every frames / 10; with ``--pure``, the explorer's pure
+        settings, no update, one evaluation episode and small replay capacities (nothing
+        reads the buffer: a few episodes, not 5e5 transitions; a 1M-frame checkpoint of
+        72 MB -> about 1 MB). ``--set`` keeps what it gives."""
+        explorer = budget_settings(config, int(arm.point))
+        schedule: dict[str, Any] = {}
+        if "schedule.eval_every" not in fixed:
+            schedule["eval_every"] = max(1, self.frames // 10)
+        out: dict[str, Any] = {"explorer": explorer, "schedule": schedule}
+        if not self.pure:
+            return out
+        explorer.update(pure_settings(config))
+        schedule.update(pure_schedule(self.frames))
+        if "schedule.eval_episodes" not in fixed:
             schedule["eval_episodes"] = 1
-    flags: dict[str, Any] = {
-        "env": {"name": plan.env},
-        "seed": seed,
-        "explorer": explorer,
-        "schedule": schedule,
-    }
-    if plan.scale_threshold:
-        flags["coverage"] = {"scale_threshold": True}
-    config = cfg.resolve(file_data=base, set_data=set_data, flag_data=flags)
-    if not plan.pure:
-        return config
-    # No update ever reads the buffer: hold a few episodes, not 5e5 transitions (a 1M-frame
-    # checkpoint of 72 MB -> about 1 MB), unless --set chose a capacity.
-    user_buffer = set_data.get("buffer", {})
-    small = {
-        key: PURE_BUFFER_CAPACITY
-        for key, value in config.buffer.items()
-        if (key == "capacity" or key.endswith("_capacity"))
-        and isinstance(value, int)
-        and key not in user_buffer
-    }
-    if not small:
-        return config
-    flags["buffer"] = small
-    return cfg.resolve(file_data=base, set_data=set_data, flag_data=flags)
+        small = {
+            key: PURE_BUFFER_CAPACITY
+            for key, value in config.buffer.items()
+            if (key == "capacity" or key.endswith("_capacity"))
+            and isinstance(value, int)
+            and f"buffer.{key}" not in fixed
+        }
+        if small:
+            out["buffer"] = small
+        return out
 
+    def trial_labels(self, arm: Arm, seed: int) -> dict[str, Any]:
+        return {**arm.labels, "seed": seed}
 
-def parse_sets(sets: list[str], pure: bool) -> dict[str, Any]:
-    """``--set`` items as data, refusing the keys the command sets from its own flags."""
-    from etgl_cli import config as cfg
+    def check(self, config: RunConfig) -> None:
+        env, _ = check_env(config)
+        env.close()
 
-    data = cfg.parse_set(sets)
-    owned = {**OWNED_KEYS, **(PURE_OWNED_KEYS if pure else {})}
-    for key in cfg.flatten(data):
-        if key in owned:
-            raise UserError(
-                f"--set {key}=... cannot be used with etgl coverage: the command sets it "
-                f"itself from {owned[key]}; use that flag instead."
-            )
-    return data
+    def misfit_hint(self) -> str:
+        return "" if self.pure else "give --pure (exploration alone, no update), "
+
+    def print_plan(
+        self, console: Console, trials: list[TrialSpec], out: Path, dry_run: bool
+    ) -> None:
+        """The plan's size and folder (before a dry run's cost; a run's tables say it after)."""
+        if not dry_run:
+            return
+        console.print(
+            f"coverage plan: {len(trials)} trials ({len(self.explorers)} explorers x "
+            f"{len(self.budgets)} budgets x {self.seeds} seeds), {self.frames:,} frames each"
+            f"{', --pure' if self.pure else ''}; sweep folder {out}",
+            highlight=False,
+            markup=False,
+            soft_wrap=True,
+        )
+
+    def finish(
+        self, out: Path, console: Console, trials: list[TrialSpec], result: SweepResult
+    ) -> None:
+        write_coverage(self, out, console, trials, result)
 
 
 def check_env(config: RunConfig) -> tuple[Any, Any]:
@@ -334,42 +393,6 @@ def check_env(config: RunConfig) -> tuple[Any, Any]:
             f"one: {', '.join(registry.envs_offering('coverage_spec')) or 'none'}."
         )
     return env, base.coverage_spec()
-
-
-def build_plan(plan: CoveragePlan) -> list[Any]:
-    """Every trial (``TrialSpec``) of the plan; every config resolved and checked first.
-
-    The env is built once (it must have a coverage spec), and one set of components per
-    explorer is built and dropped, so a capability an explorer needs and the env lacks (e.g.
-    real-time trees on Point-push) stops the command before anything is written.
-    """
-    from etgl_cli import config as cfg
-    from etgl_cli.build import build_components
-    from etgl_cli.experiments.sweep import TrialSpec
-
-    set_data = parse_sets(plan.sets, plan.pure)
-    first = [trial_config(plan, c, plan.budgets[0], 0, set_data) for c in plan.explorers]
-    env, _ = check_env(first[0])
-    env.close()
-    for config in first:
-        comps = build_components(config)
-        comps.env.close()
-        comps.eval_env.close()
-        pure = "" if plan.pure else "give --pure (exploration alone, no update), "
-        cfg.refuse_misfit_schedule(config.schedule, "Each trial", pure)
-    width = len(str(max(plan.budgets)))
-    trials: list[Any] = []
-    for choice in plan.explorers:
-        for budget in plan.budgets:
-            for seed in range(plan.seeds):
-                trials.append(
-                    TrialSpec(
-                        id=coverage_trial_id(choice, budget, seed, width),
-                        config=trial_config(plan, choice, budget, seed, set_data),
-                        labels={"explorer": choice.label, "budget": budget, "seed": seed},
-                    )
-                )
-    return trials
 
 
 # --------------------------------------------------------------------------- statistics
@@ -511,7 +534,7 @@ class ReportContext:
             if self.wall_s is not None:
                 parts.append(f"{self.wall_s:,.0f} s for this invocation of the sweep")
             out.append(f"wall time: {'; '.join(parts)}")
-        out.append(f"command: {p.command()}")
+        out.append(f"command: {shlex.join(p.command())}")
         return out
 
 
@@ -893,6 +916,7 @@ def coverage(
     """Coverage per explorer and budget N (thesis Table 5.6, Fig 5.4) over a sweep of trials."""
     from etgl_cli import registry
     from etgl_cli.experiments.options import sweep_options
+    from etgl_cli.experiments.plan import run_experiment
 
     env = env or registry.default("env")
 
@@ -908,115 +932,54 @@ def coverage(
         scale_threshold=scale_threshold,
         sets=list(set_ or []),
     )
-    if dry_run:
-        print_dry_run(plan, out, options)
-        return
-    run_plan(plan, out, options)
+    run_experiment(plan, out, options, dry_run=dry_run)
 
 
-def print_dry_run(plan: CoveragePlan, out: Path | None, options: Any) -> None:
-    """The plan and its estimated cost: a short probe of each explorer (nothing is written)."""
-    from rich.console import Console
+def write_coverage(
+    plan: CoveragePlan, out: Path, console: Console, trials: list[TrialSpec], result: SweepResult
+) -> None:
+    """Read the finished trials' coverage, then write and print the tables and figures."""
+    from etgl_cli.experiments.sweep import say_step
 
-    from etgl_cli.experiments.plan import (
-        CostEstimate,
-        MethodCost,
-        planned_workers,
-        print_cost,
-        probe_fps,
-    )
-    from etgl_cli.experiments.sweep import default_sweep_dir, trial_dir
-    from etgl_cli.rundir import read_status
-
-    console = Console()
-    trials = build_plan(plan)  # every check, as a real run makes them
-    out = out if out is not None else default_sweep_dir(f"coverage-{plan.env}", trials)
-    by_explorer: dict[str, list[Any]] = {}
-    for trial in trials:
-        by_explorer.setdefault(str(trial.labels["explorer"]), []).append(trial)
-    console.print(
-        f"coverage plan: {len(trials)} trials ({len(by_explorer)} explorers x "
-        f"{len(plan.budgets)} budgets x {plan.seeds} seeds), {plan.frames:,} frames each"
-        f"{', --pure' if plan.pure else ''}; sweep folder {out}",
-        highlight=False,
-        markup=False,
-        soft_wrap=True,
-    )
-    costs = []
-    for label, mine in by_explorer.items():
-        left = [
-            t for t in mine if (read_status(trial_dir(out, t.id)) or {}).get("status") != "finished"
-        ]
-        console.print(f"probing {label} ...", highlight=False, markup=False)
-        fps = probe_fps(left[0].config) if left else 0.0
-        costs.append(MethodCost(label, len(left), plan.frames, fps, "probe" if left else "-"))
-    print_cost(console, CostEstimate(costs, planned_workers(options)), options)
-
-
-def run_plan(
-    plan: CoveragePlan, out: Path | None = None, options: Any = None, console: Any = None
-) -> list[TrialCoverage]:
-    """Plan, run (``run_sweep``), read and report; exit 1 if a trial failed (130 if stopped).
-
-    ``out`` defaults to ``runs/coverage-<env>-<plan hash>``: the same command always lands in
-    the same folder, so rerunning it finishes only what is missing.
-    """
-    from rich.console import Console
-
-    from etgl_cli.experiments.sweep import (
-        SweepOptions,
-        default_sweep_dir,
-        report_outcome,
-        run_sweep,
-        say_step,
-    )
-
-    console = console or Console()
-    options = options if options is not None else SweepOptions()
-    trials = build_plan(plan)  # every check happens here: nothing is written before it
-    out = out if out is not None else default_sweep_dir(f"coverage-{plan.env}", trials)
     configs = {t.id: t.config for t in trials}
     env, spec = check_env(trials[0].config)
     try:
         threshold, text = threshold_text(plan, trials[0].config)
-        result = run_sweep(
-            "coverage",
-            trials,
-            out,
-            options,
-            console,
-            command=shlex.split(plan.command()),
-        )
         say_step(console, "coverage", f"reading {len(result.finished)} trials' visit counts")
         results, unfinished = collect(plan, spec, configs, result.outcomes)
-        if results:
-            trial_wall = sum(float((o.summary or {}).get("wall_s", 0.0)) for o in result.finished)
-            ctx = ReportContext(plan, spec, threshold, text, result.wall_s, trial_wall)
-            say_step(console, "coverage", "the tables (bootstrap CIs) and the figures")
-            cells = summarise(results)
-            write_reports(out, ctx, env, results, cells, unfinished, _preset_budget(trials))
-            print_table(console, ctx, cells)
-            console.print(
-                f"coverage.csv, coverage.md, coverage.png, coverage_curves.png and "
-                f"coverage_visits.png written to {out}",
-                highlight=False,
-            )
+        if not results:
+            return
+        trial_wall = sum(float((o.summary or {}).get("wall_s", 0.0)) for o in result.finished)
+        ctx = ReportContext(plan, spec, threshold, text, result.wall_s, trial_wall)
+        say_step(console, "coverage", "the tables (bootstrap CIs) and the figures")
+        cells = summarise(results)
+        write_reports(out, ctx, env, results, cells, unfinished, _preset_budget(plan, trials))
+        print_table(console, ctx, cells)
+        console.print(
+            f"coverage.csv, coverage.md, coverage.png, coverage_curves.png and "
+            f"coverage_visits.png written to {out}",
+            highlight=False,
+        )
     finally:
         env.close()
-    code = report_outcome(result, console)
-    if code:
-        raise typer.Exit(code)
-    return results
 
 
-def _preset_budget(trials: list[Any]) -> int | None:
-    """The env's default N of the first explorer's preset (for the heat-map's budget)."""
+def _preset_budget(plan: CoveragePlan, trials: list[TrialSpec]) -> int | None:
+    """The planned budget N that the first trial's preset sets on the env by default (for
+    the heat-map's budget), or None."""
     from etgl_cli import config as cfg
+    from etgl_cli.protocols import SweepsBudget
 
     first = trials[0].config
     default = cfg.resolve(file_data={"preset": first.preset}, flag_data={"env": first.env})
-    value = default.explorer.get("budget")
-    return int(value) if isinstance(value, int) else None
+    explorer = explorer_class(default)
+    if not isinstance(explorer, SweepsBudget):
+        return None
+    for budget in plan.budgets:
+        wanted = explorer.budget_settings(budget)
+        if all(default.explorer.get(key) == value for key, value in wanted.items()):
+            return budget
+    return None
 
 
 def collect(

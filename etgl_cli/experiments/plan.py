@@ -14,6 +14,13 @@ table per method, its keys config settings over a base preset)::
 Settings come, later winning, from the method's preset (its per-environment values), the
 method's own settings, ``--set`` (every trial) and the command's flags (``--env``, seed,
 ``--frames``); ``--quick`` rescales the schedule first (``quick.py``).
+
+Every sweep command plans through here: a ``TrialPlan`` (``ExperimentPlan`` for compare and
+ablate, ``coverage.CoveragePlan`` for coverage) lists its arms (a method, at one point of the
+command's own axis where it has one: coverage's budget N) and says what its flags and its
+protocol set; ``build_trials`` resolves and checks every trial the same way for all of them,
+and ``run_experiment`` prints, estimates (``--dry-run``), runs and hands the finished sweep
+back to the plan for its outputs.
 """
 
 from __future__ import annotations
@@ -21,20 +28,23 @@ from __future__ import annotations
 import os
 import re
 import shlex
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Protocol
 
 import typer
 
 from etgl_cli.errors import UserError, cut_for_message, did_you_mean
 
 if TYPE_CHECKING:
+    from collections.abc import Iterator
+
     from rich.console import Console
 
     from etgl_cli.config import RunConfig
-    from etgl_cli.experiments.sweep import SweepOptions, TrialSpec
+    from etgl_cli.experiments.sweep import SweepOptions, SweepResult, TrialSpec
 
 VARIANT_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+=-]*$")  # a folder name on every system
 PROBE_FRAMES = 3_000  # --dry-run: frames of the probe that measures a method's frames/s
@@ -208,9 +218,6 @@ def parse_methods(text: str, variants: dict[str, Method]) -> list[Method]:
     return chosen
 
 
-# --------------------------------------------------------------------------- the plan
-
-
 # --------------------------------------------------------------------------- studies
 
 
@@ -260,6 +267,69 @@ def study_variants() -> dict[str, Method]:
 # --------------------------------------------------------------------------- plans
 
 
+@dataclass(frozen=True)
+class Arm:
+    """One column of a plan: a method, at one point of the command's own axis where it has
+    one (etgl coverage: an explorer at a budget N). Its trials are this arm x the seeds."""
+
+    method: Method
+    id_parts: tuple[str, ...]  # its trials' folder names: <parts>_s<seed> (``trial_id``)
+    labels: dict[str, Any] = field(default_factory=dict, hash=False)  # the seed's added
+    point: Any = None  # the axis's value (coverage's budget N); None without an axis
+
+
+class TrialPlan(Protocol):
+    """What a sweep command plans (``ExperimentPlan``: compare and ablate;
+    ``coverage.CoveragePlan``). ``build_trials`` and ``run_experiment`` take any of them."""
+
+    kind: str  # the command: "compare", "ablate", "coverage"
+    env: str
+    seeds: int
+    frames: int
+    sets: list[str]
+    method_label: ClassVar[str]  # the label naming a trial's method (cost per method)
+
+    def owned_keys(self) -> dict[str, str]:
+        """Keys ``--set`` may not change (the command sets them) -> the flag that does."""
+        ...
+
+    def arms(self) -> list[Arm]: ...
+
+    def flags(self, seed: int) -> dict[str, Any]:
+        """What the command's flags set in a trial of ``seed`` (over ``--set``)."""
+        ...
+
+    def settings(self, arm: Arm, config: RunConfig, fixed: set[str]) -> dict[str, Any]:
+        """What the protocol (and the axis's point) change in ``config``, the arm's trial
+        as its method, ``--set`` and the flags make it; dotted keys in ``fixed`` (given
+        with ``--set``) are the user's."""
+        ...
+
+    def trial_labels(self, arm: Arm, seed: int) -> dict[str, Any]: ...
+
+    def check(self, config: RunConfig) -> None:
+        """Refuse what the command cannot do, from the first trial's config (``UserError``)."""
+        ...
+
+    def misfit_hint(self) -> str:
+        """The flag that fits a schedule to fewer frames, for ``refuse_misfit_schedule``."""
+        ...
+
+    def command(self) -> list[str]: ...
+
+    def folder_name(self) -> str: ...
+
+    def print_plan(
+        self, console: Console, trials: list[TrialSpec], out: Path, dry_run: bool
+    ) -> None: ...
+
+    def finish(
+        self, out: Path, console: Console, trials: list[TrialSpec], result: SweepResult
+    ) -> None:
+        """The outputs of a sweep that ran (its tables and figures)."""
+        ...
+
+
 @dataclass
 class ExperimentPlan:
     """What ``etgl compare`` / ``etgl ablate`` was asked for (its outputs say it too)."""
@@ -273,6 +343,7 @@ class ExperimentPlan:
     sets: list[str] = field(default_factory=list)
     args: list[str] = field(default_factory=list)  # the command's own flags (--methods...)
     study: str | None = None
+    method_label: ClassVar[str] = "method"
 
     @property
     def protocol(self) -> str:
@@ -293,41 +364,78 @@ class ExperimentPlan:
             return f"ablate-{self.study or 'variants'}-{self.env}"
         return f"{self.kind}-{self.env}"
 
+    def owned_keys(self) -> dict[str, str]:
+        return SET_OWNED
 
-def parse_sets(sets: list[str], command: str) -> dict[str, Any]:
-    """``--set`` items as data, refusing the keys the command sets from its own flags."""
+    def arms(self) -> list[Arm]:
+        return [Arm(m, (m.name,), {"method": m.name}) for m in self.methods]
+
+    def flags(self, seed: int) -> dict[str, Any]:
+        return {"env": {"name": self.env}, "seed": seed, "schedule": {"frames": self.frames}}
+
+    def settings(self, arm: Arm, config: RunConfig, fixed: set[str]) -> dict[str, Any]:
+        """With ``--quick``, the schedule rescaled to the plan's frames (``quick_settings``)."""
+        from etgl_cli.experiments.quick import quick_settings
+
+        return quick_settings(config, self.frames, fixed) if self.quick else {}
+
+    def trial_labels(self, arm: Arm, seed: int) -> dict[str, Any]:
+        extra = {"study": self.study} if self.study else {}
+        return {**arm.labels, "seed": seed, "protocol": self.protocol} | extra
+
+    def check(self, config: RunConfig) -> None:
+        pass
+
+    def misfit_hint(self) -> str:
+        return "" if self.quick else "give --quick (warm-up and evaluation scaled to --frames), "
+
+    def print_plan(
+        self, console: Console, trials: list[TrialSpec], out: Path, dry_run: bool
+    ) -> None:
+        print_plan(console, self, trials, out)
+
+    def finish(
+        self, out: Path, console: Console, trials: list[TrialSpec], result: SweepResult
+    ) -> None:
+        if result.finished and not result.interrupted:  # stopped: exit now (etgl report later)
+            write_outputs(out, console, self.kind)
+
+
+def parse_sets(
+    sets: list[str], command: str, owned: dict[str, str] | None = None
+) -> dict[str, Any]:
+    """``--set`` items as data, refusing the keys the command sets from its own flags
+    (``owned``: key -> flag; default compare's and ablate's)."""
     from etgl_cli import config as cfg
 
+    owned = SET_OWNED if owned is None else owned
     data = cfg.parse_set(sets)
     for key in cfg.flatten(data):
-        if key in SET_OWNED:
+        if key in owned:
             raise UserError(
                 f"--set {key}=... cannot be used with etgl {command}: the command sets it "
-                f"itself from {SET_OWNED[key]}; use that instead."
+                f"itself from {owned[key]}; use that instead."
             )
-    # ``--set explorer=ez-greedy`` names a strategy: as a table, the quick protocol's settings
+    # ``--set explorer=ez-greedy`` names a strategy: as a table, the protocol's settings
     # merge into it instead of replacing it.
     return {
         k: {"name": v} if k in cfg.SECTIONS and isinstance(v, str) else v for k, v in data.items()
     }
 
 
-def trial_config(
-    plan: ExperimentPlan, method: Method, seed: int, set_data: dict[str, Any]
-) -> RunConfig:
-    """One trial's config: the method (over its preset), ``--set``, then the plan's flags;
-    with ``--quick``, the schedule rescaled to the plan's frames (``quick.quick_settings``)."""
+def trial_config(plan: TrialPlan, arm: Arm, seed: int, set_data: dict[str, Any]) -> RunConfig:
+    """One trial's config: the arm's method (over its preset), ``--set``, then the plan's
+    flags; then what the plan's protocol changes in it (``plan.settings``: ``--quick``'s
+    rescaled schedule, coverage's budget), ``--set`` keeping the last word."""
     from etgl_cli import config as cfg
-    from etgl_cli.experiments.quick import quick_settings
 
-    flags = {"env": {"name": plan.env}, "seed": seed, "schedule": {"frames": plan.frames}}
-    config = cfg.resolve(file_data=method.data, set_data=set_data, flag_data=flags)
-    if not plan.quick:
+    flags = plan.flags(seed)
+    config = cfg.resolve(file_data=arm.method.data, set_data=set_data, flag_data=flags)
+    changes = plan.settings(arm, config, set(cfg.flatten(set_data)))
+    if not changes:
         return config
-    fixed = set(cfg.flatten(set_data))
-    changes = quick_settings(config, plan.frames, fixed)
     return cfg.resolve(
-        file_data=method.data, set_data=cfg.merge(set_data, changes), flag_data=flags
+        file_data=arm.method.data, set_data=cfg.merge(set_data, changes), flag_data=flags
     )
 
 
@@ -337,41 +445,53 @@ def method_trial_id(method: Method, seed: int) -> str:
     return trial_id(method.name, f"s{seed}")
 
 
-def build_trials(plan: ExperimentPlan) -> list[TrialSpec]:
-    """Every trial of the plan, every config resolved and its components built once first,
-    so a mistake (or a capability the env lacks) stops the command before anything runs."""
+@contextmanager
+def _about(method: Method, env: str) -> Iterator[None]:
+    """A ``UserError`` raised inside names the method and the env it was planned on."""
+    try:
+        yield
+    except UserError as err:
+        raise UserError(f"Method '{method.name}' on {env}: {err}") from None
+
+
+def build_trials(plan: TrialPlan) -> list[TrialSpec]:
+    """Every trial of the plan, every config resolved, and each method's components built
+    once first (at its first arm), so a mistake (or a capability the env lacks) stops the
+    command before anything runs."""
     from etgl_cli import config as cfg
     from etgl_cli.build import build_components
-    from etgl_cli.experiments.sweep import TrialSpec
+    from etgl_cli.experiments.sweep import TrialSpec, trial_id
 
-    set_data = parse_sets(plan.sets, plan.kind)
+    set_data = parse_sets(plan.sets, plan.kind, plan.owned_keys())
+    arms = plan.arms()
     seen: dict[str, str] = {}
-    for method in plan.methods:
-        ident = method_trial_id(method, 0)
+    for arm in arms:
+        ident = trial_id(*arm.id_parts, "s0")
         if ident in seen:
             raise UserError(
-                f"Methods '{seen[ident]}' and '{method.name}' give their trials the same folder "
-                f"name ({ident}); rename one of them."
+                f"Methods '{seen[ident]}' and '{arm.method.name}' give their trials the same "
+                f"folder name ({ident}); rename one of them."
             )
-        seen[ident] = method.name
-    quick = "" if plan.quick else "give --quick (warm-up and evaluation scaled to --frames), "
-    for method in plan.methods:
-        try:
-            config = trial_config(plan, method, 0, set_data)
+        seen[ident] = arm.method.name
+    first: dict[str, tuple[Method, RunConfig]] = {}
+    for arm in arms:
+        if arm.method.name not in first:
+            with _about(arm.method, plan.env):
+                first[arm.method.name] = (arm.method, trial_config(plan, arm, 0, set_data))
+    plan.check(next(iter(first.values()))[1])
+    for method, config in first.values():
+        with _about(method, plan.env):
             comps = build_components(config)
             comps.env.close()
             comps.eval_env.close()
-            cfg.refuse_misfit_schedule(config.schedule, "Each trial", quick)
-        except UserError as err:
-            raise UserError(f"Method '{method.name}' on {plan.env}: {err}") from None
-    labels_extra = {"study": plan.study} if plan.study else {}
+            cfg.refuse_misfit_schedule(config.schedule, "Each trial", plan.misfit_hint())
     return [
         TrialSpec(
-            id=method_trial_id(method, seed),
-            config=trial_config(plan, method, seed, set_data),
-            labels={"method": method.name, "seed": seed, "protocol": plan.protocol} | labels_extra,
+            id=trial_id(*arm.id_parts, f"s{seed}"),
+            config=trial_config(plan, arm, seed, set_data),
+            labels=plan.trial_labels(arm, seed),
         )
-        for method in plan.methods
+        for arm in arms
         for seed in range(plan.seeds)
     ]
 
@@ -510,7 +630,7 @@ def probe_fps(config: RunConfig) -> float:
 
 
 def estimate_cost(
-    plan: ExperimentPlan,
+    plan: TrialPlan,
     trials: list[TrialSpec],
     out: Path,
     options: SweepOptions,
@@ -523,9 +643,11 @@ def estimate_cost(
     from etgl_cli.experiments.sweep import trial_dir
     from etgl_cli.rundir import read_status
 
+    by_method: dict[str, list[TrialSpec]] = {}
+    for trial in trials:
+        by_method.setdefault(str(trial.labels[plan.method_label]), []).append(trial)
     costs = []
-    for method in plan.methods:
-        mine = [t for t in trials if t.labels["method"] == method.name]
+    for method, mine in by_method.items():
         rates, left = [], 0
         for spec in mine:
             folder = trial_dir(out, spec.id)
@@ -543,7 +665,7 @@ def estimate_cost(
         elif left:
             if console is not None:
                 console.print(
-                    f"probing {method.name}: {PROBE_FRAMES:,} frames ...",
+                    f"probing {method}: {PROBE_FRAMES:,} frames ...",
                     highlight=False,
                     markup=False,
                 )
@@ -551,7 +673,7 @@ def estimate_cost(
             source = "probe"
         else:
             fps, source = 0.0, "-"
-        costs.append(MethodCost(method.name, left, plan.frames, fps, source))
+        costs.append(MethodCost(method, left, plan.frames, fps, source))
     return CostEstimate(costs, planned_workers(options), options.population)
 
 
@@ -624,16 +746,18 @@ def print_cost(console: Console, estimate: CostEstimate, options: SweepOptions) 
 
 
 def run_experiment(
-    plan: ExperimentPlan,
+    plan: TrialPlan,
     out: Path | None,
     options: SweepOptions,
     console: Console | None = None,
     *,
     dry_run: bool = False,
 ) -> Path:
-    """Plan, print, run (``run_sweep``), then write the report and figures into the sweep
-    folder; exit 1 if a trial failed, 130 if interrupted. ``dry_run``: plan, print the
-    estimated cost, and return without writing anything."""
+    """Plan, print, run (``run_sweep``), then have the plan write its outputs into the sweep
+    folder (``plan.finish``: compare's report and figures, coverage's tables); exit 1 if a
+    trial failed, 130 if interrupted. ``dry_run``: plan, print the estimated cost, and return
+    without writing anything. ``out`` defaults to ``runs/<folder name>-<plan hash>``: the
+    same command always lands in the same folder, so rerunning it finishes what is missing."""
     from rich.console import Console
 
     from etgl_cli.experiments.sweep import default_sweep_dir, report_outcome, run_sweep
@@ -641,13 +765,12 @@ def run_experiment(
     console = console or Console()
     trials = build_trials(plan)  # every check happens here: nothing is written before it
     out = out if out is not None else default_sweep_dir(plan.folder_name(), trials)
-    print_plan(console, plan, trials, out)
+    plan.print_plan(console, trials, out, dry_run)
     if dry_run:
         print_cost(console, estimate_cost(plan, trials, out, options, console), options)
         return out
     result = run_sweep(plan.kind, trials, out, options, console, command=plan.command())
-    if result.finished and not result.interrupted:  # stopped: exit now (etgl report later)
-        write_outputs(out, console, plan.kind)
+    plan.finish(out, console, trials, result)
     code = report_outcome(result, console)
     if code:
         raise typer.Exit(code)
