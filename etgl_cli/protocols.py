@@ -214,6 +214,15 @@ class CountsOtherSteps(Protocol):
 
 
 @runtime_checkable
+class HasVariants(Protocol):
+    """A strategy class one of whose options names a variant of it, shown after its name
+    (epsilon_t-greedy's tree model: ``et-greedy:env``); a run that changes that option has
+    switched strategy rather than set an option of it."""
+
+    variant_option: str
+
+
+@runtime_checkable
 class SweepsBudget(Protocol):
     """An explorer class that ``etgl coverage`` can run at a budget N: the explorer's own
     settings that N stands for (the built-ins: a tree budget, a longest option)."""

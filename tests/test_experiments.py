@@ -905,6 +905,21 @@ def test_report_reads_a_running_run_whose_process_died_as_interrupted(tmp_path: 
     assert status == {0: "running", 1: "interrupted"}
 
 
+def test_a_strategy_names_its_own_variants(monkeypatch) -> None:
+    # epsilon_t-greedy declares that its model names a variant (variant_option): the plan's
+    # strategies column and a lone run's label read et-greedy:buffer, and changing the model
+    # is a switch of strategy. Without the declaration the core knows no such option.
+    from etgl_plugins.explorers.et_greedy import EpsilonTGreedy
+
+    buffer = cfg.resolve(flag_data={"preset": "etgl-buffer", "env": "wallmaze"})
+    assert cmp.strategies_text(buffer).startswith("ddpg / et-greedy:buffer / ")
+    switched = buffer.model_copy(update={"preset": "etgl-model"})
+    assert runs_.run_method(switched).startswith("etgl-model[explorer=et-greedy:buffer")
+    monkeypatch.delattr(EpsilonTGreedy, "variant_option")
+    assert cmp.strategies_text(buffer).startswith("ddpg / et-greedy / ")
+    assert "explorer=et-greedy:buffer" not in runs_.run_method(switched)
+
+
 def test_a_run_is_labelled_against_the_value_set_it_is_closest_to() -> None:
     text = cfg.resolve(set_data={"preset_values": "thesis-text"}, flag_data={"env": "wallmaze"})
     assert runs_.run_method(text) == "etgl-model[preset_values=thesis-text]"

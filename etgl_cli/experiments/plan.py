@@ -502,10 +502,10 @@ def build_trials(plan: TrialPlan) -> list[TrialSpec]:
 def strategies_text(config: RunConfig) -> str:
     """``ddpg / et-greedy:env / gdrb / longest / C=10`` (algorithm, explorer, buffer, returns,
     updates)."""
-    explorer = config.explorer["name"]
-    if "model" in config.explorer:
-        explorer += f":{config.explorer['model']}"
-    parts = [config.algo["name"], explorer, config.buffer["name"], config.returns["name"]]
+    from etgl_cli.experiments.runs import strategy_label
+
+    sections = ("algo", "explorer", "buffer", "returns")
+    parts = [strategy_label(section, getattr(config, section)) for section in sections]
     if config.relabel.get("name", "none") != "none":
         parts.append(f"+{config.relabel['name']}")
     schedule = config.schedule

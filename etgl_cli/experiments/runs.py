@@ -20,6 +20,8 @@ from typing import TYPE_CHECKING, Any
 from etgl_cli.errors import UserError
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
+
     from etgl_cli.config import RunConfig
     from etgl_cli.experiments.stats import Backend
 
@@ -165,6 +167,22 @@ def _option_text(value: Any) -> str:
     return str(value)
 
 
+def strategy_label(section: str, options: Mapping[str, Any]) -> str:
+    """``et-greedy:env``: a strategy's name, with the value of the option that names its
+    variant where the strategy declares one (``protocols.HasVariants``)."""
+    from etgl_cli import registry
+    from etgl_cli.config import SECTIONS
+    from etgl_cli.protocols import HasVariants
+
+    name = str(options.get("name"))
+    try:
+        strategy = registry.get(SECTIONS[section], name).obj
+    except (KeyError, UserError):
+        return name
+    key = strategy.variant_option if isinstance(strategy, HasVariants) else None
+    return f"{name}:{options[key]}" if key in options else name
+
+
 def _differences(config: RunConfig, base: RunConfig) -> list[str]:
     """What ``config`` sets apart from ``base``: switched strategies, then options."""
     from etgl_cli.config import flatten
@@ -173,11 +191,9 @@ def _differences(config: RunConfig, base: RunConfig) -> list[str]:
     changed = []
     for section in ("algo", "explorer", "buffer", "returns", "relabel"):
         mine, theirs = getattr(config, section), getattr(base, section)
-        if mine.get("name") != theirs.get("name") or mine.get("model") != theirs.get("model"):
-            name = str(mine.get("name"))
-            if "model" in mine:
-                name += f":{mine['model']}"
-            changed.append(f"{section}={name}")
+        label = strategy_label(section, mine)
+        if label != strategy_label(section, theirs):  # another strategy, or another variant
+            changed.append(f"{section}={label}")
             continue
         ours, preset = flatten({section: mine}), flatten({section: theirs})
         changed += [

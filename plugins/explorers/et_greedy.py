@@ -146,6 +146,7 @@ class EpsilonTGreedy(OptionExplorer):
     """
 
     Config = ETGreedyConfig
+    variant_option = "model"  # shown as et-greedy:env, et-greedy:buffer, et-greedy:realtime
 
     @classmethod
     def budget_settings(cls, budget: int) -> dict[str, Any]:
