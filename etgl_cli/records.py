@@ -10,7 +10,7 @@ import csv
 import os
 import time
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 from etgl_cli.errors import UserError
 
@@ -89,8 +89,17 @@ class CsvSink:
         self._metrics_file.close()
 
 
+@runtime_checkable
+class ShowsExplorer(Protocol):
+    """A sink that shows the explorer's own columns (the trial hands it the explorer)."""
+
+    def show_explorer(self, explorer: Any) -> None: ...
+
+
 class ProgressSink:
-    """A rich live line: frames, frames/s, episodes, epsilon, last eval success, ETA."""
+    """A rich live line: frames, frames/s, episodes, the explorer's own columns (the stats
+    it declares, ``protocols.ShowsProgress``: epsilon_t/z-greedy's ``eps``), last eval
+    success, ETA."""
 
     def __init__(self, total_frames: int, console: Any = None) -> None:
         from rich.progress import (
@@ -105,17 +114,33 @@ class ProgressSink:
             BarColumn(bar_width=12),
             MofNCompleteColumn(),
             TextColumn("fr {task.fields[fps]:>5.0f}/s ep {task.fields[episodes]}"),
-            TextColumn("eps {task.fields[epsilon]} eval {task.fields[success]} ETA"),
+            TextColumn("{task.fields[explorer]}eval {task.fields[success]} ETA"),
             TimeRemainingColumn(),
             console=console,
             transient=False,
         )
         self.task = self.progress.add_task(
-            "train", total=total_frames, fps=0.0, episodes=0, epsilon="-", success="-"
+            "train", total=total_frames, fps=0.0, episodes=0, explorer="", success="-"
         )
+        self.columns: dict[str, str] = {}  # the explorer's stats shown: key -> label
         self.start = time.perf_counter()
         self.started = False
         self.first = 0
+
+    def show_explorer(self, explorer: Any) -> None:
+        from etgl_cli.protocols import ShowsProgress
+
+        shown = explorer.progress_columns if isinstance(explorer, ShowsProgress) else {}
+        self.columns = dict(shown)
+        self.progress.update(self.task, explorer=self._explorer_text({}))
+
+    def _explorer_text(self, row: dict[str, Any]) -> str:
+        """``eps 0.123 `` for each shown stat (``-`` before the first episode)."""
+        parts = []
+        for key, label in self.columns.items():
+            value = row.get(key)
+            parts.append(f"{label} {'-' if value is None else f'{value:.3f}'} ")
+        return "".join(parts)
 
     def on_episode(self, row: dict[str, Any]) -> None:
         if not self.started:  # start with the first frame, not while the run is being built
@@ -124,13 +149,12 @@ class ProgressSink:
             self.progress.start()
             self.start, self.started, self.first = time.perf_counter(), True, row["frames"]
         elapsed = max(time.perf_counter() - self.start, 1e-9)
-        eps = row.get("epsilon")
         self.progress.update(
             self.task,
             completed=row["frames"],
             fps=(row["frames"] - self.first) / elapsed,
             episodes=row["episode"],
-            epsilon="-" if eps is None else f"{eps:.3f}",
+            explorer=self._explorer_text(row),
         )
 
     def on_eval(self, row: dict[str, Any]) -> None:

@@ -39,7 +39,13 @@ from etgl_cli.config import (
 from etgl_cli.coverage import VisitGrid, effective_threshold, points_of
 from etgl_cli.errors import UserError
 from etgl_cli.protocols import CountsOtherSteps, Transition, evaluation_end
-from etgl_cli.records import EPISODE_COLUMNS, METRIC_COLUMNS, Sink, TensorBoardSink
+from etgl_cli.records import (
+    EPISODE_COLUMNS,
+    METRIC_COLUMNS,
+    ShowsExplorer,
+    Sink,
+    TensorBoardSink,
+)
 from etgl_cli.run_folder import (
     NonFiniteError,
     RunFolder,
@@ -213,6 +219,9 @@ class Trial:
         self.config, self.comps, self.state, self.folder = config, comps, state, folder
         ctx = comps.ctx
         self.explorer_keys = sorted(comps.explorer.stats())
+        for sink in sinks:  # a live line shows the columns the explorer declares
+            if isinstance(sink, ShowsExplorer):
+                sink.show_explorer(comps.explorer)
         # Coverage (thesis 5.3): visits of real stored steps, on envs with a coverage spec.
         self.visits: VisitGrid | None = None
         coverage_columns: list[str] = []
