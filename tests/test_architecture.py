@@ -98,7 +98,7 @@ MAX_FUNCTION_LINES = 60
 # Figure layout: one axis setting after another, which reads best in one place.
 PLOTTING_LAYOUT = {
     "etgl_cli/experiments/plot.py": {"terminal_figure", "curves_figure"},
-    "etgl_cli/experiments/coverage.py": {"plot_visits"},
+    "etgl_cli/experiments/coverage_report.py": {"plot_visits"},
 }
 
 

@@ -19,6 +19,7 @@ from etgl_cli.coverage import (
 )
 from etgl_cli.errors import UserError
 from etgl_cli.experiments import coverage as exp
+from etgl_cli.experiments import coverage_report as cov_report
 from etgl_cli.experiments.catalogue import installed
 from etgl_cli.protocols import CoverageSpec
 
@@ -555,26 +556,26 @@ def test_the_plan_path_makes_the_trials_coverage_always_made(
 
 
 def test_bootstrap_of_equal_samples_has_zero_width() -> None:
-    assert exp.bootstrap_ci([0.4, 0.4, 0.4]) == (pytest.approx(0.4),) * 3
-    assert exp.bootstrap_ci([0.7]) == (0.7, 0.7, 0.7)
+    assert cov_report.bootstrap_ci([0.4, 0.4, 0.4]) == (pytest.approx(0.4),) * 3
+    assert cov_report.bootstrap_ci([0.7]) == (0.7, 0.7, 0.7)
 
 
 def test_bootstrap_of_two_samples_matches_the_enumerated_distribution() -> None:
     # Resamples of [0, 1] (2 draws with replacement): mean 0 w.p. 1/4, 0.5 w.p. 1/2, 1 w.p. 1/4.
     # The 2.5% / 97.5% quantiles fall inside the outer atoms: (0, 1); the 30% / 70% quantiles
     # (confidence 0.4) fall inside the middle atom: (0.5, 0.5).
-    assert exp.bootstrap_ci([0.0, 1.0]) == (0.5, 0.0, 1.0)
-    assert exp.bootstrap_ci([0.0, 1.0], confidence=0.4) == (0.5, 0.5, 0.5)
+    assert cov_report.bootstrap_ci([0.0, 1.0]) == (0.5, 0.0, 1.0)
+    assert cov_report.bootstrap_ci([0.0, 1.0], confidence=0.4) == (0.5, 0.5, 0.5)
     # 3 samples [0, 0, 1]: mean 1/3; P(resampled mean = 0) = (2/3)^3 = 0.296 > 2.5%, and
     # P(mean = 1) = 1/27 = 0.037 > 2.5%, so the 95% interval is (0, 1).
-    mean, low, high = exp.bootstrap_ci([0.0, 0.0, 1.0])
+    mean, low, high = cov_report.bootstrap_ci([0.0, 0.0, 1.0])
     assert (mean, low, high) == (pytest.approx(1 / 3), 0.0, 1.0)
 
 
 def test_bootstrap_is_deterministic_and_brackets_the_mean() -> None:
     samples = [0.31, 0.52, 0.44, 0.61, 0.38]
-    first = exp.bootstrap_ci(samples)
-    assert first == exp.bootstrap_ci(samples)
+    first = cov_report.bootstrap_ci(samples)
+    assert first == cov_report.bootstrap_ci(samples)
     mean, low, high = first
     assert low < mean < high and min(samples) <= low and high <= max(samples)
 
@@ -589,7 +590,7 @@ def test_coverage_bootstraps_with_the_reports_resampling() -> None:
         ours = mean_intervals(samples, reps=10_000)
         assert ours == iqm_intervals(samples, reps=10_000, backend="numpy")
         interval = ours[0]
-        assert exp.bootstrap_ci(samples) == (interval.point, interval.low, interval.high)
+        assert cov_report.bootstrap_ci(samples) == (interval.point, interval.low, interval.high)
 
 
 # --------------------------------------------------------------------------- thesis data
@@ -600,12 +601,12 @@ def test_thesis_table_holds_every_cell_of_table_5_6() -> None:
         for explorer in ("ez-greedy", "et-greedy:env", "et-greedy:buffer"):
             column = installed().reference[env][explorer]
             assert sorted(column) == list(range(5, 55, 5))
-    assert exp.thesis_value("wallmaze", "ez-greedy", 20) == 0.30
-    assert exp.thesis_value("wallmaze", "et-greedy:env", 15) == 0.65
-    assert exp.thesis_value("umaze", "et-greedy:buffer", 40) == 0.70
-    assert exp.thesis_value("pointpush", "et-greedy:env", 50) == 0.73
-    assert exp.thesis_value("wallmaze-s1", "ez-greedy", 20) is None
-    assert exp.thesis_value("wallmaze", "et-greedy:realtime", 20) is None
+    assert cov_report.thesis_value("wallmaze", "ez-greedy", 20) == 0.30
+    assert cov_report.thesis_value("wallmaze", "et-greedy:env", 15) == 0.65
+    assert cov_report.thesis_value("umaze", "et-greedy:buffer", 40) == 0.70
+    assert cov_report.thesis_value("pointpush", "et-greedy:env", 50) == 0.73
+    assert cov_report.thesis_value("wallmaze-s1", "ez-greedy", 20) is None
+    assert cov_report.thesis_value("wallmaze", "et-greedy:realtime", 20) is None
 
 
 # --------------------------------------------------------------------------- reports
@@ -622,7 +623,7 @@ def test_trial_coverage_reads_a_run_folder(tmp_path: Path) -> None:
     plan = plan_of(frames=2000, scale_threshold=True)
     config = config_of(plan, "et-greedy:env", 5, 1)
     labels = {"explorer": "et-greedy:env", "budget": 5, "seed": 1}
-    found = exp.trial_coverage("wallmaze", FREE, labels, config, tmp_path, {"frames": 2003})
+    found = cov_report.trial_coverage("wallmaze", FREE, labels, config, tmp_path, {"frames": 2003})
     # K = 1000 x 2000 / 1e6 = 2 visits: (0, 0) and (1, 1) pass, of 11 free cells
     assert found.threshold == 2.0
     assert found.coverage == pytest.approx(2 / 11)
@@ -630,7 +631,7 @@ def test_trial_coverage_reads_a_run_folder(tmp_path: Path) -> None:
     assert found.curve == [(1000, 0.0), (2000, 0.0909), (2003, 0.0909)]
 
 
-def fake_results(plan: exp.CoveragePlan, spec: CoverageSpec) -> list[exp.TrialCoverage]:
+def fake_results(plan: exp.CoveragePlan, spec: CoverageSpec) -> list[cov_report.TrialCoverage]:
     out = []
     for k, choice in enumerate(plan.explorers):
         for budget in plan.budgets:
@@ -639,7 +640,9 @@ def fake_results(plan: exp.CoveragePlan, spec: CoverageSpec) -> list[exp.TrialCo
                 value = coverage_of(visits, spec.free, 20.0)
                 curve = [(1000, value / 2), (2000, value)]
                 out.append(
-                    exp.TrialCoverage(choice.label, budget, seed, 2000, 20.0, value, visits, curve)
+                    cov_report.TrialCoverage(
+                        choice.label, budget, seed, 2000, 20.0, value, visits, curve
+                    )
                 )
     return out
 
@@ -651,12 +654,12 @@ def test_reports_hold_the_table_and_say_how_they_were_made(tmp_path: Path) -> No
     spec = env.coverage_spec()
     plan = plan_of(seeds=2, budgets=[5, 20])
     results = fake_results(plan, spec)
-    cells = exp.summarise(results)
-    ctx = exp.ReportContext(plan, spec, 20.0, "K = 20 (test)")
-    exp.write_reports(tmp_path, ctx, env, results, cells, [], 20)
+    cells = cov_report.summarise(results)
+    ctx = cov_report.ReportContext(plan, spec, 20.0, "K = 20 (test)")
+    cov_report.write_reports(tmp_path, ctx, env, results, cells, [], 20)
     with open(tmp_path / "coverage.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
-    assert tuple(rows[0]) == exp.CSV_COLUMNS
+    assert tuple(rows[0]) == cov_report.CSV_COLUMNS
     assert len(rows) == 3 * 2 * 2
     assert {r["explorer"] for r in rows} == {"et-greedy:env", "et-greedy:buffer", "ez-greedy"}
     # explorer 0 seeds see 10 and 20 visits per cell: coverage 0 and 1 at K = 20
@@ -703,14 +706,14 @@ def test_etgl_coverage_pure_end_to_end(tmp_path: Path) -> None:
     assert (out / "coverage.csv").read_text() == PINNED_CSV  # (newlines read as \n)
     with open(out / "coverage.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
-    assert tuple(rows[0]) == exp.CSV_COLUMNS
+    assert tuple(rows[0]) == cov_report.CSV_COLUMNS
     for row in rows:
         assert row["env"] == "wallmaze" and row["seed"] == "0" and row["K"] == "3"
         assert int(row["frames"]) >= 3000
         trial = out / "trials" / f"{row['explorer'].replace(':', '-')}_N{int(row['budget']):02d}_s0"
         visits = np.load(trial / "visits.npy")
         assert visits.shape == (20, 20) and visits.sum() == int(row["frames"])
-        curve = exp.read_curve(trial / "metrics.csv")
+        curve = cov_report.read_curve(trial / "metrics.csv")
         assert len(curve) == 10 and curve[-1][0] == int(row["frames"])
     md = (out / "coverage.md").read_text()
     assert "| 5 |" in md and "| 10 |" in md and "protocol: pure" in md
@@ -796,7 +799,7 @@ def test_a_plugins_catalogue_adds_explorers_and_reference_values(monkeypatch) ->
             "my-explorer",
             "ez-greedy",
         ]
-        assert exp.thesis_value("two-rooms", "my-explorer", 10) == 0.5
+        assert cov_report.thesis_value("two-rooms", "my-explorer", 10) == 0.5
         assert found.sources["two-rooms"] == "my paper, Table 1"
         assert exp.default_explorers() == "et-greedy:env,et-greedy:buffer,ez-greedy"
     finally:

@@ -1,43 +1,38 @@
 """``etgl coverage``: environment coverage per explorer and budget N (thesis Table 5.6, Fig 5.4).
 
 A plan of trials: every explorer x budget x seed, each an ordinary run folder under
-``<out>/trials/<id>/``, run by the sweep engine (``run_sweep``), so rerunning the same command
-finishes only what is missing. Coverage is read from each trial's final visit grid
-(``visits.npy``) with the run's threshold K (``etgl_cli.coverage``), and the coverage curve
-from the ``coverage`` column of its ``metrics.csv``.
+``<out>/trials/<id>/``, planned and run through the path every sweep command shares
+(``plan.py``: ``CoveragePlan`` is a ``plan.TrialPlan`` whose arms are explorer x budget), so
+rerunning the same command finishes only what is missing. The results, their statistic and the
+tables and figures are ``coverage_report.py``'s.
 
 Explorers: the columns a plugin registers (``catalogue.py``: a preset, the explorer switched
 in over it, and reference values to print beside; the built-ins are in
-``etgl_plugins/studies/coverage.py`` with the thesis's Table 5.6).
+``etgl_plugins/studies/coverage.py`` with the thesis's Table 5.6). What the budget N and
+``--pure`` set in a trial is the explorer's to declare (``protocols.SweepsBudget``,
+``protocols.ExploresPurely``): the core names none of its options.
 
 Protocols:
 
 - thesis (default): each trial trains the agent for ``--frames`` (1M, as Table 5.6) with the
   preset's schedule, and coverage is read at the end;
-- ``--pure``: exploration alone: epsilon = 1 throughout (``epsilon = decay = floor = 1``),
-  no update (``updates_per_episode = 0``, ``warmup = frames``, the explorer acting during
-  warm-up), so every action comes from the explorer; minutes instead of hours. The replay
-  buffer's capacities shrink to ``PURE_BUFFER_CAPACITY`` transitions (nothing reads them;
-  checkpoints stay small), unless ``--set`` gives one. It is not the thesis's protocol (the
-  thesis's agent learns and epsilon decays), and the outputs say so.
+- ``--pure``: exploration alone: the explorer's pure settings (the built-ins: epsilon = 1
+  throughout, ``epsilon = decay = floor = 1``), no update (``updates_per_episode = 0``,
+  ``warmup = frames``, the explorer acting during warm-up), so every action comes from the
+  explorer; minutes instead of hours. The replay buffer's capacities shrink to
+  ``PURE_BUFFER_CAPACITY`` transitions (nothing reads them; checkpoints stay small), unless
+  ``--set`` gives one. It is not the thesis's protocol (the thesis's agent learns and epsilon
+  decays), and the outputs say so.
 
 Both evaluate every ``frames / 10`` (so Fig 5.4's curve has ten points; ``--set
 schedule.eval_every=...`` overrides it); ``--pure`` evaluates with one episode, as the policy
 is never trained and only the coverage column matters there. Evaluation never changes the
 training numbers (its own env and stream).
-
-Statistic: per explorer and budget, the mean over seeds with a 95% percentile bootstrap
-confidence interval (``bootstrap_ci``: 10,000 resamples of the seeds, a seeded generator, so
-the same data always give the same interval). A catalogue's reference value (the thesis's
-Table 5.6 for the built-ins) is shown beside each cell of the envs it covers.
 """
 
 from __future__ import annotations
 
-import csv
-import math
 import re
-import shlex
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, ClassVar
@@ -63,15 +58,9 @@ if TYPE_CHECKING:
 
     from etgl_cli.config import RunConfig
     from etgl_cli.experiments.plan import Arm, Method
-    from etgl_cli.experiments.report import Cell
     from etgl_cli.experiments.sweep import SweepResult, TrialSpec
 
 # --------------------------------------------------------------------------- explorers
-
-
-def thesis_value(env: str, explorer: str, budget: int) -> float | None:
-    """The installed catalogues' reference coverage for this cell, or None where none has one."""
-    return installed().reference_value(env, explorer, budget)
 
 
 DEFAULT_STEP = 5  # ``5..50`` steps by 5, as Table 5.6's rows
@@ -395,454 +384,6 @@ def check_env(config: RunConfig) -> tuple[Any, Any]:
     return env, base.coverage_spec()
 
 
-# --------------------------------------------------------------------------- statistics
-
-BOOTSTRAP_RESAMPLES = 10_000
-BOOTSTRAP_SEED = 0
-
-
-def bootstrap_ci(samples: Any, confidence: float = 0.95) -> tuple[float, float, float]:
-    """(mean, low, high): the mean over seeds and its 95% percentile bootstrap interval
-    (``stats.mean_intervals``: ``BOOTSTRAP_RESAMPLES`` resamples from a generator seeded
-    ``BOOTSTRAP_SEED``, so the same samples always give the same interval)."""
-    from etgl_cli.experiments.stats import mean_intervals
-
-    interval = mean_intervals(
-        samples, reps=BOOTSTRAP_RESAMPLES, seed=BOOTSTRAP_SEED, confidence=confidence
-    )[0]
-    return interval.point, interval.low, interval.high
-
-
-# --------------------------------------------------------------------------- results
-
-
-@dataclass
-class TrialCoverage:
-    """One finished trial's coverage (one row of ``coverage.csv``) and its data."""
-
-    explorer: str
-    budget: int
-    seed: int
-    frames: int
-    threshold: float
-    coverage: float
-    visits: Any  # float64 [nx, ny]
-    curve: list[tuple[int, float]]  # (frames, coverage) at each evaluation
-
-
-CSV_COLUMNS = ("env", "explorer", "budget", "seed", "frames", "K", "coverage")
-
-
-def read_curve(metrics_csv: Path) -> list[tuple[int, float]]:
-    """(frames, coverage) of every evaluation row of a run's ``metrics.csv``."""
-    if not metrics_csv.is_file():
-        return []
-    with open(metrics_csv, newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    return [
-        (int(float(row["frames"])), float(row["coverage"]))
-        for row in rows
-        if row.get("coverage") not in (None, "")
-    ]
-
-
-def trial_coverage(
-    env_name: str,
-    free: Any,
-    labels: dict[str, Any],
-    config: RunConfig,
-    run_dir: Path,
-    summary: dict[str, Any],
-) -> TrialCoverage:
-    """One finished trial's coverage from its run folder: ``visits.npy`` read with the run's
-    K over the ``free`` cells, and the curve from ``metrics.csv``."""
-    import numpy as np
-
-    from etgl_cli.coverage import coverage_of, effective_threshold
-
-    visits_path = run_dir / "visits.npy"
-    if not visits_path.is_file():
-        raise FileNotFoundError(f"{visits_path} is missing: the trial kept no visit grid")
-    visits = np.load(visits_path)
-    threshold = effective_threshold(config, env_name, config.schedule.frames)
-    return TrialCoverage(
-        explorer=str(labels["explorer"]),
-        budget=int(labels["budget"]),
-        seed=int(labels["seed"]),
-        frames=int(summary.get("frames", config.schedule.frames)),
-        threshold=threshold,
-        coverage=coverage_of(visits, free, threshold),
-        visits=visits,
-        curve=read_curve(run_dir / "metrics.csv"),
-    )
-
-
-def summarise(results: list[TrialCoverage]) -> dict[tuple[str, int], Cell]:
-    """Mean and 95% bootstrap CI over seeds, per (explorer, budget): a report ``Cell``
-    whose interval's point is the mean."""
-    from etgl_cli.experiments.report import Cell
-    from etgl_cli.experiments.stats import Interval
-
-    groups: dict[tuple[str, int], list[float]] = {}
-    for r in sorted(results, key=lambda r: (r.explorer, r.budget, r.seed)):
-        groups.setdefault((r.explorer, r.budget), []).append(r.coverage)
-    cells = {}
-    for key, values in groups.items():
-        mean, low, high = bootstrap_ci(values)
-        cells[key] = Cell(values, len(values), Interval(mean, low, high), mean)
-    return cells
-
-
-# --------------------------------------------------------------------------- reports
-
-
-@dataclass
-class ReportContext:
-    """What every table and figure says about how it was made."""
-
-    plan: CoveragePlan
-    spec: Any  # CoverageSpec
-    threshold: float
-    threshold_text: str
-    wall_s: float | None = None  # this invocation of the sweep
-    trial_wall_s: float | None = None  # the trials' own wall times, summed
-
-    def lines(self) -> list[str]:
-        p = self.plan
-        if p.pure:
-            protocol = (
-                "pure exploration (--pure): epsilon = 1 throughout, no updates; not the thesis's "
-                "protocol (its agent learns while epsilon decays)"
-            )
-        else:
-            protocol = "thesis: each explorer's ETGL agent trains, coverage read at the end"
-        reachable = int(self.spec.free.sum())
-        out = [
-            f"protocol: {protocol}",
-            f"frames: {p.frames:,} per trial; seeds: {p.seeds} (0..{p.seeds - 1})",
-            f"threshold: {self.threshold_text}; cells: "
-            f"{' x '.join([f'{self.spec.cell:g}'] * self.spec.dims)}, {reachable} reachable",
-            "statistic: mean over seeds, 95% percentile bootstrap CI "
-            f"({BOOTSTRAP_RESAMPLES:,} resamples, seed {BOOTSTRAP_SEED})",
-        ]
-        if p.env in installed().reference:
-            out.append(f"reference values: {installed().sources[p.env]}")
-        if self.wall_s is not None or self.trial_wall_s is not None:
-            parts = []
-            if self.trial_wall_s is not None:
-                parts.append(f"{self.trial_wall_s:,.0f} s summed over the trials")
-            if self.wall_s is not None:
-                parts.append(f"{self.wall_s:,.0f} s for this invocation of the sweep")
-            out.append(f"wall time: {'; '.join(parts)}")
-        out.append(f"command: {shlex.join(p.command())}")
-        return out
-
-
-def threshold_text(plan: CoveragePlan, config: RunConfig) -> tuple[float, str]:
-    """K of the plan's trials and how it was chosen (every trial shares it)."""
-    from etgl_cli.coverage import (
-        REFERENCE_FRAMES,
-        effective_threshold,
-        env_threshold,
-        env_threshold_origin,
-    )
-
-    value = effective_threshold(config, plan.env, plan.frames)
-    if config.coverage.threshold is not None:
-        origin = f"{config.coverage.threshold:g} (coverage.threshold)"
-    else:
-        origin = f"{env_threshold(plan.env)} ({env_threshold_origin(plan.env)})"
-    if config.coverage.scale_threshold:
-        return value, (
-            f"K = {origin} x frames / {REFERENCE_FRAMES:,} = {value:g} (scaled threshold)"
-        )
-    return value, f"K = {origin}"
-
-
-def _cell_text(cell: Cell | None, sep: str = " ") -> str:
-    if cell is None:
-        return "-"
-    i = cell.interval
-    assert i is not None  # every cell of the table holds a seed's coverage
-    if len(cell.values) == 1:
-        return f"{i.point:.2f}"
-    return f"{i.point:.2f}{sep}[{i.low:.2f}, {i.high:.2f}]"
-
-
-def _thesis_text(value: float | None) -> str:
-    return "-" if value is None else f"{value:.2f}"
-
-
-def table_rows(
-    plan: CoveragePlan, cells: dict[tuple[str, int], Cell], sep: str = " "
-) -> tuple[list[str], list[list[str]]]:
-    """Header and rows laid out as Table 5.6: budget rows, per explorer ours (and thesis)."""
-    with_thesis = plan.env in installed().reference
-    header = ["budget N"]
-    statistic = "mean [95% CI]" if plan.seeds > 1 else "1 seed"
-    for choice in plan.explorers:
-        header.append(f"{choice.label}{sep}{statistic}")
-        if with_thesis:
-            header.append(installed().labels[plan.env])
-    rows = []
-    for budget in plan.budgets:
-        row = [str(budget)]
-        for choice in plan.explorers:
-            row.append(_cell_text(cells.get((choice.label, budget)), sep))
-            if with_thesis:
-                row.append(_thesis_text(thesis_value(plan.env, choice.label, budget)))
-        rows.append(row)
-    return header, rows
-
-
-def write_csv(path: Path, env: str, results: list[TrialCoverage]) -> None:
-    with open(path, "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(CSV_COLUMNS)
-        for r in sorted(results, key=lambda r: (r.explorer, r.budget, r.seed)):
-            writer.writerow(
-                [
-                    env,
-                    r.explorer,
-                    r.budget,
-                    r.seed,
-                    r.frames,
-                    f"{r.threshold:g}",
-                    f"{r.coverage:.6f}",
-                ]
-            )
-
-
-def write_markdown(
-    path: Path, ctx: ReportContext, cells: dict[tuple[str, int], Cell], failed: list[str]
-) -> None:
-    header, rows = table_rows(ctx.plan, cells)
-    lines = [
-        f"# Coverage on {ctx.plan.env} (thesis Table 5.6 layout)",
-        "",
-        "| " + " | ".join(header) + " |",
-        "| " + " | ".join("---:" for _ in header) + " |",
-        *("| " + " | ".join(row) + " |" for row in rows),
-        "",
-        *(f"- {line}" for line in ctx.lines()),
-    ]
-    if failed:
-        lines.append(f"- trials not finished (not in the table): {', '.join(failed)}")
-    path.write_text("\n".join(lines) + "\n")
-
-
-def print_table(console: Any, ctx: ReportContext, cells: dict[tuple[str, int], Cell]) -> None:
-    from rich.table import Table
-
-    header, rows = table_rows(ctx.plan, cells, sep="\n")
-    table = Table(
-        title=f"etgl coverage: {ctx.plan.env} (Table 5.6 layout)",
-        caption="\n".join(ctx.lines()),
-        caption_justify="left",
-    )
-    for i, name in enumerate(header):
-        style = "dim" if name == installed().labels.get(ctx.plan.env) else None
-        table.add_column(name, justify="right", style=style, no_wrap=i == 0)
-    for row in rows:
-        table.add_row(*row)
-    console.print(table)
-
-
-def _figure(width: float, height: float) -> Any:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), dpi=110)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _footnote(fig: Any, ctx: ReportContext) -> None:
-    fig.text(
-        0.01,
-        0.005,
-        "\n".join(ctx.lines()),
-        fontsize=6.5,
-        va="bottom",
-        ha="left",
-        family="monospace",
-        wrap=True,
-    )
-
-
-def _colours(plan: CoveragePlan) -> dict[str, str]:
-    palette = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple"]
-    return {c.label: palette[i % len(palette)] for i, c in enumerate(plan.explorers)}
-
-
-def plot_budgets(path: Path, ctx: ReportContext, cells: dict[tuple[str, int], Cell]) -> None:
-    """coverage.png: coverage vs budget N per explorer, CI bands, thesis values dashed."""
-    fig = _figure(7.5, 6.2)
-    ax = fig.add_axes((0.1, 0.36, 0.86, 0.56))
-    colours = _colours(ctx.plan)
-    for choice in ctx.plan.explorers:
-        budgets = [b for b in ctx.plan.budgets if (choice.label, b) in cells]
-        if not budgets:
-            continue
-        stats = [cells[(choice.label, b)].interval for b in budgets]
-        colour = colours[choice.label]
-        ax.plot(budgets, [s.point for s in stats], "o-", color=colour, label=choice.label)
-        ax.fill_between(
-            budgets, [s.low for s in stats], [s.high for s in stats], color=colour, alpha=0.2
-        )
-        thesis = [(b, thesis_value(ctx.plan.env, choice.label, b)) for b in ctx.plan.budgets]
-        thesis = [(b, v) for b, v in thesis if v is not None]
-        if thesis:
-            ax.plot(
-                *zip(*thesis, strict=True),
-                "x--",
-                color=colour,
-                alpha=0.7,
-                label=f"{choice.label} (thesis)",
-            )
-    ax.set_xlabel("budget N")
-    ax.set_ylabel("coverage")
-    ax.set_ylim(-0.02, 1.02)
-    ax.set_xticks(ctx.plan.budgets)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
-    ax.set_title(
-        f"{ctx.plan.env}: coverage vs budget (mean, 95% bootstrap CI over seeds)", fontsize=9
-    )
-    _footnote(fig, ctx)
-    fig.savefig(path, format="png")
-
-
-def plot_curves(path: Path, ctx: ReportContext, results: list[TrialCoverage]) -> None:
-    """coverage_curves.png: coverage vs frames per explorer, one panel per budget (Fig 5.4)."""
-    import numpy as np
-
-    budgets = ctx.plan.budgets
-    ncols = min(len(budgets), 5)
-    nrows = math.ceil(len(budgets) / ncols)
-    height = 2.6 * nrows + 2.2  # 1.6 in of footnote and axis label below the panels
-    fig = _figure(max(8.0, 3.0 * ncols + 0.6), height)
-    colours = _colours(ctx.plan)
-    axes = fig.subplots(
-        nrows,
-        ncols,
-        squeeze=False,
-        sharey=True,
-        gridspec_kw={"bottom": 1.9 / height, "top": 1 - 0.5 / height, "hspace": 0.45},
-    )
-    for k, budget in enumerate(budgets):
-        ax = axes[k // ncols][k % ncols]
-        for choice in ctx.plan.explorers:
-            curves = [
-                r.curve
-                for r in results
-                if r.explorer == choice.label and r.budget == budget and r.curve
-            ]
-            if not curves:
-                continue
-            points = min(len(c) for c in curves)  # evaluation k of every seed
-            frames = np.array([[c[i][0] for i in range(points)] for c in curves]).mean(axis=0)
-            stats = [bootstrap_ci([c[i][1] for c in curves]) for i in range(points)]
-            colour = colours[choice.label]
-            ax.plot(frames, [s[0] for s in stats], "-", color=colour, label=choice.label)
-            ax.fill_between(
-                frames, [s[1] for s in stats], [s[2] for s in stats], color=colour, alpha=0.2
-            )
-        ax.set_title(f"N = {budget}", fontsize=8)
-        ax.set_ylim(-0.02, 1.02)
-        ax.grid(alpha=0.3)
-        ax.tick_params(labelsize=7)
-        ax.set_xlabel("frames", fontsize=7)
-        if k % ncols == 0:
-            ax.set_ylabel("coverage", fontsize=8)
-    for k in range(len(budgets), nrows * ncols):
-        axes[k // ncols][k % ncols].set_visible(False)
-    axes[0][0].legend(fontsize=6, loc="lower right")
-    fig.suptitle(f"{ctx.plan.env}: coverage during training (Fig 5.4), mean and 95% CI", fontsize=9)
-    _footnote(fig, ctx)
-    fig.savefig(path, format="png")
-
-
-def plot_visits(
-    path: Path, ctx: ReportContext, env: Any, results: list[TrialCoverage], budget: int
-) -> None:
-    """A visit heat-map over the maze layout per explorer at one budget (mean over seeds).
-
-    Colour: log10(1 + mean visits per cell); a dot marks a cell whose mean count reaches K.
-    A 3-D grid is seen from above: each (x, y) column sums its cells' visits, and its dot
-    marks a column with a cell at K.
-    """
-    import numpy as np
-    from matplotlib.colors import Normalize
-
-    spec = ctx.spec
-    x0, x1, y0, y1 = spec.bounds[:4]
-    free = spec.free if spec.dims == 2 else spec.free.any(axis=2)
-    explorers = ctx.plan.explorers
-    fig = _figure(4.0 * len(explorers) + 0.8, 5.6)
-    axes = fig.subplots(1, len(explorers), squeeze=False, gridspec_kw={"bottom": 0.3, "top": 0.88})[
-        0
-    ]
-    grids = {}
-    for choice in explorers:
-        mine = [r.visits for r in results if r.explorer == choice.label and r.budget == budget]
-        if mine:
-            grids[choice.label] = np.mean(mine, axis=0)
-    reached = {label: (grid >= ctx.threshold) & spec.free for label, grid in grids.items()}
-    if spec.dims == 3:
-        reached = {label: cells.any(axis=2) for label, cells in reached.items()}
-        grids = {label: grid.sum(axis=2) for label, grid in grids.items()}
-    top = max((float(np.log10(1 + g.max())) for g in grids.values()), default=1.0) or 1.0
-    norm = Normalize(0.0, top)
-    image = None
-    for ax, choice in zip(axes, explorers, strict=True):
-        grid = grids.get(choice.label)
-        if grid is not None:
-            shown = np.ma.masked_where(~free.T, np.log10(1 + grid.T))
-            image = ax.imshow(
-                shown,
-                origin="lower",
-                extent=(x0, x1, y0, y1),
-                cmap="viridis",
-                norm=norm,
-                interpolation="nearest",
-                zorder=0,
-            )
-            ii, jj = np.nonzero(reached[choice.label])
-            ax.plot(
-                x0 + (ii + 0.5) * spec.cell,
-                y0 + (jj + 0.5) * spec.cell,
-                ".",
-                color="white",
-                markersize=2,
-                zorder=1,
-            )
-        draw_layout = getattr(env.unwrapped, "plot_layout", None)
-        if callable(draw_layout):  # optional: the heat map stands without the walls
-            draw_layout(ax)
-        ax.set_xlim(x0 - 0.1, x1 + 0.1)
-        ax.set_ylim(y0 - 0.1, y1 + 0.1)
-        seeds = sum(1 for r in results if r.explorer == choice.label and r.budget == budget)
-        cell = [r.coverage for r in results if r.explorer == choice.label and r.budget == budget]
-        cov = f"coverage {np.mean(cell):.2f}" if cell else "no finished trial"
-        noun = "seed" if seeds == 1 else "seeds"
-        ax.set_title(f"{choice.label}, N = {budget}\n{cov} ({seeds} {noun})", fontsize=8)
-    if image is not None:
-        bar = fig.colorbar(image, ax=list(axes), shrink=0.8, pad=0.02)
-        unit = "cell" if spec.dims == 2 else "(x, y) column"
-        bar.set_label(f"log10(1 + mean visits per {unit}); dots: >= K", fontsize=7)
-    fig.suptitle(f"{ctx.plan.env}: where the visits pile up", fontsize=9)
-    _footnote(fig, ctx)
-    fig.savefig(path, format="png")
-
-
-def heatmap_budget(plan: CoveragePlan, preset_budget: int | None) -> int:
-    """The budget of the heat-map: the env's default N if planned, else the middle one."""
-    if preset_budget in plan.budgets:
-        return int(preset_budget)
-    return plan.budgets[(len(plan.budgets) - 1) // 2]
-
-
 # --------------------------------------------------------------------------- the command
 
 
@@ -939,6 +480,14 @@ def write_coverage(
     plan: CoveragePlan, out: Path, console: Console, trials: list[TrialSpec], result: SweepResult
 ) -> None:
     """Read the finished trials' coverage, then write and print the tables and figures."""
+    from etgl_cli.experiments.coverage_report import (
+        ReportContext,
+        collect,
+        print_table,
+        summarise,
+        threshold_text,
+        write_reports,
+    )
     from etgl_cli.experiments.sweep import say_step
 
     configs = {t.id: t.config for t in trials}
@@ -980,41 +529,3 @@ def _preset_budget(plan: CoveragePlan, trials: list[TrialSpec]) -> int | None:
         if all(default.explorer.get(key) == value for key, value in wanted.items()):
             return budget
     return None
-
-
-def collect(
-    plan: CoveragePlan, spec: Any, configs: dict[str, RunConfig], outcomes: list[Any]
-) -> tuple[list[TrialCoverage], list[str]]:
-    """Each finished trial's coverage; the ids of the trials that did not finish."""
-    results: list[TrialCoverage] = []
-    unfinished: list[str] = []
-    for outcome in outcomes:
-        if outcome.status != "finished":
-            unfinished.append(outcome.id)
-            continue
-        run_dir, summary = Path(outcome.run_dir), outcome.summary or {}
-        results.append(
-            trial_coverage(
-                plan.env, spec.free, outcome.labels, configs[outcome.id], run_dir, summary
-            )
-        )
-    return results, unfinished
-
-
-def write_reports(
-    out: Path,
-    ctx: ReportContext,
-    env: Any,
-    results: list[TrialCoverage],
-    cells: dict[tuple[str, int], Cell],
-    failed: list[str],
-    preset_budget: int | None,
-) -> None:
-    """coverage.csv, coverage.md, coverage.png, coverage_curves.png, coverage_visits.png."""
-    write_csv(out / "coverage.csv", ctx.plan.env, results)
-    write_markdown(out / "coverage.md", ctx, cells, failed)
-    plot_budgets(out / "coverage.png", ctx, cells)
-    plot_curves(out / "coverage_curves.png", ctx, results)
-    plot_visits(
-        out / "coverage_visits.png", ctx, env, results, heatmap_budget(ctx.plan, preset_budget)
-    )
