@@ -207,3 +207,74 @@ def test_the_core_names_no_value_set_of_a_preset() -> None:
     }
     assert {"fidelity", "thesis-text"} <= declared
     assert words_named(CORE, declared) == []
+
+
+def explorer_options_named(root: Path) -> list[str]:
+    """``path:line what`` wherever code under ``root`` reads or writes an explorer option by
+    name (any but its ``name``): ``config.explorer["model"]``, ``.explorer.get("decay")``, a
+    ``{"explorer": {"budget": ...}}`` literal, or a ``"explorer.epsilon"`` key; messages and
+    docstrings aside."""
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        tree = ast.parse(path.read_text())
+        prose = _docstrings(tree)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.JoinedStr):  # an f-string's text is a message
+                prose.update(id(v) for v in node.values)
+        where = path.relative_to(root.parent).as_posix()
+        for node in ast.walk(tree):
+            keys: list[ast.expr] = []
+            if isinstance(node, ast.Subscript) and _is_explorer(node.value):
+                keys = [node.slice]
+            elif (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Attribute)
+                and node.func.attr == "get"
+                and _is_explorer(node.func.value)
+            ):
+                keys = node.args[:1]
+            elif isinstance(node, ast.Dict):
+                for key, value in zip(node.keys, node.values, strict=True):
+                    if isinstance(key, ast.Constant) and key.value == "explorer":
+                        keys += value.keys if isinstance(value, ast.Dict) else []
+            elif (
+                isinstance(node, ast.Constant)
+                and isinstance(node.value, str)
+                and id(node) not in prose
+                and node.value.startswith("explorer.")
+                and node.value.removeprefix("explorer.").isidentifier()
+            ):
+                keys = [ast.Constant(node.value.removeprefix("explorer."))]
+            for key in keys:
+                if isinstance(key, ast.Constant) and key.value not in ("name", None):
+                    found.append(f"{where}:{node.lineno} explorer.{key.value}")
+    return sorted(found)
+
+
+def _is_explorer(node: ast.expr) -> bool:
+    return isinstance(node, ast.Attribute) and node.attr == "explorer"
+
+
+def test_the_option_finder_finds_an_explorer_option_written_by_the_core(tmp_path: Path) -> None:
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "pkg" / "m.py").write_text(
+        "def f(config, n):\n"
+        '    """explorer.budget is prose here."""\n'
+        '    owned = {"explorer.budget": "--budget", "explorer.name": "--explorers"}\n'
+        '    flags = {"explorer": {"name": "x", "decay": 1.0}}\n'
+        '    raise ValueError(f"set explorer.floor={n}" + config.explorer["model"])\n'
+        '    return config.explorer.get("epsilon"), config.explorer["name"]\n'
+    )
+    assert explorer_options_named(tmp_path / "pkg") == [
+        "pkg/m.py:3 explorer.budget",
+        "pkg/m.py:4 explorer.decay",
+        "pkg/m.py:5 explorer.model",
+        "pkg/m.py:6 explorer.epsilon",
+    ]
+
+
+def test_the_core_reads_and_writes_no_explorer_option_by_name() -> None:
+    """What a study or a label sets or reads of an explorer is the explorer's to declare
+    (``protocols.SweepsBudget``, ``ExploresPurely``, ``ScalesWithFrames``, ``HasVariants``), so
+    a third-party explorer enters a coverage study, the quick protocol and the labels alike."""
+    assert explorer_options_named(CORE) == []
