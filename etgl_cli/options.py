@@ -1,8 +1,8 @@
 """The ``etgl`` commands' flags as typer option types, each declared once, and ``--seeds``'s
 one meaning.
 
-Here: every flag of ``train``, ``strategies`` and ``envs``, and the flags every sweep command
-(``coverage``, ``compare``, ``ablate``) shares. A flag only one experiment command has is
+Here: every flag of ``train``, ``strategies`` and ``envs``, the flags every sweep command
+(``coverage``, ``compare``, ``ablate``) shares, and those ``compare`` and ``ablate`` share. A flag only one experiment command has is
 declared beside that command. A command lists the ones it takes in its signature, with its
 own defaults::
 
@@ -312,5 +312,44 @@ DryRunOpt = Annotated[
     bool,
     typer.Option(
         "--dry-run", help="Print the plan and its estimated cost (a short probe), then exit."
+    ),
+]
+
+
+# --------------------------------------------------------------------------- compare and ablate
+
+ExperimentEnvOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--env",
+        help="Environment, or FAMILY:ID of a family (see `etgl envs`; default: the plugins' "
+        "default).",
+    ),
+]
+VariantsOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--variants",
+        help="A TOML (or YAML) file of your own methods: one table per name, its keys config "
+        'settings over a preset (preset = "NAME", then section.key = value lines).',
+    ),
+]
+ExpFramesOpt = Annotated[
+    int | None, typer.Option("--frames", min=1, help="Frames per trial (thesis 6M; --quick 300k).")
+]
+QuickOpt = Annotated[
+    bool,
+    typer.Option(
+        "--quick",
+        help="The reduced protocol for a laptop: 300k frames, 3 seeds, epsilon decay, warm-up, "
+        "buffer sizes, evaluation and coverage threshold rescaled to the frames.",
+    ),
+]
+ExpOutOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--out",
+        help="Sweep folder (default runs/<command>-<env>-<plan hash>); rerunning the same "
+        "command finishes what is missing.",
     ),
 ]

@@ -19,6 +19,7 @@ from etgl_cli.coverage import (
 )
 from etgl_cli.errors import UserError
 from etgl_cli.experiments import coverage as exp
+from etgl_cli.experiments import coverage_report as cov_report
 from etgl_cli.experiments.catalogue import installed
 from etgl_cli.protocols import CoverageSpec
 
@@ -360,10 +361,18 @@ def plan_of(**overrides) -> exp.CoveragePlan:
     return exp.CoveragePlan(**values)
 
 
+def config_of(plan: exp.CoveragePlan, label: str, budget: int, seed: int, sets=()):
+    """One trial's config, as the plan path (``plan.trial_config``) makes it."""
+    from etgl_cli.experiments import plan as planning
+
+    set_data = planning.parse_sets(list(sets), "coverage", plan.owned_keys())
+    arm = next(a for a in plan.arms() if a.labels == {"explorer": label, "budget": budget})
+    return planning.trial_config(plan, arm, seed, set_data)
+
+
 def test_trial_configs_set_the_budget_and_the_pure_protocol() -> None:
     plan = plan_of()
-    by_label = {c.label: c for c in plan.explorers}
-    model = exp.trial_config(plan, by_label["et-greedy:env"], 20, 2, {})
+    model = config_of(plan, "et-greedy:env", 20, 2)
     assert model.preset == "etgl-model" and model.seed == 2
     assert model.explorer["name"] == "et-greedy" and model.explorer["model"] == "env"
     assert model.explorer["budget"] == 20
@@ -379,12 +388,12 @@ def test_trial_configs_set_the_budget_and_the_pure_protocol() -> None:
     assert schedule.eval_every == 300 and schedule.eval_episodes == 1
     # nothing reads the buffer: it keeps a few episodes, not 5e5 transitions
     assert model.buffer["beta_capacity"] == model.buffer["e_capacity"] == 5_000
-    mine = exp.trial_config(plan, by_label["et-greedy:env"], 20, 2, {"buffer": {"e_capacity": 700}})
+    mine = config_of(plan, "et-greedy:env", 20, 2, ["buffer.e_capacity=700"])
     assert mine.buffer["e_capacity"] == 700 and mine.buffer["beta_capacity"] == 5_000
-    buffer = exp.trial_config(plan, by_label["et-greedy:buffer"], 5, 0, {})
+    buffer = config_of(plan, "et-greedy:buffer", 5, 0)
     assert buffer.preset == "etgl-buffer" and buffer.explorer["model"] == "buffer"
     assert buffer.explorer["budget"] == 5
-    ez = exp.trial_config(plan, by_label["ez-greedy"], 5, 0, {})
+    ez = config_of(plan, "ez-greedy", 5, 0)
     # the ETGL agent of etgl-model with epsilon_z-greedy: same buffer, returns and updates
     assert ez.preset == "etgl-model" and ez.explorer["name"] == "ez-greedy"
     assert ez.explorer["budget"] == 5 and ez.explorer["epsilon"] == 1.0
@@ -392,9 +401,8 @@ def test_trial_configs_set_the_budget_and_the_pure_protocol() -> None:
 
 
 def test_thesis_protocol_keeps_the_presets_learning_schedule() -> None:
-    plan = plan_of(pure=False, frames=1_000_000)
-    choice = plan.explorers[0]
-    config = exp.trial_config(plan, choice, 30, 0, exp.parse_sets(["coverage.threshold=7"], False))
+    plan = plan_of(pure=False, frames=1_000_000, budgets=[30])
+    config = config_of(plan, "et-greedy:env", 30, 0, ["coverage.threshold=7"])
     preset = cfg.resolve(file_data={"preset": "etgl-model"})
     assert config.explorer["budget"] == 30
     assert config.explorer["decay"] == preset.explorer["decay"]
@@ -409,48 +417,180 @@ def test_thesis_protocol_keeps_the_presets_learning_schedule() -> None:
     [("explorer.budget=3", "--budget"), ("seed=3", "--seeds"), ("schedule.frames=9", "--frames")],
 )
 def test_set_may_not_change_what_the_command_sets(item, flag) -> None:
+    from etgl_cli.experiments.plan import parse_sets
+
+    def parsed(items: list[str], pure: bool):
+        return parse_sets(items, "coverage", plan_of(pure=pure).owned_keys())
+
     with pytest.raises(UserError, match=flag):
-        exp.parse_sets([item], pure=False)
+        parsed([item], pure=False)
     with pytest.raises(UserError, match="--pure"):
-        exp.parse_sets(["explorer.decay=0.5"], pure=True)
-    assert exp.parse_sets(["explorer.decay=0.5"], pure=False) == {"explorer": {"decay": 0.5}}
+        parsed(["explorer.decay=0.5"], pure=True)
+    assert parsed(["explorer.decay=0.5"], pure=False) == {"explorer": {"decay": 0.5}}
 
 
 def test_trial_ids_are_readable_and_filesystem_safe() -> None:
-    choice = installed().explorers["et-greedy:env"]
-    assert exp.coverage_trial_id(choice, 5, 0) == "et-greedy-env_N05_s0"
-    assert (
-        exp.coverage_trial_id(installed().explorers["ez-greedy"], 50, 2, width=3)
-        == "ez-greedy_N050_s2"
+    from etgl_cli.experiments.sweep import trial_id
+
+    ids = [trial_id(*arm.id_parts, "s0") for arm in plan_of().arms()]
+    assert ids[:2] == ["et-greedy-env_N05_s0", "et-greedy-env_N20_s0"]
+    wide = plan_of(budgets=[5, 50, 100]).arms()
+    assert trial_id(*wide[-1].id_parts, "s2") == "ez-greedy_N100_s2"
+    assert trial_id(*wide[0].id_parts, "s2") == "et-greedy-env_N005_s2"
+
+
+def reference_trials(
+    env: str,
+    budgets: list[int],
+    labels: list[str],
+    frames: int,
+    seeds: int,
+    pure: bool,
+    scale: bool,
+    sets: list[str],
+) -> list:
+    """The trials of the built-in catalogue as etgl coverage planned them before its plan
+    went through plan.py (its own trial_config, written out): the column's preset and
+    explorer, then --set, then the command's flags (the budget, --pure's epsilon = 1 and no
+    update, evaluation every frames / 10), and --pure's small buffers unless --set sized one."""
+    from etgl_cli.experiments.sweep import TrialSpec, trial_id
+
+    set_data = cfg.parse_set(sets)
+    user_schedule, user_buffer = set_data.get("schedule", {}), set_data.get("buffer", {})
+    width = len(str(max(budgets)))
+    trials = []
+    for label in labels:
+        choice = installed().explorers[label]
+        base = {"preset": choice.preset}
+        if choice.explorer is not None:
+            base["explorer"] = {"name": choice.explorer}
+        for budget, seed in ((b, s) for b in budgets for s in range(seeds)):
+            explorer, schedule = {"budget": budget}, {"frames": frames}
+            if "eval_every" not in user_schedule:
+                schedule["eval_every"] = max(1, frames // 10)
+            if pure:
+                explorer |= {"epsilon": 1.0, "decay": 1.0, "floor": 1.0}
+                schedule |= {"warmup": frames, "updates_per_episode": 0, "update_every": None}
+                schedule["warmup_acting"] = "explorer"
+                if "eval_episodes" not in user_schedule:
+                    schedule["eval_episodes"] = 1
+            flags = {"env": {"name": env}, "seed": seed, "explorer": explorer}
+            flags["schedule"] = schedule
+            if scale:
+                flags["coverage"] = {"scale_threshold": True}
+            config = cfg.resolve(file_data=base, set_data=set_data, flag_data=flags)
+            small = {
+                k: exp.PURE_BUFFER_CAPACITY
+                for k, v in config.buffer.items()
+                if (k == "capacity" or k.endswith("_capacity"))
+                and isinstance(v, int)
+                and k not in user_buffer
+            }
+            if pure and small:
+                flags["buffer"] = small
+                config = cfg.resolve(file_data=base, set_data=set_data, flag_data=flags)
+            ident = trial_id(label, f"N{budget:0{width}d}", f"s{seed}")
+            trials.append(
+                TrialSpec(ident, config, {"explorer": label, "budget": budget, "seed": seed})
+            )
+    return trials
+
+
+@pytest.mark.parametrize(
+    ("env", "budgets", "labels", "frames", "seeds", "pure", "scale", "sets"),
+    [
+        (
+            "wallmaze",
+            [5, 20],
+            ["et-greedy:env", "et-greedy:buffer", "ez-greedy"],
+            3000,
+            2,
+            True,
+            False,
+            [],
+        ),
+        (
+            "umaze",
+            [5, 10, 50],
+            ["ez-greedy", "et-greedy:env"],
+            1_000_000,
+            1,
+            False,
+            True,
+            ["coverage.threshold=7"],
+        ),
+        (
+            "wallmaze",
+            [7, 100],
+            ["et-greedy:realtime", "ez-greedy"],
+            5000,
+            1,
+            True,
+            False,
+            ["buffer.e_capacity=700", "schedule.eval_episodes=3", "schedule.eval_every=1000"],
+        ),
+    ],
+)
+def test_the_plan_path_makes_the_trials_coverage_always_made(
+    env, budgets, labels, frames, seeds, pure, scale, sets
+) -> None:
+    # Coverage plans through plan.py with the explorers' own declarations; for the built-in
+    # catalogue its trials (ids, labels, configs, their order, so the sweep folder's hash)
+    # are the ones its own planner made.
+    from etgl_cli.experiments.plan import build_trials
+    from etgl_cli.experiments.sweep import default_sweep_dir
+
+    plan = exp.CoveragePlan(
+        env, budgets, exp.parse_explorers(",".join(labels)), frames, seeds, pure, scale, sets
     )
+    made = build_trials(plan)
+    expected = reference_trials(env, budgets, labels, frames, seeds, pure, scale, sets)
+    assert [(t.id, t.labels) for t in made] == [(t.id, t.labels) for t in expected]
+    for ours, theirs in zip(made, expected, strict=True):
+        assert ours.config.model_dump(mode="json") == theirs.config.model_dump(mode="json")
+    name = f"coverage-{env}"
+    assert default_sweep_dir(name, made) == default_sweep_dir(name, expected)
 
 
 # --------------------------------------------------------------------------- bootstrap
 
 
 def test_bootstrap_of_equal_samples_has_zero_width() -> None:
-    assert exp.bootstrap_ci([0.4, 0.4, 0.4]) == (pytest.approx(0.4),) * 3
-    assert exp.bootstrap_ci([0.7]) == (0.7, 0.7, 0.7)
+    assert cov_report.bootstrap_ci([0.4, 0.4, 0.4]) == (pytest.approx(0.4),) * 3
+    assert cov_report.bootstrap_ci([0.7]) == (0.7, 0.7, 0.7)
 
 
 def test_bootstrap_of_two_samples_matches_the_enumerated_distribution() -> None:
     # Resamples of [0, 1] (2 draws with replacement): mean 0 w.p. 1/4, 0.5 w.p. 1/2, 1 w.p. 1/4.
     # The 2.5% / 97.5% quantiles fall inside the outer atoms: (0, 1); the 30% / 70% quantiles
     # (confidence 0.4) fall inside the middle atom: (0.5, 0.5).
-    assert exp.bootstrap_ci([0.0, 1.0]) == (0.5, 0.0, 1.0)
-    assert exp.bootstrap_ci([0.0, 1.0], confidence=0.4) == (0.5, 0.5, 0.5)
+    assert cov_report.bootstrap_ci([0.0, 1.0]) == (0.5, 0.0, 1.0)
+    assert cov_report.bootstrap_ci([0.0, 1.0], confidence=0.4) == (0.5, 0.5, 0.5)
     # 3 samples [0, 0, 1]: mean 1/3; P(resampled mean = 0) = (2/3)^3 = 0.296 > 2.5%, and
     # P(mean = 1) = 1/27 = 0.037 > 2.5%, so the 95% interval is (0, 1).
-    mean, low, high = exp.bootstrap_ci([0.0, 0.0, 1.0])
+    mean, low, high = cov_report.bootstrap_ci([0.0, 0.0, 1.0])
     assert (mean, low, high) == (pytest.approx(1 / 3), 0.0, 1.0)
 
 
 def test_bootstrap_is_deterministic_and_brackets_the_mean() -> None:
     samples = [0.31, 0.52, 0.44, 0.61, 0.38]
-    first = exp.bootstrap_ci(samples)
-    assert first == exp.bootstrap_ci(samples)
+    first = cov_report.bootstrap_ci(samples)
+    assert first == cov_report.bootstrap_ci(samples)
     mean, low, high = first
     assert low < mean < high and min(samples) <= low and high <= max(samples)
+
+
+def test_coverage_bootstraps_with_the_reports_resampling() -> None:
+    # One bootstrap (stats.py): below 4 runs the IQM drops nothing, so the report's IQM
+    # interval (numpy backend) and coverage's mean interval are one statistic over the same
+    # draws and must agree to the last bit.
+    from etgl_cli.experiments.stats import iqm_intervals, mean_intervals
+
+    for samples in ([0.31, 0.52], [0.31, 0.52, 0.44], [0.1, 0.1, 0.9]):
+        ours = mean_intervals(samples, reps=10_000)
+        assert ours == iqm_intervals(samples, reps=10_000, backend="numpy")
+        interval = ours[0]
+        assert cov_report.bootstrap_ci(samples) == (interval.point, interval.low, interval.high)
 
 
 # --------------------------------------------------------------------------- thesis data
@@ -461,12 +601,12 @@ def test_thesis_table_holds_every_cell_of_table_5_6() -> None:
         for explorer in ("ez-greedy", "et-greedy:env", "et-greedy:buffer"):
             column = installed().reference[env][explorer]
             assert sorted(column) == list(range(5, 55, 5))
-    assert exp.thesis_value("wallmaze", "ez-greedy", 20) == 0.30
-    assert exp.thesis_value("wallmaze", "et-greedy:env", 15) == 0.65
-    assert exp.thesis_value("umaze", "et-greedy:buffer", 40) == 0.70
-    assert exp.thesis_value("pointpush", "et-greedy:env", 50) == 0.73
-    assert exp.thesis_value("wallmaze-s1", "ez-greedy", 20) is None
-    assert exp.thesis_value("wallmaze", "et-greedy:realtime", 20) is None
+    assert cov_report.thesis_value("wallmaze", "ez-greedy", 20) == 0.30
+    assert cov_report.thesis_value("wallmaze", "et-greedy:env", 15) == 0.65
+    assert cov_report.thesis_value("umaze", "et-greedy:buffer", 40) == 0.70
+    assert cov_report.thesis_value("pointpush", "et-greedy:env", 50) == 0.73
+    assert cov_report.thesis_value("wallmaze-s1", "ez-greedy", 20) is None
+    assert cov_report.thesis_value("wallmaze", "et-greedy:realtime", 20) is None
 
 
 # --------------------------------------------------------------------------- reports
@@ -481,9 +621,9 @@ def test_trial_coverage_reads_a_run_folder(tmp_path: Path) -> None:
         "frames,eval_success,coverage\n1000,0.0,0.0\n2000,0.0,0.0909\n2003,0.0,0.0909\n"
     )
     plan = plan_of(frames=2000, scale_threshold=True)
-    config = exp.trial_config(plan, plan.explorers[0], 5, 1, {})
+    config = config_of(plan, "et-greedy:env", 5, 1)
     labels = {"explorer": "et-greedy:env", "budget": 5, "seed": 1}
-    found = exp.trial_coverage("wallmaze", FREE, labels, config, tmp_path, {"frames": 2003})
+    found = cov_report.trial_coverage("wallmaze", FREE, labels, config, tmp_path, {"frames": 2003})
     # K = 1000 x 2000 / 1e6 = 2 visits: (0, 0) and (1, 1) pass, of 11 free cells
     assert found.threshold == 2.0
     assert found.coverage == pytest.approx(2 / 11)
@@ -491,7 +631,7 @@ def test_trial_coverage_reads_a_run_folder(tmp_path: Path) -> None:
     assert found.curve == [(1000, 0.0), (2000, 0.0909), (2003, 0.0909)]
 
 
-def fake_results(plan: exp.CoveragePlan, spec: CoverageSpec) -> list[exp.TrialCoverage]:
+def fake_results(plan: exp.CoveragePlan, spec: CoverageSpec) -> list[cov_report.TrialCoverage]:
     out = []
     for k, choice in enumerate(plan.explorers):
         for budget in plan.budgets:
@@ -500,7 +640,9 @@ def fake_results(plan: exp.CoveragePlan, spec: CoverageSpec) -> list[exp.TrialCo
                 value = coverage_of(visits, spec.free, 20.0)
                 curve = [(1000, value / 2), (2000, value)]
                 out.append(
-                    exp.TrialCoverage(choice.label, budget, seed, 2000, 20.0, value, visits, curve)
+                    cov_report.TrialCoverage(
+                        choice.label, budget, seed, 2000, 20.0, value, visits, curve
+                    )
                 )
     return out
 
@@ -512,12 +654,12 @@ def test_reports_hold_the_table_and_say_how_they_were_made(tmp_path: Path) -> No
     spec = env.coverage_spec()
     plan = plan_of(seeds=2, budgets=[5, 20])
     results = fake_results(plan, spec)
-    cells = exp.summarise(results)
-    ctx = exp.ReportContext(plan, spec, 20.0, "K = 20 (test)")
-    exp.write_reports(tmp_path, ctx, env, results, cells, [], 20)
+    cells = cov_report.summarise(results)
+    ctx = cov_report.ReportContext(plan, spec, 20.0, "K = 20 (test)")
+    cov_report.write_reports(tmp_path, ctx, env, results, cells, [], 20)
     with open(tmp_path / "coverage.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
-    assert tuple(rows[0]) == exp.CSV_COLUMNS
+    assert tuple(rows[0]) == cov_report.CSV_COLUMNS
     assert len(rows) == 3 * 2 * 2
     assert {r["explorer"] for r in rows} == {"et-greedy:env", "et-greedy:buffer", "ez-greedy"}
     # explorer 0 seeds see 10 and 20 visits per cell: coverage 0 and 1 at K = 20
@@ -543,28 +685,35 @@ def invoke(args: list[str]):
     return CliRunner().invoke(app, args)
 
 
+# coverage.csv of the end-to-end run below as etgl coverage wrote it before its plan went
+# through plan.py (so every trial's config, seed and numbers are the same since).
+PINNED_CSV = """env,explorer,budget,seed,frames,K,coverage
+wallmaze,et-greedy:buffer,5,0,3000,3,0.042500
+wallmaze,et-greedy:buffer,10,0,3000,3,0.057500
+wallmaze,et-greedy:env,5,0,3000,3,0.710000
+wallmaze,et-greedy:env,10,0,3000,3,0.792500
+wallmaze,ez-greedy,5,0,3000,3,0.460000
+wallmaze,ez-greedy,10,0,3000,3,0.360000
+"""
+
+
 def test_etgl_coverage_pure_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "cov"
     args = ["coverage", "--env", "wallmaze", "--budget", "5,10", "--pure", "--frames", "3000"]
-    args += ["--n-seeds", "1", "--workers", "1", "--out", str(out)]
+    args += ["--n-seeds", "1", "--scale-threshold", "--workers", "1", "--out", str(out)]
     result = invoke(args)
     assert result.exit_code == 0, result.output
+    assert (out / "coverage.csv").read_text() == PINNED_CSV  # (newlines read as \n)
     with open(out / "coverage.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
-    assert tuple(rows[0]) == exp.CSV_COLUMNS
-    assert sorted((r["explorer"], r["budget"]) for r in rows) == sorted(
-        (e, b) for e in ("et-greedy:env", "et-greedy:buffer", "ez-greedy") for b in ("5", "10")
-    )
+    assert tuple(rows[0]) == cov_report.CSV_COLUMNS
     for row in rows:
-        assert row["env"] == "wallmaze" and row["seed"] == "0" and row["K"] == "1000"
+        assert row["env"] == "wallmaze" and row["seed"] == "0" and row["K"] == "3"
         assert int(row["frames"]) >= 3000
-        # 3000 frames over 400 cells never reach K = 1000 visits in one cell ... except near
-        # the start, where et-greedy's short options pile up; coverage stays a fraction
-        assert 0.0 <= float(row["coverage"]) <= 1.0
         trial = out / "trials" / f"{row['explorer'].replace(':', '-')}_N{int(row['budget']):02d}_s0"
         visits = np.load(trial / "visits.npy")
         assert visits.shape == (20, 20) and visits.sum() == int(row["frames"])
-        curve = exp.read_curve(trial / "metrics.csv")
+        curve = cov_report.read_curve(trial / "metrics.csv")
         assert len(curve) == 10 and curve[-1][0] == int(row["frames"])
     md = (out / "coverage.md").read_text()
     assert "| 5 |" in md and "| 10 |" in md and "protocol: pure" in md
@@ -650,7 +799,7 @@ def test_a_plugins_catalogue_adds_explorers_and_reference_values(monkeypatch) ->
             "my-explorer",
             "ez-greedy",
         ]
-        assert exp.thesis_value("two-rooms", "my-explorer", 10) == 0.5
+        assert cov_report.thesis_value("two-rooms", "my-explorer", 10) == 0.5
         assert found.sources["two-rooms"] == "my paper, Table 1"
         assert exp.default_explorers() == "et-greedy:env,et-greedy:buffer,ez-greedy"
     finally:

@@ -16,14 +16,9 @@ import typer
 
 from etgl_cli.errors import UserError, did_you_mean
 from etgl_cli.experiments.plan import (
-    EnvOpt,
     ExperimentPlan,
-    ExpFramesOpt,
-    ExpOutOpt,
     Method,
-    QuickOpt,
     Study,
-    VariantsOpt,
     load_variants,
     registered_studies,
     resolve_counts,
@@ -33,12 +28,17 @@ from etgl_cli.options import (
     DeviceOpt,
     DryRunOpt,
     ExecutorOpt,
+    ExperimentEnvOpt,
+    ExpFramesOpt,
+    ExpOutOpt,
     NoLiveOpt,
     NSeedsOpt,
     PopulationOpt,
+    QuickOpt,
     RayAddressOpt,
     SeedsOpt,
     SetOpt,
+    VariantsOpt,
     WorkersOpt,
 )
 
@@ -81,7 +81,7 @@ StudyOpt = Annotated[
 
 
 def ablate(
-    env: EnvOpt = None,
+    env: ExperimentEnvOpt = None,
     study: StudyOpt = None,
     variants: VariantsOpt = None,
     seeds: SeedsOpt = None,

@@ -36,12 +36,7 @@ from typing import Annotated
 import typer
 
 from etgl_cli.experiments.plan import (
-    EnvOpt,
     ExperimentPlan,
-    ExpFramesOpt,
-    ExpOutOpt,
-    QuickOpt,
-    VariantsOpt,
     load_variants,
     parse_methods,
     resolve_counts,
@@ -51,12 +46,17 @@ from etgl_cli.options import (
     DeviceOpt,
     DryRunOpt,
     ExecutorOpt,
+    ExperimentEnvOpt,
+    ExpFramesOpt,
+    ExpOutOpt,
     NoLiveOpt,
     NSeedsOpt,
     PopulationOpt,
+    QuickOpt,
     RayAddressOpt,
     SeedsOpt,
     SetOpt,
+    VariantsOpt,
     WorkersOpt,
 )
 
@@ -76,7 +76,7 @@ MethodsOpt = Annotated[
 
 
 def compare(
-    env: EnvOpt = None,
+    env: ExperimentEnvOpt = None,
     methods: MethodsOpt = None,
     variants: VariantsOpt = None,
     seeds: SeedsOpt = None,
