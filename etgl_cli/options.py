@@ -2,9 +2,9 @@
 one meaning.
 
 Here: every flag of ``train``, ``strategies`` and ``envs``, the flags every sweep command
-(``coverage``, ``compare``, ``ablate``) shares, and those ``compare`` and ``ablate`` share. A flag only one experiment command has is
-declared beside that command. A command lists the ones it takes in its signature, with its
-own defaults::
+(``coverage``, ``compare``, ``ablate``) shares, and those ``compare`` and ``ablate`` share.
+A flag only one experiment command has is declared beside that command. A command lists the
+ones it takes in its signature, with its own defaults::
 
     def compare(
         ...,

@@ -111,7 +111,7 @@ def stride_plugin(monkeypatch: pytest.MonkeyPatch) -> None:
 def coverage(out: Path, *args: str) -> Any:
     from etgl_cli.cli import app
 
-    base = ["coverage", "--env", "wallmaze", "--pure", "--frames", "600", "--seeds", "1"]
+    base = ["coverage", "--env", "wallmaze", "--pure", "--frames", "600", "--n-seeds", "1"]
     return CliRunner().invoke(app, [*base, "--workers", "1", "--out", str(out), *args])
 
 

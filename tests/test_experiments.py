@@ -349,11 +349,10 @@ def test_seeds_as_a_range_a_list_or_a_count_run_the_same_trials(
     """No seed flag runs the seeds each command ran before (coverage 0..2; compare and ablate
     the thesis's 0..9); ``--seeds 0..N-1``, ``--seeds 0,1,...`` and ``--n-seeds N`` name the
     same plan, and the command line a plan records parses back to it."""
-    from etgl_cli.experiments import ablate, compare, coverage
+    from etgl_cli.experiments import ablate, compare, plan
 
     plans: list = []
-    monkeypatch.setattr(coverage, "run_plan", lambda plan, out, options: plans.append(plan))
-    for module in (compare, ablate):
+    for module in (compare, ablate, plan):  # coverage imports plan's when it runs
         monkeypatch.setattr(module, "run_experiment", lambda plan, *a, **k: plans.append(plan))
     base = [command, "--env", "wallmaze", "--frames", "1000"]
     for seeds in ([], ["--seeds", "0..2"], ["--seeds", "0,1,2"], ["--n-seeds", "3"]):
