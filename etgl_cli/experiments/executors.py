@@ -44,10 +44,9 @@ from etgl_cli.errors import UserError
 
 THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 # Modules the forkserver imports once, so a trial process starts in milliseconds, not seconds
-# (torch._dynamo: the first optimiser built imports it, 2.5 s on this CPU).
+# (torch._dynamo is not among them: etgl builds no torch.optim optimiser, which would import it).
 PRELOAD = [
     "torch",
-    "torch._dynamo",
     "gymnasium",
     "etgl_cli.config",
     "etgl_cli.build",
