@@ -74,8 +74,9 @@ def final_with_target_actor(run_dir: Path, episodes: int) -> float:
     if cached.exists():
         return float(cached.read_text())
     from etgl_cli.build import build_components
-    from etgl_cli.checkpoints import load_checkpoint
-    from etgl_cli.trial import evaluate, load_run_config, restore_checkpoint
+    from etgl_cli.runfolder.checkpoints import load_checkpoint
+    from etgl_cli.runfolder.run_config import load_run_config
+    from etgl_cli.trial import evaluate, restore_checkpoint
 
     comps = build_components(load_run_config(run_dir))
     restore_checkpoint(comps, load_checkpoint(run_dir).state)

@@ -138,7 +138,7 @@ def load_agent(run_dir: Path, actor: str | None, checkpoint: str, purpose: str) 
     """``load`` for ``purpose`` (``load``, ``evaluate``, ``export``: the verb its messages
     use)."""
     from etgl_cli.build import build_components
-    from etgl_cli.run_folder import check_unchanged
+    from etgl_cli.runfolder.run_config import check_unchanged
 
     config = run_folder_config(run_dir, purpose)
     actor = actor or config.schedule.eval_actor
@@ -171,8 +171,8 @@ def load_agent(run_dir: Path, actor: str | None, checkpoint: str, purpose: str) 
 def run_folder_config(run_dir: Path, purpose: str) -> RunConfig:
     """A run folder's config; a sweep folder is refused, naming its runs (one at a time)."""
     from etgl_cli.experiments.sweep import PLAN_FILE, TRIALS_DIR
-    from etgl_cli.run_folder import load_run_config
-    from etgl_cli.rundir import holds_run
+    from etgl_cli.runfolder.files import holds_run
+    from etgl_cli.runfolder.run_config import load_run_config
 
     if not (run_dir / PLAN_FILE).is_file():
         return load_run_config(run_dir)
@@ -199,8 +199,7 @@ def _agent_state(
     with; ``passed over``: what was wrong with the newer checkpoints it passed over."""
     import torch
 
-    from etgl_cli.checkpoints import load_checkpoint
-    from etgl_cli.run_folder import BEST
+    from etgl_cli.runfolder.checkpoints import BEST, load_checkpoint
 
     if checkpoint == "last":
         loaded = load_checkpoint(run_dir, purpose=purpose)

@@ -308,7 +308,8 @@ def _check_as_train_would(
 def _train_population(run_config: Any, text: str, given: dict[str, Any], quiet: bool) -> None:
     """``--seeds``: the members' run folders, one population run, a table of the members."""
     from etgl_cli.population import Population, parse_seeds
-    from etgl_cli.trial import TrialFailed, TrialInterrupted, default_run_dir
+    from etgl_cli.runfolder.run_config import default_run_dir
+    from etgl_cli.trial_stops import TrialFailed, TrialInterrupted
 
     _refuse_seed_beside_seeds(text, given["seed"])
     seeds = parse_seeds(text)
@@ -364,7 +365,7 @@ def _say_population_interrupted(stop: Exception, out: Path | None) -> None:
 def _population_members(folder: Path) -> list[Path]:
     """The member folders of a population folder (``--seeds ... --out DIR``): DIR holds no run
     itself, its ``s<seed>`` folders do. Empty for anything else."""
-    from etgl_cli.run_folder import inspect_run
+    from etgl_cli.runfolder.status import inspect_run
 
     if not folder.is_dir() or inspect_run(folder).holds_run:
         return []
@@ -380,7 +381,8 @@ def _resume_population(
     """``--resume DIR`` of a population folder: its unfinished members as one population."""
     from etgl_cli.config import population_key
     from etgl_cli.population import run_or_resume_population
-    from etgl_cli.trial import TrialFailed, load_run_config
+    from etgl_cli.runfolder.run_config import load_run_config
+    from etgl_cli.trial_stops import TrialFailed
 
     configs = [load_run_config(d) for d in members]
     if len({population_key(c) for c in configs}) != 1:
@@ -413,7 +415,7 @@ def _report_population(
     import io
 
     from etgl_cli.plots import plot_success_curve
-    from etgl_cli.rundir import atomic_write
+    from etgl_cli.runfolder.files import atomic_write
 
     columns = ("seed", "final eval success", "best", "frames", "run folder")
     table = Table(title=f"etgl train: a population of {len(run_dirs)} seeds")
@@ -451,13 +453,13 @@ def _report_population(
 
 
 def load_seed(run_dir: Path) -> int:
-    from etgl_cli.trial import load_run_config
+    from etgl_cli.runfolder.run_config import load_run_config
 
     return load_run_config(run_dir).seed
 
 
 def _run_and_report(trial: Any, quiet: bool) -> None:
-    from etgl_cli.trial import TrialFailed, TrialInterrupted
+    from etgl_cli.trial_stops import TrialFailed, TrialInterrupted
 
     try:
         result = trial.run()
@@ -521,7 +523,9 @@ def _refuse_track_beside_population(folder: Path, track: str | None) -> None:
 
 
 def _start_trial(run_config: Any, out: Path | None, quiet: bool, progress: Any) -> Any:
-    from etgl_cli.trial import Trial, check_run_dir, default_run_dir
+    from etgl_cli.runfolder.files import check_new_run_dir
+    from etgl_cli.runfolder.run_config import default_run_dir
+    from etgl_cli.trial import Trial
 
     if out is not None and not str(out).strip():
         raise UserError(
@@ -529,7 +533,7 @@ def _start_trial(run_config: Any, out: Path | None, quiet: bool, progress: Any) 
             "off for a fresh one under runs/."
         )
     # A taken default name gets a suffix when the folder is created.
-    run_dir = check_run_dir(Path(out)) if out is not None else default_run_dir(run_config)
+    run_dir = check_new_run_dir(Path(out)) if out is not None else default_run_dir(run_config)
     sinks: list[Any] = [] if quiet else [progress(run_config.schedule.frames, console=console)]
     trial = Trial.start(run_config, run_dir, sinks, unique=out is None)
     if not quiet:
@@ -580,44 +584,26 @@ def _print_summary(result: Any, run_dir: Path, quiet: bool) -> None:
 def _resume_trial(
     run_dir: Path, frames: int | None, quiet: bool, progress: Any, track: list[str] | None
 ) -> Any:
-    """The trial ``--resume`` continues, or None when there is nothing to do (said why);
-    ``track``: its trackers from now on (None: its own)."""
-    from etgl_cli.run_folder import inspect_run
-    from etgl_cli.trial import Trial, load_run_config, refuse_lost_checkpoints, restart_trial
+    """The trial ``--resume`` continues (``trial.open_trial``, as a sweep's and the Python
+    API's), or None when there is nothing to do (said why); ``track``: its trackers from now
+    on (None: its own)."""
+    from etgl_cli.trial import TrialResult, open_trial
 
-    folder = inspect_run(run_dir)
-    if not folder.holds_run:
-        raise UserError(
-            f"--resume '{run_dir}' holds no etgl run (no config.toml, metrics.csv or "
-            "checkpoint.pt); give the folder a run was written to."
-        )
-    config = load_run_config(run_dir)
-    holder = folder.holder
-    if holder is not None:
-        raise UserError(
-            f"The run folder '{run_dir}' is in use by a live etgl process (pid "
-            f"{holder['pid']} on {holder['host']}); one run folder has one writer. Wait for "
-            f"it, or stop it (kill -INT {holder['pid']}: it checkpoints) and resume then."
-        )
-    done = folder.frames
-    if folder.recorded == "finished" and (frames is None or frames <= done):
+    shown = None if quiet else progress(None, console=console)  # its total: the opened run's
+    opened = open_trial(None, run_dir, [] if shown is None else [shown], frames, track)
+    if isinstance(opened, TrialResult):
+        done = opened.frames
         typer.echo(
             f"{run_dir} already finished at {done:,} frames; nothing to do. Give --frames N "
             f"(N > {done:,}) to extend it."
         )
         return None
-    sinks: list[Any] = []
-    total = frames or config.schedule.frames
-    if not quiet:
-        sinks.append(progress(total, console=console))
-    if not folder.has_checkpoint:
-        refuse_lost_checkpoints(folder)
+    if shown is not None:
+        shown.set_total(opened.config.schedule.frames)
+    if opened.folder.checkpoint_frames is None:  # nothing to continue: it started over
         typer.echo(f"{run_dir} has no checkpoint yet: restarting the run from scratch.")
-        if track is not None:
-            config = config.model_copy(update={"track": track})
-        return restart_trial(config, run_dir, sinks, frames=frames)
-    trial = Trial.from_checkpoint(run_dir, sinks, frames=frames, track=track)
-    for problem in trial.passed_over:
+        return opened
+    for problem in opened.passed_over:
         err_console.print(
             f"warning: {problem}; continuing from the previous checkpoint instead.",
             highlight=False,
@@ -627,10 +613,10 @@ def _resume_trial(
     if not quiet:
         console.print(
             f"[bold]etgl train --resume[/] {run_dir}: continuing from "
-            f"{trial.state.frames:,} of {trial.config.schedule.frames:,} frames",
+            f"{opened.state.frames:,} of {opened.config.schedule.frames:,} frames",
             highlight=False,
         )
-    return trial
+    return opened
 
 
 # Experiments: each command lives in etgl_cli/experiments/ (heavy imports inside it).

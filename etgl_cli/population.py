@@ -26,9 +26,10 @@ from etgl_cli import registry
 from etgl_cli.algorithms.population import STACKED, stacked_population
 from etgl_cli.config import SECTIONS, RunConfig
 from etgl_cli.errors import UserError
-from etgl_cli.run_folder import NonFiniteError, RunFolder, TrialFailed, TrialInterrupted
+from etgl_cli.runfolder.folder import RunFolder
 from etgl_cli.signals import StopSignal
 from etgl_cli.trial import Trial, TrialResult
+from etgl_cli.trial_stops import NonFiniteError, TrialInterrupted
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -278,8 +279,6 @@ def run_or_resume_population(
 
 __all__ = [
     "Population",
-    "TrialFailed",
-    "TrialInterrupted",
     "check_population",
     "parse_seeds",
     "run_or_resume_population",

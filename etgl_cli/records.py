@@ -52,7 +52,7 @@ class CsvSink:
         metric_columns: list[str],
         resume_rows: dict[str, int] | None = None,
     ) -> None:
-        from etgl_cli.rundir import truncate_csv
+        from etgl_cli.runfolder.files import truncate_csv
 
         if resume_rows is not None:
             for name in ("episodes.csv", "metrics.csv"):
@@ -92,7 +92,8 @@ class CsvSink:
 class ProgressSink:
     """A rich live line: frames, frames/s, episodes, epsilon, last eval success, ETA."""
 
-    def __init__(self, total_frames: int, console: Any = None) -> None:
+    def __init__(self, total_frames: int | None, console: Any = None) -> None:
+        """``total_frames`` None: not known yet (``set_total`` gives it before the run)."""
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
@@ -116,6 +117,9 @@ class ProgressSink:
         self.start = time.perf_counter()
         self.started = False
         self.first = 0
+
+    def set_total(self, total_frames: int) -> None:
+        self.progress.update(self.task, total=total_frames)
 
     def on_episode(self, row: dict[str, Any]) -> None:
         if not self.started:  # start with the first frame, not while the run is being built

@@ -194,7 +194,7 @@ _SAVING = threading.Lock()  # the trackers' threads save their ids into one file
 
 
 def _save_id(run_dir: Path, tracker: str, run_id: str) -> None:
-    from etgl_cli.rundir import atomic_write
+    from etgl_cli.runfolder.files import atomic_write
 
     with _SAVING:
         ids = {**_saved_ids(run_dir)[0], tracker: run_id}
@@ -357,7 +357,7 @@ class MlflowSink:
         self._log(_numbers(row, "eval"), int(row["frames"]))
 
     def close(self) -> None:
-        from etgl_cli.rundir import read_status
+        from etgl_cli.runfolder.status import read_status
 
         for name in ("config.toml",):
             if (self.run_dir / name).is_file():

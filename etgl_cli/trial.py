@@ -5,7 +5,7 @@
 then Algorithm 3 (store the episode, then C updates), an evaluation every ``eval_every`` frames
 and a checkpoint every ``checkpoint_every`` frames, both at episode boundaries. Only this module
 steps the real environment. The run folder it writes (lock, run.json, sinks, checkpoint files,
-faults and signals) is a ``RunFolder`` (``run_folder.py``).
+faults and signals) is a ``RunFolder`` (``runfolder/folder.py``).
 
 ``etgl train``, ``--resume`` and the sweep executors all go through ``run_or_resume``: nothing a
 trial needs lives outside its config and its run folder. A checkpoint holds every component's
@@ -28,7 +28,6 @@ import torch
 
 from etgl_cli import numerics, tracking
 from etgl_cli.build import Components, build_components
-from etgl_cli.checkpoints import CHECKPOINT, PREVIOUS
 from etgl_cli.config import (
     RunConfig,
     differences_text,
@@ -40,40 +39,27 @@ from etgl_cli.coverage import VisitGrid, effective_threshold, points_of
 from etgl_cli.errors import UserError
 from etgl_cli.protocols import CountsOtherSteps, Transition, evaluation_end
 from etgl_cli.records import EPISODE_COLUMNS, METRIC_COLUMNS, Sink, TensorBoardSink
-from etgl_cli.run_folder import (
-    NonFiniteError,
-    RunFolder,
-    RunFolderState,
-    TrialFailed,
-    TrialInterrupted,
-    clear_run_files,
-    default_run_dir,
-    inspect_run,
-    load_run_config,
-    with_frames,
-)
-from etgl_cli.rundir import VIDEOS, RunLock, check_new_run_dir, read_status
+from etgl_cli.runfolder.checkpoints import CHECKPOINT, PREVIOUS
+from etgl_cli.runfolder.files import VIDEOS, clear_run_files
+from etgl_cli.runfolder.folder import RunFolder
+from etgl_cli.runfolder.lock import RunLock, in_use
+from etgl_cli.runfolder.run_config import load_run_config, with_frames
+from etgl_cli.runfolder.status import RunFolderState, inspect_run
 from etgl_cli.seeding import component_seed
 from etgl_cli.storage import EpisodeBuilder
+from etgl_cli.trial_stops import NonFiniteError
 
 __all__ = [
     "Trial",
-    "TrialFailed",
-    "TrialInterrupted",
     "TrialResult",
     "check_config",
-    "check_run_dir",
-    "default_run_dir",
-    "load_run_config",
-    "read_status",
+    "open_trial",
     "refuse_lost_checkpoints",
     "restart_trial",
     "restore_checkpoint",
     "run_or_resume",
     "run_trial",
 ]
-
-check_run_dir = check_new_run_dir
 
 
 @dataclass
@@ -692,13 +678,19 @@ def open_trial(
     run_dir: Path,
     sinks: Sequence[Sink] = (),
     frames: int | None = None,
+    track: Sequence[str] | None = None,
 ) -> Trial | TrialResult:
     """``run_or_resume``'s trial before it runs: new, restarted in place or from its checkpoint,
-    or the finished run's result."""
+    or the finished run's result. ``etgl train --resume``, the sweeps and a population's
+    members all open a trial here (``track``: a continued run's trackers from now on; None:
+    its own)."""
     folder = inspect_run(run_dir)
     if not folder.holds_run:
         if config is None:
-            raise UserError(f"'{run_dir}' holds no etgl run to resume.")
+            raise UserError(
+                f"'{run_dir}' holds no etgl run to resume (no config.toml, metrics.csv or "
+                "checkpoint.pt); give the folder a run was written to."
+            )
         return Trial.start(config, run_dir, sinks)
     saved = load_run_config(run_dir)
     changed = trial_differences(saved, config) if config is not None else []
@@ -709,16 +701,16 @@ def open_trial(
             "it was started with. Use another folder, or resume it with its own config."
         )
     if folder.holder is not None:
-        raise UserError(
-            f"The run folder '{run_dir}' is in use by a live etgl process (pid "
-            f"{folder.holder['pid']} on {folder.holder['host']}); one run folder has one writer."
-        )
+        raise in_use(run_dir, folder.holder)
     if folder.summary is not None and (frames is None or frames <= folder.summary["frames"]):
         return TrialResult.from_dict(folder.summary)
     if not folder.has_checkpoint:
         refuse_lost_checkpoints(folder)
-        return restart_trial(config or saved, run_dir, sinks, frames=frames)
-    return Trial.from_checkpoint(run_dir, sinks, frames=frames)
+        config = config or saved
+        if track is not None:
+            config = config.model_copy(update={"track": list(track)})
+        return restart_trial(config, run_dir, sinks, frames=frames)
+    return Trial.from_checkpoint(run_dir, sinks, frames=frames, track=track)
 
 
 def refuse_lost_checkpoints(folder: RunFolderState) -> None:

@@ -77,7 +77,7 @@ def test_circle_finder_finds_a_circle_and_only_circles() -> None:
 
 def test_the_core_has_no_import_circle() -> None:
     graph = import_graph()
-    assert "etgl_cli.trial" in graph and "etgl_cli.run_folder" in graph["etgl_cli.trial"]
+    assert "etgl_cli.trial" in graph and "etgl_cli.runfolder.folder" in graph["etgl_cli.trial"]
     assert circles(graph) == []
 
 

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from test_durable import RUN, assert_same_run, count_rows, etgl, run_until
 
-from etgl_cli.checkpoints import CHECKPOINT, LEDGER, PREVIOUS, load_checkpoint
 from etgl_cli.errors import UserError
+from etgl_cli.runfolder.checkpoints import CHECKPOINT, LEDGER, PREVIOUS, load_checkpoint
 
 
 @pytest.fixture(scope="module")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import errno
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -17,12 +18,14 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from etgl_cli import trial as trial_module
 from etgl_cli.cli import app
 from etgl_cli.config import parse_set, resolve
 from etgl_cli.errors import UserError
-from etgl_cli.rundir import create_run_dir, read_status
-from etgl_cli.trial import Trial, TrialFailed, run_or_resume
+from etgl_cli.runfolder import run_config
+from etgl_cli.runfolder.files import create_run_dir
+from etgl_cli.runfolder.status import read_status
+from etgl_cli.trial import Trial, run_or_resume
+from etgl_cli.trial_stops import TrialFailed
 
 runner = CliRunner()
 # Short but real: ETGL-DDPG (tree search, GDRB, longest returns) on Wall-maze, with a
@@ -203,6 +206,44 @@ def test_a_live_run_has_one_writer_and_a_stale_lock_is_taken_over(tmp_path):
     assert read_status(run_dir)["status"] == "finished"
 
 
+def test_a_folder_in_use_is_refused_with_one_message_whichever_path_opens_it(tmp_path):
+    """train --resume, the Python API (run_or_resume, Trial.from_checkpoint), a sweep's trial
+    and a population's member all say the same paragraph of a folder another process writes."""
+    from etgl_cli.experiments.executors import run_trial_job
+    from etgl_cli.population import run_or_resume_population
+    from etgl_cli.runfolder.lock import RunLock
+
+    config = _config()
+    run_dir = tmp_path / "run"
+    Trial.start(config, run_dir).run(stop_at=1000)  # checkpointed: every path would continue it
+    holder = RunLock(run_dir).acquire()  # another writer (flock: another open file, same pid)
+    said: dict[str, str] = {}
+    try:
+        resumed = runner.invoke(app, ["train", "--resume", str(run_dir), "--quiet"])
+        assert resumed.exit_code == 2 and "Traceback" not in resumed.output
+        said["train --resume"] = resumed.output.removeprefix("error: ")
+        for name, opens in (
+            ("run_or_resume", lambda: run_or_resume(None, run_dir)),
+            ("run_or_resume(config)", lambda: run_or_resume(config, run_dir)),
+            ("Trial.from_checkpoint", lambda: Trial.from_checkpoint(run_dir)),
+            ("population", lambda: run_or_resume_population([(config, run_dir)])),
+        ):
+            with pytest.raises(UserError) as refused:
+                opens()
+            said[name] = str(refused.value)
+        job = run_trial_job(config.model_dump(mode="json"), str(run_dir))
+        assert job["status"] == "failed"
+        said["sweep trial"] = job["error"]
+    finally:
+        holder.release()
+    texts = {name: " ".join(text.split()) for name, text in said.items()}
+    first = texts["train --resume"]
+    assert f"'{run_dir}' is in use by a live etgl process (pid {os.getpid()} on " in first
+    assert "kill -INT" in first
+    assert texts == dict.fromkeys(texts, first)
+    assert read_status(run_dir)["status"] == "interrupted"  # nobody wrote the folder meanwhile
+
+
 def test_runs_started_in_the_same_second_get_their_own_folders(tmp_path, monkeypatch):
     first = create_run_dir(tmp_path / "wallmaze-ddpg-s0-20261215-020000", unique=True)
     second = create_run_dir(tmp_path / "wallmaze-ddpg-s0-20261215-020000", unique=True)
@@ -210,7 +251,7 @@ def test_runs_started_in_the_same_second_get_their_own_folders(tmp_path, monkeyp
     # And through the CLI, without --out, when the clock does not move.
     monkeypatch.chdir(tmp_path)
     fixed = tmp_path / "runs" / "same-second"
-    monkeypatch.setattr(trial_module, "default_run_dir", lambda config: fixed)
+    monkeypatch.setattr(run_config, "default_run_dir", lambda config: fixed)
     short = ["--preset", "ddpg", "--frames", "300", "--set", "schedule.warmup=100"]
     short += ["--eval-every", "300"]
     for _ in range(2):
@@ -433,7 +474,7 @@ def checkpointed_at(run_dir: Path) -> int:
 
 def assert_resumable(run_dir: Path) -> dict:
     """The folder says interrupted, and its last checkpoint is the one a resume continues."""
-    from etgl_cli.checkpoints import load_checkpoint
+    from etgl_cli.runfolder.checkpoints import load_checkpoint
 
     status = read_status(run_dir)
     assert status["status"] == "interrupted", status
@@ -511,7 +552,7 @@ def _signal_on(obj, name: str, when, nth: int, sig: int, folder) -> None:
 def test_a_signal_mid_evaluation_checkpoints_before_it_and_resumes_exactly(
     straight_short, tmp_path
 ):
-    from etgl_cli.trial import TrialInterrupted
+    from etgl_cli.trial_stops import TrialInterrupted
 
     run_dir = tmp_path / "run"
     trial = Trial.start(_config(*EXACT), run_dir)
@@ -541,7 +582,7 @@ def test_a_signal_mid_update_phase_stops_consistently_and_resumes_exactly(
     """Grace 0: the rest of the phase is too long, it stops at once from the last checkpoint;
     60 s: the phase ends and the boundary checkpoints. Either resumes exactly."""
     from etgl_cli import signals
-    from etgl_cli.trial import TrialInterrupted
+    from etgl_cli.trial_stops import TrialInterrupted
 
     monkeypatch.setattr(signals, "STOP_GRACE_S", grace)
     run_dir = tmp_path / "run"
@@ -567,7 +608,7 @@ def test_a_signal_mid_update_phase_stops_consistently_and_resumes_exactly(
 
 
 def test_a_second_signal_is_the_one_named(tmp_path):
-    from etgl_cli.trial import TrialInterrupted
+    from etgl_cli.trial_stops import TrialInterrupted
 
     run_dir = tmp_path / "run"
     trial = Trial.start(_config(*EXACT), run_dir)

@@ -27,7 +27,7 @@ from etgl_cli.experiments import runs as runs_
 from etgl_cli.experiments import stats
 from etgl_cli.experiments.plan import registered_studies
 from etgl_cli.experiments.quick import scaled_decay
-from etgl_cli.trial import load_run_config
+from etgl_cli.runfolder.run_config import load_run_config
 
 HAS_RLIABLE = stats.default_backend() == "rliable"
 BACKENDS = [
@@ -885,7 +885,7 @@ def test_report_keeps_runs_set_apart_by_options_in_their_own_rows(tmp_path: Path
 
 
 def test_report_reads_a_running_run_whose_process_died_as_interrupted(tmp_path: Path) -> None:
-    from etgl_cli.rundir import RunLock
+    from etgl_cli.runfolder.lock import RunLock
 
     root = tmp_path / "runs"
     alive = write_run(root / "alive", "etgl-model", 0, [(1000, 0.5, None)], status="running")

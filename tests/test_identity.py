@@ -15,8 +15,8 @@ from etgl_cli import config as cfg
 from etgl_cli.errors import UserError
 from etgl_cli.experiments.plan import Method
 from etgl_cli.experiments.sweep import TrialSpec, plan_differences
-from etgl_cli.run_folder import check_unchanged, with_frames
-from etgl_cli.rundir import read_status
+from etgl_cli.runfolder.run_config import check_unchanged, with_frames
+from etgl_cli.runfolder.status import read_status
 from etgl_cli.trial import run_or_resume, run_trial
 
 TINY = [

@@ -11,12 +11,12 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from etgl_cli.checkpoints import load_checkpoint
 from etgl_cli.cli import app
 from etgl_cli.config import parse_set, resolve
 from etgl_cli.errors import UserError
 from etgl_cli.population import Population, parse_seeds
-from etgl_cli.rundir import read_status
+from etgl_cli.runfolder.checkpoints import load_checkpoint
+from etgl_cli.runfolder.status import read_status
 
 runner = CliRunner()
 SETS = [
@@ -149,7 +149,7 @@ def test_ctrl_c_checkpoints_every_member_and_each_resumes(tmp_path: Path) -> Non
     import threading
     import time
 
-    from etgl_cli.trial import TrialInterrupted
+    from etgl_cli.trial_stops import TrialInterrupted
 
     sets = [*SETS, "schedule.frames=200000", "schedule.checkpoint_every=600"]
     config = resolve(set_data=parse_set(sets), flag_data={"preset": "ddpg"})
@@ -209,7 +209,7 @@ def test_a_member_whose_folder_cannot_be_written_stops_alone_and_the_cli_exits_1
 ) -> None:
     import errno
 
-    import etgl_cli.run_folder as run_folder
+    import etgl_cli.runfolder.folder as run_folder
 
     real_write = run_folder.write_checkpoint
     broken = tmp_path / "pop" / "s1"
@@ -304,7 +304,7 @@ def straight_population(tmp_path_factory) -> Path:
 
 def _resume_population(out: Path) -> None:
     from etgl_cli.population import run_or_resume_population
-    from etgl_cli.trial import load_run_config
+    from etgl_cli.runfolder.run_config import load_run_config
 
     members = [(load_run_config(out / f"s{seed}"), out / f"s{seed}") for seed in (0, 1)]
     outcomes, stopped = run_or_resume_population(members)
@@ -316,7 +316,7 @@ def test_a_signal_in_one_members_evaluation_checkpoints_every_member(
 ) -> None:
     from test_durable import _signal_on
 
-    from etgl_cli.trial import TrialInterrupted
+    from etgl_cli.trial_stops import TrialInterrupted
 
     config = resolve(set_data=parse_set(POP_SETS), flag_data={"preset": "ddpg"})
     dirs = [tmp_path / "s0", tmp_path / "s1"]
@@ -339,7 +339,7 @@ def test_a_signal_in_a_long_stacked_update_stops_every_member_at_once(
     straight_population: Path, tmp_path: Path, monkeypatch
 ) -> None:
     from etgl_cli import signals
-    from etgl_cli.trial import TrialInterrupted
+    from etgl_cli.trial_stops import TrialInterrupted
 
     monkeypatch.setattr(signals, "STOP_GRACE_S", 0.0)  # any rest of a phase is too long
     config = resolve(set_data=parse_set(POP_SETS), flag_data={"preset": "ddpg"})

@@ -41,7 +41,8 @@ from etgl_cli.experiments.sweep import (
     run_sweep,
     trial_id,
 )
-from etgl_cli.rundir import lock_holder, read_status
+from etgl_cli.runfolder.lock import lock_holder
+from etgl_cli.runfolder.status import read_status
 
 # Tiny but real Wall-maze trials (about a second each), with checkpoints along the way.
 TINY = [
@@ -533,7 +534,7 @@ def test_a_ray_address_nobody_answers_is_refused_at_once_naming_it(tmp_path: Pat
 
 
 def test_a_sweep_folder_in_use_is_called_a_sweep_folder(tmp_path: Path) -> None:
-    from etgl_cli.rundir import RunLock
+    from etgl_cli.runfolder.lock import RunLock
 
     out = tmp_path / "sweep"
     out.mkdir()

@@ -948,7 +948,7 @@ def print_dry_run(plan: CoveragePlan, out: Path | None, options: Any) -> None:
         probe_fps,
     )
     from etgl_cli.experiments.sweep import default_sweep_dir, trial_dir
-    from etgl_cli.rundir import read_status
+    from etgl_cli.runfolder.status import read_status
 
     console = Console()
     trials = build_plan(plan)  # every check, as a real run makes them

@@ -137,7 +137,7 @@ def evaluate_run(
 
 def write_evaluation(evaluation: Evaluation, folder: Path) -> list[Path]:
     """summary.json, episodes.csv and (envs with a layout) ends.png into ``folder``."""
-    from etgl_cli.rundir import atomic_write
+    from etgl_cli.runfolder.files import atomic_write
 
     folder.mkdir(parents=True, exist_ok=True)
     atomic_write(folder / "summary.json", json.dumps(evaluation.summary(), indent=2))
@@ -156,7 +156,7 @@ def write_evaluation(evaluation: Evaluation, folder: Path) -> list[Path]:
 def _ends_figure(evaluation: Evaluation) -> Any:
     from etgl_cli.build import make_env
     from etgl_cli.plots import agg_figure
-    from etgl_cli.run_folder import load_run_config
+    from etgl_cli.runfolder.run_config import load_run_config
 
     env = make_env(load_run_config(evaluation.run_dir))
     draw = getattr(env.unwrapped, "plot_layout", None)

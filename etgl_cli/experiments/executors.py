@@ -115,13 +115,14 @@ def run_population_job(members: list[Job], device: str = "cpu") -> dict[str, dic
     from etgl_cli import trial
     from etgl_cli.config import RunConfig
     from etgl_cli.population import run_or_resume_population
+    from etgl_cli.trial_stops import TrialFailed
 
     try:
         pairs = [(RunConfig.model_validate(j.config), Path(j.run_dir)) for j in members]
         outcomes, stopped = run_or_resume_population(pairs, device=device)
     except KeyboardInterrupt:
         return {j.id: _stopped_early(j.run_dir) for j in members}
-    except (UserError, trial.TrialFailed) as err:
+    except (UserError, TrialFailed) as err:
         return {j.id: {"status": "failed", "error": str(err)} for j in members}
     except Exception as err:
         lines = traceback.format_exception(type(err), err, err.__traceback__)
@@ -149,15 +150,16 @@ def run_trial_job(config: dict[str, Any], run_dir: str) -> dict[str, Any]:
     """
     from etgl_cli import trial
     from etgl_cli.config import RunConfig
+    from etgl_cli.trial_stops import TrialFailed, TrialInterrupted
 
     try:
         result = trial.run_or_resume(RunConfig.model_validate(config), Path(run_dir))
         return {"status": "finished", "summary": result.as_dict()}
-    except trial.TrialInterrupted as err:
+    except TrialInterrupted as err:
         return {"status": "interrupted", "error": str(err)}
     except KeyboardInterrupt:  # a signal before the trial's own handlers were installed
         return _stopped_early(run_dir)
-    except (UserError, trial.TrialFailed) as err:
+    except (UserError, TrialFailed) as err:
         return {"status": "failed", "error": str(err)}
     except Exception as err:
         lines = traceback.format_exception(type(err), err, err.__traceback__)
@@ -167,7 +169,7 @@ def run_trial_job(config: dict[str, Any], run_dir: str) -> dict[str, Any]:
 def _stopped_early(run_dir: str) -> dict[str, Any]:
     """A trial stopped before it ran (or before its handlers were set): pending if it never
     wrote its run folder, else interrupted (it resumes from whatever checkpoint it has)."""
-    from etgl_cli.rundir import read_status
+    from etgl_cli.runfolder.status import read_status
 
     started = read_status(Path(run_dir)) is not None
     return {"status": "interrupted" if started else "pending", "error": "interrupted"}
@@ -601,7 +603,7 @@ class RayExecutor:
         try:
             return self.ray.get(ref)
         except TaskCancelledError:
-            from etgl_cli.rundir import read_status
+            from etgl_cli.runfolder.status import read_status
 
             return {
                 job.id: {

@@ -113,7 +113,7 @@ def _final(run: RunRecord) -> str:
 
 def _machine(run: RunRecord) -> str:
     """Where the run ran, as its run.json recorded it (a seed's curve depends on the CPU)."""
-    from etgl_cli.rundir import read_status
+    from etgl_cli.runfolder.status import read_status
 
     where = (read_status(run.run_dir) or {}).get("machine") or {}
     if not isinstance(where, dict) or not where.get("cpu"):

@@ -521,7 +521,7 @@ def estimate_cost(
     import json
 
     from etgl_cli.experiments.sweep import trial_dir
-    from etgl_cli.rundir import read_status
+    from etgl_cli.runfolder.status import read_status
 
     costs = []
     for method in plan.methods:

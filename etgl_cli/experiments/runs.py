@@ -242,7 +242,7 @@ def _sweep_method(labels: dict[str, Any], ident: str) -> str:
 
 def _read_sweep(folder: Path) -> list[RunRecord]:
     from etgl_cli.experiments.sweep import load_sweep
-    from etgl_cli.trial import load_run_config
+    from etgl_cli.runfolder.run_config import load_run_config
 
     plan, outcomes = load_sweep(folder)
     command = shlex.join(plan.command) if plan.command else None
@@ -276,7 +276,8 @@ def _read_sweep(folder: Path) -> list[RunRecord]:
 
 
 def _read_run(folder: Path) -> RunRecord:
-    from etgl_cli.run_folder import inspect_run, load_run_config
+    from etgl_cli.runfolder.run_config import load_run_config
+    from etgl_cli.runfolder.status import inspect_run
 
     config = load_run_config(folder)
     problems: list[str] = []
@@ -321,7 +322,7 @@ def folder_kind(folder: Path) -> str | None:
     """ "sweep" (it holds sweep.json), "run" (run files), or None (neither: maybe a folder
     of runs)."""
     from etgl_cli.experiments.sweep import PLAN_FILE
-    from etgl_cli.rundir import holds_run
+    from etgl_cli.runfolder.files import holds_run
 
     if (folder / PLAN_FILE).is_file():
         return "sweep"

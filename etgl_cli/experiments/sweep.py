@@ -251,7 +251,7 @@ def _check_options(options: SweepOptions) -> None:
 
 
 def _plan_document(kind: str, trials: list[TrialSpec], command: list[str]) -> dict[str, Any]:
-    from etgl_cli.rundir import now_iso
+    from etgl_cli.runfolder.status import now_iso
 
     return {
         "format": PLAN_FORMAT,
@@ -330,7 +330,8 @@ def plan_differences(saved: dict[str, Any], kind: str, trials: list[TrialSpec]) 
 
 def _check_out(out: Path, kind: str, trials: list[TrialSpec]) -> bool:
     """Refuse a folder that is not this sweep's; True when it already holds this plan."""
-    from etgl_cli.rundir import LOCK_FILE, holds_run
+    from etgl_cli.runfolder.files import holds_run
+    from etgl_cli.runfolder.lock import LOCK_FILE
 
     if out.exists() and not out.is_dir():
         raise UserError(f"--out '{out}' is a file; give a folder for the sweep (it is created).")
@@ -359,7 +360,7 @@ def _check_out(out: Path, kind: str, trials: list[TrialSpec]) -> bool:
 
 def _check_not_running(out: Path, trials: list[TrialSpec]) -> None:
     """A trial folder still locked (a sweep stopped a moment ago may still be checkpointing)."""
-    from etgl_cli.rundir import lock_holder
+    from etgl_cli.runfolder.lock import lock_holder
 
     for spec in trials:
         holder = lock_holder(trial_dir(out, spec.id))
@@ -396,7 +397,7 @@ def load_sweep(out: Path) -> tuple[SweepPlan, list[TrialOutcome]]:
 
 
 def _outcome_from_folder(out: Path, spec: TrialSpec) -> TrialOutcome:
-    from etgl_cli.run_folder import inspect_run
+    from etgl_cli.runfolder.status import inspect_run
 
     run_dir = trial_dir(out, spec.id)
     outcome = TrialOutcome(spec.id, spec.labels, "pending", run_dir)
@@ -482,7 +483,8 @@ def _sweep_folder(
     out: Path, kind: str, trials: list[TrialSpec], existing: bool, command: list[str]
 ) -> Iterator[None]:
     """The sweep folder, made, locked and holding the plan, for as long as the sweep runs."""
-    from etgl_cli.rundir import RunLock, atomic_write
+    from etgl_cli.runfolder.files import atomic_write
+    from etgl_cli.runfolder.lock import RunLock
 
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -578,7 +580,7 @@ class _Progress:
             self.outcomes[ident].status = "running"
 
     def finished(self, ident: str, job: dict[str, Any]) -> None:
-        from etgl_cli.rundir import atomic_write
+        from etgl_cli.runfolder.files import atomic_write
 
         with self._lock:
             self.running.discard(ident)
@@ -720,7 +722,7 @@ def say_step(console: Console, kind: str, what: str) -> None:
 
 
 def _status_of(run_dir: Path) -> dict[str, Any]:
-    from etgl_cli.rundir import read_status
+    from etgl_cli.runfolder.status import read_status
 
     return read_status(run_dir) or {}
 

@@ -1,186 +1,36 @@
-"""The run folder as one object: ``inspect_run`` says once what a folder holds, and
-``RunFolder`` is everything a trial writes except the loop itself: the one-writer lock,
-``run.json``, the sinks, checkpoints, the summary, and the faults and signals turned into a
-status (docs/concepts.md, "Run folders").
-
-The low-level pieces (atomic writes, the lock, ``run.json``'s fields) are in ``rundir``; the
-checkpoint files and their ledger in ``checkpoints``.
-"""
+"""The folder one trial writes, as one object: ``RunFolder`` is everything a trial writes except
+the loop itself: the one-writer lock, ``run.json``, the sinks, checkpoints, the summary, and
+the faults and signals turned into a status (docs/concepts.md, "Run folders")."""
 
 from __future__ import annotations
 
 import json
 import signal
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager, suppress
-from dataclasses import dataclass
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from etgl_cli import numerics
-from etgl_cli.checkpoints import CHECKPOINT, has_checkpoint, load_checkpoint, write_checkpoint
-from etgl_cli.config import (
-    CHANGEABLE_ON_RESUME,
-    RunConfig,
-    changes_since_saved,
-    differences_text,
-    dump_for_file,
-)
+from etgl_cli.config import RunConfig, dump_for_file
 from etgl_cli.errors import UserError
 from etgl_cli.records import CsvSink, Sink, TensorBoardSink
-from etgl_cli.rundir import (
-    RUN_FILES,
-    RunLock,
-    RunStatus,
+from etgl_cli.runfolder.checkpoints import BEST, CHECKPOINT, load_checkpoint, write_checkpoint
+from etgl_cli.runfolder.files import (
     atomic_write,
     atomic_write_with,
     check_new_run_dir,
+    clear_run_files,
     create_run_dir,
-    holds_run,
-    lock_holder,
-    read_json_object,
-    read_status,
     remove_stale_temporaries,
 )
+from etgl_cli.runfolder.lock import RunLock
+from etgl_cli.runfolder.run_config import check_unchanged, with_frames
+from etgl_cli.runfolder.status import RunStatus, read_status
 from etgl_cli.signals import StopSignal, signal_name
-
-BEST = "best.pt"  # the agent of the best evaluation so far (``etgl evaluate --checkpoint best``)
-
-
-class TrialFailed(Exception):
-    """The trial stopped at run time (a non-finite loss, a full disk...): ``run.json`` says
-    ``failed`` with this message, and the last good checkpoint is kept."""
-
-
-class NonFiniteError(Exception):
-    """A loss or a network parameter became NaN or inf (turned into ``TrialFailed``)."""
-
-
-class TrialInterrupted(Exception):
-    """SIGINT or SIGTERM: the trial checkpointed and marked itself ``interrupted``, or stopped
-    at once from its last checkpoint (``checkpointed`` False: a second signal, or work too long
-    to finish within seconds); ``exit_code`` is 130 or 143."""
-
-    def __init__(
-        self,
-        signum: int,
-        run_dir: Path,
-        frames: int,
-        checkpointed: bool,
-        last_checkpoint: int | None = None,
-    ) -> None:
-        self.signum, self.run_dir, self.frames = signum, run_dir, frames
-        self.checkpointed = checkpointed
-        self.exit_code = 128 + signum
-        if checkpointed:
-            how = f"at {frames:,} frames; resume with"
-        elif last_checkpoint is not None:
-            how = (
-                "at once, before its next checkpoint; resume from its last checkpoint "
-                f"({last_checkpoint:,} frames) with"
-            )
-        else:
-            how = "at once, before its first checkpoint; start it again with"
-        super().__init__(
-            f"interrupted ({signal_name(signum)}) {how}: etgl train --resume {run_dir}"
-        )
-
-
-# --------------------------------------------------------------------------- reading a folder
-
-
-@dataclass(frozen=True)
-class RunFolderState:
-    """What a run folder holds, read once: its recorded status, who holds its lock now, its
-    summary when it finished, and whether it has a checkpoint to continue from."""
-
-    path: Path
-    holds_run: bool
-    status: dict[str, Any]  # run.json ({} when there is none or it is unreadable)
-    holder: Mapping[str, Any] | None  # the live process holding the lock, if any
-    summary: dict[str, Any] | None  # summary.json, read only when run.json says finished
-    has_checkpoint: bool
-
-    @property
-    def recorded(self) -> str | None:
-        """run.json's status as written: running, interrupted, failed, finished (or None)."""
-        value = self.status.get("status")
-        return str(value) if value is not None else None
-
-    @property
-    def finished(self) -> bool:
-        return self.recorded == "finished" and self.summary is not None
-
-    @property
-    def frames(self) -> int:
-        return int(self.status.get("frames") or 0)
-
-    @property
-    def checkpoint_frames(self) -> int:
-        return int(self.status.get("checkpoint_frames") or 0)
-
-
-def inspect_run(path: Path) -> RunFolderState:
-    status = read_status(path)
-    summary = None
-    if status is not None and status.get("status") == "finished":
-        summary = read_summary(path)
-    return RunFolderState(
-        path=path,
-        holds_run=holds_run(path),
-        status=status or {},
-        holder=lock_holder(path),
-        summary=summary,
-        has_checkpoint=has_checkpoint(path),
-    )
-
-
-def read_summary(run_dir: Path) -> dict[str, Any] | None:
-    return read_json_object(run_dir / "summary.json")
-
-
-def load_run_config(run_dir: Path) -> RunConfig:
-    """The config a run folder was started with (its ``config.toml``)."""
-    from etgl_cli.config import load_config_file, validate_config
-
-    path = run_dir / "config.toml"
-    if not run_dir.exists():
-        raise UserError(
-            f"'{run_dir}' does not exist; give the folder of a run (the folder etgl train "
-            "wrote, holding its config.toml and checkpoints)."
-        )
-    if not run_dir.is_dir():
-        holder = run_dir.parent
-        hint = (
-            f": '{holder}', the run folder this file is in"
-            if holds_run(holder)
-            else " (the folder etgl train wrote, holding its config.toml and checkpoints)"
-        )
-        raise UserError(f"'{run_dir}' is a file, not a run folder; give the folder of a run{hint}.")
-    if not path.is_file():
-        raise UserError(f"'{run_dir}' holds no config.toml, so it is not an etgl run folder.")
-    data = load_config_file(path)
-    try:
-        return validate_config(data)
-    except UserError as err:  # an edit, or a strategy that is no longer installed
-        raise UserError(f"'{path}' no longer validates: {err}") from None
-
-
-def default_run_dir(config: RunConfig, root: Path = Path("runs")) -> Path:
-    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    env = config.env["name"].replace(":", "-").replace("/", "-")
-    return root / f"{env}-{config.preset}-s{config.seed}-{stamp}"
-
-
-def with_frames(config: RunConfig, frames: int) -> RunConfig:
-    schedule = config.schedule.model_copy(update={"frames": frames})
-    return config.model_copy(update={"schedule": schedule})
-
-
-# --------------------------------------------------------------------------- writing a folder
+from etgl_cli.trial_stops import NonFiniteError, TrialFailed, TrialInterrupted
 
 
 class RunFolder:
@@ -412,47 +262,3 @@ class RunFolder:
         signum = self.stop_signal or signal.SIGINT
         self.status.try_update("interrupted", signal=signal_name(signum))
         return TrialInterrupted(signum, self.path, frames, checkpointed, self.checkpoint_frames)
-
-
-def check_unchanged(
-    run_dir: Path,
-    config: RunConfig,
-    saved: dict[str, Any] | None,
-    purpose: str = "resume",
-    checkpoint: str = "the run's last checkpoint",
-) -> None:
-    """Refuse a config.toml edited since the checkpoint, to resume it or to ``purpose`` its
-    agent (evaluate, export, load: one check for all). Checkpoints from before this check
-    carry no config: nothing to compare (``identity.changes_since_saved``)."""
-    if saved is None:
-        return
-    changed = changes_since_saved(saved, config, CHANGEABLE_ON_RESUME)
-    if not changed:
-        return
-    shown = differences_text(changed)
-    file = run_dir / "config.toml"
-    new_run = f"etgl train --config {file} --out NEW_FOLDER"
-    if purpose == "resume":
-        raise UserError(
-            f"'{file}' was changed since the run's last checkpoint: {shown}. A resumed run "
-            "continues the run it was, so it refuses another config (only --frames and --track "
-            f"may change on resume). Undo the edit, or start a new run with the new settings: "
-            f"{new_run}."
-        )
-    raise UserError(
-        f"'{file}' was changed since {checkpoint} was written: {shown}. The agent in it was "
-        f"trained with the config it records, so etgl {purpose}s it with that config only. "
-        f"Undo the edit, or train a new run with the new settings: {new_run}."
-    )
-
-
-def clear_run_files(run_dir: Path) -> None:
-    """Empty a folder of its run files (a restart in place, under its lock)."""
-    import shutil
-
-    for name in RUN_FILES:
-        path = run_dir / name
-        if path.is_dir():
-            shutil.rmtree(path)
-        elif path.exists():
-            path.unlink()

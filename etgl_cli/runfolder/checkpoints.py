@@ -23,12 +23,13 @@ from typing import Any
 import torch
 
 from etgl_cli.errors import UserError, warn
-from etgl_cli.rundir import atomic_write, fsync_dir
+from etgl_cli.runfolder.files import atomic_write, fsync_dir
 
 CHECKPOINT = "checkpoint.pt"
 PREVIOUS = "checkpoint.prev.pt"
 LEDGER = "checkpoints.json"
 KEEP_DIGESTS = 4
+BEST = "best.pt"  # the agent of the best evaluation so far (``etgl evaluate --checkpoint best``)
 
 
 def has_checkpoint(run_dir: Path) -> bool:
