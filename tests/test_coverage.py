@@ -700,7 +700,7 @@ wallmaze,ez-greedy,10,0,3000,3,0.360000
 def test_etgl_coverage_pure_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "cov"
     args = ["coverage", "--env", "wallmaze", "--budget", "5,10", "--pure", "--frames", "3000"]
-    args += ["--seeds", "1", "--scale-threshold", "--workers", "1", "--out", str(out)]
+    args += ["--n-seeds", "1", "--scale-threshold", "--workers", "1", "--out", str(out)]
     result = invoke(args)
     assert result.exit_code == 0, result.output
     assert (out / "coverage.csv").read_text() == PINNED_CSV  # (newlines read as \n)

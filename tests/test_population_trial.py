@@ -14,7 +14,8 @@ from typer.testing import CliRunner
 from etgl_cli.cli import app
 from etgl_cli.config import parse_set, resolve
 from etgl_cli.errors import UserError
-from etgl_cli.population import Population, parse_seeds
+from etgl_cli.options import parse_seeds
+from etgl_cli.population import Population
 from etgl_cli.runfolder.checkpoints import load_checkpoint
 from etgl_cli.runfolder.status import read_status
 
@@ -127,6 +128,7 @@ def test_bad_populations_are_refused_with_one_paragraph(tmp_path: Path, monkeypa
         assert words in " ".join(result.output.split()), (args, result.output)
         assert not (tmp_path / "p").exists()
     assert parse_seeds("0..3") == [0, 1, 2, 3] and parse_seeds("0,3,5") == [0, 3, 5]
+    assert parse_seeds("7") == [7]  # one number: that one seed, as in every command
     # An algorithm (a plugin's, say) without a stacked update is refused before anything.
     from etgl_cli import population, registry
 
@@ -383,3 +385,67 @@ def test_a_members_budget_is_its_single_runs(tmp_path: Path) -> None:
     assert (read_status(member) or {})["frames"] == (read_status(alone) or {})["frames"] == 2833
     table = {r["seed"]: int(r["frames"]) for r in rows(tmp_path / "pop" / "population.csv")}
     assert table["3"] == 2833 and table["4"] >= 2810
+
+
+def test_one_handler_for_all_sessions_and_signals_after_the_second_are_ignored() -> None:
+    from etgl_cli.signals import StopSignal
+
+    stop, before = StopSignal(), signal.getsignal(signal.SIGINT)
+    with stop.catching():
+        handler = signal.getsignal(signal.SIGINT)
+        with stop.catching():  # a member's session inside the population's: the same handler
+            assert signal.getsignal(signal.SIGINT) == handler
+        assert signal.getsignal(signal.SIGINT) == handler  # still set for the other members
+        handler(signal.SIGTERM, None)  # the first: the work stops at its next safe point
+        assert stop.received == signal.SIGTERM and not stop.stopping_at_once
+        with pytest.raises(KeyboardInterrupt):  # the second: at once
+            handler(signal.SIGINT, None)
+        handler(signal.SIGINT, None)  # any later one: the stop under way is not cut short
+        assert stop.received == signal.SIGINT and stop.stopping_at_once
+    assert signal.getsignal(signal.SIGINT) == before  # in-process: the handlers come back
+
+
+def _press_ctrl_c(proc, presses: int | None) -> None:
+    """SIGINT ``presses`` times in quick succession (None: every few ms until it ends)."""
+    import time
+
+    sent, deadline = 0, time.monotonic() + 30
+    while proc.poll() is None and (presses is None or sent < presses):
+        proc.send_signal(signal.SIGINT)
+        sent += 1
+        time.sleep(0.005)
+        assert time.monotonic() < deadline, "Ctrl-C did not stop the population"
+
+
+@pytest.mark.parametrize("presses", [2, None], ids=["twice", "until-it-ends"])
+def test_every_member_says_interrupted_after_any_number_of_ctrl_c(
+    tmp_path: Path, presses: int | None
+) -> None:
+    """A real population process: every member's run.json says interrupted however many times
+    Ctrl-C is pressed (none is left "running"), and the process exits 130 with no traceback."""
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "pop"
+    dirs = [out / f"s{seed}" for seed in (0, 1, 2)]
+    cmd = [sys.executable, "-m", "etgl_cli.cli", "train", *ARGS, "--frames", "200000"]
+    cmd += ["--seeds", "0..2", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120  # every member some episodes in
+        while proc.poll() is None and time.monotonic() < deadline:
+            files = [d / "episodes.csv" for d in dirs]
+            if all(f.is_file() and len(f.read_text().splitlines()) > 3 for f in files):
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, proc.communicate()[1]
+        _press_ctrl_c(proc, presses)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    statuses = {d.name: (read_status(d) or {}).get("status") for d in dirs}
+    assert statuses == dict.fromkeys(statuses, "interrupted"), statuses
+    assert proc.returncode == 130 and "Traceback" not in err, err

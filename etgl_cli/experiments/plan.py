@@ -32,11 +32,12 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 import typer
 
 from etgl_cli.errors import UserError, cut_for_message, did_you_mean
+from etgl_cli.options import seeds_args
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
@@ -352,7 +353,7 @@ class ExperimentPlan:
     def command(self) -> list[str]:
         """The command line that makes this plan (recorded in sweep.json and every output)."""
         out = ["etgl", self.kind, "--env", self.env, *self.args]
-        out += ["--seeds", str(self.seeds), "--frames", str(self.frames)]
+        out += [*seeds_args(self.seeds), "--frames", str(self.frames)]
         if self.quick:
             out.append("--quick")
         for item in self.sets:
@@ -811,46 +812,3 @@ def resolve_counts(quick: bool, seeds: int | None, frames: int | None) -> tuple[
     if frames is None:
         frames = QUICK_FRAMES if quick else THESIS_FRAMES
     return seeds, frames
-
-
-# --------------------------------------------------------------------------- shared options
-
-EnvOpt = Annotated[
-    str | None,
-    typer.Option(
-        "--env",
-        help="Environment, or FAMILY:ID of a family (see `etgl envs`; default: the plugins' "
-        "default).",
-    ),
-]
-VariantsOpt = Annotated[
-    Path | None,
-    typer.Option(
-        "--variants",
-        help="A TOML (or YAML) file of your own methods: one table per name, its keys config "
-        'settings over a preset (preset = "NAME", then section.key = value lines).',
-    ),
-]
-ExpSeedsOpt = Annotated[
-    int | None,
-    typer.Option("--seeds", min=1, help="Seeds per method, 0..N-1 (thesis 10; --quick 3)."),
-]
-ExpFramesOpt = Annotated[
-    int | None, typer.Option("--frames", min=1, help="Frames per trial (thesis 6M; --quick 300k).")
-]
-QuickOpt = Annotated[
-    bool,
-    typer.Option(
-        "--quick",
-        help="The reduced protocol for a laptop: 300k frames, 3 seeds, epsilon decay, warm-up, "
-        "buffer sizes, evaluation and coverage threshold rescaled to the frames.",
-    ),
-]
-ExpOutOpt = Annotated[
-    Path | None,
-    typer.Option(
-        "--out",
-        help="Sweep folder (default runs/<command>-<env>-<plan hash>); rerunning the same "
-        "command finishes what is missing.",
-    ),
-]
