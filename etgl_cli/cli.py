@@ -260,7 +260,7 @@ def _refuse_seed_beside_seeds(text: str, seed: int | None) -> None:
 
 
 def _run_and_report(trial: Any, quiet: bool) -> None:
-    from etgl_cli.trial import TrialFailed, TrialInterrupted
+    from etgl_cli.trial_stops import TrialFailed, TrialInterrupted
 
     try:
         result = trial.run()
@@ -324,7 +324,9 @@ def _refuse_track_beside_population(folder: Path, track: str | None) -> None:
 
 
 def _start_trial(run_config: Any, out: Path | None, quiet: bool, progress: Any) -> Any:
-    from etgl_cli.trial import Trial, check_run_dir, default_run_dir
+    from etgl_cli.runfolder.files import check_new_run_dir
+    from etgl_cli.runfolder.run_config import default_run_dir
+    from etgl_cli.trial import Trial
 
     if out is not None and not str(out).strip():
         raise UserError(
@@ -332,7 +334,7 @@ def _start_trial(run_config: Any, out: Path | None, quiet: bool, progress: Any) 
             "off for a fresh one under runs/."
         )
     # A taken default name gets a suffix when the folder is created.
-    run_dir = check_run_dir(Path(out)) if out is not None else default_run_dir(run_config)
+    run_dir = check_new_run_dir(Path(out)) if out is not None else default_run_dir(run_config)
     sinks: list[Any] = [] if quiet else [progress(run_config.schedule.frames, console=console)]
     trial = Trial.start(run_config, run_dir, sinks, unique=out is None)
     if not quiet:
@@ -383,44 +385,26 @@ def _print_summary(result: Any, run_dir: Path, quiet: bool) -> None:
 def _resume_trial(
     run_dir: Path, frames: int | None, quiet: bool, progress: Any, track: list[str] | None
 ) -> Any:
-    """The trial ``--resume`` continues, or None when there is nothing to do (said why);
-    ``track``: its trackers from now on (None: its own)."""
-    from etgl_cli.run_folder import inspect_run
-    from etgl_cli.trial import Trial, load_run_config, refuse_lost_checkpoints, restart_trial
+    """The trial ``--resume`` continues (``trial.open_trial``, as a sweep's and the Python
+    API's), or None when there is nothing to do (said why); ``track``: its trackers from now
+    on (None: its own)."""
+    from etgl_cli.trial import TrialResult, open_trial
 
-    folder = inspect_run(run_dir)
-    if not folder.holds_run:
-        raise UserError(
-            f"--resume '{run_dir}' holds no etgl run (no config.toml, metrics.csv or "
-            "checkpoint.pt); give the folder a run was written to."
-        )
-    config = load_run_config(run_dir)
-    holder = folder.holder
-    if holder is not None:
-        raise UserError(
-            f"The run folder '{run_dir}' is in use by a live etgl process (pid "
-            f"{holder['pid']} on {holder['host']}); one run folder has one writer. Wait for "
-            f"it, or stop it (kill -INT {holder['pid']}: it checkpoints) and resume then."
-        )
-    done = folder.frames
-    if folder.recorded == "finished" and (frames is None or frames <= done):
+    shown = None if quiet else progress(None, console=console)  # its total: the opened run's
+    opened = open_trial(None, run_dir, [] if shown is None else [shown], frames, track)
+    if isinstance(opened, TrialResult):
+        done = opened.frames
         typer.echo(
             f"{run_dir} already finished at {done:,} frames; nothing to do. Give --frames N "
             f"(N > {done:,}) to extend it."
         )
         return None
-    sinks: list[Any] = []
-    total = frames or config.schedule.frames
-    if not quiet:
-        sinks.append(progress(total, console=console))
-    if not folder.has_checkpoint:
-        refuse_lost_checkpoints(folder)
+    if shown is not None:
+        shown.set_total(opened.config.schedule.frames)
+    if opened.folder.checkpoint_frames is None:  # nothing to continue: it started over
         typer.echo(f"{run_dir} has no checkpoint yet: restarting the run from scratch.")
-        if track is not None:
-            config = config.model_copy(update={"track": track})
-        return restart_trial(config, run_dir, sinks, frames=frames)
-    trial = Trial.from_checkpoint(run_dir, sinks, frames=frames, track=track)
-    for problem in trial.passed_over:
+        return opened
+    for problem in opened.passed_over:
         err_console.print(
             f"warning: {problem}; continuing from the previous checkpoint instead.",
             highlight=False,
@@ -430,10 +414,10 @@ def _resume_trial(
     if not quiet:
         console.print(
             f"[bold]etgl train --resume[/] {run_dir}: continuing from "
-            f"{trial.state.frames:,} of {trial.config.schedule.frames:,} frames",
+            f"{opened.state.frames:,} of {opened.config.schedule.frames:,} frames",
             highlight=False,
         )
-    return trial
+    return opened
 
 
 # Experiments: each command lives in etgl_cli/experiments/ (heavy imports inside it).

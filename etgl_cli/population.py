@@ -30,9 +30,10 @@ from etgl_cli.algorithms.population import STACKED, stacked_population
 from etgl_cli.config import SECTIONS, RunConfig
 from etgl_cli.errors import UserError
 from etgl_cli.options import seeds_text
-from etgl_cli.run_folder import NonFiniteError, RunFolder, TrialFailed, TrialInterrupted
+from etgl_cli.runfolder.folder import RunFolder
 from etgl_cli.signals import StopSignal
 from etgl_cli.trial import Trial, TrialResult
+from etgl_cli.trial_stops import NonFiniteError, TrialFailed, TrialInterrupted
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -279,7 +280,7 @@ def run_or_resume_population(
 
 def member_run_dirs(config: RunConfig, seeds: list[int], out: str | None) -> list[Path]:
     """Each member's run folder: ``OUT/s<seed>``, else the name its single run would get."""
-    from etgl_cli.trial import default_run_dir
+    from etgl_cli.runfolder.run_config import default_run_dir
 
     if out:
         return [Path(out) / f"s{seed}" for seed in seeds]
@@ -320,7 +321,7 @@ def train_population(
 def population_members(folder: Path) -> list[Path]:
     """The member folders of a population folder (``--seeds ... --out DIR``): DIR holds no run
     itself, its ``s<seed>`` folders do. Empty for anything else."""
-    from etgl_cli.run_folder import inspect_run
+    from etgl_cli.runfolder.status import inspect_run
 
     if not folder.is_dir() or inspect_run(folder).holds_run:
         return []
@@ -341,7 +342,7 @@ def resume_population_folder(
     """``--resume DIR`` of a population folder: its unfinished members as one population;
     the exit code."""
     from etgl_cli.config import population_key
-    from etgl_cli.trial import load_run_config
+    from etgl_cli.runfolder.run_config import load_run_config
 
     configs = [load_run_config(d) for d in members]
     if len({population_key(c) for c in configs}) != 1:
@@ -402,7 +403,7 @@ def report_population(
     from rich.table import Table
 
     from etgl_cli.plots import plot_success_curve
-    from etgl_cli.rundir import atomic_write
+    from etgl_cli.runfolder.files import atomic_write
 
     table = Table(title=f"etgl train: a population of {len(run_dirs)} seeds")
     for column in MEMBER_COLUMNS:
@@ -426,7 +427,7 @@ def report_population(
 
 def _member_row(run_dir: Path, result: TrialResult | str | None) -> tuple[str, ...]:
     """One member's row of population.csv (its seed from its own config)."""
-    from etgl_cli.trial import load_run_config
+    from etgl_cli.runfolder.run_config import load_run_config
 
     seed = str(load_run_config(run_dir).seed)
     if result is None or isinstance(result, str):
@@ -437,8 +438,6 @@ def _member_row(run_dir: Path, result: TrialResult | str | None) -> tuple[str, .
 
 __all__ = [
     "Population",
-    "TrialFailed",
-    "TrialInterrupted",
     "check_population",
     "resume_population_folder",
     "run_or_resume_population",
