@@ -26,8 +26,7 @@ from etgl_cli.experiments import report as rep
 from etgl_cli.experiments import runs as runs_
 from etgl_cli.experiments import stats
 from etgl_cli.experiments.plan import registered_studies
-from etgl_cli.experiments.quick import scaled_decay
-from etgl_cli.trial import load_run_config
+from etgl_cli.runfolder.run_config import load_run_config
 
 HAS_RLIABLE = stats.default_backend() == "rliable"
 BACKENDS = [
@@ -35,7 +34,7 @@ BACKENDS = [
     pytest.param("rliable", marks=pytest.mark.skipif(not HAS_RLIABLE, reason="no rliable")),
 ]
 # Tiny budgets: a few evaluations of one episode each.
-TINY = ["--quick", "--frames", "1500", "--seeds", "2", "--workers", "1", "--no-live"]
+TINY = ["--quick", "--frames", "1500", "--seeds", "0..1", "--workers", "1", "--no-live"]
 TINY += ["--set", "schedule.eval_episodes=1"]
 
 
@@ -141,6 +140,11 @@ def test_improvement_interval_of_separated_methods_is_certain(backend) -> None:
 # --------------------------------------------------------------------------- quick protocol
 
 
+def arm(method: cmp.Method) -> cmp.Arm:
+    """A compare plan's arm of ``method`` (its trials: <name>_s<seed>)."""
+    return cmp.Arm(method, (method.name,), {"method": method.name})
+
+
 def plan_of(methods: str = "etgl-model", env: str = "wallmaze", **kw) -> cmp.ExperimentPlan:
     args = {"kind": "compare", "env": env, "seeds": 2, "frames": 300_000, "quick": True} | kw
     return cmp.ExperimentPlan(methods=cmp.parse_methods(methods, {}), **args)
@@ -148,7 +152,7 @@ def plan_of(methods: str = "etgl-model", env: str = "wallmaze", **kw) -> cmp.Exp
 
 def test_quick_protocol_rescales_what_is_tied_to_the_frame_budget() -> None:
     plan = plan_of("etgl-model,ddpg-ez,ddpg")
-    etgl, ez, ddpg = (cmp.trial_config(plan, m, 0, {}) for m in plan.methods)
+    etgl, ez, ddpg = (cmp.trial_config(plan, arm(m), 0, {}) for m in plan.methods)
     assert etgl.explorer["decay"] == pytest.approx(0.9999988**20)  # 6M / 300k = 20
     assert ez.explorer["decay"] == pytest.approx(0.9999988**20)
     assert etgl.schedule.warmup == 5_000  # 20k x 300k / 6M = 1k -> the 5k floor
@@ -163,19 +167,22 @@ def test_quick_protocol_rescales_what_is_tied_to_the_frame_budget() -> None:
     # Untouched: learning, the tree budget, epsilon's floor.
     assert etgl.schedule.updates_per_episode == 10 and etgl.explorer["budget"] == 20
     assert etgl.explorer["floor"] == 0.01
-    # Epsilon after half the decisions is the thesis's after half of its decisions.
+    # Epsilon after half the decisions is the thesis's after half of its decisions (the
+    # explorer declares how its decay scales: protocols.ScalesWithFrames).
+    from etgl_plugins.explorers.ez_greedy import EpsilonZGreedy
+
     thesis_decisions, quick_decisions = 6_000_000, 300_000
-    assert scaled_decay(0.9999988, 300_000) ** (quick_decisions / 2) == pytest.approx(
-        0.9999988 ** (thesis_decisions / 2)
-    )
+    decay = EpsilonZGreedy.rescaled_settings({"decay": 0.9999988}, 20.0)["decay"]
+    assert decay == etgl.explorer["decay"] == ez.explorer["decay"]
+    assert decay ** (quick_decisions / 2) == pytest.approx(0.9999988 ** (thesis_decisions / 2))
 
 
 def test_quick_warmup_has_a_floor_and_set_has_the_last_word() -> None:
     plan = plan_of(frames=3_000)
     method = plan.methods[0]
-    assert cmp.trial_config(plan, method, 0, {}).schedule.warmup == 300  # floor: frames / 10
+    assert cmp.trial_config(plan, arm(method), 0, {}).schedule.warmup == 300  # floor: frames / 10
     sets = cmp.parse_sets(["schedule.warmup=123", "explorer.decay=0.9"], "compare")
-    config = cmp.trial_config(plan, method, 0, sets)
+    config = cmp.trial_config(plan, arm(method), 0, sets)
     assert config.schedule.warmup == 123 and config.explorer["decay"] == 0.9
     assert config.schedule.eval_every == 100  # still rescaled
 
@@ -183,7 +190,7 @@ def test_quick_warmup_has_a_floor_and_set_has_the_last_word() -> None:
 def test_set_may_switch_a_strategy_and_set_env_options_but_not_the_commands_keys() -> None:
     plan = plan_of()
     sets = cmp.parse_sets(["explorer=ez-greedy"], "compare")
-    config = cmp.trial_config(plan, plan.methods[0], 0, sets)
+    config = cmp.trial_config(plan, arm(plan.methods[0]), 0, sets)
     assert config.explorer["name"] == "ez-greedy"
     assert config.explorer["decay"] == pytest.approx(0.9999988**20)  # still rescaled
     assert cmp.parse_sets(["env.max_steps=50"], "compare") == {"env": {"max_steps": 50}}
@@ -196,7 +203,7 @@ def test_thesis_protocol_is_the_default() -> None:
     assert cmp.resolve_counts(False, None, None) == (10, 6_000_000)
     assert cmp.resolve_counts(True, None, None) == (3, 300_000)
     plan = plan_of(quick=False, frames=6_000_000)
-    config = cmp.trial_config(plan, plan.methods[0], 3, {})
+    config = cmp.trial_config(plan, arm(plan.methods[0]), 3, {})
     assert config.schedule.eval_every == 100_000 and config.schedule.warmup == 20_000
     assert config.explorer["decay"] == 0.9999988 and config.seed == 3
     assert not config.coverage.scale_threshold
@@ -208,7 +215,7 @@ def test_thesis_protocol_is_the_default() -> None:
 def test_components_study_is_ddpg_plus_one_and_etgl_minus_one() -> None:
     methods = registered_studies()["components"].methods
     plan = cmp.ExperimentPlan("ablate", "umaze", methods, 1, 6_000_000, False, study="components")
-    got = {m.name: cmp.trial_config(plan, m, 0, {}) for m in methods}
+    got = {m.name: cmp.trial_config(plan, arm(m), 0, {}) for m in methods}
     names = {
         n: (c.explorer["name"], c.explorer.get("model"), c.buffer["name"], c.returns["name"])
         for n, c in got.items()
@@ -238,7 +245,7 @@ def test_returns_and_retention_studies() -> None:
     returns = {m.name: m for m in registered_studies()["returns"].methods}
     retention = {m.name: m for m in registered_studies()["retention"].methods}
     plan = cmp.ExperimentPlan("ablate", "wallmaze", [], 1, 6_000_000, False)
-    avg8 = cmp.trial_config(plan, returns["etgl-avg-8"], 0, {})
+    avg8 = cmp.trial_config(plan, arm(returns["etgl-avg-8"]), 0, {})
     assert avg8.returns == {"name": "avg-n", "n": 8}
     assert avg8.explorer["name"] == "et-greedy" and avg8.buffer["name"] == "gdrb"
     for name, retention_name in (
@@ -246,7 +253,7 @@ def test_returns_and_retention_studies() -> None:
         ("etgl-beta-reservoir", "reservoir"),
         ("etgl-beta-random", "random"),
     ):
-        config = cmp.trial_config(plan, retention[name], 0, {})
+        config = cmp.trial_config(plan, arm(retention[name]), 0, {})
         assert config.buffer["beta_retention"] == retention_name
 
 
@@ -260,9 +267,9 @@ def test_a_variants_file_gives_methods_for_compare(tmp_path: Path) -> None:
     methods = cmp.parse_methods("her-longest,ddpg,etgl-n40,ddpg+gdrb", variants)
     assert [m.name for m in methods] == ["her-longest", "ddpg", "etgl-n40", "ddpg+gdrb"]
     plan = plan_of("ddpg", quick=False, frames=6_000_000)
-    n40 = cmp.trial_config(plan, variants["etgl-n40"], 0, {})
+    n40 = cmp.trial_config(plan, arm(variants["etgl-n40"]), 0, {})
     assert n40.explorer["budget"] == 40 and n40.preset == "etgl-model"
-    her = cmp.trial_config(plan, variants["her-longest"], 0, {})
+    her = cmp.trial_config(plan, arm(variants["her-longest"]), 0, {})
     assert her.relabel["name"] == "her" and her.returns["name"] == "longest"
     assert variants["etgl-n40"].changes() == "explorer.budget=40"
 
@@ -292,7 +299,7 @@ def test_bad_input_exits_2_with_one_paragraph_and_writes_nothing(
     tmp_path: Path, args, variants, message
 ) -> None:
     out = tmp_path / "sweep"
-    extra = ["--out", str(out), "--frames", "1000", "--seeds", "1"]
+    extra = ["--out", str(out), "--frames", "1000", "--n-seeds", "1"]
     if variants is not None:
         path = tmp_path / "variants.toml"
         path.write_text(variants)
@@ -307,6 +314,54 @@ def test_bad_input_exits_2_with_one_paragraph_and_writes_nothing(
         assert "variants.toml" in text
         assert "variant 'mine" in text.lower() or "'ddpg'" in text
     assert not out.exists()
+
+
+SWEEPS = ["coverage", "compare", "ablate"]
+
+
+@pytest.mark.parametrize("command", SWEEPS)
+@pytest.mark.parametrize(
+    ("seeds", "message"),
+    [
+        (["--seeds", "3"], "For 3 seeds (0..2) write --seeds 0..2 or --n-seeds 3"),
+        (["--seeds", "1"], "For seed 0 alone write --seeds 0..0 or --n-seeds 1"),
+        (["--seeds", "2..4"], "a sweep runs the seeds 0..N-1"),
+        (["--seeds", "0..2", "--n-seeds", "3"], "give one of them"),
+        (["--seeds", "0-2"], "is not a list of seeds"),
+    ],
+)
+def test_a_sweeps_seeds_that_once_meant_a_count_are_refused_not_reread(
+    tmp_path: Path, command: str, seeds: list[str], message: str
+) -> None:
+    """``--seeds 3`` was a count in a sweep (seeds 0..2): now that --seeds names seeds, a
+    bare number is refused rather than silently run as seed 3."""
+    out = tmp_path / "sweep"
+    result = invoke([command, *seeds, "--frames", "1000", "--out", str(out), "--dry-run"])
+    assert result.exit_code == 2, result.output
+    assert message in one_paragraph(result.output)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(("command", "default"), [("coverage", 3), ("compare", 10), ("ablate", 10)])
+def test_seeds_as_a_range_a_list_or_a_count_run_the_same_trials(
+    monkeypatch, command: str, default: int
+) -> None:
+    """No seed flag runs the seeds each command ran before (coverage 0..2; compare and ablate
+    the thesis's 0..9); ``--seeds 0..N-1``, ``--seeds 0,1,...`` and ``--n-seeds N`` name the
+    same plan, and the command line a plan records parses back to it."""
+    from etgl_cli.experiments import ablate, compare, plan
+
+    plans: list = []
+    for module in (compare, ablate, plan):  # coverage imports plan's when it runs
+        monkeypatch.setattr(module, "run_experiment", lambda plan, *a, **k: plans.append(plan))
+    base = [command, "--env", "wallmaze", "--frames", "1000"]
+    for seeds in ([], ["--seeds", "0..2"], ["--seeds", "0,1,2"], ["--n-seeds", "3"]):
+        result = invoke([*base, *seeds])
+        assert result.exit_code == 0, result.output
+    assert [plan.seeds for plan in plans] == [default, 3, 3, 3]
+    recorded = plans[1].command()
+    recorded = recorded if isinstance(recorded, list) else recorded.split()
+    assert recorded[recorded.index("--seeds") + 1] == "0..2"
 
 
 @pytest.mark.parametrize(
@@ -795,7 +850,7 @@ def test_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
     monkeypatch.setattr(cmp, "PROBE_FRAMES", 400)
     monkeypatch.setattr(cmp, "PROBE_WARMUP", 200)
     out = tmp_path / "abl"
-    args = ["ablate", "--env", "wallmaze", "--study", "retention", "--quick", "--seeds", "4"]
+    args = ["ablate", "--env", "wallmaze", "--study", "retention", "--quick", "--n-seeds", "4"]
     result = invoke([*args, "--dry-run", "--out", str(out), "--workers", "2"])
     assert result.exit_code == 0, result.output
     text = " ".join(result.output.split())
@@ -818,7 +873,7 @@ def test_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
 def test_a_variants_file_without_methods_runs_the_files_methods(tmp_path: Path) -> None:
     path = tmp_path / "mine.toml"
     path.write_text('["n30"]\nexplorer.budget = 30\n["n50"]\nexplorer.budget = 50\n')
-    args = ["compare", "--env", "wallmaze", "--variants", str(path), "--quick", "--seeds", "1"]
+    args = ["compare", "--env", "wallmaze", "--variants", str(path), "--quick", "--seeds", "0..0"]
     result = invoke([*args, "--dry-run", "--out", str(tmp_path / "sweep")])
     assert result.exit_code == 0, result.output
     text = " ".join(result.output.split())
@@ -832,7 +887,7 @@ def test_coverage_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
     monkeypatch.setattr(cmp, "PROBE_FRAMES", 400)
     monkeypatch.setattr(cmp, "PROBE_WARMUP", 200)
     monkeypatch.chdir(tmp_path)
-    args = ["coverage", "--env", "wallmaze", "--budget", "5,20", "--seeds", "2", "--pure"]
+    args = ["coverage", "--env", "wallmaze", "--budget", "5,20", "--seeds", "0,1", "--pure"]
     result = invoke([*args, "--frames", "20000", "--dry-run", "--workers", "2"])
     assert result.exit_code == 0, result.output
     text = " ".join(result.output.split())
@@ -885,7 +940,7 @@ def test_report_keeps_runs_set_apart_by_options_in_their_own_rows(tmp_path: Path
 
 
 def test_report_reads_a_running_run_whose_process_died_as_interrupted(tmp_path: Path) -> None:
-    from etgl_cli.rundir import RunLock
+    from etgl_cli.runfolder.lock import RunLock
 
     root = tmp_path / "runs"
     alive = write_run(root / "alive", "etgl-model", 0, [(1000, 0.5, None)], status="running")
@@ -896,6 +951,21 @@ def test_report_reads_a_running_run_whose_process_died_as_interrupted(tmp_path: 
     finally:
         lock.release()
     assert status == {0: "running", 1: "interrupted"}
+
+
+def test_a_strategy_names_its_own_variants(monkeypatch) -> None:
+    # epsilon_t-greedy declares that its model names a variant (variant_option): the plan's
+    # strategies column and a lone run's label read et-greedy:buffer, and changing the model
+    # is a switch of strategy. Without the declaration the core knows no such option.
+    from etgl_plugins.explorers.et_greedy import EpsilonTGreedy
+
+    buffer = cfg.resolve(flag_data={"preset": "etgl-buffer", "env": "wallmaze"})
+    assert cmp.strategies_text(buffer).startswith("ddpg / et-greedy:buffer / ")
+    switched = buffer.model_copy(update={"preset": "etgl-model"})
+    assert runs_.run_method(switched).startswith("etgl-model[explorer=et-greedy:buffer")
+    monkeypatch.delattr(EpsilonTGreedy, "variant_option")
+    assert cmp.strategies_text(buffer).startswith("ddpg / et-greedy / ")
+    assert "explorer=et-greedy:buffer" not in runs_.run_method(switched)
 
 
 def test_a_run_is_labelled_against_the_value_set_it_is_closest_to() -> None:
@@ -1178,7 +1248,7 @@ def test_a_sweeps_device_is_refused_where_it_cannot_apply(tmp_path: Path, monkey
     from etgl_cli.experiments.sweep import pack_populations
 
     out = tmp_path / "sweep"
-    base = ["compare", "--env", "wallmaze", "--methods", "ddpg", "--seeds", "2"]
+    base = ["compare", "--env", "wallmaze", "--methods", "ddpg", "--n-seeds", "2"]
     base += ["--frames", "1000", "--workers", "1", "--no-live", "--out", str(out)]
     cases = [
         (["--device", "cuda"], "--population 1 trains each trial alone"),

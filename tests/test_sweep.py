@@ -25,23 +25,24 @@ from etgl_cli import trial
 from etgl_cli.config import RunConfig, parse_set, resolve
 from etgl_cli.errors import UserError
 from etgl_cli.experiments import executors
-from etgl_cli.experiments.options import (
-    ExecutorOpt,
-    NoLiveOpt,
-    OutOpt,
-    RayAddressOpt,
-    WorkersOpt,
-    sweep_options,
-)
 from etgl_cli.experiments.sweep import (
     SweepOptions,
     TrialSpec,
     load_sweep,
     report_outcome,
     run_sweep,
+    sweep_options,
     trial_id,
 )
-from etgl_cli.rundir import lock_holder, read_status
+from etgl_cli.options import (
+    ExecutorOpt,
+    NoLiveOpt,
+    OutOpt,
+    RayAddressOpt,
+    WorkersOpt,
+)
+from etgl_cli.runfolder.lock import lock_holder
+from etgl_cli.runfolder.status import read_status
 
 # Tiny but real Wall-maze trials (about a second each), with checkpoints along the way.
 TINY = [
@@ -533,7 +534,7 @@ def test_a_ray_address_nobody_answers_is_refused_at_once_naming_it(tmp_path: Pat
 
 
 def test_a_sweep_folder_in_use_is_called_a_sweep_folder(tmp_path: Path) -> None:
-    from etgl_cli.rundir import RunLock
+    from etgl_cli.runfolder.lock import RunLock
 
     out = tmp_path / "sweep"
     out.mkdir()

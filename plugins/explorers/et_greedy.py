@@ -146,6 +146,12 @@ class EpsilonTGreedy(OptionExplorer):
     """
 
     Config = ETGreedyConfig
+    variant_option = "model"  # shown as et-greedy:env, et-greedy:buffer, et-greedy:realtime
+
+    @classmethod
+    def budget_settings(cls, budget: int) -> dict[str, Any]:
+        """``etgl coverage``'s budget N: the tree budget, ``budget`` nodes per search."""
+        return {"budget": budget}
 
     def __init__(self, config: ETGreedyConfig, ctx: BuildContext) -> None:
         super().__init__(config, ctx)
