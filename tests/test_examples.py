@@ -211,7 +211,7 @@ def test_the_curve_never_fails_a_run(tmp_path, capsys):
 
 @pytest.mark.parametrize("path", sorted((EXAMPLES / "variants").glob("*.toml")), ids=str)
 def test_example_variants_files_load_for_every_thesis_env(path):
-    from etgl_cli.experiments.plan import load_variants
+    from etgl_cli.experiments.methods import load_variants
 
     for env in ("wallmaze", "umaze", "pointpush"):  # each variant's config resolves there
         methods = load_variants(path, env)

@@ -20,12 +20,13 @@ from typer.testing import CliRunner
 from etgl_cli import config as cfg
 from etgl_cli.cli import app
 from etgl_cli.errors import UserError
+from etgl_cli.experiments import methods as methods_
 from etgl_cli.experiments import plan as cmp
 from etgl_cli.experiments import plot as plt_
 from etgl_cli.experiments import report as rep
 from etgl_cli.experiments import runs as runs_
 from etgl_cli.experiments import stats
-from etgl_cli.experiments.plan import registered_studies
+from etgl_cli.experiments.methods import registered_studies
 from etgl_cli.runfolder.run_config import load_run_config
 
 HAS_RLIABLE = stats.default_backend() == "rliable"
@@ -140,14 +141,14 @@ def test_improvement_interval_of_separated_methods_is_certain(backend) -> None:
 # --------------------------------------------------------------------------- quick protocol
 
 
-def arm(method: cmp.Method) -> cmp.Arm:
+def arm(method: methods_.Method) -> cmp.Arm:
     """A compare plan's arm of ``method`` (its trials: <name>_s<seed>)."""
     return cmp.Arm(method, (method.name,), {"method": method.name})
 
 
 def plan_of(methods: str = "etgl-model", env: str = "wallmaze", **kw) -> cmp.ExperimentPlan:
     args = {"kind": "compare", "env": env, "seeds": 2, "frames": 300_000, "quick": True} | kw
-    return cmp.ExperimentPlan(methods=cmp.parse_methods(methods, {}), **args)
+    return cmp.ExperimentPlan(methods=methods_.parse_methods(methods, {}), **args)
 
 
 def test_quick_protocol_rescales_what_is_tied_to_the_frame_budget() -> None:
@@ -263,8 +264,8 @@ def test_a_variants_file_gives_methods_for_compare(tmp_path: Path) -> None:
         '["etgl-n40"]\npreset = "etgl-model"\ndescription = "N = 40"\nexplorer.budget = 40\n'
         '["her-longest"]\npreset = "ddpg-her"\nreturns = { name = "longest" }\n'
     )
-    variants = cmp.load_variants(path, "wallmaze")
-    methods = cmp.parse_methods("her-longest,ddpg,etgl-n40,ddpg+gdrb", variants)
+    variants = methods_.load_variants(path, "wallmaze")
+    methods = methods_.parse_methods("her-longest,ddpg,etgl-n40,ddpg+gdrb", variants)
     assert [m.name for m in methods] == ["her-longest", "ddpg", "etgl-n40", "ddpg+gdrb"]
     plan = plan_of("ddpg", quick=False, frames=6_000_000)
     n40 = cmp.trial_config(plan, arm(variants["etgl-n40"]), 0, {})
@@ -1290,8 +1291,8 @@ def test_a_refused_variant_name_suggests_one_that_is_accepted(tmp_path: Path, na
     path = tmp_path / "variants.toml"
     path.write_text(f'["{name}"]\nexplorer.budget = 3\n')
     with pytest.raises(UserError) as refused:
-        cmp.load_variants(path, "wallmaze")
+        methods_.load_variants(path, "wallmaze")
     found = re.search(r"\(e\.g\. '([^']+)'\)", str(refused.value))
     assert found is not None, str(refused.value)
     path.write_text(f'["{found.group(1)}"]\nexplorer.budget = 3\n')
-    assert found.group(1) in cmp.load_variants(path, "wallmaze")  # no endless loop
+    assert found.group(1) in methods_.load_variants(path, "wallmaze")  # no endless loop

@@ -13,7 +13,7 @@ import tomllib
 
 from etgl_cli import config as cfg
 from etgl_cli.errors import UserError
-from etgl_cli.experiments.plan import Method
+from etgl_cli.experiments.methods import Method
 from etgl_cli.experiments.sweep import TrialSpec, plan_differences
 from etgl_cli.runfolder.run_config import check_unchanged, with_frames
 from etgl_cli.runfolder.status import read_status

@@ -227,9 +227,10 @@ def test_which_schedules_fit_their_frames(warmup, eval_every, updates, refused):
 def test_a_sweep_whose_trials_would_train_nothing_is_refused_and_quick_fits_it():
     from etgl_cli.errors import UserError
     from etgl_cli.experiments import plan as cmp
+    from etgl_cli.experiments.methods import parse_methods
 
     def plan(quick: bool) -> cmp.ExperimentPlan:
-        methods = cmp.parse_methods("ddpg", {})
+        methods = parse_methods("ddpg", {})
         return cmp.ExperimentPlan("compare", "wallmaze", methods, 1, 3000, quick)
 
     with pytest.raises(UserError) as err:

@@ -4,7 +4,7 @@ A study is a named list of methods (config differences from a base preset) that 
 registers under the ``etgl.studies`` entry-point group; the built-in ones
 (``etgl_plugins/studies/thesis.py``) reproduce the thesis's ablations. The plan is printed
 before anything runs. ``--variants FILE`` adds a user's own variants (the format of
-``plan.load_variants``); with ``--variants`` and no ``--study``, the plan is the file's variants
+``methods.load_variants``); with ``--variants`` and no ``--study``, the plan is the file's variants
 alone.
 """
 
@@ -15,15 +15,8 @@ from typing import Annotated
 import typer
 
 from etgl_cli.errors import UserError, did_you_mean
-from etgl_cli.experiments.plan import (
-    ExperimentPlan,
-    Method,
-    Study,
-    load_variants,
-    registered_studies,
-    resolve_counts,
-    run_experiment,
-)
+from etgl_cli.experiments.methods import Method, Study, load_variants, registered_studies
+from etgl_cli.experiments.plan import ExperimentPlan, resolve_counts, run_experiment
 from etgl_cli.options import (
     DeviceOpt,
     DryRunOpt,

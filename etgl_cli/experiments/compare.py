@@ -35,13 +35,8 @@ from typing import Annotated
 
 import typer
 
-from etgl_cli.experiments.plan import (
-    ExperimentPlan,
-    load_variants,
-    parse_methods,
-    resolve_counts,
-    run_experiment,
-)
+from etgl_cli.experiments.methods import load_variants, parse_methods
+from etgl_cli.experiments.plan import ExperimentPlan, resolve_counts, run_experiment
 from etgl_cli.options import (
     DeviceOpt,
     DryRunOpt,

@@ -59,7 +59,8 @@ if TYPE_CHECKING:
     from rich.console import Console
 
     from etgl_cli.config import RunConfig
-    from etgl_cli.experiments.plan import Arm, Method
+    from etgl_cli.experiments.methods import Method
+    from etgl_cli.experiments.plan import Arm
     from etgl_cli.experiments.sweep import SweepResult, TrialSpec
 
 # --------------------------------------------------------------------------- explorers
@@ -232,7 +233,7 @@ def pure_settings(config: RunConfig) -> dict[str, Any]:
 
 def choice_method(choice: ExplorerChoice) -> Method:
     """A catalogue's column as a plan's method: its preset, its explorer switched in."""
-    from etgl_cli.experiments.plan import Method
+    from etgl_cli.experiments.methods import Method
 
     data: dict[str, Any] = {"preset": choice.preset}
     if choice.explorer is not None:

@@ -23,7 +23,7 @@ Studies (``--study``):
 
 from __future__ import annotations
 
-from etgl_cli.experiments.plan import Method, Study
+from etgl_cli.experiments.methods import Method, Study
 
 SOURCE = "etgl ablate"  # where a variant comes from, in plans
 
