@@ -34,7 +34,8 @@ from rich.console import Console
 from rich.table import Table
 
 from etgl_cli.config import parse_set, resolve
-from etgl_cli.experiments.sweep import SweepOptions, TrialSpec, run_sweep, trial_id
+from etgl_cli.experiments.sweep import SweepOptions, run_sweep, trial_id
+from etgl_cli.experiments.sweep_trials import TrialSpec
 
 TIMING = ("fps", "wall_s", "run_dir")
 

@@ -170,7 +170,8 @@ def load_agent(run_dir: Path, actor: str | None, checkpoint: str, purpose: str) 
 
 def run_folder_config(run_dir: Path, purpose: str) -> RunConfig:
     """A run folder's config; a sweep folder is refused, naming its runs (one at a time)."""
-    from etgl_cli.experiments.sweep import PLAN_FILE, TRIALS_DIR
+    from etgl_cli.experiments.sweep import PLAN_FILE
+    from etgl_cli.experiments.sweep_trials import TRIALS_DIR
     from etgl_cli.runfolder.files import holds_run
     from etgl_cli.runfolder.run_config import load_run_config
 

@@ -453,7 +453,8 @@ def reference_trials(
     went through plan.py (its own trial_config, written out): the column's preset and
     explorer, then --set, then the command's flags (the budget, --pure's epsilon = 1 and no
     update, evaluation every frames / 10), and --pure's small buffers unless --set sized one."""
-    from etgl_cli.experiments.sweep import TrialSpec, trial_id
+    from etgl_cli.experiments.sweep import trial_id
+    from etgl_cli.experiments.sweep_trials import TrialSpec
 
     set_data = cfg.parse_set(sets)
     user_schedule, user_buffer = set_data.get("schedule", {}), set_data.get("buffer", {})

@@ -14,7 +14,8 @@ import tomllib
 from etgl_cli import config as cfg
 from etgl_cli.errors import UserError
 from etgl_cli.experiments.methods import Method
-from etgl_cli.experiments.sweep import TrialSpec, plan_differences
+from etgl_cli.experiments.sweep import plan_differences
+from etgl_cli.experiments.sweep_trials import TrialSpec
 from etgl_cli.runfolder.run_config import check_unchanged, with_frames
 from etgl_cli.runfolder.status import read_status
 from etgl_cli.trial import run_or_resume, run_trial

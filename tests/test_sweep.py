@@ -25,15 +25,9 @@ from etgl_cli import trial
 from etgl_cli.config import RunConfig, parse_set, resolve
 from etgl_cli.errors import UserError
 from etgl_cli.experiments import executors
-from etgl_cli.experiments.sweep import (
-    SweepOptions,
-    TrialSpec,
-    load_sweep,
-    report_outcome,
-    run_sweep,
-    sweep_options,
-    trial_id,
-)
+from etgl_cli.experiments.sweep import SweepOptions, load_sweep, run_sweep, sweep_options, trial_id
+from etgl_cli.experiments.sweep_progress import report_outcome
+from etgl_cli.experiments.sweep_trials import TrialSpec
 from etgl_cli.options import (
     ExecutorOpt,
     NoLiveOpt,
@@ -324,7 +318,9 @@ import json, sys
 from pathlib import Path
 from rich.console import Console
 from etgl_cli.config import RunConfig
-from etgl_cli.experiments.sweep import SweepOptions, TrialSpec, report_outcome, run_sweep
+from etgl_cli.experiments.sweep import SweepOptions, run_sweep
+from etgl_cli.experiments.sweep_progress import report_outcome
+from etgl_cli.experiments.sweep_trials import TrialSpec
 
 if __name__ == "__main__":
     plan = json.loads(Path(sys.argv[1]).read_text())
@@ -652,10 +648,10 @@ def test_the_live_view_counts_what_it_lists_and_prints_no_markup(tmp_path: Path)
     """Every trial the header counts as running has its row (one started a moment after the
     last poll too), and the view reads the same when a line is printed with markup off while
     it is live (rich renders the live view inside that print)."""
-    from etgl_cli.experiments.sweep import _Progress
+    from etgl_cli.experiments.sweep_progress import SweepProgress
 
     trials = [tiny_trial(seed) for seed in range(3)]
-    progress = _Progress("coverage", tmp_path / "sweep", trials, quiet(), live=False)
+    progress = SweepProgress("coverage", tmp_path / "sweep", trials, quiet(), live=False)
     progress.started("ddpg_s0")
     progress.render()  # polls: ddpg_s0 alone
     progress.started("ddpg_s1")  # within the poll interval
@@ -673,15 +669,15 @@ def test_the_eta_counts_from_the_first_progress_not_from_the_workers_start_up(
 ) -> None:
     """A minute of start-up (forkserver, imports, envs) before the first frame: the ETA is
     the frames left over the rate since the first progress seen, not over the minute."""
-    from etgl_cli.experiments import sweep
-    from etgl_cli.experiments.sweep import _Progress
+    from etgl_cli.experiments import sweep_progress
+    from etgl_cli.experiments.sweep_progress import SweepProgress
 
     trials = [tiny_trial(0)]  # 1,200 frames
-    progress = _Progress("compare", tmp_path / "sweep", trials, quiet(), live=False)
+    progress = SweepProgress("compare", tmp_path / "sweep", trials, quiet(), live=False)
     progress.started("ddpg_s0")
     progress.clock -= 60.0  # the sweep began a minute ago
     frames = {"now": 200}
-    monkeypatch.setattr(sweep, "_status_of", lambda run_dir: {"frames": frames["now"]})
+    monkeypatch.setattr(sweep_progress, "_status_of", lambda run_dir: {"frames": frames["now"]})
     assert progress.eta_s() is None  # one sighting of progress: no rate yet
     time.sleep(1.0)  # past the poll interval
     frames["now"] = 400

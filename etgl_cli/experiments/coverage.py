@@ -61,7 +61,7 @@ if TYPE_CHECKING:
     from etgl_cli.config import RunConfig
     from etgl_cli.experiments.methods import Method
     from etgl_cli.experiments.plan import Arm
-    from etgl_cli.experiments.sweep import SweepResult, TrialSpec
+    from etgl_cli.experiments.sweep_trials import SweepResult, TrialSpec
 
 # --------------------------------------------------------------------------- explorers
 
@@ -494,7 +494,7 @@ def write_coverage(
         threshold_text,
         write_reports,
     )
-    from etgl_cli.experiments.sweep import say_step
+    from etgl_cli.experiments.sweep_progress import say_step
 
     configs = {t.id: t.config for t in trials}
     env, spec = check_env(trials[0].config)

@@ -89,7 +89,7 @@ Unit = Job | PopulationJob
 
 
 class Reporter(Protocol):
-    """What an executor tells the sweep (``sweep._Progress``)."""
+    """What an executor tells the sweep (``sweep_progress.SweepProgress``)."""
 
     console: Any
 

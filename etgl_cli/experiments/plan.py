@@ -35,7 +35,8 @@ if TYPE_CHECKING:
     from rich.console import Console
 
     from etgl_cli.config import RunConfig
-    from etgl_cli.experiments.sweep import SweepOptions, SweepResult, TrialSpec
+    from etgl_cli.experiments.sweep import SweepOptions
+    from etgl_cli.experiments.sweep_trials import SweepResult, TrialSpec
 
 PROBE_FRAMES = 3_000  # --dry-run: frames of the probe that measures a method's frames/s
 PROBE_WARMUP = 1_000  # ... updates from here on, so the probe's rate includes them
@@ -238,7 +239,8 @@ def build_trials(plan: TrialPlan) -> list[TrialSpec]:
     command before anything runs."""
     from etgl_cli import config as cfg
     from etgl_cli.build import build_components
-    from etgl_cli.experiments.sweep import TrialSpec, trial_id
+    from etgl_cli.experiments.sweep import trial_id
+    from etgl_cli.experiments.sweep_trials import TrialSpec
 
     set_data = parse_sets(plan.sets, plan.kind, plan.owned_keys())
     arms = plan.arms()
@@ -418,7 +420,7 @@ def estimate_cost(
     in ``out`` where there are some, else from a ``PROBE_FRAMES`` probe run."""
     import json
 
-    from etgl_cli.experiments.sweep import trial_dir
+    from etgl_cli.experiments.sweep_trials import trial_dir
     from etgl_cli.runfolder.status import read_status
 
     by_method: dict[str, list[TrialSpec]] = {}
@@ -538,7 +540,8 @@ def run_experiment(
     same command always lands in the same folder, so rerunning it finishes what is missing."""
     from rich.console import Console
 
-    from etgl_cli.experiments.sweep import default_sweep_dir, report_outcome, run_sweep
+    from etgl_cli.experiments.sweep import default_sweep_dir, run_sweep
+    from etgl_cli.experiments.sweep_progress import report_outcome
 
     console = console or Console()
     trials = build_trials(plan)  # every check happens here: nothing is written before it
@@ -561,7 +564,7 @@ def write_outputs(out: Path, console: Console, kind: str = "report") -> None:
     from etgl_cli.experiments.plot import write_figures
     from etgl_cli.experiments.report import build_report, collect_runs, print_report
     from etgl_cli.experiments.stats import BOOTSTRAP_REPS
-    from etgl_cli.experiments.sweep import say_step
+    from etgl_cli.experiments.sweep_progress import say_step
 
     say_step(console, kind, "reading the trials' run folders")
     runs = collect_runs([out])

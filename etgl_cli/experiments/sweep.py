@@ -24,10 +24,11 @@ Ctrl-C (SIGINT) or SIGTERM: every running trial checkpoints at its next episode 
 second Ctrl-C stops them at once, keeping their last checkpoints), no new trial starts, and
 the result says ``interrupted``: rerunning the same command resumes.
 
-The live view (``rich.live.Live``, on a terminal) shows trials done / running / failed / left,
-each running trial's frames and last eval success (its ``run.json``, polled about once a
-second) and an ETA from the frames/s the sweep has made so far; without a terminal, or with
-``live=False``, it prints one line per finished trial.
+The live view (``sweep_progress.py``; ``rich.live.Live``, on a terminal) shows trials done /
+running / failed / left, each running trial's frames and last eval success (its ``run.json``,
+polled about once a second) and an ETA from the frames/s the sweep has made so far; without a
+terminal, or with ``live=False``, it prints one line per finished trial. A trial's spec, folder
+and outcome are ``sweep_trials.py``'s.
 """
 
 from __future__ import annotations
@@ -38,43 +39,35 @@ import json
 import re
 import shlex
 import sys
-import threading
 import time
-from collections import Counter
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from etgl_cli import numerics
 from etgl_cli.errors import UserError
 from etgl_cli.experiments.executors import Job, NothingToRun, PopulationJob, Unit, make_executor
+from etgl_cli.experiments.sweep_progress import SweepProgress
+from etgl_cli.experiments.sweep_trials import (
+    SweepPlan,
+    SweepResult,
+    TrialOutcome,
+    TrialSpec,
+    outcome_from_folder,
+    trial_dir,
+)
 
 if TYPE_CHECKING:
-    from rich.console import Console, RenderableType
-
-    from etgl_cli.config import RunConfig
+    from rich.console import Console
 
 PLAN_FILE = "sweep.json"
 RAY_LOG = "ray.log"  # what Ray itself prints, kept off the terminal
 PLAN_FORMAT = 1
-TRIALS_DIR = "trials"
-ERRORS_DIR = "errors"
 # Readable and filesystem-safe on every OS: method, budget, seed joined by '_' (see trial_id).
 TRIAL_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+=-]{0,127}$")
-POLL_S = 1.0  # how often the live view reads the running trials' run.json
 
 Executor = Literal["local", "ray"]
-TrialStatus = Literal["finished", "failed", "interrupted", "running", "pending"]
-
-
-@dataclass
-class TrialSpec:
-    """One trial of a plan: a readable id (its folder name), its config and its labels."""
-
-    id: str
-    config: RunConfig
-    labels: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -89,66 +82,6 @@ class SweepOptions:
     device: str = "cpu"  # where a population's stacked update runs
 
 
-@dataclass
-class SweepPlan:
-    """A sweep folder's ``sweep.json``, its configs validated again (``load_sweep``)."""
-
-    kind: str
-    command: list[str]
-    created: str
-    trials: list[TrialSpec]
-
-
-@dataclass
-class TrialOutcome:
-    """What became of one trial: ``summary`` (its summary.json) when finished, else ``error``.
-
-    ``status``: ``finished``; ``failed`` (``error`` says why); ``interrupted`` (stopped, resumes
-    from its checkpoint); ``pending`` (not started); ``running`` (only from ``load_sweep``,
-    while another process runs it). ``reused``: it had finished before this sweep started.
-    """
-
-    id: str
-    labels: dict[str, Any]
-    status: TrialStatus
-    run_dir: Path
-    summary: dict[str, Any] | None = None
-    error: str | None = None
-    reused: bool = False
-    checkpoint_frames: int = 0  # where a resumed trial starts (the sweep's ETA counts from it)
-
-    @property
-    def error_line(self) -> str:
-        lines = (self.error or "").strip().splitlines()
-        return lines[0] if lines else ""
-
-
-@dataclass
-class SweepResult:
-    kind: str
-    out: Path
-    outcomes: list[TrialOutcome]
-    command: list[str]
-    interrupted: bool = False
-    wall_s: float = 0.0
-
-    @property
-    def finished(self) -> list[TrialOutcome]:
-        return [o for o in self.outcomes if o.status == "finished"]
-
-    @property
-    def failed(self) -> list[TrialOutcome]:
-        return [o for o in self.outcomes if o.status == "failed"]
-
-    @property
-    def exit_code(self) -> int:
-        """130 if interrupted, 1 if a trial failed, else 0."""
-        return 130 if self.interrupted else 1 if self.failed else 0
-
-    def by_id(self) -> dict[str, TrialOutcome]:
-        return {o.id: o for o in self.outcomes}
-
-
 # --------------------------------------------------------------------------- ids and folders
 
 
@@ -157,10 +90,6 @@ def trial_id(*parts: object) -> str:
     ``et-greedy-env_N20_s0`` (characters other than letters, digits and ``.+=-`` become ``-``)."""
     cleaned = [re.sub(r"[^A-Za-z0-9.+=-]+", "-", str(part)).strip("-") for part in parts]
     return "_".join(c for c in cleaned if c)
-
-
-def trial_dir(out: Path, trial: str) -> Path:
-    return out / TRIALS_DIR / trial
 
 
 def default_sweep_dir(name: str, trials: list[TrialSpec], root: Path = Path("runs")) -> Path:
@@ -419,31 +348,7 @@ def load_sweep(out: Path) -> tuple[SweepPlan, list[TrialOutcome]]:
         created=str(saved.get("created")),
         trials=specs,
     )
-    return plan, [_outcome_from_folder(out, spec) for spec in specs]
-
-
-def _outcome_from_folder(out: Path, spec: TrialSpec) -> TrialOutcome:
-    from etgl_cli.runfolder.status import inspect_run
-
-    run_dir = trial_dir(out, spec.id)
-    outcome = TrialOutcome(spec.id, spec.labels, "pending", run_dir)
-    folder = inspect_run(run_dir)
-    recorded = folder.recorded
-    error_file = out / ERRORS_DIR / f"{spec.id}.txt"
-    if folder.finished:
-        outcome.status, outcome.summary = "finished", folder.summary
-    elif recorded == "running" and folder.holder is not None:
-        outcome.status = "running"
-    elif recorded == "interrupted":  # a rerun after an old failure: the error is stale
-        outcome.status = "interrupted"
-    elif error_file.is_file():
-        outcome.status, outcome.error = "failed", error_file.read_text()
-    elif recorded == "failed":
-        outcome.status, outcome.error = "failed", str(folder.status.get("error") or "failed")
-    elif recorded in ("running", "interrupted"):
-        outcome.status = "interrupted"
-    outcome.checkpoint_frames = folder.checkpoint_frames
-    return outcome
+    return plan, [outcome_from_folder(out, spec) for spec in specs]
 
 
 # --------------------------------------------------------------------------- run_sweep
@@ -474,7 +379,7 @@ def run_sweep(
     existing = _check_out(out, kind, trials)
     if existing:
         _check_not_running(out, trials)
-    progress = _Progress(kind, out, trials, console, options.live)
+    progress = SweepProgress(kind, out, trials, console, options.live)
     todo = [
         Job(spec.id, spec.config.model_dump(mode="json"), str(trial_dir(out, spec.id).resolve()))
         for spec in trials
@@ -563,257 +468,3 @@ def pack_populations(jobs: list[Job], size: int, device: str = "cpu") -> list[Un
             alone = len(chunk) == 1 and device == "cpu"
             units.append(chunk[0] if alone else PopulationJob(chunk, device))
     return units
-
-
-# --------------------------------------------------------------------------- progress
-
-
-class _Progress:
-    """Every trial's outcome so far, one line per finished trial, and the live view."""
-
-    def __init__(
-        self, kind: str, out: Path, trials: list[TrialSpec], console: Console, live: bool
-    ) -> None:
-        self.kind, self.out, self.console = kind, out, console
-        self.live = live and console.is_terminal
-        self.trials = {spec.id: spec for spec in trials}
-        self.outcomes: dict[str, TrialOutcome] = {}
-        self.running: set[str] = set()
-        self.start_frames: dict[str, int] = {}
-        for spec in trials:
-            outcome = _outcome_from_folder(out, spec)
-            if outcome.status == "finished":
-                outcome.reused = True
-                self.outcomes[spec.id] = outcome
-            else:
-                self.start_frames[spec.id] = outcome.checkpoint_frames
-                self.outcomes[spec.id] = TrialOutcome(
-                    spec.id, spec.labels, "pending", trial_dir(out, spec.id)
-                )
-        self.reused = sum(o.reused for o in self.outcomes.values())
-        self.clock = time.perf_counter()
-        # (when, frames done) at the first progress a poll saw: the ETA's rate counts from
-        # there, so the workers' start-up (imports, envs) before any frame does not slow it
-        self._first_progress: tuple[float, float] | None = None
-        self._statuses: dict[str, dict[str, Any]] = {}
-        self._polled = 0.0
-        self._lock = threading.Lock()
-
-    # events from the executors
-    def started(self, ident: str) -> None:
-        with self._lock:
-            self.running.add(ident)
-            self.outcomes[ident].status = "running"
-
-    def finished(self, ident: str, job: dict[str, Any]) -> None:
-        from etgl_cli.runfolder.files import atomic_write
-
-        with self._lock:
-            self.running.discard(ident)
-            outcome = self.outcomes[ident]
-            outcome.status = job["status"]
-            outcome.summary = job.get("summary")
-            outcome.error = job.get("error")
-        error_file = self.out / ERRORS_DIR / f"{ident}.txt"
-        if outcome.status == "failed":
-            error_file.parent.mkdir(exist_ok=True)
-            atomic_write(error_file, (outcome.error or "failed") + "\n")
-        elif outcome.status == "finished":
-            error_file.unlink(missing_ok=True)
-        if outcome.status in ("finished", "failed"):
-            self.console.print(self._line(outcome), markup=False, highlight=False, soft_wrap=True)
-
-    def _line(self, outcome: TrialOutcome) -> str:
-        done = sum(o.status in ("finished", "failed") for o in self.outcomes.values())
-        head = f"[{done}/{len(self.outcomes)}] {outcome.status:<8} {outcome.id}"
-        if outcome.status == "failed":
-            return f"{head}: {outcome.error_line} ({outcome.run_dir})"
-        summary = outcome.summary or {}
-        parts = [f"{summary.get('frames', 0):,} frames"]
-        for key, label in (("final_success", "success"), ("final_coverage", "coverage")):
-            if isinstance(summary.get(key), int | float):
-                parts.append(f"{label} {summary[key]:.3f}")
-        if isinstance(summary.get("wall_s"), int | float):
-            parts.append(_duration(summary["wall_s"]))
-        return f"{head}: {', '.join(parts)}"
-
-    def announce(self, todo: int, where: str) -> None:
-        kept = f", {self.reused} finished before" if self.reused else ""
-        self.console.print(
-            f"sweep {self.kind}: {len(self.outcomes)} trials ({todo} to run{kept}) on {where} "
-            f"-> {self.out}",
-            markup=False,
-            highlight=False,
-            soft_wrap=True,
-        )
-
-    def farewell(self, result: SweepResult) -> None:
-        counts = {s: 0 for s in ("finished", "failed", "interrupted", "pending")}
-        for outcome in result.outcomes:
-            counts[outcome.status] = counts.get(outcome.status, 0) + 1
-        text = ", ".join(f"{n} {s}" for s, n in counts.items() if n)
-        self.console.print(
-            f"sweep {self.kind}: {text} in {_duration(result.wall_s)}", highlight=False
-        )
-
-    # the live view
-    @contextlib.contextmanager
-    def showing(self) -> Iterator[None]:
-        if not self.live:
-            yield
-            return
-        from rich.live import Live
-
-        with Live(
-            console=self.console,
-            get_renderable=self.render,
-            refresh_per_second=1,
-            transient=True,
-        ):
-            yield
-
-    def _poll(self) -> dict[str, dict[str, Any]]:
-        now = time.perf_counter()
-        if now - self._polled >= 0.9 * POLL_S:
-            with self._lock:
-                running = sorted(self.running)
-            self._statuses = {i: _status_of(trial_dir(self.out, i)) for i in running}
-            self._polled = now
-        return self._statuses
-
-    def eta_s(self) -> float | None:
-        """Frames left over the frames/s this sweep has made (all its trials together) since
-        the first progress it saw; None until progress has been seen twice."""
-        statuses = self._poll()
-        done = left = 0.0
-        for ident, outcome in self.outcomes.items():
-            total = self.trials[ident].config.schedule.frames
-            if outcome.reused or outcome.status == "failed":
-                continue
-            if outcome.status == "finished":
-                now = total
-            else:
-                now = int(statuses.get(ident, {}).get("frames") or 0)
-                now = max(now, self.start_frames.get(ident, 0))
-            done += now - self.start_frames.get(ident, 0)
-            left += total - now
-        clock = time.perf_counter()
-        if done > 0 and self._first_progress is None:
-            self._first_progress = (clock, done)
-        if self._first_progress is None:
-            return None
-        since, done_then = self._first_progress
-        rate = (done - done_then) / (clock - since) if clock > since else 0.0
-        return left / rate if rate > 0 else None
-
-    def render(self) -> RenderableType:
-        """The header line and a row per running trial (the same set the header counts)."""
-        from rich.console import Group
-        from rich.table import Table
-        from rich.text import Text
-
-        statuses = self._poll()
-        with self._lock:  # one snapshot: the counts and the rows agree
-            states = {i: o.status for i, o in self.outcomes.items()}
-        counts = Counter(states.values())
-        eta = self.eta_s()
-        # Text, not markup: a console.print(markup=False) while live renders this view too
-        header = Text.assemble(
-            (f"sweep {self.kind}", "bold"),
-            f": {counts['finished']} done, {counts['running']} running, {counts['failed']} "
-            f"failed, {counts['pending']} left  "
-            f"elapsed {_duration(time.perf_counter() - self.clock)}  "
-            f"ETA {_duration(eta) if eta is not None else '-'}",
-        )
-        table = Table(box=None, pad_edge=False, show_edge=False)
-        for column in ("trial", "frames", "of", "eval success"):
-            table.add_column(column, justify="left" if column == "trial" else "right")
-        running = [i for i, state in states.items() if state == "running"]
-        for ident in running:
-            status = statuses.get(ident, {})
-            success = status.get("eval_success")
-            table.add_row(
-                Text(ident),
-                f"{int(status.get('frames') or 0):,}" if status else "starting",
-                f"{self.trials[ident].config.schedule.frames:,}",
-                "-" if success is None else f"{success:.2f}",
-            )
-        return Group(header, table) if running else Group(header)
-
-
-def say_step(console: Console, kind: str, what: str) -> None:
-    """One line as a sweep's report phase starts a step (reading runs, bootstrapping,
-    drawing), so the seconds after the last trial are never silent."""
-    console.print(f"sweep {kind}: {what} ...", markup=False, highlight=False, soft_wrap=True)
-
-
-def _status_of(run_dir: Path) -> dict[str, Any]:
-    from etgl_cli.runfolder.status import read_status
-
-    return read_status(run_dir) or {}
-
-
-def _duration(seconds: float) -> str:
-    total = max(0, round(seconds))
-    hours, rest = divmod(total, 3600)
-    minutes, secs = divmod(rest, 60)
-    if hours:
-        return f"{hours}h{minutes:02d}m"
-    return f"{minutes}m{secs:02d}s" if minutes else f"{secs}s"
-
-
-# --------------------------------------------------------------------------- reporting
-
-
-RERUN_FAILED = (
-    "Rerunning the same command keeps the finished trials and resumes each failed one from its "
-    "last good checkpoint (one without a checkpoint starts over), so a failure its config "
-    "causes (a non-finite loss) comes back; a trial whose error says to remove its folder "
-    "starts over once that folder is removed."
-)
-"""What rerunning a sweep does to its failed trials (``trial.open_trial``), for its footer."""
-
-
-def print_failures(result: SweepResult, console: Console) -> None:
-    """The failed trials as a table: id, the error's first line, the trial's folder."""
-    from rich.table import Table
-    from rich.text import Text
-
-    if not result.failed:
-        return
-    table = Table(title=f"failed trials ({len(result.failed)} of {len(result.outcomes)})")
-    table.add_column("trial", style="bold", no_wrap=True)
-    table.add_column("error")
-    table.add_column("folder", overflow="fold")
-    for outcome in result.failed:
-        table.add_row(outcome.id, Text(outcome.error_line), Text(str(outcome.run_dir)))
-    console.print(table)
-    console.print(
-        f"Full errors: {result.out / ERRORS_DIR}/<trial>.txt. {RERUN_FAILED}",
-        markup=False,
-        highlight=False,
-        soft_wrap=True,
-    )
-
-
-def resume_hint(result: SweepResult) -> str:
-    """The one line an interrupted sweep ends with: how to resume it."""
-    command = list(result.command)
-    if not any(arg == "--out" or arg.startswith("--out=") for arg in command):
-        command += ["--out", str(result.out)]
-    stopped = sum(o.status in ("interrupted", "running") for o in result.outcomes)
-    waiting = sum(o.status == "pending" for o in result.outcomes)
-    return (
-        f"Interrupted: {stopped} trial(s) stopped (checkpointed), {waiting} not started; "
-        f"rerun the same command to resume: {shlex.join(command)}"
-    )
-
-
-def report_outcome(result: SweepResult, console: Console) -> int:
-    """Print what went wrong (the resume line, the failure table); return the exit code:
-    130 interrupted, 1 a trial failed, 0 all finished."""
-    if result.interrupted:
-        console.print(resume_hint(result), markup=False, highlight=False, soft_wrap=True)
-    elif result.failed:
-        print_failures(result, console)
-    return result.exit_code
