@@ -59,8 +59,9 @@ if TYPE_CHECKING:
     from rich.console import Console
 
     from etgl_cli.config import RunConfig
-    from etgl_cli.experiments.plan import Arm, Method
-    from etgl_cli.experiments.sweep import SweepResult, TrialSpec
+    from etgl_cli.experiments.methods import Method
+    from etgl_cli.experiments.plan import Arm
+    from etgl_cli.experiments.sweep_trials import SweepResult, TrialSpec
 
 # --------------------------------------------------------------------------- explorers
 
@@ -232,7 +233,7 @@ def pure_settings(config: RunConfig) -> dict[str, Any]:
 
 def choice_method(choice: ExplorerChoice) -> Method:
     """A catalogue's column as a plan's method: its preset, its explorer switched in."""
-    from etgl_cli.experiments.plan import Method
+    from etgl_cli.experiments.methods import Method
 
     data: dict[str, Any] = {"preset": choice.preset}
     if choice.explorer is not None:
@@ -493,7 +494,7 @@ def write_coverage(
         threshold_text,
         write_reports,
     )
-    from etgl_cli.experiments.sweep import say_step
+    from etgl_cli.experiments.sweep_progress import say_step
 
     configs = {t.id: t.config for t in trials}
     env, spec = check_env(trials[0].config)
