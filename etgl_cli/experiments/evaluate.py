@@ -23,7 +23,6 @@ from typing import Annotated, Any
 
 import typer
 
-from etgl_cli.episodes import end_point
 from etgl_cli.errors import UserError
 from etgl_cli.signals import StopSignal, signal_name
 from etgl_cli.video import VIEWS, check_video_path, greedy_episodes, record_video
@@ -88,6 +87,8 @@ class Evaluation:
 def episode_rows(agent: Any, env: Any, episodes: int, seed: int) -> Iterator[dict[str, Any]]:
     """``episodes`` greedy episodes of ``agent`` on ``env`` (reset with ``seed`` first, then
     unseeded), a row each for episodes.csv, each as soon as it ends."""
+    from etgl_cli.episodes import end_point  # numpy: not on `etgl --help`'s path
+
     for i in range(episodes):
         (track,) = greedy_episodes(agent, env, 1, seed if i == 0 else None)
         yield {
