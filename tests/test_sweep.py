@@ -517,6 +517,33 @@ def test_ctrl_c_ends_a_ray_sweep_within_seconds_with_ray_quiet_on_the_terminal(
     assert "authentication token" in (out / "ray.log").read_text()
 
 
+def test_sigterm_to_the_sweeps_process_group_interrupts_its_trials_not_fails_them(
+    tmp_path: Path,
+) -> None:
+    """``timeout`` and batch schedulers signal the whole process group: the forkserver dies
+    with it, and multiprocessing then reads each trial as ended (exit code 255) while it is
+    still checkpointing. The sweep waits for the trials' own outcomes: interrupted."""
+    out = tmp_path / "sweep"
+    trials = [tiny_trial(seed, "schedule.frames=400000") for seed in (0, 1)]
+    driver = _start_driver(tmp_path, trials, out, 2, start_new_session=True)
+    try:
+        for spec in trials:
+            _wait_for_checkpoint(out / "trials" / spec.id, driver)
+        os.killpg(driver.pid, signal.SIGTERM)
+        text, _ = driver.communicate(timeout=90)
+    finally:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+            driver.communicate()
+    assert driver.returncode != 0, text
+    assert "died" not in text and "failed" not in text, text
+    assert not (out / "errors").exists() or not list((out / "errors").iterdir()), text
+    for spec in trials:
+        status = read_status(out / "trials" / spec.id) or {}
+        assert status["status"] == "interrupted", status  # by the SIGINT the sweep forwards
+        assert status["checkpoint_frames"] == status["frames"] > 0
+
+
 def test_a_ray_address_nobody_answers_is_refused_at_once_naming_it(tmp_path: Path) -> None:
     import time
 

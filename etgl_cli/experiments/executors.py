@@ -374,7 +374,7 @@ class LocalPoolExecutor:
         if trial.outcome is None and trial.result.poll():
             with contextlib.suppress(EOFError, OSError):
                 trial.outcome = trial.result.recv()
-        if trial.process.is_alive():
+        if trial.process.is_alive() or _outlives_its_forkserver(trial):
             return False
         trial.process.join()
         if trial.outcome is None and trial.result.poll():
@@ -415,6 +415,20 @@ class LocalPoolExecutor:
                         os.kill(trial.process.pid, sig)
         finally:
             self._forwarding = False
+
+
+def _outlives_its_forkserver(trial: _TrialProcess) -> bool:
+    """A signal to the sweep's whole process group (``timeout``, a batch scheduler) kills the
+    forkserver, and multiprocessing then reads every trial it forked as ended with exit code
+    255, although the trial (in its own session) is still checkpointing: it is running while
+    its pid is and it has not closed its end of the result pipe."""
+    if trial.process.exitcode != 255 or trial.outcome is not None or trial.result.poll():
+        return False
+    try:
+        os.kill(trial.process.pid, 0)
+    except (ProcessLookupError, PermissionError, TypeError):
+        return False
+    return True
 
 
 def start_trial_process(ctx: Any, job: Unit, sweep_alive: Connection) -> _TrialProcess:
