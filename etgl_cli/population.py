@@ -31,7 +31,7 @@ from etgl_cli.config import SECTIONS, RunConfig
 from etgl_cli.errors import UserError
 from etgl_cli.options import seeds_text
 from etgl_cli.runfolder.folder import RunFolder
-from etgl_cli.signals import StopSignal
+from etgl_cli.signals import StopSignal, signal_name
 from etgl_cli.trial import Trial, TrialResult
 from etgl_cli.trial_stops import NonFiniteError, TrialFailed, TrialInterrupted
 
@@ -374,8 +374,16 @@ def _say_interrupted(stop: TrialInterrupted, out: Path | None, err_console: Cons
         )
         message = f"{stop} ({how}; each resumes alone the same way)"
     else:
-        what = str(stop).split(";")[0]
-        message = f"{what}; resume the population with: etgl train --resume {out}"
+        when = (
+            f"at {stop.frames:,} frames, every member checkpointed"
+            if stop.checkpointed
+            else "at once, before the next checkpoint: each member resumes from its last one "
+            "and trains the frames since again"
+        )
+        message = (
+            f"interrupted ({signal_name(stop.signum)}) {when}; resume the population with: "
+            f"etgl train --resume {out}"
+        )
     err_console.print(message, markup=False, highlight=False, soft_wrap=True)
     return stop.exit_code
 

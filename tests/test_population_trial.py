@@ -449,3 +449,33 @@ def test_every_member_says_interrupted_after_any_number_of_ctrl_c(
     statuses = {d.name: (read_status(d) or {}).get("status") for d in dirs}
     assert statuses == dict.fromkeys(statuses, "interrupted"), statuses
     assert proc.returncode == 130 and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize(
+    ("checkpointed", "expected"),
+    [
+        (True, "interrupted (SIGINT) at 23,000 frames, every member checkpointed; resume"),
+        (False, "interrupted (SIGTERM) at once, before the next checkpoint: each member resumes "),
+    ],
+)
+def test_an_interrupted_population_says_what_a_resume_keeps(
+    tmp_path: Path, checkpointed: bool, expected: str
+) -> None:
+    """The population's line keeps what the member's stop says a resume keeps (it was cut at
+    the first ';', dropping "resume from its last checkpoint")."""
+    import io
+    import signal as signals
+
+    from rich.console import Console
+
+    from etgl_cli.population import _say_interrupted
+    from etgl_cli.trial_stops import TrialInterrupted
+
+    signum = signals.SIGINT if checkpointed else signals.SIGTERM
+    stop = TrialInterrupted(signum, tmp_path / "s0", 23_000, checkpointed, 20_000)
+    buffer = io.StringIO()
+    code = _say_interrupted(stop, tmp_path, Console(file=buffer, width=400))
+    text = " ".join(buffer.getvalue().split())
+    assert code == 128 + signum
+    assert text.startswith(expected), text
+    assert text.endswith(f"resume the population with: etgl train --resume {tmp_path}"), text
