@@ -158,7 +158,7 @@ class Page:
 
 
 def frames_text(frames: float) -> str:
-    from etgl_cli.experiments.report import frames_text as etgl_frames_text
+    from etgl_cli.experiments.report_stats import frames_text as etgl_frames_text
 
     return etgl_frames_text(frames)
 
@@ -330,7 +330,8 @@ def view_seeds_summary(page: Page, exp: Experiment, md: Path) -> str:
 
 def report_lines(exp: Experiment) -> list[str]:
     """etgl report's table over the experiment's runs, and how it was made."""
-    from etgl_cli.experiments.report import build_report, table_rows
+    from etgl_cli.experiments.report import table_rows
+    from etgl_cli.experiments.report_stats import build_report
 
     report = build_report(
         exp.runs,

@@ -24,7 +24,7 @@ from etgl_cli.experiments.catalogue import ExplorerChoice, installed
 
 if TYPE_CHECKING:
     from etgl_cli.config import RunConfig
-    from etgl_cli.experiments.report import Cell
+    from etgl_cli.experiments.report_stats import Cell
 
 
 class ReportedPlan(Protocol):
@@ -130,7 +130,7 @@ def trial_coverage(
 def summarise(results: list[TrialCoverage]) -> dict[tuple[str, int], Cell]:
     """Mean and 95% bootstrap CI over seeds, per (explorer, budget): a report ``Cell``
     whose interval's point is the mean."""
-    from etgl_cli.experiments.report import Cell
+    from etgl_cli.experiments.report_stats import Cell
     from etgl_cli.experiments.stats import Interval
 
     groups: dict[tuple[str, int], list[float]] = {}

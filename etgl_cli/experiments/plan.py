@@ -562,7 +562,9 @@ def write_outputs(out: Path, console: Console, kind: str = "report") -> None:
     """The report (tables) and figures of a sweep folder, written into it; a line as each
     step starts (``kind``: the sweep's, for those lines)."""
     from etgl_cli.experiments.plot import write_figures
-    from etgl_cli.experiments.report import build_report, collect_runs, print_report
+    from etgl_cli.experiments.report import print_report, write_report
+    from etgl_cli.experiments.report_stats import build_report
+    from etgl_cli.experiments.runs import collect_runs
     from etgl_cli.experiments.stats import BOOTSTRAP_REPS
     from etgl_cli.experiments.sweep_progress import say_step
 
@@ -575,7 +577,7 @@ def write_outputs(out: Path, console: Console, kind: str = "report") -> None:
         "resamples per statistic)",
     )
     report = build_report(runs, command_dirs=[out])
-    written = report.write(out)
+    written = write_report(report, out)
     print_report(console, report)
     say_step(console, kind, "drawing the figures (curves, where episodes ended)")
     figures = write_figures(runs, out, command_dirs=[out])
