@@ -385,7 +385,7 @@ def success_figure(page: Page, exp: Experiment) -> Path:
 
 
 def terminal_figure(page: Page, exp: Experiment) -> Path:
-    from etgl_cli.experiments.plot import sections
+    from etgl_cli.experiments.curves import sections
     from etgl_cli.experiments.plot import terminal_figure as draw_terminal
 
     path = IMAGES / f"{exp.name}-terminal.png"

@@ -20,6 +20,7 @@ from typer.testing import CliRunner
 from etgl_cli import config as cfg
 from etgl_cli.cli import app
 from etgl_cli.errors import UserError
+from etgl_cli.experiments import curves as curves_
 from etgl_cli.experiments import methods as methods_
 from etgl_cli.experiments import plan as cmp
 from etgl_cli.experiments import plot as plt_
@@ -550,13 +551,13 @@ def test_plot_env_steps_axis_counts_the_tree_steps(tmp_path: Path) -> None:
             writer.writerow(["frames", "episodes", "eval_success", "coverage", "tree_steps"])
             writer.writerows([f, f // 100, v, "", t] for f, v, t in rows)
     runs = rep.collect_runs([root])
-    frames_grid, frames_values, _ = plt_.curve_matrix(runs, "success")
+    frames_grid, frames_values, _ = curves_.curve_matrix(runs, "success")
     assert frames_grid == [1000, 2000, 3000]
     assert frames_values.tolist() == [[0.2, 0.6, 1.0], [0.4, 0.4, 0.8]]
     # Env steps = frames + tree steps: run 0 at 1.5k, 3.5k, 5.5k; run 1 at 1k, 2.1k, 7k. At
     # grid point x a run shows its first evaluation at or past x; the grid goes on to 7k, the
     # longer run's end, past 5k (the last point both reach) over run 1 alone.
-    grid, values, note = plt_.curve_matrix(runs, "success", "env-steps")
+    grid, values, note = curves_.curve_matrix(runs, "success", "env-steps")
     assert grid == [1000, 2000, 3000, 4000, 5000, 6000, 7000]
     nan = math.nan
     assert np.array_equal(
@@ -595,10 +596,10 @@ def test_plot_draws_every_figure_with_its_panels(hand_runs: Path) -> None:
     for name in ("success.svg", "coverage.svg", "terminal-wallmaze.svg"):
         assert (hand_runs / name).read_text().lstrip().startswith("<?xml"), name
     runs = rep.collect_runs([hand_runs])
-    by_method = plt_.sections(runs)[("wallmaze", "unrecorded")]
+    by_method = curves_.sections(runs)[("wallmaze", "unrecorded")]
     # etgl-model's curve: its finished runs (3,000 and 4,000 frames) up to 3,000 frames:
     # means (0.5, 0.75, 0.75), one std (0, 0.25, 0.25); then the 4,000-frame run alone.
-    curve = plt_.make_curve(
+    curve = curves_.make_curve(
         "etgl-model", by_method["etgl-model"], "success", "mean", 10, 0, "numpy"
     )
     assert curve is not None and curve.frames == [1000, 2000, 3000, 4000]
@@ -650,7 +651,7 @@ def test_plot_of_lone_runs_keeps_labels_short_and_draws_each_curve_to_its_end(
     fig = plt_.curves_figure(runs, "success", backend="numpy")
     (panel,) = [a for a in fig.axes if a.get_label().startswith("panel:")]
     labels = _legend_texts(panel)
-    assert len(labels) == 2 and all(len(t) <= plt_.LABEL_CHARS + len(" (1)") for t in labels)
+    assert len(labels) == 2 and all(len(t) <= curves_.LABEL_CHARS + len(" (1)") for t in labels)
     assert labels[0] == "etgl-model[...] (1)"
     notes = _footnote_text(fig)
     full_b = runs_.run_method(load_run_config(root / "b"))
@@ -696,7 +697,7 @@ def test_mean_std_bands_stay_inside_zero_and_one(tmp_path: Path) -> None:
     for seed, value in enumerate((1.0, 1.0, 0.0)):
         write_run(root / f"s{seed}", "ddpg", seed, [(1000, value, None), (2000, value, None)])
     runs = rep.collect_runs([root])
-    curve = plt_.make_curve("ddpg", runs, "success", "mean", 10, 0, "numpy")
+    curve = curves_.make_curve("ddpg", runs, "success", "mean", 10, 0, "numpy")
     assert curve is not None and curve.centre == pytest.approx([2 / 3, 2 / 3])
     assert max(curve.high) == 1.0 and min(curve.low) >= 0.0
     fig = plt_.curves_figure(runs, "success", backend="numpy")
@@ -725,7 +726,7 @@ def test_terminal_figures_have_coordinates_a_legend_and_say_what_they_lack(
     hand_runs: Path, tmp_path: Path
 ) -> None:
     runs = rep.collect_runs([hand_runs])
-    by_method = plt_.sections(runs)[("wallmaze", "unrecorded")]
+    by_method = curves_.sections(runs)[("wallmaze", "unrecorded")]
     fig = plt_.terminal_figure("wallmaze", "unrecorded", by_method, max_points=10)
     first, second = (a for a in fig.axes if a.get_label().startswith("panel:"))
     assert _legend_texts(first) == ["start", "goal"] and _legend_texts(second) == []
@@ -815,7 +816,9 @@ def test_etgl_compare_end_to_end(tmp_path: Path) -> None:
     fig = plt_.curves_figure(runs, "success", backend="numpy")
     assert "quick protocol" in fig._suptitle.get_text()
     assert [len(a.get_lines()) for a in fig.axes] == [2]
-    terminal = plt_.terminal_figure("wallmaze", "quick", plt_.sections(runs)[("wallmaze", "quick")])
+    terminal = plt_.terminal_figure(
+        "wallmaze", "quick", curves_.sections(runs)[("wallmaze", "quick")]
+    )
     assert len([a for a in terminal.axes if a.get_label().startswith("panel:")]) == 2
     # The same command with --dry-run reads frames/s from the finished trials: nothing left.
     dry = invoke([*args, "--dry-run"])
