@@ -20,6 +20,7 @@ from typer.testing import CliRunner
 from etgl_cli import config as cfg
 from etgl_cli.cli import app
 from etgl_cli.errors import UserError
+from etgl_cli.experiments import cost as cost_
 from etgl_cli.experiments import curves as curves_
 from etgl_cli.experiments import methods as methods_
 from etgl_cli.experiments import plan as cmp
@@ -851,8 +852,8 @@ def test_etgl_ablate_end_to_end(tmp_path: Path) -> None:
 def test_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
     tmp_path: Path, monkeypatch
 ) -> None:
-    monkeypatch.setattr(cmp, "PROBE_FRAMES", 400)
-    monkeypatch.setattr(cmp, "PROBE_WARMUP", 200)
+    monkeypatch.setattr(cost_, "PROBE_FRAMES", 400)
+    monkeypatch.setattr(cost_, "PROBE_WARMUP", 200)
     out = tmp_path / "abl"
     args = ["ablate", "--env", "wallmaze", "--study", "retention", "--quick", "--n-seeds", "4"]
     result = invoke([*args, "--dry-run", "--out", str(out), "--workers", "2"])
@@ -868,9 +869,9 @@ def test_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
     assert packed.exit_code == 0, packed.output
     assert "each method's seeds 4 to a process" in " ".join(packed.output.split())
     assert not out.exists()
-    estimate = cmp.CostEstimate([cmp.MethodCost("m", 12, 1000, 100.0, "probe")], 2, 4)
+    estimate = cost_.CostEstimate([cost_.MethodCost("m", 12, 1000, 100.0, "probe")], 2, 4)
     assert estimate.cpu_s == 120.0 and estimate.wall_s == 60.0  # max(120 / 2, 4 x 10 s)
-    estimate = cmp.CostEstimate([cmp.MethodCost("m", 12, 1000, 100.0, "probe")], 2, 12)
+    estimate = cost_.CostEstimate([cost_.MethodCost("m", 12, 1000, 100.0, "probe")], 2, 12)
     assert estimate.wall_s == 120.0  # one population of 12 on one worker: all of it
 
 
@@ -888,8 +889,8 @@ def test_a_variants_file_without_methods_runs_the_files_methods(tmp_path: Path) 
 def test_coverage_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
     tmp_path: Path, monkeypatch
 ) -> None:
-    monkeypatch.setattr(cmp, "PROBE_FRAMES", 400)
-    monkeypatch.setattr(cmp, "PROBE_WARMUP", 200)
+    monkeypatch.setattr(cost_, "PROBE_FRAMES", 400)
+    monkeypatch.setattr(cost_, "PROBE_WARMUP", 200)
     monkeypatch.chdir(tmp_path)
     args = ["coverage", "--env", "wallmaze", "--budget", "5,20", "--seeds", "0,1", "--pure"]
     result = invoke([*args, "--frames", "20000", "--dry-run", "--workers", "2"])
