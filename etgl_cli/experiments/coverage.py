@@ -33,7 +33,7 @@ training numbers (its own env and stream).
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, ClassVar
 
@@ -41,6 +41,7 @@ import typer
 
 from etgl_cli.errors import UserError, did_you_mean
 from etgl_cli.experiments.catalogue import ExplorerChoice, installed
+from etgl_cli.experiments.coverage_request import CoverageRequest
 from etgl_cli.options import (
     DeviceOpt,
     DryRunOpt,
@@ -52,7 +53,6 @@ from etgl_cli.options import (
     SeedsOpt,
     SetOpt,
     WorkersOpt,
-    seeds_args,
 )
 
 if TYPE_CHECKING:
@@ -242,38 +242,11 @@ def choice_method(choice: ExplorerChoice) -> Method:
 
 
 @dataclass(frozen=True)
-class CoveragePlan:
-    """What ``etgl coverage`` was asked for (also what its outputs say they were made from):
-    a ``plan.TrialPlan`` whose arms are explorer x budget N."""
+class CoveragePlan(CoverageRequest):
+    """A ``CoverageRequest`` as a ``plan.TrialPlan`` whose arms are explorer x budget N."""
 
-    env: str
-    budgets: list[int]
-    explorers: list[ExplorerChoice]
-    frames: int
-    seeds: int
-    pure: bool
-    scale_threshold: bool
-    sets: list[str] = field(default_factory=list)
     kind: ClassVar[str] = "coverage"
     method_label: ClassVar[str] = "explorer"
-
-    @property
-    def protocol(self) -> str:
-        return "pure" if self.pure else "thesis"
-
-    def command(self) -> list[str]:
-        """The command line that makes this plan (written into every table and figure)."""
-        args = ["etgl", "coverage", "--env", self.env, "--budget"]
-        args += [",".join(map(str, self.budgets)), "--explorers"]
-        args += [",".join(c.label for c in self.explorers), "--frames", str(self.frames)]
-        args += seeds_args(self.seeds)
-        if self.pure:
-            args.append("--pure")
-        if self.scale_threshold:
-            args.append("--scale-threshold")
-        for item in self.sets:
-            args += ["--set", item]
-        return args
 
     def folder_name(self) -> str:
         return f"coverage-{self.env}"

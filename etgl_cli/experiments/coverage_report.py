@@ -18,26 +18,14 @@ import math
 import shlex
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any
 
-from etgl_cli.experiments.catalogue import ExplorerChoice, installed
+from etgl_cli.experiments.catalogue import installed
 
 if TYPE_CHECKING:
     from etgl_cli.config import RunConfig
+    from etgl_cli.experiments.coverage_request import CoverageRequest
     from etgl_cli.experiments.report_stats import Cell
-
-
-class ReportedPlan(Protocol):
-    """What the tables and figures say of the plan they come from (``coverage.CoveragePlan``)."""
-
-    env: str
-    budgets: list[int]
-    explorers: list[ExplorerChoice]
-    frames: int
-    seeds: int
-    pure: bool
-
-    def command(self) -> list[str]: ...
 
 
 def thesis_value(env: str, explorer: str, budget: int) -> float | None:
@@ -150,7 +138,7 @@ def summarise(results: list[TrialCoverage]) -> dict[tuple[str, int], Cell]:
 class ReportContext:
     """What every table and figure says about how it was made."""
 
-    plan: ReportedPlan
+    plan: CoverageRequest
     spec: Any  # CoverageSpec
     threshold: float
     threshold_text: str
@@ -188,7 +176,7 @@ class ReportContext:
         return out
 
 
-def threshold_text(plan: ReportedPlan, config: RunConfig) -> tuple[float, str]:
+def threshold_text(plan: CoverageRequest, config: RunConfig) -> tuple[float, str]:
     """K of the plan's trials and how it was chosen (every trial shares it)."""
     from etgl_cli.coverage import (
         REFERENCE_FRAMES,
@@ -224,7 +212,7 @@ def _thesis_text(value: float | None) -> str:
 
 
 def table_rows(
-    plan: ReportedPlan, cells: dict[tuple[str, int], Cell], sep: str = " "
+    plan: CoverageRequest, cells: dict[tuple[str, int], Cell], sep: str = " "
 ) -> tuple[list[str], list[list[str]]]:
     """Header and rows laid out as Table 5.6: budget rows, per explorer ours (and thesis)."""
     with_thesis = plan.env in installed().reference
@@ -320,7 +308,7 @@ def _footnote(fig: Any, ctx: ReportContext) -> None:
     )
 
 
-def _colours(plan: ReportedPlan) -> dict[str, str]:
+def _colours(plan: CoverageRequest) -> dict[str, str]:
     palette = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple"]
     return {c.label: palette[i % len(palette)] for i, c in enumerate(plan.explorers)}
 
@@ -486,7 +474,7 @@ def plot_visits(
     fig.savefig(path, format="png")
 
 
-def heatmap_budget(plan: ReportedPlan, preset_budget: int | None) -> int:
+def heatmap_budget(plan: CoverageRequest, preset_budget: int | None) -> int:
     """The budget of the heat-map: the env's default N if planned, else the middle one."""
     if preset_budget in plan.budgets:
         return int(preset_budget)
@@ -494,7 +482,7 @@ def heatmap_budget(plan: ReportedPlan, preset_budget: int | None) -> int:
 
 
 def collect(
-    plan: ReportedPlan, spec: Any, configs: dict[str, RunConfig], outcomes: list[Any]
+    plan: CoverageRequest, spec: Any, configs: dict[str, RunConfig], outcomes: list[Any]
 ) -> tuple[list[TrialCoverage], list[str]]:
     """Each finished trial's coverage; the ids of the trials that did not finish."""
     results: list[TrialCoverage] = []
