@@ -20,6 +20,7 @@ from etgl_cli.coverage import (
 from etgl_cli.errors import UserError
 from etgl_cli.experiments import coverage as exp
 from etgl_cli.experiments import coverage_report as cov_report
+from etgl_cli.experiments import coverage_request as request_
 from etgl_cli.experiments.catalogue import installed
 from etgl_cli.protocols import CoverageSpec
 
@@ -301,7 +302,7 @@ def test_coverage_config_is_validated_and_round_trips_through_toml() -> None:
     ],
 )
 def test_parse_budgets(text, budgets) -> None:
-    assert exp.parse_budgets(text) == budgets
+    assert request_.parse_budgets(text) == budgets
 
 
 @pytest.mark.parametrize(
@@ -327,12 +328,12 @@ def test_parse_budgets(text, budgets) -> None:
 )
 def test_bad_budgets_are_user_errors(text, why) -> None:
     with pytest.raises(UserError, match=why) as err:
-        exp.parse_budgets(text)
+        request_.parse_budgets(text)
     assert "\n" not in str(err.value)
 
 
 def test_parse_explorers() -> None:
-    labels = [c.label for c in exp.parse_explorers(exp.default_explorers())]
+    labels = [c.label for c in request_.parse_explorers(request_.default_explorers())]
     assert labels == ["et-greedy:env", "et-greedy:buffer", "ez-greedy"]
     for bad, why in (
         ("et-greedy:model", "Did you mean"),
@@ -341,7 +342,7 @@ def test_parse_explorers() -> None:
         ("gaussian", "not an explorer"),
     ):
         with pytest.raises(UserError, match=why):
-            exp.parse_explorers(bad)
+            request_.parse_explorers(bad)
 
 
 # --------------------------------------------------------------------------- trial configs
@@ -351,7 +352,7 @@ def plan_of(**overrides) -> exp.CoveragePlan:
     values = {
         "env": "wallmaze",
         "budgets": [5, 20],
-        "explorers": exp.parse_explorers(exp.default_explorers()),
+        "explorers": request_.parse_explorers(request_.default_explorers()),
         "frames": 3000,
         "seeds": 1,
         "pure": True,
@@ -542,7 +543,7 @@ def test_the_plan_path_makes_the_trials_coverage_always_made(
     from etgl_cli.experiments.sweep import default_sweep_dir
 
     plan = exp.CoveragePlan(
-        env, budgets, exp.parse_explorers(",".join(labels)), frames, seeds, pure, scale, sets
+        env, budgets, request_.parse_explorers(",".join(labels)), frames, seeds, pure, scale, sets
     )
     made = build_trials(plan)
     expected = reference_trials(env, budgets, labels, frames, seeds, pure, scale, sets)
@@ -769,7 +770,7 @@ def test_a_huge_budget_plan_is_refused_at_once_with_its_size(text, budgets) -> N
 
     start = time.perf_counter()
     with pytest.raises(UserError, match="a coverage plan takes at most 200 budgets") as err:
-        exp.parse_budgets(text, trials_per_budget=9, frames=1_000_000)
+        request_.parse_budgets(text, trials_per_budget=9, frames=1_000_000)
     assert time.perf_counter() - start < 1.0  # sized before it is built (it took 18 s)
     message = str(err.value)
     assert f"{budgets:,} budgets, {budgets * 9:,} trials" in message
@@ -796,12 +797,12 @@ def test_a_plugins_catalogue_adds_explorers_and_reference_values(monkeypatch) ->
     try:
         found = catalogue.installed()
         assert "my-explorer" in found.explorers and "et-greedy:env" in found.explorers
-        assert [c.label for c in exp.parse_explorers("my-explorer,ez-greedy")] == [
+        assert [c.label for c in request_.parse_explorers("my-explorer,ez-greedy")] == [
             "my-explorer",
             "ez-greedy",
         ]
         assert cov_report.thesis_value("two-rooms", "my-explorer", 10) == 0.5
         assert found.sources["two-rooms"] == "my paper, Table 1"
-        assert exp.default_explorers() == "et-greedy:env,et-greedy:buffer,ez-greedy"
+        assert request_.default_explorers() == "et-greedy:env,et-greedy:buffer,ez-greedy"
     finally:
         catalogue.installed.cache_clear()
