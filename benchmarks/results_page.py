@@ -463,7 +463,7 @@ class CoverageData:
     """A coverage sweep (``etgl coverage``) read back as etgl coverage reads it."""
 
     plan: Any  # coverage.CoveragePlan
-    context: Any  # coverage.ReportContext
+    context: Any  # coverage_report.ReportContext
     cells: dict[tuple[str, int], Any]
     results: list[Any]
     unfinished: list[str]
@@ -473,6 +473,7 @@ class CoverageData:
 def coverage_plan(sweep: Any) -> Any:
     """The CoveragePlan of a sweep folder's plan: its trials' labels and recorded command."""
     from etgl_cli.experiments import coverage as cov
+    from etgl_cli.experiments.coverage_request import parse_explorers
 
     labels = [t.labels for t in sweep.trials]
     command = list(sweep.command)
@@ -480,7 +481,7 @@ def coverage_plan(sweep: Any) -> Any:
     return cov.CoveragePlan(
         env=str(first.env["name"]),
         budgets=sorted({int(label["budget"]) for label in labels}),
-        explorers=cov.parse_explorers(",".join(dict.fromkeys(str(x["explorer"]) for x in labels))),
+        explorers=parse_explorers(",".join(dict.fromkeys(str(x["explorer"]) for x in labels))),
         frames=first.schedule.frames,
         seeds=len({int(label["seed"]) for label in labels}),
         pure="--pure" in command,
@@ -491,6 +492,7 @@ def coverage_plan(sweep: Any) -> Any:
 
 def coverage_data(exp: Experiment) -> CoverageData:
     from etgl_cli.experiments import coverage as cov
+    from etgl_cli.experiments import coverage_report as report
     from etgl_cli.experiments.sweep import load_sweep
 
     if "coverage" not in exp.cache:
@@ -499,20 +501,20 @@ def coverage_data(exp: Experiment) -> CoverageData:
         first = sweep.trials[0].config
         env, spec = cov.check_env(first)
         env.close()
-        threshold, text = cov.threshold_text(plan, first)
+        threshold, text = report.threshold_text(plan, first)
         configs = {t.id: t.config for t in sweep.trials}
-        results, unfinished = cov.collect(plan, spec, configs, outcomes)
+        results, unfinished = report.collect(plan, spec, configs, outcomes)
         trial_wall = sum(float((o.summary or {}).get("wall_s", 0.0)) for o in outcomes)
-        context = cov.ReportContext(plan, spec, threshold, text, None, trial_wall)
-        budget = cov.heatmap_budget(plan, cov._preset_budget(sweep.trials))
+        context = report.ReportContext(plan, spec, threshold, text, None, trial_wall)
+        budget = report.heatmap_budget(plan, cov._preset_budget(plan, sweep.trials))
         exp.cache["coverage"] = CoverageData(
-            plan, context, cov.summarise(results), results, unfinished, budget
+            plan, context, report.summarise(results), results, unfinished, budget
         )
     return exp.cache["coverage"]
 
 
 def view_coverage_table(page: Page, exp: Experiment, md: Path) -> str:
-    from etgl_cli.experiments.coverage import table_rows as coverage_rows
+    from etgl_cli.experiments.coverage_report import table_rows as coverage_rows
 
     data = coverage_data(exp)
     if not data.results:
@@ -527,22 +529,22 @@ def view_coverage_table(page: Page, exp: Experiment, md: Path) -> str:
 
 def view_coverage_figure(page: Page, exp: Experiment, md: Path, which: str) -> str:
     from etgl_cli.build import make_env
-    from etgl_cli.experiments import coverage as cov
+    from etgl_cli.experiments import coverage_report as report
 
     data = coverage_data(exp)
     if not data.results:
         return NO_RUNS
     path = IMAGES / f"{exp.name}-{which}.png"
     if which == "budgets":
-        page.figure_file(path, lambda to: cov.plot_budgets(to, data.context, data.cells))
+        page.figure_file(path, lambda to: report.plot_budgets(to, data.context, data.cells))
     elif which == "curves":
-        page.figure_file(path, lambda to: cov.plot_curves(to, data.context, data.results))
+        page.figure_file(path, lambda to: report.plot_curves(to, data.context, data.results))
     else:
         env = make_env(exp.runs[0].config)
         try:
             page.figure_file(
                 path,
-                lambda to: cov.plot_visits(
+                lambda to: report.plot_visits(
                     to, data.context, env, data.results, data.heatmap_budget
                 ),
             )

@@ -131,3 +131,34 @@ def test_import_keeps_the_small_files_of_finished_runs_only(tmp_path: Path) -> N
     episodes = list(csv.DictReader((kept / "episodes.csv").open()))
     assert len(episodes) == 200 and list(episodes[0]) == list(rp.EPISODE_COLUMNS)
     assert (episodes[0]["episode"], episodes[-1]["episode"]) == ("1", "1000")
+
+
+def test_a_coverage_experiment_gives_etgl_coverages_table_and_figures(
+    tmp_path: Path, monkeypatch
+) -> None:
+    """A coverage sweep in results/ is read back as etgl coverage reads it: its table (the
+    command's own rows and how they were made) and its three figures."""
+    from typer.testing import CliRunner
+
+    from etgl_cli.cli import app
+
+    folder = tmp_path / "results/coverage-tiny"
+    args = ["coverage", "--pure", "--frames", "600", "--budget", "5,10", "--explorers"]
+    args += ["ez-greedy", "--seeds", "0..1", "--workers", "1", "--no-live", "--out", str(folder)]
+    made = CliRunner().invoke(app, args)
+    assert made.exit_code == 0, made.output
+    (folder / "experiment.toml").write_text('kind = "coverage"\ncommand = "etgl coverage"\n')
+    monkeypatch.setattr(rp, "ROOT", tmp_path)
+    monkeypatch.setattr(rp, "IMAGES", Path("img"))
+    views = ("table", "budgets", "curves", "visits")
+    text = "".join(f"<!-- results: coverage-tiny {v} -->\n<!-- /results -->\n" for v in views)
+    page = rp.Page()
+    out = rp.render_text(page, Path("docs/results.md"), text)
+    rows = table(block(out, "coverage-tiny", "table"))
+    ours = (tmp_path / "results/coverage-tiny/coverage.md").read_text()
+    assert [r[0] for r in rows] == ["5", "10"] and all(" | ".join(r) in ours for r in rows)
+    assert "command: etgl coverage --env wallmaze --budget 5,10" in out
+    assert sorted(p.name for p in page.figures) == [
+        f"coverage-tiny-{v}.png" for v in ("budgets", "curves", "visits")
+    ]
+    assert all(data[:4] == b"\x89PNG" for data in page.figures.values())
