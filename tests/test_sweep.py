@@ -24,7 +24,7 @@ from typer.testing import CliRunner
 from etgl_cli import trial
 from etgl_cli.config import RunConfig, parse_set, resolve
 from etgl_cli.errors import UserError
-from etgl_cli.experiments import executors
+from etgl_cli.experiments import executors, trial_jobs
 from etgl_cli.experiments.sweep import SweepOptions, load_sweep, run_sweep, sweep_options, trial_id
 from etgl_cli.experiments.sweep_progress import report_outcome
 from etgl_cli.experiments.sweep_trials import TrialSpec
@@ -449,7 +449,7 @@ def test_a_trial_process_stops_with_a_checkpoint_when_its_sweep_dies(tmp_path: P
     ctx = executors.process_context()
     sweep_alive, sweep_end = ctx.Pipe(duplex=False)
     job = executors.start_trial_process(
-        ctx, executors.Job(spec.id, spec.config.model_dump(mode="json"), str(run_dir)), sweep_alive
+        ctx, trial_jobs.Job(spec.id, spec.config.model_dump(mode="json"), str(run_dir)), sweep_alive
     )
     try:
         _wait_for_checkpoint(run_dir)

@@ -21,9 +21,12 @@ starts. Local trial processes run in their own sessions, so a terminal's Ctrl-C 
 the sweep, and each one stops by itself (SIGTERM, so it checkpoints) when the sweep process
 dies, however it dies.
 
-Every executor calls ``run_unit``: ``run_trial_job`` (the trial's ``run_or_resume``) or, for a
-population, ``run_population_job``; plain data in and out, so nothing unpicklable crosses a
-process or a node.
+Every executor calls ``trial_jobs.run_unit`` on a trial or a population (plain data in and out,
+so nothing unpicklable crosses a process or a node).
+
+Long because it holds the three implementations of one interface (``TrialExecutor``), chosen
+by ``make_executor`` and sharing the sweep's signal counting (``_StopRequests``,
+``_signal_handlers``); what a task runs is ``trial_jobs.py``'s.
 """
 
 from __future__ import annotations
@@ -33,7 +36,6 @@ import multiprocessing
 import os
 import signal
 import threading
-import traceback
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
@@ -41,6 +43,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from etgl_cli.errors import UserError
+from etgl_cli.experiments.trial_jobs import Unit, run_unit, stopped_early
 
 THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 # Modules the forkserver imports once, so a trial process starts in milliseconds, not seconds
@@ -56,38 +59,6 @@ PRELOAD = [
 POLL_S = 1.0
 
 
-@dataclass
-class Job:
-    """One trial as an executor sees it: plain data only."""
-
-    id: str
-    config: dict[str, Any]  # RunConfig.model_dump(mode="json")
-    run_dir: str  # absolute: a Ray worker (or another node) need not share this cwd
-
-    @property
-    def trials(self) -> list[Job]:
-        return [self]
-
-
-@dataclass
-class PopulationJob:
-    """Trials of one config but the seed, run as one population in one process (one task)."""
-
-    members: list[Job]
-    device: str = "cpu"  # where its stacked update runs
-
-    @property
-    def id(self) -> str:
-        return self.members[0].id
-
-    @property
-    def trials(self) -> list[Job]:
-        return self.members
-
-
-Unit = Job | PopulationJob
-
-
 class Reporter(Protocol):
     """What an executor tells the sweep (``sweep_progress.SweepProgress``)."""
 
@@ -98,80 +69,7 @@ class Reporter(Protocol):
     def finished(self, ident: str, job: dict[str, Any]) -> None: ...
 
 
-# --------------------------------------------------------------------------- one trial
-
-
-def run_unit(unit: Unit) -> dict[str, dict[str, Any]]:
-    """``run_trial_job`` of a trial, or of every member of a population: trial id -> outcome."""
-    if isinstance(unit, Job):
-        return {unit.id: run_trial_job(unit.config, unit.run_dir)}
-    return run_population_job(unit.members, unit.device)
-
-
-def run_population_job(members: list[Job], device: str = "cpu") -> dict[str, dict[str, Any]]:
-    """The members as one population; each member's outcome as ``run_trial_job`` gives it (a
-    signal: the members still running are ``interrupted``, each checkpointed)."""
-    from etgl_cli import trial
-    from etgl_cli.config import RunConfig
-    from etgl_cli.population import run_or_resume_population
-    from etgl_cli.trial_stops import TrialFailed
-
-    try:
-        pairs = [(RunConfig.model_validate(j.config), Path(j.run_dir)) for j in members]
-        outcomes, stopped = run_or_resume_population(pairs, device=device)
-    except KeyboardInterrupt:
-        return {j.id: _stopped_early(j.run_dir) for j in members}
-    except (UserError, TrialFailed) as err:
-        return {j.id: {"status": "failed", "error": str(err)} for j in members}
-    except Exception as err:
-        lines = traceback.format_exception(type(err), err, err.__traceback__)
-        error = f"{type(err).__name__}: {err}\n\n{''.join(lines)}"
-        return {j.id: {"status": "failed", "error": error} for j in members}
-    done: dict[str, dict[str, Any]] = {}
-    for job in members:
-        outcome = outcomes.get(Path(job.run_dir))
-        if isinstance(outcome, trial.TrialResult):
-            done[job.id] = {"status": "finished", "summary": outcome.as_dict()}
-        elif isinstance(outcome, str):
-            done[job.id] = {"status": "failed", "error": outcome}
-        else:
-            error = f"interrupted with its population: {stopped}" if stopped else "interrupted"
-            done[job.id] = {"status": "interrupted", "error": error}
-    return done
-
-
-def run_trial_job(config: dict[str, Any], run_dir: str) -> dict[str, Any]:
-    """Run (or resume, or read back) one trial wherever this is called: in this process, a
-    local trial process or a Ray task. Plain data in and out, so nothing unpicklable crosses.
-
-    Returns ``{"status": "finished", "summary": {...}}``, or ``"failed"`` / ``"interrupted"``
-    with ``"error"``; it never raises for a trial's own failure.
-    """
-    from etgl_cli import trial
-    from etgl_cli.config import RunConfig
-    from etgl_cli.trial_stops import TrialFailed, TrialInterrupted
-
-    try:
-        result = trial.run_or_resume(RunConfig.model_validate(config), Path(run_dir))
-        return {"status": "finished", "summary": result.as_dict()}
-    except TrialInterrupted as err:
-        return {"status": "interrupted", "error": str(err)}
-    except KeyboardInterrupt:  # a signal before the trial's own handlers were installed
-        return _stopped_early(run_dir)
-    except (UserError, TrialFailed) as err:
-        return {"status": "failed", "error": str(err)}
-    except Exception as err:
-        lines = traceback.format_exception(type(err), err, err.__traceback__)
-        return {"status": "failed", "error": f"{type(err).__name__}: {err}\n\n{''.join(lines)}"}
-
-
-def _stopped_early(run_dir: str) -> dict[str, Any]:
-    """A trial stopped before it ran (or before its handlers were set): pending if it never
-    wrote its run folder, else interrupted (it resumes from whatever checkpoint it has)."""
-    from etgl_cli.runfolder.status import read_status
-
-    started = read_status(Path(run_dir)) is not None
-    return {"status": "interrupted" if started else "pending", "error": "interrupted"}
+# --------------------------------------------------------------------------- a trial's process
 
 
 def _trial_process_main(unit: Unit, result: Connection, sweep_alive: Connection) -> None:
@@ -256,7 +154,7 @@ class InProcessExecutor:
                         progress.started(job.id)
                     outcomes = run_unit(unit)
                 except KeyboardInterrupt:
-                    outcomes = {j.id: _stopped_early(j.run_dir) for j in unit.trials}
+                    outcomes = {j.id: stopped_early(j.run_dir) for j in unit.trials}
                 for job in unit.trials:
                     progress.finished(job.id, outcomes[job.id])
                 if any(o["status"] in ("interrupted", "pending") for o in outcomes.values()):

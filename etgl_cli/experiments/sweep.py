@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from etgl_cli import numerics
 from etgl_cli.errors import UserError
-from etgl_cli.experiments.executors import Job, NothingToRun, PopulationJob, Unit, make_executor
+from etgl_cli.experiments.executors import NothingToRun, make_executor
 from etgl_cli.experiments.sweep_progress import SweepProgress
 from etgl_cli.experiments.sweep_trials import (
     SweepPlan,
@@ -57,6 +57,7 @@ from etgl_cli.experiments.sweep_trials import (
     outcome_from_folder,
     trial_dir,
 )
+from etgl_cli.experiments.trial_jobs import Job, PopulationJob, Unit
 
 if TYPE_CHECKING:
     from rich.console import Console
