@@ -18,6 +18,9 @@ The curves (their grid, the runs each uses and leaves out, the legend's labels) 
 shorter run's end. Titles say the protocol ("quick protocol" only when every run is a
 ``--quick`` trial), the notes the frames, seeds, statistic and the commands. Matplotlib runs
 on its Agg canvas only (no display).
+
+Long because its two figures (the curves, where episodes ended) share the notes, their wrapping
+and the panel grid, and each is laid out one axis setting after another.
 """
 
 from __future__ import annotations
