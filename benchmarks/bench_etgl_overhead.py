@@ -104,7 +104,7 @@ def run(preset: str, env: str, frames: int, warmup: int, seed: int, **sections: 
 
     import etgl_cli.trial as trial
     from etgl_cli.config import resolve
-    from etgl_plugins.envs.point_robot import StateRows
+    from etgl_plugins.envs.point_robot.simulate import StateRows
 
     schedule = {
         "frames": frames,

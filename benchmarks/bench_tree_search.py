@@ -44,7 +44,8 @@ import mujoco
 import numpy as np
 
 from etgl_plugins.densities.grid import GridConfig, GridDensity
-from etgl_plugins.envs.point_robot import VELOCITY_LIMIT, StateRows, teleport
+from etgl_plugins.envs.point_robot.motion import VELOCITY_LIMIT, teleport
+from etgl_plugins.envs.point_robot.simulate import StateRows
 from etgl_plugins.envs.pointpush import PointPush
 from etgl_plugins.envs.umaze import UMaze
 from etgl_plugins.explorers.env_trees import search_model

@@ -20,7 +20,8 @@ from pydantic import ValidationError
 
 import etgl_plugins.envs  # noqa: F401  (registers the gymnasium ids)
 from etgl_cli.protocols import CoverageSpec, env_capabilities
-from etgl_plugins.envs.point_robot import REACH, SCALE
+from etgl_plugins.envs.point_robot.layout import SCALE
+from etgl_plugins.envs.point_robot.motion import REACH
 from etgl_plugins.envs.pointpush import PointPush
 from etgl_plugins.envs.umaze import UMaze
 

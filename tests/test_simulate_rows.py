@@ -18,8 +18,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from etgl_plugins.envs import point_robot
-from etgl_plugins.envs.point_robot import REACH, WallCollider
+from etgl_plugins.envs.point_robot import simulate as point_simulate
+from etgl_plugins.envs.point_robot.motion import REACH, WallCollider
 from etgl_plugins.envs.pointpush import PointPush, box_entry, inside, meets_any
 from etgl_plugins.envs.umaze import UMaze
 from etgl_plugins.explorers.tree_search import draw_plan
@@ -161,7 +161,7 @@ def test_without_mujocos_batch_module_a_loop_steps_the_same(monkeypatch):
     env, fallback = PointPush(max_steps=10**6), PointPush(max_steps=10**6)
     rng = np.random.default_rng(5)
     starts = driven_states(env, rng, 800)
-    monkeypatch.setattr(point_robot, "_native_batch", lambda: None)
+    monkeypatch.setattr(point_simulate, "_native_batch", lambda: None)
     for n in (2, 9, 70):
         states = starts[rng.integers(len(starts), size=n)]
         actions = random_actions(rng, n)

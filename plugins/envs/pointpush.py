@@ -23,7 +23,7 @@ Observation (float32, 12 numbers): [x, y, heading, b1_x, b1_y, b1_z, b2_x, b2_y,
 omega], block positions being the blocks' centres (z = 1), plus the goal: 14 numbers. (The
 thesis table says S in R^11; the authors' stored observations have these 12.) Actions as in the
 U-maze. The robot, the kinematic step and the wall collision are described in
-``point_robot.py``; the faces of the walls next to the blocks' starting cells carry collision
+``point_robot/``; the faces of the walls next to the blocks' starting cells carry collision
 segments too (the original left them open, so the robot could walk into the walls once a block
 had moved).
 
@@ -62,15 +62,9 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from pydantic import Field
 
-from etgl_plugins.envs.point_robot import (
-    REACH,
-    SCALE,
-    MazeLayout,
-    PointMazeConfig,
-    PointMazeEnv,
-    _Sim,
-    reflect,
-)
+from etgl_plugins.envs.point_robot.env import PointMazeConfig, PointMazeEnv, _Sim
+from etgl_plugins.envs.point_robot.layout import SCALE, MazeLayout
+from etgl_plugins.envs.point_robot.motion import REACH, reflect
 
 LAYOUT = MazeLayout(
     (

@@ -19,7 +19,7 @@ desired goal (0, 16): 8 numbers with the goal. Actions (move, turn) in [-1, 1] x
 clipped to that box.
 
 The model, the kinematic step, the manual wall collision and every deviation from mujoco-maze
-v0.2.0 (leaks closed, actions clipped) are described in ``point_robot.py``. Navigation can
+v0.2.0 (leaks closed, actions clipped) are described in ``point_robot/``. Navigation can
 always be walked back (turn around and drive back), so the env is ``reversible`` (Assumption 1
 of the thesis).
 """
@@ -28,7 +28,8 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-from etgl_plugins.envs.point_robot import MazeLayout, PointMazeConfig, PointMazeEnv
+from etgl_plugins.envs.point_robot.env import PointMazeConfig, PointMazeEnv
+from etgl_plugins.envs.point_robot.layout import MazeLayout
 
 LAYOUT = MazeLayout(
     (
