@@ -50,7 +50,7 @@ def run_sb3(frames: int, warmup: int, updates: int, seed: int) -> float:
     from stable_baselines3 import DDPG
     from stable_baselines3.common.noise import NormalActionNoise
 
-    from etgl_plugins.envs.wallmaze import WallMaze
+    from etgl_plugins.envs.wallmaze.env import WallMaze
 
     env = WallMaze()
     model = DDPG(

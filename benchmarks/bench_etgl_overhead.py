@@ -227,7 +227,7 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
-    from etgl_plugins.envs.wallmaze import WallMaze
+    from etgl_plugins.envs.wallmaze.env import WallMaze
 
     envs = args.envs.split(",")
     lines: list[tuple[str, str, str, dict[str, Any]]] = []

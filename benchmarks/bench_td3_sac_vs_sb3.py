@@ -82,7 +82,7 @@ def run_sb3(case: str, frames: int, warmup: int, updates: int, seed: int) -> flo
     from stable_baselines3 import SAC, TD3
     from stable_baselines3.common.noise import NormalActionNoise
 
-    from etgl_plugins.envs.wallmaze import WallMaze
+    from etgl_plugins.envs.wallmaze.env import WallMaze
 
     common: dict[str, Any] = {
         "buffer_size": 1_000_000,

@@ -74,7 +74,7 @@ def test_points_outside_the_box_count_in_no_cell(point) -> None:
 
 
 def test_each_cells_lower_left_corner_lands_in_that_cell_on_the_wallmaze_grid() -> None:
-    from etgl_plugins.envs.wallmaze import WallMaze
+    from etgl_plugins.envs.wallmaze.env import WallMaze
 
     spec = WallMaze().coverage_spec()
     x0, _, y0, _ = spec.bounds
@@ -649,7 +649,7 @@ def fake_results(plan: exp.CoveragePlan, spec: CoverageSpec) -> list[cov_report.
 
 
 def test_reports_hold_the_table_and_say_how_they_were_made(tmp_path: Path) -> None:
-    from etgl_plugins.envs.wallmaze import WallMaze
+    from etgl_plugins.envs.wallmaze.env import WallMaze
 
     env = WallMaze()
     spec = env.coverage_spec()

@@ -21,7 +21,7 @@ from etgl_cli.build import BuildContext
 from etgl_cli.cli import app
 from etgl_cli.errors import UserError
 from etgl_cli.protocols import Transition, env_capabilities
-from etgl_plugins.envs.wallmaze import WallMaze
+from etgl_plugins.envs.wallmaze.env import WallMaze
 from etgl_plugins.explorers.buffer_model import BufferModel
 from etgl_plugins.explorers.buffer_trees import search_buffer
 from etgl_plugins.explorers.count_bonus import CountBonus, CountBonusConfig

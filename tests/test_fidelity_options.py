@@ -35,7 +35,7 @@ from etgl_plugins.buffers.retention import (
     ReservoirRetention,
     make_retention,
 )
-from etgl_plugins.envs.wallmaze import WallMaze
+from etgl_plugins.envs.wallmaze.env import WallMaze
 from etgl_plugins.explorers.buffer_model import BufferModel
 from etgl_plugins.explorers.buffer_trees import search_buffer
 from etgl_plugins.explorers.env_trees import search_model

@@ -24,7 +24,7 @@ from etgl_cli.protocols import Sample
 from etgl_cli.returns import GoalFunctions
 from etgl_cli.seeding import component_rng
 from etgl_cli.storage import EpisodeStorage
-from etgl_plugins.envs.wallmaze import WallMaze
+from etgl_plugins.envs.wallmaze.env import WallMaze
 from etgl_plugins.relabellers.her import HERConfig, HERRelabeller
 from etgl_plugins.relabellers.identity import NoRelabel, NoRelabelConfig
 from etgl_plugins.returns.avg_n import AverageNStepConfig, AverageNStepReturns

@@ -8,7 +8,7 @@ import pytest
 from etgl_cli.protocols import env_capabilities
 from etgl_plugins.envs.pointpush import PointPush
 from etgl_plugins.envs.umaze import UMaze
-from etgl_plugins.envs.wallmaze import WallMaze
+from etgl_plugins.envs.wallmaze.env import WallMaze
 
 
 def _walk_back(env, target, steps):

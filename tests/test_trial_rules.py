@@ -125,7 +125,7 @@ def _press_and_let_go(monkeypatch: pytest.MonkeyPatch, any_step: bool) -> None:
     """Wall-maze whose episodes run past success: ``is_success`` on steps 5-7 only (the
     button pressed, then let go), never terminated; ``any_step``: the env declares that an
     episode succeeds at any step (``success_at_any_step``, Meta-World's rule)."""
-    from etgl_plugins.envs.wallmaze import WallMaze
+    from etgl_plugins.envs.wallmaze.env import WallMaze
 
     reset, step = WallMaze.reset, WallMaze.step
 

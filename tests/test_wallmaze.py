@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 
 import etgl_plugins.envs  # noqa: F401  (registers the gymnasium ids)
 from etgl_cli.protocols import CoverageSpec, GoalEnv, ModelAccess, env_capabilities
-from etgl_plugins.envs import wallmaze as wm
-from etgl_plugins.envs.wallmaze import WallMaze, WallMazeS1, WallMazeS2
+from etgl_plugins.envs.wallmaze import dynamics, layout
+from etgl_plugins.envs.wallmaze.env import MAX_ACTION, WallMaze, WallMazeS1, WallMazeS2
 
 VARIANTS = [WallMaze, WallMazeS1, WallMazeS2]
 IDS = {
@@ -26,7 +26,7 @@ IDS = {
     WallMazeS2: "etgl_plugins.envs:etgl/WallMazeS2-v0",
 }
 SPEC_LAYOUT = Path(__file__).resolve().parents[2] / "shared" / "spec" / "wallmaze.txt"
-A = wm.MAX_ACTION
+A = MAX_ACTION
 
 
 @pytest.fixture(scope="module")
@@ -105,10 +105,14 @@ def assert_legal_move(walls: frozenset, p0, action, p1) -> None:
     for axis in range(2):
         assert dc[axis] in (0, int(np.sign(a[axis]))), (p0, a, p1)
         if a[axis] == 0.0:
-            assert abs(p1[axis] - p0[axis]) <= 2 * wm.MARGIN
+            assert abs(p1[axis] - p0[axis]) <= 2 * dynamics.MARGIN
         else:  # never further than the action, never back by more than a push-back
             along = (p1[axis] - p0[axis]) * np.sign(a[axis])
-            assert -wm.PUSH_BACK - 2 * wm.MARGIN <= along <= abs(a[axis]) + 2 * wm.MARGIN
+            assert (
+                -dynamics.PUSH_BACK - 2 * dynamics.MARGIN
+                <= along
+                <= abs(a[axis]) + 2 * dynamics.MARGIN
+            )
     start, end = tuple(c0.tolist()), tuple(c1.tolist())
     if abs(dc).sum() == 1:
         assert not wall_between(walls, start, end), f"passed a wall: {p0} -> {p1}"
@@ -124,11 +128,11 @@ def assert_legal_move(walls: frozenset, p0, action, p1) -> None:
         else:
             assert open_x if rx < ry else open_y, f"slipped through a corner: {p0} -> {p1}"
         # both crossings open: the move was free
-        assert np.all(np.abs(p1 - (p0 + a)) <= 2 * wm.MARGIN)
+        assert np.all(np.abs(p1 - (p0 + a)) <= 2 * dynamics.MARGIN)
     # The straight segment p0 -> p1 stands for the motion unless an end point was moved onto
     # the cell's MARGIN (then it may cut a corner the motion did not; the cell checks hold).
     near = np.abs(np.concatenate([p0, p1]) - np.floor(np.concatenate([p0, p1])) - 0.5)
-    if near.min() > 4 * wm.MARGIN:
+    if near.min() > 4 * dynamics.MARGIN:
         assert not crosses_wall(walls, p0, p1), f"crossed a wall: {p0} -> {p1}"
 
 
@@ -158,7 +162,7 @@ def free_path(walls: frozenset, p0, a) -> bool | None:
 
 # --------------------------------------------------------------------------- strategies
 
-EDGE = [wm.MARGIN, 1e-12, 1e-9, 1e-6, 1e-3, 0.005, 0.0099]
+EDGE = [dynamics.MARGIN, 1e-12, 1e-9, 1e-6, 1e-3, 0.005, 0.0099]
 offsets = st.one_of(
     st.floats(-0.5, 0.5, exclude_min=True, exclude_max=True),
     st.sampled_from(EDGE).flatmap(lambda e: st.sampled_from([0.5 - e, -0.5 + e])),
@@ -247,7 +251,7 @@ def test_layout_counts(maze: WallMaze) -> None:
 
 
 def test_walls_match_tables(maze: WallMaze) -> None:
-    assert wm.wall_segments(maze.vwall, maze.hwall) == maze.walls
+    assert layout.wall_segments(maze.vwall, maze.hwall) == maze.walls
     assert maze.vwall.sum() + maze.hwall.sum() == 121
     for i in range(10):
         for j in range(10):
@@ -258,27 +262,27 @@ def test_walls_match_tables(maze: WallMaze) -> None:
 
 @pytest.mark.skipif(not SPEC_LAYOUT.exists(), reason="the shared spec is not beside the project")
 def test_embedded_layout_is_the_spec() -> None:
-    assert wm.LAYOUT.strip() == SPEC_LAYOUT.read_text().strip()
+    assert layout.LAYOUT.strip() == SPEC_LAYOUT.read_text().strip()
 
 
 def test_parse_layout_rejects_garbage() -> None:
     with pytest.raises(ValueError):
-        wm.parse_layout("+---+\n| S |\n+---+\n")
+        layout.parse_layout("+---+\n| S |\n+---+\n")
     with pytest.raises(ValueError):
-        wm.parse_layout(wm.LAYOUT.replace("G", " "))
+        layout.parse_layout(layout.LAYOUT.replace("G", " "))
 
 
 def test_s1_layout(maze: WallMaze) -> None:
     s1 = WallMazeS1()
-    assert maze.walls >= wm.S1_REMOVED_WALLS  # every removed wall was a wall
-    assert len(wm.S1_REMOVED_WALLS) == 11
-    assert s1.walls == maze.walls - wm.S1_REMOVED_WALLS
+    assert maze.walls >= layout.S1_REMOVED_WALLS  # every removed wall was a wall
+    assert len(layout.S1_REMOVED_WALLS) == 11
+    assert s1.walls == maze.walls - layout.S1_REMOVED_WALLS
     assert len(s1.walls) == 110
     assert len(border_walls(s1.walls)) == 40
     assert s1.shortest_path_moves((0, 0), (9, 9)) == 18
     assert s1.config.start == maze.config.start
     with pytest.raises(ValueError):
-        wm.remove_walls(s1.vwall.copy(), s1.hwall.copy(), frozenset({((4.5, 5.5), (6.5, 6.5))}))
+        layout.remove_walls(s1.vwall.copy(), s1.hwall.copy(), frozenset({((4.5, 5.5), (6.5, 6.5))}))
 
 
 def test_s2_start() -> None:
@@ -306,10 +310,10 @@ def test_slide_along_a_wall(maze: WallMaze) -> None:
     nxt, _ = maze.simulate(p, a, ConstRng(0.5))
     assert np.allclose(nxt, [[1.4, 0.5 - 0.005]], atol=1e-12)  # x kept (1 - r) of its part
     nxt, _ = maze.simulate(p, a, ConstRng(0.0))  # no push-back: still off the line
-    assert nxt[0, 1] == 0.5 - wm.MARGIN
+    assert nxt[0, 1] == 0.5 - dynamics.MARGIN
     stop = WallMaze(max_wall_contacts=0)  # no contacts allowed: stop at the wall
     nxt, _ = stop.simulate(p, a, ConstRng(0.5))
-    assert np.allclose(nxt, [[1.16, 0.5 - wm.MARGIN]], atol=1e-12)
+    assert np.allclose(nxt, [[1.16, 0.5 - dynamics.MARGIN]], atol=1e-12)
 
 
 def test_into_a_corner_two_contacts(maze: WallMaze) -> None:
@@ -417,7 +421,7 @@ def test_a_move_never_passes_a_wall(maze: WallMaze, move, seed) -> None:
     nxt, _ = maze.simulate(np.array([p]), np.array([a]), np.random.default_rng(seed))
     assert_legal_move(maze.walls, p, a, nxt[0])
     if free_path(maze.walls, p, np.clip(a, -A, A)) is True:
-        assert np.all(np.abs(nxt[0] - (np.array(p) + np.clip(a, -A, A))) <= 2 * wm.MARGIN)
+        assert np.all(np.abs(nxt[0] - (np.array(p) + np.clip(a, -A, A))) <= 2 * dynamics.MARGIN)
 
 
 @FAST
@@ -446,10 +450,10 @@ def test_batch_and_single_paths_agree_exactly(maze: WallMaze, batch, u) -> None:
 def test_scalar_and_vector_code_agree_for_one_point(maze: WallMaze, move, seed) -> None:
     p, a = move
     a = np.clip(a, -A, A)
-    vec, vc = wm.move_points(
+    vec, vc = dynamics.move_points(
         np.array([p]), a[None], np.random.default_rng(seed), maze._table, maze._max_contacts
     )
-    x, y, c = wm.move_point(
+    x, y, c = dynamics.move_point(
         *p, *a.tolist(), np.random.default_rng(seed), maze._table_list, maze._max_contacts
     )
     assert vec[0, 0] == x and vec[0, 1] == y and vc[0] == c
@@ -540,7 +544,7 @@ def test_config_contract() -> None:
     cfg = WallMaze.Config()
     assert cfg.max_steps == 100 and cfg.goal_threshold == 0.15 and cfg.max_wall_contacts == 3
     assert cfg.start == (0.1470, 0.4662) and cfg.goal == (8.8503, 9.1610)
-    assert WallMazeS1.removed_walls == wm.S1_REMOVED_WALLS and not WallMaze.removed_walls
+    assert WallMazeS1.removed_walls == layout.S1_REMOVED_WALLS and not WallMaze.removed_walls
     with pytest.raises(pydantic.ValidationError):
         WallMaze(max_stepz=3)
     with pytest.raises(pydantic.ValidationError):

@@ -12,9 +12,9 @@ from __future__ import annotations
 import gymnasium
 
 GYMNASIUM_IDS: dict[str, str] = {
-    "etgl/WallMaze-v0": "etgl_plugins.envs.wallmaze:WallMaze",
-    "etgl/WallMazeS1-v0": "etgl_plugins.envs.wallmaze:WallMazeS1",
-    "etgl/WallMazeS2-v0": "etgl_plugins.envs.wallmaze:WallMazeS2",
+    "etgl/WallMaze-v0": "etgl_plugins.envs.wallmaze.env:WallMaze",
+    "etgl/WallMazeS1-v0": "etgl_plugins.envs.wallmaze.env:WallMazeS1",
+    "etgl/WallMazeS2-v0": "etgl_plugins.envs.wallmaze.env:WallMazeS2",
     "etgl/UMaze-v0": "etgl_plugins.envs.umaze:UMaze",
     "etgl/PointPush-v0": "etgl_plugins.envs.pointpush:PointPush",
 }
