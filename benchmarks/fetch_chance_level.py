@@ -13,7 +13,7 @@ import argparse
 
 import numpy as np
 
-from etgl_plugins.envs.gym_adapter import GymGoalEnv
+from etgl_plugins.envs.gym_adapter.env import GymGoalEnv
 
 
 def main() -> None:

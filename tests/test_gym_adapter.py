@@ -21,7 +21,8 @@ from etgl_cli.protocols import GoalEnv, ModelAccess, env_capabilities
 
 pytest.importorskip("gymnasium_robotics")
 
-from etgl_plugins.envs.gym_adapter import GymGoalEnv, _how, _Vectorised
+from etgl_plugins.envs.gym_adapter.env import GymGoalEnv
+from etgl_plugins.envs.gym_adapter.goals import Vectorised, how_called
 
 ENV_ID = "PointMaze_UMaze-v3"
 runner = CliRunner()
@@ -161,9 +162,9 @@ def test_vectorisation_is_detected_once_by_a_probe():
         (scalar_only, wrong_rewrite, np.bool_, "row loop"),  # the probe catches it
     ]
     for fn, rewrite, dtype, how in cases:
-        wrapped = _Vectorised(fn, dtype, rewrite)
+        wrapped = Vectorised(fn, dtype, rewrite)
         wrapped.probe(goal, "gym:test", fn.__name__)
-        assert _how(wrapped) == how, (fn.__name__, how)
+        assert how_called(wrapped) == how, (fn.__name__, how)
         a = goal + np.random.default_rng(0).normal(0, 0.4, size=(5, 3, 2))
         d = np.broadcast_to(goal, a.shape)
         out = wrapped(a, d, None)
@@ -365,7 +366,7 @@ def test_fetch_under_mujoco_4_points_to_the_metaworld_venv():
     for needle in (".venv-metaworld", "make setup-metaworld", "MuJoCo 3.3.0", "gym:FetchPush-v4"):
         assert needle in text, needle
     # Any other env that fails keeps the general advice.
-    from etgl_plugins.envs.gym_adapter import _robot_env_advice
+    from etgl_plugins.envs.gym_adapter.making import _robot_env_advice
 
     assert _robot_env_advice(ENV_ID) == ""
 

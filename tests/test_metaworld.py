@@ -433,7 +433,7 @@ FETCH = ("FetchPush-v4", "FetchPickAndPlace-v4", "FetchSlide-v4")
 
 
 def make_fetch(env_id: str = "FetchPush-v4"):
-    from etgl_plugins.envs.gym_adapter import GymGoalEnv
+    from etgl_plugins.envs.gym_adapter.env import GymGoalEnv
 
     return GymGoalEnv(env_id=env_id)
 
@@ -542,7 +542,7 @@ def test_a_fetch_episode_ends_at_success_where_the_presets_ask_it():
     n-step returns stop there. The Fetch presets set env.end_at_success; compute_terminated is
     then Fetch's own success test, broadcast over rows."""
     from etgl_cli import config as cfg
-    from etgl_plugins.envs.gym_adapter import GymGoalEnv
+    from etgl_plugins.envs.gym_adapter.env import GymGoalEnv
 
     for preset in ("etgl-model-her", "ddpg-her"):
         config = cfg.resolve(flag_data={"preset": preset, "env": {"name": "gym:FetchReach-v4"}})
