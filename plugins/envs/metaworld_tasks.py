@@ -15,11 +15,9 @@ constructor draws from ``task_seed`` (the authors' code: one placement per run, 
 seed), shared by the training and the evaluation env; ``"per-episode"`` draws a new one at
 every reset from the env's seeded generator.
 
-Model access: ``simulate`` runs the task's own ``set_xyz_action`` and ``do_simulation`` on a
-scratch ``MjData`` (the env's ``data`` is swapped for the call), so it is the task's step
-without its reward. States are ``[mjSTATE_INTEGRATION | previous frame (18) | steps taken |
-placement]`` so a checkpoint restores a running episode exactly. Construction replays random
-actions in the real env and in ``simulate`` and offers model access only where they agree.
+Model access (``metaworld_model.py``): ``simulate`` is the task's own step without its reward,
+on a scratch ``MjData``. States are ``[mjSTATE_INTEGRATION | previous frame (18) | steps taken |
+placement]`` so a checkpoint restores a running episode exactly.
 
 Meta-World 3.1.1 pins ``mujoco==3.3.0``: it installs into its own environment
 (``make setup-metaworld``; docs/environments.md).
@@ -38,16 +36,14 @@ from pydantic import Field
 from etgl_cli.config import ConfigModel
 from etgl_cli.errors import UserError, did_you_mean
 from etgl_cli.protocols import CoverageSpec
-from etgl_plugins.envs.common import checked_actions, env_config, wrapped_rgb_frame
+from etgl_plugins.envs.common import env_config, wrapped_rgb_frame
+from etgl_plugins.envs.metaworld_model import FRAME, MetaWorldModel
 from etgl_plugins.envs.metaworld_rules import SUCCESS_RULES, UNSUPPORTED, SuccessRule
 
 OBS_DIM = 36
 """Hand (3), gripper (1), objects (14), and the same 18 numbers of the previous frame."""
-FRAME = 18
-"""Numbers of one frame (``_get_curr_obs_combined_no_goal``)."""
 TASK_LIMIT = 500
 """Meta-World's ``max_path_length``: its ``step`` refuses to go past it."""
-PROBE_STEPS = 8
 HAND_BOXES: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
     "button-press-topdown-v3": ((-0.4, 0.2, -0.2), (0.4, 1.0, 0.5)),
     "soccer-v3": ((-0.3, 0.3, 0.0), (0.3, 1.0, 0.5)),
@@ -166,11 +162,11 @@ class MetaWorldTask(gymnasium.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (4,), dtype=np.float32)
         try:
             self._check_rule()
-            self.model_access_note = _MetaWorldModel.establish(self)
+            self.model_access_note = MetaWorldModel.establish(self)
         except BaseException:
             self._env.close()
             raise
-        if isinstance(getattr(self, "_model", None), _MetaWorldModel):
+        if isinstance(getattr(self, "_model", None), MetaWorldModel):
             self.__class__ = MetaWorldTaskWithModel
 
     # ----------------------------------------------------------------- gymnasium API
@@ -311,7 +307,7 @@ class MetaWorldTask(gymnasium.Env):
 class MetaWorldTaskWithModel(MetaWorldTask):
     """A Meta-World task whose ``simulate`` replays its step exactly (a perfect model)."""
 
-    _model: _MetaWorldModel
+    _model: MetaWorldModel
 
     def get_state(self) -> np.ndarray:
         """``[MuJoCo integration state | previous frame | steps | placement]`` (float64)."""
@@ -402,110 +398,3 @@ def _global_numpy_stream_kept() -> Any:
         yield
     finally:
         np.random.set_state(saved)
-
-
-# --------------------------------------------------------------------------- model access
-
-
-class _MetaWorldModel:
-    """The task's step on a scratch MjData, with the task's Python-side state in the row."""
-
-    def __init__(self, task: MetaWorldTask) -> None:
-        import mujoco
-
-        self.mujoco = mujoco
-        self.task = task
-        self.env = task._env
-        self.model = self.env.model
-        self.scratch = mujoco.MjData(self.model)
-        self.kind = mujoco.mjtState.mjSTATE_INTEGRATION
-        self.size = int(mujoco.mj_stateSize(self.model, self.kind))
-        self.placement = int(np.asarray(self.env._last_rand_vec).size)
-        self.width = self.size + FRAME + 1 + self.placement
-        space = self.env.sawyer_observation_space
-        self.low = np.asarray(space.low[:FRAME], dtype=np.float64)
-        self.high = np.asarray(space.high[:FRAME], dtype=np.float64)
-
-    @staticmethod
-    def establish(task: MetaWorldTask) -> str:
-        model = _MetaWorldModel(task)
-        problem = model.replay_check(np.random.default_rng(0))
-        if problem:
-            return f"none: {problem}"
-        task._model = model
-        return (
-            f"MuJoCo mjSTATE_INTEGRATION ({model.size} numbers) + previous frame, steps and "
-            f"placement ({FRAME + 1 + model.placement}), frame_skip {model.env.frame_skip}"
-        )
-
-    def replay_check(self, rng: np.random.Generator) -> str:
-        env = self.env
-        env.reset()
-        state = self.get()
-        for step in range(PROBE_STEPS):
-            action = rng.uniform(-1.0, 1.0, 4)
-            nxt, goal = self.simulate(state[None], action[None])
-            flat, *_ = env.step(action)
-            real = self.get()
-            if not np.array_equal(nxt[0], real):
-                return f"simulate() differs from the task's step at probe step {step + 1}"
-            if not np.array_equal(goal[0], self.task._achieved(flat)):
-                return f"the achieved goal of simulate() differs at probe step {step + 1}"
-            state = real
-        return ""
-
-    def get(self, data: Any = None) -> np.ndarray:
-        env = self.env
-        out = np.empty(self.width, dtype=np.float64)
-        self.mujoco.mj_getState(
-            self.model, env.data if data is None else data, out[: self.size], self.kind
-        )
-        out[self.size : self.size + FRAME] = env._prev_obs
-        out[self.size + FRAME] = env.curr_path_length
-        out[self.size + FRAME + 1 :] = env._last_rand_vec
-        return out
-
-    def set(self, state: Any) -> None:
-        env, mj = self.env, self.mujoco
-        state = np.ascontiguousarray(state, dtype=np.float64).reshape(-1)
-        if state.shape[0] != self.width:
-            raise ValueError(f"a state has {self.width} numbers, got {state.shape[0]}")
-        placement = state[self.size + FRAME + 1 :]
-        if not np.array_equal(placement, env._last_rand_vec):
-            frozen = env._freeze_rand_vec  # rebuild that placement without drawing a new one
-            env._last_rand_vec = placement.copy()
-            env._freeze_rand_vec = True
-            try:
-                env.reset()  # its reset_model twice around mj_resetData, as a real reset
-            finally:
-                env._freeze_rand_vec = frozen
-        mj.mj_setState(self.model, env.data, state[: self.size], self.kind)
-        mj.mj_forward(self.model, env.data)  # positions for the observation; it also moves
-        mj.mj_setState(self.model, env.data, state[: self.size], self.kind)  # the warm start
-        env._prev_obs = state[self.size : self.size + FRAME].copy()
-        env.curr_path_length = int(state[self.size + FRAME])
-
-    def simulate(self, states: Any, actions: Any) -> tuple[np.ndarray, np.ndarray]:
-        mj, env, scratch = self.mujoco, self.env, self.scratch
-        states = np.ascontiguousarray(states, dtype=np.float64).reshape(-1, self.width)
-        acts = checked_actions(actions, states.shape[0], 4, -1.0, 1.0)
-        out = states.copy()
-        goals = np.empty((states.shape[0], 3), dtype=np.float64)
-        rule, size = self.task.rule, self.size
-        real = env.data
-        env.data = scratch  # the task's own step code, run on the scratch data
-        try:
-            for i in range(states.shape[0]):
-                mj.mj_setState(self.model, scratch, states[i, :size], self.kind)
-                env.set_xyz_action(acts[i, :3])
-                env.do_simulation([acts[i, 3], -acts[i, 3]], n_frames=env.frame_skip)
-                mj.mj_forward(self.model, scratch)
-                frame = env._get_curr_obs_combined_no_goal()
-                mj.mj_getState(self.model, scratch, out[i, :size], self.kind)
-                out[i, size : size + FRAME] = frame
-                out[i, size + FRAME] += 1.0
-                tcp = env.tcp_center if rule.point == "tcp" else None
-                goals[i] = rule.achieved(np.clip(frame, self.low, self.high), tcp)
-        finally:
-            env.data = real
-        return out, goals
