@@ -94,6 +94,34 @@ def test_the_core_never_imports_the_built_in_plugins() -> None:
     assert offenders == []
 
 
+def unlisted_packages(root: Path) -> list[str]:
+    """The folders of modules under ``root``'s ``package-dir`` that its pyproject.toml's
+    ``packages`` leaves out: the editable install finds them, a built wheel lacks them."""
+    import tomllib
+
+    setup = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    found = set()
+    for name, folder in setup["package-dir"].items():
+        for module in (root / folder).rglob("*.py"):
+            parts = module.parent.relative_to(root / folder).parts
+            found.add(".".join((name, *parts)))
+    return sorted(found - set(setup["packages"]))
+
+
+def test_the_package_check_finds_a_folder_left_out(tmp_path: Path) -> None:
+    (tmp_path / "src" / "sub").mkdir(parents=True)
+    (tmp_path / "src" / "sub" / "m.py").write_text("")
+    (tmp_path / "src" / "__init__.py").write_text("")
+    (tmp_path / "pyproject.toml").write_text(
+        '[tool.setuptools]\npackage-dir = { "pkg" = "src" }\npackages = ["pkg"]\n'
+    )
+    assert unlisted_packages(tmp_path) == ["pkg.sub"]
+
+
+def test_every_folder_of_modules_is_an_installed_package() -> None:
+    assert unlisted_packages(CORE.parent) == []
+
+
 MAX_FUNCTION_LINES = 60
 # Figure layout: one axis setting after another, which reads best in one place.
 PLOTTING_LAYOUT = {
