@@ -4,7 +4,7 @@ Returns are computed when a batch is sampled, so storage keeps every transition 
 with its position in the episode. Retention evicts whole episodes (capacity is still counted
 in transitions), so a window t..t+k never reads an evicted transition.
 
-Layout: rows live in fixed-size pages of ``page`` rows. An episode occupies
+Layout: rows live in fixed-size pages of ``page`` rows (a power of two). An episode occupies
 ``ceil(length / page)`` pages, not necessarily adjacent, listed in its row of the page table.
 Evicting an episode frees its pages for any later episode, so FIFO and reservoir retention
 (and any policy that evicts from the middle) share one storage with no compaction.
@@ -165,7 +165,7 @@ _ROW_FIELDS = (
 # plus the dense ``live`` array of the same length.
 _SLOT_INDEX_FIELDS = ("slot_episode", "slot_step", "slot_end", "live_pos", "live")
 PAGE = 16
-"""Rows per page of an ``EpisodeStorage``."""
+"""Rows per page of an ``EpisodeStorage`` (any power of two: slots are split by shift and mask)."""
 
 
 @dataclass(frozen=True)
@@ -220,6 +220,8 @@ class EpisodeStorage:
     ) -> None:
         if capacity < 1:
             raise ValueError("capacity must be >= 1")
+        if page < 1 or page & (page - 1):
+            raise ValueError(f"page must be a power of two, got {page}")
         check_memory(
             storage_bytes(capacity, obs_dim, goal_dim, act_dim, horizon),
             f"A replay storage of {capacity:,} transitions",
@@ -228,6 +230,7 @@ class EpisodeStorage:
         self.capacity = capacity
         self.horizon = horizon
         self.page = page
+        self._page_shift = page.bit_length() - 1  # slot // page and % page by shift and mask
         self.dims = (obs_dim, goal_dim, act_dim)
         layout = _Layout(capacity, horizon, page)
         self.pages_per_episode = layout.pages_per_episode
@@ -338,7 +341,16 @@ class EpisodeStorage:
         return self._slots(ep, np.arange(int(self.episode_length[ep])))
 
     def _slots(self, ep: np.ndarray | int, step: np.ndarray) -> np.ndarray:
-        return self.episode_pages[ep, step // self.page] * self.page + step % self.page
+        """The slots of steps ``step`` (never negative) of episodes ``ep``, broadcast: row
+        ``step % page`` of the episode's page ``step // page``, by shift and mask and one
+        flat gather (numpy's ``//``, ``%`` and a 2-D gather cost ~3x more a window)."""
+        shift = self._page_shift
+        flat = step >> shift
+        flat += np.asarray(ep) * self.pages_per_episode  # (in place: a window is 128 x 500)
+        slots = np.take(self.episode_pages.reshape(-1), flat)
+        slots <<= shift
+        slots += step & (self.page - 1)
+        return slots
 
     # ------------------------------------------------------------------ reading
 
@@ -367,7 +379,8 @@ class EpisodeStorage:
         width = int(lengths.max())
         offsets = np.arange(width)
         valid = offsets[None, :] < lengths[:, None]
-        pos = step[:, None] + np.minimum(offsets[None, :], lengths[:, None] - 1)
+        pos = np.minimum(offsets[None, :], lengths[:, None] - 1)
+        pos += step[:, None]
         return self._slots(ep[:, None], pos), valid
 
     def future_slots(self, slots: np.ndarray, rng: np.random.Generator) -> np.ndarray:

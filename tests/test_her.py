@@ -184,7 +184,7 @@ def _check_goals_from_the_future(storage, info, sample, out):
 
 
 def test_relabelled_goals_are_future_achieved_goals_of_the_same_episode(goal_ctx):
-    storage, info = _fill([([-1] * n, n % 2 == 0) for n in (3, 7, 1, 10, 5)], page=3)
+    storage, info = _fill([([-1] * n, n % 2 == 0) for n in (3, 7, 1, 10, 5)], page=2)
     her = HERRelabeller(HERConfig(k=4), goal_ctx)
     sample = _big_sample(storage, np.random.default_rng(0), 4000)
     out = her.relabel(sample)
@@ -211,7 +211,7 @@ def test_about_k_in_k_plus_one_rows_are_relabelled(goal_ctx, k):
 
 
 def test_k_zero_is_no_her_exactly(goal_ctx):
-    storage, _ = _fill([([-1] * 6, False), ([-1, -1, 10], True), ([2, -1, 0, 3], False)], page=3)
+    storage, _ = _fill([([-1] * 6, False), ([-1, -1, 10], True), ([2, -1, 0, 3], False)], page=2)
     sample = _big_sample(storage, np.random.default_rng(2), 256)
     her = HERRelabeller(HERConfig(k=0), goal_ctx).relabel(sample)
     none = NoRelabel(NoRelabelConfig(), goal_ctx).relabel(sample)
@@ -317,7 +317,7 @@ WINDOWS = {
     seed=st.integers(0, 2**16),
 )
 def test_her_targets_match_a_naive_loop(goal_ctx, episodes, k, seed):
-    storage, info = _fill(episodes, page=3, capacity=25)
+    storage, info = _fill(episodes, page=2, capacity=25)
     sample = _big_sample(storage, np.random.default_rng(seed), 64)
     her = HERRelabeller(HERConfig(k=k), goal_ctx)
     her.rng = np.random.default_rng(seed + 1)

@@ -209,7 +209,7 @@ def _mixed_storage():
         make_episode([-1, -1, -1, -1, 10], obs_start=0, success=True),
         make_episode([-1, 2, -3, 1, 0, -1, -2], obs_start=100, success=False),
         make_episode([10], obs_start=200, success=True),
-        page=3,
+        page=2,
     )
     slots = np.concatenate([_episode_slots(storage, ep) for ep in eps])
     return storage, _sample(storage, slots)
@@ -333,7 +333,7 @@ EPISODES = st.lists(
     episodes=EPISODES,
     estimator=ESTIMATORS,
     gamma=st.sampled_from([0.5, 0.9, 1.0]),
-    page=st.sampled_from([1, 3, 4, 32]),
+    page=st.sampled_from([1, 2, 4, 32]),
     capacity=st.integers(10, 30),
 )
 def test_estimators_match_a_naive_loop(ctx, episodes, estimator, gamma, page, capacity):

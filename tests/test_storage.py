@@ -83,3 +83,32 @@ def test_builder_refuses_an_episode_past_the_horizon():
         builder.append(obs, np.zeros(2), -1.0, obs, False)
     episode = builder.finish(truncated=True, success=False)
     assert len(episode) == 2 and episode.truncated
+
+
+@pytest.mark.parametrize("page", [1, 2, 16])
+def test_window_slots_are_the_page_table_rows_of_each_step(page):
+    """Windows (by shift and mask) against the layout's definition: step s of an episode is
+    row s % page of its page s // page, over episodes interleaved by evictions."""
+    rng = np.random.default_rng(page)
+    storage = EpisodeStorage(400, 2, 2, 2, horizon=60, page=page)
+    live = []
+    for _ in range(30):
+        length = int(rng.integers(1, 61))
+        while live and (rng.random() < 0.3 or not storage.fits(length)):
+            storage.evict(live.pop(int(rng.integers(len(live)))))
+        live.append(storage.insert(make_episode([-1] * length)))
+    slots = storage.sample_uniform(rng, 64)
+    lengths = np.maximum(1, (rng.random(64) * (storage.remaining(slots) + 1)).astype(np.int64))
+    lengths = np.minimum(lengths, storage.remaining(slots))
+    window, valid = storage.window(slots, lengths)
+    for row, slot in enumerate(slots.tolist()):
+        ep, t, k = storage.slot_episode[slot], storage.slot_step[slot], lengths[row]
+        steps = np.minimum(np.arange(window.shape[1]), k - 1) + t
+        expected = storage.episode_pages[ep, steps // page] * page + steps % page
+        assert window[row].tolist() == expected.tolist()
+        assert valid[row].tolist() == (np.arange(window.shape[1]) < k).tolist()
+
+
+def test_a_page_size_that_is_no_power_of_two_is_refused():
+    with pytest.raises(ValueError, match="power of two"):
+        EpisodeStorage(100, 2, 2, 2, horizon=10, page=3)
