@@ -21,6 +21,11 @@ draws it, roots from real episodes that drive into walls and blocks), tree by tr
   level by level and steps no node past the first unvisited child's level that it does not
   need (some of a level's nodes are stepped for nothing), also checked against the node search.
 
+- ``level steps on T threads`` (``--threads``): each tree level's native step alone (MuJoCo's
+  ``batch.Batch`` of the level's rows, from the states ``simulate_tree`` steps) on T threads,
+  in process CPU (all threads) and wall time, each level's best of ``--rounds``; the stepped
+  rows are checked to be the same numbers on every thread count.
+
 Times are CPU seconds of the calling thread (``time.thread_time``), for each tree the best of
 ``--rounds`` runs, summed over the trees, so the load of a shared machine inflates them less
 than wall time. Each line is a ratio to ``mj_step`` (a tight loop, caches warm) and to the
@@ -29,6 +34,7 @@ pass: the steps as the run makes them, between its Python). The per-node, per-le
 whole-tree results are checked to be the same numbers before timing.
 
     python benchmarks/bench_tree_search.py [--trees 100] [--budget 40] [--rounds 10]
+        [--threads 1,2]
 """
 
 from __future__ import annotations
@@ -251,6 +257,43 @@ def check_search_auto(env: Any, trees: list[Tree], seed: int, visited: np.ndarra
     return stops / len(trees)
 
 
+def level_steps(env: Any, trees: list[Tree], threads: list[int], rounds: int) -> None:
+    """Each tree level's native step on each thread count: process CPU and wall time (each
+    level's best of ``rounds``), the stepped rows the same numbers on every count."""
+    from mujoco.batch import Batch
+
+    nodes = sum(len(tree.parents) for tree in trees)
+    stepped: list[np.ndarray] | None = None
+    base = (0.0, 0.0)
+    for nthread in threads:
+        batches: dict[int, Any] = {}
+        cpu = wall = 0.0
+        rows_out = []
+        for tree in trees:
+            for idx in tree.levels:
+                if len(idx) not in batches:
+                    batches[len(idx)] = Batch(env.model, len(idx), nthread=nthread)
+                batch, best = batches[len(idx)], (math.inf, math.inf)
+                for _ in range(rounds):
+                    batch.state[:] = tree.pre_step[idx - 1]
+                    c, w = time.process_time(), time.perf_counter()
+                    batch.step()
+                    best = (
+                        min(best[0], time.process_time() - c),
+                        min(best[1], time.perf_counter() - w),
+                    )
+                cpu, wall = cpu + best[0], wall + best[1]
+                rows_out.append(batch.state.copy())
+        if stepped is None:
+            stepped, base = rows_out, (cpu, wall)
+        assert all(map(np.array_equal, rows_out, stepped)), "threads changed the numbers"
+        print(
+            f"  level steps on {nthread} thread{'s' if nthread > 1 else ' '}  CPU "
+            f"{cpu / nodes * 1e6:6.2f} us a node ({cpu / base[0]:.2f}x), wall "
+            f"{wall / nodes * 1e6:6.2f} us a node ({wall / base[1]:.2f}x)"
+        )
+
+
 def bench(name: str, args: argparse.Namespace) -> None:
     env = ENVS[name]()
     rng = np.random.default_rng(args.seed)
@@ -305,6 +348,8 @@ def bench(name: str, args: argparse.Namespace) -> None:
             f"  {label:20s} {seconds / nodes * 1e6:10.2f} {seconds / floor:9.2f}x "
             f"{own / nodes * 1e6:10.2f} {seconds / own:6.2f}x {against}"
         )
+    if args.threads:
+        level_steps(env, trees, [int(t) for t in args.threads.split(",")], args.rounds)
 
 
 def main() -> None:
@@ -317,6 +362,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--visit-every", type=int, default=1, help="phi counts every k-th driven state"
+    )
+    parser.add_argument(
+        "--threads", default="", help="also time the level steps on these thread counts: 1,2"
     )
     args = parser.parse_args()
     for name in args.envs.split(","):
