@@ -17,6 +17,7 @@ from typing import Annotated, Any, TypeVar
 import typer
 from rich.console import Console
 from rich.table import Table
+from typer.core import TyperGroup
 
 from etgl_cli import registry
 from etgl_cli.errors import UserError
@@ -55,7 +56,35 @@ from etgl_cli.options import (
     VideoEveryOpt,
 )
 
+console = Console()
+err_console = Console(stderr=True)
+
+
+def print_user_error(err: UserError) -> None:
+    """``error:`` and the message, one paragraph on stderr."""
+    from rich.text import Text
+
+    # The message is user text (names, values, "[env]", "pip install -e '.[x]'"):
+    # printed as a Text it is never read as rich markup; only the prefix is styled.
+    message = Text.assemble(("error:", "bold red"), " ", str(err))
+    err_console.print(message, highlight=False, soft_wrap=True)
+
+
+class UserErrorsGroup(TyperGroup):
+    """The ``etgl`` group: a UserError raised while a command's flags are read (a count flag's
+    parser, ``options.parse_count``) is the same one paragraph and exit 2 as one raised
+    inside the command."""
+
+    def invoke(self, ctx: Any) -> Any:
+        try:
+            return super().invoke(ctx)
+        except UserError as err:
+            print_user_error(err)
+            raise typer.Exit(2) from None
+
+
 app = typer.Typer(
+    cls=UserErrorsGroup,
     name="etgl",
     help="ETGL-DDPG: epsilon_t-greedy, GDRB and longest n-step returns as pluggable "
     "strategies for goal-conditioned DDPG.",
@@ -63,8 +92,6 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-console = Console()
-err_console = Console(stderr=True)
 
 
 def examples_epilog(command: str) -> str | None:
@@ -110,12 +137,7 @@ def reports_user_errors(func: F) -> F:
         try:
             return func(*args, **kwargs)
         except UserError as err:
-            from rich.text import Text
-
-            # The message is user text (names, values, "[env]", "pip install -e '.[x]'"):
-            # printed as a Text it is never read as rich markup; only the prefix is styled.
-            message = Text.assemble(("error:", "bold red"), " ", str(err))
-            err_console.print(message, highlight=False, soft_wrap=True)
+            print_user_error(err)
             raise typer.Exit(2) from None
 
     return wrapper  # type: ignore[return-value]
@@ -495,11 +517,8 @@ def main() -> None:
         sys.stdout.flush()
         sys.stderr.flush()
         os.execve(argv[0], argv, env)
-    except UserError as err:  # raised outside a command (e.g. while parsing)
-        from rich.text import Text
-
-        message = Text.assemble(("error:", "bold red"), " ", str(err))  # no markup in err
-        err_console.print(message, highlight=False, soft_wrap=True)
+    except UserError as err:  # raised outside a command
+        print_user_error(err)
         sys.exit(2)
 
 

@@ -27,13 +27,67 @@ fast.
 
 from __future__ import annotations
 
+import functools
+import re
+from decimal import Decimal, InvalidOperation
 from enum import Enum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
 from etgl_cli.errors import UserError
+
+# --------------------------------------------------------------------------- counts
+
+COUNT_FORMS = "1000000, 1_000_000, 1e6 or 1M (k: a thousand, M: a million; 1.5M, 300k)"
+# Digits (underscores between them), an optional fraction, exponent (two digits at most:
+# no 1e999999 to expand) and k/M suffix; the value must come out whole.
+_COUNT = re.compile(r"([0-9]+(?:_[0-9]+)*(?:\.[0-9]+)?)(?:[eE]\+?([0-9]{1,2}))?([kKmM]?)")
+_SUFFIX = {"": 1, "k": 1_000, "m": 1_000_000}
+
+
+def read_count(text: str) -> int | None:
+    """``1000000``, ``1_000_000``, ``1e6``, ``1M``, ``1.5M``, ``300k`` -> the whole number
+    they write; None for anything else (a fraction, a sign, other letters)."""
+    match = _COUNT.fullmatch(text.strip())
+    if match is None:
+        return None
+    number, exponent, suffix = match.groups()
+    if exponent and suffix:  # 1e3k: one way of scaling at a time
+        return None
+    try:
+        value = Decimal(number.replace("_", "")).scaleb(int(exponent or 0))
+    except InvalidOperation:
+        return None
+    value *= _SUFFIX[suffix.lower()]
+    return int(value) if value == value.to_integral_value() else None
+
+
+def parse_count(text: str | int, flag: str, minimum: int = 0, maximum: int | None = None) -> int:
+    """A count flag's value (``read_count``'s forms), from ``minimum`` to ``maximum``; any
+    other value is a UserError naming ``flag`` and the forms."""
+    if isinstance(text, int):  # the command's own default, converted again by click
+        return text
+    from etgl_cli.errors import cut_for_message
+
+    value = read_count(text)
+    if value is None:
+        raise UserError(
+            f"{flag} '{cut_for_message(text)}' is not a whole number; write it as {COUNT_FORMS}."
+        )
+    if value < minimum or (maximum is not None and value > maximum):
+        bounds = f"from {minimum:,} to {maximum:,}" if maximum is not None else f">= {minimum:,}"
+        raise UserError(f"{flag} {text}: it takes a whole number {bounds}.")
+    return value
+
+
+def count_option(flag: str, help: str, minimum: int = 0, maximum: int | None = None) -> Any:
+    """A typer option for a count, read by ``parse_count`` (each count flag takes the same
+    forms, and a bad value is one paragraph naming the flag)."""
+    parser = functools.partial(parse_count, flag=flag, minimum=minimum, maximum=maximum)
+    return typer.Option(flag, parser=parser, metavar="N", help=help)
+
 
 # --------------------------------------------------------------------------- --seeds
 
@@ -118,8 +172,9 @@ PresetOpt = Annotated[
 ]
 RunFramesOpt = Annotated[
     int | None,
-    typer.Option(
+    count_option(
         "--frames",
+        minimum=1,
         help="Training frames: the run stops at the first episode boundary at or past them "
         "(with --seeds, each member where its single run would).",
     ),
@@ -171,13 +226,13 @@ TrackOpt = Annotated[
     ),
 ]
 EvalEveryOpt = Annotated[
-    int | None, typer.Option("--eval-every", help="Evaluate every this many frames.")
+    int | None, count_option("--eval-every", "Evaluate every this many frames.", minimum=1)
 ]
 VideoEveryOpt = Annotated[
     int | None,
-    typer.Option(
+    count_option(
         "--video-every",
-        min=1,
+        minimum=1,
         help="Record one greedy episode into RUN/videos/ at the first evaluation after every "
         'this many frames (schedule.video_every; --set schedule.video_format="mp4" for MP4).',
     ),
@@ -192,7 +247,9 @@ ResumeOpt = Annotated[
 ]
 CheckpointEveryOpt = Annotated[
     int | None,
-    typer.Option("--checkpoint-every", help="Checkpoint every this many frames (default 250k)."),
+    count_option(
+        "--checkpoint-every", "Checkpoint every this many frames (default 250k).", minimum=1
+    ),
 ]
 
 # --------------------------------------------------------------------------- strategies, envs
@@ -229,9 +286,9 @@ class ExecutorChoice(str, Enum):
 
 WorkersOpt = Annotated[
     int | None,
-    typer.Option(
+    count_option(
         "--workers",
-        min=1,
+        minimum=1,
         help="Trials run at once (default: one per core); 1 runs them one by one in this "
         "process. With --executor ray: at most this many at once.",
     ),
@@ -272,12 +329,11 @@ SeedsOpt = Annotated[
 ]
 NSeedsOpt = Annotated[
     int | None,
-    typer.Option(
+    count_option(
         "--n-seeds",
-        min=1,
+        minimum=1,
         help="Seeds 0..N-1 of every setting, as --seeds 0..N-1 (default: coverage 3; compare "
         "and ablate the thesis's 10, --quick 3).",
-        show_default=False,
     ),
 ]
 SetOpt = Annotated[
@@ -293,9 +349,9 @@ NoLiveOpt = Annotated[
 ]
 PopulationOpt = Annotated[
     int,
-    typer.Option(
+    count_option(
         "--population",
-        min=1,
+        minimum=1,
         help="Train each method's seeds this many to a process as one population (K seeds, "
         "one stacked update: etgl train --seeds); 1, the default, runs a process per trial.",
     ),
@@ -335,7 +391,7 @@ VariantsOpt = Annotated[
     ),
 ]
 ExpFramesOpt = Annotated[
-    int | None, typer.Option("--frames", min=1, help="Frames per trial (thesis 6M; --quick 300k).")
+    int | None, count_option("--frames", "Frames per trial (thesis 6M; --quick 300k).", minimum=1)
 ]
 QuickOpt = Annotated[
     bool,

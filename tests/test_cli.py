@@ -47,7 +47,7 @@ def invoke(*args: str):
         (["--set", "explorer.sigmaa=0.3"], "Did you mean 'sigma'"),
         (["--set", "nosuchthing"], "malformed"),
         (["--set", "gamma=2"], "gamma"),
-        (["--frames", "-5"], "schedule.frames"),
+        (["--frames", "-5"], "--frames '-5' is not a whole number"),
         (["--set", "schedule.batch_size=0"], "schedule.batch_size"),
         (["--config", "/nonexistent/run.toml"], "does not exist"),
     ],
@@ -260,3 +260,55 @@ def test_an_unknown_table_in_a_runs_config_on_resume_is_one_paragraph(tmp_path):
     text = " ".join(result.output.split())
     assert "config.toml' no longer validates: Unknown setting 'bogus'." in text
     assert "pydantic" not in text and "\n\n" not in result.output.strip()
+
+
+@pytest.mark.parametrize("written", ["1000000", "1_000_000", "1e6", "1M", "1000k", "0.001e9"])
+def test_every_count_flag_takes_the_same_number_forms(written):
+    result = invoke(
+        "train",
+        *("--frames", written, "--eval-every", written, "--checkpoint-every", written),
+        "--print-config",
+    )
+    assert result.exit_code == 0, result.output
+    schedule = tomllib.loads(result.output)["schedule"]
+    assert schedule["frames"] == schedule["eval_every"] == schedule["checkpoint_every"] == 10**6
+
+
+@pytest.mark.parametrize(
+    ("args", "flag"),
+    [
+        (["train", "--frames", "1e6x", "--print-config"], "--frames"),
+        (["train", "--eval-every", "1.5", "--print-config"], "--eval-every"),
+        (["compare", "--frames", "-3", "--dry-run"], "--frames"),
+        (["coverage", "--n-seeds", "three", "--dry-run"], "--n-seeds"),
+        (["ablate", "--workers", "2 cores", "--dry-run"], "--workers"),
+        (["evaluate", "runs/x", "--episodes", "1e"], "--episodes"),
+        (["report", "runs/x", "--reps", "1k5"], "--reps"),
+        (["plot", "runs/x", "--points", "lots"], "--points"),
+    ],
+)
+def test_a_bad_count_is_one_paragraph_naming_the_flag_and_the_forms(args, flag, tmp_path):
+    result = invoke(*args)
+    assert result.exit_code == 2, result.output
+    text = " ".join(result.output.split())
+    assert text.startswith(f"error: {flag} '{args[args.index(flag) + 1]}' is not a whole number")
+    assert "1_000_000, 1e6 or 1M" in text and "\n\n" not in result.output.strip()
+    assert "Usage:" not in result.output and "Traceback" not in result.output
+
+
+def test_a_count_outside_its_range_names_the_range():
+    result = invoke("evaluate", "runs/x", "--episodes", "2M")
+    assert result.exit_code == 2
+    assert "error: --episodes 2M: it takes a whole number from 1 to 1,000,000." in result.output
+    assert invoke("train", "--frames", "0", "--print-config").output.startswith(
+        "error: --frames 0: it takes a whole number >= 1"
+    )
+
+
+def test_at_and_budget_read_each_number_as_the_count_flags_do():
+    from etgl_cli.experiments.coverage import parse_budgets
+    from etgl_cli.experiments.report import parse_checkpoints
+
+    assert parse_checkpoints("1e6,300k,1_500_000") == [300_000, 1_000_000, 1_500_000]
+    assert parse_budgets("1e1..2e1") == [10, 15, 20]
+    assert parse_budgets("1_0,2e1") == [10, 20]

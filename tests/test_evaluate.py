@@ -391,7 +391,7 @@ def test_evaluate_bounds_its_counts(trained: Path, tmp_path: Path) -> None:
     for flag, value in (("--episodes", "1000000000000"), ("--video-episodes", "1000")):
         result = runner.invoke(app, ["evaluate", str(trained), flag, value, "--out", str(tmp_path)])
         assert result.exit_code == 2, result.output
-        assert f"{flag}': Input should be less than or equal to" in result.output
+        assert f"{flag} {value}: it takes a whole number from 1 to" in result.output
     assert not list(tmp_path.iterdir())
 
 

@@ -32,7 +32,6 @@ training numbers (its own env and stream).
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, ClassVar
@@ -42,6 +41,7 @@ import typer
 from etgl_cli.errors import UserError, did_you_mean
 from etgl_cli.experiments.catalogue import ExplorerChoice, installed
 from etgl_cli.options import (
+    COUNT_FORMS,
     DeviceOpt,
     DryRunOpt,
     ExecutorOpt,
@@ -52,6 +52,8 @@ from etgl_cli.options import (
     SeedsOpt,
     SetOpt,
     WorkersOpt,
+    count_option,
+    read_count,
     seeds_args,
 )
 
@@ -73,19 +75,19 @@ PURE_BUFFER_CAPACITY = 5_000
 
 # --------------------------------------------------------------------------- parsing
 
-_WHOLE = re.compile(r"[0-9]+")
 _BUDGET_HINT = (
     "Write a range such as 5..50 (steps of 5, as Table 5.6), a range with its step such as "
-    "5..50:10, or a list such as 5,20,50; every budget is a whole number of at least 1."
+    "5..50:10, or a list such as 5,20,50; every budget is a whole number of at least 1 "
+    f"(written as any count flag takes it: {COUNT_FORMS})."
 )
 
 
 def _whole(part: str, text: str, what: str = "budget") -> int:
     part = part.strip()
-    if not _WHOLE.fullmatch(part):
+    value = read_count(part)
+    if value is None:
         shown = f"'{part}'" if part else "an empty part"
         raise UserError(f"--budget '{text}': {shown} is not a whole-number {what}. {_BUDGET_HINT}")
-    value = int(part)
     if value < 1:
         raise UserError(f"--budget '{text}': a {what} of {value} is not allowed. {_BUDGET_HINT}")
     return value
@@ -414,7 +416,7 @@ ExplorersOpt = Annotated[
     ),
 ]
 CovFramesOpt = Annotated[
-    int, typer.Option("--frames", min=1, help="Training frames per trial (Table 5.6: 1M).")
+    int, count_option("--frames", "Training frames per trial (Table 5.6: 1M).", minimum=1)
 ]
 PureOpt = Annotated[
     bool,

@@ -24,6 +24,7 @@ from typing import Annotated, Any
 import typer
 
 from etgl_cli.errors import UserError
+from etgl_cli.options import count_option
 from etgl_cli.signals import StopSignal, signal_name
 from etgl_cli.video import VIEWS, check_video_path, greedy_episodes, record_video
 
@@ -200,10 +201,10 @@ EvalDirsArg = Annotated[
 
 EpisodesOpt = Annotated[
     int,
-    typer.Option(
+    count_option(
         "--episodes",
-        min=1,
-        max=MAX_EPISODES,
+        minimum=1,
+        maximum=MAX_EPISODES,
         help="Evaluation episodes per run. Ctrl-C stops after the episode under way and "
         "writes the episodes that finished.",
     ),
@@ -247,7 +248,9 @@ AllOpt = Annotated[
 ]
 VideoEpisodesOpt = Annotated[
     int,
-    typer.Option("--video-episodes", min=1, max=MAX_VIDEO_EPISODES, help="Episodes in the video."),
+    count_option(
+        "--video-episodes", "Episodes in the video.", minimum=1, maximum=MAX_VIDEO_EPISODES
+    ),
 ]
 VideoViewOpt = Annotated[
     str,

@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from etgl_cli.errors import UserError
+from etgl_cli.options import count_option
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -700,7 +701,7 @@ PlotOutOpt = Annotated[
 ]
 PointsOpt = Annotated[
     int,
-    typer.Option("--points", min=1, help="Terminal-state figures: episodes drawn per panel."),
+    count_option("--points", "Terminal-state figures: episodes drawn per panel.", minimum=1),
 ]
 AxisOpt = Annotated[
     str,
@@ -735,7 +736,7 @@ def plot(
     x: AxisOpt = "frames",
     reps: Annotated[
         int | None,
-        typer.Option("--reps", min=10, help="--stat iqm: bootstrap resamples (default 2000)."),
+        count_option("--reps", "--stat iqm: bootstrap resamples (default 2000).", minimum=10),
     ] = None,
     backend: Annotated[
         str | None, typer.Option("--backend", help="--stat iqm: rliable or numpy.")

@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import csv
 import math
-import re
 import shlex
 from collections import Counter
 from dataclasses import dataclass, field
@@ -55,6 +54,7 @@ from etgl_cli.experiments.runs import (
     parse_backend,
     warn_damaged,
 )
+from etgl_cli.options import COUNT_FORMS, count_option, read_count
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -63,8 +63,6 @@ if TYPE_CHECKING:
 
 REPORT_FILES = ("report.csv", "improvement.csv", "report.md")
 # --------------------------------------------------------------------------- frames text
-
-_FRAMES = re.compile(r"^([0-9]+(?:\.[0-9]+)?)([kKmM]?)$")
 
 
 def frames_text(frames: float) -> str:
@@ -78,20 +76,17 @@ def frames_text(frames: float) -> str:
 
 
 def parse_checkpoints(text: str) -> list[int]:
-    """``1M,3M,6M`` / ``300k`` / ``250000`` -> frames, sorted; anything else is a UserError."""
+    """``1M,3M,6M`` / ``300k`` / ``250000`` (each as ``read_count`` reads a count flag) ->
+    frames, sorted; anything else is a UserError."""
     values = []
     for part in text.split(","):
-        match = _FRAMES.match(part.strip())
-        value = 0.0
-        if match:
-            size = {"": 1, "k": 1_000, "m": 1_000_000}[match.group(2).lower()]
-            value = float(match.group(1)) * size
-        if not match or value < 1 or value != int(value):
+        value = read_count(part)
+        if value is None or value < 1:
             raise UserError(
-                f"--at '{text}': '{part.strip()}' is not a frame count; write whole frames with "
-                "an optional k or M, comma-separated, e.g. --at 1M,3M,6M or --at 50k,150k."
+                f"--at '{text}': '{part.strip()}' is not a frame count; write whole frames "
+                f"({COUNT_FORMS}), comma-separated, e.g. --at 1M,3M,6M or --at 50k,150k."
             )
-        values.append(int(value))
+        values.append(value)
     return sorted(set(values))
 
 
@@ -666,7 +661,7 @@ ReportOutOpt = Annotated[
 ]
 RepsOpt = Annotated[
     int | None,
-    typer.Option("--reps", min=10, help="Bootstrap resamples per interval (default 2000)."),
+    count_option("--reps", "Bootstrap resamples per interval (default 2000).", minimum=10),
 ]
 AXIS_TEXT = "env steps (frames + the tree steps real-time trees walk)"
 XOpt = Annotated[
