@@ -99,6 +99,11 @@ def parse_seeds(text: str) -> list[int]:
     try:
         if ".." in text:
             low, high = (int(part) for part in text.split("..", 1))
+            if low > high >= 0:
+                raise UserError(
+                    f"--seeds '{text}': a range goes up, and {text.strip()} goes down; write "
+                    f"{high}..{low}."
+                )
             seeds = list(range(low, high + 1))
         else:
             seeds = [int(part) for part in text.split(",") if part.strip()]

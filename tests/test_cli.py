@@ -228,11 +228,19 @@ def test_update_scale_frames_ties_updates_to_stored_frames(tmp_path):
     [
         (["--env", "gym:NoSuchEnv-v0"], "Gymnasium has no environment 'NoSuchEnv-v0'"),
         (["--env", "wallmaze", "--seeds", "0-9"], "--seeds '0-9' is not a list of seeds"),
+        (["--env", "wallmaze", "--seeds", "9..0"], "9..0 goes down; write 0..9."),
         (["--env", "wallmaze", "--seeds", "0..2", "--seed", "1"], "give one of them"),
         (["--env", "pointpush", "--preset", "etgl-realtime"], "needs a reversible environment"),
         (["--env", "wallmaze", "--device", "cuda"], "--device cuda places a population's"),
     ],
-    ids=["unknown-gym-id", "bad-seeds", "seed-and-seeds", "realtime-on-pointpush", "device"],
+    ids=[
+        "unknown-gym-id",
+        "bad-seeds",
+        "seeds-going-down",
+        "seed-and-seeds",
+        "realtime-on-pointpush",
+        "device",
+    ],
 )
 def test_print_config_refuses_what_train_refuses(args, needle, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
@@ -312,3 +320,12 @@ def test_at_and_budget_read_each_number_as_the_count_flags_do():
     assert parse_checkpoints("1e6,300k,1_500_000") == [300_000, 1_000_000, 1_500_000]
     assert parse_budgets("1e1..2e1") == [10, 15, 20]
     assert parse_budgets("1_0,2e1") == [10, 20]
+
+
+def test_a_sweep_says_a_seed_range_must_go_up(tmp_path):
+    result = invoke("compare", "--seeds", "4..0", "--out", str(tmp_path / "sweep"))
+    assert result.exit_code == 2
+    assert "error: --seeds '4..0': a range goes up, and 4..0 goes down; write 0..4." in (
+        " ".join(result.output.split())
+    )
+    assert not (tmp_path / "sweep").exists()
