@@ -34,6 +34,7 @@ from etgl_cli.runfolder.folder import RunFolder
 from etgl_cli.signals import StopSignal, signal_name
 from etgl_cli.trial import Trial, TrialResult
 from etgl_cli.trial_stops import NonFiniteError, TrialFailed, TrialInterrupted
+from etgl_cli.wording import plural
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -302,8 +303,8 @@ def train_population(
     population = Population.start(config, seeds, dirs, unique=out is None, device=device)
     if not quiet:
         console.print(
-            f"[bold]etgl train[/] a population of {len(seeds)} seeds ({seeds_text(seeds)}) "
-            f"of env={config.env['name']} "
+            f"[bold]etgl train[/] a population of {plural(len(seeds), 'seed')} "
+            f"({seeds_text(seeds)}) of env={config.env['name']} "
             f"preset={config.preset} frames={config.schedule.frames:,} -> "
             f"{', '.join(str(t.run_dir) for t in population.trials)}",
             highlight=False,
@@ -351,7 +352,7 @@ def resume_population_folder(
             "runs of different configs, not one population; resume each with --resume FOLDER."
         )
     console.print(
-        f"[bold]etgl train --resume[/] {folder}: a population of {len(members)} members "
+        f"[bold]etgl train --resume[/] {folder}: a population of {plural(len(members), 'member')} "
         f"({', '.join(d.name for d in members)})",
         highlight=False,
     )
@@ -413,7 +414,7 @@ def report_population(
     from etgl_cli.plots import plot_success_curve
     from etgl_cli.runfolder.files import atomic_write
 
-    table = Table(title=f"etgl train: a population of {len(run_dirs)} seeds")
+    table = Table(title=f"etgl train: a population of {plural(len(run_dirs), 'seed')}")
     for column in MEMBER_COLUMNS:
         table.add_column(column, justify="left" if column == "run folder" else "right")
     rows = []

@@ -329,3 +329,16 @@ def test_a_sweep_says_a_seed_range_must_go_up(tmp_path):
         " ".join(result.output.split())
     )
     assert not (tmp_path / "sweep").exists()
+
+
+def test_plural_says_one_in_the_singular():
+    from etgl_cli.wording import plural
+
+    assert [plural(n, "seed") for n in (0, 1, 2, 1000)] == [
+        "0 seeds",
+        "1 seed",
+        "2 seeds",
+        "1,000 seeds",
+    ]
+    assert plural(1, "analysis", "analyses") == "1 analysis"
+    assert plural(3, "analysis", "analyses") == "3 analyses"

@@ -686,3 +686,13 @@ def test_the_video_caption_finishes_its_sentence() -> None:
     assert video._caption(0, 2, tracks) == "episode 1, step 2 did not reach the goal"
     assert video._caption(1, 1, tracks) == "episode 2, step 1 reached the goal"
     assert video._caption(0, 1, tracks) == "episode 1, step 1"
+
+
+def test_one_episode_of_one_run_is_said_in_the_singular(trained: Path, tmp_path: Path) -> None:
+    args = ["evaluate", str(trained), "--episodes", "1", "--out", str(tmp_path / "ev")]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    said = _words(result.output)
+    assert "evaluating 1 run x 1 episode, seed 0" in said
+    assert "etgl evaluate: 1 episode per run, seed 0" in said
+    assert "1 episodes" not in said and "1 runs" not in said

@@ -509,7 +509,7 @@ def test_report_numbers_match_the_hand_computed_ones(hand_runs: Path, backend) -
     assert etgl["final_coverage_n"] == "0" and etgl["final_coverage_iqm"] == ""
     assert (etgl["success_at_1k_n"], etgl["success_at_3k_n"]) == ("3", "2")
     # Never silently averaged: every irregularity is written beside the numbers.
-    assert "1 evaluation(s) missing" in ddpg["notes"]
+    assert "1 evaluation missing" in ddpg["notes"]
     for note in ("1 of 3 runs not finished", "different lengths", "success@3k: 2 of 3 runs"):
         assert note in etgl["notes"], note
     poi = {(r["method_x"], r["method_y"]): r for r in read_rows(hand_runs / "improvement.csv")}
@@ -989,7 +989,7 @@ def test_a_run_is_labelled_against_the_value_set_it_is_closest_to() -> None:
 @pytest.mark.parametrize(
     ("damage", "said", "status"),
     [
-        ("junk", "2 row(s) are not evaluations", "finished"),
+        ("junk", "skipped 2 rows (not evaluations)", "finished"),
         ("cut", "its last line is cut short", "interrupted"),
         ("empty", "ends at no evaluation but the run finished at 3,000 frames", "interrupted"),
         (

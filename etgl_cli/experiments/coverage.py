@@ -56,6 +56,7 @@ from etgl_cli.options import (
     read_count,
     seeds_args,
 )
+from etgl_cli.wording import plural
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -356,8 +357,9 @@ class CoveragePlan:
         if not dry_run:
             return
         console.print(
-            f"coverage plan: {len(trials)} trials ({len(self.explorers)} explorers x "
-            f"{len(self.budgets)} budgets x {self.seeds} seeds), {self.frames:,} frames each"
+            f"coverage plan: {plural(len(trials), 'trial')} "
+            f"({plural(len(self.explorers), 'explorer')} x {plural(len(self.budgets), 'budget')} "
+            f"x {plural(self.seeds, 'seed')}), {self.frames:,} frames each"
             f"{', --pure' if self.pure else ''}; sweep folder {out}",
             highlight=False,
             markup=False,
@@ -502,7 +504,11 @@ def write_coverage(
     env, spec = check_env(trials[0].config)
     try:
         threshold, text = threshold_text(plan, trials[0].config)
-        say_step(console, "coverage", f"reading {len(result.finished)} trials' visit counts")
+        say_step(
+            console,
+            "coverage",
+            f"reading the visit counts of {plural(len(result.finished), 'trial')}",
+        )
         results, unfinished = collect(plan, spec, configs, result.outcomes)
         if not results:
             return

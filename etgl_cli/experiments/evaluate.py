@@ -27,6 +27,7 @@ from etgl_cli.errors import UserError
 from etgl_cli.options import count_option
 from etgl_cli.signals import StopSignal, signal_name
 from etgl_cli.video import VIEWS, check_video_path, greedy_episodes, record_video
+from etgl_cli.wording import plural
 
 WILSON_Z = 1.959963984540054  # the 97.5% normal quantile: a 95% interval
 MAX_EPISODES = 1_000_000  # a success rate to +-0.1% (95%); days of episodes on a CPU
@@ -307,8 +308,11 @@ def _table(results: list[Evaluation], episodes: int | None, seed: int) -> Any:
     from rich.table import Table
 
     counts = sorted({len(r.episodes) for r in results})
-    shown = f"{episodes}" if episodes is not None else "/".join(map(str, counts)) + " (interrupted)"
-    table = Table(title=f"etgl evaluate: {shown} episodes per run, seed {seed}")
+    if episodes is not None:
+        shown = plural(episodes, "episode")
+    else:
+        shown = f"{'/'.join(map(str, counts))} episodes (interrupted)"
+    table = Table(title=f"etgl evaluate: {shown} per run, seed {seed}")
     for column in ("run", "checkpoint", "actor", "success [95% CI]", "return", "length"):
         table.add_column(column, justify="left" if column == "run" else "right")
     for result in results:
@@ -368,7 +372,7 @@ def evaluate_command(
     console, signals = Console(), StopSignal()
     total = f" ({len(runs) * episodes:,} episodes)" if len(runs) > 1 else ""
     Console(stderr=True).print(
-        f"evaluating {len(runs)} run{'s' if len(runs) > 1 else ''} x {episodes:,} episodes"
+        f"evaluating {plural(len(runs), 'run')} x {plural(episodes, 'episode')}"
         f"{total}, seed {seed} (Ctrl-C stops and keeps the episodes that finished)",
         highlight=False,
     )
@@ -477,7 +481,7 @@ def _say_interrupted(
         if results
         else "no episode had finished, so nothing was written"
     )
-    rest = f"; {not_evaluated:,} run(s) were not evaluated" if results and not_evaluated else ""
+    rest = f"; not evaluated: {plural(not_evaluated, 'run')}" if results and not_evaluated else ""
     Console(stderr=True).print(
         f"etgl evaluate was interrupted ({signal_name(signum)}): {kept}{rest}. Run it again "
         "for the full count.",

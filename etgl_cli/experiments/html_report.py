@@ -15,6 +15,8 @@ from html import escape
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from etgl_cli.wording import plural
+
 if TYPE_CHECKING:
     from etgl_cli.experiments.runs import RunRecord
 
@@ -168,7 +170,8 @@ def write_html(
         '<meta name="viewport" content="width=device-width, initial-scale=1">',
         f"<title>{escape(title)}</title><style>{STYLE}</style></head><body>",
         f"<h1>{escape(title)}</h1>",
-        f'<p class="meta">{len(runs)} runs; page made {made} by etgl {escape(__version__)}. '
+        f'<p class="meta">{plural(len(runs), "run")}; page made {made} by etgl '
+        f"{escape(__version__)}. "
         "Final and best: success rates of the deterministic policy's evaluations.</p>",
     ]
     if problems:

@@ -28,6 +28,7 @@ import typer
 from etgl_cli.errors import UserError
 from etgl_cli.experiments.methods import METHOD_OWNED, Method
 from etgl_cli.options import seeds_args
+from etgl_cli.wording import plural
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
@@ -305,7 +306,7 @@ def plan_lines(plan: ExperimentPlan, trials: list[TrialSpec]) -> list[str]:
         f"protocol: {protocol_text(plan.protocol, plan.frames)}",
         f"frames: {plan.frames:,} per trial; seeds: {plan.seeds} (0..{plan.seeds - 1}); "
         f"warm-up {first.schedule.warmup:,}; evaluation every {first.schedule.eval_every:,} "
-        f"frames, {first.schedule.eval_episodes} episodes",
+        f"frames, {plural(first.schedule.eval_episodes, 'episode')}",
         f"command: {shlex.join(plan.command())}",
     ]
     return lines
@@ -441,7 +442,7 @@ def estimate_cost(
             left += 1
         if rates:
             fps = sum(rates) / len(rates)
-            source = f"{len(rates)} trials"
+            source = plural(len(rates), "trial")
         elif left:
             if console is not None:
                 console.print(
@@ -571,8 +572,8 @@ def write_outputs(out: Path, console: Console, kind: str = "report") -> None:
     say_step(
         console,
         kind,
-        f"the report: IQM and 95% CIs over {len(runs)} runs ({BOOTSTRAP_REPS:,} bootstrap "
-        "resamples per statistic)",
+        f"the report: IQM and 95% CIs over {plural(len(runs), 'run')} "
+        f"({BOOTSTRAP_REPS:,} bootstrap resamples per statistic)",
     )
     report = build_report(runs, command_dirs=[out])
     written = report.write(out)

@@ -40,6 +40,7 @@ import typer
 
 from etgl_cli.errors import UserError
 from etgl_cli.options import count_option
+from etgl_cli.wording import plural
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -618,7 +619,9 @@ def _terminal_panel(
             fontsize=6,
             bbox={"facecolor": "white", "alpha": 0.8, "linewidth": 0},
         )
-    ax.set_title(f"{label}\n{len(runs)} runs, {len(points):,} of {total:,} episodes", fontsize=7)
+    ax.set_title(
+        f"{label}\n{plural(len(runs), 'run')}, {len(points):,} of {total:,} episodes", fontsize=7
+    )
     return scatter
 
 

@@ -55,6 +55,7 @@ from etgl_cli.experiments.runs import (
     warn_damaged,
 )
 from etgl_cli.options import COUNT_FORMS, count_option, read_count
+from etgl_cli.wording import plural
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -171,9 +172,9 @@ def _fill(
         group.notes += [f"seed {run.seed}: damaged: {problem}" for problem in run.problems]
         if run.missing_evaluations:
             group.notes.append(
-                f"seed {run.seed}: {run.missing_evaluations} evaluation(s) missing from its "
-                f"metrics.csv ({len(successes)} rows for {run.frames_done:,} frames, one due "
-                f"every {run.eval_every:,})"
+                f"seed {run.seed}: {plural(run.missing_evaluations, 'evaluation')} missing "
+                f"from its metrics.csv ({len(successes)} rows for {run.frames_done:,} frames, "
+                f"one due every {run.eval_every:,})"
             )
     unfinished = [r for r in group.runs if not r.finished]
     if unfinished:
@@ -305,7 +306,7 @@ class Report:
             out.append(f"{s.env}: protocol: {protocol_text(s.protocol, one)}")
             out.append(
                 f"{s.env}: frames: {', '.join(f'{p:,}' for p in planned)} per run; seeds: "
-                f"{len(seeds)} ({', '.join(map(str, seeds))}); {len(runs)} runs"
+                f"{len(seeds)} ({', '.join(map(str, seeds))}); {plural(len(runs), 'run')}"
             )
         reps = f"{self.reps:,} resamples" + (" (default)" if self.reps == BOOTSTRAP_REPS else "")
         out.append(

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from etgl_cli.errors import UserError
+from etgl_cli.wording import plural
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
@@ -136,7 +137,7 @@ def read_evaluations(metrics_csv: Path, problems: list[str] | None = None) -> li
                 Evaluation(int(frames), success, _number(row.get("coverage")), int(tree_steps))
             )
     if junk and problems is not None:
-        problems.append(f"{metrics_csv}: {junk} row(s) are not evaluations (skipped)")
+        problems.append(f"{metrics_csv}: skipped {plural(junk, 'row')} (not evaluations)")
     return out
 
 

@@ -22,6 +22,7 @@ from etgl_cli.experiments.sweep_trials import (
     outcome_from_folder,
     trial_dir,
 )
+from etgl_cli.wording import plural
 
 if TYPE_CHECKING:
     from rich.console import Console, RenderableType
@@ -104,8 +105,8 @@ class SweepProgress:
     def announce(self, todo: int, where: str) -> None:
         kept = f", {self.reused} finished before" if self.reused else ""
         self.console.print(
-            f"sweep {self.kind}: {len(self.outcomes)} trials ({todo} to run{kept}) on {where} "
-            f"-> {self.out}",
+            f"sweep {self.kind}: {plural(len(self.outcomes), 'trial')} ({todo} to run{kept}) "
+            f"on {where} -> {self.out}",
             markup=False,
             highlight=False,
             soft_wrap=True,
@@ -268,7 +269,7 @@ def resume_hint(result: SweepResult) -> str:
     stopped = sum(o.status in ("interrupted", "running") for o in result.outcomes)
     waiting = sum(o.status == "pending" for o in result.outcomes)
     return (
-        f"Interrupted: {stopped} trial(s) stopped (checkpointed), {waiting} not started; "
+        f"Interrupted: {plural(stopped, 'trial')} stopped (checkpointed), {waiting} not started; "
         f"rerun the same command to resume: {shlex.join(command)}"
     )
 
