@@ -696,3 +696,17 @@ def test_one_episode_of_one_run_is_said_in_the_singular(trained: Path, tmp_path:
     assert "evaluating 1 run x 1 episode, seed 0" in said
     assert "etgl evaluate: 1 episode per run, seed 0" in said
     assert "1 episodes" not in said and "1 runs" not in said
+
+
+def test_a_run_without_a_checkpoint_is_refused_before_anything_is_printed(
+    trained: Path, tmp_path: Path
+) -> None:
+    run_dir = tmp_path / "run"
+    shutil.copytree(trained, run_dir)
+    for path in run_dir.glob("checkpoint*.pt"):
+        path.unlink()
+    result = runner.invoke(app, ["evaluate", str(run_dir), "--episodes", "3"])
+    assert result.exit_code == 2, result.output
+    assert result.output.startswith("error: The run in"), result.output
+    assert "has no checkpoint to evaluate" in _words(result.output)
+    assert "evaluating" not in result.output and not (run_dir / "evaluations").exists()

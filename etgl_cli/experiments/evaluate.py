@@ -19,7 +19,7 @@ import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -28,6 +28,9 @@ from etgl_cli.options import count_option
 from etgl_cli.signals import StopSignal, signal_name
 from etgl_cli.video import VIEWS, check_video_path, greedy_episodes, record_video
 from etgl_cli.wording import plural
+
+if TYPE_CHECKING:
+    from etgl_cli.api import Agent
 
 WILSON_Z = 1.959963984540054  # the 97.5% normal quantile: a 95% interval
 MAX_EPISODES = 1_000_000  # a success rate to +-0.1% (95%); days of episodes on a CPU
@@ -102,25 +105,19 @@ def episode_rows(agent: Any, env: Any, episodes: int, seed: int) -> Iterator[dic
         }
 
 
-def evaluate_run(
-    run_dir: Path,
+def evaluate_agent(
+    agent: Agent,
     episodes: int,
     seed: int,
-    actor: str | None,
-    checkpoint: str = "last",
     signals: StopSignal | None = None,
     done: Callable[[], None] = lambda: None,
 ) -> Evaluation:
-    """``run_dir``'s agent over ``episodes`` episodes (``done()`` after each). A signal caught
+    """A run's loaded agent over ``episodes`` episodes (``done()`` after each). A signal caught
     by ``signals`` ends it after the episode under way (a second one: at once, that episode
     dropped), keeping the episodes that finished; ``interrupted`` names the signal."""
-    from etgl_cli.api import load_agent
-
-    agent = load_agent(run_dir, actor, checkpoint, "evaluate")
-    warn_passed_over(agent)
     env = agent.make_env()
     evaluation = Evaluation(
-        run_dir, agent.checkpoint, agent.checkpoint_frames, agent.actor, seed, [], episodes
+        agent.run_dir, agent.checkpoint, agent.checkpoint_frames, agent.actor, seed, [], episodes
     )
     try:
         for row in episode_rows(agent, env, episodes, seed):
@@ -369,6 +366,7 @@ def evaluate_command(
     runs = collect_runs(dirs)
     _check_many(dirs, len(runs), episodes, every)
     _check_outputs(runs, out)
+    agents = _load_agents([r.run_dir for r in runs], actor, checkpoint)  # before any output
     console, signals = Console(), StopSignal()
     total = f" ({len(runs) * episodes:,} episodes)" if len(runs) > 1 else ""
     Console(stderr=True).print(
@@ -377,14 +375,13 @@ def evaluate_command(
         highlight=False,
     )
     with signals.catching():  # a signal stops the episodes; what finished is written
-        run_dirs = [r.run_dir for r in runs]
-        evaluations = _evaluate_all(run_dirs, episodes, seed, actor, checkpoint, signals)
+        evaluations = _evaluate_all(agents, episodes, seed, signals)
         results = [e for e in evaluations if e.episodes]
         written = _write_all(results, out, Path(dirs[0])) if results else []
         if results:
             console.print(_table(results, episodes if signals.received is None else None, seed))
         if signals.received is not None:
-            _say_interrupted(signals.received, results, len(run_dirs) - len(results), written)
+            _say_interrupted(signals.received, results, len(agents) - len(results), written)
     videos = _record_videos(results, video, video_episodes, seed, actor, checkpoint, video_view)
     folders = sorted({str(p.parent) for p in written})
     for line in [f"written: {', '.join(folders)}", *(f"video: {v}" for v in videos)]:
@@ -414,13 +411,19 @@ def _record_videos(
     return videos
 
 
+def _load_agents(run_dirs: list[Path], actor: str | None, checkpoint: str) -> list[Agent]:
+    """Each run's agent, so a run without the checkpoint asked for is refused before
+    anything is printed or evaluated."""
+    from etgl_cli.api import load_agent
+
+    agents = [load_agent(run_dir, actor, checkpoint, "evaluate") for run_dir in run_dirs]
+    for agent in agents:
+        warn_passed_over(agent)
+    return agents
+
+
 def _evaluate_all(
-    run_dirs: list[Path],
-    episodes: int,
-    seed: int,
-    actor: str | None,
-    checkpoint: str,
-    signals: StopSignal,
+    agents: list[Agent], episodes: int, seed: int, signals: StopSignal
 ) -> list[Evaluation]:
     """Each run's evaluation, under a progress bar with an ETA (on a terminal); a signal
     stops them (the runs not reached are left out)."""
@@ -445,20 +448,12 @@ def _evaluate_all(
         console=Console(stderr=True),
         transient=True,
     )
-    task = progress.add_task("evaluate", total=len(run_dirs) * episodes)
+    task = progress.add_task("evaluate", total=len(agents) * episodes)
     results: list[Evaluation] = []
     with progress:
-        for run_dir in run_dirs:
+        for agent in agents:
             results.append(
-                evaluate_run(
-                    run_dir,
-                    episodes,
-                    seed,
-                    actor,
-                    checkpoint,
-                    signals,
-                    lambda: progress.advance(task),
-                )
+                evaluate_agent(agent, episodes, seed, signals, lambda: progress.advance(task))
             )
             if signals.received is not None:
                 break
