@@ -265,7 +265,8 @@ def _resume_if_population(
 ) -> None:
     """``--resume`` of a population folder: its members resumed as one population (exits
     with its code); anything else is left to the single run's resume."""
-    from etgl_cli.population import population_members, resume_population_folder
+    from etgl_cli.population import resume_population_folder
+    from etgl_cli.runfolder.files import population_members
 
     members = population_members(folder)
     if members:

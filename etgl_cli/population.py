@@ -30,6 +30,7 @@ from etgl_cli.algorithms.population import STACKED, stacked_population
 from etgl_cli.config import SECTIONS, RunConfig
 from etgl_cli.errors import UserError
 from etgl_cli.options import seeds_text
+from etgl_cli.runfolder.files import check_new_population_dir
 from etgl_cli.runfolder.folder import RunFolder
 from etgl_cli.signals import StopSignal, signal_name
 from etgl_cli.trial import Trial, TrialResult
@@ -300,6 +301,8 @@ def train_population(
     """``etgl train --seeds``: the members' run folders, one population run, a table of the
     members (``out``: their shared folder); the exit code."""
     dirs = member_run_dirs(config, seeds, out)
+    if out:
+        check_new_population_dir(Path(out), dirs)
     population = Population.start(config, seeds, dirs, unique=out is None, device=device)
     if not quiet:
         console.print(
@@ -317,19 +320,6 @@ def train_population(
         return _say_failed(failure, err_console)
     run_dirs = [t.run_dir for t in population.trials]
     return report_population(run_dirs, population.outcomes(), out, console, err_console)
-
-
-def population_members(folder: Path) -> list[Path]:
-    """The member folders of a population folder (``--seeds ... --out DIR``): DIR holds no run
-    itself, its ``s<seed>`` folders do. Empty for anything else."""
-    from etgl_cli.runfolder.status import inspect_run
-
-    if not folder.is_dir() or inspect_run(folder).holds_run:
-        return []
-    return sorted(
-        (d for d in folder.iterdir() if d.is_dir() and inspect_run(d).holds_run),
-        key=lambda d: (len(d.name), d.name),
-    )
 
 
 def resume_population_folder(

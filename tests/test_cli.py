@@ -342,3 +342,21 @@ def test_plural_says_one_in_the_singular():
     ]
     assert plural(1, "analysis", "analyses") == "1 analysis"
     assert plural(3, "analysis", "analyses") == "3 analyses"
+
+
+def test_an_out_that_holds_a_population_suggests_resuming_the_population(tmp_path):
+    pop = tmp_path / "pop"
+    tiny = ["--env", "wallmaze", "--preset", "ddpg", "--frames", "300", "--eval-every", "300"]
+    tiny += ["--set", "schedule.warmup=100", "--quiet"]
+    assert invoke("train", *tiny, "--seeds", "0..1", "--out", str(pop)).exit_code == 0
+    before = sorted(p.relative_to(pop) for p in pop.rglob("*"))
+    for args in (["--seeds", "0..1"], []):  # the population again, or a single run there
+        result = invoke("train", *tiny, *args, "--out", str(pop))
+        assert result.exit_code == 2, result.output
+        text = " ".join(result.output.split())
+        assert f"Continue the population with `etgl train --resume {pop}`" in text
+        assert "/s0" not in text and "\n\n" not in result.output.strip()
+    assert sorted(p.relative_to(pop) for p in pop.rglob("*")) == before
+    resumed = invoke("train", "--resume", str(pop))  # the command it suggests works
+    assert resumed.exit_code == 0, resumed.output
+    assert "a population of 2 members (s0, s1)" in " ".join(resumed.output.split())

@@ -41,17 +41,63 @@ def holds_run(path: Path) -> bool:
     return path.is_dir() and any((path / name).exists() for name in RUN_FILES)
 
 
+def population_members(folder: Path) -> list[Path]:
+    """The member folders of a population folder (``--seeds ... --out DIR``): DIR holds no run
+    itself, its ``s<seed>`` folders do. Empty for anything else."""
+    if not folder.is_dir() or holds_run(folder):
+        return []
+    return sorted(
+        (d for d in folder.iterdir() if d.is_dir() and holds_run(d)),
+        key=lambda d: (len(d.name), d.name),
+    )
+
+
+NEW_FOLDER_HINT = "pick a new folder, or leave --out off for a fresh one under runs/"
+
+
 def check_new_run_dir(path: Path) -> Path:
-    """Refuse a file, or a folder that already holds run data (nothing is created)."""
+    """Refuse a file, or a folder that already holds run data (nothing is created); the
+    message names the command that continues what the folder holds."""
     if path.exists() and not path.is_dir():
         raise UserError(f"--out '{path}' is a file; give a folder for the run (it is created).")
     if holds_run(path):
         raise UserError(
             f"--out '{path}' already holds a run; etgl never overwrites run data. Continue it "
-            f"with `etgl train --resume {path}`, pick a new folder, or leave --out off for a "
-            "fresh one under runs/."
+            f"with `etgl train --resume {path}`, {NEW_FOLDER_HINT}."
+        )
+    members = population_members(path)
+    if members:
+        raise UserError(
+            f"--out '{path}' holds run folders ({folder_names(members)}), as a population's "
+            f"folder does (etgl train --seeds ... --out {path}); a run's folder holds nothing "
+            f"else. Continue the population with `etgl train --resume {path}`, "
+            f"{NEW_FOLDER_HINT}."
         )
     return path
+
+
+def check_new_population_dir(folder: Path, member_dirs: list[Path]) -> None:
+    """``etgl train --seeds ... --out DIR``: refuse DIR if it holds a run, or if one of these
+    members' folders does (nothing is created); the message names the command that
+    continues what DIR holds: a population folder resumes as one with ``--resume DIR``."""
+    if folder.exists() and not folder.is_dir():
+        raise UserError(f"--out '{folder}' is a file; give a folder for the population.")
+    if holds_run(folder):  # a single run: its own --resume
+        check_new_run_dir(folder)
+    taken = [d for d in member_dirs if holds_run(d)]
+    if taken:
+        raise UserError(
+            f"--out '{folder}' already holds these seeds' run folders ({folder_names(taken)}); "
+            "etgl never overwrites run data. Continue the population with "
+            f"`etgl train --resume {folder}` (its members train on as one population), "
+            f"{NEW_FOLDER_HINT}."
+        )
+
+
+def folder_names(folders: list[Path], most: int = 4) -> str:
+    """``s0, s1, s2, s3, ...``: the first ``most`` folders' names."""
+    names = ", ".join(f.name for f in folders[:most])
+    return names + (", ..." if len(folders) > most else "")
 
 
 def create_run_dir(path: Path, *, unique: bool) -> Path:
