@@ -20,14 +20,17 @@ $(VENV)/.installed: pyproject.toml requirements.lock
 	touch $@
 
 # Upgrade the locked versions on purpose: the newest releases the project admits, installed in a
-# scratch venv beside torch and frozen into requirements.lock (then rerun what docs/results.md quotes).
-LOCK_VENV ?= /tmp/etgl-lock-venv
+# scratch venv (a fresh mktemp folder, removed however the recipe ends) beside torch and frozen
+# into requirements.lock (then rerun what docs/results.md quotes).
 lock:
-	rm -rf $(LOCK_VENV) && python3 -m venv $(LOCK_VENV)
-	$(LOCK_VENV)/bin/python -m pip install --quiet $(TORCH_PIN)
-	$(LOCK_VENV)/bin/python -m pip install --quiet -e '.[dev]'
-	{ sed -n '/^#/p' requirements.lock; $(LOCK_VENV)/bin/python -m pip freeze --exclude-editable \
-	    | grep -v -i '^torch=='; } > requirements.lock.new
+	set -e; venv=$$(mktemp -d "$${TMPDIR:-/tmp}/etgl-lock.XXXXXX"); \
+	trap 'rm -rf "$$venv" requirements.lock.new' EXIT; \
+	python3 -m venv "$$venv"; \
+	"$$venv/bin/python" -m pip install --quiet $(TORCH_PIN); \
+	"$$venv/bin/python" -m pip install --quiet -e '.[dev]'; \
+	"$$venv/bin/python" -m pip freeze --exclude-editable > "$$venv/frozen.txt"; \
+	{ sed -n '/^#/p' requirements.lock; grep -v -i '^torch==' "$$venv/frozen.txt"; } \
+	    > requirements.lock.new; \
 	mv requirements.lock.new requirements.lock
 
 # Meta-World (and Fetch) need MuJoCo 3.3.0, which metaworld pins: their own venv, beside .venv.
@@ -41,14 +44,18 @@ $(MW_VENV)/.installed: pyproject.toml requirements-metaworld.lock
 	$(MW_PY) -m pip install --quiet -c requirements-metaworld.lock -e '.[metaworld]' pytest
 	touch $@
 
-# requirements-metaworld.lock: requirements.lock with its MuJoCo swapped for the one metaworld pins.
+# requirements-metaworld.lock: requirements.lock with its MuJoCo swapped for the one metaworld pins
+# (in a scratch venv as `make lock`'s).
 lock-metaworld:
-	rm -rf $(LOCK_VENV) && python3 -m venv $(LOCK_VENV)
-	$(LOCK_VENV)/bin/python -m pip install --quiet $(TORCH_PIN)
-	grep -v -i -E '^(mujoco[a-z-]*|websockets)==' requirements.lock > $(LOCK_VENV)/base.lock
-	$(LOCK_VENV)/bin/python -m pip install --quiet -c $(LOCK_VENV)/base.lock -e '.[metaworld]' pytest
-	{ sed -n '/^#/p' requirements-metaworld.lock; $(LOCK_VENV)/bin/python -m pip freeze \
-	    --exclude-editable | grep -v -i '^torch=='; } > requirements-metaworld.lock.new
+	set -e; venv=$$(mktemp -d "$${TMPDIR:-/tmp}/etgl-lock.XXXXXX"); \
+	trap 'rm -rf "$$venv" requirements-metaworld.lock.new' EXIT; \
+	python3 -m venv "$$venv"; \
+	"$$venv/bin/python" -m pip install --quiet $(TORCH_PIN); \
+	grep -v -i -E '^(mujoco[a-z-]*|websockets)==' requirements.lock > "$$venv/base.lock"; \
+	"$$venv/bin/python" -m pip install --quiet -c "$$venv/base.lock" -e '.[metaworld]' pytest; \
+	"$$venv/bin/python" -m pip freeze --exclude-editable > "$$venv/frozen.txt"; \
+	{ sed -n '/^#/p' requirements-metaworld.lock; grep -v -i '^torch==' "$$venv/frozen.txt"; } \
+	    > requirements-metaworld.lock.new; \
 	mv requirements-metaworld.lock.new requirements-metaworld.lock
 
 train: setup
