@@ -535,13 +535,31 @@ def test_sigterm_to_the_sweeps_process_group_interrupts_its_trials_not_fails_the
         if driver.poll() is None:
             os.killpg(driver.pid, signal.SIGKILL)
             driver.communicate()
-    assert driver.returncode != 0, text
+    assert driver.returncode == 143, text  # 128 + SIGTERM, as etgl train exits on it
     assert "died" not in text and "failed" not in text, text
     assert not (out / "errors").exists() or not list((out / "errors").iterdir()), text
     for spec in trials:
         status = read_status(out / "trials" / spec.id) or {}
         assert status["status"] == "interrupted", status  # by the SIGINT the sweep forwards
         assert status["checkpoint_frames"] == status["frames"] > 0
+
+
+def test_sigterm_to_a_sweep_running_its_trial_in_process_exits_143(tmp_path: Path) -> None:
+    out = tmp_path / "sweep"
+    trials = [tiny_trial(0, "schedule.frames=400000"), tiny_trial(1)]
+    driver = _start_driver(tmp_path, trials, out, 1)  # --workers 1: the trial runs inside it
+    try:
+        _wait_for_checkpoint(out / "trials" / trials[0].id, driver)
+        driver.send_signal(signal.SIGTERM)
+        text, _ = driver.communicate(timeout=60)
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+            driver.communicate()
+    assert driver.returncode == 143, text
+    assert "rerun the same command to resume: etgl test" in text, text
+    status = read_status(out / "trials" / trials[0].id) or {}
+    assert status["status"] == "interrupted" and status["signal"] == "SIGTERM", status
 
 
 def test_a_ray_address_nobody_answers_is_refused_at_once_naming_it(tmp_path: Path) -> None:

@@ -137,6 +137,8 @@ def run_population_job(members: list[Job], device: str = "cpu") -> dict[str, dic
         else:
             error = f"interrupted with its population: {stopped}" if stopped else "interrupted"
             done[job.id] = {"status": "interrupted", "error": error}
+            if stopped:
+                done[job.id]["signal"] = stopped.signum
     return done
 
 
@@ -155,7 +157,7 @@ def run_trial_job(config: dict[str, Any], run_dir: str) -> dict[str, Any]:
         result = trial.run_or_resume(RunConfig.model_validate(config), Path(run_dir))
         return {"status": "finished", "summary": result.as_dict()}
     except TrialInterrupted as err:
-        return {"status": "interrupted", "error": str(err)}
+        return {"status": "interrupted", "error": str(err), "signal": err.signum}
     except KeyboardInterrupt:  # a signal before the trial's own handlers were installed
         return _stopped_early(run_dir)
     except (UserError, TrialFailed) as err:
@@ -209,9 +211,9 @@ class TrialExecutor(Protocol):
         """Where the trials run, for the sweep's first line."""
         ...
 
-    def run(self, jobs: list[Unit], progress: Reporter) -> bool:
-        """Run ``jobs`` (trials or populations), reporting each trial to ``progress``; True
-        when stopped by a signal."""
+    def run(self, jobs: list[Unit], progress: Reporter) -> int | None:
+        """Run ``jobs`` (trials or populations), reporting each trial to ``progress``; the
+        signal that stopped them (its number: the sweep exits 128 + it), None when none did."""
         ...
 
     def close(self) -> None:
@@ -234,8 +236,8 @@ class NothingToRun:
     def describe(self) -> str:
         return "no executor (nothing to run)"
 
-    def run(self, jobs: list[Unit], progress: Reporter) -> bool:
-        return False
+    def run(self, jobs: list[Unit], progress: Reporter) -> int | None:
+        return None
 
     def close(self) -> None:
         pass
@@ -248,8 +250,14 @@ class InProcessExecutor:
     def describe(self) -> str:
         return "this process (1 worker)"
 
-    def run(self, jobs: list[Unit], progress: Reporter) -> bool:
-        with _signal_handlers(_raise_keyboard_interrupt, (signal.SIGTERM,)):
+    def run(self, jobs: list[Unit], progress: Reporter) -> int | None:
+        received: list[int] = []  # a SIGTERM between trials (a trial catches its own)
+
+        def stop(signum: int, frame: Any) -> None:
+            received.append(signum)
+            raise KeyboardInterrupt
+
+        with _signal_handlers(stop, (signal.SIGTERM,)):
             for unit in jobs:
                 try:
                     for job in unit.trials:
@@ -260,15 +268,12 @@ class InProcessExecutor:
                 for job in unit.trials:
                     progress.finished(job.id, outcomes[job.id])
                 if any(o["status"] in ("interrupted", "pending") for o in outcomes.values()):
-                    return True  # stopped by a signal
-        return False
+                    caught = [o["signal"] for o in outcomes.values() if o.get("signal")]
+                    return (caught or received or [signal.SIGINT])[0]  # Ctrl-C: SIGINT
+        return None
 
     def close(self) -> None:
         pass
-
-
-def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
 
 
 @contextlib.contextmanager
@@ -294,11 +299,13 @@ class _StopRequests:
 
     def __init__(self, on_signal: Callable[[], None] | None = None) -> None:
         self.count = 0
+        self.first: int | None = None  # the first signal's number (the sweep's exit code)
         self.announced = 0
         self.on_signal = on_signal
 
     def __call__(self, signum: int, frame: Any) -> None:
         self.count += 1
+        self.first = self.first or signum
         if self.on_signal is not None:
             self.on_signal()
 
@@ -331,7 +338,7 @@ class LocalPoolExecutor:
     def describe(self) -> str:
         return f"{self.workers} local worker processes"
 
-    def run(self, jobs: list[Unit], progress: Reporter) -> bool:
+    def run(self, jobs: list[Unit], progress: Reporter) -> int | None:
         ctx = process_context()
         alive_read, alive_write = ctx.Pipe(duplex=False)
         queue = list(jobs)
@@ -366,7 +373,7 @@ class LocalPoolExecutor:
                     trial.process.kill()
             alive_write.close()
             alive_read.close()
-        return stops.count > 0
+        return stops.first
 
     @staticmethod
     def _collect(trial: _TrialProcess) -> bool:
@@ -576,7 +583,7 @@ class RayExecutor:
         where = f"the Ray cluster at {self.address}" if self.address else "a local Ray instance"
         return f"{where} ({self.limit} at once)"
 
-    def run(self, jobs: list[Unit], progress: Reporter) -> bool:
+    def run(self, jobs: list[Unit], progress: Reporter) -> int | None:
         ray = self.ray
         remote = ray.remote(num_cpus=1, max_retries=0)(run_unit)
         queue = list(jobs)
@@ -608,7 +615,7 @@ class RayExecutor:
                         "episode boundary; Ctrl-C again stops them at once.",
                         highlight=False,
                     )
-        return stops.count > 0
+        return stops.first
 
     def _result(self, ref: Any, unit: Unit) -> dict[str, dict[str, Any]]:
         from ray.exceptions import RayError, TaskCancelledError

@@ -536,9 +536,10 @@ def run_experiment(
 ) -> Path:
     """Plan, print, run (``run_sweep``), then have the plan write its outputs into the sweep
     folder (``plan.finish``: compare's report and figures, coverage's tables); exit 1 if a
-    trial failed, 130 if interrupted. ``dry_run``: plan, print the estimated cost, and return
-    without writing anything. ``out`` defaults to ``runs/<folder name>-<plan hash>``: the
-    same command always lands in the same folder, so rerunning it finishes what is missing."""
+    trial failed, 130 or 143 if interrupted (SIGINT, SIGTERM). ``dry_run``: plan, print the
+    estimated cost, and return without writing anything. ``out`` defaults to
+    ``runs/<folder name>-<plan hash>``: the same command always lands in the same folder, so
+    rerunning it finishes what is missing."""
     from rich.console import Console
 
     from etgl_cli.experiments.sweep import default_sweep_dir, run_sweep

@@ -398,7 +398,7 @@ def run_sweep(
             result = SweepResult(kind, out, [], command)
             progress.announce(len(todo), executor.describe())
             with progress.showing():
-                result.interrupted = executor.run(
+                result.stop_signal = executor.run(
                     pack_populations(todo, options.population, options.device), progress
                 )
             result.outcomes = [progress.outcomes[spec.id] for spec in trials]

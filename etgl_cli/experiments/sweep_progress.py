@@ -276,7 +276,7 @@ def resume_hint(result: SweepResult) -> str:
 
 def report_outcome(result: SweepResult, console: Console) -> int:
     """Print what went wrong (the resume line, the failure table); return the exit code:
-    130 interrupted, 1 a trial failed, 0 all finished."""
+    128 + the signal interrupted (130, 143), 1 a trial failed, 0 all finished."""
     if result.interrupted:
         console.print(resume_hint(result), markup=False, highlight=False, soft_wrap=True)
     elif result.failed:

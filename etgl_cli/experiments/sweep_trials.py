@@ -66,8 +66,12 @@ class SweepResult:
     out: Path
     outcomes: list[TrialOutcome]
     command: list[str]
-    interrupted: bool = False
+    stop_signal: int | None = None  # the signal that interrupted the sweep (None: none)
     wall_s: float = 0.0
+
+    @property
+    def interrupted(self) -> bool:
+        return self.stop_signal is not None
 
     @property
     def finished(self) -> list[TrialOutcome]:
@@ -79,8 +83,11 @@ class SweepResult:
 
     @property
     def exit_code(self) -> int:
-        """130 if interrupted, 1 if a trial failed, else 0."""
-        return 130 if self.interrupted else 1 if self.failed else 0
+        """128 + the signal if interrupted (130 SIGINT, 143 SIGTERM, as ``etgl train``), 1 if a
+        trial failed, else 0."""
+        if self.stop_signal is not None:
+            return 128 + self.stop_signal
+        return 1 if self.failed else 0
 
     def by_id(self) -> dict[str, TrialOutcome]:
         return {o.id: o for o in self.outcomes}
