@@ -60,6 +60,32 @@ def did_you_mean(
     return f" Did you mean '{close[0]}'?" if close else ""
 
 
+def closest_names(
+    word: str, choices: Iterable[str], prefer: str | None = None, most: int = 8
+) -> str:
+    """`` Did you mean one of 'a', 'b'?``: every choice ``word`` begins (``prefer`` first, then
+    in ``choices``' order; at most ``most`` named, then how many more), else the most similar
+    ones (difflib similarity >= 0.6 and within 0.1 of the best), else "". For names that share
+    prefixes (a family of presets), where one guess would be arbitrary."""
+    options = list(choices)
+    starts = [c for c in options if c.lower().startswith(word.lower()) and c != word]
+    if len(word) >= 2 and starts:
+        names = sorted(starts, key=lambda c: (c != prefer, options.index(c)))
+    else:
+        score = {c: difflib.SequenceMatcher(None, word, c).ratio() for c in options}
+        best = max(score.values(), default=0.0)
+        names = [
+            c for c in sorted(options, key=lambda c: -score[c]) if score[c] >= max(0.6, best - 0.1)
+        ]
+    if not names:
+        return ""
+    if len(names) == 1:
+        return f" Did you mean '{names[0]}'?"
+    shown = ", ".join(f"'{n}'" for n in names[:most])
+    more = f" (or {len(names) - most} more starting so)" if len(names) > most else ""
+    return f" Did you mean one of {shown}{more}?"
+
+
 def warn(message: str) -> None:
     """One ``warning:`` paragraph on stderr: something the user should know that does not
     stop the work (a tracker that dropped out, a damaged index rebuilt)."""

@@ -360,3 +360,22 @@ def test_an_out_that_holds_a_population_suggests_resuming_the_population(tmp_pat
     resumed = invoke("train", "--resume", str(pop))  # the command it suggests works
     assert resumed.exit_code == 0, resumed.output
     assert "a population of 2 members (s0, s1)" in " ".join(resumed.output.split())
+
+
+@pytest.mark.parametrize(
+    ("name", "suggested"),
+    [
+        ("etgl", "Did you mean one of 'etgl-model', 'etgl-buffer', 'etgl-model-her', "),
+        ("etgl-modle", "Did you mean one of 'etgl-model', 'etgl-model-her'?"),
+        ("ddgp", "Did you mean 'ddpg'?"),
+        ("zzz", "is not a method. Methods:"),
+    ],
+)
+def test_an_unknown_method_suggests_the_closest_names(name, suggested, tmp_path):
+    result = invoke("compare", "--methods", name, "--out", str(tmp_path / "sweep"))
+    assert result.exit_code == 2
+    text = " ".join(result.output.split())
+    assert suggested in text and "\n\n" not in result.output.strip()
+    if name == "etgl":  # every method it begins is offered, the default preset first
+        assert "'etgl-sac'" in text and "'etgl-td3'" in text and "more starting so" in text
+    assert not (tmp_path / "sweep").exists()

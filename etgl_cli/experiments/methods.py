@@ -19,7 +19,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-from etgl_cli.errors import UserError, cut_for_message, did_you_mean
+from etgl_cli.errors import UserError, closest_names, cut_for_message
 
 VARIANT_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+=-]*$")  # a folder name on every system
 
@@ -169,6 +169,8 @@ def known_methods(variants: dict[str, Method]) -> dict[str, Method]:
 
 def parse_methods(text: str, variants: dict[str, Method]) -> list[Method]:
     """``etgl-model,ddpg`` -> their ``Method``; an unknown or repeated name is a UserError."""
+    from etgl_cli import registry
+
     known = known_methods(variants)
     names = [part.strip() for part in text.split(",")]
     if not any(names):
@@ -181,7 +183,8 @@ def parse_methods(text: str, variants: dict[str, Method]) -> list[Method]:
             if not variants:
                 kinds = "presets and ablation variants (or a --variants FILE's names)"
             raise UserError(
-                f"--methods '{text}': {shown} is not a method.{did_you_mean(name, known)} "
+                f"--methods '{text}': {shown} is not a method."
+                f"{closest_names(name, known, prefer=registry.default('preset'))} "
                 f"Methods: {kinds}: {', '.join(known)}."
             )
         if any(m.name == name for m in chosen):
