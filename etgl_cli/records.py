@@ -96,10 +96,16 @@ class ShowsExplorer(Protocol):
     def show_explorer(self, explorer: Any) -> None: ...
 
 
+PLAIN_EVERY_S = 30.0
+"""Output that is not a terminal (a log file, a pipe) gets a plain progress line after each
+evaluation and at least this often, instead of the live line (which a log never shows)."""
+
+
 class ProgressSink:
     """A rich live line: frames, frames/s, episodes, the explorer's own columns (the stats
     it declares, ``protocols.ShowsProgress``: epsilon_t/z-greedy's ``eps``), last eval
-    success, ETA."""
+    success, ETA. Where the console is not a terminal, the same as plain lines
+    (``PLAIN_EVERY_S``)."""
 
     def __init__(self, total_frames: int | None, console: Any = None) -> None:
         """``total_frames`` None: not known yet (``set_total`` gives it before the run)."""
@@ -127,6 +133,9 @@ class ProgressSink:
         self.start = time.perf_counter()
         self.started = False
         self.first = 0
+        self.plain = not self.progress.console.is_terminal
+        self.explorer_parts: list[str] = []  # the explorer's stats, as last shown
+        self.printed_at = 0.0  # time.perf_counter() of the last plain line
 
     def set_total(self, total_frames: int) -> None:
         self.progress.update(self.task, total=total_frames)
@@ -138,20 +147,23 @@ class ProgressSink:
         self.columns = dict(shown)
         self.progress.update(self.task, explorer=self._explorer_text({}))
 
+    def _explorer_parts(self, row: dict[str, Any]) -> list[str]:
+        """``eps 0.123`` for each shown stat (``-`` before the first episode)."""
+        shown = ((label, row.get(key)) for key, label in self.columns.items())
+        return [f"{label} {'-' if value is None else f'{value:.3f}'}" for label, value in shown]
+
     def _explorer_text(self, row: dict[str, Any]) -> str:
-        """``eps 0.123 `` for each shown stat (``-`` before the first episode)."""
-        parts = []
-        for key, label in self.columns.items():
-            value = row.get(key)
-            parts.append(f"{label} {'-' if value is None else f'{value:.3f}'} ")
-        return "".join(parts)
+        self.explorer_parts = self._explorer_parts(row)
+        return "".join(f"{part} " for part in self.explorer_parts)
 
     def on_episode(self, row: dict[str, Any]) -> None:
         if not self.started:  # start with the first frame, not while the run is being built
             # A resumed run starts mid-way: speed and ETA count from here.
             self.progress.reset(self.task, completed=row["frames"])
-            self.progress.start()
+            if not self.plain:
+                self.progress.start()
             self.start, self.started, self.first = time.perf_counter(), True, row["frames"]
+            self.printed_at = self.start
         elapsed = max(time.perf_counter() - self.start, 1e-9)
         self.progress.update(
             self.task,
@@ -160,12 +172,35 @@ class ProgressSink:
             episodes=row["episode"],
             explorer=self._explorer_text(row),
         )
+        if self.plain and time.perf_counter() - self.printed_at >= PLAIN_EVERY_S:
+            self._print_plain()
 
     def on_eval(self, row: dict[str, Any]) -> None:
         self.progress.update(self.task, success=f"{row['eval_success']:.2f}")
+        if self.plain:
+            self._print_plain()
+
+    def _print_plain(self) -> None:
+        """``train 300,000/6,000,000 frames (5.0%), 1,234 frames/s, 120 episodes, eps 0.500,
+        eval success 0.40, ETA 1h17m``."""
+        from etgl_cli.wording import duration_text, plural
+
+        task = self.progress.tasks[0]
+        frames, total, fields = int(task.completed), task.total, task.fields
+        done = f"{frames:,}/{int(total):,} frames ({frames / total:.1%})" if total else ""
+        parts = [done or f"{frames:,} frames", f"{fields['fps']:,.0f} frames/s"]
+        parts.append(plural(fields["episodes"], "episode"))
+        parts += self.explorer_parts
+        parts.append(f"eval success {fields['success']}")
+        if total and fields["fps"] > 0:
+            parts.append(f"ETA {duration_text(max(total - frames, 0) / fields['fps'])}")
+        self.progress.console.print(
+            "train " + ", ".join(parts), markup=False, highlight=False, soft_wrap=True
+        )
+        self.printed_at = time.perf_counter()
 
     def close(self) -> None:
-        if self.started:
+        if self.started and not self.plain:
             self.progress.stop()
 
 

@@ -379,3 +379,27 @@ def test_an_unknown_method_suggests_the_closest_names(name, suggested, tmp_path)
     if name == "etgl":  # every method it begins is offered, the default preset first
         assert "'etgl-sac'" in text and "'etgl-td3'" in text and "more starting so" in text
     assert not (tmp_path / "sweep").exists()
+
+
+def test_train_into_a_pipe_prints_plain_progress_lines_and_quiet_none(tmp_path):
+    import os
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("FORCE_COLOR", "TTY_"))}
+    tiny = ["--env", "wallmaze", "--preset", "ddpg", "--frames", "600", "--eval-every", "300"]
+    tiny += ["--set", "schedule.warmup=100", "--set", "schedule.updates_per_episode=2"]
+    command = [sys.executable, "-m", "etgl_cli", "train", *tiny]
+    piped = subprocess.run(
+        [*command, "--out", str(tmp_path / "a")], capture_output=True, text=True, env=env
+    )
+    assert piped.returncode == 0, piped.stderr
+    lines = [line for line in piped.stdout.splitlines() if line.startswith("train ")]
+    assert [line.split(",")[0] for line in lines] == [
+        "train 300/600 frames (50.0%)",
+        "train 600/600 frames (100.0%)",
+    ], piped.stdout
+    assert "eval success 0.00" in lines[0] and "/s ep " not in piped.stdout  # no live line
+    quiet = subprocess.run(
+        [*command, "--out", str(tmp_path / "b"), "--quiet"], capture_output=True, text=True, env=env
+    )
+    assert quiet.returncode == 0 and "frames (" not in quiet.stdout + quiet.stderr
+    assert quiet.stdout.splitlines()[0] == str(tmp_path / "b")

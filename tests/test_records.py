@@ -1,4 +1,5 @@
-"""The live progress line: the core's columns, then the ones the explorer declares."""
+"""The live progress line: the core's columns, then the ones the explorer declares; plain
+lines where the output is not a terminal."""
 
 from __future__ import annotations
 
@@ -17,8 +18,8 @@ def shown(sink: ProgressSink, console: Console) -> str:
     return " ".join(console.export_text().split())
 
 
-def recording() -> Console:
-    return Console(file=io.StringIO(), width=200, record=True, force_terminal=False)
+def recording(terminal: bool = True) -> Console:
+    return Console(file=io.StringIO(), width=200, record=True, force_terminal=terminal)
 
 
 def test_the_progress_line_shows_the_columns_the_explorer_declares() -> None:
@@ -58,3 +59,25 @@ def test_a_trial_hands_its_explorer_to_the_progress_line(tmp_path: Path) -> None
     Trial.start(config, tmp_path / "run", [sink]).run()
     assert sink.columns == {"epsilon": "eps"}  # epsilon_t-greedy's declaration
     assert "ep 3 eps 1.000 eval 0.00 ETA" in shown(sink, console)  # decay 0.9999988
+
+
+def test_output_that_is_not_a_terminal_gets_plain_lines_at_evals_and_every_while(
+    monkeypatch,
+) -> None:
+    from etgl_cli import records
+
+    console = recording(terminal=False)
+    sink = ProgressSink(1_000, console=console)
+    sink.show_explorer(SimpleNamespace(progress_columns={"epsilon": "eps"}))
+    sink.on_episode({"episode": 1, "frames": 100, "epsilon": 0.5})
+    assert console.export_text(clear=False) == ""  # not yet: a line every PLAIN_EVERY_S
+    sink.on_eval({"eval_success": 0.25})
+    monkeypatch.setattr(records, "PLAIN_EVERY_S", 0.0)
+    sink.on_episode({"episode": 2, "frames": 200, "epsilon": 0.4})
+    lines = shown(sink, console).split("train ")[1:]
+    assert (
+        lines[0] == "100/1,000 frames (10.0%), 0 frames/s, 1 episode, eps 0.500, eval success 0.25 "
+    )
+    assert lines[1].startswith("200/1,000 frames (20.0%), ")
+    assert "frames/s, 2 episodes, eps 0.400, eval success 0.25, ETA 0s" in lines[1]
+    assert "━" not in console.export_text(), "no live bar in a log"

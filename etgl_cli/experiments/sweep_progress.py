@@ -22,7 +22,7 @@ from etgl_cli.experiments.sweep_trials import (
     outcome_from_folder,
     trial_dir,
 )
-from etgl_cli.wording import plural
+from etgl_cli.wording import duration_text, plural
 
 if TYPE_CHECKING:
     from rich.console import Console, RenderableType
@@ -99,7 +99,7 @@ class SweepProgress:
             if isinstance(summary.get(key), int | float):
                 parts.append(f"{label} {summary[key]:.3f}")
         if isinstance(summary.get("wall_s"), int | float):
-            parts.append(_duration(summary["wall_s"]))
+            parts.append(duration_text(summary["wall_s"]))
         return f"{head}: {', '.join(parts)}"
 
     def announce(self, todo: int, where: str) -> None:
@@ -118,7 +118,7 @@ class SweepProgress:
             counts[outcome.status] = counts.get(outcome.status, 0) + 1
         text = ", ".join(f"{n} {s}" for s, n in counts.items() if n)
         self.console.print(
-            f"sweep {self.kind}: {text} in {_duration(result.wall_s)}", highlight=False
+            f"sweep {self.kind}: {text} in {duration_text(result.wall_s)}", highlight=False
         )
 
     # the live view
@@ -187,8 +187,8 @@ class SweepProgress:
             (f"sweep {self.kind}", "bold"),
             f": {counts['finished']} done, {counts['running']} running, {counts['failed']} "
             f"failed, {counts['pending']} left  "
-            f"elapsed {_duration(time.perf_counter() - self.clock)}  "
-            f"ETA {_duration(eta) if eta is not None else '-'}",
+            f"elapsed {duration_text(time.perf_counter() - self.clock)}  "
+            f"ETA {duration_text(eta) if eta is not None else '-'}",
         )
         table = Table(box=None, pad_edge=False, show_edge=False)
         for column in ("trial", "frames", "of", "eval success"):
@@ -216,15 +216,6 @@ def _status_of(run_dir: Path) -> dict[str, Any]:
     from etgl_cli.runfolder.status import read_status
 
     return read_status(run_dir) or {}
-
-
-def _duration(seconds: float) -> str:
-    total = max(0, round(seconds))
-    hours, rest = divmod(total, 3600)
-    minutes, secs = divmod(rest, 60)
-    if hours:
-        return f"{hours}h{minutes:02d}m"
-    return f"{minutes}m{secs:02d}s" if minutes else f"{secs}s"
 
 
 # --------------------------------------------------------------------------- reporting
