@@ -523,7 +523,10 @@ def test_report_numbers_match_the_hand_computed_ones(hand_runs: Path, backend) -
     md = (hand_runs / "report.md").read_text()
     assert "| ddpg | 4/4 | 3k | 0.45 [" in md
     assert "| etgl-model | 2/3 (1 interrupted) | 3k-4k (mixed) |" in md
-    for fact in ("protocol not recorded", "interquartile mean", "seed 0", "etgl report"):
+    # Lone runs: no sweep recorded a protocol, so their configs' schedule is said.
+    own = "the runs' own settings: 3,000 or 4,000 frames, evaluation every 1,000 frames (10 "
+    assert own + "episodes)" in md
+    for fact in ("interquartile mean", "seed 0", "etgl report"):
         assert fact in md
 
 

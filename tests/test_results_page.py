@@ -131,3 +131,17 @@ def test_import_keeps_the_small_files_of_finished_runs_only(tmp_path: Path) -> N
     episodes = list(csv.DictReader((kept / "episodes.csv").open()))
     assert len(episodes) == 200 and list(episodes[0]) == list(rp.EPISODE_COLUMNS)
     assert (episodes[0]["episode"], episodes[-1]["episode"]) == ("1", "1000")
+
+
+def test_the_main_jobs_figures_and_table_say_its_settings_not_an_unrecorded_protocol() -> None:
+    """Its runs are etgl train runs (benchmarks/seeds_table.py), which no sweep plan labels
+    with a protocol: the titles say the schedule their config.toml files hold."""
+    from etgl_cli.experiments.plot import curves_figure
+
+    said = "the runs' own settings: 600,000 frames, evaluation every 25,000 frames (20 episodes)"
+    assert f"umaze: {said}" in (ROOT / "docs/results.md").read_text()
+    figure = curves_figure(rp.load_experiment("main-job").runs, "success", backend="numpy")
+    titles = [ax.get_title() for ax in figure.axes]
+    assert f"umaze: {said}" in titles and not any("not recorded" in t for t in titles)
+    foot = " ".join(" ".join(t.get_text().split()) for t in figure.texts)
+    assert "warm-up 20,000, evaluation every 25,000 frames (20 episodes, target actor)" in foot

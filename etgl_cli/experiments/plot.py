@@ -308,7 +308,8 @@ def source_lines(
         seeds = sorted({r.seed for r in mine})
         one = planned[0] if len(planned) == 1 else None
         lines.append(
-            f"{env}: {protocol_text(protocol, one)}; frames {', '.join(f'{p:,}' for p in planned)}"
+            f"{env}: {protocol_text(protocol, one, [r.config for r in mine])}; frames "
+            f"{', '.join(f'{p:,}' for p in planned)}"
             f"; seeds {len(seeds)}"
         )
     lines.append(f"statistic: {statistic}")
@@ -444,7 +445,8 @@ def _draw_panel(
 
     env, protocol = key
     ax.set_label(f"panel:{env}:{protocol}")
-    planned = sorted({r.planned_frames for r in runs if (r.env, r.protocol) == key})
+    mine = [r for r in runs if (r.env, r.protocol) == key]
+    planned = sorted({r.planned_frames for r in mine})
     for c in curves:
         colour, full = palette[c.method], c.full
         marker = "o" if len(c.frames) <= 3 else None
@@ -459,7 +461,8 @@ def _draw_panel(
     ax.set_xlim(left=0, right=1.02 * max(c.frames[-1] for c in curves))
     ax.tick_params(labelsize=7)
     ax.grid(alpha=0.3)
-    ax.set_title(f"{env}: {protocol_title(protocol, planned)}", fontsize=8)
+    title = protocol_title(protocol, planned, [r.config for r in mine])
+    ax.set_title(f"{env}: {title}", fontsize=8)
     ax.legend(fontsize=6, loc="best", title="method (runs)", title_fontsize=6)
 
 
@@ -528,7 +531,8 @@ def terminal_figure(
     lines = _wrap(lines, width)
     planned = sorted({r.planned_frames for r in runs})
     title = textwrap.wrap(
-        f"{env}: {protocol_title(protocol, planned)}: where training episodes ended (Figs 5.7-5.9)",
+        f"{env}: {protocol_title(protocol, planned, [r.config for r in runs])}: where training "
+        "episodes ended (Figs 5.7-5.9)",
         int(width * TITLE_CHARS_PER_IN),
     )
     foot, head = FOOT_LINE_IN * (len(lines) + 1), 0.45 + TITLE_LINE_IN * len(title)

@@ -31,6 +31,7 @@ Every table and figure made from quick trials says "quick protocol" in its title
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -93,8 +94,9 @@ def quick_settings(config: RunConfig, frames: int, fixed: set[str]) -> dict[str,
     return out
 
 
-def protocol_text(protocol: str, frames: int | None) -> str:
-    """How trials of ``protocol`` ("quick", "thesis", or anything else) were made."""
+def protocol_text(protocol: str, frames: int | None, configs: Sequence[RunConfig] = ()) -> str:
+    """How trials of ``protocol`` ("quick", "thesis", or anything else) were made; runs no
+    sweep recorded a protocol for are said by their ``configs``' schedule."""
     shown = f"{frames:,}" if frames else "?"
     if protocol == "quick":
         return (
@@ -111,11 +113,36 @@ def protocol_text(protocol: str, frames: int | None) -> str:
             f"thesis settings at {shown} frames (not rescaled: warm-up, epsilon decay and "
             f"buffer sizes are the thesis's for {THESIS_FRAMES:,} frames; --quick rescales them)"
         )
+    if configs:
+        return f"the runs' own settings (not etgl compare's or ablate's): {settings_text(configs)}"
     return "not recorded (runs not made by etgl compare or etgl ablate)"
 
 
-def protocol_title(protocol: str, planned: list[int]) -> str:
-    """The words a title carries: "quick protocol", "thesis protocol", ..."""
+def settings_text(configs: Sequence[RunConfig], short: bool = False) -> str:
+    """The schedule runs were trained with, where no sweep recorded their protocol (runs of
+    ``etgl train``): frames, warm-up, evaluations; a setting the runs differ in names each
+    value (``short``: frames and evaluations only, for a title)."""
+    from etgl_cli.wording import plural
+
+    def each(key: str) -> str:
+        values = sorted({getattr(c.schedule, key) for c in configs})
+        return " or ".join(f"{v:,}" if isinstance(v, int) else str(v) for v in values)
+
+    frames, every = each("frames"), each("eval_every")
+    episodes = {c.schedule.eval_episodes for c in configs}
+    counted = plural(min(episodes), "episode") if len(episodes) == 1 else None
+    counted = counted or f"{each('eval_episodes')} episodes"
+    if short:
+        return f"{frames} frames, evaluation every {every} frames ({counted})"
+    return (
+        f"{frames} frames, warm-up {each('warmup')}, evaluation every {every} frames "
+        f"({counted}, {each('eval_actor')} actor)"
+    )
+
+
+def protocol_title(protocol: str, planned: list[int], configs: Sequence[RunConfig] = ()) -> str:
+    """The words a title carries: "quick protocol", "thesis protocol", ..., or for runs no
+    sweep recorded a protocol for, their ``configs``' frames and evaluations."""
     frames = ", ".join(f"{p:,}" for p in planned)
     if protocol == "quick":
         return f"quick protocol ({frames} frames)"
@@ -123,4 +150,6 @@ def protocol_title(protocol: str, planned: list[int]) -> str:
         if planned == [THESIS_FRAMES]:
             return "thesis protocol"
         return f"thesis settings at {frames} frames (not the thesis's protocol)"
+    if configs:
+        return f"the runs' own settings: {settings_text(configs, short=True)}"
     return f"protocol not recorded ({frames} frames)"

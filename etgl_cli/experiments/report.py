@@ -288,8 +288,10 @@ class Report:
     def title(self, section: Section) -> str:
         from etgl_cli.experiments.quick import protocol_title
 
-        planned = sorted({r.planned_frames for g in section.groups for r in g.runs})
-        return f"{section.env}: {protocol_title(section.protocol, planned)}"
+        runs = [r for g in section.groups for r in g.runs]
+        planned = sorted({r.planned_frames for r in runs})
+        configs = [r.config for r in runs]
+        return f"{section.env}: {protocol_title(section.protocol, planned, configs)}"
 
     def lines(self, section: Section | None = None) -> list[str]:
         """How the numbers were made (every table and figure carries these)."""
@@ -303,7 +305,8 @@ class Report:
             planned = sorted({r.planned_frames for r in runs})
             seeds = sorted({r.seed for r in runs})
             one = planned[0] if len(planned) == 1 else None
-            out.append(f"{s.env}: protocol: {protocol_text(s.protocol, one)}")
+            configs = [r.config for r in runs]
+            out.append(f"{s.env}: protocol: {protocol_text(s.protocol, one, configs)}")
             out.append(
                 f"{s.env}: frames: {', '.join(f'{p:,}' for p in planned)} per run; seeds: "
                 f"{len(seeds)} ({', '.join(map(str, seeds))}); {plural(len(runs), 'run')}"
