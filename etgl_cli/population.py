@@ -30,10 +30,12 @@ from etgl_cli.algorithms.population import STACKED, stacked_population
 from etgl_cli.config import SECTIONS, RunConfig
 from etgl_cli.errors import UserError
 from etgl_cli.options import seeds_text
+from etgl_cli.runfolder.files import check_new_population_dir
 from etgl_cli.runfolder.folder import RunFolder
 from etgl_cli.signals import StopSignal, signal_name
 from etgl_cli.trial import Trial, TrialResult
 from etgl_cli.trial_stops import NonFiniteError, TrialFailed, TrialInterrupted
+from etgl_cli.wording import plural
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -299,11 +301,13 @@ def train_population(
     """``etgl train --seeds``: the members' run folders, one population run, a table of the
     members (``out``: their shared folder); the exit code."""
     dirs = member_run_dirs(config, seeds, out)
+    if out:
+        check_new_population_dir(Path(out), dirs)
     population = Population.start(config, seeds, dirs, unique=out is None, device=device)
     if not quiet:
         console.print(
-            f"[bold]etgl train[/] a population of {len(seeds)} seeds ({seeds_text(seeds)}) "
-            f"of env={config.env['name']} "
+            f"[bold]etgl train[/] a population of {plural(len(seeds), 'seed')} "
+            f"({seeds_text(seeds)}) of env={config.env['name']} "
             f"preset={config.preset} frames={config.schedule.frames:,} -> "
             f"{', '.join(str(t.run_dir) for t in population.trials)}",
             highlight=False,
@@ -316,19 +320,6 @@ def train_population(
         return _say_failed(failure, err_console)
     run_dirs = [t.run_dir for t in population.trials]
     return report_population(run_dirs, population.outcomes(), out, console, err_console)
-
-
-def population_members(folder: Path) -> list[Path]:
-    """The member folders of a population folder (``--seeds ... --out DIR``): DIR holds no run
-    itself, its ``s<seed>`` folders do. Empty for anything else."""
-    from etgl_cli.runfolder.status import inspect_run
-
-    if not folder.is_dir() or inspect_run(folder).holds_run:
-        return []
-    return sorted(
-        (d for d in folder.iterdir() if d.is_dir() and inspect_run(d).holds_run),
-        key=lambda d: (len(d.name), d.name),
-    )
 
 
 def resume_population_folder(
@@ -351,7 +342,7 @@ def resume_population_folder(
             "runs of different configs, not one population; resume each with --resume FOLDER."
         )
     console.print(
-        f"[bold]etgl train --resume[/] {folder}: a population of {len(members)} members "
+        f"[bold]etgl train --resume[/] {folder}: a population of {plural(len(members), 'member')} "
         f"({', '.join(d.name for d in members)})",
         highlight=False,
     )
@@ -413,7 +404,7 @@ def report_population(
     from etgl_cli.plots import plot_success_curve
     from etgl_cli.runfolder.files import atomic_write
 
-    table = Table(title=f"etgl train: a population of {len(run_dirs)} seeds")
+    table = Table(title=f"etgl train: a population of {plural(len(run_dirs), 'seed')}")
     for column in MEMBER_COLUMNS:
         table.add_column(column, justify="left" if column == "run folder" else "right")
     rows = []

@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import csv
 import math
-import re
 import shlex
 from collections import Counter
 from dataclasses import dataclass, field
@@ -55,6 +54,8 @@ from etgl_cli.experiments.runs import (
     parse_backend,
     warn_damaged,
 )
+from etgl_cli.options import COUNT_FORMS, count_option, read_count
+from etgl_cli.wording import plural
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -63,8 +64,6 @@ if TYPE_CHECKING:
 
 REPORT_FILES = ("report.csv", "improvement.csv", "report.md")
 # --------------------------------------------------------------------------- frames text
-
-_FRAMES = re.compile(r"^([0-9]+(?:\.[0-9]+)?)([kKmM]?)$")
 
 
 def frames_text(frames: float) -> str:
@@ -78,20 +77,17 @@ def frames_text(frames: float) -> str:
 
 
 def parse_checkpoints(text: str) -> list[int]:
-    """``1M,3M,6M`` / ``300k`` / ``250000`` -> frames, sorted; anything else is a UserError."""
+    """``1M,3M,6M`` / ``300k`` / ``250000`` (each as ``read_count`` reads a count flag) ->
+    frames, sorted; anything else is a UserError."""
     values = []
     for part in text.split(","):
-        match = _FRAMES.match(part.strip())
-        value = 0.0
-        if match:
-            size = {"": 1, "k": 1_000, "m": 1_000_000}[match.group(2).lower()]
-            value = float(match.group(1)) * size
-        if not match or value < 1 or value != int(value):
+        value = read_count(part)
+        if value is None or value < 1:
             raise UserError(
-                f"--at '{text}': '{part.strip()}' is not a frame count; write whole frames with "
-                "an optional k or M, comma-separated, e.g. --at 1M,3M,6M or --at 50k,150k."
+                f"--at '{text}': '{part.strip()}' is not a frame count; write whole frames "
+                f"({COUNT_FORMS}), comma-separated, e.g. --at 1M,3M,6M or --at 50k,150k."
             )
-        values.append(int(value))
+        values.append(value)
     return sorted(set(values))
 
 
@@ -176,9 +172,9 @@ def _fill(
         group.notes += [f"seed {run.seed}: damaged: {problem}" for problem in run.problems]
         if run.missing_evaluations:
             group.notes.append(
-                f"seed {run.seed}: {run.missing_evaluations} evaluation(s) missing from its "
-                f"metrics.csv ({len(successes)} rows for {run.frames_done:,} frames, one due "
-                f"every {run.eval_every:,})"
+                f"seed {run.seed}: {plural(run.missing_evaluations, 'evaluation')} missing "
+                f"from its metrics.csv ({len(successes)} rows for {run.frames_done:,} frames, "
+                f"one due every {run.eval_every:,})"
             )
     unfinished = [r for r in group.runs if not r.finished]
     if unfinished:
@@ -292,8 +288,10 @@ class Report:
     def title(self, section: Section) -> str:
         from etgl_cli.experiments.quick import protocol_title
 
-        planned = sorted({r.planned_frames for g in section.groups for r in g.runs})
-        return f"{section.env}: {protocol_title(section.protocol, planned)}"
+        runs = [r for g in section.groups for r in g.runs]
+        planned = sorted({r.planned_frames for r in runs})
+        configs = [r.config for r in runs]
+        return f"{section.env}: {protocol_title(section.protocol, planned, configs)}"
 
     def lines(self, section: Section | None = None) -> list[str]:
         """How the numbers were made (every table and figure carries these)."""
@@ -307,10 +305,11 @@ class Report:
             planned = sorted({r.planned_frames for r in runs})
             seeds = sorted({r.seed for r in runs})
             one = planned[0] if len(planned) == 1 else None
-            out.append(f"{s.env}: protocol: {protocol_text(s.protocol, one)}")
+            configs = [r.config for r in runs]
+            out.append(f"{s.env}: protocol: {protocol_text(s.protocol, one, configs)}")
             out.append(
                 f"{s.env}: frames: {', '.join(f'{p:,}' for p in planned)} per run; seeds: "
-                f"{len(seeds)} ({', '.join(map(str, seeds))}); {len(runs)} runs"
+                f"{len(seeds)} ({', '.join(map(str, seeds))}); {plural(len(runs), 'run')}"
             )
         reps = f"{self.reps:,} resamples" + (" (default)" if self.reps == BOOTSTRAP_REPS else "")
         out.append(
@@ -666,7 +665,7 @@ ReportOutOpt = Annotated[
 ]
 RepsOpt = Annotated[
     int | None,
-    typer.Option("--reps", min=10, help="Bootstrap resamples per interval (default 2000)."),
+    count_option("--reps", "Bootstrap resamples per interval (default 2000).", minimum=10),
 ]
 AXIS_TEXT = "env steps (frames + the tree steps real-time trees walk)"
 XOpt = Annotated[
