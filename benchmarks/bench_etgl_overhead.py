@@ -104,7 +104,7 @@ def run(preset: str, env: str, frames: int, warmup: int, seed: int, **sections: 
 
     import etgl_cli.trial as trial
     from etgl_cli.config import resolve
-    from etgl_plugins.envs.point_robot import StateRows
+    from etgl_plugins.envs.point_robot.simulate import StateRows
 
     schedule = {
         "frames": frames,
@@ -227,7 +227,7 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
-    from etgl_plugins.envs.wallmaze import WallMaze
+    from etgl_plugins.envs.wallmaze.env import WallMaze
 
     envs = args.envs.split(",")
     lines: list[tuple[str, str, str, dict[str, Any]]] = []

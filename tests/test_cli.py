@@ -47,7 +47,7 @@ def invoke(*args: str):
         (["--set", "explorer.sigmaa=0.3"], "Did you mean 'sigma'"),
         (["--set", "nosuchthing"], "malformed"),
         (["--set", "gamma=2"], "gamma"),
-        (["--frames", "-5"], "schedule.frames"),
+        (["--frames", "-5"], "--frames '-5' is not a whole number"),
         (["--set", "schedule.batch_size=0"], "schedule.batch_size"),
         (["--config", "/nonexistent/run.toml"], "does not exist"),
     ],
@@ -228,11 +228,19 @@ def test_update_scale_frames_ties_updates_to_stored_frames(tmp_path):
     [
         (["--env", "gym:NoSuchEnv-v0"], "Gymnasium has no environment 'NoSuchEnv-v0'"),
         (["--env", "wallmaze", "--seeds", "0-9"], "--seeds '0-9' is not a list of seeds"),
+        (["--env", "wallmaze", "--seeds", "9..0"], "9..0 goes down; write 0..9."),
         (["--env", "wallmaze", "--seeds", "0..2", "--seed", "1"], "give one of them"),
         (["--env", "pointpush", "--preset", "etgl-realtime"], "needs a reversible environment"),
         (["--env", "wallmaze", "--device", "cuda"], "--device cuda places a population's"),
     ],
-    ids=["unknown-gym-id", "bad-seeds", "seed-and-seeds", "realtime-on-pointpush", "device"],
+    ids=[
+        "unknown-gym-id",
+        "bad-seeds",
+        "seeds-going-down",
+        "seed-and-seeds",
+        "realtime-on-pointpush",
+        "device",
+    ],
 )
 def test_print_config_refuses_what_train_refuses(args, needle, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
@@ -260,3 +268,138 @@ def test_an_unknown_table_in_a_runs_config_on_resume_is_one_paragraph(tmp_path):
     text = " ".join(result.output.split())
     assert "config.toml' no longer validates: Unknown setting 'bogus'." in text
     assert "pydantic" not in text and "\n\n" not in result.output.strip()
+
+
+@pytest.mark.parametrize("written", ["1000000", "1_000_000", "1e6", "1M", "1000k", "0.001e9"])
+def test_every_count_flag_takes_the_same_number_forms(written):
+    result = invoke(
+        "train",
+        *("--frames", written, "--eval-every", written, "--checkpoint-every", written),
+        "--print-config",
+    )
+    assert result.exit_code == 0, result.output
+    schedule = tomllib.loads(result.output)["schedule"]
+    assert schedule["frames"] == schedule["eval_every"] == schedule["checkpoint_every"] == 10**6
+
+
+@pytest.mark.parametrize(
+    ("args", "flag"),
+    [
+        (["train", "--frames", "1e6x", "--print-config"], "--frames"),
+        (["train", "--eval-every", "1.5", "--print-config"], "--eval-every"),
+        (["compare", "--frames", "-3", "--dry-run"], "--frames"),
+        (["coverage", "--n-seeds", "three", "--dry-run"], "--n-seeds"),
+        (["ablate", "--workers", "2 cores", "--dry-run"], "--workers"),
+        (["evaluate", "runs/x", "--episodes", "1e"], "--episodes"),
+        (["report", "runs/x", "--reps", "1k5"], "--reps"),
+        (["plot", "runs/x", "--points", "lots"], "--points"),
+    ],
+)
+def test_a_bad_count_is_one_paragraph_naming_the_flag_and_the_forms(args, flag, tmp_path):
+    result = invoke(*args)
+    assert result.exit_code == 2, result.output
+    text = " ".join(result.output.split())
+    assert text.startswith(f"error: {flag} '{args[args.index(flag) + 1]}' is not a whole number")
+    assert "1_000_000, 1e6 or 1M" in text and "\n\n" not in result.output.strip()
+    assert "Usage:" not in result.output and "Traceback" not in result.output
+
+
+def test_a_count_outside_its_range_names_the_range():
+    result = invoke("evaluate", "runs/x", "--episodes", "2M")
+    assert result.exit_code == 2
+    assert "error: --episodes 2M: it takes a whole number from 1 to 1,000,000." in result.output
+    assert invoke("train", "--frames", "0", "--print-config").output.startswith(
+        "error: --frames 0: it takes a whole number >= 1"
+    )
+
+
+def test_at_and_budget_read_each_number_as_the_count_flags_do():
+    from etgl_cli.experiments.coverage_request import parse_budgets
+    from etgl_cli.experiments.report import parse_checkpoints
+
+    assert parse_checkpoints("1e6,300k,1_500_000") == [300_000, 1_000_000, 1_500_000]
+    assert parse_budgets("1e1..2e1") == [10, 15, 20]
+    assert parse_budgets("1_0,2e1") == [10, 20]
+
+
+def test_a_sweep_says_a_seed_range_must_go_up(tmp_path):
+    result = invoke("compare", "--seeds", "4..0", "--out", str(tmp_path / "sweep"))
+    assert result.exit_code == 2
+    assert "error: --seeds '4..0': a range goes up, and 4..0 goes down; write 0..4." in (
+        " ".join(result.output.split())
+    )
+    assert not (tmp_path / "sweep").exists()
+
+
+def test_plural_says_one_in_the_singular():
+    from etgl_cli.wording import plural
+
+    assert [plural(n, "seed") for n in (0, 1, 2, 1000)] == [
+        "0 seeds",
+        "1 seed",
+        "2 seeds",
+        "1,000 seeds",
+    ]
+    assert plural(1, "analysis", "analyses") == "1 analysis"
+    assert plural(3, "analysis", "analyses") == "3 analyses"
+
+
+def test_an_out_that_holds_a_population_suggests_resuming_the_population(tmp_path):
+    pop = tmp_path / "pop"
+    tiny = ["--env", "wallmaze", "--preset", "ddpg", "--frames", "300", "--eval-every", "300"]
+    tiny += ["--set", "schedule.warmup=100", "--quiet"]
+    assert invoke("train", *tiny, "--seeds", "0..1", "--out", str(pop)).exit_code == 0
+    before = sorted(p.relative_to(pop) for p in pop.rglob("*"))
+    for args in (["--seeds", "0..1"], []):  # the population again, or a single run there
+        result = invoke("train", *tiny, *args, "--out", str(pop))
+        assert result.exit_code == 2, result.output
+        text = " ".join(result.output.split())
+        assert f"Continue the population with `etgl train --resume {pop}`" in text
+        assert "/s0" not in text and "\n\n" not in result.output.strip()
+    assert sorted(p.relative_to(pop) for p in pop.rglob("*")) == before
+    resumed = invoke("train", "--resume", str(pop))  # the command it suggests works
+    assert resumed.exit_code == 0, resumed.output
+    assert "a population of 2 members (s0, s1)" in " ".join(resumed.output.split())
+
+
+@pytest.mark.parametrize(
+    ("name", "suggested"),
+    [
+        ("etgl", "Did you mean one of 'etgl-model', 'etgl-buffer', 'etgl-model-her', "),
+        ("etgl-modle", "Did you mean one of 'etgl-model', 'etgl-model-her'?"),
+        ("ddgp", "Did you mean 'ddpg'?"),
+        ("zzz", "is not a method. Methods:"),
+    ],
+)
+def test_an_unknown_method_suggests_the_closest_names(name, suggested, tmp_path):
+    result = invoke("compare", "--methods", name, "--out", str(tmp_path / "sweep"))
+    assert result.exit_code == 2
+    text = " ".join(result.output.split())
+    assert suggested in text and "\n\n" not in result.output.strip()
+    if name == "etgl":  # every method it begins is offered, the default preset first
+        assert "'etgl-sac'" in text and "'etgl-td3'" in text and "more starting so" in text
+    assert not (tmp_path / "sweep").exists()
+
+
+def test_train_into_a_pipe_prints_plain_progress_lines_and_quiet_none(tmp_path):
+    import os
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("FORCE_COLOR", "TTY_"))}
+    tiny = ["--env", "wallmaze", "--preset", "ddpg", "--frames", "600", "--eval-every", "300"]
+    tiny += ["--set", "schedule.warmup=100", "--set", "schedule.updates_per_episode=2"]
+    command = [sys.executable, "-m", "etgl_cli", "train", *tiny]
+    piped = subprocess.run(
+        [*command, "--out", str(tmp_path / "a")], capture_output=True, text=True, env=env
+    )
+    assert piped.returncode == 0, piped.stderr
+    lines = [line for line in piped.stdout.splitlines() if line.startswith("train ")]
+    assert [line.split(",")[0] for line in lines] == [
+        "train 300/600 frames (50.0%)",
+        "train 600/600 frames (100.0%)",
+    ], piped.stdout
+    assert "eval success 0.00" in lines[0] and "/s ep " not in piped.stdout  # no live line
+    quiet = subprocess.run(
+        [*command, "--out", str(tmp_path / "b"), "--quiet"], capture_output=True, text=True, env=env
+    )
+    assert quiet.returncode == 0 and "frames (" not in quiet.stdout + quiet.stderr
+    assert quiet.stdout.splitlines()[0] == str(tmp_path / "b")

@@ -511,7 +511,7 @@ def test_report_numbers_match_the_hand_computed_ones(hand_runs: Path, backend) -
     assert etgl["final_coverage_n"] == "0" and etgl["final_coverage_iqm"] == ""
     assert (etgl["success_at_1k_n"], etgl["success_at_3k_n"]) == ("3", "2")
     # Never silently averaged: every irregularity is written beside the numbers.
-    assert "1 evaluation(s) missing" in ddpg["notes"]
+    assert "1 evaluation missing" in ddpg["notes"]
     for note in ("1 of 3 runs not finished", "different lengths", "success@3k: 2 of 3 runs"):
         assert note in etgl["notes"], note
     poi = {(r["method_x"], r["method_y"]): r for r in read_rows(hand_runs / "improvement.csv")}
@@ -525,7 +525,10 @@ def test_report_numbers_match_the_hand_computed_ones(hand_runs: Path, backend) -
     md = (hand_runs / "report.md").read_text()
     assert "| ddpg | 4/4 | 3k | 0.45 [" in md
     assert "| etgl-model | 2/3 (1 interrupted) | 3k-4k (mixed) |" in md
-    for fact in ("protocol not recorded", "interquartile mean", "seed 0", "etgl report"):
+    # Lone runs: no sweep recorded a protocol, so their configs' schedule is said.
+    own = "the runs' own settings: 3,000 or 4,000 frames, evaluation every 1,000 frames (10 "
+    assert own + "episodes)" in md
+    for fact in ("interquartile mean", "seed 0", "etgl report"):
         assert fact in md
 
 
@@ -993,7 +996,7 @@ def test_a_run_is_labelled_against_the_value_set_it_is_closest_to() -> None:
 @pytest.mark.parametrize(
     ("damage", "said", "status"),
     [
-        ("junk", "2 row(s) are not evaluations", "finished"),
+        ("junk", "skipped 2 rows (not evaluations)", "finished"),
         ("cut", "its last line is cut short", "interrupted"),
         ("empty", "ends at no evaluation but the run finished at 3,000 frames", "interrupted"),
         (

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from etgl_cli.wording import plural
+
 if TYPE_CHECKING:
     from rich.console import Console
 
@@ -20,11 +22,6 @@ if TYPE_CHECKING:
 
 PROBE_FRAMES = 3_000  # --dry-run: frames of the probe that measures a method's frames/s
 PROBE_WARMUP = 1_000  # ... updates from here on, so the probe's rate includes them
-
-
-def counted(n: int, noun: str) -> str:
-    """``1 trial``, ``3 trials``: a count and its noun (the plan's and the cost's lines)."""
-    return f"{n} {noun}" + ("" if n == 1 else "s")
 
 
 @dataclass
@@ -119,7 +116,7 @@ def estimate_cost(
             left += 1
         if rates:
             fps = sum(rates) / len(rates)
-            source = f"{len(rates)} trials"
+            source = plural(len(rates), "trial")
         elif left:
             if console is not None:
                 console.print(
@@ -168,9 +165,8 @@ def print_cost(console: Console, estimate: CostEstimate, options: SweepOptions) 
             m.source,
         )
     console.print(table)
-    plural = "s" if estimate.workers != 1 else ""
     where = (
-        f"{estimate.workers} worker{plural}"
+        plural(estimate.workers, "worker")
         if options.executor == "local"
         else "Ray (wall time: CPU time / the cluster's free CPUs)"
     )
@@ -190,7 +186,7 @@ def print_cost(console: Console, estimate: CostEstimate, options: SweepOptions) 
             "cost most there, so ETGL methods cost less later in training)"
         )
     console.print(
-        f"total: {counted(estimate.trials_left, 'trial')}, {_hours(estimate.cpu_s)} of CPU time; "
+        f"total: {plural(estimate.trials_left, 'trial')}, {_hours(estimate.cpu_s)} of CPU time; "
         "about "
         f"{_hours(estimate.wall_s)} of wall time on {where}, one core each (more on a busy "
         f"machine). frames/s from {'; '.join(how) or 'nothing (no trial left)'}.",

@@ -58,7 +58,9 @@ from etgl_cli.options import (
     SeedsOpt,
     SetOpt,
     WorkersOpt,
+    count_option,
 )
+from etgl_cli.wording import plural
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -220,8 +222,9 @@ class CoveragePlan(CoverageRequest):
         if not dry_run:
             return
         console.print(
-            f"coverage plan: {len(trials)} trials ({len(self.explorers)} explorers x "
-            f"{len(self.budgets)} budgets x {self.seeds} seeds), {self.frames:,} frames each"
+            f"coverage plan: {plural(len(trials), 'trial')} "
+            f"({plural(len(self.explorers), 'explorer')} x {plural(len(self.budgets), 'budget')} "
+            f"x {plural(self.seeds, 'seed')}), {self.frames:,} frames each"
             f"{', --pure' if self.pure else ''}; sweep folder {out}",
             highlight=False,
             markup=False,
@@ -280,7 +283,7 @@ ExplorersOpt = Annotated[
     ),
 ]
 CovFramesOpt = Annotated[
-    int, typer.Option("--frames", min=1, help="Training frames per trial (Table 5.6: 1M).")
+    int, count_option("--frames", "Training frames per trial (Table 5.6: 1M).", minimum=1)
 ]
 PureOpt = Annotated[
     bool,
@@ -366,7 +369,11 @@ def write_coverage(
     env, spec = check_env(trials[0].config)
     try:
         threshold, text = threshold_text(plan, trials[0].config)
-        say_step(console, "coverage", f"reading {len(result.finished)} trials' visit counts")
+        say_step(
+            console,
+            "coverage",
+            f"reading the visit counts of {plural(len(result.finished), 'trial')}",
+        )
         results, unfinished = collect(plan, spec, configs, result.outcomes)
         if not results:
             return

@@ -26,9 +26,10 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 import typer
 
 from etgl_cli.errors import UserError
-from etgl_cli.experiments.cost import counted, estimate_cost, print_cost
+from etgl_cli.experiments.cost import estimate_cost, print_cost
 from etgl_cli.experiments.methods import METHOD_OWNED, Method
 from etgl_cli.options import seeds_args
+from etgl_cli.wording import plural
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
@@ -304,7 +305,7 @@ def plan_lines(plan: ExperimentPlan, trials: list[TrialSpec]) -> list[str]:
         f"protocol: {protocol_text(plan.protocol, plan.frames)}",
         f"frames: {plan.frames:,} per trial; seeds: {plan.seeds} (0..{plan.seeds - 1}); "
         f"warm-up {first.schedule.warmup:,}; evaluation every {first.schedule.eval_every:,} "
-        f"frames, {first.schedule.eval_episodes} episodes",
+        f"frames, {plural(first.schedule.eval_episodes, 'episode')}",
         f"command: {shlex.join(plan.command())}",
     ]
     return lines
@@ -318,8 +319,8 @@ def print_plan(console: Console, plan: ExperimentPlan, trials: list[TrialSpec], 
     if plan.study:
         title += f" --study {plan.study}"
     title += (
-        f" on {plan.env}: {counted(len(plan.methods), 'method')} x {counted(plan.seeds, 'seed')}"
-        f" = {counted(len(trials), 'trial')}"
+        f" on {plan.env}: {plural(len(plan.methods), 'method')} x {plural(plan.seeds, 'seed')}"
+        f" = {plural(len(trials), 'trial')}"
     )
     if plan.quick:
         title += " (quick protocol)"
@@ -356,9 +357,10 @@ def run_experiment(
 ) -> Path:
     """Plan, print, run (``run_sweep``), then have the plan write its outputs into the sweep
     folder (``plan.finish``: compare's report and figures, coverage's tables); exit 1 if a
-    trial failed, 130 if interrupted. ``dry_run``: plan, print the estimated cost, and return
-    without writing anything. ``out`` defaults to ``runs/<folder name>-<plan hash>``: the
-    same command always lands in the same folder, so rerunning it finishes what is missing."""
+    trial failed, 130 or 143 if interrupted (SIGINT, SIGTERM). ``dry_run``: plan, print the
+    estimated cost, and return without writing anything. ``out`` defaults to
+    ``runs/<folder name>-<plan hash>``: the same command always lands in the same folder, so
+    rerunning it finishes what is missing."""
     from rich.console import Console
 
     from etgl_cli.experiments.sweep import default_sweep_dir, run_sweep
@@ -395,8 +397,8 @@ def write_outputs(out: Path, console: Console, kind: str = "report") -> None:
     say_step(
         console,
         kind,
-        f"the report: IQM and 95% CIs over {len(runs)} runs ({BOOTSTRAP_REPS:,} bootstrap "
-        "resamples per statistic)",
+        f"the report: IQM and 95% CIs over {plural(len(runs), 'run')} "
+        f"({BOOTSTRAP_REPS:,} bootstrap resamples per statistic)",
     )
     report = build_report(runs, command_dirs=[out])
     written = write_report(report, out)

@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from etgl_cli.errors import UserError, did_you_mean
+from etgl_cli.wording import plural
 
 if TYPE_CHECKING:
     from etgl_cli.experiments.runs import RunRecord
@@ -136,9 +137,9 @@ def _fill(
         group.notes += [f"seed {run.seed}: damaged: {problem}" for problem in run.problems]
         if run.missing_evaluations:
             group.notes.append(
-                f"seed {run.seed}: {run.missing_evaluations} evaluation(s) missing from its "
-                f"metrics.csv ({len(successes)} rows for {run.frames_done:,} frames, one due "
-                f"every {run.eval_every:,})"
+                f"seed {run.seed}: {plural(run.missing_evaluations, 'evaluation')} missing "
+                f"from its metrics.csv ({len(successes)} rows for {run.frames_done:,} frames, "
+                f"one due every {run.eval_every:,})"
             )
     unfinished = [r for r in group.runs if not r.finished]
     if unfinished:
@@ -252,8 +253,10 @@ class Report:
     def title(self, section: Section) -> str:
         from etgl_cli.experiments.quick import protocol_title
 
-        planned = sorted({r.planned_frames for g in section.groups for r in g.runs})
-        return f"{section.env}: {protocol_title(section.protocol, planned)}"
+        runs = [r for g in section.groups for r in g.runs]
+        planned = sorted({r.planned_frames for r in runs})
+        configs = [r.config for r in runs]
+        return f"{section.env}: {protocol_title(section.protocol, planned, configs)}"
 
     def lines(self, section: Section | None = None) -> list[str]:
         """How the numbers were made (every table and figure carries these)."""
@@ -267,10 +270,11 @@ class Report:
             planned = sorted({r.planned_frames for r in runs})
             seeds = sorted({r.seed for r in runs})
             one = planned[0] if len(planned) == 1 else None
-            out.append(f"{s.env}: protocol: {protocol_text(s.protocol, one)}")
+            configs = [r.config for r in runs]
+            out.append(f"{s.env}: protocol: {protocol_text(s.protocol, one, configs)}")
             out.append(
                 f"{s.env}: frames: {', '.join(f'{p:,}' for p in planned)} per run; seeds: "
-                f"{len(seeds)} ({', '.join(map(str, seeds))}); {len(runs)} runs"
+                f"{len(seeds)} ({', '.join(map(str, seeds))}); {plural(len(runs), 'run')}"
             )
         reps = f"{self.reps:,} resamples" + (" (default)" if self.reps == BOOTSTRAP_REPS else "")
         out.append(
