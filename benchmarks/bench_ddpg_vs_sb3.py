@@ -22,7 +22,7 @@ import torch
 
 def run_etgl(frames: int, warmup: int, updates: int, seed: int) -> float:
     from etgl_cli.config import resolve
-    from etgl_cli.trial import run_trial
+    from etgl_cli.trial_open import run_trial
 
     config = resolve(
         set_data={

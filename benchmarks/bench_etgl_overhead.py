@@ -103,7 +103,10 @@ def run(preset: str, env: str, frames: int, warmup: int, seed: int, **sections: 
     import mujoco
 
     import etgl_cli.trial as trial
+    import etgl_cli.trial_checks as trial_checks
     from etgl_cli.config import resolve
+    from etgl_cli.evaluation import evaluate
+    from etgl_cli.trial_open import run_trial
     from etgl_plugins.envs.point_robot.simulate import StateRows
 
     schedule = {
@@ -118,7 +121,7 @@ def run(preset: str, env: str, frames: int, warmup: int, seed: int, **sections: 
         flag_data={"env": {"name": env}, "preset": preset},
     )
     clock = Clock()
-    build, evaluate = trial.build_components, trial.evaluate
+    build = trial_checks.build_components
 
     def timed_build(cfg: Any) -> Any:
         comps = build(cfg)
@@ -132,15 +135,15 @@ def run(preset: str, env: str, frames: int, warmup: int, seed: int, **sections: 
 
     out = Path(tempfile.mkdtemp()) / "run"
     saved = (mujoco.mj_step, StateRows.step)
-    trial.build_components = timed_build
+    trial_checks.build_components = timed_build
     trial.evaluate = clock.wrap(evaluate, "eval")
     mujoco.mj_step = clock.wrap_native(saved[0])
     StateRows.step = clock.wrap_native(saved[1])  # type: ignore[method-assign]
     cpu = time.process_time()
     try:
-        result = trial.run_trial(config, out)
+        result = run_trial(config, out)
     finally:
-        trial.build_components, trial.evaluate = build, evaluate
+        trial_checks.build_components, trial.evaluate = build, evaluate
         mujoco.mj_step, StateRows.step = saved  # type: ignore[method-assign]
         shutil.rmtree(out.parent)
     return Timing(result, time.process_time() - cpu, clock.parts)

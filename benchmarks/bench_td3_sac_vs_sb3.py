@@ -39,7 +39,7 @@ SAC_EVERY = 12
 
 def run_etgl(case: str, frames: int, warmup: int, updates: int, seed: int) -> float:
     from etgl_cli.config import resolve
-    from etgl_cli.trial import run_trial
+    from etgl_cli.trial_open import run_trial
 
     # td3: the td3 preset; sac: SAC on the ddpg preset's schedule (C updates per episode);
     # sac-every-12: the sac preset (Table 5.1: schedule.update_every = 12).

@@ -23,9 +23,9 @@ import numpy as np
 import torch
 
 from etgl_cli.build import build_components
+from etgl_cli.component_state import restore_checkpoint
 from etgl_cli.runfolder.checkpoints import load_checkpoint
 from etgl_cli.runfolder.run_config import load_run_config
-from etgl_cli.trial import restore_checkpoint
 from etgl_plugins.buffers.gdrb import gdrb_split
 
 

@@ -68,9 +68,10 @@ def final_with_target_actor(run_dir: Path, episodes: int) -> float:
     if cached.exists():
         return float(cached.read_text())
     from etgl_cli.build import build_components
+    from etgl_cli.component_state import restore_checkpoint
+    from etgl_cli.evaluation import evaluate
     from etgl_cli.runfolder.checkpoints import load_checkpoint
     from etgl_cli.runfolder.run_config import load_run_config
-    from etgl_cli.trial import evaluate, restore_checkpoint
 
     comps = build_components(load_run_config(run_dir))
     restore_checkpoint(comps, load_checkpoint(run_dir).state)

@@ -263,7 +263,7 @@ def _sets_argument(sets: Any) -> list[str] | None:
 
 def train(config: RunConfig, run_dir: str | Path) -> Any:
     """Train one agent into ``run_dir`` (a new folder); returns its ``TrialResult``."""
-    from etgl_cli.trial import run_trial
+    from etgl_cli.trial_open import run_trial
 
     if not isinstance(config, RunConfig):
         raise ArgumentError(

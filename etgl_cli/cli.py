@@ -212,7 +212,7 @@ def _check_as_train_would(
 ) -> None:
     """``--print-config`` refuses what ``train`` would (an env that cannot be built, a
     strategy the env cannot serve, bad --seeds...), writing nothing."""
-    from etgl_cli.trial import check_config
+    from etgl_cli.trial_checks import check_config
 
     if seeds is not None:
         from etgl_cli.options import parse_seeds
@@ -385,10 +385,11 @@ def _print_summary(result: Any, run_dir: Path, quiet: bool) -> None:
 def _resume_trial(
     run_dir: Path, frames: int | None, quiet: bool, progress: Any, track: list[str] | None
 ) -> Any:
-    """The trial ``--resume`` continues (``trial.open_trial``, as a sweep's and the Python
+    """The trial ``--resume`` continues (``trial_open.open_trial``, as a sweep's and the Python
     API's), or None when there is nothing to do (said why); ``track``: its trackers from now
     on (None: its own)."""
-    from etgl_cli.trial import TrialResult, open_trial
+    from etgl_cli.trial_open import open_trial
+    from etgl_cli.trial_state import TrialResult
 
     shown = None if quiet else progress(None, console=console)  # its total: the opened run's
     opened = open_trial(None, run_dir, [] if shown is None else [shown], frames, track)

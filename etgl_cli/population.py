@@ -32,8 +32,11 @@ from etgl_cli.errors import UserError
 from etgl_cli.options import seeds_text
 from etgl_cli.runfolder.folder import RunFolder
 from etgl_cli.signals import StopSignal, signal_name
-from etgl_cli.trial import Trial, TrialResult
+from etgl_cli.trial import Trial
+from etgl_cli.trial_open import open_trial
+from etgl_cli.trial_state import TrialResult
 from etgl_cli.trial_stops import NonFiniteError, TrialFailed, TrialInterrupted
+from etgl_cli.update_phase import check_losses, due_batches
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -176,7 +179,9 @@ class Population:
     def _update_phase(self, active: list[Trial], lengths: dict[int, int]) -> list[Trial]:
         """Each member's due mini-batches, one stacked update per round; members whose
         losses went non-finite leave (failed), the rest are returned."""
-        due = {id(t): t.due_batches(lengths[id(t)]) for t in active}
+        due = {
+            id(t): due_batches(t.comps, t.state, t.config.schedule, lengths[id(t)]) for t in active
+        }
         rounds = max((len(b) for b in due.values()), default=0)
         if not rounds:
             return active
@@ -199,7 +204,7 @@ class Population:
         for trial in active:
             try:
                 if due[id(trial)]:
-                    trial._check_losses()
+                    check_losses(trial.state, trial.folder.kept)
                 going.append(trial)
             except NonFiniteError as err:  # this member alone stops, as its single run would
                 trial.folder.status.try_update("failed", error=str(err))
@@ -246,8 +251,6 @@ def run_or_resume_population(
     or the error (a string) it failed with, for every member that ended, and the signal's
     ``TrialInterrupted`` if one stopped the population (every running member checkpointed;
     those are missing from the outcomes)."""
-    from etgl_cli.trial import open_trial
-
     check_device(device)
     outcomes: dict[Path, Any] = {}
     trials: list[Trial] = []

@@ -14,8 +14,9 @@ from etgl_cli.algorithms.ddpg import DDPG, DDPGConfig
 from etgl_cli.algorithms.sac import SAC, SACConfig
 from etgl_cli.algorithms.td3 import TD3, TD3Config
 from etgl_cli.build import build_components
+from etgl_cli.component_state import restore_checkpoint
 from etgl_cli.config import parse_set, resolve
-from etgl_cli.trial import restore_checkpoint, run_trial
+from etgl_cli.trial_open import run_trial
 
 SETTINGS = [
     "schedule.frames=500",

@@ -17,7 +17,7 @@ import pytest
 
 from etgl_cli import registry
 from etgl_cli.config import parse_set, resolve
-from etgl_cli.trial import run_trial
+from etgl_cli.trial_open import run_trial
 
 TINY = [
     "schedule.frames=200",

@@ -24,7 +24,8 @@ from etgl_cli.errors import UserError
 from etgl_cli.runfolder import run_config
 from etgl_cli.runfolder.files import create_run_dir
 from etgl_cli.runfolder.status import read_status
-from etgl_cli.trial import Trial, run_or_resume
+from etgl_cli.trial import Trial
+from etgl_cli.trial_open import run_or_resume
 from etgl_cli.trial_stops import TrialFailed
 
 runner = CliRunner()

@@ -18,11 +18,11 @@ from conftest import offscreen_gl_missing
 from etgl_cli import video
 from etgl_cli.build import build_components
 from etgl_cli.cli import app
+from etgl_cli.component_state import restore_checkpoint
 from etgl_cli.errors import UserError
 from etgl_cli.experiments.evaluate import wilson_interval
 from etgl_cli.runfolder.checkpoints import load_checkpoint
 from etgl_cli.runfolder.lock import RunLock
-from etgl_cli.trial import restore_checkpoint
 
 runner = CliRunner()
 TINY = [

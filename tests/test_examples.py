@@ -20,7 +20,7 @@ from typer.testing import CliRunner
 
 from etgl_cli.cli import app
 from etgl_cli.config import build_config
-from etgl_cli.trial import run_trial
+from etgl_cli.trial_open import run_trial
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"

@@ -18,7 +18,7 @@ from etgl_cli.experiments.sweep import plan_differences
 from etgl_cli.experiments.sweep_trials import TrialSpec
 from etgl_cli.runfolder.run_config import check_unchanged, with_frames
 from etgl_cli.runfolder.status import read_status
-from etgl_cli.trial import run_or_resume, run_trial
+from etgl_cli.trial_open import run_or_resume, run_trial
 
 TINY = [
     "schedule.frames=600",

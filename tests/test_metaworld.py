@@ -93,7 +93,7 @@ def test_episodes_can_run_past_success_as_the_authors_baselines_did():
 
     from metaworld.policies import ENV_POLICY_MAP
 
-    from etgl_cli.trial import evaluate
+    from etgl_cli.evaluation import evaluate
 
     env = make("window-open-v3", end_at_success=False)
     policy = ENV_POLICY_MAP["window-open-v3"]()

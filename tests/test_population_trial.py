@@ -237,9 +237,9 @@ def test_a_member_whose_folder_cannot_be_written_stops_alone_and_the_cli_exits_1
 def test_a_member_that_fails_to_start_leaves_no_half_made_folder(
     tmp_path: Path, monkeypatch
 ) -> None:
-    import etgl_cli.trial as trial_module
+    import etgl_cli.trial_checks as trial_checks
 
-    real_build = trial_module.build_components
+    real_build = trial_checks.build_components
     calls = {"n": 0}
 
     def second_fails(config):
@@ -248,14 +248,14 @@ def test_a_member_that_fails_to_start_leaves_no_half_made_folder(
             raise RuntimeError("a build that fails on the second member")
         return real_build(config)
 
-    monkeypatch.setattr(trial_module, "build_components", second_fails)
+    monkeypatch.setattr(trial_checks, "build_components", second_fails)
     config = resolve(set_data=parse_set(SETS), flag_data={"preset": "ddpg"})
     dirs = [tmp_path / f"s{seed}" for seed in (0, 1, 2)]
     with pytest.raises(RuntimeError, match="second member"):
         Population.start(config, [0, 1, 2], dirs)
     left = [p.name for p in tmp_path.rglob("*") if p.is_file()]
     assert set(left) <= {".lock"}, left  # no config.toml, run.json: no half-made run
-    monkeypatch.setattr(trial_module, "build_components", real_build)
+    monkeypatch.setattr(trial_checks, "build_components", real_build)
     again = Population.start(config, [0, 1, 2], dirs)  # the folders are free again
     assert [t.run_dir for t in again.trials] == dirs
     for trial in again.trials:

@@ -136,11 +136,12 @@ def test_decay_on_every_step_also_decays_epsilon_on_actor_warm_up_and_evaluation
 ):
     """The authors' get_action decays epsilon on every call: warm-up and evaluation steps too."""
     import etgl_cli.trial as trial_module
+    from etgl_cli import evaluation
     from etgl_plugins.explorers.options import OptionExplorer
 
     told: list[int] = []
     evaluated: list[int] = []
-    real_other_steps, real_evaluate = OptionExplorer.other_steps, trial_module.evaluate
+    real_other_steps, real_evaluate = OptionExplorer.other_steps, evaluation.evaluate
 
     def other_steps(self, steps):
         told.append(steps)

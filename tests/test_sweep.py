@@ -21,7 +21,7 @@ import typer
 from rich.console import Console
 from typer.testing import CliRunner
 
-from etgl_cli import trial
+from etgl_cli import trial_open
 from etgl_cli.config import RunConfig, parse_set, resolve
 from etgl_cli.errors import UserError
 from etgl_cli.experiments import executors
@@ -91,7 +91,7 @@ def finished(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     out = tmp_path_factory.mktemp("sweep") / "finished"
     trials = [tiny_trial(seed) for seed in range(3)]
     seen: dict[str, Any] = {}
-    real = trial.run_or_resume
+    real = trial_open.run_or_resume
 
     def spying(config: RunConfig, run_dir: Path, *args: Any, **kwargs: Any) -> Any:
         if not seen:
@@ -100,7 +100,7 @@ def finished(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         return real(config, run_dir, *args, **kwargs)
 
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(trial, "run_or_resume", spying)
+        patch.setattr(trial_open, "run_or_resume", spying)
         result = run_sweep(
             "test", trials, out, SweepOptions(workers=1), quiet(), command=["etgl", "test"]
         )
@@ -147,7 +147,7 @@ def test_a_rerun_of_a_finished_sweep_does_no_work(
     def no_work(*args: Any, **kwargs: Any) -> Any:
         raise AssertionError("a finished trial was run again")
 
-    monkeypatch.setattr(trial, "run_or_resume", no_work)
+    monkeypatch.setattr(trial_open, "run_or_resume", no_work)
     monkeypatch.setattr(executors, "process_context", no_work)  # no trial process either
     console = quiet()
     result = run_sweep("test", finished["trials"], out, SweepOptions(workers=2), console)
@@ -215,14 +215,14 @@ def test_bad_options_and_folders_are_refused_before_anything_is_written(
 def test_a_trial_that_raises_does_not_stop_the_sweep(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    real = trial.run_or_resume
+    real = trial_open.run_or_resume
 
     def breaks_first(config: RunConfig, run_dir: Path, *args: Any, **kwargs: Any) -> Any:
         if run_dir.name == "ddpg_s0":
             raise RuntimeError("boom in the trial")
         return real(config, run_dir, *args, **kwargs)
 
-    monkeypatch.setattr(trial, "run_or_resume", breaks_first)
+    monkeypatch.setattr(trial_open, "run_or_resume", breaks_first)
     out = tmp_path / "sweep"
     console = quiet()
     result = run_sweep(
@@ -236,7 +236,7 @@ def test_a_trial_that_raises_does_not_stop_the_sweep(
     assert report_outcome(result, console) == 1
     footer = " ".join(output(console).split())
     assert "failed trials (1 of 2)" in footer
-    # What rerunning does (trial.open_trial), agreeing with an unresumable trial's error.
+    # What rerunning does (trial_open.open_trial), agreeing with an unresumable trial's error.
     assert "reruns the failed trials" not in footer
     assert "resumes each failed one from its last good checkpoint" in footer
     assert "a trial whose error says to remove its folder starts over once" in footer

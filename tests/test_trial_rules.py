@@ -108,8 +108,11 @@ def test_buffers_other_than_per_give_the_numbers_of_drawing_a_phase_at_once(
     # whose phase is materialised up front, losses and all, bit for bit.
     config = _config(buffer=buffer)
     Trial.start(config, tmp_path / "lazy").run()
-    due = Trial.due_batches
-    monkeypatch.setattr(Trial, "due_batches", lambda self, n: list(due(self, n)))
+    import etgl_cli.trial as trial_module
+    from etgl_cli import update_phase
+
+    due = update_phase.due_batches
+    monkeypatch.setattr(trial_module, "due_batches", lambda *args: list(due(*args)))
     Trial.start(config, tmp_path / "at-once").run()
     for name in ("metrics.csv", "episodes.csv"):
         assert _rows(tmp_path / "lazy" / name) == _rows(tmp_path / "at-once" / name)

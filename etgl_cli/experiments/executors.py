@@ -50,7 +50,7 @@ PRELOAD = [
     "gymnasium",
     "etgl_cli.config",
     "etgl_cli.build",
-    "etgl_cli.trial",
+    "etgl_cli.trial_open",
     "etgl_cli.experiments.executors",
 ]
 POLL_S = 1.0
@@ -111,9 +111,9 @@ def run_unit(unit: Unit) -> dict[str, dict[str, Any]]:
 def run_population_job(members: list[Job], device: str = "cpu") -> dict[str, dict[str, Any]]:
     """The members as one population; each member's outcome as ``run_trial_job`` gives it (a
     signal: the members still running are ``interrupted``, each checkpointed)."""
-    from etgl_cli import trial
     from etgl_cli.config import RunConfig
     from etgl_cli.population import run_or_resume_population
+    from etgl_cli.trial_state import TrialResult
     from etgl_cli.trial_stops import TrialFailed
 
     try:
@@ -130,7 +130,7 @@ def run_population_job(members: list[Job], device: str = "cpu") -> dict[str, dic
     done: dict[str, dict[str, Any]] = {}
     for job in members:
         outcome = outcomes.get(Path(job.run_dir))
-        if isinstance(outcome, trial.TrialResult):
+        if isinstance(outcome, TrialResult):
             done[job.id] = {"status": "finished", "summary": outcome.as_dict()}
         elif isinstance(outcome, str):
             done[job.id] = {"status": "failed", "error": outcome}
@@ -147,12 +147,12 @@ def run_trial_job(config: dict[str, Any], run_dir: str) -> dict[str, Any]:
     Returns ``{"status": "finished", "summary": {...}}``, or ``"failed"`` / ``"interrupted"``
     with ``"error"``; it never raises for a trial's own failure.
     """
-    from etgl_cli import trial
+    from etgl_cli import trial_open
     from etgl_cli.config import RunConfig
     from etgl_cli.trial_stops import TrialFailed, TrialInterrupted
 
     try:
-        result = trial.run_or_resume(RunConfig.model_validate(config), Path(run_dir))
+        result = trial_open.run_or_resume(RunConfig.model_validate(config), Path(run_dir))
         return {"status": "finished", "summary": result.as_dict()}
     except TrialInterrupted as err:
         return {"status": "interrupted", "error": str(err)}

@@ -235,7 +235,7 @@ RERUN_FAILED = (
     "causes (a non-finite loss) comes back; a trial whose error says to remove its folder "
     "starts over once that folder is removed."
 )
-"""What rerunning a sweep does to its failed trials (``trial.open_trial``), for its footer."""
+"""What rerunning a sweep does to its failed trials (``trial_open.open_trial``), for its footer."""
 
 
 def print_failures(result: SweepResult, console: Console) -> None:
