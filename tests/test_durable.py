@@ -210,7 +210,7 @@ def test_a_live_run_has_one_writer_and_a_stale_lock_is_taken_over(tmp_path):
 def test_a_folder_in_use_is_refused_with_one_message_whichever_path_opens_it(tmp_path):
     """train --resume, the Python API (run_or_resume, Trial.from_checkpoint), a sweep's trial
     and a population's member all say the same paragraph of a folder another process writes."""
-    from etgl_cli.experiments.executors import run_trial_job
+    from etgl_cli.experiments.jobs import run_trial_job
     from etgl_cli.population import run_or_resume_population
     from etgl_cli.runfolder.lock import RunLock
 

@@ -1245,7 +1245,7 @@ def test_a_sweeps_device_is_refused_where_it_cannot_apply(tmp_path: Path, monkey
     """--device places each population's stacked update: refused beside --population 1, with
     Ray, for an unknown name, and (here, without a GPU) for cuda; a dry run too, nothing
     written. Where it applies, each population job carries it to its members' update."""
-    from etgl_cli.experiments.executors import Job, PopulationJob
+    from etgl_cli.experiments.jobs import Job, PopulationJob
     from etgl_cli.experiments.sweep import pack_populations
 
     out = tmp_path / "sweep"
@@ -1263,7 +1263,7 @@ def test_a_sweeps_device_is_refused_where_it_cannot_apply(tmp_path: Path, monkey
         assert result.exit_code == 2, (extra, result.output)
         assert words in one_paragraph(result.output.split("error: ")[-1]), (extra, result.output)
         assert not out.exists()
-    from etgl_cli.experiments.executors import run_unit
+    from etgl_cli.experiments.jobs import run_unit
 
     config = cfg.resolve(flag_data={"preset": "ddpg", "env": {"name": "wallmaze"}})
     jobs = [

@@ -24,7 +24,8 @@ from typer.testing import CliRunner
 from etgl_cli import trial_open
 from etgl_cli.config import RunConfig, parse_set, resolve
 from etgl_cli.errors import UserError
-from etgl_cli.experiments import executors
+from etgl_cli.experiments import local_pool
+from etgl_cli.experiments.jobs import Job
 from etgl_cli.experiments.sweep import SweepOptions, load_sweep, run_sweep, sweep_options, trial_id
 from etgl_cli.experiments.sweep_progress import report_outcome
 from etgl_cli.experiments.sweep_trials import TrialSpec
@@ -148,7 +149,7 @@ def test_a_rerun_of_a_finished_sweep_does_no_work(
         raise AssertionError("a finished trial was run again")
 
     monkeypatch.setattr(trial_open, "run_or_resume", no_work)
-    monkeypatch.setattr(executors, "process_context", no_work)  # no trial process either
+    monkeypatch.setattr(local_pool, "process_context", no_work)  # no trial process either
     console = quiet()
     result = run_sweep("test", finished["trials"], out, SweepOptions(workers=2), console)
     assert [(o.status, o.reused) for o in result.outcomes] == [("finished", True)] * 3
@@ -446,10 +447,10 @@ def test_ctrl_c_checkpoints_the_running_trials_and_exits_130(tmp_path: Path) -> 
 def test_a_trial_process_stops_with_a_checkpoint_when_its_sweep_dies(tmp_path: Path) -> None:
     spec = tiny_trial(0, "schedule.frames=400000")
     run_dir = tmp_path / "trials" / spec.id
-    ctx = executors.process_context()
+    ctx = local_pool.process_context()
     sweep_alive, sweep_end = ctx.Pipe(duplex=False)
-    job = executors.start_trial_process(
-        ctx, executors.Job(spec.id, spec.config.model_dump(mode="json"), str(run_dir)), sweep_alive
+    job = local_pool.start_trial_process(
+        ctx, Job(spec.id, spec.config.model_dump(mode="json"), str(run_dir)), sweep_alive
     )
     try:
         _wait_for_checkpoint(run_dir)

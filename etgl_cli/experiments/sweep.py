@@ -47,7 +47,8 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from etgl_cli import numerics
 from etgl_cli.errors import UserError
-from etgl_cli.experiments.executors import Job, NothingToRun, PopulationJob, Unit, make_executor
+from etgl_cli.experiments.executors import NothingToRun, make_executor
+from etgl_cli.experiments.jobs import Job, PopulationJob, Unit
 from etgl_cli.experiments.sweep_progress import SweepProgress
 from etgl_cli.experiments.sweep_trials import (
     SweepPlan,

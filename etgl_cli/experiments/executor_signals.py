@@ -1,0 +1,59 @@
+"""What every executor of a sweep shares about signals: the handlers it installs for the length
+of a sweep (main thread only), the counter of SIGINT/SIGTERM that a sweep whose trials run
+elsewhere keeps, and how often its loop wakes to look (``POLL_S``).
+
+The sweep's handler only counts the signals and passes them on, one per trial per signal: the
+first makes each running trial checkpoint at its next episode boundary, a second stops them at
+once (keeping their last checkpoints), a third (local) is SIGKILL; no new trial starts."""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Callable, Iterator
+from typing import Any
+
+POLL_S = 1.0  # how often an executor's loop looks at its trials and the signals it counted
+
+
+def raise_keyboard_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def signal_handlers(
+    handler: Callable[[int, Any], None], signals: tuple[signal.Signals, ...]
+) -> Iterator[None]:
+    """Install ``handler`` for ``signals`` (main thread only; elsewhere leave them)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {sig: signal.signal(sig, handler) for sig in signals}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+class StopRequests:
+    """SIGINT/SIGTERM handler of a sweep whose trials run elsewhere: counts the signals and
+    calls ``on_signal`` (which only sends signals on), never raises, so the sweep's own
+    bookkeeping is never cut in half."""
+
+    def __init__(self, on_signal: Callable[[], None] | None = None) -> None:
+        self.count = 0
+        self.announced = 0
+        self.on_signal = on_signal
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        self.count += 1
+        if self.on_signal is not None:
+            self.on_signal()
+
+    def first_news(self) -> bool:
+        """True once, after the first signal (for the one 'stopping' line)."""
+        fresh = self.count > 0 and self.announced == 0
+        self.announced = self.count
+        return fresh
