@@ -16,7 +16,6 @@ from typing import Annotated, Any, TypeVar
 
 import typer
 from rich.console import Console
-from rich.table import Table
 
 from etgl_cli import registry
 from etgl_cli.errors import UserError
@@ -260,6 +259,7 @@ def _refuse_seed_beside_seeds(text: str, seed: int | None) -> None:
 
 
 def _run_and_report(trial: Any, quiet: bool) -> None:
+    from etgl_cli.run_summary import print_summary
     from etgl_cli.trial_stops import TrialFailed, TrialInterrupted
 
     try:
@@ -270,7 +270,7 @@ def _run_and_report(trial: Any, quiet: bool) -> None:
     except TrialFailed as failure:
         err_console.print(f"error: {failure}", markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(1) from None
-    _print_summary(result, trial.run_dir, quiet)
+    print_summary(result, trial.run_dir, quiet, console)
 
 
 def _refuse_single_device(device: str | None) -> None:
@@ -347,39 +347,6 @@ def _start_trial(run_config: Any, out: Path | None, quiet: bool, progress: Any) 
             highlight=False,
         )
     return trial
-
-
-def _print_summary(result: Any, run_dir: Path, quiet: bool) -> None:
-    """The result (summary.json holds the same numbers) and the success curve, drawn now."""
-    from etgl_cli.plots import plot_success_curve
-
-    curve = plot_success_curve(run_dir)  # never raises; None when it could not draw
-    if quiet:
-        typer.echo(str(run_dir))
-        typer.echo(
-            f"frames={result.frames} episodes={result.episodes} "
-            f"final_success={result.final_success:.3f} best_success={result.best_success:.3f} "
-            f"final_return={result.final_return:.3f} fps={result.fps:.0f}"
-        )
-        return
-    table = Table(title="etgl train: summary", show_header=True)
-    table.add_column("metric")
-    table.add_column("value", justify="right")
-    for key, value in (
-        ("frames", f"{result.frames:,}"),
-        ("episodes", f"{result.episodes:,}"),
-        ("final eval success", f"{result.final_success:.3f}"),
-        ("best eval success", f"{result.best_success:.3f}"),
-        ("final eval return", f"{result.final_return:.3f}"),
-        ("updates", f"{result.updates:,}"),
-        ("tree steps (extra env steps)", f"{result.tree_steps:,}"),
-        ("frames/s", f"{result.fps:,.0f}"),
-        ("wall time (s)", f"{result.wall_s:,.1f}"),
-        ("run folder", str(run_dir)),
-        ("success curve", str(curve) if curve else "-"),
-    ):
-        table.add_row(key, value)
-    console.print(table)
 
 
 def _resume_trial(
