@@ -159,6 +159,60 @@ def test_no_function_is_longer_than_sixty_lines_outside_plotting_layout() -> Non
     assert long_functions([CORE, top / "plugins", top / "examples"]) == []
 
 
+MAX_MODULE_LINES = 500
+# Modules other branches are cutting below MAX_MODULE_LINES at the same time as this test is
+# added: skipped until those branches are merged, when the coordinator empties this set (each
+# must then fit, or say in its docstring why it is long).
+BEING_CUT = {
+    "etgl_cli/experiments/report.py",
+    "etgl_cli/experiments/plot.py",
+    "etgl_cli/experiments/plan.py",
+    "etgl_cli/experiments/coverage_report.py",
+    "etgl_cli/experiments/coverage.py",
+}
+
+
+def long_modules(
+    roots: list[Path], limit: int = MAX_MODULE_LINES, skip: frozenset[str] = frozenset()
+) -> list[str]:
+    """``path (N lines)`` of every module longer than ``limit`` lines whose docstring gives no
+    reason (a line ``Long because <the reason>``), ``skip`` aside."""
+    import re
+
+    reason = re.compile(r"^\s*Long because \S", re.MULTILINE)
+    found = []
+    for root in roots:
+        for path in sorted(root.rglob("*.py")):
+            relative = path.relative_to(root.parent).as_posix()
+            text = path.read_text()
+            lines = len(text.splitlines())
+            if lines <= limit or relative in skip:
+                continue
+            if not reason.search(ast.get_docstring(ast.parse(text)) or ""):
+                found.append(f"{relative} ({lines} lines)")
+    return found
+
+
+def test_the_module_length_check_finds_a_long_module_without_a_reason(tmp_path: Path) -> None:
+    (tmp_path / "pkg").mkdir()
+    body = "".join(f"x{i} = {i}\n" for i in range(5))
+    (tmp_path / "pkg" / "short.py").write_text(body)
+    (tmp_path / "pkg" / "long.py").write_text('"""A module."""\n' + body)
+    (tmp_path / "pkg" / "bare.py").write_text('"""A module.\n\nLong because\n"""\n' + body)
+    (tmp_path / "pkg" / "told.py").write_text(
+        '"""A module.\n\nLong because its table is one list.\n"""\n' + body
+    )
+    assert long_modules([tmp_path / "pkg"], 5) == ["pkg/bare.py (9 lines)", "pkg/long.py (6 lines)"]
+    assert long_modules([tmp_path / "pkg"], 5, frozenset({"pkg/long.py", "pkg/bare.py"})) == []
+    assert long_modules([tmp_path / "pkg"], 9) == []
+
+
+def test_no_module_is_longer_than_five_hundred_lines_without_a_reason() -> None:
+    """One module per concept: a module past 500 lines holds two, or says why it does not."""
+    top = CORE.parent
+    assert long_modules([CORE, top / "plugins"], skip=frozenset(BEING_CUT)) == []
+
+
 def test_env_families_are_declared_by_their_plugins_and_routed_by_name() -> None:
     import pytest
 
