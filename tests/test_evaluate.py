@@ -391,7 +391,7 @@ def test_evaluate_bounds_its_counts(trained: Path, tmp_path: Path) -> None:
     for flag, value in (("--episodes", "1000000000000"), ("--video-episodes", "1000")):
         result = runner.invoke(app, ["evaluate", str(trained), flag, value, "--out", str(tmp_path)])
         assert result.exit_code == 2, result.output
-        assert f"{flag}': Input should be less than or equal to" in result.output
+        assert f"{flag} {value}: it takes a whole number from 1 to" in result.output
     assert not list(tmp_path.iterdir())
 
 
@@ -686,3 +686,27 @@ def test_the_video_caption_finishes_its_sentence() -> None:
     assert video._caption(0, 2, tracks) == "episode 1, step 2 did not reach the goal"
     assert video._caption(1, 1, tracks) == "episode 2, step 1 reached the goal"
     assert video._caption(0, 1, tracks) == "episode 1, step 1"
+
+
+def test_one_episode_of_one_run_is_said_in_the_singular(trained: Path, tmp_path: Path) -> None:
+    args = ["evaluate", str(trained), "--episodes", "1", "--out", str(tmp_path / "ev")]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    said = _words(result.output)
+    assert "evaluating 1 run x 1 episode, seed 0" in said
+    assert "etgl evaluate: 1 episode per run, seed 0" in said
+    assert "1 episodes" not in said and "1 runs" not in said
+
+
+def test_a_run_without_a_checkpoint_is_refused_before_anything_is_printed(
+    trained: Path, tmp_path: Path
+) -> None:
+    run_dir = tmp_path / "run"
+    shutil.copytree(trained, run_dir)
+    for path in run_dir.glob("checkpoint*.pt"):
+        path.unlink()
+    result = runner.invoke(app, ["evaluate", str(run_dir), "--episodes", "3"])
+    assert result.exit_code == 2, result.output
+    assert result.output.startswith("error: The run in"), result.output
+    assert "has no checkpoint to evaluate" in _words(result.output)
+    assert "evaluating" not in result.output and not (run_dir / "evaluations").exists()

@@ -17,10 +17,6 @@ from typing import Any
 POLL_S = 1.0  # how often an executor's loop looks at its trials and the signals it counted
 
 
-def raise_keyboard_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
-
-
 @contextlib.contextmanager
 def signal_handlers(
     handler: Callable[[int, Any], None], signals: tuple[signal.Signals, ...]
@@ -44,11 +40,13 @@ class StopRequests:
 
     def __init__(self, on_signal: Callable[[], None] | None = None) -> None:
         self.count = 0
+        self.first: int | None = None  # the first signal's number (the sweep's exit code)
         self.announced = 0
         self.on_signal = on_signal
 
     def __call__(self, signum: int, frame: Any) -> None:
         self.count += 1
+        self.first = self.first or signum
         if self.on_signal is not None:
             self.on_signal()
 

@@ -24,9 +24,9 @@ from __future__ import annotations
 import os
 import signal
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
-from etgl_cli.experiments.executor_signals import raise_keyboard_interrupt, signal_handlers
+from etgl_cli.experiments.executor_signals import signal_handlers
 from etgl_cli.experiments.jobs import Reporter, Unit, run_unit, stopped_early
 from etgl_cli.experiments.local_pool import LocalPoolExecutor
 from etgl_cli.experiments.ray_executor import RayExecutor
@@ -37,9 +37,9 @@ class TrialExecutor(Protocol):
         """Where the trials run, for the sweep's first line."""
         ...
 
-    def run(self, jobs: list[Unit], progress: Reporter) -> bool:
-        """Run ``jobs`` (trials or populations), reporting each trial to ``progress``; True
-        when stopped by a signal."""
+    def run(self, jobs: list[Unit], progress: Reporter) -> int | None:
+        """Run ``jobs`` (trials or populations), reporting each trial to ``progress``; the
+        signal that stopped them (its number: the sweep exits 128 + it), None when none did."""
         ...
 
     def close(self) -> None:
@@ -62,8 +62,8 @@ class NothingToRun:
     def describe(self) -> str:
         return "no executor (nothing to run)"
 
-    def run(self, jobs: list[Unit], progress: Reporter) -> bool:
-        return False
+    def run(self, jobs: list[Unit], progress: Reporter) -> int | None:
+        return None
 
     def close(self) -> None:
         pass
@@ -76,8 +76,14 @@ class InProcessExecutor:
     def describe(self) -> str:
         return "this process (1 worker)"
 
-    def run(self, jobs: list[Unit], progress: Reporter) -> bool:
-        with signal_handlers(raise_keyboard_interrupt, (signal.SIGTERM,)):
+    def run(self, jobs: list[Unit], progress: Reporter) -> int | None:
+        received: list[int] = []  # a SIGTERM between trials (a trial catches its own)
+
+        def stop(signum: int, frame: Any) -> None:
+            received.append(signum)
+            raise KeyboardInterrupt
+
+        with signal_handlers(stop, (signal.SIGTERM,)):
             for unit in jobs:
                 try:
                     for job in unit.trials:
@@ -88,8 +94,9 @@ class InProcessExecutor:
                 for job in unit.trials:
                     progress.finished(job.id, outcomes[job.id])
                 if any(o["status"] in ("interrupted", "pending") for o in outcomes.values()):
-                    return True  # stopped by a signal
-        return False
+                    caught = [o["signal"] for o in outcomes.values() if o.get("signal")]
+                    return (caught or received or [signal.SIGINT])[0]  # Ctrl-C: SIGINT
+        return None
 
     def close(self) -> None:
         pass

@@ -90,6 +90,8 @@ def run_population_job(members: list[Job], device: str = "cpu") -> dict[str, dic
         else:
             error = f"interrupted with its population: {stopped}" if stopped else "interrupted"
             done[job.id] = {"status": "interrupted", "error": error}
+            if stopped:
+                done[job.id]["signal"] = stopped.signum
     return done
 
 
@@ -108,7 +110,7 @@ def run_trial_job(config: dict[str, Any], run_dir: str) -> dict[str, Any]:
         result = trial_open.run_or_resume(RunConfig.model_validate(config), Path(run_dir))
         return {"status": "finished", "summary": result.as_dict()}
     except TrialInterrupted as err:
-        return {"status": "interrupted", "error": str(err)}
+        return {"status": "interrupted", "error": str(err), "signal": err.signum}
     except KeyboardInterrupt:  # a signal before the trial's own handlers were installed
         return stopped_early(run_dir)
     except (UserError, TrialFailed) as err:

@@ -90,7 +90,7 @@ class LocalPoolExecutor:
     def describe(self) -> str:
         return f"{self.workers} local worker processes"
 
-    def run(self, jobs: list[Unit], progress: Reporter) -> bool:
+    def run(self, jobs: list[Unit], progress: Reporter) -> int | None:
         ctx = process_context()
         alive_read, alive_write = ctx.Pipe(duplex=False)
         queue = list(jobs)
@@ -125,7 +125,7 @@ class LocalPoolExecutor:
                     trial.process.kill()
             alive_write.close()
             alive_read.close()
-        return stops.count > 0
+        return stops.first
 
     @staticmethod
     def _collect(trial: _TrialProcess) -> bool:

@@ -122,7 +122,7 @@ class RayExecutor:
         where = f"the Ray cluster at {self.address}" if self.address else "a local Ray instance"
         return f"{where} ({self.limit} at once)"
 
-    def run(self, jobs: list[Unit], progress: Reporter) -> bool:
+    def run(self, jobs: list[Unit], progress: Reporter) -> int | None:
         ray = self.ray
         remote = ray.remote(num_cpus=1, max_retries=0)(run_unit)
         queue = list(jobs)
@@ -154,7 +154,7 @@ class RayExecutor:
                         "episode boundary; Ctrl-C again stops them at once.",
                         highlight=False,
                     )
-        return stops.count > 0
+        return stops.first
 
     def _result(self, ref: Any, unit: Unit) -> dict[str, dict[str, Any]]:
         from ray.exceptions import RayError, TaskCancelledError

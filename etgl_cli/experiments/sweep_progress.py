@@ -22,6 +22,7 @@ from etgl_cli.experiments.sweep_trials import (
     outcome_from_folder,
     trial_dir,
 )
+from etgl_cli.wording import duration_text, plural
 
 if TYPE_CHECKING:
     from rich.console import Console, RenderableType
@@ -98,14 +99,14 @@ class SweepProgress:
             if isinstance(summary.get(key), int | float):
                 parts.append(f"{label} {summary[key]:.3f}")
         if isinstance(summary.get("wall_s"), int | float):
-            parts.append(_duration(summary["wall_s"]))
+            parts.append(duration_text(summary["wall_s"]))
         return f"{head}: {', '.join(parts)}"
 
     def announce(self, todo: int, where: str) -> None:
         kept = f", {self.reused} finished before" if self.reused else ""
         self.console.print(
-            f"sweep {self.kind}: {len(self.outcomes)} trials ({todo} to run{kept}) on {where} "
-            f"-> {self.out}",
+            f"sweep {self.kind}: {plural(len(self.outcomes), 'trial')} ({todo} to run{kept}) "
+            f"on {where} -> {self.out}",
             markup=False,
             highlight=False,
             soft_wrap=True,
@@ -117,7 +118,7 @@ class SweepProgress:
             counts[outcome.status] = counts.get(outcome.status, 0) + 1
         text = ", ".join(f"{n} {s}" for s, n in counts.items() if n)
         self.console.print(
-            f"sweep {self.kind}: {text} in {_duration(result.wall_s)}", highlight=False
+            f"sweep {self.kind}: {text} in {duration_text(result.wall_s)}", highlight=False
         )
 
     # the live view
@@ -186,8 +187,8 @@ class SweepProgress:
             (f"sweep {self.kind}", "bold"),
             f": {counts['finished']} done, {counts['running']} running, {counts['failed']} "
             f"failed, {counts['pending']} left  "
-            f"elapsed {_duration(time.perf_counter() - self.clock)}  "
-            f"ETA {_duration(eta) if eta is not None else '-'}",
+            f"elapsed {duration_text(time.perf_counter() - self.clock)}  "
+            f"ETA {duration_text(eta) if eta is not None else '-'}",
         )
         table = Table(box=None, pad_edge=False, show_edge=False)
         for column in ("trial", "frames", "of", "eval success"):
@@ -215,15 +216,6 @@ def _status_of(run_dir: Path) -> dict[str, Any]:
     from etgl_cli.runfolder.status import read_status
 
     return read_status(run_dir) or {}
-
-
-def _duration(seconds: float) -> str:
-    total = max(0, round(seconds))
-    hours, rest = divmod(total, 3600)
-    minutes, secs = divmod(rest, 60)
-    if hours:
-        return f"{hours}h{minutes:02d}m"
-    return f"{minutes}m{secs:02d}s" if minutes else f"{secs}s"
 
 
 # --------------------------------------------------------------------------- reporting
@@ -268,14 +260,14 @@ def resume_hint(result: SweepResult) -> str:
     stopped = sum(o.status in ("interrupted", "running") for o in result.outcomes)
     waiting = sum(o.status == "pending" for o in result.outcomes)
     return (
-        f"Interrupted: {stopped} trial(s) stopped (checkpointed), {waiting} not started; "
+        f"Interrupted: {plural(stopped, 'trial')} stopped (checkpointed), {waiting} not started; "
         f"rerun the same command to resume: {shlex.join(command)}"
     )
 
 
 def report_outcome(result: SweepResult, console: Console) -> int:
     """Print what went wrong (the resume line, the failure table); return the exit code:
-    130 interrupted, 1 a trial failed, 0 all finished."""
+    128 + the signal interrupted (130, 143), 1 a trial failed, 0 all finished."""
     if result.interrupted:
         console.print(resume_hint(result), markup=False, highlight=False, soft_wrap=True)
     elif result.failed:
