@@ -240,7 +240,7 @@ class SeedStats:
 
 
 def seed_stats(exp: Experiment) -> SeedStats:
-    from etgl_cli.experiments.evaluate import wilson_interval
+    from etgl_cli.experiments.agent_evaluation import wilson_interval
 
     threshold = float(exp.meta.get("threshold", 0.8))
     runs = exp.finished

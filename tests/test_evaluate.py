@@ -20,7 +20,7 @@ from etgl_cli.build import build_components
 from etgl_cli.cli import app
 from etgl_cli.component_state import restore_checkpoint
 from etgl_cli.errors import UserError
-from etgl_cli.experiments.evaluate import wilson_interval
+from etgl_cli.experiments.agent_evaluation import wilson_interval
 from etgl_cli.runfolder.checkpoints import load_checkpoint
 from etgl_cli.runfolder.lock import RunLock
 
@@ -401,9 +401,9 @@ def test_an_interrupted_evaluate_keeps_the_episodes_that_finished(
     import os
     import signal
 
-    from etgl_cli.experiments import evaluate
+    from etgl_cli.experiments import agent_evaluation
 
-    episodes, calls = evaluate.greedy_episodes, [0]
+    episodes, calls = agent_evaluation.greedy_episodes, [0]
 
     def ctrl_c_after_the_fifth(*args, **kwargs):  # Ctrl-C as the 5th episode ends
         calls[0] += 1
@@ -412,7 +412,7 @@ def test_an_interrupted_evaluate_keeps_the_episodes_that_finished(
             os.kill(os.getpid(), signal.SIGINT)
         return done
 
-    monkeypatch.setattr(evaluate, "greedy_episodes", ctrl_c_after_the_fifth)
+    monkeypatch.setattr(agent_evaluation, "greedy_episodes", ctrl_c_after_the_fifth)
     result = runner.invoke(
         app, ["evaluate", str(trained), "--episodes", "100000", "--out", str(tmp_path / "cut")]
     )
@@ -427,7 +427,7 @@ def test_an_interrupted_evaluate_keeps_the_episodes_that_finished(
         100_000,
         "SIGINT",
     )
-    monkeypatch.setattr(evaluate, "greedy_episodes", episodes)
+    monkeypatch.setattr(agent_evaluation, "greedy_episodes", episodes)
     whole = runner.invoke(
         app, ["evaluate", str(trained), "--episodes", "5", "--out", str(tmp_path / "whole")]
     )
