@@ -240,7 +240,7 @@ class SeedStats:
 
 
 def seed_stats(exp: Experiment) -> SeedStats:
-    from etgl_cli.experiments.evaluate import wilson_interval
+    from etgl_cli.experiments.agent_evaluation import wilson_interval
 
     threshold = float(exp.meta.get("threshold", 0.8))
     runs = exp.finished
@@ -492,6 +492,7 @@ def coverage_plan(sweep: Any) -> Any:
 
 def coverage_data(exp: Experiment) -> CoverageData:
     from etgl_cli.experiments import coverage as cov
+    from etgl_cli.experiments import coverage_figures as figures
     from etgl_cli.experiments import coverage_report as report
     from etgl_cli.experiments.sweep import load_sweep
 
@@ -506,7 +507,7 @@ def coverage_data(exp: Experiment) -> CoverageData:
         results, unfinished = report.collect(plan, spec, configs, outcomes)
         trial_wall = sum(float((o.summary or {}).get("wall_s", 0.0)) for o in outcomes)
         context = report.ReportContext(plan, spec, threshold, text, None, trial_wall)
-        budget = report.heatmap_budget(plan, cov._preset_budget(plan, sweep.trials))
+        budget = figures.heatmap_budget(plan, cov._preset_budget(plan, sweep.trials))
         exp.cache["coverage"] = CoverageData(
             plan, context, report.summarise(results), results, unfinished, budget
         )
@@ -529,22 +530,22 @@ def view_coverage_table(page: Page, exp: Experiment, md: Path) -> str:
 
 def view_coverage_figure(page: Page, exp: Experiment, md: Path, which: str) -> str:
     from etgl_cli.build import make_env
-    from etgl_cli.experiments import coverage_report as report
+    from etgl_cli.experiments import coverage_figures as figures
 
     data = coverage_data(exp)
     if not data.results:
         return NO_RUNS
     path = IMAGES / f"{exp.name}-{which}.png"
     if which == "budgets":
-        page.figure_file(path, lambda to: report.plot_budgets(to, data.context, data.cells))
+        page.figure_file(path, lambda to: figures.plot_budgets(to, data.context, data.cells))
     elif which == "curves":
-        page.figure_file(path, lambda to: report.plot_curves(to, data.context, data.results))
+        page.figure_file(path, lambda to: figures.plot_curves(to, data.context, data.results))
     else:
         env = make_env(exp.runs[0].config)
         try:
             page.figure_file(
                 path,
-                lambda to: report.plot_visits(
+                lambda to: figures.plot_visits(
                     to, data.context, env, data.results, data.heatmap_budget
                 ),
             )

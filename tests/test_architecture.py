@@ -126,7 +126,7 @@ MAX_FUNCTION_LINES = 60
 # Figure layout: one axis setting after another, which reads best in one place.
 PLOTTING_LAYOUT = {
     "etgl_cli/experiments/plot.py": {"terminal_figure", "curves_figure"},
-    "etgl_cli/experiments/coverage_report.py": {"plot_visits"},
+    "etgl_cli/experiments/coverage_figures.py": {"plot_visits"},
 }
 
 
@@ -157,6 +157,50 @@ def test_the_length_check_finds_a_long_function(tmp_path: Path) -> None:
 def test_no_function_is_longer_than_sixty_lines_outside_plotting_layout() -> None:
     top = CORE.parent
     assert long_functions([CORE, top / "plugins", top / "examples"]) == []
+
+
+MAX_MODULE_LINES = 500
+
+
+def long_modules(
+    roots: list[Path], limit: int = MAX_MODULE_LINES, skip: frozenset[str] = frozenset()
+) -> list[str]:
+    """``path (N lines)`` of every module longer than ``limit`` lines whose docstring gives no
+    reason (a line ``Long because <the reason>``), ``skip`` aside."""
+    import re
+
+    reason = re.compile(r"^\s*Long because \S", re.MULTILINE)
+    found = []
+    for root in roots:
+        for path in sorted(root.rglob("*.py")):
+            relative = path.relative_to(root.parent).as_posix()
+            text = path.read_text()
+            lines = len(text.splitlines())
+            if lines <= limit or relative in skip:
+                continue
+            if not reason.search(ast.get_docstring(ast.parse(text)) or ""):
+                found.append(f"{relative} ({lines} lines)")
+    return found
+
+
+def test_the_module_length_check_finds_a_long_module_without_a_reason(tmp_path: Path) -> None:
+    (tmp_path / "pkg").mkdir()
+    body = "".join(f"x{i} = {i}\n" for i in range(5))
+    (tmp_path / "pkg" / "short.py").write_text(body)
+    (tmp_path / "pkg" / "long.py").write_text('"""A module."""\n' + body)
+    (tmp_path / "pkg" / "bare.py").write_text('"""A module.\n\nLong because\n"""\n' + body)
+    (tmp_path / "pkg" / "told.py").write_text(
+        '"""A module.\n\nLong because its table is one list.\n"""\n' + body
+    )
+    assert long_modules([tmp_path / "pkg"], 5) == ["pkg/bare.py (9 lines)", "pkg/long.py (6 lines)"]
+    assert long_modules([tmp_path / "pkg"], 5, frozenset({"pkg/long.py", "pkg/bare.py"})) == []
+    assert long_modules([tmp_path / "pkg"], 9) == []
+
+
+def test_no_module_is_longer_than_five_hundred_lines_without_a_reason() -> None:
+    """One module per concept: a module past 500 lines holds two, or says why it does not."""
+    top = CORE.parent
+    assert long_modules([CORE, top / "plugins"]) == []
 
 
 def test_env_families_are_declared_by_their_plugins_and_routed_by_name() -> None:

@@ -19,6 +19,7 @@ from etgl_cli.coverage import (
 )
 from etgl_cli.errors import UserError
 from etgl_cli.experiments import coverage as exp
+from etgl_cli.experiments import coverage_figures
 from etgl_cli.experiments import coverage_report as cov_report
 from etgl_cli.experiments import coverage_request as request_
 from etgl_cli.experiments.catalogue import installed
@@ -658,7 +659,7 @@ def test_reports_hold_the_table_and_say_how_they_were_made(tmp_path: Path) -> No
     results = fake_results(plan, spec)
     cells = cov_report.summarise(results)
     ctx = cov_report.ReportContext(plan, spec, 20.0, "K = 20 (test)")
-    cov_report.write_reports(tmp_path, ctx, env, results, cells, [], 20)
+    coverage_figures.write_reports(tmp_path, ctx, env, results, cells, [], 20)
     with open(tmp_path / "coverage.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
     assert tuple(rows[0]) == cov_report.CSV_COLUMNS

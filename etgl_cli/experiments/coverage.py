@@ -355,13 +355,13 @@ def write_coverage(
     plan: CoveragePlan, out: Path, console: Console, trials: list[TrialSpec], result: SweepResult
 ) -> None:
     """Read the finished trials' coverage, then write and print the tables and figures."""
+    from etgl_cli.experiments.coverage_figures import write_reports
     from etgl_cli.experiments.coverage_report import (
         ReportContext,
         collect,
         print_table,
         summarise,
         threshold_text,
-        write_reports,
     )
     from etgl_cli.experiments.sweep_progress import say_step
 

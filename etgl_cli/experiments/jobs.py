@@ -1,18 +1,15 @@
-"""What a sweep's executor runs: a trial (``Job``) or a population of trials of one config
-(``PopulationJob``, ``--population K``) as plain data, and ``run_unit``, which runs one wherever
-it is called (this process, a local trial process, a Ray task: ``executors.py``).
-
-``run_unit`` calls ``run_trial_job`` (the trial's ``run_or_resume``) or, for a population,
-``run_population_job``; plain data in and out, so nothing unpicklable crosses a process or a
-node, and a trial's own failure is an outcome, never an exception.
-"""
+"""What a sweep's executors run: a job (one trial, or a population of trials run as one,
+``--population K``) as plain data, and ``run_unit``, the one call every executor makes for a job
+wherever it runs (this process, a local trial process, a Ray task). Plain data in and out, so
+nothing unpicklable crosses a process or a node; a trial's own failure is an outcome, never an
+exception."""
 
 from __future__ import annotations
 
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from etgl_cli.errors import UserError
 
@@ -49,6 +46,16 @@ class PopulationJob:
 Unit = Job | PopulationJob
 
 
+class Reporter(Protocol):
+    """What an executor tells the sweep (``sweep_progress.SweepProgress``)."""
+
+    console: Any
+
+    def started(self, ident: str) -> None: ...
+
+    def finished(self, ident: str, job: dict[str, Any]) -> None: ...
+
+
 def run_unit(unit: Unit) -> dict[str, dict[str, Any]]:
     """``run_trial_job`` of a trial, or of every member of a population: trial id -> outcome."""
     if isinstance(unit, Job):
@@ -59,9 +66,9 @@ def run_unit(unit: Unit) -> dict[str, dict[str, Any]]:
 def run_population_job(members: list[Job], device: str = "cpu") -> dict[str, dict[str, Any]]:
     """The members as one population; each member's outcome as ``run_trial_job`` gives it (a
     signal: the members still running are ``interrupted``, each checkpointed)."""
-    from etgl_cli import trial
     from etgl_cli.config import RunConfig
     from etgl_cli.population import run_or_resume_population
+    from etgl_cli.trial_state import TrialResult
     from etgl_cli.trial_stops import TrialFailed
 
     try:
@@ -72,13 +79,11 @@ def run_population_job(members: list[Job], device: str = "cpu") -> dict[str, dic
     except (UserError, TrialFailed) as err:
         return {j.id: {"status": "failed", "error": str(err)} for j in members}
     except Exception as err:
-        lines = traceback.format_exception(type(err), err, err.__traceback__)
-        error = f"{type(err).__name__}: {err}\n\n{''.join(lines)}"
-        return {j.id: {"status": "failed", "error": error} for j in members}
+        return {j.id: {"status": "failed", "error": _with_traceback(err)} for j in members}
     done: dict[str, dict[str, Any]] = {}
     for job in members:
         outcome = outcomes.get(Path(job.run_dir))
-        if isinstance(outcome, trial.TrialResult):
+        if isinstance(outcome, TrialResult):
             done[job.id] = {"status": "finished", "summary": outcome.as_dict()}
         elif isinstance(outcome, str):
             done[job.id] = {"status": "failed", "error": outcome}
@@ -97,12 +102,12 @@ def run_trial_job(config: dict[str, Any], run_dir: str) -> dict[str, Any]:
     Returns ``{"status": "finished", "summary": {...}}``, or ``"failed"`` / ``"interrupted"``
     with ``"error"``; it never raises for a trial's own failure.
     """
-    from etgl_cli import trial
+    from etgl_cli import trial_open
     from etgl_cli.config import RunConfig
     from etgl_cli.trial_stops import TrialFailed, TrialInterrupted
 
     try:
-        result = trial.run_or_resume(RunConfig.model_validate(config), Path(run_dir))
+        result = trial_open.run_or_resume(RunConfig.model_validate(config), Path(run_dir))
         return {"status": "finished", "summary": result.as_dict()}
     except TrialInterrupted as err:
         return {"status": "interrupted", "error": str(err), "signal": err.signum}
@@ -111,8 +116,13 @@ def run_trial_job(config: dict[str, Any], run_dir: str) -> dict[str, Any]:
     except (UserError, TrialFailed) as err:
         return {"status": "failed", "error": str(err)}
     except Exception as err:
-        lines = traceback.format_exception(type(err), err, err.__traceback__)
-        return {"status": "failed", "error": f"{type(err).__name__}: {err}\n\n{''.join(lines)}"}
+        return {"status": "failed", "error": _with_traceback(err)}
+
+
+def _with_traceback(err: Exception) -> str:
+    """An unexpected error's outcome text: its line, then its traceback (for errors/ID.txt)."""
+    lines = traceback.format_exception(type(err), err, err.__traceback__)
+    return f"{type(err).__name__}: {err}\n\n{''.join(lines)}"
 
 
 def stopped_early(run_dir: str) -> dict[str, Any]:
