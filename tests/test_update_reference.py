@@ -331,6 +331,8 @@ CASES = [
     (TD3, TD3Config, {"preact_l2": 1e-2, "policy_delay": 3}),
     (SAC, SACConfig, {}),
     (SAC, SACConfig, {"autotune": False, "init_alpha": 0.2}),
+    # a log-std range the actor's outputs leave: the clamp's own gradient (zero outside)
+    (SAC, SACConfig, {"log_std_min": -0.03, "log_std_max": 0.03}),
 ]
 
 
@@ -407,3 +409,26 @@ def test_the_saved_adam_settings_are_torchs_own() -> None:
     group = dict(probe.state_dict()["param_groups"][0])
     del group["params"]
     assert adam_hyperparameters(3e-4) == group
+
+
+@pytest.mark.parametrize(
+    ("kind", "config_cls"), [(DDPG, DDPGConfig), (TD3, TD3Config), (SAC, SACConfig)]
+)
+def test_an_update_leaves_numbers_and_networks_that_autograd_can_use(kind, config_cls) -> None:
+    """The update runs under torch.inference_mode: what it returns is still numbers the trainer
+    adds up and turns into PER priorities, and the networks it moved still differentiate with
+    autograd afterwards (the modules' own forward), a single run's and a population's."""
+    rng = np.random.default_rng(2)
+    algo = kind(config_cls(hidden=[16]), member_ctx(1))
+    for _ in range(2):
+        stats = algo.update(random_targets(rng, 8, None, per=True))
+        total = 0.0 + stats["critic_loss"] + stats["actor_loss"]
+        assert math.isfinite(float(total))
+        assert np.abs(stats["td_error"].numpy()).shape == (8,)
+    population = stacked_population([kind(config_cls(hidden=[16]), member_ctx(s)) for s in (1, 2)])
+    population.update([random_targets(rng, 8, None, per=False) for _ in range(2)])
+    population.write_back()
+    for actor in (algo.actor, population.members[1].actor):
+        x = torch.from_numpy(random_targets(rng, 8, None, per=False).inputs)
+        grads = torch.autograd.grad(actor.mean_action(x).square().sum(), list(actor.parameters()))
+        assert all(torch.isfinite(g).all() for g in grads) and any(g.any() for g in grads)

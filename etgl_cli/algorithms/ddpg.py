@@ -13,11 +13,12 @@ special-cases n, "longest", success or truncation.
 
 Speed (design.md section 6): acting uses a numpy copy of the actor refreshed after each update
 phase (a per-step torch forward costs ~5x more); the update runs on the networks' flat stacks
-(``stacked.py``: a hand-written backward, no autograd graph, one fused Adam call per network,
-one foreach lerp for the targets, no critic gradients during the actor step, no ``.item()``
-syncs). The networks and the frame live in ``common.py``, the target and losses with their
-gradients in ``losses.py``; ``ddpg_update`` is the whole update, a single run's (M = 1) and a
-population's (``population.py``) alike.
+(``stacked.py``: a hand-written backward, no autograd graph and no autograd dispatch
+(``torch.inference_mode``), one fused Adam call per network, one foreach lerp for the targets,
+no critic gradients during the actor step, no ``.item()`` syncs). The networks and the frame
+live in ``common.py``, the target and losses with their gradients in ``losses.py``;
+``ddpg_update`` is the whole update, a single run's (M = 1) and a population's
+(``population.py``) alike.
 """
 
 from __future__ import annotations
@@ -68,6 +69,7 @@ class DDPG(DeterministicActorCritic):
         nets = self.stacks
         return ddpg_target(Batch.of(targets), nets.actor_target, nets.critic_target, nets.box)[0]
 
+    @torch.inference_mode()  # no autograd bookkeeping per call (stacked.py)
     def update(self, targets: Targets) -> dict[str, Any]:
         critic_loss, actor_loss, td = ddpg_update(self.stacks, self.config, Batch.of(targets))
         self.updates += 1

@@ -79,12 +79,11 @@ class Batch:
 
 def critic_input(x: torch.Tensor, a: torch.Tensor, rows: int) -> torch.Tensor:
     """[x, a] side by side for a critic stack of ``rows`` networks per member: [M * rows, B, d]."""
+    both = torch.cat([x, a], dim=-1)
     if rows == 1:
-        return torch.cat([x, a], dim=-1)
-    members, batch = x.shape[:2]
-    pair = (members, rows, batch, -1)
-    both = torch.cat([x[:, None].expand(pair), a[:, None].expand(pair)], dim=-1)
-    return both.view(members * rows, batch, -1)
+        return both
+    members, batch, width = both.shape
+    return both[:, None].expand(members, rows, batch, width).reshape(-1, batch, width)
 
 
 def td_target(batch: Batch, next_value: torch.Tensor) -> torch.Tensor:
@@ -146,14 +145,14 @@ def deterministic_actor_grad(
     z, actor_inputs = actor.forward_keep(x)
     t = torch.tanh(z)
     value, q_inputs = q.forward_keep(torch.cat([x, torch.addcmul(offset, t, scale)], dim=-1))
-    size = x.shape[1]
-    objective = -value.mean(dim=(1, 2))
-    grad_value = torch.full_like(value, -1.0 / size)
-    grad_action = q.input_grad(q_inputs, grad_value, slice(x.shape[-1], None))
-    grad_z = TANH_BACKWARD(grad_action * scale, t)
+    _, size, width = z.shape
+    objective = value.mean(dim=(1, 2)).neg_()
+    # d sum_j Q_j / d a_j, scaled by -1 / B (the mean's, negated) with the box's h at the end
+    grad_action = q.input_grad(q_inputs, x.shape[-1])
+    grad_z = TANH_BACKWARD(grad_action, t).mul_(scale * (-1.0 / size))
     if preact_l2:
-        objective = objective + preact_l2 * z.square().mean(dim=(1, 2))
-        grad_z = grad_z.add_(z, alpha=2.0 * preact_l2 / z[0].numel())
+        objective = objective.add_(z.square().mean(dim=(1, 2)), alpha=preact_l2)
+        grad_z = grad_z.add_(z, alpha=2.0 * preact_l2 / (size * width))
     actor.backward(actor_inputs, grad_z)
     return objective
 
@@ -213,12 +212,13 @@ class GaussianHead:
 @dataclass(frozen=True)
 class GaussianSample:
     """a = tanh(u) * h + o, u = m + exp(l) xi, and log pi(a | s), with what the gradient
-    needs (the tanh t = tanh(u), the std exp(l), the unclamped log-std)."""
+    needs (the tanh t = tanh(u), the std exp(l), the log-std l and the unclamped one)."""
 
     action: torch.Tensor
     log_prob: torch.Tensor  # [M, B]
     t: torch.Tensor
     std: torch.Tensor
+    log_std: torch.Tensor
     raw_log_std: torch.Tensor
 
 
@@ -229,13 +229,16 @@ def squashed_gaussian(out: torch.Tensor, xi: torch.Tensor, head: GaussianHead) -
     log_std = raw_log_std.clamp(*head.log_std_range)
     std = log_std.exp()
     u = torch.addcmul(mean, std, xi)
-    log_prob = (-0.5 * xi.square() - log_std - LOG_SQRT_2PI).sum(-1)
-    # log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u)), finite for any u.
-    log_prob = log_prob - (2.0 * (LOG_2 - u - F.softplus(-2.0 * u))).sum(-1)
+    # log N(u) = -(l + xi^2 / 2) - log sqrt(2 pi), and log(1 - tanh(u)^2) =
+    # 2 (log 2 - u - softplus(-2u)), finite for any u: the constants summed once, outside
+    half_squash = u + F.softplus(u * -2.0)
+    terms = torch.add(torch.addcmul(log_std, xi, xi, value=0.5), half_squash, alpha=-2.0)
+    constant = -head.act_dim * (LOG_SQRT_2PI + 2.0 * LOG_2) - head.log_scale_sum
+    log_prob = torch.sub(constant, terms.sum(-1))
     t = torch.tanh(u)
     scale, offset = head.box
     action = torch.addcmul(offset, t, scale)
-    return GaussianSample(action, log_prob - head.log_scale_sum, t, std, raw_log_std)
+    return GaussianSample(action, log_prob, t, std, log_std, raw_log_std)
 
 
 def sac_target(
@@ -254,11 +257,11 @@ def sac_target(
     return td_target(batch, torch.addcmul(min_q, alpha, sample.log_prob, value=-1.0))
 
 
-def _min_q_grad(q: torch.Tensor, scale: float) -> torch.Tensor:
-    """d/dq [M, 2, B] of scale * sum_j min_i q_i,j, shared evenly between tied minima (as
-    autograd's amin)."""
-    minimal = q == q.amin(dim=1, keepdim=True)
-    return minimal * (scale / minimal.sum(dim=1, keepdim=True))
+def _min_q_grad(q: torch.Tensor, min_q: torch.Tensor, scale: float) -> torch.Tensor:
+    """d/dq [M, 2, B] of scale * sum_j min_i q_i,j (``min_q`` [M, 1, B]), shared evenly
+    between tied minima (as autograd's amin)."""
+    minimal = q == min_q
+    return torch.div(minimal, minimal.sum(dim=1, keepdim=True)).mul_(scale)
 
 
 def sac_actor_grad(
@@ -277,25 +280,25 @@ def sac_actor_grad(
     members, size = s.log_prob.shape
     q, q_inputs = critic.forward_keep(critic_input(x, s.action, critic.rows))
     q_pair = q.view(members, critic.rows, size)
-    actor_loss = torch.addcmul(-q_pair.amin(dim=1), alpha, s.log_prob).mean(dim=-1)
-    grad_q = _min_q_grad(q_pair, -1.0 / size).view(q.shape)
-    grad_action = critic.input_grad(q_inputs, grad_q, slice(x.shape[-1], None))
+    min_q = q_pair.amin(dim=1, keepdim=True)
+    min_q_rows = min_q.view(members, size)
+    actor_loss = torch.addcmul(min_q_rows, alpha, s.log_prob, value=-1.0).mean(dim=-1).neg_()
+    grad_q = _min_q_grad(q_pair, min_q, -1.0 / size).view(q.shape)
+    grad_action = critic.input_grad(q_inputs, x.shape[-1], grad_q)
     grad_action = grad_action.view(members, critic.rows, size, -1).sum(dim=1)
     # log pi's derivatives: 2 tanh(u) in u (the squashing), -1 in the log-std (the normal)
     weight = (alpha / size)[..., None]  # [M, 1, 1]: d L_pi / d log pi_j
     grad_u = TANH_BACKWARD(grad_action * head.box[0], s.t).addcmul_(weight, s.t, value=2.0)
     grad_log_std = (grad_u * s.std * xi).sub_(weight)
-    low, high = head.log_std_range
-    inside = (s.raw_log_std >= low) & (s.raw_log_std <= high)  # the clamp's own gradient
-    actor.backward(actor_inputs, torch.cat([grad_u, grad_log_std * inside], dim=-1))
+    inside = s.log_std == s.raw_log_std  # the clamp's own gradient: low <= raw <= high
+    actor.backward(actor_inputs, torch.cat([grad_u, grad_log_std.mul_(inside)], dim=-1))
     return actor_loss, s.log_prob
 
 
 def alpha_loss_grad(
-    log_alpha: torch.Tensor, log_prob: torch.Tensor, target_entropy: float
+    log_alpha: torch.Tensor, mean_log_prob: torch.Tensor, target_entropy: float
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """L_alpha = -mean(log_alpha (log pi + target entropy)) [M], and its gradient in
-    log_alpha [M]."""
-    shifted = log_prob + target_entropy
-    grad = -shifted.mean(dim=-1)
+    """L_alpha = -mean(log_alpha (log pi + target entropy)) [M] from the mean of log pi [M],
+    and its gradient in log_alpha [M]."""
+    grad = torch.add(mean_log_prob, target_entropy).neg_()
     return grad * log_alpha, grad

@@ -83,6 +83,7 @@ class _StackedActorCritic:
             ]
         ).to(self.device)
 
+    @torch.inference_mode()  # no autograd bookkeeping per call (stacked.py)
     def update(self, targets: Sequence[Targets | None]) -> Stats:
         """One update of every member with targets (None: the member does not update)."""
         if len(targets) != len(self.members):

@@ -227,6 +227,7 @@ class SAC(ActorCritic):
             0
         ]
 
+    @torch.inference_mode()  # no autograd bookkeeping per call (stacked.py)
     def update(self, targets: Targets) -> dict[str, Any]:
         alpha_adam = self.alpha_adam if self.config.autotune else None
         stats = sac_update(
@@ -280,7 +281,8 @@ def sac_update(
     x = batch.inputs
     actor_loss, log_prob = sac_actor_grad(nets.actor, nets.critic, x, draw(x.shape[1]), alpha, head)
     nets.actor_adam.step(members)
-    alpha_loss, alpha_grad = alpha_loss_grad(log_alpha, log_prob, target_entropy)
+    mean_log_prob = log_prob.mean(dim=-1)
+    alpha_loss, alpha_grad = alpha_loss_grad(log_alpha, mean_log_prob, target_entropy)
     if alpha_adam is not None:
         alpha_adam.grad.copy_(alpha_grad)
         alpha_adam.step(members)
@@ -290,6 +292,6 @@ def sac_update(
         "actor_loss": actor_loss,
         "alpha_loss": alpha_loss,
         "alpha": alpha[:, 0],
-        "entropy": -log_prob.mean(dim=-1),
+        "entropy": mean_log_prob.neg(),
         "td_error": td,
     }

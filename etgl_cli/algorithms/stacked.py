@@ -6,7 +6,11 @@ is a stack of one, its twin critic a stack of two, a population's K members' net
 of K (or 2K). Each layer of all R networks is one batched matmul (``torch.baddbmm``); the
 backward is written out (weights' gradients as matmuls, biases' as sums, ReLU's as autograd's
 own ``threshold_backward``), so an update builds no autograd graph: on a CPU the update was
-mostly the cost of calls (graph, dispatch, optimiser bookkeeping), not arithmetic.
+mostly the cost of calls (graph, dispatch, optimiser bookkeeping), not arithmetic. The
+algorithms' ``update`` runs under ``torch.inference_mode`` (nothing in it needs autograd, and
+each torch call then skips autograd's dispatch: 12-15% of a batch-8 update here), and the
+passes avoid calls that do no arithmetic: Python numbers in tensor arithmetic (each a
+conversion), per-call slices, a constant output gradient's matmul.
 
 ``FlatAdam`` is ``torch.optim.Adam``'s fused kernel on the flat buffer, one step count per
 member: member k's parameters, moments and step count move only when it is stepped.
@@ -29,8 +33,10 @@ from torch import nn
 
 ADAM_BETAS = (0.9, 0.999)  # torch.optim.Adam's defaults, which every algorithm uses
 ADAM_EPS = 1e-8
-# ReLU's and tanh's backward as autograd computes them (from the outputs)
+# ReLU's and tanh's backward as autograd computes them (from the outputs); ReLU's written
+# into its incoming gradient (``grad_input=``), a fresh matmul's output nothing else holds
 RELU_BACKWARD = torch.ops.aten.threshold_backward.default
+RELU_BACKWARD_INTO = torch.ops.aten.threshold_backward.grad_input
 TANH_BACKWARD = torch.ops.aten.tanh_backward.default
 # glibc's mallopt parameters, and what a stacked update sets them to (keep_freed_memory)
 M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD = -1, -2, -3
@@ -147,6 +153,9 @@ class StackedMLP:
         self.weights = [w.mT for w in self.stored] if transposed else self.stored
         self._back = self.stored if transposed else [w.mT for w in self.stored]
         self._layers = list(zip(self.weights, self.biases, strict=True))
+        # the backward's layers, last first: where their gradients go, what passes it back
+        self._backward = list(zip(grad_stored, grad_biases, self._back, strict=True))[::-1]
+        self._input_columns: dict[int, torch.Tensor] = {}
 
     @classmethod
     def zeros(
@@ -219,25 +228,37 @@ class StackedMLP:
 
     def backward(self, inputs: list[torch.Tensor], grad_out: torch.Tensor) -> None:
         """d/d parameters of sum(grad_out * output), into ``grad``: each network its own."""
-        grad = grad_out
-        for i in range(len(self._layers) - 1, -1, -1):
-            if self.transposed:
-                torch.bmm(grad.mT, inputs[i], out=self.grad_stored[i])
+        grad, transposed = grad_out, self.transposed
+        layer = len(inputs)
+        for grad_weight, grad_bias, back in self._backward:
+            layer -= 1
+            x = inputs[layer]
+            if transposed:
+                torch.bmm(grad.mT, x, out=grad_weight)
             else:
-                torch.bmm(inputs[i].mT, grad, out=self.grad_stored[i])
-            torch.sum(grad, dim=1, keepdim=True, out=self.grad_biases[i])
-            if i:
-                grad = RELU_BACKWARD(torch.bmm(grad, self._back[i]), inputs[i], 0.0)
+                torch.bmm(x.mT, grad, out=grad_weight)
+            torch.sum(grad, dim=1, keepdim=True, out=grad_bias)
+            if layer:
+                grad = torch.bmm(grad, back)
+                RELU_BACKWARD_INTO(grad, x, 0.0, grad_input=grad)
 
     def input_grad(
-        self, inputs: list[torch.Tensor], grad_out: torch.Tensor, columns: slice
+        self, inputs: list[torch.Tensor], first: int, grad_out: torch.Tensor | None = None
     ) -> torch.Tensor:
-        """d/d input[..., columns] of sum(grad_out * output) (the critic's action gradient
-        in an actor step); no parameter's gradient."""
-        grad = grad_out
-        for i in range(len(self._layers) - 1, 0, -1):
-            grad = RELU_BACKWARD(torch.bmm(grad, self._back[i]), inputs[i], 0.0)
-        return torch.bmm(grad, self._back[0][:, :, columns])
+        """d/d input[..., first:] of sum(grad_out * output) (the critic's action gradient in an
+        actor step); no parameter's gradient. ``grad_out`` None: of sum(output), for a
+        one-column output (whose weight row is then the gradient, for every row of the batch)."""
+        back = self._back
+        last = len(back) - 1
+        grad = back[last] if grad_out is None else torch.bmm(grad_out, back[last])
+        grad = RELU_BACKWARD(grad, inputs[last], 0.0)  # [R, 1, n] broadcast over the batch
+        for i in range(last - 1, 0, -1):
+            grad = torch.bmm(grad, back[i])
+            RELU_BACKWARD_INTO(grad, inputs[i], 0.0, grad_input=grad)
+        columns = self._input_columns.get(first)
+        if columns is None:
+            columns = self._input_columns[first] = back[0][:, :, first:]
+        return torch.bmm(grad, columns)
 
 
 class FlatAdam:
@@ -260,6 +281,7 @@ class FlatAdam:
         self.exp_avg_sq = torch.zeros_like(param)
         # as torch's fused Adam keeps them: float32, on the parameters' device
         self.steps = torch.zeros(members, dtype=torch.float32, device=param.device)
+        self._one = torch.ones((), device=param.device)  # a tensor: a Python 1 costs a copy
         self.layout = layout
         step_views = self.steps.unbind()
         self._members = []
@@ -288,12 +310,11 @@ class FlatAdam:
     def buffers(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         return self.param, self.grad, self.exp_avg, self.exp_avg_sq
 
-    @torch.no_grad()
     def step(self, members: Sequence[int] | None = None) -> None:
         """One Adam step of ``members`` (all when None) on the gradient in ``grad``."""
         if members is None:
             params, grads, exp_avgs, exp_avg_sqs, steps = self._all
-            self.steps.add_(1)
+            self.steps.add_(self._one)
         else:
             if not members:
                 return
@@ -324,7 +345,6 @@ class FlatAdam:
         self._step_views[k].copy_(source._step_views[source_k])
 
 
-@torch.no_grad()
 def soft_update(
     pairs: Sequence[tuple[StackedMLP, StackedMLP]], tau: float, members: Sequence[int] | None
 ) -> None:

@@ -103,13 +103,14 @@ class TD3(DeterministicActorCritic):
         half_width = self.actor.scale
         self.noise_std = config.target_noise * half_width
         self.noise_limit = config.noise_clip * half_width
+        self._noise_floor = -self.noise_limit
         self.generator = update_generator(ctx)
         self._actor_loss: torch.Tensor | None = None
 
     def smoothing_noise(self, shape: tuple[int, ...]) -> torch.Tensor:
         """clip(N(0, (sigma h)^2), -c h, c h), drawn from the algorithm's own stream."""
         noise = torch.randn(shape, generator=self.generator) * self.noise_std
-        return torch.maximum(torch.minimum(noise, self.noise_limit), -self.noise_limit)
+        return torch.maximum(torch.minimum(noise, self.noise_limit), self._noise_floor)
 
     def target_values(self, targets: Targets) -> torch.Tensor:
         """y = R + discount * min_i Q'_i(s_k, g, clip(mu'(s_k, g) + eps)), mean over K."""
@@ -121,6 +122,7 @@ class TD3(DeterministicActorCritic):
         nets = self.stacks
         return nets.actor_target, nets.critic_target, noise[None], nets.box, (self.low, self.high)
 
+    @torch.inference_mode()  # no autograd bookkeeping per call (stacked.py)
     def update(self, targets: Targets) -> dict[str, Any]:
         batch = Batch.of(targets)
         y = td3_target(batch, *self._target_parts(batch))
