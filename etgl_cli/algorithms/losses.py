@@ -147,11 +147,10 @@ def deterministic_actor_grad(
     value, q_inputs = q.forward_keep(torch.cat([x, torch.addcmul(offset, t, scale)], dim=-1))
     _, size, width = z.shape
     objective = value.mean(dim=(1, 2)).neg_()
-    # d sum_j Q_j / d a_j, scaled by -1 / B (the mean's, negated) with the box's h at the end
-    grad_action = q.input_grad(q_inputs, x.shape[-1])
-    grad_z = TANH_BACKWARD(grad_action, t).mul_(scale * (-1.0 / size))
+    grad_action = q.input_grad(q_inputs, x.shape[-1], -1.0 / size)  # d L_mu / d a
+    grad_z = TANH_BACKWARD(grad_action * scale, t)
     if preact_l2:
-        objective = objective.add_(z.square().mean(dim=(1, 2)), alpha=preact_l2)
+        objective = objective + preact_l2 * z.square().mean(dim=(1, 2))
         grad_z = grad_z.add_(z, alpha=2.0 * preact_l2 / (size * width))
     actor.backward(actor_inputs, grad_z)
     return objective
@@ -229,16 +228,13 @@ def squashed_gaussian(out: torch.Tensor, xi: torch.Tensor, head: GaussianHead) -
     log_std = raw_log_std.clamp(*head.log_std_range)
     std = log_std.exp()
     u = torch.addcmul(mean, std, xi)
-    # log N(u) = -(l + xi^2 / 2) - log sqrt(2 pi), and log(1 - tanh(u)^2) =
-    # 2 (log 2 - u - softplus(-2u)), finite for any u: the constants summed once, outside
-    half_squash = u + F.softplus(u * -2.0)
-    terms = torch.add(torch.addcmul(log_std, xi, xi, value=0.5), half_squash, alpha=-2.0)
-    constant = -head.act_dim * (LOG_SQRT_2PI + 2.0 * LOG_2) - head.log_scale_sum
-    log_prob = torch.sub(constant, terms.sum(-1))
+    log_prob = (-0.5 * xi.square() - log_std - LOG_SQRT_2PI).sum(-1)
+    # log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u)), finite for any u.
+    log_prob = log_prob - (2.0 * (LOG_2 - u - F.softplus(-2.0 * u))).sum(-1)
     t = torch.tanh(u)
     scale, offset = head.box
     action = torch.addcmul(offset, t, scale)
-    return GaussianSample(action, log_prob, t, std, log_std, raw_log_std)
+    return GaussianSample(action, log_prob - head.log_scale_sum, t, std, log_std, raw_log_std)
 
 
 def sac_target(
@@ -296,9 +292,10 @@ def sac_actor_grad(
 
 
 def alpha_loss_grad(
-    log_alpha: torch.Tensor, mean_log_prob: torch.Tensor, target_entropy: float
+    log_alpha: torch.Tensor, log_prob: torch.Tensor, target_entropy: float
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """L_alpha = -mean(log_alpha (log pi + target entropy)) [M] from the mean of log pi [M],
-    and its gradient in log_alpha [M]."""
-    grad = torch.add(mean_log_prob, target_entropy).neg_()
+    """L_alpha = -mean(log_alpha (log pi + target entropy)) [M], and its gradient in
+    log_alpha [M]."""
+    shifted = log_prob + target_entropy
+    grad = -shifted.mean(dim=-1)
     return grad * log_alpha, grad

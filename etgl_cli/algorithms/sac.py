@@ -281,8 +281,7 @@ def sac_update(
     x = batch.inputs
     actor_loss, log_prob = sac_actor_grad(nets.actor, nets.critic, x, draw(x.shape[1]), alpha, head)
     nets.actor_adam.step(members)
-    mean_log_prob = log_prob.mean(dim=-1)
-    alpha_loss, alpha_grad = alpha_loss_grad(log_alpha, mean_log_prob, target_entropy)
+    alpha_loss, alpha_grad = alpha_loss_grad(log_alpha, log_prob, target_entropy)
     if alpha_adam is not None:
         alpha_adam.grad.copy_(alpha_grad)
         alpha_adam.step(members)
@@ -292,6 +291,6 @@ def sac_update(
         "actor_loss": actor_loss,
         "alpha_loss": alpha_loss,
         "alpha": alpha[:, 0],
-        "entropy": mean_log_prob.neg(),
+        "entropy": -log_prob.mean(dim=-1),
         "td_error": td,
     }

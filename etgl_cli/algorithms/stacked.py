@@ -243,15 +243,19 @@ class StackedMLP:
                 RELU_BACKWARD_INTO(grad, x, 0.0, grad_input=grad)
 
     def input_grad(
-        self, inputs: list[torch.Tensor], first: int, grad_out: torch.Tensor | None = None
+        self, inputs: list[torch.Tensor], first: int, grad_out: torch.Tensor | float
     ) -> torch.Tensor:
         """d/d input[..., first:] of sum(grad_out * output) (the critic's action gradient in an
-        actor step); no parameter's gradient. ``grad_out`` None: of sum(output), for a
-        one-column output (whose weight row is then the gradient, for every row of the batch)."""
+        actor step); no parameter's gradient. ``grad_out`` a number: the same for every row of
+        a one-column output, whose weight row times it is then the gradient (as a matmul of the
+        constant would give it, for the whole batch at once)."""
         back = self._back
         last = len(back) - 1
-        grad = back[last] if grad_out is None else torch.bmm(grad_out, back[last])
-        grad = RELU_BACKWARD(grad, inputs[last], 0.0)  # [R, 1, n] broadcast over the batch
+        if isinstance(grad_out, float):
+            grad = back[last] * grad_out  # [R, 1, n], broadcast over the batch just below
+        else:
+            grad = torch.bmm(grad_out, back[last])
+        grad = RELU_BACKWARD(grad, inputs[last], 0.0)
         for i in range(last - 1, 0, -1):
             grad = torch.bmm(grad, back[i])
             RELU_BACKWARD_INTO(grad, inputs[i], 0.0, grad_input=grad)
