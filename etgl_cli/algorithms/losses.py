@@ -79,12 +79,11 @@ class Batch:
 
 def critic_input(x: torch.Tensor, a: torch.Tensor, rows: int) -> torch.Tensor:
     """[x, a] side by side for a critic stack of ``rows`` networks per member: [M * rows, B, d]."""
+    both = torch.cat([x, a], dim=-1)
     if rows == 1:
-        return torch.cat([x, a], dim=-1)
-    members, batch = x.shape[:2]
-    pair = (members, rows, batch, -1)
-    both = torch.cat([x[:, None].expand(pair), a[:, None].expand(pair)], dim=-1)
-    return both.view(members * rows, batch, -1)
+        return both
+    members, batch, width = both.shape
+    return both[:, None].expand(members, rows, batch, width).reshape(-1, batch, width)
 
 
 def td_target(batch: Batch, next_value: torch.Tensor) -> torch.Tensor:
@@ -146,14 +145,13 @@ def deterministic_actor_grad(
     z, actor_inputs = actor.forward_keep(x)
     t = torch.tanh(z)
     value, q_inputs = q.forward_keep(torch.cat([x, torch.addcmul(offset, t, scale)], dim=-1))
-    size = x.shape[1]
-    objective = -value.mean(dim=(1, 2))
-    grad_value = torch.full_like(value, -1.0 / size)
-    grad_action = q.input_grad(q_inputs, grad_value, slice(x.shape[-1], None))
+    _, size, width = z.shape
+    objective = value.mean(dim=(1, 2)).neg_()
+    grad_action = q.input_grad(q_inputs, x.shape[-1], -1.0 / size)  # d L_mu / d a
     grad_z = TANH_BACKWARD(grad_action * scale, t)
     if preact_l2:
         objective = objective + preact_l2 * z.square().mean(dim=(1, 2))
-        grad_z = grad_z.add_(z, alpha=2.0 * preact_l2 / z[0].numel())
+        grad_z = grad_z.add_(z, alpha=2.0 * preact_l2 / (size * width))
     actor.backward(actor_inputs, grad_z)
     return objective
 
@@ -213,12 +211,13 @@ class GaussianHead:
 @dataclass(frozen=True)
 class GaussianSample:
     """a = tanh(u) * h + o, u = m + exp(l) xi, and log pi(a | s), with what the gradient
-    needs (the tanh t = tanh(u), the std exp(l), the unclamped log-std)."""
+    needs (the tanh t = tanh(u), the std exp(l), the log-std l and the unclamped one)."""
 
     action: torch.Tensor
     log_prob: torch.Tensor  # [M, B]
     t: torch.Tensor
     std: torch.Tensor
+    log_std: torch.Tensor
     raw_log_std: torch.Tensor
 
 
@@ -235,7 +234,7 @@ def squashed_gaussian(out: torch.Tensor, xi: torch.Tensor, head: GaussianHead) -
     t = torch.tanh(u)
     scale, offset = head.box
     action = torch.addcmul(offset, t, scale)
-    return GaussianSample(action, log_prob - head.log_scale_sum, t, std, raw_log_std)
+    return GaussianSample(action, log_prob - head.log_scale_sum, t, std, log_std, raw_log_std)
 
 
 def sac_target(
@@ -254,11 +253,11 @@ def sac_target(
     return td_target(batch, torch.addcmul(min_q, alpha, sample.log_prob, value=-1.0))
 
 
-def _min_q_grad(q: torch.Tensor, scale: float) -> torch.Tensor:
-    """d/dq [M, 2, B] of scale * sum_j min_i q_i,j, shared evenly between tied minima (as
-    autograd's amin)."""
-    minimal = q == q.amin(dim=1, keepdim=True)
-    return minimal * (scale / minimal.sum(dim=1, keepdim=True))
+def _min_q_grad(q: torch.Tensor, min_q: torch.Tensor, scale: float) -> torch.Tensor:
+    """d/dq [M, 2, B] of scale * sum_j min_i q_i,j (``min_q`` [M, 1, B]), shared evenly
+    between tied minima (as autograd's amin)."""
+    minimal = q == min_q
+    return torch.div(minimal, minimal.sum(dim=1, keepdim=True)).mul_(scale)
 
 
 def sac_actor_grad(
@@ -277,17 +276,18 @@ def sac_actor_grad(
     members, size = s.log_prob.shape
     q, q_inputs = critic.forward_keep(critic_input(x, s.action, critic.rows))
     q_pair = q.view(members, critic.rows, size)
-    actor_loss = torch.addcmul(-q_pair.amin(dim=1), alpha, s.log_prob).mean(dim=-1)
-    grad_q = _min_q_grad(q_pair, -1.0 / size).view(q.shape)
-    grad_action = critic.input_grad(q_inputs, grad_q, slice(x.shape[-1], None))
+    min_q = q_pair.amin(dim=1, keepdim=True)
+    min_q_rows = min_q.view(members, size)
+    actor_loss = torch.addcmul(min_q_rows, alpha, s.log_prob, value=-1.0).mean(dim=-1).neg_()
+    grad_q = _min_q_grad(q_pair, min_q, -1.0 / size).view(q.shape)
+    grad_action = critic.input_grad(q_inputs, x.shape[-1], grad_q)
     grad_action = grad_action.view(members, critic.rows, size, -1).sum(dim=1)
     # log pi's derivatives: 2 tanh(u) in u (the squashing), -1 in the log-std (the normal)
     weight = (alpha / size)[..., None]  # [M, 1, 1]: d L_pi / d log pi_j
     grad_u = TANH_BACKWARD(grad_action * head.box[0], s.t).addcmul_(weight, s.t, value=2.0)
     grad_log_std = (grad_u * s.std * xi).sub_(weight)
-    low, high = head.log_std_range
-    inside = (s.raw_log_std >= low) & (s.raw_log_std <= high)  # the clamp's own gradient
-    actor.backward(actor_inputs, torch.cat([grad_u, grad_log_std * inside], dim=-1))
+    inside = s.log_std == s.raw_log_std  # the clamp's own gradient: low <= raw <= high
+    actor.backward(actor_inputs, torch.cat([grad_u, grad_log_std.mul_(inside)], dim=-1))
     return actor_loss, s.log_prob
 
 

@@ -227,6 +227,7 @@ class SAC(ActorCritic):
             0
         ]
 
+    @torch.inference_mode()  # no autograd bookkeeping per call (stacked.py)
     def update(self, targets: Targets) -> dict[str, Any]:
         alpha_adam = self.alpha_adam if self.config.autotune else None
         stats = sac_update(
