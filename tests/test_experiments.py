@@ -852,6 +852,21 @@ def test_etgl_ablate_end_to_end(tmp_path: Path) -> None:
         assert (out / name).read_bytes()[:4] == b"\x89PNG", name
 
 
+def test_a_cost_measured_from_one_finished_trial_says_where_its_frames_per_second_come_from() -> None:
+    """'1 trial' is as much a measured source as '3 trials': the dry run explains both."""
+    from rich.console import Console
+
+    from etgl_cli.experiments.sweep import SweepOptions
+
+    for source in ("1 trial", "3 trials"):
+        console = Console(record=True, width=200)
+        estimate = cost_.CostEstimate([cost_.MethodCost("m", 2, 1000, 100.0, source)], 1)
+        cost_.print_cost(console, estimate, SweepOptions(workers=1))
+        said = " ".join(console.export_text().split())
+        assert "the mean frames/s of this plan's finished trials in the folder" in said, said
+        assert "from nothing" not in said
+
+
 def test_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
     tmp_path: Path, monkeypatch
 ) -> None:

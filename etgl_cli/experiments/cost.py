@@ -177,7 +177,7 @@ def print_cost(console: Console, estimate: CostEstimate, options: SweepOptions) 
         )
     sources = {m.source.split()[-1] for m in estimate.methods}
     how = []
-    if "trials" in sources:
+    if sources & {"trial", "trials"}:  # "1 trial", "3 trials"
         how.append("'N trials': the mean frames/s of this plan's finished trials in the folder")
     if "probe" in sources:
         how.append(
