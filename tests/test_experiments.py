@@ -852,7 +852,7 @@ def test_etgl_ablate_end_to_end(tmp_path: Path) -> None:
         assert (out / name).read_bytes()[:4] == b"\x89PNG", name
 
 
-def test_a_cost_measured_from_one_finished_trial_says_where_its_frames_per_second_come_from() -> None:
+def test_a_cost_from_one_finished_trial_says_where_its_frames_per_second_come_from() -> None:
     """'1 trial' is as much a measured source as '3 trials': the dry run explains both."""
     from rich.console import Console
 
