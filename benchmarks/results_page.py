@@ -317,10 +317,12 @@ def view_seeds_summary(page: Page, exp: Experiment, md: Path) -> str:
     runs = exp.finished
     where = f"{joined([machine_text(r) for r in runs])}, {dates_text(runs)}"
     results = link(ROOT / "docs/results.md", ROOT / md)
+    from etgl_cli.wording import plural
+
     anchor = exp.meta.get("anchor", exp.name)
     return (
-        f"![{exp.meta.get('title', exp.name)}: eval success over {stats.n} seed(s), IQM and 95% "
-        f"CI, drawn by etgl plot]({figure})\n\n{stats.text()} ({where}; "
+        f"![{exp.meta.get('title', exp.name)}: eval success over {plural(stats.n, 'seed')}, "
+        f"IQM and 95% CI, drawn by etgl plot]({figure})\n\n{stats.text()} ({where}; "
         f"[per seed, with the command]({results}#{anchor})).\n"
     )
 
