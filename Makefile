@@ -1,5 +1,6 @@
 # Everyday commands. `make train` and `make test` set up .venv on a fresh clone first:
-# torch is installed pinned (CPU build) before the project, so no CUDA build is ever pulled.
+# torch is installed pinned before the project (TORCH_PIN: add an --index-url for the CPU build
+# where the index would give a CUDA build), so no CUDA build is pulled by the project.
 VENV ?= .venv
 PY := $(VENV)/bin/python
 TORCH_PIN ?= torch==2.13.0

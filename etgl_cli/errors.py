@@ -82,7 +82,7 @@ def closest_names(
     if len(names) == 1:
         return f" Did you mean '{names[0]}'?"
     shown = ", ".join(f"'{n}'" for n in names[:most])
-    more = f" (or {len(names) - most} more starting so)" if len(names) > most else ""
+    more = f" (or {len(names) - most} more starting with '{word}')" if len(names) > most else ""
     return f" Did you mean one of {shown}{more}?"
 
 

@@ -72,6 +72,8 @@ def parse_count(text: str | int, flag: str, minimum: int = 0, maximum: int | Non
     from etgl_cli.errors import cut_for_message
 
     value = read_count(text)
+    if value is None and text.strip().startswith("-") and read_count(text.strip()[1:]):
+        value = -1  # a negative whole number: out of range, not malformed
     if value is None:
         raise UserError(
             f"{flag} '{cut_for_message(text)}' is not a whole number; write it as {COUNT_FORMS}."
@@ -128,8 +130,8 @@ def sweep_seed_count(seeds: str | None, n_seeds: int | None) -> int | None:
         n = int(seeds)
         what = f"{n} seeds (0..{n - 1})" if n > 1 else "seed 0 alone"
         raise UserError(
-            f"--seeds {seeds}: --seeds names seeds ({SEEDS_FORMS}), and one number here once "
-            f"meant a count, so it is refused. For {what} write --seeds 0..{max(n - 1, 0)} "
+            f"--seeds {seeds}: --seeds names seeds (a sweep's run 0..N-1), and one number here "
+            f"once meant a count, so it is refused. For {what} write --seeds 0..{max(n - 1, 0)} "
             f"or --n-seeds {max(n, 1)}."
         )
     chosen = parse_seeds(seeds)

@@ -47,7 +47,7 @@ def invoke(*args: str):
         (["--set", "explorer.sigmaa=0.3"], "Did you mean 'sigma'"),
         (["--set", "nosuchthing"], "malformed"),
         (["--set", "gamma=2"], "gamma"),
-        (["--frames", "-5"], "--frames '-5' is not a whole number"),
+        (["--frames", "-5"], "--frames -5: it takes a whole number >= 1"),
         (["--set", "schedule.batch_size=0"], "schedule.batch_size"),
         (["--config", "/nonexistent/run.toml"], "does not exist"),
     ],
@@ -282,12 +282,29 @@ def test_every_count_flag_takes_the_same_number_forms(written):
     assert schedule["frames"] == schedule["eval_every"] == schedule["checkpoint_every"] == 10**6
 
 
+def test_a_negative_count_is_out_of_range_not_malformed() -> None:
+    """``-3`` is a whole number below the flag's minimum: the range message, as ``0`` gets."""
+    for value in ("-3", "0"):
+        result = invoke("compare", "--frames", value, "--dry-run")
+        assert result.exit_code == 2, result.output
+        text = " ".join(result.output.split())
+        assert text.startswith(f"error: --frames {value}: it takes a whole number"), text
+
+
+def test_a_sweeps_refused_seed_count_names_only_what_a_sweep_takes() -> None:
+    """A sweep runs seeds 0..N-1, so its refusal of ``--seeds 3`` never offers a list such
+    as 0,3,5 (which a sweep refuses too)."""
+    result = invoke("compare", "--seeds", "3", "--dry-run")
+    assert result.exit_code == 2, result.output
+    text = " ".join(result.output.split())
+    assert "--seeds 0..2 or --n-seeds 3" in text and "0,3,5" not in text, text
+
+
 @pytest.mark.parametrize(
     ("args", "flag"),
     [
         (["train", "--frames", "1e6x", "--print-config"], "--frames"),
         (["train", "--eval-every", "1.5", "--print-config"], "--eval-every"),
-        (["compare", "--frames", "-3", "--dry-run"], "--frames"),
         (["coverage", "--n-seeds", "three", "--dry-run"], "--n-seeds"),
         (["ablate", "--workers", "2 cores", "--dry-run"], "--workers"),
         (["evaluate", "runs/x", "--episodes", "1e"], "--episodes"),
@@ -377,7 +394,7 @@ def test_an_unknown_method_suggests_the_closest_names(name, suggested, tmp_path)
     text = " ".join(result.output.split())
     assert suggested in text and "\n\n" not in result.output.strip()
     if name == "etgl":  # every method it begins is offered, the default preset first
-        assert "'etgl-sac'" in text and "'etgl-td3'" in text and "more starting so" in text
+        assert "'etgl-sac'" in text and "'etgl-td3'" in text and "more starting with 'etgl'" in text
     assert not (tmp_path / "sweep").exists()
 
 
