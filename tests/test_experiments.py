@@ -512,7 +512,8 @@ def test_report_numbers_match_the_hand_computed_ones(hand_runs: Path, backend) -
     assert (etgl["success_at_1k_n"], etgl["success_at_3k_n"]) == ("3", "2")
     # Never silently averaged: every irregularity is written beside the numbers.
     assert "1 evaluation missing" in ddpg["notes"]
-    for note in ("1 of 3 runs not finished", "different lengths", "success@3k: 2 of 3 runs"):
+    notes = ("1 of 3 runs not finished", "seed 2 interrupted, last evaluated at 1,000 frames")
+    for note in (*notes, "different lengths", "success@3k: 2 of 3 runs"):
         assert note in etgl["notes"], note
     poi = {(r["method_x"], r["method_y"]): r for r in read_rows(hand_runs / "improvement.csv")}
     assert float(poi[("ddpg", "etgl-model")]["p_x_better"]) == pytest.approx(0.1875)

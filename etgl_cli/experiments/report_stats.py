@@ -143,7 +143,12 @@ def _fill(
             )
     unfinished = [r for r in group.runs if not r.finished]
     if unfinished:
-        parts = [f"seed {r.seed} {r.status} at {r.frames_done:,} frames" for r in unfinished]
+        # The last evaluation's frames: a run stopped between evaluations ran further (its
+        # run.json says how far), but its curve ends there.
+        parts = [
+            f"seed {r.seed} {r.status}, last evaluated at {r.frames_done:,} frames"
+            for r in unfinished
+        ]
         group.notes.append(
             f"{len(unfinished)} of {len(group.runs)} runs not finished ({'; '.join(parts)}): "
             "left out of final and best"
