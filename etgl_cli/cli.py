@@ -368,6 +368,7 @@ def _start_trial(run_config: Any, out: Path | None, quiet: bool, progress: Any) 
             f"seed={run_config.seed} frames={run_config.schedule.frames:,} -> {trial.run_dir}",
             markup=True,
             highlight=False,
+            soft_wrap=True,  # one line in a log, whatever its width (grep finds the run)
         )
     return trial
 

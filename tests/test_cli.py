@@ -420,3 +420,27 @@ def test_train_into_a_pipe_prints_plain_progress_lines_and_quiet_none(tmp_path):
     )
     assert quiet.returncode == 0 and "frames (" not in quiet.stdout + quiet.stderr
     assert quiet.stdout.splitlines()[0] == str(tmp_path / "b")
+
+
+def test_the_train_header_is_one_line_in_a_log(tmp_path) -> None:
+    """Written to a file (80 columns by default), the header still holds the run's settings
+    and its folder on one line, so grep finds them together."""
+    out = tmp_path / ("a-long-folder-name-for-the-run-" * 3)
+    result = invoke(
+        "train",
+        "--env",
+        "wallmaze",
+        "--preset",
+        "ddpg",
+        "--frames",
+        "300",
+        "--set",
+        "schedule.warmup=100",
+        "--set",
+        "schedule.eval_every=300",
+        "--out",
+        str(out),
+    )
+    assert result.exit_code == 0, result.output
+    header = next(line for line in result.output.splitlines() if "etgl train" in line)
+    assert "returns=" in header and header.endswith(str(out)), result.output
