@@ -31,7 +31,7 @@ import numpy as np
 
 from etgl_cli.config import RunConfig
 from etgl_cli.errors import ArgumentError, ObservationError, UserError, did_you_mean
-from etgl_cli.wording import plural
+from etgl_cli.wording import etgl_program, plural
 
 OBS_KEYS = ("observation", "desired_goal")
 
@@ -186,7 +186,11 @@ def run_folder_config(run_dir: Path, purpose: str) -> RunConfig:
             "has a run folder yet."
         )
     names = ", ".join(p.name for p in runs[:4]) + (", ..." if len(runs) > 4 else "")
-    example = f"etgl_cli.load('{runs[0]}')" if purpose == "load" else f"etgl {purpose} {runs[0]}"
+    example = (
+        f"etgl_cli.load('{runs[0]}')"
+        if purpose == "load"
+        else f"{etgl_program()} {purpose} {runs[0]}"
+    )
     raise UserError(
         f"'{run_dir}' is a sweep folder ({PLAN_FILE}), not a run: give the folder of one of "
         f"its {plural(len(runs), 'run')}, in '{trials}' ({names}), such as: {example}"

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import os
+import signal
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -54,8 +55,10 @@ from etgl_cli.options import (
     TrackOpt,
     VideoEveryOpt,
 )
+from etgl_cli.records import stdout_console
 
-console = Console()
+# A closed stdout (etgl train ... | head) stops a run as a signal does (records.stdout_console).
+console = stdout_console()
 err_console = Console(stderr=True)
 
 
@@ -474,7 +477,7 @@ def envs_show(
 def main() -> None:
     """Console entry point."""
     from etgl_cli.numerics import RestartWithPortableNumerics, restart_command
-    from etgl_cli.signals import ignore_after_stop
+    from etgl_cli.signals import OutputClosed, ignore_after_stop
 
     ignore_after_stop()  # this process ends after a stop: a further Ctrl-C cannot cut it short
     try:
@@ -489,6 +492,8 @@ def main() -> None:
     except UserError as err:  # raised outside a command
         print_user_error(err)
         sys.exit(2)
+    except OutputClosed:  # stdout closed outside a run's session: nothing left to say
+        sys.exit(128 + signal.SIGPIPE)
 
 
 if __name__ == "__main__":

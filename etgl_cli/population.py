@@ -32,13 +32,13 @@ from etgl_cli.errors import UserError
 from etgl_cli.options import seeds_text
 from etgl_cli.runfolder.files import check_new_population_dir
 from etgl_cli.runfolder.folder import RunFolder
-from etgl_cli.signals import StopSignal, signal_name
+from etgl_cli.signals import StopSignal, stop_reason
 from etgl_cli.trial import Trial
 from etgl_cli.trial_open import open_trial
 from etgl_cli.trial_state import TrialResult
 from etgl_cli.trial_stops import NonFiniteError, TrialFailed, TrialInterrupted
 from etgl_cli.update_phase import check_losses, due_batches
-from etgl_cli.wording import plural
+from etgl_cli.wording import etgl_program, plural
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -375,8 +375,8 @@ def _say_interrupted(stop: TrialInterrupted, out: Path | None, err_console: Cons
             "and trains the frames since again"
         )
         message = (
-            f"interrupted ({signal_name(stop.signum)}) {when}; resume the population with: "
-            f"etgl train --resume {out}"
+            f"interrupted ({stop_reason(stop.signum)}) {when}; resume the population with: "
+            f"{etgl_program()} train --resume {out}"
         )
     err_console.print(message, markup=False, highlight=False, soft_wrap=True)
     return stop.exit_code

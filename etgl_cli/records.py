@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
@@ -101,6 +102,25 @@ PLAIN_EVERY_S = 30.0
 evaluation and at least this often, instead of the live line (which a log never shows)."""
 
 
+def stdout_console() -> Any:
+    """A rich console on stdout whose closed pipe (``etgl train ... | head``) raises
+    ``OutputClosed`` for the run to stop on, instead of rich's ``SystemExit(1)`` mid-run;
+    stdout goes to /dev/null from then on, so later writes and the exit's flush pass."""
+    from rich.console import Console
+
+    from etgl_cli.signals import OutputClosed
+
+    class StdoutConsole(Console):
+        def on_broken_pipe(self) -> None:
+            self.quiet = True
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            os.close(devnull)
+            raise OutputClosed
+
+    return StdoutConsole()
+
+
 class ProgressSink:
     """A rich live line: frames, frames/s, episodes, the explorer's own columns (the stats
     it declares, ``protocols.ShowsProgress``: epsilon_t/z-greedy's ``eps``), last eval
@@ -123,7 +143,7 @@ class ProgressSink:
             TextColumn("fr {task.fields[fps]:>5.0f}/s ep {task.fields[episodes]}"),
             TextColumn("{task.fields[explorer]}eval {task.fields[success]} ETA"),
             TimeRemainingColumn(),
-            console=console,
+            console=console or stdout_console(),
             transient=False,
         )
         self.task = self.progress.add_task(

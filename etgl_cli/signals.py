@@ -33,6 +33,22 @@ def signal_name(signum: int | None) -> str:
     return signal.Signals(signum or signal.SIGINT).name
 
 
+OUTPUT_CLOSED = "its output was closed (broken pipe)"
+"""Why a run stopped with ``SIGPIPE``: stdout's reader went away (``etgl train ... | head``).
+No signal comes (Python ignores SIGPIPE); etgl stops itself as on one, and exits 141
+(128 + SIGPIPE) as a program that SIGPIPE ended does."""
+
+
+class OutputClosed(Exception):
+    """Printing to stdout found its reader gone: a request to stop (``StopSignal.request``)."""
+
+
+def stop_reason(signum: int | None) -> str:
+    """What stopped the work, for its message: the signal, and why where etgl sent none."""
+    name = signal_name(signum)
+    return f"{name}, a broken pipe: its output was closed" if signum == signal.SIGPIPE else name
+
+
 class StopSignal:
     """The stop signal received while ``catching()`` (None: none yet). The first one is kept
     for the work to act on; a second one (either kind, named in ``received``) raises
@@ -72,6 +88,12 @@ class StopSignal:
             stopped = _ignore_after_stop and self.received is not None
             for sig, old in previous.items():
                 signal.signal(sig, signal.SIG_IGN if stopped else old)
+
+    def request(self, signum: int) -> None:
+        """A stop etgl asks of itself (``SIGPIPE``: its output closed), as a first signal
+        would; after a signal, the stop under way goes on."""
+        if self.received is None:
+            self.received, self.at = signum, time.perf_counter()
 
     def give_up(self, started: float, done: int, total: int) -> bool:
         """Whether work of ``total`` steps, ``done`` of them since ``started`` (perf_counter),

@@ -7,7 +7,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from etgl_cli.signals import signal_name
+from etgl_cli.signals import stop_reason
+from etgl_cli.wording import etgl_program
 
 
 class TrialFailed(Exception):
@@ -20,9 +21,10 @@ class NonFiniteError(Exception):
 
 
 class TrialInterrupted(Exception):
-    """SIGINT or SIGTERM: the trial checkpointed and marked itself ``interrupted``, or stopped
-    at once from its last checkpoint (``checkpointed`` False: a second signal, or work too long
-    to finish within seconds); ``exit_code`` is 130 or 143."""
+    """SIGINT or SIGTERM (or SIGPIPE: its output closed): the trial checkpointed and marked
+    itself ``interrupted``, or stopped at once from its last checkpoint (``checkpointed``
+    False: a second signal, or work too long to finish within seconds); ``exit_code`` is 130,
+    143 (or 141)."""
 
     def __init__(
         self,
@@ -45,5 +47,5 @@ class TrialInterrupted(Exception):
         else:
             how = "at once, before its first checkpoint; start it again with"
         super().__init__(
-            f"interrupted ({signal_name(signum)}) {how}: etgl train --resume {run_dir}"
+            f"interrupted ({stop_reason(signum)}) {how}: {etgl_program()} train --resume {run_dir}"
         )

@@ -1,6 +1,12 @@
-"""Words around numbers in what etgl prints."""
+"""Words in what etgl prints: around numbers, and the program's name in a command to run."""
 
 from __future__ import annotations
+
+import os
+import shlex
+import shutil
+import sys
+from pathlib import Path
 
 
 def plural(count: int, noun: str, nouns: str | None = None) -> str:
@@ -18,3 +24,19 @@ def duration_text(seconds: float) -> str:
     if hours:
         return f"{hours}h{minutes:02d}m"
     return f"{minutes}m{secs:02d}s" if minutes else f"{secs}s"
+
+
+def etgl_program() -> str:
+    """How the user runs this etgl in a command etgl prints for them: ``etgl`` where the etgl
+    on PATH is this interpreter's own script, else that script's path (``.venv/bin/etgl``
+    under the working folder, absolute elsewhere): ``make train`` runs ``.venv/bin/etgl``
+    without the venv on PATH, where a bare ``etgl`` is not found."""
+    script = Path(sys.executable).with_name("etgl")
+    found = shutil.which("etgl")
+    if not script.is_file() or (found and Path(found).resolve() == script.resolve()):
+        return "etgl"
+    try:
+        shown = str(script.relative_to(Path.cwd()))
+    except ValueError:
+        shown = str(script)
+    return shlex.quote(shown if os.sep in shown else f".{os.sep}{shown}")

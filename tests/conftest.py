@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import os
+import sys
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from etgl_cli.storage import Episode
+
+# The commands etgl prints name it `etgl` where the etgl on PATH is this venv's
+# (wording.etgl_program): the tests see that, however pytest was started.
+os.environ["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"
 
 LEARNING_TEST = "test_learning.py::test_etgl_ddpg_learns_umaze_on_most_seeds"
 

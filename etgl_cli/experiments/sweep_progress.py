@@ -22,7 +22,7 @@ from etgl_cli.experiments.sweep_trials import (
     outcome_from_folder,
     trial_dir,
 )
-from etgl_cli.wording import duration_text, plural
+from etgl_cli.wording import duration_text, etgl_program, plural
 
 if TYPE_CHECKING:
     from rich.console import Console, RenderableType
@@ -254,7 +254,7 @@ def print_failures(result: SweepResult, console: Console) -> None:
 
 def resume_hint(result: SweepResult) -> str:
     """The one line an interrupted sweep ends with: how to resume it."""
-    command = list(result.command)
+    command = [etgl_program(), *result.command[1:]]  # recorded as etgl, run as the user can
     if not any(arg == "--out" or arg.startswith("--out=") for arg in command):
         command += ["--out", str(result.out)]
     stopped = sum(o.status in ("interrupted", "running") for o in result.outcomes)

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from etgl_cli.errors import UserError
+from etgl_cli.wording import etgl_program
 
 # Files (and folders) that mark a folder as holding a run: ``etgl train --out`` never reuses one.
 RUN_FILES = (
@@ -63,14 +64,14 @@ def check_new_run_dir(path: Path) -> Path:
     if holds_run(path):
         raise UserError(
             f"--out '{path}' already holds a run; etgl never overwrites run data. Continue it "
-            f"with `etgl train --resume {path}`, {NEW_FOLDER_HINT}."
+            f"with `{etgl_program()} train --resume {path}`, {NEW_FOLDER_HINT}."
         )
     members = population_members(path)
     if members:
         raise UserError(
             f"--out '{path}' holds run folders ({folder_names(members)}), as a population's "
             f"folder does (etgl train --seeds ... --out {path}); a run's folder holds nothing "
-            f"else. Continue the population with `etgl train --resume {path}`, "
+            f"else. Continue the population with `{etgl_program()} train --resume {path}`, "
             f"{NEW_FOLDER_HINT}."
         )
     return path
@@ -89,7 +90,7 @@ def check_new_population_dir(folder: Path, member_dirs: list[Path]) -> None:
         raise UserError(
             f"--out '{folder}' already holds these seeds' run folders ({folder_names(taken)}); "
             "etgl never overwrites run data. Continue the population with "
-            f"`etgl train --resume {folder}` (its members train on as one population), "
+            f"`{etgl_program()} train --resume {folder}` (its members train on as one population), "
             f"{NEW_FOLDER_HINT}."
         )
 

@@ -29,7 +29,7 @@ from etgl_cli.runfolder.files import (
 from etgl_cli.runfolder.lock import RunLock
 from etgl_cli.runfolder.run_config import check_unchanged, with_frames
 from etgl_cli.runfolder.status import RunStatus, read_status
-from etgl_cli.signals import StopSignal, signal_name
+from etgl_cli.signals import OUTPUT_CLOSED, OutputClosed, StopSignal, signal_name
 from etgl_cli.trial_stops import NonFiniteError, TrialFailed, TrialInterrupted
 
 
@@ -166,13 +166,20 @@ class RunFolder:
             )
 
     def episode(self, row: dict[str, Any]) -> None:
-        for sink in self.sinks:
-            sink.on_episode(row)
+        self._to_sinks(lambda sink: sink.on_episode(row))
 
     def evaluation(self, row: dict[str, Any]) -> None:
-        for sink in self.sinks:
-            sink.on_eval(row)
+        self._to_sinks(lambda sink: sink.on_eval(row))
         self.status.update(frames=row["frames"], eval_success=row["eval_success"])
+
+    def _to_sinks(self, write: Callable[[Sink], None]) -> None:
+        """Every sink gets the row; one whose output closed (``etgl train ... | head``) asks
+        the run to stop as a signal would: it checkpoints at the next episode boundary."""
+        for sink in self.sinks:
+            try:
+                write(sink)
+            except OutputClosed:
+                self.signals.request(signal.SIGPIPE)
 
     def flush_rows(self) -> dict[str, int]:
         """The CSVs on disk now (a checkpoint records how many rows they hold)."""
@@ -260,5 +267,6 @@ class RunFolder:
         """Mark the run interrupted; the exception the trial raises for it (``checkpointed``
         False: it resumes from its last checkpoint, if it has one)."""
         signum = self.stop_signal or signal.SIGINT
-        self.status.try_update("interrupted", signal=signal_name(signum))
+        why = {"reason": OUTPUT_CLOSED} if signum == signal.SIGPIPE else {}
+        self.status.try_update("interrupted", signal=signal_name(signum), **why)
         return TrialInterrupted(signum, self.path, frames, checkpointed, self.checkpoint_frames)

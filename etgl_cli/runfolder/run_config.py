@@ -17,6 +17,7 @@ from etgl_cli.config import (
 )
 from etgl_cli.errors import UserError
 from etgl_cli.runfolder.files import holds_run
+from etgl_cli.wording import etgl_program
 
 
 def load_run_config(run_dir: Path) -> RunConfig:
@@ -72,7 +73,7 @@ def check_unchanged(
         return
     shown = differences_text(changed)
     file = run_dir / "config.toml"
-    new_run = f"etgl train --config {file} --out NEW_FOLDER"
+    new_run = f"{etgl_program()} train --config {file} --out NEW_FOLDER"
     if purpose == "resume":
         raise UserError(
             f"'{file}' was changed since the run's last checkpoint: {shown}. A resumed run "
