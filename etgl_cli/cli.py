@@ -56,6 +56,12 @@ from etgl_cli.options import (
     VideoEveryOpt,
 )
 from etgl_cli.records import stdout_console
+from etgl_cli.train_refusals import (
+    refuse_beside_resume,
+    refuse_seed_beside_seeds,
+    refuse_single_device,
+    refuse_track_beside_population,
+)
 
 # A closed stdout (etgl train ... | head) stops a run as a signal does (records.stdout_console).
 console = stdout_console()
@@ -177,9 +183,9 @@ def train(
 
     if resume is not None:  # all but --frames, --quiet, --track (and a population's --device)
         kept = ("resume", "frames", "quiet", "device", "track")
-        _refuse_beside_resume(*((FLAG_NAMES[k], v) for k, v in given.items() if k not in kept))
+        refuse_beside_resume(*((FLAG_NAMES[k], v) for k, v in given.items() if k not in kept))
         _resume_if_population(resume, frames, device, track)
-        _refuse_single_device(device)
+        refuse_single_device(device)
         trial = _resume_trial(resume, frames, quiet, ProgressSink, _resume_track(track))
     else:
         if video_every is not None:  # before MuJoCo is imported: it picks its GL then
@@ -196,7 +202,7 @@ def train(
             return
         if seeds is not None:
             _train_population(run_config, seeds, seed, out, device, quiet)
-        _refuse_single_device(device)
+        refuse_single_device(device)
         trial = _start_trial(run_config, out, quiet, ProgressSink)
     if trial is not None:
         _run_and_report(trial, quiet)
@@ -242,11 +248,11 @@ def _check_as_train_would(
         from etgl_cli.options import parse_seeds
         from etgl_cli.population import check_device, check_population
 
-        _refuse_seed_beside_seeds(seeds, seed)
+        refuse_seed_beside_seeds(seeds, seed)
         check_population(run_config, parse_seeds(seeds))
         check_device(device or "cpu")
     else:
-        _refuse_single_device(device)
+        refuse_single_device(device)
     check_config(run_config)
 
 
@@ -257,7 +263,7 @@ def _train_population(
     from etgl_cli.options import parse_seeds
     from etgl_cli.population import train_population
 
-    _refuse_seed_beside_seeds(text, seed)
+    refuse_seed_beside_seeds(text, seed)
     seeds, where = parse_seeds(text), device or "cpu"
     raise typer.Exit(train_population(run_config, seeds, out, where, quiet, console, err_console))
 
@@ -272,16 +278,11 @@ def _resume_if_population(
 
     members = population_members(folder)
     if members:
-        _refuse_track_beside_population(folder, track)
+        refuse_track_beside_population(folder, track)
         where = device or "cpu"
         raise typer.Exit(
             resume_population_folder(folder, members, frames, where, console, err_console)
         )
-
-
-def _refuse_seed_beside_seeds(text: str, seed: int | None) -> None:
-    if seed is not None:
-        raise UserError(f"--seeds {text} and --seed {seed}: give one of them.")
 
 
 def _run_and_report(trial: Any, quiet: bool) -> None:
@@ -297,26 +298,6 @@ def _run_and_report(trial: Any, quiet: bool) -> None:
         err_console.print(f"error: {failure}", markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(1) from None
     print_summary(result, trial.run_dir, quiet, console)
-
-
-def _refuse_single_device(device: str | None) -> None:
-    if device is not None:
-        raise UserError(
-            f"--device {device} places a population's stacked update (--seeds); a single "
-            "run's update stays on the CPU, where one small network's update is fastest. "
-            "Give --seeds, or leave --device out."
-        )
-
-
-def _refuse_beside_resume(*flags: tuple[str, Any]) -> None:
-    given = [flag for flag, value in flags if value]
-    if given:
-        raise UserError(
-            f"--resume continues a run with the config saved in its folder, so "
-            f"{', '.join(given)} cannot be combined with it; only --frames (a new, larger "
-            "total), --track (the trackers from now on) and --quiet can. Start a new run to "
-            "change settings."
-        )
 
 
 def _resume_track(text: str | None) -> list[str] | None:
@@ -338,15 +319,6 @@ def _resume_track(text: str | None) -> list[str] | None:
     if not names:
         console.print("--track '': the rest of the run is not tracked.", highlight=False)
     return names
-
-
-def _refuse_track_beside_population(folder: Path, track: str | None) -> None:
-    if track is not None:
-        raise UserError(
-            f"--track with --resume of the population folder '{folder}': its members resume "
-            "with their own trackers; to change them, set track in each member's config.toml "
-            "(track = [] for none; a resume takes that edit), or resume members one by one."
-        )
 
 
 def _start_trial(run_config: Any, out: Path | None, quiet: bool, progress: Any) -> Any:
