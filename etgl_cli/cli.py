@@ -175,7 +175,7 @@ def train(
     if resume is not None:  # all but --frames, --quiet, --track (and a population's --device)
         kept = ("resume", "frames", "quiet", "device", "track")
         _refuse_beside_resume(*((FLAG_NAMES[k], v) for k, v in given.items() if k not in kept))
-        _resume_if_population(resume, frames, device, track)
+        _resume_if_population(resume, frames, device, track, quiet)
         _refuse_single_device(device)
         trial = _resume_trial(resume, frames, quiet, ProgressSink, _resume_track(track))
     else:
@@ -260,7 +260,7 @@ def _train_population(
 
 
 def _resume_if_population(
-    folder: Path, frames: int | None, device: str | None, track: str | None
+    folder: Path, frames: int | None, device: str | None, track: str | None, quiet: bool
 ) -> None:
     """``--resume`` of a population folder: its members resumed as one population (exits
     with its code); anything else is left to the single run's resume."""
@@ -272,7 +272,7 @@ def _resume_if_population(
         _refuse_track_beside_population(folder, track)
         where = device or "cpu"
         raise typer.Exit(
-            resume_population_folder(folder, members, frames, where, console, err_console)
+            resume_population_folder(folder, members, frames, where, console, err_console, quiet)
         )
 
 

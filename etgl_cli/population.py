@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from contextlib import ExitStack
+from contextlib import ExitStack, closing, nullcontext
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -30,6 +30,7 @@ from etgl_cli.algorithms.population import STACKED, stacked_population
 from etgl_cli.config import SECTIONS, RunConfig
 from etgl_cli.errors import UserError
 from etgl_cli.options import seeds_text
+from etgl_cli.records import PopulationProgress
 from etgl_cli.runfolder.files import check_new_population_dir
 from etgl_cli.runfolder.folder import RunFolder
 from etgl_cli.signals import StopSignal, signal_name
@@ -130,10 +131,11 @@ class Population:
                 trial.folder.discard()
             raise
 
-    def run(self) -> list[TrialResult]:
+    def run(self, progress: PopulationProgress | None = None) -> list[TrialResult]:
         """Every member to its ``schedule.frames``; the finished members' results (a failed
         member's error is in ``failed``). A signal raises the first member's
-        ``TrialInterrupted`` after every running member checkpointed."""
+        ``TrialInterrupted`` after every running member checkpointed. ``progress``: shown
+        after each round of episodes (output only)."""
         names = [t.run_dir.name for t in self.trials]
         for trial in self.trials:
             trial._session_start, trial._wall_before = time.perf_counter(), trial.state.wall_s
@@ -149,6 +151,8 @@ class Population:
             # evaluations a signal cut short run first, as they would have
             self._after_episodes([t for t in active if t.state.frames >= t.state.next_eval])
             active = [t for t in active if t.run_dir not in self.failed]
+            if progress is not None:  # its clock and its evaluation rounds start here
+                self._show(progress, len(active))
             while active:
                 lengths = self._each(active, Trial.run_episode)  # Algorithm 2, each
                 active = self._update_phase(active, lengths)  # Algorithm 3, stacked
@@ -157,7 +161,22 @@ class Population:
                 done = [t for t in active if t.state.frames >= t.config.schedule.frames]
                 results.extend(self._each(done, Trial.end_run).values())
                 active = [t for t in active if t.state.frames < t.config.schedule.frames]
+                if progress is not None:
+                    self._show(progress, len(active))
         return results
+
+    def _show(self, progress: PopulationProgress, running: int) -> None:
+        """The members' frames together, their last evaluations (a failed member's left out)."""
+        going = [t for t in self.trials if t.run_dir not in self.failed]
+        total = sum(t.config.schedule.frames for t in going)
+        total += sum(t.state.frames for t in self.trials if t.run_dir in self.failed)
+        progress.show_members(
+            frames=sum(t.state.frames for t in self.trials),
+            total=total,
+            running=running,
+            successes=[t.state.evals[-1][0] for t in going if t.state.evals],
+            eval_rounds=min((len(t.state.evals) for t in going), default=0),
+        )
 
     def outcomes(self) -> dict[Path, TrialResult | str]:
         """Member folder -> its ``TrialResult``, or the error it failed with, for every member
@@ -246,13 +265,16 @@ def _on_cpu(stats: dict[str, Any]) -> dict[str, Any]:
 
 
 def run_or_resume_population(
-    members: list[tuple[RunConfig, Path]], frames: int | None = None, device: str = "cpu"
+    members: list[tuple[RunConfig, Path]],
+    frames: int | None = None,
+    device: str = "cpu",
+    progress: PopulationProgress | None = None,
 ) -> tuple[dict[Path, Any], TrialInterrupted | None]:
     """Each member's folder as ``run_or_resume`` has it, the unfinished members trained as one
-    population (``frames``: a new, larger total). Returns member folder -> its ``TrialResult``
-    or the error (a string) it failed with, for every member that ended, and the signal's
-    ``TrialInterrupted`` if one stopped the population (every running member checkpointed;
-    those are missing from the outcomes)."""
+    population (``frames``: a new, larger total; ``progress``: shown as it trains). Returns
+    member folder -> its ``TrialResult`` or the error (a string) it failed with, for every
+    member that ended, and the signal's ``TrialInterrupted`` if one stopped the population
+    (every running member checkpointed; those are missing from the outcomes)."""
     check_device(device)
     outcomes: dict[Path, Any] = {}
     trials: list[Trial] = []
@@ -272,7 +294,8 @@ def run_or_resume_population(
     population = Population(trials, device)
     stopped = None
     try:
-        population.run()
+        with closing(progress) if progress is not None else nullcontext():
+            population.run(progress)
     except TrialInterrupted as stop:
         stopped = stop
     outcomes.update(population.outcomes())
@@ -315,8 +338,10 @@ def train_population(
             f"{', '.join(str(t.run_dir) for t in population.trials)}",
             highlight=False,
         )
+    progress = None if quiet else PopulationProgress(len(seeds), console=console)
     try:
-        population.run()
+        with closing(progress) if progress is not None else nullcontext():
+            population.run(progress)  # the live line ends before the table or the message
     except TrialInterrupted as stop:
         return _say_interrupted(stop, Path(out) if out else None, err_console)
     except TrialFailed as failure:  # a fault outside any one member's step
@@ -332,6 +357,7 @@ def resume_population_folder(
     device: str,
     console: Console,
     err_console: Console,
+    quiet: bool = False,
 ) -> int:
     """``--resume DIR`` of a population folder: its unfinished members as one population;
     the exit code."""
@@ -351,7 +377,8 @@ def resume_population_folder(
     )
     try:
         pairs = list(zip(configs, members, strict=True))
-        outcomes, stopped = run_or_resume_population(pairs, frames, device)
+        progress = None if quiet else PopulationProgress(len(members), console=console)
+        outcomes, stopped = run_or_resume_population(pairs, frames, device, progress)
     except TrialFailed as failure:
         return _say_failed(failure, err_console)
     if stopped is not None:

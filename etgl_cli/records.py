@@ -101,14 +101,18 @@ PLAIN_EVERY_S = 30.0
 evaluation and at least this often, instead of the live line (which a log never shows)."""
 
 
-class ProgressSink:
-    """A rich live line: frames, frames/s, episodes, the explorer's own columns (the stats
-    it declares, ``protocols.ShowsProgress``: epsilon_t/z-greedy's ``eps``), last eval
-    success, ETA. Where the console is not a terminal, the same as plain lines
-    (``PLAIN_EVERY_S``)."""
+class LiveLine:
+    """A rich live line where the console is a terminal; elsewhere (a log file, a pipe) the
+    same as plain lines, after each evaluation and at least every ``PLAIN_EVERY_S``. Its
+    subclasses give the columns and the plain line's parts (``plain_parts``)."""
 
-    def __init__(self, total_frames: int | None, console: Any = None) -> None:
-        """``total_frames`` None: not known yet (``set_total`` gives it before the run)."""
+    name = "train"  # the plain line's first word
+
+    def __init__(
+        self, texts: list[str], total_frames: int | None, console: Any, **fields: Any
+    ) -> None:
+        """``texts``: the columns between the bar's count and the time left (rich
+        ``TextColumn`` templates of the task's ``fields``)."""
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
@@ -120,25 +124,77 @@ class ProgressSink:
         self.progress = Progress(
             BarColumn(bar_width=12),
             MofNCompleteColumn(),
-            TextColumn("fr {task.fields[fps]:>5.0f}/s ep {task.fields[episodes]}"),
-            TextColumn("{task.fields[explorer]}eval {task.fields[success]} ETA"),
+            *(TextColumn(text) for text in texts),
             TimeRemainingColumn(),
             console=console,
             transient=False,
         )
-        self.task = self.progress.add_task(
-            "train", total=total_frames, fps=0.0, episodes=0, explorer="", success="-"
-        )
-        self.columns: dict[str, str] = {}  # the explorer's stats shown: key -> label
+        self.task = self.progress.add_task(self.name, total=total_frames, fps=0.0, **fields)
         self.start = time.perf_counter()
         self.started = False
         self.first = 0
         self.plain = not self.progress.console.is_terminal
-        self.explorer_parts: list[str] = []  # the explorer's stats, as last shown
         self.printed_at = 0.0  # time.perf_counter() of the last plain line
 
     def set_total(self, total_frames: int) -> None:
         self.progress.update(self.task, total=total_frames)
+
+    def show(self, frames: int, evaluated: bool = False, **fields: Any) -> None:
+        """``frames`` done and the columns' ``fields``; a plain line if one is due."""
+        if not self.started:  # start with the first frame, not while the run is being built
+            # A resumed run starts mid-way: speed and ETA count from here.
+            self.progress.reset(self.task, completed=frames)
+            if not self.plain:
+                self.progress.start()
+            self.start, self.started, self.first = time.perf_counter(), True, frames
+            self.printed_at = self.start
+        elapsed = max(time.perf_counter() - self.start, 1e-9)
+        fps = (frames - self.first) / elapsed
+        self.progress.update(self.task, completed=frames, fps=fps, **fields)
+        if self.plain and (evaluated or time.perf_counter() - self.printed_at >= PLAIN_EVERY_S):
+            self._print_plain()
+
+    def plain_parts(self, fields: dict[str, Any], speed: str) -> list[str]:
+        """The plain line's parts between its frames and its ETA (``speed``: ``1,234
+        frames/s``)."""
+        return [speed]
+
+    def _print_plain(self) -> None:
+        """``<name> 300,000/6,000,000 frames (5.0%), <plain_parts>, ETA 1h17m``."""
+        from etgl_cli.wording import duration_text
+
+        task = self.progress.tasks[0]
+        frames, total, fields = int(task.completed), task.total, task.fields
+        done = f"{frames:,}/{int(total):,} frames ({frames / total:.1%})" if total else ""
+        speed = f"{fields['fps']:,.0f} frames/s"
+        parts = [done or f"{frames:,} frames", *self.plain_parts(fields, speed)]
+        if total and fields["fps"] > 0:
+            parts.append(f"ETA {duration_text(max(total - frames, 0) / fields['fps'])}")
+        self.progress.console.print(
+            f"{self.name} " + ", ".join(parts), markup=False, highlight=False, soft_wrap=True
+        )
+        self.printed_at = time.perf_counter()
+
+    def close(self) -> None:
+        if self.started and not self.plain:
+            self.progress.stop()
+
+
+class ProgressSink(LiveLine):
+    """A single run's line: frames, frames/s, episodes, the explorer's own columns (the stats
+    it declares, ``protocols.ShowsProgress``: epsilon_t/z-greedy's ``eps``), last eval
+    success, ETA (plain: ``train 300,000/6,000,000 frames (5.0%), 1,234 frames/s, 120
+    episodes, eps 0.500, eval success 0.40, ETA 1h17m``)."""
+
+    def __init__(self, total_frames: int | None, console: Any = None) -> None:
+        """``total_frames`` None: not known yet (``set_total`` gives it before the run)."""
+        texts = [
+            "fr {task.fields[fps]:>5.0f}/s ep {task.fields[episodes]}",
+            "{task.fields[explorer]}eval {task.fields[success]} ETA",
+        ]
+        super().__init__(texts, total_frames, console, episodes=0, explorer="", success="-")
+        self.columns: dict[str, str] = {}  # the explorer's stats shown: key -> label
+        self.explorer_parts: list[str] = []  # the explorer's stats, as last shown
 
     def show_explorer(self, explorer: Any) -> None:
         from etgl_cli.protocols import ShowsProgress
@@ -157,51 +213,60 @@ class ProgressSink:
         return "".join(f"{part} " for part in self.explorer_parts)
 
     def on_episode(self, row: dict[str, Any]) -> None:
-        if not self.started:  # start with the first frame, not while the run is being built
-            # A resumed run starts mid-way: speed and ETA count from here.
-            self.progress.reset(self.task, completed=row["frames"])
-            if not self.plain:
-                self.progress.start()
-            self.start, self.started, self.first = time.perf_counter(), True, row["frames"]
-            self.printed_at = self.start
-        elapsed = max(time.perf_counter() - self.start, 1e-9)
-        self.progress.update(
-            self.task,
-            completed=row["frames"],
-            fps=(row["frames"] - self.first) / elapsed,
-            episodes=row["episode"],
-            explorer=self._explorer_text(row),
-        )
-        if self.plain and time.perf_counter() - self.printed_at >= PLAIN_EVERY_S:
-            self._print_plain()
+        explorer = self._explorer_text(row)
+        self.show(row["frames"], episodes=row["episode"], explorer=explorer)
 
     def on_eval(self, row: dict[str, Any]) -> None:
         self.progress.update(self.task, success=f"{row['eval_success']:.2f}")
         if self.plain:
             self._print_plain()
 
-    def _print_plain(self) -> None:
-        """``train 300,000/6,000,000 frames (5.0%), 1,234 frames/s, 120 episodes, eps 0.500,
-        eval success 0.40, ETA 1h17m``."""
-        from etgl_cli.wording import duration_text, plural
+    def plain_parts(self, fields: dict[str, Any], speed: str) -> list[str]:
+        from etgl_cli.wording import plural
 
-        task = self.progress.tasks[0]
-        frames, total, fields = int(task.completed), task.total, task.fields
-        done = f"{frames:,}/{int(total):,} frames ({frames / total:.1%})" if total else ""
-        parts = [done or f"{frames:,} frames", f"{fields['fps']:,.0f} frames/s"]
-        parts.append(plural(fields["episodes"], "episode"))
-        parts += self.explorer_parts
-        parts.append(f"eval success {fields['success']}")
-        if total and fields["fps"] > 0:
-            parts.append(f"ETA {duration_text(max(total - frames, 0) / fields['fps'])}")
-        self.progress.console.print(
-            "train " + ", ".join(parts), markup=False, highlight=False, soft_wrap=True
-        )
-        self.printed_at = time.perf_counter()
+        parts = [speed, plural(fields["episodes"], "episode"), *self.explorer_parts]
+        return [*parts, f"eval success {fields['success']}"]
 
-    def close(self) -> None:
-        if self.started and not self.plain:
-            self.progress.stop()
+
+class PopulationProgress(LiveLine):
+    """A population's line (``etgl train --seeds``): its members' frames together, how many
+    are still running, frames/s, the members' last eval success (mean, min, max), ETA (plain:
+    ``population 33,005/600,000 frames (5.5%), 10 members (10 running), 1,234 frames/s, eval
+    success mean 0.35 (min 0.00, max 0.80), ETA 7m``). The population calls ``show_members``
+    after each round of episodes."""
+
+    name = "population"
+
+    def __init__(self, members: int, console: Any = None) -> None:
+        texts = [
+            "{task.fields[members]} fr {task.fields[fps]:>5.0f}/s",
+            "eval {task.fields[success]} ETA",
+        ]
+        super().__init__(texts, None, console, members="", success="-")
+        self.members = members
+        self.eval_rounds = 0  # the evaluations every member has had, as last shown
+
+    def show_members(
+        self, frames: int, total: int, running: int, successes: list[float], eval_rounds: int
+    ) -> None:
+        """``frames`` of ``total`` (the members' together), ``running`` members still
+        training, each member's last eval success (those that have one); ``eval_rounds``:
+        how many evaluations every member has had (a plain line when it grows)."""
+        from etgl_cli.wording import plural
+
+        self.set_total(total)
+        members = f"{plural(self.members, 'member')} ({running:,} running)"
+        success = "-"
+        if successes:
+            mean = sum(successes) / len(successes)
+            success = f"mean {mean:.2f} (min {min(successes):.2f}, max {max(successes):.2f})"
+        if not self.started:  # a resumed population's evaluations so far are no new round
+            self.eval_rounds = eval_rounds
+        evaluated, self.eval_rounds = eval_rounds > self.eval_rounds, eval_rounds
+        self.show(frames, evaluated, members=members, success=success)
+
+    def plain_parts(self, fields: dict[str, Any], speed: str) -> list[str]:
+        return [fields["members"], speed, f"eval success {fields['success']}"]
 
 
 class TensorBoardSink:

@@ -417,6 +417,37 @@ def _press_ctrl_c(proc, presses: int | None) -> None:
         assert time.monotonic() < deadline, "Ctrl-C did not stop the population"
 
 
+def test_a_population_into_a_pipe_prints_plain_progress_lines_and_quiet_none(
+    tmp_path: Path,
+) -> None:
+    """A real population process with its output to a pipe: a plain population line after
+    each evaluation round (the members' frames together, their eval success), none with
+    --quiet."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("FORCE_COLOR", "TTY_"))}
+    tiny = ["--env", "wallmaze", "--preset", "ddpg", "--frames", "600", "--eval-every", "300"]
+    tiny += ["--set", "schedule.warmup=100", "--set", "algo.hidden=[32, 32]", "--seeds", "0..1"]
+    command = [sys.executable, "-m", "etgl_cli", "train", *tiny]
+    piped = subprocess.run(
+        [*command, "--out", str(tmp_path / "a")], capture_output=True, text=True, env=env
+    )
+    assert piped.returncode == 0, piped.stderr
+    lines = [line for line in piped.stdout.splitlines() if line.startswith("population ")]
+    assert [line.split(", ")[:2] for line in lines] == [
+        ["population 600/1,200 frames (50.0%)", "2 members (2 running)"],
+        ["population 1,200/1,200 frames (100.0%)", "2 members (0 running)"],
+    ], piped.stdout
+    assert "frames/s, eval success mean 0.00 (min 0.00, max 0.00)" in lines[0]
+    quiet = subprocess.run(
+        [*command, "--out", str(tmp_path / "b"), "--quiet"], capture_output=True, text=True, env=env
+    )
+    assert quiet.returncode == 0, quiet.stderr
+    assert "frames (" not in quiet.stdout + quiet.stderr and "members (" not in quiet.stdout
+
+
 @pytest.mark.parametrize("presses", [2, None], ids=["twice", "until-it-ends"])
 def test_every_member_says_interrupted_after_any_number_of_ctrl_c(
     tmp_path: Path, presses: int | None

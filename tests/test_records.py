@@ -10,7 +10,7 @@ from types import SimpleNamespace
 from rich.console import Console
 
 from etgl_cli import config as cfg
-from etgl_cli.records import ProgressSink
+from etgl_cli.records import PopulationProgress, ProgressSink
 
 
 def shown(sink: ProgressSink, console: Console) -> str:
@@ -80,4 +80,23 @@ def test_output_that_is_not_a_terminal_gets_plain_lines_at_evals_and_every_while
     )
     assert lines[1].startswith("200/1,000 frames (20.0%), ")
     assert "frames/s, 2 episodes, eps 0.400, eval success 0.25, ETA 0s" in lines[1]
+    assert "━" not in console.export_text(), "no live bar in a log"
+
+
+def test_a_population_gets_plain_lines_at_eval_rounds_and_every_while(monkeypatch) -> None:
+    from etgl_cli import records
+
+    console = recording(terminal=False)
+    progress = PopulationProgress(3, console=console)
+    progress.show_members(frames=300, total=3_000, running=3, successes=[], eval_rounds=0)
+    assert console.export_text(clear=False) == ""  # not yet: no round, PLAIN_EVERY_S ahead
+    progress.show_members(600, 3_000, 3, [0.5, 0.0], eval_rounds=0)
+    assert console.export_text(clear=False) == ""  # a round is every member's evaluation
+    progress.show_members(900, 2_800, 2, [0.5, 0.0, 0.25], eval_rounds=1)
+    monkeypatch.setattr(records, "PLAIN_EVERY_S", 0.0)
+    progress.show_members(1_200, 2_800, 2, [0.5, 0.0, 0.25], eval_rounds=1)
+    lines = shown(progress, console).split("population ")[1:]
+    assert lines[0].startswith("900/2,800 frames (32.1%), 3 members (2 running), ")
+    assert lines[0].endswith("frames/s, eval success mean 0.25 (min 0.00, max 0.50), ETA 0s ")
+    assert lines[1].startswith("1,200/2,800 frames (42.9%), 3 members (2 running), ")
     assert "━" not in console.export_text(), "no live bar in a log"
