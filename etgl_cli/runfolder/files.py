@@ -93,6 +93,14 @@ def check_new_population_dir(folder: Path, member_dirs: list[Path]) -> None:
             f"`{etgl_program()} train --resume {folder}` (its members train on as one population), "
             f"{NEW_FOLDER_HINT}."
         )
+    others = [d for d in population_members(folder) if d not in member_dirs]
+    if others:  # its population.csv lists one population: another would overwrite it
+        raise UserError(
+            f"--out '{folder}' already holds a population of other seeds ({folder_names(others)}); "
+            "a population's folder holds one population, and its population.csv lists its "
+            f"members. Continue that one with `{etgl_program()} train --resume {folder}`, or "
+            f"{NEW_FOLDER_HINT} for these seeds."
+        )
 
 
 def folder_names(folders: list[Path], most: int = 4) -> str:
