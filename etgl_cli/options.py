@@ -72,7 +72,7 @@ def parse_count(text: str | int, flag: str, minimum: int = 0, maximum: int | Non
     from etgl_cli.errors import cut_for_message
 
     value = read_count(text)
-    if value is None and text.strip().startswith("-") and read_count(text.strip()[1:]):
+    if value is None and text.strip().startswith("-") and read_count(text.strip()[1:]) is not None:
         value = -1  # a negative whole number: out of range, not malformed
     if value is None:
         raise UserError(
