@@ -47,6 +47,7 @@ from etgl_cli.options import (
     ReturnsOpt,
     RunFramesOpt,
     RunOutOpt,
+    RunQuickOpt,
     RunSetOpt,
     SeedOpt,
     StrategyArg,
@@ -56,6 +57,7 @@ from etgl_cli.options import (
     VideoEveryOpt,
 )
 from etgl_cli.records import stdout_console
+from etgl_cli.train_config import train_config
 from etgl_cli.train_refusals import (
     refuse_beside_resume,
     refuse_seed_beside_seeds,
@@ -161,6 +163,7 @@ def train(
     algo: AlgoOpt = None,
     preset: PresetOpt = None,
     frames: RunFramesOpt = None,
+    quick: RunQuickOpt = False,
     seed: SeedOpt = None,
     out: RunOutOpt = None,
     set_: RunSetOpt = None,
@@ -178,7 +181,6 @@ def train(
 ) -> None:
     """Train one agent and write its run folder (config, metrics, episodes, checkpoint)."""
     given = dict(locals())
-    from etgl_cli.config import build_config
     from etgl_cli.records import ProgressSink
 
     if resume is not None:  # all but --frames, --quiet, --track (and a population's --device)
@@ -193,9 +195,11 @@ def train(
 
             prepare_gl()
             set_ = [*(set_ or []), f"schedule.video_every={video_every}"]
-        run_config = build_config(
-            **{k: given[k] for k in BUILD_FLAGS}, sets=set_, config_file=config, track=track
+        run_config = train_config(
+            {k: given[k] for k in BUILD_FLAGS}, set_ or [], config, track, quick=quick
         )
+        if config is None and not (quiet or print_config or quick):
+            _print_unscaled_note(run_config, set_ or [])
         if print_config:
             _check_as_train_would(run_config, seeds, device, seed)
             typer.echo(run_config.to_toml(), nl=False)
@@ -217,6 +221,7 @@ FLAG_NAMES = {
     "video_every": "--video-every",
     "eval_every": "--eval-every",
     "checkpoint_every": "--checkpoint-every",
+    "quick": "--quick",
 }
 FLAG_NAMES.update(
     {k: f"--{k}" for k in ("env", "explore", "buffer", "returns", "algo", "preset", "seed")}
@@ -235,6 +240,14 @@ BUILD_FLAGS = (
     "checkpoint_every",
     "tensorboard",
 )
+
+
+def _print_unscaled_note(run_config: Any, sets: list[str]) -> None:
+    from etgl_cli.experiments.quick import unscaled_note
+
+    note = unscaled_note(run_config, sets)
+    if note:
+        err_console.print(note, markup=False, highlight=False, soft_wrap=True)
 
 
 def _check_as_train_would(

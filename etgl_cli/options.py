@@ -186,6 +186,15 @@ RunFramesOpt = Annotated[
         "(with --seeds, each member where its single run would).",
     ),
 ]
+RunQuickOpt = Annotated[
+    bool,
+    typer.Option(
+        "--quick",
+        help="Rescale what the preset ties to the thesis's 6M frames to --frames (default "
+        "300k), as compare and ablate --quick do: epsilon decay, warm-up, buffer capacities, "
+        "an evaluation every frames / 30. --set keys keep their values.",
+    ),
+]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Run seed.")]
 RunOutOpt = Annotated[
     str | None,

@@ -460,3 +460,72 @@ def test_the_train_header_is_one_line_in_a_log(tmp_path) -> None:
     assert result.exit_code == 0, result.output
     header = next(line for line in result.output.splitlines() if "etgl train" in line)
     assert "returns=" in header and header.endswith(str(out)), result.output
+
+
+def _printed_config(*args: str) -> dict:
+    result = invoke("train", "--env", "umaze", "--explore", "ez-greedy", *args, "--print-config")
+    assert result.exit_code == 0, result.output
+    return tomllib.loads(result.stdout)
+
+
+def test_train_quick_rescales_the_thesis_settings_to_its_frames() -> None:
+    plain = _printed_config("--frames", "30k", "--eval-every", "3k")
+    quick = _printed_config("--frames", "30k", "--quick")
+    assert plain["explorer"]["decay"] == 0.9999988  # the preset's, for 6M frames
+    # By hand: decay ** (6e6 / 3e4) = 0.9999988 ** 200; warm-up 20,000 x 3e4 / 6e6 = 100,
+    # below the floor min(5,000, 3,000) = 3,000; capacities 1e6 and 5e4 x 1/200 = 5,000 and
+    # 250, both up to the floor 5,000; an evaluation every 30,000 / 30 = 1,000 frames.
+    assert quick["explorer"]["decay"] == pytest.approx(0.9999988**200, rel=1e-12)
+    assert quick["schedule"]["warmup"] == 3_000
+    assert quick["buffer"]["beta_capacity"] == 5_000
+    assert quick["buffer"]["e_capacity"] == 5_000
+    assert quick["schedule"]["eval_every"] == 1_000
+    assert quick["schedule"]["frames"] == 30_000
+    assert _printed_config("--quick")["schedule"]["frames"] == 300_000  # --quick's budget
+
+
+def test_train_quick_keeps_what_set_and_flags_give() -> None:
+    args = ("--frames", "30k", "--quick", "--set", "explorer.decay=0.999", "--eval-every", "5k")
+    quick = _printed_config(*args)
+    assert quick["explorer"]["decay"] == 0.999
+    assert quick["schedule"]["eval_every"] == 5_000
+    assert quick["schedule"]["warmup"] == 3_000  # the rest still rescaled
+
+
+def test_train_quick_is_refused_beside_a_config_file_and_resume(tmp_path) -> None:
+    path = tmp_path / "mine.toml"
+    path.write_text('[env]\nname = "umaze"\n')
+    result = invoke("train", "--config", str(path), "--quick", "--print-config")
+    assert result.exit_code == 2
+    assert "--quick" in result.output and "--config" in result.output
+    assert "Traceback" not in result.output
+    result = invoke("train", "--resume", str(tmp_path), "--quick")
+    assert result.exit_code == 2 and "--quick cannot be combined" in result.output
+
+
+def test_a_short_train_without_quick_notes_the_unscaled_settings(tmp_path) -> None:
+    short = ["--env", "umaze", "--explore", "ez-greedy", "--frames", "3000"]
+    fits = [
+        "--set",
+        "schedule.warmup=500",
+        "--eval-every",
+        "1500",
+        "--set",
+        "buffer.e_capacity=5000",
+    ]
+    result = invoke("train", *short, *fits, "--out", str(tmp_path / "a"))
+    assert result.exit_code == 0, result.output
+    note = next(line for line in result.stderr.splitlines() if line.startswith("note:"))
+    assert "explorer.decay" in note and "buffer.beta_capacity" in note and "--quick" in note
+    assert "buffer.e_capacity" not in note and "schedule.warmup" not in note  # given: kept
+    quiet = invoke("train", *short, *fits, "--out", str(tmp_path / "b"), "--quiet")
+    assert quiet.exit_code == 0 and "note:" not in quiet.output
+    quick = invoke("train", *short, "--quick", "--out", str(tmp_path / "c"))
+    assert quick.exit_code == 0, quick.output
+    assert "note:" not in quick.output
+
+
+def test_a_schedule_too_long_for_train_frames_offers_quick_first() -> None:
+    result = invoke("train", "--env", "umaze", "--frames", "2000", "--print-config")
+    assert result.exit_code == 2
+    assert "To fix it, give --quick" in result.output and "Traceback" not in result.output

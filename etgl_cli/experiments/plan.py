@@ -166,7 +166,9 @@ class ExperimentPlan:
         pass
 
     def misfit_hint(self) -> str:
-        return "" if self.quick else "give --quick (warm-up and evaluation scaled to --frames), "
+        from etgl_cli.experiments.quick import QUICK_FIX
+
+        return "" if self.quick else QUICK_FIX
 
     def print_plan(
         self, console: Console, trials: list[TrialSpec], out: Path, dry_run: bool

@@ -46,6 +46,9 @@ QUICK_EVALUATIONS = 30
 QUICK_WARMUP_FLOOR = 5_000
 QUICK_CAPACITY_FLOOR = 5_000
 
+# The first fix a refusal of a schedule too long for its frames offers, where --quick applies.
+QUICK_FIX = "give --quick (warm-up and evaluation scaled to --frames), "
+
 QUICK_SUMMARY = (
     "quick protocol: epsilon decay ** (6M / frames), warm-up and replay capacities x "
     "frames / 6M (floors 5k), evaluation every frames / 30, coverage K x frames / 1M"
@@ -92,6 +95,38 @@ def quick_settings(config: RunConfig, frames: int, fixed: set[str]) -> dict[str,
             put(f"buffer.{key}", scaled_capacity(value, frames, config.schedule.batch_size))
     put("coverage.scale_threshold", True)
     return out
+
+
+# What a note on an unscaled run names: evaluation's rhythm and the coverage scale are a
+# run's own choice, not settings that go wrong at another budget.
+_NOT_NOTED = {"schedule.eval_every", "coverage.scale_threshold"}
+
+
+def quick_sets(config: RunConfig, sets: Sequence[str]) -> list[str]:
+    """``etgl train --quick``: what ``quick_settings`` changes in ``config`` at its own frames,
+    as ``--set`` items to go after ``sets`` (the keys ``sets`` give keep their values)."""
+    from etgl_cli.config import flatten, parse_set, toml_value
+
+    fixed = set(flatten(parse_set(list(sets))))
+    changes = quick_settings(config, config.schedule.frames, fixed)
+    return [f"{key}={toml_value(value)}" for key, value in flatten(changes).items()]
+
+
+def unscaled_note(config: RunConfig, sets: Sequence[str]) -> str | None:
+    """A run shorter than the thesis's with the presets' settings for 6M frames (epsilon's
+    decay, warm-up, replay capacities): one line naming them and ``--quick``; else None."""
+    frames = config.schedule.frames
+    if frames >= THESIS_FRAMES:
+        return None
+    keys = [item.split("=", 1)[0] for item in quick_sets(config, sets)]
+    keys = [key for key in keys if key not in _NOT_NOTED]
+    if not keys:
+        return None
+    return (
+        f"note: {frames:,} frames with the preset's settings for the thesis's "
+        f"{THESIS_FRAMES:,} ({', '.join(keys)} not rescaled: epsilon decays as over "
+        f"{THESIS_FRAMES:,} frames); --quick rescales them to --frames."
+    )
 
 
 def protocol_text(protocol: str, frames: int | None, configs: Sequence[RunConfig] = ()) -> str:
