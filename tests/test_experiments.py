@@ -854,18 +854,26 @@ def test_etgl_ablate_end_to_end(tmp_path: Path) -> None:
 
 
 def test_a_cost_from_one_finished_trial_says_where_its_frames_per_second_come_from() -> None:
-    """'1 trial' is as much a measured source as '3 trials': the dry run explains both."""
+    """'1 trial' is as much a measured source as '3 trials': the dry run explains both, from
+    how the frames/s was measured (not from parsing a label)."""
     from rich.console import Console
 
     from etgl_cli.experiments.sweep import SweepOptions
 
-    for source in ("1 trial", "3 trials"):
+    for finished, label in ((1, "│ 1 trial "), (3, "│ 3 trials ")):
         console = Console(record=True, width=200)
-        estimate = cost_.CostEstimate([cost_.MethodCost("m", 2, 1000, 100.0, source)], 1)
-        cost_.print_cost(console, estimate, SweepOptions(workers=1))
-        said = " ".join(console.export_text().split())
+        cost = cost_.MethodCost("m", 2, 1000, 100.0, "trials", finished_trials=finished)
+        cost_.print_cost(console, cost_.CostEstimate([cost], 1), SweepOptions(workers=1))
+        shown = console.export_text()
+        assert label in shown, shown  # the table's 'from' column
+        said = " ".join(shown.split())
         assert "the mean frames/s of this plan's finished trials in the folder" in said, said
-        assert "from nothing" not in said
+        assert "from nothing" not in said and "'probe'" not in said
+    console = Console(record=True, width=200)
+    done = cost_.MethodCost("m", 0, 1000, 0.0, "none")
+    cost_.print_cost(console, cost_.CostEstimate([done], 1), SweepOptions(workers=1))
+    said = " ".join(console.export_text().split())
+    assert "│ - │" in said and "frames/s from nothing (no trial left)" in said, said
 
 
 def test_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(

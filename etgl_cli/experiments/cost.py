@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 from etgl_cli.wording import plural
 
@@ -30,7 +30,10 @@ class MethodCost:
     trials_left: int
     frames: int
     fps: float
-    source: str  # how fps was measured: "trials" (finished ones), "probe" or "-"
+    # How fps was measured: the mean of this plan's finished trials, a probe run, or not at
+    # all (no trial left, and none finished with a frames/s).
+    measured_by: Literal["trials", "probe", "none"]
+    finished_trials: int = 0  # "trials": how many gave the mean
 
 
 @dataclass
@@ -115,20 +118,16 @@ def estimate_cost(
                 continue
             left += 1
         if rates:
-            fps = sum(rates) / len(rates)
-            source = plural(len(rates), "trial")
+            cost = MethodCost(method, left, frames, sum(rates) / len(rates), "trials", len(rates))
         elif left:
             if console is not None:
                 console.print(
-                    f"probing {method}: {PROBE_FRAMES:,} frames ...",
-                    highlight=False,
-                    markup=False,
+                    f"probing {method}: {PROBE_FRAMES:,} frames ...", highlight=False, markup=False
                 )
-            fps = probe_fps(mine[0].config)
-            source = "probe"
+            cost = MethodCost(method, left, frames, probe_fps(mine[0].config), "probe")
         else:
-            fps, source = 0.0, "-"
-        costs.append(MethodCost(method, left, frames, fps, source))
+            cost = MethodCost(method, left, frames, 0.0, "none")
+        costs.append(cost)
     return CostEstimate(costs, planned_workers(options), options.population)
 
 
@@ -147,6 +146,13 @@ def _hours(seconds: float) -> str:
     return f"{seconds / 3600:.1f} h"
 
 
+def _measured_from(cost: MethodCost) -> str:
+    """The table's 'from' column: "3 trials", "probe" or "-"."""
+    if cost.measured_by == "trials":
+        return plural(cost.finished_trials, "trial")
+    return "probe" if cost.measured_by == "probe" else "-"
+
+
 def print_cost(console: Console, estimate: CostEstimate, options: SweepOptions) -> None:
     from rich.table import Table
 
@@ -162,7 +168,7 @@ def print_cost(console: Console, estimate: CostEstimate, options: SweepOptions) 
             f"{m.frames:,}",
             f"{m.fps:,.0f}" if m.fps else "-",
             _hours(cpu),
-            m.source,
+            _measured_from(m),
         )
     console.print(table)
     where = (
@@ -175,11 +181,10 @@ def print_cost(console: Console, estimate: CostEstimate, options: SweepOptions) 
             f", each method's seeds {estimate.population} to a process (--population; its "
             "stacked updates' CPU saving, 1.0-1.6x measured, not counted)"
         )
-    sources = {m.source.split()[-1] for m in estimate.methods}
     how = []
-    if sources & {"trial", "trials"}:  # "1 trial", "3 trials"
+    if any(m.measured_by == "trials" for m in estimate.methods):
         how.append("'N trials': the mean frames/s of this plan's finished trials in the folder")
-    if "probe" in sources:
+    if any(m.measured_by == "probe" for m in estimate.methods):
         how.append(
             f"'probe': a {PROBE_FRAMES:,}-frame run of the method's first trial config, updates "
             f"from frame {PROBE_WARMUP:,}, epsilon as at the start (epsilon_t-greedy's trees "
