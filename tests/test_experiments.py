@@ -902,6 +902,32 @@ def test_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
     assert estimate.wall_s == 120.0  # one population of 12 on one worker: all of it
 
 
+def test_a_dry_run_of_a_short_sweep_probes_no_more_frames_than_its_trials_have(
+    tmp_path: Path, monkeypatch
+) -> None:
+    """--frames 900 < PROBE_FRAMES: the probe runs the trial's 900 frames (updates within
+    them), and the printout says so, not 3,000."""
+    from etgl_cli.trial import Trial
+
+    probed: list[tuple[int, int]] = []
+    start = Trial.start.__func__
+
+    def recording_start(cls, config, run_dir, *args, **kwargs):
+        probed.append((config.schedule.frames, config.schedule.warmup))
+        return start(cls, config, run_dir, *args, **kwargs)
+
+    monkeypatch.setattr(Trial, "start", classmethod(recording_start))
+    out = tmp_path / "abl"
+    args = ["ablate", "--env", "wallmaze", "--study", "retention", "--quick", "--n-seeds", "1"]
+    result = invoke([*args, "--frames", "900", "--dry-run", "--out", str(out), "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.output.split())
+    assert len(probed) == 3 and all(frames == 900 and warmup < 900 for frames, warmup in probed)
+    said = f"a 900-frame run of the method's first trial config, updates from frame {probed[0][1]},"
+    assert "probing etgl-model: 900 frames ..." in text and said in text, text
+    assert "3,000" not in text and not out.exists()
+
+
 def test_a_variants_file_without_methods_runs_the_files_methods(tmp_path: Path) -> None:
     path = tmp_path / "mine.toml"
     path.write_text('["n30"]\nexplorer.budget = 30\n["n50"]\nexplorer.budget = 50\n')

@@ -24,6 +24,12 @@ PROBE_FRAMES = 3_000  # --dry-run: frames of the probe that measures a method's 
 PROBE_WARMUP = 1_000  # ... updates from here on, so the probe's rate includes them
 
 
+@dataclass(frozen=True)
+class ProbeSize:
+    frames: int
+    warmup: int  # updates from this frame on
+
+
 @dataclass
 class MethodCost:
     method: str
@@ -34,6 +40,14 @@ class MethodCost:
     # all (no trial left, and none finished with a frames/s).
     measured_by: Literal["trials", "probe", "none"]
     finished_trials: int = 0  # "trials": how many gave the mean
+    probe: ProbeSize | None = None  # "probe": the run that measured it
+
+
+def probe_size(config: RunConfig) -> ProbeSize:
+    """``PROBE_FRAMES``, or the trial's frames where it has fewer; the warm-up scaled with it
+    (never more than the trial's own), so updates are in the probe's rate however short."""
+    frames = min(PROBE_FRAMES, config.schedule.frames)
+    return ProbeSize(frames, min(config.schedule.warmup, PROBE_WARMUP * frames // PROBE_FRAMES))
 
 
 @dataclass
@@ -63,20 +77,20 @@ class CostEstimate:
         return max(self.cpu_s / max(1, min(self.workers, units)), longest)
 
 
-def probe_fps(config: RunConfig) -> float:
-    """Frames/s of ``config`` over a ``PROBE_FRAMES`` run in a temporary folder (updates from
-    ``PROBE_WARMUP``, epsilon as at the start: for epsilon_t-greedy, the most trees)."""
+def probe_fps(config: RunConfig, size: ProbeSize) -> float:
+    """Frames/s of ``config`` over a ``size`` run in a temporary folder (epsilon as at the
+    start: for epsilon_t-greedy, the most trees)."""
     import tempfile
 
     from etgl_cli.trial import Trial
 
     schedule = config.schedule.model_copy(
         update={
-            "frames": PROBE_FRAMES,
-            "warmup": min(config.schedule.warmup, PROBE_WARMUP),
-            "eval_every": PROBE_FRAMES,
+            "frames": size.frames,
+            "warmup": size.warmup,
+            "eval_every": size.frames,
             "eval_episodes": 1,
-            "checkpoint_every": 10 * PROBE_FRAMES,
+            "checkpoint_every": 10 * size.frames,
         }
     )
     probe = config.model_copy(update={"schedule": schedule, "tensorboard": False})
@@ -94,8 +108,8 @@ def estimate_cost(
     console: Console | None = None,
 ) -> CostEstimate:
     """Trials left x ``frames`` / frames/s per method (a trial's ``method_label`` label): frames/s
-    from this plan's finished trials in ``out`` where there are some, else from a
-    ``PROBE_FRAMES`` probe run."""
+    from this plan's finished trials in ``out`` where there are some, else from a probe run
+    (``probe_size``)."""
     import json
 
     from etgl_cli.experiments.sweep_trials import trial_dir
@@ -120,11 +134,13 @@ def estimate_cost(
         if rates:
             cost = MethodCost(method, left, frames, sum(rates) / len(rates), "trials", len(rates))
         elif left:
+            size = probe_size(mine[0].config)
             if console is not None:
                 console.print(
-                    f"probing {method}: {PROBE_FRAMES:,} frames ...", highlight=False, markup=False
+                    f"probing {method}: {size.frames:,} frames ...", highlight=False, markup=False
                 )
-            cost = MethodCost(method, left, frames, probe_fps(mine[0].config), "probe")
+            fps = probe_fps(mine[0].config, size)
+            cost = MethodCost(method, left, frames, fps, "probe", probe=size)
         else:
             cost = MethodCost(method, left, frames, 0.0, "none")
         costs.append(cost)
@@ -184,10 +200,13 @@ def print_cost(console: Console, estimate: CostEstimate, options: SweepOptions) 
     how = []
     if any(m.measured_by == "trials" for m in estimate.methods):
         how.append("'N trials': the mean frames/s of this plan's finished trials in the folder")
-    if any(m.measured_by == "probe" for m in estimate.methods):
+    probes = [m.probe for m in estimate.methods if m.probe is not None]
+    if probes:  # methods of one plan probe alike, unless their configs' warm-ups differ
+        frames = " or ".join(f"{n:,}" for n in sorted({p.frames for p in probes}))
+        warmup = " or ".join(f"{n:,}" for n in sorted({p.warmup for p in probes}))
         how.append(
-            f"'probe': a {PROBE_FRAMES:,}-frame run of the method's first trial config, updates "
-            f"from frame {PROBE_WARMUP:,}, epsilon as at the start (epsilon_t-greedy's trees "
+            f"'probe': a {frames}-frame run of the method's first trial config, updates "
+            f"from frame {warmup}, epsilon as at the start (epsilon_t-greedy's trees "
             "cost most there, so ETGL methods cost less later in training)"
         )
     console.print(
