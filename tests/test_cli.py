@@ -379,19 +379,30 @@ def test_an_out_that_holds_a_population_suggests_resuming_the_population(tmp_pat
     assert "a population of 2 members (s0, s1)" in " ".join(resumed.output.split())
 
 
-def test_a_population_into_a_folder_of_another_population_is_refused(tmp_path):
-    """Seeds 5..6 into the folder of seeds 0..1 would rewrite its population.csv to list only
-    s5 and s6: refused, nothing written, with the command that continues the one there."""
+@pytest.mark.parametrize(
+    ("seeds", "differ"),
+    [
+        ("0..2", "asks for s0, s1, s2: s2 is not in it."),
+        ("0", "asks for s0: s1 would be left out."),
+        ("5..6", "asks for s5, s6: s5, s6 are not in it and s0, s1 would be left out."),
+    ],
+)
+def test_a_population_into_a_folder_of_another_population_is_refused(tmp_path, seeds, differ):
+    """Other seeds into the folder of seeds 0..1 would rewrite its population.csv to list
+    only them: refused in one paragraph naming the seeds there, the seeds asked for and which
+    differ, nothing written, with the command that continues the one there."""
     pop = tmp_path / "pop"
     tiny = ["--env", "wallmaze", "--preset", "ddpg", "--frames", "300", "--eval-every", "300"]
     tiny += ["--set", "schedule.warmup=100", "--quiet"]
     assert invoke("train", *tiny, "--seeds", "0..1", "--out", str(pop)).exit_code == 0
     before = {p: p.read_bytes() for p in pop.rglob("*") if p.is_file()}
-    result = invoke("train", *tiny, "--seeds", "5..6", "--out", str(pop))
+    result = invoke("train", *tiny, "--seeds", seeds, "--out", str(pop))
     assert result.exit_code == 2, result.output
+    assert isinstance(result.exception, SystemExit) and "Traceback" not in result.output
     text = " ".join(result.output.split())
-    assert "already holds a population of other seeds (s0, s1)" in text, text
-    assert f"`etgl train --resume {pop}`" in text and "\n\n" not in result.output.strip()
+    assert f"--out '{pop}' holds a population of s0, s1, and --seeds {differ}" in text, text
+    assert f"Continue the one there (s0, s1) with `etgl train --resume {pop}`" in text, text
+    assert "\n\n" not in result.output.strip()
     assert {p: p.read_bytes() for p in pop.rglob("*") if p.is_file()} == before
 
 

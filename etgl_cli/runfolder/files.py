@@ -85,22 +85,37 @@ def check_new_population_dir(folder: Path, member_dirs: list[Path]) -> None:
         raise UserError(f"--out '{folder}' is a file; give a folder for the population.")
     if holds_run(folder):  # a single run: its own --resume
         check_new_run_dir(folder)
-    taken = [d for d in member_dirs if holds_run(d)]
-    if taken:
+    held = population_members(folder)
+    if held and set(held) != set(member_dirs):
+        # its population.csv lists one population: other seeds would rewrite it
+        raise UserError(_other_population(folder, held, member_dirs))
+    if held:  # these very seeds: the same population, to resume rather than start again
         raise UserError(
-            f"--out '{folder}' already holds these seeds' run folders ({folder_names(taken)}); "
+            f"--out '{folder}' already holds these seeds' run folders ({folder_names(held)}); "
             "etgl never overwrites run data. Continue the population with "
             f"`{etgl_program()} train --resume {folder}` (its members train on as one population), "
             f"{NEW_FOLDER_HINT}."
         )
-    others = [d for d in population_members(folder) if d not in member_dirs]
-    if others:  # its population.csv lists one population: another would overwrite it
-        raise UserError(
-            f"--out '{folder}' already holds a population of other seeds ({folder_names(others)}); "
-            "a population's folder holds one population, and its population.csv lists its "
-            f"members. Continue that one with `{etgl_program()} train --resume {folder}`, or "
-            f"{NEW_FOLDER_HINT} for these seeds."
-        )
+
+
+def _other_population(folder: Path, held: list[Path], asked: list[Path]) -> str:
+    """Why --seeds cannot go into a folder that holds a population of other seeds: which the
+    folder holds, which were asked for, which differ, and the command that continues it."""
+    new = [d for d in asked if d not in held]
+    left_out = [d for d in held if d not in asked]
+    differ = []
+    if new:
+        differ.append(f"{folder_names(new)} {'is' if len(new) == 1 else 'are'} not in it")
+    if left_out:
+        differ.append(f"{folder_names(left_out)} would be left out")
+    return (
+        f"--out '{folder}' holds a population of {folder_names(held)}, and --seeds asks for "
+        f"{folder_names(asked)}: {' and '.join(differ)}. A population's folder holds one "
+        "population, trained and resumed as one (its population.csv lists its members), and etgl "
+        f"never overwrites run data. Continue the one there ({folder_names(held)}) with "
+        f"`{etgl_program()} train --resume {folder}`; for a population of {folder_names(asked)}, "
+        f"{NEW_FOLDER_HINT}."
+    )
 
 
 def folder_names(folders: list[Path], most: int = 4) -> str:
