@@ -124,28 +124,31 @@ def stdout_console() -> Any:
 class LiveLine:
     """A rich live line where the console is a terminal; elsewhere (a log file, a pipe) the
     same as plain lines, after each evaluation and at least every ``PLAIN_EVERY_S``. Its
-    subclasses give the columns and the plain line's parts (``plain_parts``)."""
+    subclasses give the columns and the plain line's parts (``plain_parts``). On a console
+    too narrow for every column the line keeps the highest-ranked that fit, whole: the frame
+    count first (``FRAMES_RANK``), the bar last (``BAR_RANK``), the subclass's columns and
+    the time left (``ETA_RANK``) by their ranks between (``fitted_progress``)."""
 
     name = "train"  # the plain line's first word
+    FRAMES_RANK, ETA_RANK, BAR_RANK = 10, 7, 0
 
     def __init__(
-        self, texts: list[str], total_frames: int | None, console: Any, **fields: Any
+        self, texts: list[tuple[str, int]], total_frames: int | None, console: Any, **fields: Any
     ) -> None:
-        """``texts``: the columns between the bar's count and the time left (rich
-        ``TextColumn`` templates of the task's ``fields``)."""
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeRemainingColumn,
-        )
+        """``texts``: the columns between the bar's count and the time left, each a rich
+        ``TextColumn`` template of the task's ``fields`` and its rank (between ``BAR_RANK``
+        and ``FRAMES_RANK``)."""
+        from rich.progress import BarColumn, MofNCompleteColumn, TextColumn
 
-        self.progress = Progress(
-            BarColumn(bar_width=12),
-            MofNCompleteColumn(),
-            *(TextColumn(text) for text in texts),
-            TimeRemainingColumn(),
+        from etgl_cli.fitted_progress import EtaColumn, FittedProgress
+
+        self.progress = FittedProgress(
+            [
+                (BarColumn(bar_width=12), self.BAR_RANK),
+                (MofNCompleteColumn(), self.FRAMES_RANK),
+                *((TextColumn(text), rank) for text, rank in texts),
+                (EtaColumn(), self.ETA_RANK),
+            ],
             console=console or stdout_console(),
             transient=False,
         )
@@ -209,8 +212,10 @@ class ProgressSink(LiveLine):
     def __init__(self, total_frames: int | None, console: Any = None) -> None:
         """``total_frames`` None: not known yet (``set_total`` gives it before the run)."""
         texts = [
-            "fr {task.fields[fps]:>5.0f}/s ep {task.fields[episodes]}",
-            "{task.fields[explorer]}eval {task.fields[success]} ETA",
+            ("fr {task.fields[fps]:>5.0f}/s", 5),
+            ("ep {task.fields[episodes]}", 4),
+            ("{task.fields[explorer]}", 3),
+            ("eval {task.fields[success]}", 9),
         ]
         super().__init__(texts, total_frames, console, episodes=0, explorer="", success="-")
         self.columns: dict[str, str] = {}  # the explorer's stats shown: key -> label
@@ -230,7 +235,7 @@ class ProgressSink(LiveLine):
 
     def _explorer_text(self, row: dict[str, Any]) -> str:
         self.explorer_parts = self._explorer_parts(row)
-        return "".join(f"{part} " for part in self.explorer_parts)
+        return " ".join(self.explorer_parts)
 
     def on_episode(self, row: dict[str, Any]) -> None:
         explorer = self._explorer_text(row)
@@ -259,8 +264,9 @@ class PopulationProgress(LiveLine):
 
     def __init__(self, members: int, console: Any = None) -> None:
         texts = [
-            "{task.fields[members]} fr {task.fields[fps]:>5.0f}/s",
-            "eval {task.fields[success]} ETA",
+            ("{task.fields[members]}", 6),
+            ("fr {task.fields[fps]:>5.0f}/s", 5),
+            ("eval {task.fields[success]}", 9),
         ]
         super().__init__(texts, None, console, members="", success="-")
         self.members = members

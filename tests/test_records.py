@@ -100,3 +100,35 @@ def test_a_population_gets_plain_lines_at_eval_rounds_and_every_while(monkeypatc
     assert lines[0].endswith("frames/s, eval success mean 0.25 (min 0.00, max 0.50), ETA 0s ")
     assert lines[1].startswith("1,200/2,800 frames (42.9%), 3 members (2 running), ")
     assert "━" not in console.export_text(), "no live bar in a log"
+
+
+def one_row(progress: ProgressSink | PopulationProgress, width: int) -> list[str]:
+    """The live line as a terminal ``width`` columns wide shows it, row by row."""
+    terminal = Console(file=io.StringIO(), width=width, record=True, force_terminal=True)
+    terminal.print(progress.progress.get_renderable())
+    return terminal.export_text().splitlines()
+
+
+def test_the_live_line_keeps_its_frames_and_success_whole_on_an_80_column_terminal() -> None:
+    """rich squeezes every column of a line too wide for the terminal (the frame count cut to
+    '3000000/60000…', or gone): the line drops its least important columns instead."""
+    sink = ProgressSink(6_000_000, console=recording())
+    sink.show_explorer(SimpleNamespace(progress_columns={"epsilon": "eps"}))
+    sink.on_episode({"episode": 1, "frames": 0, "epsilon": 1.0})
+    sink.on_episode({"episode": 123_456, "frames": 3_000_000, "epsilon": 0.5})
+    sink.on_eval({"eval_success": 0.4})
+    population = PopulationProgress(10, console=recording())
+    population.show_members(0, 60_000_000, 10, [], eval_rounds=0)
+    population.show_members(33_000_000, 60_000_000, 10, [0.35, 0.0, 0.8], eval_rounds=1)
+    for line, frames, success in (
+        (sink, "3000000/6000000", "eval 0.40"),
+        (population, "33000000/60000000", "eval mean 0.38 (min 0.00, max 0.80)"),
+    ):
+        rows = one_row(line, 80)
+        assert len(rows) == 1 and len(rows[0]) <= 80, rows
+        assert frames in rows[0] and success in rows[0] and "ETA" in rows[0], rows
+        assert "…" not in rows[0], rows
+        wide = one_row(line, 200)[0]
+        assert "━" in wide and "fr " in wide, wide  # where there is room: every column
+        line.close()
+    assert "ep 123456 eps 0.500 eval 0.40" in one_row(sink, 80)[0]  # room for these too
