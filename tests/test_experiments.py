@@ -854,18 +854,26 @@ def test_etgl_ablate_end_to_end(tmp_path: Path) -> None:
 
 
 def test_a_cost_from_one_finished_trial_says_where_its_frames_per_second_come_from() -> None:
-    """'1 trial' is as much a measured source as '3 trials': the dry run explains both."""
+    """'1 trial' is as much a measured source as '3 trials': the dry run explains both, from
+    how the frames/s was measured (not from parsing a label)."""
     from rich.console import Console
 
     from etgl_cli.experiments.sweep import SweepOptions
 
-    for source in ("1 trial", "3 trials"):
+    for finished, label in ((1, "│ 1 trial "), (3, "│ 3 trials ")):
         console = Console(record=True, width=200)
-        estimate = cost_.CostEstimate([cost_.MethodCost("m", 2, 1000, 100.0, source)], 1)
-        cost_.print_cost(console, estimate, SweepOptions(workers=1))
-        said = " ".join(console.export_text().split())
+        cost = cost_.MethodCost("m", 2, 1000, 100.0, "trials", finished_trials=finished)
+        cost_.print_cost(console, cost_.CostEstimate([cost], 1), SweepOptions(workers=1))
+        shown = console.export_text()
+        assert label in shown, shown  # the table's 'from' column
+        said = " ".join(shown.split())
         assert "the mean frames/s of this plan's finished trials in the folder" in said, said
-        assert "from nothing" not in said
+        assert "from nothing" not in said and "'probe'" not in said
+    console = Console(record=True, width=200)
+    done = cost_.MethodCost("m", 0, 1000, 0.0, "none")
+    cost_.print_cost(console, cost_.CostEstimate([done], 1), SweepOptions(workers=1))
+    said = " ".join(console.export_text().split())
+    assert "│ - │" in said and "frames/s from nothing (no trial left)" in said, said
 
 
 def test_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
@@ -892,6 +900,32 @@ def test_dry_run_prints_the_plan_and_a_probed_cost_and_writes_nothing(
     assert estimate.cpu_s == 120.0 and estimate.wall_s == 60.0  # max(120 / 2, 4 x 10 s)
     estimate = cost_.CostEstimate([cost_.MethodCost("m", 12, 1000, 100.0, "probe")], 2, 12)
     assert estimate.wall_s == 120.0  # one population of 12 on one worker: all of it
+
+
+def test_a_dry_run_of_a_short_sweep_probes_no_more_frames_than_its_trials_have(
+    tmp_path: Path, monkeypatch
+) -> None:
+    """--frames 900 < PROBE_FRAMES: the probe runs the trial's 900 frames (updates within
+    them), and the printout says so, not 3,000."""
+    from etgl_cli.trial import Trial
+
+    probed: list[tuple[int, int]] = []
+    start = Trial.start.__func__
+
+    def recording_start(cls, config, run_dir, *args, **kwargs):
+        probed.append((config.schedule.frames, config.schedule.warmup))
+        return start(cls, config, run_dir, *args, **kwargs)
+
+    monkeypatch.setattr(Trial, "start", classmethod(recording_start))
+    out = tmp_path / "abl"
+    args = ["ablate", "--env", "wallmaze", "--study", "retention", "--quick", "--n-seeds", "1"]
+    result = invoke([*args, "--frames", "900", "--dry-run", "--out", str(out), "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.output.split())
+    assert len(probed) == 3 and all(frames == 900 and warmup < 900 for frames, warmup in probed)
+    said = f"a 900-frame run of the method's first trial config, updates from frame {probed[0][1]},"
+    assert "probing etgl-model: 900 frames ..." in text and said in text, text
+    assert "3,000" not in text and not out.exists()
 
 
 def test_a_variants_file_without_methods_runs_the_files_methods(tmp_path: Path) -> None:

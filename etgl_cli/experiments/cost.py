@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 from etgl_cli.wording import plural
 
@@ -24,13 +24,30 @@ PROBE_FRAMES = 3_000  # --dry-run: frames of the probe that measures a method's 
 PROBE_WARMUP = 1_000  # ... updates from here on, so the probe's rate includes them
 
 
+@dataclass(frozen=True)
+class ProbeSize:
+    frames: int
+    warmup: int  # updates from this frame on
+
+
 @dataclass
 class MethodCost:
     method: str
     trials_left: int
     frames: int
     fps: float
-    source: str  # how fps was measured: "trials" (finished ones), "probe" or "-"
+    # How fps was measured: the mean of this plan's finished trials, a probe run, or not at
+    # all (no trial left, and none finished with a frames/s).
+    measured_by: Literal["trials", "probe", "none"]
+    finished_trials: int = 0  # "trials": how many gave the mean
+    probe: ProbeSize | None = None  # "probe": the run that measured it
+
+
+def probe_size(config: RunConfig) -> ProbeSize:
+    """``PROBE_FRAMES``, or the trial's frames where it has fewer; the warm-up scaled with it
+    (never more than the trial's own), so updates are in the probe's rate however short."""
+    frames = min(PROBE_FRAMES, config.schedule.frames)
+    return ProbeSize(frames, min(config.schedule.warmup, PROBE_WARMUP * frames // PROBE_FRAMES))
 
 
 @dataclass
@@ -60,20 +77,20 @@ class CostEstimate:
         return max(self.cpu_s / max(1, min(self.workers, units)), longest)
 
 
-def probe_fps(config: RunConfig) -> float:
-    """Frames/s of ``config`` over a ``PROBE_FRAMES`` run in a temporary folder (updates from
-    ``PROBE_WARMUP``, epsilon as at the start: for epsilon_t-greedy, the most trees)."""
+def probe_fps(config: RunConfig, size: ProbeSize) -> float:
+    """Frames/s of ``config`` over a ``size`` run in a temporary folder (epsilon as at the
+    start: for epsilon_t-greedy, the most trees)."""
     import tempfile
 
     from etgl_cli.trial import Trial
 
     schedule = config.schedule.model_copy(
         update={
-            "frames": PROBE_FRAMES,
-            "warmup": min(config.schedule.warmup, PROBE_WARMUP),
-            "eval_every": PROBE_FRAMES,
+            "frames": size.frames,
+            "warmup": size.warmup,
+            "eval_every": size.frames,
             "eval_episodes": 1,
-            "checkpoint_every": 10 * PROBE_FRAMES,
+            "checkpoint_every": 10 * size.frames,
         }
     )
     probe = config.model_copy(update={"schedule": schedule, "tensorboard": False})
@@ -91,8 +108,8 @@ def estimate_cost(
     console: Console | None = None,
 ) -> CostEstimate:
     """Trials left x ``frames`` / frames/s per method (a trial's ``method_label`` label): frames/s
-    from this plan's finished trials in ``out`` where there are some, else from a
-    ``PROBE_FRAMES`` probe run."""
+    from this plan's finished trials in ``out`` where there are some, else from a probe run
+    (``probe_size``)."""
     import json
 
     from etgl_cli.experiments.sweep_trials import trial_dir
@@ -115,20 +132,18 @@ def estimate_cost(
                 continue
             left += 1
         if rates:
-            fps = sum(rates) / len(rates)
-            source = plural(len(rates), "trial")
+            cost = MethodCost(method, left, frames, sum(rates) / len(rates), "trials", len(rates))
         elif left:
+            size = probe_size(mine[0].config)
             if console is not None:
                 console.print(
-                    f"probing {method}: {PROBE_FRAMES:,} frames ...",
-                    highlight=False,
-                    markup=False,
+                    f"probing {method}: {size.frames:,} frames ...", highlight=False, markup=False
                 )
-            fps = probe_fps(mine[0].config)
-            source = "probe"
+            fps = probe_fps(mine[0].config, size)
+            cost = MethodCost(method, left, frames, fps, "probe", probe=size)
         else:
-            fps, source = 0.0, "-"
-        costs.append(MethodCost(method, left, frames, fps, source))
+            cost = MethodCost(method, left, frames, 0.0, "none")
+        costs.append(cost)
     return CostEstimate(costs, planned_workers(options), options.population)
 
 
@@ -147,6 +162,13 @@ def _hours(seconds: float) -> str:
     return f"{seconds / 3600:.1f} h"
 
 
+def _measured_from(cost: MethodCost) -> str:
+    """The table's 'from' column: "3 trials", "probe" or "-"."""
+    if cost.measured_by == "trials":
+        return plural(cost.finished_trials, "trial")
+    return "probe" if cost.measured_by == "probe" else "-"
+
+
 def print_cost(console: Console, estimate: CostEstimate, options: SweepOptions) -> None:
     from rich.table import Table
 
@@ -162,7 +184,7 @@ def print_cost(console: Console, estimate: CostEstimate, options: SweepOptions) 
             f"{m.frames:,}",
             f"{m.fps:,.0f}" if m.fps else "-",
             _hours(cpu),
-            m.source,
+            _measured_from(m),
         )
     console.print(table)
     where = (
@@ -175,14 +197,16 @@ def print_cost(console: Console, estimate: CostEstimate, options: SweepOptions) 
             f", each method's seeds {estimate.population} to a process (--population; its "
             "stacked updates' CPU saving, 1.0-1.6x measured, not counted)"
         )
-    sources = {m.source.split()[-1] for m in estimate.methods}
     how = []
-    if sources & {"trial", "trials"}:  # "1 trial", "3 trials"
+    if any(m.measured_by == "trials" for m in estimate.methods):
         how.append("'N trials': the mean frames/s of this plan's finished trials in the folder")
-    if "probe" in sources:
+    probes = [m.probe for m in estimate.methods if m.probe is not None]
+    if probes:  # methods of one plan probe alike, unless their configs' warm-ups differ
+        frames = " or ".join(f"{n:,}" for n in sorted({p.frames for p in probes}))
+        warmup = " or ".join(f"{n:,}" for n in sorted({p.warmup for p in probes}))
         how.append(
-            f"'probe': a {PROBE_FRAMES:,}-frame run of the method's first trial config, updates "
-            f"from frame {PROBE_WARMUP:,}, epsilon as at the start (epsilon_t-greedy's trees "
+            f"'probe': a {frames}-frame run of the method's first trial config, updates "
+            f"from frame {warmup}, epsilon as at the start (epsilon_t-greedy's trees "
             "cost most there, so ETGL methods cost less later in training)"
         )
     console.print(
