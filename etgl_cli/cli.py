@@ -198,16 +198,15 @@ def train(
         run_config = train_config(
             {k: given[k] for k in BUILD_FLAGS}, set_ or [], config, track, quick=quick
         )
-        if config is None and not (quiet or print_config or quick):
-            _print_unscaled_note(run_config, set_ or [])
+        note = None if config or quiet or print_config or quick else _unscaled(run_config, set_)
         if print_config:
             _check_as_train_would(run_config, seeds, device, seed)
             typer.echo(run_config.to_toml(), nl=False)
             return
         if seeds is not None:
-            _train_population(run_config, seeds, seed, out, device, quiet)
+            _train_population(run_config, seeds, seed, out, device, quiet, note)
         refuse_single_device(device)
-        trial = _start_trial(run_config, out, quiet, ProgressSink)
+        trial = _start_trial(run_config, out, quiet, ProgressSink, note)
     if trial is not None:
         _run_and_report(trial, quiet)
 
@@ -242,12 +241,10 @@ BUILD_FLAGS = (
 )
 
 
-def _print_unscaled_note(run_config: Any, sets: list[str]) -> None:
+def _unscaled(run_config: Any, sets: list[str] | None) -> str | None:
     from etgl_cli.experiments.quick import unscaled_note
 
-    note = unscaled_note(run_config, sets)
-    if note:
-        err_console.print(note, markup=False, highlight=False, soft_wrap=True)
+    return unscaled_note(run_config, sets or [])
 
 
 def _check_as_train_would(
@@ -270,7 +267,13 @@ def _check_as_train_would(
 
 
 def _train_population(
-    run_config: Any, text: str, seed: int | None, out: str | None, device: str | None, quiet: bool
+    run_config: Any,
+    text: str,
+    seed: int | None,
+    out: str | None,
+    device: str | None,
+    quiet: bool,
+    note: str | None,
 ) -> None:
     """``--seeds``: a population (``population.train_population``); exits with its code."""
     from etgl_cli.options import parse_seeds
@@ -278,7 +281,8 @@ def _train_population(
 
     refuse_seed_beside_seeds(text, seed)
     seeds, where = parse_seeds(text), device or "cpu"
-    raise typer.Exit(train_population(run_config, seeds, out, where, quiet, console, err_console))
+    code = train_population(run_config, seeds, out, where, quiet, console, err_console, note)
+    raise typer.Exit(code)
 
 
 def _resume_if_population(
@@ -334,7 +338,9 @@ def _resume_track(text: str | None) -> list[str] | None:
     return names
 
 
-def _start_trial(run_config: Any, out: Path | None, quiet: bool, progress: Any) -> Any:
+def _start_trial(
+    run_config: Any, out: Path | None, quiet: bool, progress: Any, note: str | None = None
+) -> Any:
     from etgl_cli.runfolder.files import check_new_run_dir
     from etgl_cli.runfolder.run_config import default_run_dir
     from etgl_cli.trial import Trial
@@ -348,6 +354,8 @@ def _start_trial(run_config: Any, out: Path | None, quiet: bool, progress: Any) 
     run_dir = check_new_run_dir(Path(out)) if out is not None else default_run_dir(run_config)
     sinks: list[Any] = [] if quiet else [progress(run_config.schedule.frames, console=console)]
     trial = Trial.start(run_config, run_dir, sinks, unique=out is None)
+    if note:  # once the run is sure to start: a refusal says only what is wrong
+        err_console.print(note, markup=False, highlight=False, soft_wrap=True)
     if not quiet:
         console.print(
             f"[bold]etgl train[/] env={run_config.env['name']} "

@@ -323,13 +323,16 @@ def train_population(
     quiet: bool,
     console: Console,
     err_console: Console,
+    note: str | None = None,
 ) -> int:
     """``etgl train --seeds``: the members' run folders, one population run, a table of the
-    members (``out``: their shared folder); the exit code."""
+    members (``out``: their shared folder); the exit code. ``note``: printed once it starts."""
     dirs = member_run_dirs(config, seeds, out)
     if out:
         check_new_population_dir(Path(out), dirs)
     population = Population.start(config, seeds, dirs, unique=out is None, device=device)
+    if note:
+        err_console.print(note, markup=False, highlight=False, soft_wrap=True)
     if not quiet:
         console.print(
             f"[bold]etgl train[/] a population of {plural(len(seeds), 'seed')} "
