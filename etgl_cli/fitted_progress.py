@@ -16,6 +16,15 @@ from rich.table import Table
 from rich.text import Text
 
 
+class FramesColumn(ProgressColumn):
+    """``3,000,000/6,000,000``: frames done of the total, with thousands separators (rich's
+    ``MofNCompleteColumn`` prints ``3000000/6000000``, hard to read at a glance)."""
+
+    def render(self, task: Task) -> Text:
+        done = f"{int(task.completed):,}"
+        return Text(done if task.total is None else f"{done}/{int(task.total):,}")
+
+
 class EtaColumn(TimeRemainingColumn):
     """``ETA 0:42:00``: the time left with its label, one column kept or left out whole."""
 

@@ -138,14 +138,14 @@ class LiveLine:
         """``texts``: the columns between the bar's count and the time left, each a rich
         ``TextColumn`` template of the task's ``fields`` and its rank (between ``BAR_RANK``
         and ``FRAMES_RANK``)."""
-        from rich.progress import BarColumn, MofNCompleteColumn, TextColumn
+        from rich.progress import BarColumn, TextColumn
 
-        from etgl_cli.fitted_progress import EtaColumn, FittedProgress
+        from etgl_cli.fitted_progress import EtaColumn, FittedProgress, FramesColumn
 
         self.progress = FittedProgress(
             [
                 (BarColumn(bar_width=12), self.BAR_RANK),
-                (MofNCompleteColumn(), self.FRAMES_RANK),
+                (FramesColumn(), self.FRAMES_RANK),
                 *((TextColumn(text), rank) for text, rank in texts),
                 (EtaColumn(), self.ETA_RANK),
             ],

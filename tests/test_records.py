@@ -121,8 +121,8 @@ def test_the_live_line_keeps_its_frames_and_success_whole_on_an_80_column_termin
     population.show_members(0, 60_000_000, 10, [], eval_rounds=0)
     population.show_members(33_000_000, 60_000_000, 10, [0.35, 0.0, 0.8], eval_rounds=1)
     for line, frames, success in (
-        (sink, "3000000/6000000", "eval 0.40"),
-        (population, "33000000/60000000", "eval mean 0.38 (min 0.00, max 0.80)"),
+        (sink, "3,000,000/6,000,000", "eval 0.40"),
+        (population, "33,000,000/60,000,000", "eval mean 0.38 (min 0.00, max 0.80)"),
     ):
         rows = one_row(line, 80)
         assert len(rows) == 1 and len(rows[0]) <= 80, rows
