@@ -312,6 +312,52 @@ def test_a_killed_trial_process_is_recorded_failed_and_the_others_finish(tmp_pat
     assert result.exit_code == 1
 
 
+def test_a_trial_killed_after_the_forkserver_died_is_failed_at_once_and_the_other_finishes(
+    tmp_path: Path,
+) -> None:
+    """The forkserver reports its trials' exit codes; once it is gone (a signal to the sweep's
+    process group kills it) none comes, yet the sweep still sees each trial end: the one
+    SIGKILLed is failed, saying so, within seconds; the other goes on and finishes."""
+    from multiprocessing import forkserver
+
+    out = tmp_path / "sweep"
+    long = tiny_trial(0, "schedule.frames=100000", name="long")
+    other = tiny_trial(1, "schedule.frames=2400")
+    killed: list[float] = []
+
+    def kill_the_forkserver_then_the_long_trial() -> None:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and not killed:
+            status = read_status(out / "trials" / long.id) or {}
+            others = read_status(out / "trials" / other.id) or {}
+            if status.get("status") == "running" and others.get("checkpoint_frames"):
+                server = forkserver._forkserver._forkserver_pid  # type: ignore[attr-defined]
+                os.kill(server, signal.SIGKILL)
+                os.kill(status["pid"], signal.SIGKILL)
+                killed.append(time.monotonic())
+            time.sleep(0.01)
+
+    results: list[Any] = []
+    sweep = threading.Thread(  # a daemon thread: a sweep that hangs fails the test, not the run
+        target=lambda: results.append(
+            run_sweep("test", [long, other], out, SweepOptions(workers=2), quiet())
+        ),
+        daemon=True,
+    )
+    killer = threading.Thread(target=kill_the_forkserver_then_the_long_trial)
+    sweep.start()
+    killer.start()
+    killer.join()
+    assert killed, "the two trials never ran at once"
+    sweep.join(timeout=60)
+    assert results, "the sweep did not end after its trials did"
+    died, done = results[0].outcomes
+    assert died.status == "failed", died
+    assert "process died" in died.error_line and "forkserver" in died.error_line, died.error_line
+    assert "exit code 255" not in died.error_line
+    assert done.status == "finished" and done.summary and done.summary["frames"] == 2400, done
+
+
 # --------------------------------------------------------------------------- killed sweeps
 
 DRIVER = """

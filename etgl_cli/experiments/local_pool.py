@@ -8,9 +8,15 @@ carries one trial's process state into the next.)
 
 Each trial process runs in its own session, so a terminal's Ctrl-C reaches only the sweep,
 which forwards its signals (``executor_signals.py``); and each stops by itself (SIGTERM, so it
-checkpoints) when the sweep process dies, however it dies. A signal to the sweep's whole
-process group kills the forkserver too, and the sweep then waits for the trials it forked
-(``_outlives_its_forkserver``).
+checkpoints) when the sweep process dies, however it dies.
+
+A trial has ended when its result pipe reads end-of-file: its process holds the only write
+end, so that is the kernel saying the process is gone. Not multiprocessing's ``is_alive()``:
+the forkserver reports its children's exits, and a signal to the sweep's whole process group
+(``timeout``, a batch scheduler) kills it, after which every trial it forked reads as ended
+(exit code 255) while it is still checkpointing. A trial that ended without sending its
+outcome (killed, out of memory) is what its run.json says it is, if its process wrote that;
+else ``failed``.
 """
 
 from __future__ import annotations
@@ -23,10 +29,12 @@ import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
+from pathlib import Path
 from typing import Any
 
 from etgl_cli.experiments.executor_signals import POLL_S, StopRequests, signal_handlers
-from etgl_cli.experiments.jobs import Reporter, Unit, run_unit
+from etgl_cli.experiments.jobs import Job, Reporter, Unit, run_unit
+from etgl_cli.runfolder.status import inspect_run
 
 THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 # Modules the forkserver imports once, so a trial process starts in milliseconds, not seconds
@@ -39,6 +47,9 @@ PRELOAD = [
     "etgl_cli.trial_open",
     "etgl_cli.experiments.local_pool",
 ]
+EXIT_CODE_WAIT_S = 5.0
+"""How long the sweep waits, after a trial's result pipe closed, for the forkserver to report
+its exit code (at once, if the forkserver is alive): only the message of a death needs it."""
 
 
 def _trial_process_main(unit: Unit, result: Connection, sweep_alive: Connection) -> None:
@@ -104,9 +115,7 @@ class LocalPoolExecutor:
                             progress.started(member.id)
                         running[job.id] = start_trial_process(ctx, job, alive_read)
                     self._forward()  # a trial started as a signal arrived gets it too
-                    handles = [t.result for t in running.values()]
-                    handles += [t.process.sentinel for t in running.values()]
-                    wait(handles, timeout=POLL_S)
+                    wait([t.result for t in running.values()], timeout=POLL_S)
                     for ident, trial in list(running.items()):
                         if self._collect(trial):
                             del running[ident]
@@ -129,30 +138,19 @@ class LocalPoolExecutor:
 
     @staticmethod
     def _collect(trial: _TrialProcess) -> bool:
-        """Read the trial's outcome if it sent one; True once its process has ended."""
-        if trial.outcome is None and trial.result.poll():
-            with contextlib.suppress(EOFError, OSError):
+        """Read what the trial sent; True once its result pipe reads end-of-file (its process
+        has ended), with its outcome: the one it sent, else its run folder's."""
+        try:
+            while trial.result.poll():
                 trial.outcome = trial.result.recv()
-        if trial.process.is_alive() or _outlives_its_forkserver(trial):
             return False
-        trial.process.join()
-        if trial.outcome is None and trial.result.poll():
-            with contextlib.suppress(EOFError, OSError):
-                trial.outcome = trial.result.recv()
+        except (EOFError, OSError):  # OSError: the pipe broke, which also means it is gone
+            trial.result.close()
+        trial.process.join(timeout=EXIT_CODE_WAIT_S)
         if trial.outcome is None:
-            code = trial.process.exitcode
-            how = (
-                f"killed by {signal.Signals(-code).name}"
-                if code is not None and code < 0
-                else f"exit code {code}"
-            )
-            died = {
-                "status": "failed",
-                "error": f"The trial's process died ({how}) before it reported a result; rerun "
-                "the sweep to resume the trial from its last checkpoint.",
-            }
-            trial.outcome = {member.id: died for member in trial.job.trials}
-        trial.result.close()
+            how = _how_it_ended(trial.process.exitcode)
+            pid = trial.process.pid
+            trial.outcome = {m.id: _unreported_outcome(m, pid, how) for m in trial.job.trials}
         return True
 
     def close(self) -> None:
@@ -176,18 +174,34 @@ class LocalPoolExecutor:
             self._forwarding = False
 
 
-def _outlives_its_forkserver(trial: _TrialProcess) -> bool:
-    """A signal to the sweep's whole process group (``timeout``, a batch scheduler) kills the
-    forkserver, and multiprocessing then reads every trial it forked as ended with exit code
-    255, although the trial (in its own session) is still checkpointing: it is running while
-    its pid is and it has not closed its end of the result pipe."""
-    if trial.process.exitcode != 255 or trial.outcome is not None or trial.result.poll():
-        return False
-    try:
-        os.kill(trial.process.pid, 0)
-    except (ProcessLookupError, PermissionError, TypeError):
-        return False
-    return True
+def _how_it_ended(code: int | None) -> str:
+    """A trial process's exit code in words (the forkserver reports it; 255: it could not)."""
+    if code is None:
+        return f"no exit code within {EXIT_CODE_WAIT_S:g} s"
+    if code < 0:
+        return f"killed by {signal.Signals(-code).name}"
+    if code == 255:  # what multiprocessing reads when the forkserver is gone
+        return "exit code unknown: the forkserver that reports it is gone too"
+    return f"exit code {code}"
+
+
+def _unreported_outcome(member: Job, pid: int | None, how: str) -> dict[str, Any]:
+    """The outcome of a trial whose process ended without sending one: the end its run.json
+    records, if that process wrote it (finished, interrupted or failed before it died); else
+    it died while running (or before it began), ``failed``."""
+    folder = inspect_run(Path(member.run_dir))
+    if folder.status.get("pid") == pid:
+        if folder.finished:
+            return {"status": "finished", "summary": folder.summary}
+        if folder.recorded == "interrupted":
+            return {"status": "interrupted", "error": "interrupted"}
+        if folder.recorded == "failed":
+            return {"status": "failed", "error": str(folder.status.get("error") or "failed")}
+    return {
+        "status": "failed",
+        "error": f"The trial's process died ({how}) before it reported a result; rerun the "
+        "sweep to resume the trial from its last checkpoint.",
+    }
 
 
 def start_trial_process(ctx: Any, job: Unit, sweep_alive: Connection) -> _TrialProcess:
