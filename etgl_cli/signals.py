@@ -1,10 +1,11 @@
 """SIGINT and SIGTERM as a request to stop: long work (a trial's loop, its update phases and
 evaluations, ``etgl evaluate``) polls ``StopSignal.received`` and stops at its next safe point;
 a second signal raises ``KeyboardInterrupt`` at once, and any further one is ignored, so the
-stop under way (each run's status, its files closed) is never cut short. Work that would take
-longer than ``STOP_GRACE_S`` to finish after a signal stops unfinished (``StopSignal.give_up``).
-In the ``etgl`` process (``ignore_after_stop``), signals after a stop are ignored until it
-exits."""
+stop under way (each run's status, its files closed) is never cut short. The same signal again
+within ``REPEAT_WINDOW_S`` is the same request (``Repeats``), not a second one. Work that
+would take longer than ``STOP_GRACE_S`` to finish after a signal stops unfinished
+(``StopSignal.give_up``). In the ``etgl`` process (``ignore_after_stop``), signals after a stop
+are ignored until it exits."""
 
 from __future__ import annotations
 
@@ -18,6 +19,11 @@ from typing import Any
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 STOP_GRACE_S = 2.0
 """After a signal, work (an update phase) is finished only if the rest takes under this."""
+REPEAT_WINDOW_S = 1.0
+"""The same signal again within this long is the same request delivered twice, not a second
+one: ``timeout 120 make train`` sends one SIGTERM to make's whole process group, and make
+passes the one it got on to its child, so ``etgl`` gets two within milliseconds. The cost: a
+Ctrl-C pressed twice within it is one request too; pressed again later, it stops at once."""
 _ignore_after_stop = False
 
 
@@ -49,6 +55,23 @@ def stop_reason(signum: int | None) -> str:
     return f"{name}, a broken pipe: its output was closed" if signum == signal.SIGPIPE else name
 
 
+class Repeats:
+    """Tells a signal that repeats the last one counted within ``REPEAT_WINDOW_S`` (the same
+    request, delivered twice) from a new request."""
+
+    def __init__(self) -> None:
+        self.last: tuple[int, float] | None = None  # the last signal counted, and when
+
+    def is_repeat(self, signum: int) -> bool:
+        """Whether ``signum`` repeats the last one counted; if not, it is counted now."""
+        now = time.monotonic()
+        last_signum, last_at = self.last or (None, 0.0)
+        if last_signum == signum and now - last_at < REPEAT_WINDOW_S:
+            return True
+        self.last = (signum, now)
+        return False
+
+
 class StopSignal:
     """The stop signal received while ``catching()`` (None: none yet). The first one is kept
     for the work to act on; a second one (either kind, named in ``received``) raises
@@ -59,10 +82,13 @@ class StopSignal:
         self.received: int | None = None
         self.at: float | None = None  # time.perf_counter() of the first signal
         self.stopping_at_once = False  # a second signal raised KeyboardInterrupt
+        self.repeats = Repeats()
         self._catching = False
 
     def _handle(self, signum: int, frame: Any) -> None:
         if self.stopping_at_once:  # the stop at once is writing what it must: let it finish
+            return
+        if self.repeats.is_repeat(signum):
             return
         second = self.received is not None
         self.received = signum

@@ -24,6 +24,7 @@ from etgl_cli.errors import UserError
 from etgl_cli.runfolder import run_config
 from etgl_cli.runfolder.files import create_run_dir
 from etgl_cli.runfolder.status import read_status
+from etgl_cli.signals import REPEAT_WINDOW_S
 from etgl_cli.trial import Trial
 from etgl_cli.trial_open import run_or_resume
 from etgl_cli.trial_stops import TrialFailed
@@ -447,9 +448,10 @@ LONG = ["--env", "wallmaze", "--preset", "ddpg", "--frames", "100000", "--quiet"
 LONG += ["--checkpoint-every", "100", "--set", "schedule.warmup=200"]
 
 
-def stop_when(cmd: list[str], ready, sig: int) -> tuple[int, str]:
-    """Start ``cmd``; once ``ready()`` (and a moment more), send ``sig``. Its exit code and
-    stderr; fails if it has not ended ``STOP_S`` after the signal."""
+def stop_when(cmd: list[str], ready, sig: int, again_after: float | None = None) -> tuple[int, str]:
+    """Start ``cmd``; once ``ready()`` (and a moment more), send ``sig`` (and again
+    ``again_after`` seconds later). Its exit code and stderr; fails if it has not ended
+    ``STOP_S`` after the signal."""
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 180
@@ -458,6 +460,9 @@ def stop_when(cmd: list[str], ready, sig: int) -> tuple[int, str]:
         assert proc.poll() is None, proc.communicate()[1]
         time.sleep(1.0)  # well into the long work
         proc.send_signal(sig)
+        if again_after is not None:
+            time.sleep(again_after)
+            proc.send_signal(sig)
         try:
             _, err = proc.communicate(timeout=STOP_S)
         except subprocess.TimeoutExpired:
@@ -523,6 +528,23 @@ def test_sigterm_in_a_long_evaluation_stops_within_seconds_and_keeps_its_boundar
     # first on resume), and none of it in metrics.csv.
     assert loop["frames"] >= 300 and loop["next_eval"] <= loop["frames"]
     assert count_rows(run_dir / "metrics.csv") == 0
+
+
+def test_one_sigterm_delivered_twice_checkpoints_as_one(tmp_path):
+    """``timeout 120 make train``: timeout signals make's process group and make passes its
+    SIGTERM on, so etgl gets two within milliseconds; that is one request (checkpoint at the
+    next episode boundary), not a second one (stop at once)."""
+    run_dir = tmp_path / "run"
+    cmd = etgl("train", *LONG, "--out", str(run_dir))
+    # 0.1 s apart: well within the window, and far enough apart that the process handles each
+    # (two that come while its main thread is in C, writing a checkpoint, arrive as one).
+    code, err = stop_when(cmd, lambda: checkpointed_at(run_dir) > 0, signal.SIGTERM, 0.1)
+    assert code == 143, err
+    said = " ".join(err.split())
+    assert "interrupted (SIGTERM) at " in said and "at once" not in said, said
+    status = read_status(run_dir)
+    assert status["checkpoint_frames"] == status["frames"] > 0  # checkpointed where it stopped
+    assert_resumable(run_dir)
 
 
 EXACT = ("schedule.eval_episodes=3",)
@@ -626,6 +648,35 @@ def test_a_second_signal_is_the_one_named(tmp_path):
         trial.run()
     assert stop.value.exit_code == 130 and str(stop.value).startswith("interrupted (SIGINT)")
     assert read_status(run_dir)["signal"] == "SIGINT"
+
+
+@pytest.mark.parametrize(("gap_s", "at_once"), [(0.01, False), (REPEAT_WINDOW_S + 0.1, True)])
+def test_the_same_signal_again_is_a_second_request_only_after_the_repeat_window(
+    tmp_path, gap_s, at_once
+):
+    """SIGTERM, then SIGTERM again ``gap_s`` later: within ``REPEAT_WINDOW_S`` the same
+    request (the trial checkpoints at its next episode boundary), after it a second one (it
+    stops at once, from its last checkpoint)."""
+    from etgl_cli.trial_stops import TrialInterrupted
+
+    run_dir = tmp_path / "run"
+    trial = Trial.start(_config(*EXACT), run_dir)
+    update, calls = trial.comps.algo.update, [0]
+
+    def update_then_signal(*args, **kwargs):  # in the first phase, through the handler
+        calls[0] += 1
+        if calls[0] in (2, 3):
+            time.sleep(gap_s if calls[0] == 3 else 0)
+            trial.folder.signals._handle(signal.SIGTERM, None)
+        return update(*args, **kwargs)
+
+    trial.comps.algo.update = update_then_signal
+    with pytest.raises(TrialInterrupted) as stop:
+        trial.run()
+    assert stop.value.exit_code == 143 and stop.value.checkpointed is not at_once
+    status = read_status(run_dir)
+    assert status["status"] == "interrupted" and status["signal"] == "SIGTERM"
+    assert (status.get("checkpoint_frames") == stop.value.frames) is not at_once
 
 
 def test_a_finished_run_whose_checkpoints_are_gone_is_not_retrained_over(tmp_path):

@@ -14,6 +14,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
@@ -38,6 +39,7 @@ from etgl_cli.options import (
 )
 from etgl_cli.runfolder.lock import lock_holder
 from etgl_cli.runfolder.status import read_status
+from etgl_cli.signals import REPEAT_WINDOW_S
 
 # Tiny but real Wall-maze trials (about a second each), with checkpoints along the way.
 TINY = [
@@ -490,6 +492,31 @@ def test_ctrl_c_checkpoints_the_running_trials_and_exits_130(tmp_path: Path) -> 
         assert status["signal"] == "SIGINT"
 
 
+def test_the_sweep_counts_a_repeated_signal_once_and_spaces_what_it_forwards(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The same signal twice within ``REPEAT_WINDOW_S`` is one request (make and timeout
+    deliver one SIGTERM twice); two requests reach a trial at least that far apart, else the
+    trial would take the second for the first again; the third (SIGKILL) goes at once."""
+    sent: list[tuple[int, int]] = []
+    monkeypatch.setattr(local_pool.os, "kill", lambda pid, sig: sent.append((pid, sig)))
+    pool = local_pool.LocalPoolExecutor(2)
+    # Only its pid matters to the forwarding.
+    trial = local_pool._TrialProcess(Job("t", {}, "unused"), SimpleNamespace(pid=4321), None)
+    pool.running["t"] = trial
+    pool.stops(signal.SIGTERM, None)
+    pool.stops(signal.SIGTERM, None)  # the same one again, a millisecond later
+    assert pool.stops.count == 1 and sent == [(4321, signal.SIGINT)]
+    pool.stops(signal.SIGINT, None)  # Ctrl-C right after it: a second request...
+    assert pool.stops.count == 2 and sent == [(4321, signal.SIGINT)]  # ...held back
+    assert trial.signalled_at is not None
+    trial.signalled_at -= REPEAT_WINDOW_S  # as if the window had passed: the loop sends it
+    pool._forward()
+    assert sent == [(4321, signal.SIGINT)] * 2
+    pool.stops(signal.SIGTERM, None)
+    assert sent == [(4321, signal.SIGINT)] * 2 + [(4321, signal.SIGKILL)]
+
+
 def test_a_trial_process_stops_with_a_checkpoint_when_its_sweep_dies(tmp_path: Path) -> None:
     spec = tiny_trial(0, "schedule.frames=400000")
     run_dir = tmp_path / "trials" / spec.id
@@ -564,19 +591,26 @@ def test_ctrl_c_ends_a_ray_sweep_within_seconds_with_ray_quiet_on_the_terminal(
     assert "authentication token" in (out / "ray.log").read_text()
 
 
+@pytest.mark.parametrize("deliveries", [1, 2], ids=["once", "twice-as-under-make"])
 def test_sigterm_to_the_sweeps_process_group_interrupts_its_trials_not_fails_them(
-    tmp_path: Path,
+    tmp_path: Path, deliveries: int
 ) -> None:
     """``timeout`` and batch schedulers signal the whole process group: the forkserver dies
     with it, and multiprocessing then reads each trial as ended (exit code 255) while it is
-    still checkpointing. The sweep waits for the trials' own outcomes: interrupted."""
+    still checkpointing. The sweep waits for the trials' own outcomes: interrupted. Under
+    ``make`` the sweep gets the SIGTERM twice (make passes its own on): one request still, so
+    each trial checkpoints where it stops (long update phases: a second request would stop
+    them in one, from the checkpoint before)."""
     out = tmp_path / "sweep"
-    trials = [tiny_trial(seed, "schedule.frames=400000") for seed in (0, 1)]
+    long = ["schedule.frames=400000", "schedule.updates_per_episode=100"]
+    trials = [tiny_trial(seed, *long) for seed in (0, 1)]
     driver = _start_driver(tmp_path, trials, out, 2, start_new_session=True)
     try:
         for spec in trials:
             _wait_for_checkpoint(out / "trials" / spec.id, driver)
-        os.killpg(driver.pid, signal.SIGTERM)
+        for delivery in range(deliveries):
+            time.sleep(0.01 if delivery else 0)
+            os.killpg(driver.pid, signal.SIGTERM)
         text, _ = driver.communicate(timeout=90)
     finally:
         if driver.poll() is None:
@@ -588,7 +622,10 @@ def test_sigterm_to_the_sweeps_process_group_interrupts_its_trials_not_fails_the
     for spec in trials:
         status = read_status(out / "trials" / spec.id) or {}
         assert status["status"] == "interrupted", status  # by the SIGINT the sweep forwards
-        assert status["checkpoint_frames"] == status["frames"] > 0
+        last_episode = csv_rows(out / "trials" / spec.id / "episodes.csv")[-1]
+        assert status["checkpoint_frames"] == status["frames"] == int(last_episode["frames"]), (
+            status
+        )
 
 
 def test_sigterm_to_a_sweep_running_its_trial_in_process_exits_143(tmp_path: Path) -> None:

@@ -4,7 +4,8 @@ elsewhere keeps, and how often its loop wakes to look (``POLL_S``).
 
 The sweep's handler only counts the signals and passes them on, one per trial per signal: the
 first makes each running trial checkpoint at its next episode boundary, a second stops them at
-once (keeping their last checkpoints), a third (local) is SIGKILL; no new trial starts."""
+once (keeping their last checkpoints), a third (local) is SIGKILL; no new trial starts. The
+same signal again within ``signals.REPEAT_WINDOW_S`` is the same request, and is not counted."""
 
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ import signal
 import threading
 from collections.abc import Callable, Iterator
 from typing import Any
+
+from etgl_cli.signals import Repeats
 
 POLL_S = 1.0  # how often an executor's loop looks at its trials and the signals it counted
 
@@ -43,8 +46,11 @@ class StopRequests:
         self.first: int | None = None  # the first signal's number (the sweep's exit code)
         self.announced = 0
         self.on_signal = on_signal
+        self.repeats = Repeats()
 
     def __call__(self, signum: int, frame: Any) -> None:
+        if self.repeats.is_repeat(signum):
+            return
         self.count += 1
         self.first = self.first or signum
         if self.on_signal is not None:
