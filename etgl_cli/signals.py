@@ -1,8 +1,8 @@
 """SIGINT and SIGTERM as a request to stop: long work (a trial's loop, its update phases and
 evaluations, ``etgl evaluate``) polls ``StopSignal.received`` and stops at its next safe point;
 a second signal raises ``KeyboardInterrupt`` at once, and any further one is ignored, so the
-stop under way (each run's status, its files closed) is never cut short. The same signal again
-within ``REPEAT_WINDOW_S`` is the same request (``Repeats``), not a second one. Work that
+stop under way (each run's status, its files closed) is never cut short. A SIGTERM again within
+``REPEAT_WINDOW_S`` is the same request (``Repeats``), not a second one. Work that
 would take longer than ``STOP_GRACE_S`` to finish after a signal stops unfinished
 (``StopSignal.give_up``). In the ``etgl`` process (``ignore_after_stop``), signals after a stop
 are ignored until it exits."""
@@ -20,10 +20,11 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 STOP_GRACE_S = 2.0
 """After a signal, work (an update phase) is finished only if the rest takes under this."""
 REPEAT_WINDOW_S = 1.0
-"""The same signal again within this long is the same request delivered twice, not a second
-one: ``timeout 120 make train`` sends one SIGTERM to make's whole process group, and make
-passes the one it got on to its child, so ``etgl`` gets two within milliseconds. The cost: a
-Ctrl-C pressed twice within it is one request too; pressed again later, it stops at once."""
+"""A SIGTERM again within this long is the same request delivered twice, not a second one:
+``timeout 120 make train`` sends one SIGTERM to make's whole process group, and make passes
+the one it got on to its child, so ``etgl`` gets two within milliseconds (a batch scheduler's
+cancel can do the same). A SIGINT is a key pressed: each press is a request, however quick."""
+DELIVERED_TWICE = (signal.SIGTERM,)  # the signals ``REPEAT_WINDOW_S`` applies to
 _ignore_after_stop = False
 
 
@@ -56,8 +57,8 @@ def stop_reason(signum: int | None) -> str:
 
 
 class Repeats:
-    """Tells a signal that repeats the last one counted within ``REPEAT_WINDOW_S`` (the same
-    request, delivered twice) from a new request."""
+    """Tells a SIGTERM that repeats the last signal counted within ``REPEAT_WINDOW_S`` (the
+    same request, delivered twice) from a new request."""
 
     def __init__(self) -> None:
         self.last: tuple[int, float] | None = None  # the last signal counted, and when
@@ -66,7 +67,8 @@ class Repeats:
         """Whether ``signum`` repeats the last one counted; if not, it is counted now."""
         now = time.monotonic()
         last_signum, last_at = self.last or (None, 0.0)
-        if last_signum == signum and now - last_at < REPEAT_WINDOW_S:
+        repeated = signum in DELIVERED_TWICE and last_signum == signum
+        if repeated and now - last_at < REPEAT_WINDOW_S:
             return True
         self.last = (signum, now)
         return False

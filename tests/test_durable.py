@@ -650,13 +650,20 @@ def test_a_second_signal_is_the_one_named(tmp_path):
     assert read_status(run_dir)["signal"] == "SIGINT"
 
 
-@pytest.mark.parametrize(("gap_s", "at_once"), [(0.01, False), (REPEAT_WINDOW_S + 0.1, True)])
-def test_the_same_signal_again_is_a_second_request_only_after_the_repeat_window(
-    tmp_path, gap_s, at_once
+@pytest.mark.parametrize(
+    ("signum", "gap_s", "at_once"),
+    [
+        (signal.SIGTERM, 0.01, False),
+        (signal.SIGTERM, REPEAT_WINDOW_S + 0.1, True),
+        (signal.SIGINT, 0.01, True),  # Ctrl-C pressed twice, quickly: stop at once
+    ],
+)
+def test_a_sigterm_again_is_a_second_request_only_after_the_repeat_window(
+    tmp_path, signum, gap_s, at_once
 ):
-    """SIGTERM, then SIGTERM again ``gap_s`` later: within ``REPEAT_WINDOW_S`` the same
-    request (the trial checkpoints at its next episode boundary), after it a second one (it
-    stops at once, from its last checkpoint)."""
+    """A signal, then the same again ``gap_s`` later: a SIGTERM within ``REPEAT_WINDOW_S`` is
+    the same request (the trial checkpoints at its next episode boundary); after it, or a
+    second Ctrl-C at any gap, is a second one (it stops at once, from its last checkpoint)."""
     from etgl_cli.trial_stops import TrialInterrupted
 
     run_dir = tmp_path / "run"
@@ -667,15 +674,15 @@ def test_the_same_signal_again_is_a_second_request_only_after_the_repeat_window(
         calls[0] += 1
         if calls[0] in (2, 3):
             time.sleep(gap_s if calls[0] == 3 else 0)
-            trial.folder.signals._handle(signal.SIGTERM, None)
+            trial.folder.signals._handle(signum, None)
         return update(*args, **kwargs)
 
     trial.comps.algo.update = update_then_signal
     with pytest.raises(TrialInterrupted) as stop:
         trial.run()
-    assert stop.value.exit_code == 143 and stop.value.checkpointed is not at_once
+    assert stop.value.exit_code == 128 + signum and stop.value.checkpointed is not at_once
     status = read_status(run_dir)
-    assert status["status"] == "interrupted" and status["signal"] == "SIGTERM"
+    assert status["status"] == "interrupted" and status["signal"] == signal.Signals(signum).name
     assert (status.get("checkpoint_frames") == stop.value.frames) is not at_once
 
 

@@ -39,7 +39,6 @@ from etgl_cli.options import (
 )
 from etgl_cli.runfolder.lock import lock_holder
 from etgl_cli.runfolder.status import read_status
-from etgl_cli.signals import REPEAT_WINDOW_S
 
 # Tiny but real Wall-maze trials (about a second each), with checkpoints along the way.
 TINY = [
@@ -492,12 +491,12 @@ def test_ctrl_c_checkpoints_the_running_trials_and_exits_130(tmp_path: Path) -> 
         assert status["signal"] == "SIGINT"
 
 
-def test_the_sweep_counts_a_repeated_signal_once_and_spaces_what_it_forwards(
+def test_the_sweep_counts_a_repeated_sigterm_once_and_every_ctrl_c(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """The same signal twice within ``REPEAT_WINDOW_S`` is one request (make and timeout
-    deliver one SIGTERM twice); two requests reach a trial at least that far apart, else the
-    trial would take the second for the first again; the third (SIGKILL) goes at once."""
+    """A SIGTERM twice within ``REPEAT_WINDOW_S`` is one request (make and timeout deliver
+    one SIGTERM twice); a Ctrl-C right after it is a second, forwarded at once; the third
+    request is SIGKILL."""
     sent: list[tuple[int, int]] = []
     monkeypatch.setattr(local_pool.os, "kill", lambda pid, sig: sent.append((pid, sig)))
     pool = local_pool.LocalPoolExecutor(2)
@@ -507,13 +506,9 @@ def test_the_sweep_counts_a_repeated_signal_once_and_spaces_what_it_forwards(
     pool.stops(signal.SIGTERM, None)
     pool.stops(signal.SIGTERM, None)  # the same one again, a millisecond later
     assert pool.stops.count == 1 and sent == [(4321, signal.SIGINT)]
-    pool.stops(signal.SIGINT, None)  # Ctrl-C right after it: a second request...
-    assert pool.stops.count == 2 and sent == [(4321, signal.SIGINT)]  # ...held back
-    assert trial.signalled_at is not None
-    trial.signalled_at -= REPEAT_WINDOW_S  # as if the window had passed: the loop sends it
-    pool._forward()
-    assert sent == [(4321, signal.SIGINT)] * 2
-    pool.stops(signal.SIGTERM, None)
+    pool.stops(signal.SIGINT, None)  # Ctrl-C right after it: a second request
+    assert pool.stops.count == 2 and sent == [(4321, signal.SIGINT)] * 2
+    pool.stops(signal.SIGINT, None)
     assert sent == [(4321, signal.SIGINT)] * 2 + [(4321, signal.SIGKILL)]
 
 

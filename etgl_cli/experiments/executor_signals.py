@@ -4,8 +4,8 @@ elsewhere keeps, and how often its loop wakes to look (``POLL_S``).
 
 The sweep's handler only counts the signals and passes them on, one per trial per signal: the
 first makes each running trial checkpoint at its next episode boundary, a second stops them at
-once (keeping their last checkpoints), a third (local) is SIGKILL; no new trial starts. The
-same signal again within ``signals.REPEAT_WINDOW_S`` is the same request, and is not counted."""
+once (keeping their last checkpoints), a third (local) is SIGKILL; no new trial starts. A
+SIGTERM again within ``signals.REPEAT_WINDOW_S`` is the same request, and is not counted."""
 
 from __future__ import annotations
 

@@ -26,7 +26,6 @@ import multiprocessing
 import os
 import signal
 import threading
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
@@ -36,7 +35,6 @@ from typing import Any
 from etgl_cli.experiments.executor_signals import POLL_S, StopRequests, signal_handlers
 from etgl_cli.experiments.jobs import Job, Reporter, Unit, run_unit
 from etgl_cli.runfolder.status import inspect_run
-from etgl_cli.signals import REPEAT_WINDOW_S
 
 THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 # Modules the forkserver imports once, so a trial process starts in milliseconds, not seconds
@@ -88,7 +86,6 @@ class _TrialProcess:
     result: Connection
     outcome: dict[str, dict[str, Any]] | None = None  # trial id -> outcome
     signals_sent: int = 0
-    signalled_at: float | None = None  # time.monotonic() of the last signal sent
 
 
 class LocalPoolExecutor:
@@ -162,9 +159,8 @@ class LocalPoolExecutor:
     def _forward(self) -> None:
         """Each trial gets as many signals as the sweep counted, at once (also from the signal
         handler): the first SIGINT checkpoints at the next episode boundary, a second stops
-        at once keeping the last checkpoint, a third is SIGKILL. Two SIGINTs go at least
-        ``REPEAT_WINDOW_S`` apart, else the trial would read the second as the first again
-        (a SIGINT, then a SIGTERM at once, are two requests to the sweep)."""
+        at once keeping the last checkpoint, a third is SIGKILL (a trial counts every SIGINT:
+        ``signals.Repeats`` folds only SIGTERMs)."""
         if self._forwarding:  # the handler fired while the loop was here: the loop goes on
             return
         self._forwarding = True
@@ -172,18 +168,11 @@ class LocalPoolExecutor:
             for trial in list(self.running.values()):
                 while trial.signals_sent < min(self.stops.count, 3) and trial.process.pid:
                     sig = signal.SIGKILL if trial.signals_sent >= 2 else signal.SIGINT
-                    if sig == signal.SIGINT and _too_soon_after(trial.signalled_at):
-                        break  # the loop sends it on its next round
                     trial.signals_sent += 1
-                    trial.signalled_at = time.monotonic()
                     with contextlib.suppress(ProcessLookupError, OSError):
                         os.kill(trial.process.pid, sig)
         finally:
             self._forwarding = False
-
-
-def _too_soon_after(signalled_at: float | None) -> bool:
-    return signalled_at is not None and time.monotonic() - signalled_at < REPEAT_WINDOW_S
 
 
 def _how_it_ended(code: int | None) -> str:
