@@ -198,10 +198,12 @@ def train(
         run_config = train_config(
             {k: given[k] for k in BUILD_FLAGS}, set_ or [], config, track, quick=quick
         )
-        note = None if config or quiet or print_config or quick else _unscaled(run_config, set_)
+        note = None if config or quiet or quick else _unscaled(run_config, set_)
         if print_config:
             _check_as_train_would(run_config, seeds, device, seed)
             typer.echo(run_config.to_toml(), nl=False)
+            if note:  # on stderr, after the TOML: stdout stays a config file
+                err_console.print(note, markup=False, highlight=False, soft_wrap=True)
             return
         if seeds is not None:
             _train_population(run_config, seeds, seed, out, device, quiet, note)

@@ -7,6 +7,7 @@ import shlex
 import shutil
 import sys
 from pathlib import Path
+from typing import Any
 
 
 def plural(count: int, noun: str, nouns: str | None = None) -> str:
@@ -40,3 +41,21 @@ def etgl_program() -> str:
     except ValueError:
         shown = str(script)
     return shlex.quote(shown if os.sep in shown else f".{os.sep}{shown}")
+
+
+class CommandLine(str):
+    """A line that holds a command to copy and run ("command: etgl compare ..."): a table's
+    caption wraps at the table's width (80 columns into a log), which would cut it in two
+    commands, so ``table_notes`` keeps it out of the caption and ``print_whole`` prints it."""
+
+
+def table_notes(lines: list[str]) -> tuple[str | None, list[str]]:
+    """A table's caption from ``lines`` (None for none), and its ``CommandLine`` lines apart."""
+    notes = [line for line in lines if not isinstance(line, CommandLine)]
+    return "\n".join(notes) or None, [line for line in lines if isinstance(line, CommandLine)]
+
+
+def print_whole(console: Any, lines: list[str]) -> None:
+    """Each line on one line, however wide (a log or a pipe keeps it for copying)."""
+    for line in lines:
+        console.print(line, soft_wrap=True, markup=False, highlight=False)

@@ -15,7 +15,7 @@ EXAMPLES = {
     ],
     "train": [
         "etgl train --config examples/configs/quickstart-umaze.toml",
-        "etgl train --env wallmaze --explore ez-greedy --frames 1000000 --seed 1",
+        "etgl train --env wallmaze --explore ez-greedy --quick --frames 1M --seed 1",
         "etgl train --config examples/configs/quickstart-umaze.toml --seeds 0..9 --out runs/pop",
     ],
     "coverage": [

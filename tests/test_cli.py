@@ -529,6 +529,9 @@ def test_a_short_train_without_quick_notes_the_unscaled_settings(tmp_path) -> No
     note = next(line for line in result.stderr.splitlines() if line.startswith("note:"))
     assert "explorer.decay" in note and "buffer.beta_capacity" in note and "--quick" in note
     assert "buffer.e_capacity" not in note and "schedule.warmup" not in note  # given: kept
+    printed = invoke("train", *short, *fits, "--print-config")
+    assert printed.exit_code == 0 and note in printed.stderr and "note:" not in printed.stdout
+    tomllib.loads(printed.stdout)  # still a config file
     quiet = invoke("train", *short, *fits, "--out", str(tmp_path / "b"), "--quiet")
     assert quiet.exit_code == 0 and "note:" not in quiet.output
     quick = invoke("train", *short, "--quick", "--out", str(tmp_path / "c"))

@@ -1353,3 +1353,17 @@ def test_a_refused_variant_name_suggests_one_that_is_accepted(tmp_path: Path, na
     assert found is not None, str(refused.value)
     path.write_text(f'["{found.group(1)}"]\nexplorer.budget = 3\n')
     assert found.group(1) in methods_.load_variants(path, "wallmaze")  # no endless loop
+
+
+def test_a_plans_command_line_is_printed_whole_into_a_log() -> None:
+    """Into a file or pipe (80 columns) a table's caption wraps; the command a plan records is
+    printed after it on one line, so a command copied from a log runs as one."""
+    args = ["compare", "--env", "wallmaze", "--methods", "ddpg,etgl-model", "--seeds", "0..1"]
+    result = invoke([*args, "--frames", "1000", "--quick", "--dry-run"])
+    assert result.exit_code == 0, result.output
+    line = next(x for x in result.output.splitlines() if x.startswith("command: "))
+    assert line.endswith("--frames 1000 --quick") and len(line) > 80, line
+    assert "--methods ddpg,etgl-model --seeds 0..1" in line
+    # Its cost was measured by probes: they ran (in a temporary folder), so it says so.
+    said = " ".join(result.output.split())
+    assert "nothing was written; the probes ran in a temporary folder" in said

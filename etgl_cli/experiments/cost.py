@@ -172,7 +172,13 @@ def _measured_from(cost: MethodCost) -> str:
 def print_cost(console: Console, estimate: CostEstimate, options: SweepOptions) -> None:
     from rich.table import Table
 
-    table = Table(title="estimated cost (--dry-run: nothing was run or written)")
+    probed = any(m.measured_by == "probe" for m in estimate.methods)
+    done = (
+        "nothing was written; the probes ran in a temporary folder"
+        if probed
+        else "nothing was run or written"
+    )
+    table = Table(title=f"estimated cost (--dry-run: {done})")
     table.add_column("method", overflow="fold")
     for column in ("trials left", "frames each", "frames/s", "CPU time", "from"):
         table.add_column(column, justify="left" if column == "from" else "right")

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from etgl_cli.experiments.catalogue import installed
+from etgl_cli.wording import CommandLine, print_whole, table_notes
 
 if TYPE_CHECKING:
     from etgl_cli.config import RunConfig
@@ -171,7 +172,7 @@ class ReportContext:
             if self.wall_s is not None:
                 parts.append(f"{self.wall_s:,.0f} s for this invocation of the sweep")
             out.append(f"wall time: {'; '.join(parts)}")
-        out.append(f"command: {shlex.join(p.command())}")
+        out.append(CommandLine(f"command: {shlex.join(p.command())}"))
         return out
 
 
@@ -272,9 +273,10 @@ def print_table(console: Any, ctx: ReportContext, cells: dict[tuple[str, int], C
     from rich.table import Table
 
     header, rows = table_rows(ctx.plan, cells, sep="\n")
+    caption, commands = table_notes(ctx.lines())
     table = Table(
         title=f"etgl coverage: {ctx.plan.env} (Table 5.6 layout)",
-        caption="\n".join(ctx.lines()),
+        caption=caption,
         caption_justify="left",
     )
     for i, name in enumerate(header):
@@ -283,6 +285,7 @@ def print_table(console: Any, ctx: ReportContext, cells: dict[tuple[str, int], C
     for row in rows:
         table.add_row(*row)
     console.print(table)
+    print_whole(console, commands)
 
 
 def collect(

@@ -29,7 +29,7 @@ from etgl_cli.errors import UserError
 from etgl_cli.experiments.cost import estimate_cost, print_cost
 from etgl_cli.experiments.methods import METHOD_OWNED, Method
 from etgl_cli.options import seeds_args
-from etgl_cli.wording import plural
+from etgl_cli.wording import CommandLine, plural, print_whole, table_notes
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
@@ -308,7 +308,7 @@ def plan_lines(plan: ExperimentPlan, trials: list[TrialSpec]) -> list[str]:
         f"frames: {plan.frames:,} per trial; seeds: {plan.seeds} (0..{plan.seeds - 1}); "
         f"warm-up {first.schedule.warmup:,}; evaluation every {first.schedule.eval_every:,} "
         f"frames, {plural(first.schedule.eval_episodes, 'episode')}",
-        f"command: {shlex.join(plan.command())}",
+        CommandLine(f"command: {shlex.join(plan.command())}"),
     ]
     return lines
 
@@ -326,7 +326,8 @@ def print_plan(console: Console, plan: ExperimentPlan, trials: list[TrialSpec], 
     )
     if plan.quick:
         title += " (quick protocol)"
-    table = Table(title=title, caption="\n".join(plan_lines(plan, trials)), caption_justify="left")
+    caption, commands = table_notes(plan_lines(plan, trials))
+    table = Table(title=title, caption=caption, caption_justify="left")
     for column in (
         "method",
         "base",
@@ -343,6 +344,7 @@ def print_plan(console: Console, plan: ExperimentPlan, trials: list[TrialSpec], 
             Text(strategies_text(configs[method.name])),
         )
     console.print(table)
+    print_whole(console, commands)
     console.print(f"sweep folder: {out}", highlight=False, markup=False, soft_wrap=True)
 
 

@@ -51,7 +51,8 @@ QUICK_FIX = "give --quick (warm-up and evaluation scaled to --frames), "
 
 QUICK_SUMMARY = (
     "quick protocol: epsilon decay ** (6M / frames), warm-up and replay capacities x "
-    "frames / 6M (floors 5k), evaluation every frames / 30, coverage K x frames / 1M"
+    "frames / 6M (floors 5k, the warm-up's at most frames / 10), evaluation every frames / 30, "
+    "coverage K x frames / 1M"
 )
 
 

@@ -34,6 +34,7 @@ from etgl_cli.experiments.runs import (
     warn_damaged,
 )
 from etgl_cli.options import COUNT_FORMS, count_option, read_count
+from etgl_cli.wording import print_whole, table_notes
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -262,9 +263,10 @@ def print_report(console: Console, report: Report) -> None:
             (checkpoints, "success at frame checkpoints", [*notes, *report.lines(section)]),
         ):
             header, rows = table_rows(report, section, sep="\n", columns=columns)
+            notes, commands = table_notes(caption)
             table = Table(
                 title=f"etgl report: {report.title(section)}: {title} (IQM [95% CI])",
-                caption="\n".join(caption) or None,
+                caption=notes,
                 caption_justify="left",
             )
             for i, name in enumerate(header):
@@ -275,6 +277,7 @@ def print_report(console: Console, report: Report) -> None:
             for row in rows:
                 table.add_row(*(Text(c) for c in row))
             console.print(table)
+            print_whole(console, commands)
         if section.improvements:
             head, poi_rows = _poi_matrix(section)
             poi = Table(title=f"{section.env}: probability of improvement on final success")
