@@ -55,6 +55,18 @@ def next_due(due: int, frames: int, every: int) -> int:
     return due
 
 
+def evaluations_due(episode_ends: list[int], every: int) -> int:
+    """How many evaluations a run whose episodes ended at ``episode_ends`` frames made, by
+    ``next_due``'s rule: one at each boundary that reached the next multiple of ``every``
+    (an episode longer than ``every`` makes one, not several)."""
+    count, due = 0, every
+    for frames in episode_ends:
+        if frames >= due:
+            count += 1
+            due = next_due(due, frames, every)
+    return count
+
+
 @dataclass
 class TrialResult:
     run_dir: Path

@@ -1367,3 +1367,33 @@ def test_a_plans_command_line_is_printed_whole_into_a_log() -> None:
     # Its cost was measured by probes: they ran (in a temporary folder), so it says so.
     said = " ".join(result.output.split())
     assert "nothing was written; the probes ran in a temporary folder" in said
+
+
+def test_evaluations_due_follow_the_one_per_boundary_rule() -> None:
+    from etgl_cli.trial_state import evaluations_due
+
+    ends = [500, 1000, 1500, 2000]
+    assert evaluations_due(ends, 66) == 4  # every boundary passed a multiple: one each
+    assert evaluations_due(ends, 300) == 4  # 300, 600, 1200, 1800 fall in each episode
+    assert evaluations_due(ends, 1000) == 2  # at 1000 and 2000
+    assert evaluations_due([300, 700, 1100], 500) == 2  # 500 at 700, 1000 at 1100
+    assert evaluations_due([], 100) == 0
+
+
+def test_a_report_counts_no_evaluation_missing_where_episodes_outlast_eval_every(
+    tmp_path: Path,
+) -> None:
+    """U-maze episodes are 500 frames; --quick at 3,000 frames evaluates every 100, so one
+    evaluation per episode is all a run makes: none is missing until a row is lost."""
+    run = tmp_path / "runs" / "s0"
+    args = ["train", "--env", "umaze", "--preset", "ddpg", "--quick", "--frames", "3000"]
+    trained = invoke([*args, "--out", str(run), "--quiet"])
+    assert trained.exit_code == 0, trained.output
+    report = invoke(["report", str(tmp_path / "runs")])
+    assert report.exit_code == 0, report.output
+    assert "missing" not in report.output
+    metrics = run / "metrics.csv"
+    lines = metrics.read_text().splitlines(keepends=True)
+    metrics.write_text("".join(lines[:2] + lines[3:]))  # an evaluation row lost
+    report = invoke(["report", str(tmp_path / "runs")])
+    assert "1 evaluation missing" in " ".join(report.output.split())

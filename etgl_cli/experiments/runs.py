@@ -94,9 +94,25 @@ class RunRecord:
 
     @property
     def missing_evaluations(self) -> int:
-        """Evaluations its frames call for (one per eval_every) that metrics.csv lacks."""
-        expected = self.frames_done // self.eval_every
+        """Evaluations its episodes called for up to its last one (``evaluations_due``: one at
+        each boundary that reached the next multiple of eval_every) that metrics.csv lacks."""
+        from etgl_cli.trial_state import evaluations_due
+
+        ends = [f for f in episode_ends(self.run_dir / "episodes.csv") if f <= self.frames_done]
+        if ends:
+            expected = evaluations_due(ends, self.eval_every)
+        else:  # no episodes.csv: one per eval_every frames
+            expected = self.frames_done // self.eval_every
         return max(0, expected - len(self.successes()))
+
+
+def episode_ends(episodes_csv: Path) -> list[int]:
+    """The frames at which each episode of an ``episodes.csv`` ended ([] if unreadable)."""
+    try:
+        with episodes_csv.open(newline="") as f:
+            return [int(row["frames"]) for row in csv.DictReader(f)]
+    except (OSError, UnicodeDecodeError, KeyError, TypeError, ValueError, csv.Error):
+        return []
 
 
 def _number(text: Any) -> float | None:
