@@ -57,7 +57,7 @@ from etgl_cli.options import (
     VideoEveryOpt,
 )
 from etgl_cli.records import stdout_console
-from etgl_cli.train_config import train_config
+from etgl_cli.train_config import quick_offered, train_config
 from etgl_cli.train_refusals import (
     refuse_beside_resume,
     refuse_seed_beside_seeds,
@@ -199,16 +199,17 @@ def train(
             {k: given[k] for k in BUILD_FLAGS}, set_ or [], config, track, quick=quick
         )
         note = None if config or quiet or quick else _unscaled(run_config, set_)
-        if print_config:
-            _check_as_train_would(run_config, seeds, device, seed)
-            typer.echo(run_config.to_toml(), nl=False)
-            if note:  # on stderr, after the TOML: stdout stays a config file
-                err_console.print(note, markup=False, highlight=False, soft_wrap=True)
-            return
-        if seeds is not None:
-            _train_population(run_config, seeds, seed, out, device, quiet, note)
-        refuse_single_device(device)
-        trial = _start_trial(run_config, out, quiet, ProgressSink, note)
+        with quick_offered(config is None and not quick):
+            if print_config:
+                _check_as_train_would(run_config, seeds, device, seed)
+                typer.echo(run_config.to_toml(), nl=False)
+                if note:  # on stderr, after the TOML: stdout stays a config file
+                    err_console.print(note, markup=False, highlight=False, soft_wrap=True)
+                return
+            if seeds is not None:
+                _train_population(run_config, seeds, seed, out, device, quiet, note)
+            refuse_single_device(device)
+            trial = _start_trial(run_config, out, quiet, ProgressSink, note)
     if trial is not None:
         _run_and_report(trial, quiet)
 

@@ -91,7 +91,7 @@ def test_tensorboard_without_the_package_is_a_clear_error(tmp_path, monkeypatch)
 def test_print_config_feeds_back(tmp_path):
     result = invoke("train", "--seed", "5", "--set", "explorer.budget=7", "--print-config")
     assert result.exit_code == 0
-    data = tomllib.loads(result.output)
+    data = tomllib.loads(result.stdout)
     assert data["seed"] == 5 and data["preset"] == "etgl-model"
     assert data["explorer"]["name"] == "et-greedy" and data["explorer"]["budget"] == 7
     assert data["explorer"]["density"]["name"] == "grid"
@@ -278,7 +278,7 @@ def test_every_count_flag_takes_the_same_number_forms(written):
         "--print-config",
     )
     assert result.exit_code == 0, result.output
-    schedule = tomllib.loads(result.output)["schedule"]
+    schedule = tomllib.loads(result.stdout)["schedule"]
     assert schedule["frames"] == schedule["eval_every"] == schedule["checkpoint_every"] == 10**6
 
 

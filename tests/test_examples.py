@@ -63,7 +63,7 @@ def test_there_is_a_config_per_preset_and_env_and_per_thesis_experiment():
 def test_config_loads_with_etgl_train_and_says_what_it_is(path):
     result = CliRunner().invoke(app, ["train", "--config", str(path), "--print-config"])
     assert result.exit_code == 0, result.output
-    printed = tomllib.loads(result.output)
+    printed = tomllib.loads(result.stdout)
     written = tomllib.loads(path.read_text())
     assert printed["preset"] == written["preset"]
     assert printed["env"]["name"] == written["env"]["name"]

@@ -938,7 +938,7 @@ PRESETS = ["etgl-model", "etgl-buffer", "etgl-realtime", "ddpg-count", "ddpg-ez"
 def test_presets_resolve(preset):
     result = runner.invoke(app, ["train", "--preset", preset, "--print-config"])
     assert result.exit_code == 0, result.output
-    data = tomllib.loads(result.output)
+    data = tomllib.loads(result.stdout)
     explorer = data["explorer"]
     expected = {
         "etgl-model": ("et-greedy", {"model": "env", "budget": 20, "delta": 0.1}),

@@ -383,7 +383,7 @@ def test_print_config_with_her_on_a_gymnasium_env():
         "--print-config",
     )
     assert result.exit_code == 0, result.output
-    data = tomllib.loads(result.output)
+    data = tomllib.loads(result.stdout)
     assert data["relabel"]["name"] == "her"
     assert data["env"] == {
         "name": f"gym:{ENV_ID}",

@@ -242,12 +242,12 @@ def test_ints_still_fill_float_fields_and_yaml_reads_exponents(tmp_path):
         app, ["train", "--config", str(path), "--set", "gamma=1", "--print-config"]
     )
     assert result.exit_code == 0, result.output
-    data = tomllib.loads(result.output)
+    data = tomllib.loads(result.stdout)
     assert data["gamma"] == 1.0 and data["schedule"]["frames"] == 5000
     assert data["algo"]["actor_lr"] == 1e-4 and data["algo"]["critic_lr"] == 2e-3
     # A section may be named by a string, as the env is.
     result = runner.invoke(app, ["train", "--set", "env=umaze", "--print-config"])
-    assert result.exit_code == 0 and tomllib.loads(result.output)["env"]["name"] == "umaze"
+    assert result.exit_code == 0 and tomllib.loads(result.stdout)["env"]["name"] == "umaze"
 
 
 def test_env_name_that_is_not_a_string(tmp_path, monkeypatch):
@@ -509,7 +509,7 @@ def test_an_exponent_without_a_point_is_a_whole_number():
         app, ["train", "--set", "schedule.frames=1e5", "--set", "gamma=1e0", "--print-config"]
     )
     assert printed.exit_code == 0, printed.output
-    config = tomllib.loads(printed.output)
+    config = tomllib.loads(printed.stdout)
     assert config["schedule"]["frames"] == 100_000 and config["gamma"] == 1.0
     point = runner.invoke(app, ["train", "--set", "schedule.frames=1.5e5", "--print-config"])
     assert point.exit_code == 2
@@ -524,7 +524,7 @@ def test_yaml_merge_keys_are_read(tmp_path, monkeypatch):
     )
     printed = runner.invoke(app, ["train", "--config", str(path), "--print-config"])
     assert printed.exit_code == 0, printed.output
-    schedule = tomllib.loads(printed.output)["schedule"]
+    schedule = tomllib.loads(printed.stdout)["schedule"]
     assert (schedule["warmup"], schedule["eval_every"], schedule["frames"]) == (100, 600, 900)
     path.write_text("schedule:\n  <<: {warmup: 100}\n  frames: 900\n  frames: 300\n")
     assert "'frames' is given twice" in refused(tmp_path, monkeypatch, "--config", str(path))

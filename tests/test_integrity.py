@@ -231,7 +231,7 @@ def test_count_bonus_no_cap_survives_the_saved_config(tmp_path):
     again = runner.invoke(
         app, ["train", "--config", str(tmp_path / "nocap" / "config.toml"), "--print-config"]
     )
-    assert again.exit_code == 0 and tomllib.loads(again.output)["explorer"]["cap"] == "none"
+    assert again.exit_code == 0 and tomllib.loads(again.stdout)["explorer"]["cap"] == "none"
 
 
 # --------------------------------------------------------------------------- Gaussian / RS-DRB

@@ -337,6 +337,15 @@ def schedule_misfits(schedule: ScheduleConfig) -> list[tuple[str, str]]:
     return problems
 
 
+class ScheduleMisfit(UserError):
+    """A schedule too long for its frames (``refuse_misfit_schedule``), its ``schedule`` kept
+    so that a command can refuse it again with a fix of its own first (train's --quick)."""
+
+    def __init__(self, message: str, schedule: ScheduleConfig) -> None:
+        super().__init__(message)
+        self.schedule = schedule
+
+
 def refuse_misfit_schedule(
     schedule: ScheduleConfig, what: str = "The run", first_fix: str = ""
 ) -> None:
@@ -348,9 +357,10 @@ def refuse_misfit_schedule(
     longer = 2 * max(
         schedule.eval_every if "eval_every" in fix else schedule.warmup for _, fix in problems
     )
-    raise UserError(
+    raise ScheduleMisfit(
         f"{what} is {schedule.frames:,} frames long but "
         f"{'; and '.join(text for text, _ in problems)}. To fix it, {first_fix}train longer "
         f"(--frames {longer} or more), or fit the schedule to the run "
-        f"({' '.join(fix for _, fix in problems)}: a tenth of it)."
+        f"({' '.join(fix for _, fix in problems)}: a tenth of it).",
+        schedule,
     )
