@@ -30,16 +30,17 @@ from etgl_cli.algorithms.population import STACKED, stacked_population
 from etgl_cli.config import SECTIONS, RunConfig
 from etgl_cli.errors import UserError
 from etgl_cli.options import seeds_text
+from etgl_cli.population_stops import say_failed, say_if_finished, say_interrupted
 from etgl_cli.records import PopulationProgress
 from etgl_cli.runfolder.files import check_new_population_dir
 from etgl_cli.runfolder.folder import RunFolder
-from etgl_cli.signals import StopSignal, stop_reason
+from etgl_cli.signals import StopSignal
 from etgl_cli.trial import Trial
 from etgl_cli.trial_open import open_trial
 from etgl_cli.trial_state import TrialResult
 from etgl_cli.trial_stops import NonFiniteError, TrialFailed, TrialInterrupted
 from etgl_cli.update_phase import check_losses, due_batches
-from etgl_cli.wording import etgl_program, plural
+from etgl_cli.wording import plural
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -346,9 +347,9 @@ def train_population(
         with closing(progress) if progress is not None else nullcontext():
             population.run(progress)  # the live line ends before the table or the message
     except TrialInterrupted as stop:
-        return _say_interrupted(stop, Path(out) if out else None, err_console)
+        return say_interrupted(stop, Path(out) if out else None, err_console, dirs)
     except TrialFailed as failure:  # a fault outside any one member's step
-        return _say_failed(failure, err_console)
+        return say_failed(failure, err_console)
     run_dirs = [t.run_dir for t in population.trials]
     return report_population(run_dirs, population.outcomes(), out, console, err_console)
 
@@ -373,6 +374,8 @@ def resume_population_folder(
             f"--resume '{folder}': its run folders ({', '.join(d.name for d in members)}) hold "
             "runs of different configs, not one population; resume each with --resume FOLDER."
         )
+    if say_if_finished(folder, members, frames, console):
+        return 0
     console.print(
         f"[bold]etgl train --resume[/] {folder}: a population of {plural(len(members), 'member')} "
         f"({', '.join(d.name for d in members)})",
@@ -383,38 +386,10 @@ def resume_population_folder(
         progress = None if quiet else PopulationProgress(len(members), console=console)
         outcomes, stopped = run_or_resume_population(pairs, frames, device, progress)
     except TrialFailed as failure:
-        return _say_failed(failure, err_console)
+        return say_failed(failure, err_console)
     if stopped is not None:
-        return _say_interrupted(stopped, folder, err_console)
+        return say_interrupted(stopped, folder, err_console, members)
     return report_population(members, outcomes, folder, console, err_console)
-
-
-def _say_interrupted(stop: TrialInterrupted, out: Path | None, err_console: Console) -> int:
-    if out is None:  # the members' folders are apart: each resumes alone
-        how = (
-            "every member checkpointed"
-            if stop.checkpointed
-            else "every member stopped at once, from its last checkpoint"
-        )
-        message = f"{stop} ({how}; each resumes alone the same way)"
-    else:
-        when = (
-            f"at {stop.frames:,} frames, every member checkpointed"
-            if stop.checkpointed
-            else "at once, before the next checkpoint: each member resumes from its last one "
-            "and trains the frames since again"
-        )
-        message = (
-            f"interrupted ({stop_reason(stop.signum)}) {when}; resume the population with: "
-            f"{etgl_program()} train --resume {out}"
-        )
-    err_console.print(message, markup=False, highlight=False, soft_wrap=True)
-    return stop.exit_code
-
-
-def _say_failed(failure: TrialFailed, err_console: Console) -> int:
-    err_console.print(f"error: {failure}", markup=False, highlight=False, soft_wrap=True)
-    return 1
 
 
 MEMBER_COLUMNS = ("seed", "final eval success", "best", "frames", "run folder")

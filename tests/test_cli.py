@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import subprocess
 import sys
 
@@ -376,7 +377,13 @@ def test_an_out_that_holds_a_population_suggests_resuming_the_population(tmp_pat
     assert sorted(p.relative_to(pop) for p in pop.rglob("*")) == before
     resumed = invoke("train", "--resume", str(pop))  # the command it suggests works
     assert resumed.exit_code == 0, resumed.output
-    assert "a population of 2 members (s0, s1)" in " ".join(resumed.output.split())
+    said = " ".join(resumed.output.split())
+    frames = [json.loads((pop / s / "run.json").read_text())["frames"] for s in ("s0", "s1")]
+    assert (
+        f"every member already finished (s0 at {frames[0]:,} frames, s1 at {frames[1]:,})" in said
+    )
+    assert f"nothing to do. Give --frames N (N > {max(frames):,}) to extend them." in said
+    assert sorted(p.relative_to(pop) for p in pop.rglob("*")) == before  # nothing rewritten
 
 
 @pytest.mark.parametrize(

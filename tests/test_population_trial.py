@@ -485,7 +485,7 @@ def test_every_member_says_interrupted_after_any_number_of_ctrl_c(
 @pytest.mark.parametrize(
     ("checkpointed", "expected"),
     [
-        (True, "interrupted (SIGINT) at 23,000 frames, every member checkpointed; resume"),
+        (True, "interrupted (SIGINT), every member checkpointed (s0 at 23,000 frames); resume"),
         (False, "interrupted (SIGTERM) at once, before the next checkpoint: each member resumes "),
     ],
 )
@@ -499,13 +499,13 @@ def test_an_interrupted_population_says_what_a_resume_keeps(
 
     from rich.console import Console
 
-    from etgl_cli.population import _say_interrupted
+    from etgl_cli.population_stops import say_interrupted
     from etgl_cli.trial_stops import TrialInterrupted
 
     signum = signals.SIGINT if checkpointed else signals.SIGTERM
     stop = TrialInterrupted(signum, tmp_path / "s0", 23_000, checkpointed, 20_000)
     buffer = io.StringIO()
-    code = _say_interrupted(stop, tmp_path, Console(file=buffer, width=400))
+    code = say_interrupted(stop, tmp_path, Console(file=buffer, width=400), [tmp_path / "s0"])
     text = " ".join(buffer.getvalue().split())
     assert code == 128 + signum
     assert text.startswith(expected), text
