@@ -158,6 +158,7 @@ class LiveLine:
         self.first = 0
         self.plain = not self.progress.console.is_terminal
         self.printed_at = 0.0  # time.perf_counter() of the last plain line
+        self.printed_frames: float | None = None  # the frames it said
 
     def set_total(self, total_frames: int) -> None:
         self.progress.update(self.task, total=total_frames)
@@ -197,10 +198,13 @@ class LiveLine:
             f"{self.name} " + ", ".join(parts), markup=False, highlight=False, soft_wrap=True
         )
         self.printed_at = time.perf_counter()
+        self.printed_frames = frames
 
     def close(self) -> None:
         if self.started and not self.plain:
             self.progress.stop()
+        elif self.started and self.progress.tasks[0].completed != self.printed_frames:
+            self._print_plain()  # the last line says where the run ended, not 99%
 
 
 class ProgressSink(LiveLine):

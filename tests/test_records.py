@@ -132,3 +132,28 @@ def test_the_live_line_keeps_its_frames_and_success_whole_on_an_80_column_termin
         assert "━" in wide and "fr " in wide, wide  # where there is room: every column
         line.close()
     assert "ep 123456 eps 0.500 eval 0.40" in one_row(sink, 80)[0]  # room for these too
+
+
+def test_the_last_plain_line_says_where_the_run_ended() -> None:
+    """Into a log, lines come after evaluations (and every 30 s): the run's last frames after
+    its last evaluation get one more line when it ends, so a log never ends at 99%."""
+    console = recording(terminal=False)
+    sink = ProgressSink(1_000, console=console)
+    sink.on_episode({"episode": 1, "frames": 0})
+    sink.on_episode({"episode": 2, "frames": 500})
+    sink.on_eval({"eval_success": 0.5})
+    sink.on_episode({"episode": 3, "frames": 1_020})  # past the total: no evaluation due
+    said = [
+        line for line in console.export_text(clear=False).splitlines() if line.startswith("train ")
+    ]
+    assert [line.split(", ")[0] for line in said] == ["train 500/1,000 frames (50.0%)"]
+    sink.close()
+    said = [
+        line for line in console.export_text(clear=False).splitlines() if line.startswith("train ")
+    ]
+    assert said[-1].startswith("train 1,020/1,000 frames (102.0%)"), said
+    sink.close()  # nothing new: no line again
+    assert (
+        len([x for x in console.export_text(clear=False).splitlines() if x.startswith("train ")])
+        == 2
+    )
