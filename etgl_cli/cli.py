@@ -407,6 +407,7 @@ def _resume_trial(
             f"[bold]etgl train --resume[/] {run_dir}: continuing from "
             f"{opened.state.frames:,} of {opened.config.schedule.frames:,} frames",
             highlight=False,
+            soft_wrap=True,  # one line in a log
         )
     return opened
 

@@ -341,6 +341,7 @@ def train_population(
             f"preset={config.preset} frames={config.schedule.frames:,} -> "
             f"{', '.join(str(t.run_dir) for t in population.trials)}",
             highlight=False,
+            soft_wrap=True,  # one line in a log, as a single run's header
         )
     progress = None if quiet else PopulationProgress(len(seeds), console=console)
     try:
@@ -380,6 +381,7 @@ def resume_population_folder(
         f"[bold]etgl train --resume[/] {folder}: a population of {plural(len(members), 'member')} "
         f"({', '.join(d.name for d in members)})",
         highlight=False,
+        soft_wrap=True,
     )
     try:
         pairs = list(zip(configs, members, strict=True))

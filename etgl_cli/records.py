@@ -216,7 +216,7 @@ class ProgressSink(LiveLine):
     def __init__(self, total_frames: int | None, console: Any = None) -> None:
         """``total_frames`` None: not known yet (``set_total`` gives it before the run)."""
         texts = [
-            ("fr {task.fields[fps]:>5.0f}/s", 5),
+            ("fr {task.fields[fps]:>6,.0f}/s", 5),
             ("ep {task.fields[episodes]}", 4),
             ("{task.fields[explorer]}", 3),
             ("eval {task.fields[success]}", 9),
@@ -269,7 +269,7 @@ class PopulationProgress(LiveLine):
     def __init__(self, members: int, console: Any = None) -> None:
         texts = [
             ("{task.fields[members]}", 6),
-            ("fr {task.fields[fps]:>5.0f}/s", 5),
+            ("fr {task.fields[fps]:>6,.0f}/s", 5),
             ("eval {task.fields[success]}", 9),
         ]
         super().__init__(texts, None, console, members="", success="-")

@@ -38,7 +38,7 @@ class TrialInterrupted(Exception):
         self.checkpointed = checkpointed
         self.exit_code = 128 + signum
         if checkpointed:
-            how = f"at {frames:,} frames; resume with"
+            how = f"at {frames:,} frames, checkpointed there; resume with"
         elif last_checkpoint is not None:
             how = (
                 "at once, before its next checkpoint; resume from its last checkpoint "

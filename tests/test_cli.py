@@ -550,3 +550,17 @@ def test_a_schedule_too_long_for_train_frames_offers_quick_first() -> None:
     result = invoke("train", "--env", "umaze", "--frames", "2000", "--print-config")
     assert result.exit_code == 2
     assert "To fix it, give --quick" in result.output and "Traceback" not in result.output
+
+
+def test_the_unscaled_note_gives_the_explorers_reason_only_where_it_has_one() -> None:
+    """DDPG's Gaussian noise has no schedule tied to the frames: its note names the buffer
+    left at its 6M-frame size, and says nothing of an explorer's schedule."""
+    args = ["--env", "umaze", "--preset", "ddpg", "--frames", "30k", "--eval-every", "3k"]
+    result = invoke("train", *args, "--set", "schedule.warmup=2000", "--print-config")
+    assert result.exit_code == 0, result.output
+    assert "(buffer.capacity not rescaled); --quick rescales them" in result.stderr
+    assert "explorer" not in result.stderr
+    ez = invoke(
+        "train", *args, "--set", "schedule.warmup=2000", "--explore", "ez-greedy", "--print-config"
+    )
+    assert "the explorer's schedule runs as over 6,000,000 frames" in ez.stderr

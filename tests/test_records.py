@@ -117,6 +117,7 @@ def test_the_live_line_keeps_its_frames_and_success_whole_on_an_80_column_termin
     sink.on_episode({"episode": 1, "frames": 0, "epsilon": 1.0})
     sink.on_episode({"episode": 123_456, "frames": 3_000_000, "epsilon": 0.5})
     sink.on_eval({"eval_success": 0.4})
+    sink.progress.update(sink.task, fps=1_234.0)  # a real rate (the test's clock gives any)
     population = PopulationProgress(10, console=recording())
     population.show_members(0, 60_000_000, 10, [], eval_rounds=0)
     population.show_members(33_000_000, 60_000_000, 10, [0.35, 0.0, 0.8], eval_rounds=1)

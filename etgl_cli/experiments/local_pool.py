@@ -116,11 +116,8 @@ class LocalPoolExecutor:
                         running[job.id] = start_trial_process(ctx, job, alive_read)
                     self._forward()  # a trial started as a signal arrived gets it too
                     wait([t.result for t in running.values()], timeout=POLL_S)
-                    for ident, trial in list(running.items()):
-                        if self._collect(trial):
-                            del running[ident]
-                            for member in trial.job.trials:
-                                progress.finished(member.id, (trial.outcome or {})[member.id])
+                    # Said before the trials are collected: a tiny trial may checkpoint and
+                    # end within this one wait, and it was running when the signal came.
                     if stops.first_news() and running:
                         progress.console.print(
                             f"stopping: {len(running)} running trial(s) checkpoint at their "
@@ -128,6 +125,11 @@ class LocalPoolExecutor:
                             "their last checkpoints).",
                             highlight=False,
                         )
+                    for ident, trial in list(running.items()):
+                        if self._collect(trial):
+                            del running[ident]
+                            for member in trial.job.trials:
+                                progress.finished(member.id, (trial.outcome or {})[member.id])
         finally:
             for trial in running.values():  # only on a bug in this loop: leave none behind
                 with contextlib.suppress(OSError):

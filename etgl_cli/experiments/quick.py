@@ -123,10 +123,13 @@ def unscaled_note(config: RunConfig, sets: Sequence[str]) -> str | None:
     keys = [key for key in keys if key not in _NOT_NOTED]
     if not keys:
         return None
+    why = ""
+    if any(key.startswith("explorer.") for key in keys):  # an explorer's schedule is among them
+        why = f": the explorer's schedule runs as over {THESIS_FRAMES:,} frames"
     return (
         f"note: {frames:,} frames with the preset's settings for the thesis's "
-        f"{THESIS_FRAMES:,} ({', '.join(keys)} not rescaled: epsilon decays as over "
-        f"{THESIS_FRAMES:,} frames); --quick rescales them to --frames."
+        f"{THESIS_FRAMES:,} ({', '.join(keys)} not rescaled{why}); --quick rescales them to "
+        "--frames."
     )
 
 
