@@ -43,16 +43,21 @@ def etgl_program() -> str:
     return shlex.quote(shown if os.sep in shown else f".{os.sep}{shown}")
 
 
-class CommandLine(str):
-    """A line that holds a command to copy and run ("command: etgl compare ..."): a table's
-    caption wraps at the table's width (80 columns into a log), which would cut it in two
-    commands, so ``table_notes`` keeps it out of the caption and ``print_whole`` prints it."""
+class WholeLine(str):
+    """A line to print whole, after its table: a command to copy and run ("command: etgl
+    compare ..."), a method's full label. A table's caption wraps at the table's width (80
+    columns into a log), which would cut a command in two; ``table_notes`` keeps it out of
+    the caption and ``print_whole`` prints it."""
 
 
-def table_notes(lines: list[str]) -> tuple[str | None, list[str]]:
-    """A table's caption from ``lines`` (None for none), and its ``CommandLine`` lines apart."""
-    notes = [line for line in lines if not isinstance(line, CommandLine)]
-    return "\n".join(notes) or None, [line for line in lines if isinstance(line, CommandLine)]
+def table_notes(lines: list[str]) -> tuple[Any, list[str]]:
+    """A table's caption from ``lines`` (None for none), as plain text: a method's label
+    ``etgl-model[algo.lr=...]`` is not rich markup; and its ``WholeLine`` lines apart."""
+    from rich.text import Text
+
+    notes = [line for line in lines if not isinstance(line, WholeLine)]
+    caption = Text("\n".join(notes)) if notes else None
+    return caption, [line for line in lines if isinstance(line, WholeLine)]
 
 
 def print_whole(console: Any, lines: list[str]) -> None:

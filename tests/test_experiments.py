@@ -1397,3 +1397,23 @@ def test_a_report_counts_no_evaluation_missing_where_episodes_outlast_eval_every
     metrics.write_text("".join(lines[:2] + lines[3:]))  # an evaluation row lost
     report = invoke(["report", str(tmp_path / "runs")])
     assert "1 evaluation missing" in " ".join(report.output.split())
+
+
+def test_a_report_table_shows_a_long_method_label_short_with_it_in_full_below(
+    tmp_path: Path,
+) -> None:
+    """The main job's label (a preset and five settings) folded into the method column was
+    15 lines tall; the table shows the legend's short label and the caption gives it whole
+    (as text: its brackets are not rich markup, which used to swallow them)."""
+    import shutil
+
+    shutil.copytree(Path(__file__).parents[1] / "results" / "main-job", tmp_path / "main-job")
+    result = CliRunner().invoke(app, ["report", str(tmp_path / "main-job")], env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    full = (
+        "etgl-model[algo.preact_l2=0.001,explorer.decay=0.999988,explorer.stop=goal,"
+        "schedule.warmup_acting=actor,schedule.eval_actor=target]"
+    )
+    assert f"etgl-model[algo.preact_l2=0.001,~]: {full}" in result.output
+    rows = [line for line in result.output.splitlines() if line.startswith("│ etgl-model")]
+    assert rows and all("explorer.stop" not in row for row in rows), rows

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from etgl_cli.experiments.catalogue import installed
-from etgl_cli.wording import CommandLine, print_whole, table_notes
+from etgl_cli.wording import WholeLine, print_whole, table_notes
 
 if TYPE_CHECKING:
     from etgl_cli.config import RunConfig
@@ -172,7 +172,7 @@ class ReportContext:
             if self.wall_s is not None:
                 parts.append(f"{self.wall_s:,.0f} s for this invocation of the sweep")
             out.append(f"wall time: {'; '.join(parts)}")
-        out.append(CommandLine(f"command: {shlex.join(p.command())}"))
+        out.append(WholeLine(f"command: {shlex.join(p.command())}"))
         return out
 
 

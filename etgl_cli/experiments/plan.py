@@ -29,7 +29,7 @@ from etgl_cli.errors import UserError
 from etgl_cli.experiments.cost import estimate_cost, print_cost
 from etgl_cli.experiments.methods import METHOD_OWNED, Method
 from etgl_cli.options import seeds_args
-from etgl_cli.wording import CommandLine, plural, print_whole, table_notes
+from etgl_cli.wording import WholeLine, plural, print_whole, table_notes
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
@@ -308,7 +308,7 @@ def plan_lines(plan: ExperimentPlan, trials: list[TrialSpec]) -> list[str]:
         f"frames: {plan.frames:,} per trial; seeds: {plan.seeds} (0..{plan.seeds - 1}); "
         f"warm-up {first.schedule.warmup:,}; evaluation every {first.schedule.eval_every:,} "
         f"frames, {plural(first.schedule.eval_episodes, 'episode')}",
-        CommandLine(f"command: {shlex.join(plan.command())}"),
+        WholeLine(f"command: {shlex.join(plan.command())}"),
     ]
     return lines
 

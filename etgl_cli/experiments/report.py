@@ -34,7 +34,7 @@ from etgl_cli.experiments.runs import (
     warn_damaged,
 )
 from etgl_cli.options import COUNT_FORMS, count_option, read_count
-from etgl_cli.wording import print_whole, table_notes
+from etgl_cli.wording import WholeLine, print_whole, table_notes
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -253,13 +253,19 @@ def print_report(console: Console, report: Report) -> None:
     from rich.table import Table
     from rich.text import Text
 
+    from etgl_cli.experiments.curves import short_labels
+
     for section in report.sections:
         # Two tables of a few columns each, so an 80-column terminal shows every number.
         final = [c for c in report.columns() if not c.startswith("success@")]
         checkpoints = [c for c in report.columns() if c.startswith("success@")]
         notes = [f"{g.method}: {note}" for g in section.groups for note in g.notes]
+        # Short labels (as the figures' legends) and the long ones given in full below the
+        # first table: a label of its settings folded into 24 columns was 15 lines tall.
+        labels, legend = short_labels([g.method for g in section.groups])
+        legend = [WholeLine(line) for line in legend]
         for columns, title, caption in (
-            (final, "final and best", []),
+            (final, "final and best", legend),
             (checkpoints, "success at frame checkpoints", [*notes, *report.lines(section)]),
         ):
             header, rows = table_rows(report, section, sep="\n", columns=columns)
@@ -275,7 +281,7 @@ def print_report(console: Console, report: Report) -> None:
                 else:
                     table.add_column(name, justify="right")
             for row in rows:
-                table.add_row(*(Text(c) for c in row))
+                table.add_row(Text(labels.get(row[0], row[0])), *(Text(c) for c in row[1:]))
             console.print(table)
             print_whole(console, commands)
         if section.improvements:

@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from etgl_cli.errors import UserError, did_you_mean
-from etgl_cli.wording import CommandLine, plural
+from etgl_cli.wording import WholeLine, plural
 
 if TYPE_CHECKING:
     from etgl_cli.experiments.runs import RunRecord
@@ -293,8 +293,8 @@ class Report:
             "P(X > Y): probability of improvement on final success (ties count half)"
         )
         for command in self.run_commands:
-            out.append(CommandLine(f"runs made by: {command}"))
-        out.append(CommandLine(f"report: {self.report_command}"))
+            out.append(WholeLine(f"runs made by: {command}"))
+        out.append(WholeLine(f"report: {self.report_command}"))
         return out
 
 
