@@ -103,14 +103,20 @@ def quick_settings(config: RunConfig, frames: int, fixed: set[str]) -> dict[str,
 _NOT_NOTED = {"schedule.eval_every", "coverage.scale_threshold"}
 
 
-def quick_sets(config: RunConfig, sets: Sequence[str]) -> list[str]:
-    """``etgl train --quick``: what ``quick_settings`` changes in ``config`` at its own frames,
-    as ``--set`` items to go after ``sets`` (the keys ``sets`` give keep their values)."""
-    from etgl_cli.config import flatten, parse_set, toml_value
+def quick_changes(config: RunConfig, sets: Sequence[str]) -> dict[str, Any]:
+    """What ``quick_settings`` changes in ``config`` at its own frames, by dotted key (the keys
+    the ``--set`` items ``sets`` give keep their values)."""
+    from etgl_cli.config import flatten, parse_set
 
     fixed = set(flatten(parse_set(list(sets))))
-    changes = quick_settings(config, config.schedule.frames, fixed)
-    return [f"{key}={toml_value(value)}" for key, value in flatten(changes).items()]
+    return flatten(quick_settings(config, config.schedule.frames, fixed))
+
+
+def quick_sets(config: RunConfig, sets: Sequence[str]) -> list[str]:
+    """``etgl train --quick``: ``quick_changes`` as ``--set`` items to go after ``sets``."""
+    from etgl_cli.config import toml_value
+
+    return [f"{key}={toml_value(value)}" for key, value in quick_changes(config, sets).items()]
 
 
 def unscaled_note(config: RunConfig, sets: Sequence[str]) -> str | None:
@@ -119,8 +125,7 @@ def unscaled_note(config: RunConfig, sets: Sequence[str]) -> str | None:
     frames = config.schedule.frames
     if frames >= THESIS_FRAMES:
         return None
-    keys = [item.split("=", 1)[0] for item in quick_sets(config, sets)]
-    keys = [key for key in keys if key not in _NOT_NOTED]
+    keys = [key for key in quick_changes(config, sets) if key not in _NOT_NOTED]
     if not keys:
         return None
     why = ""
